@@ -1,0 +1,1 @@
+"""Hardware drivers behind small Protocols (drivers.interfaces); never imports rig or estimator."""

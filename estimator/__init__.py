@@ -1,0 +1,1 @@
+"""Frames -> feature points -> motion parameters. Pure numpy/OpenCV/numba; never imports rig."""
