@@ -1,0 +1,112 @@
+"""A simulated microscope camera: dark marks on a bright field, imaged where the stage really is.
+
+Each frame asks `pose_source` for the stage pose at exposure time (the simulated stage's true pose,
+or what a simulated controller reports), maps the marks through a known stage->image calibration,
+and renders them with anti-aliased edges, optical blur, sensor noise and 8-bit quantisation.
+Dropped frames and timestamp jitter can be switched on to exercise the estimator's timing.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from drivers.interfaces import Clock, Frame
+
+
+@dataclass(frozen=True)
+class SimCameraSettings:
+    width: int = 320
+    height: int = 240
+    fps: float = 30.0
+    background: float = 215.0  # grey level of the bright field
+    marker_level: float = 40.0  # grey level of a mark's core
+    marker_radius: float = 6.0  # px
+    blur_sigma: float = 1.2  # px, optical blur
+    noise_sigma: float = 2.0  # grey levels, sensor noise (1 sigma)
+    vignetting: float = 0.08  # relative fall-off of brightness towards the corners
+    drop_probability: float = 0.0  # chance that a frame is lost (its seq number is skipped)
+    timestamp_jitter: float = 0.0  # s, 1 sigma error of the reported timestamps
+
+
+class SimCamera:
+    """Implements drivers.interfaces.Camera by rendering the scene at each exposure time."""
+
+    def __init__(self, clock: Clock, pose_source: Callable[[], np.ndarray], stage_to_image: np.ndarray,
+                 principal_point: tuple[float, float], markers: np.ndarray,
+                 settings: SimCameraSettings = SimCameraSettings(), seed: int = 0):
+        self.name = "sim"
+        self.clock = clock
+        self.settings = settings
+        self.width, self.height, self.fps = settings.width, settings.height, settings.fps
+        self._pose_source = pose_source
+        self._matrix = np.asarray(stage_to_image, dtype=float)
+        self._pp = principal_point
+        self._markers = np.asarray(markers, dtype=float).reshape(-1, 2)
+        self._rng = np.random.default_rng(seed + 7919)
+        self._field = self._make_field()
+        self._seq = -1
+        self._t_start: float | None = None
+
+    def _make_field(self) -> np.ndarray:
+        s = self.settings
+        yy, xx = np.mgrid[0:s.height, 0:s.width].astype(np.float32)
+        r2 = ((xx - s.width / 2) / (s.width / 2)) ** 2 + ((yy - s.height / 2) / (s.height / 2)) ** 2
+        return (s.background * (1.0 - s.vignetting * r2 / 2.0)).astype(np.float32)
+
+    def open(self) -> None:
+        self._t_start = self.clock.now()
+        self._seq = -1
+
+    def close(self) -> None:
+        self._t_start = None
+
+    def describe(self) -> dict:
+        return {"driver": "sim", "markers_m": self._markers.tolist(), **asdict(self.settings)}
+
+    def marker_pixels(self, pose: np.ndarray) -> np.ndarray:
+        """Pixel (col, row) of every mark for a stage pose [x, y, z, yaw]."""
+        c, s = math.cos(pose[3]), math.sin(pose[3])
+        world = pose[:2] + self._markers @ np.array([[c, s], [-s, c]])
+        plane = world @ self._matrix[:, :2].T + self._matrix[:, 2]
+        return np.stack([self._pp[0] + plane[:, 0], self._pp[1] - plane[:, 1]], axis=1)
+
+    def render(self, pixels: np.ndarray) -> np.ndarray:
+        s = self.settings
+        img = self._field.copy()
+        pad = int(math.ceil(s.marker_radius + 4 * s.blur_sigma + 2))
+        for col, row in pixels:
+            c0, c1 = int(col) - pad, int(col) + pad + 2
+            r0, r1 = int(row) - pad, int(row) + pad + 2
+            rc0, rr0 = max(c0, 0), max(r0, 0)
+            rc1, rr1 = min(c1, s.width), min(r1, s.height)
+            if rc0 >= rc1 or rr0 >= rr1:
+                continue  # mark outside the field of view
+            yy, xx = np.mgrid[rr0:rr1, rc0:rc1].astype(np.float32)
+            dist = np.sqrt((xx - col) ** 2 + (yy - row) ** 2)
+            coverage = np.clip(s.marker_radius + 0.5 - dist, 0.0, 1.0)
+            roi = img[rr0:rr1, rc0:rc1]
+            roi -= coverage * (roi - s.marker_level)
+        if s.blur_sigma > 0:
+            img = cv2.GaussianBlur(img, (0, 0), s.blur_sigma)
+        if s.noise_sigma > 0:
+            img += self._rng.standard_normal(img.shape, dtype=np.float32) * np.float32(s.noise_sigma)
+        return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+
+    def grab(self, timeout: float = 2.0) -> Frame:
+        if self._t_start is None:
+            self.open()
+        s = self.settings
+        while True:
+            self._seq += 1
+            t = self._t_start + self._seq / s.fps
+            self.clock.sleep_until(t)
+            if s.drop_probability > 0 and self._rng.random() < s.drop_probability:
+                continue  # lost frame: the sequence number shows the gap
+            pose = np.asarray(self._pose_source(), dtype=float)
+            image = self.render(self.marker_pixels(pose))
+            stamp = t + (self._rng.normal(0.0, s.timestamp_jitter) if s.timestamp_jitter > 0 else 0.0)
+            return Frame(image=image, t=stamp, seq=self._seq, device_t=t)

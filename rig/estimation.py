@@ -1,0 +1,58 @@
+"""Build the feature extractor and estimator a protocol (or a logged run) asks for.
+
+The one place that turns settings into estimator objects, so `rig run` and `rig analyze` cannot
+drift apart: analyze starts from the settings a run logged and applies overrides on top.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from estimator.features import FeatureExtractor
+from estimator.models import get_model
+from estimator.registry import list_settings, make_estimator
+from rig.calibration import Calibration
+from rig.expected import max_image_speed
+
+GAIN_MARGIN = 1.5  # the SMO gain must exceed the fastest mark's image speed (estimator-findings.md)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Everything needed to rebuild the estimation chain; logged as the `estimator` metadata."""
+
+    name: str
+    model: str
+    settings: dict
+    features: dict
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "model": self.model, "settings": self.settings, "features": self.features}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "EstimatorConfig":
+        return cls(d["name"], d["model"], dict(d.get("settings", {})), dict(d.get("features", {})))
+
+
+def derive_settings(name: str, model: str, settings: dict, trajectory, markers: np.ndarray,
+                    calibration: Calibration) -> dict:
+    """Validate the protocol's settings and fill the ones that depend on the motion (the SMO gain M)."""
+    get_model(model)  # unknown model -> ValueError naming the known ones
+    defaults = list_settings(name)  # unknown estimator -> ValueError
+    out = dict(settings)
+    if "M" in defaults and "M" not in out:
+        speed = max_image_speed(trajectory, markers, calibration)
+        out["M"] = max(float(defaults["M"]), round(GAIN_MARGIN * speed, 3))
+    make_estimator(name, model, **out)  # unknown or malformed setting -> ValueError, before any motion
+    return out
+
+
+def build_estimator(config: EstimatorConfig, overrides: dict | None = None):
+    """The estimator object; overrides (e.g. from --set) win over the config's settings."""
+    settings = {**config.settings, **(overrides or {})}
+    return make_estimator(config.name, config.model, **settings)
+
+
+def build_extractor(config: EstimatorConfig, n_markers: int, principal_point: tuple[float, float]) -> FeatureExtractor:
+    return FeatureExtractor(n_markers=n_markers, principal_point=principal_point, **config.features)

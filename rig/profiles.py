@@ -1,0 +1,395 @@
+"""Velocity profiles known exactly in time: the *what* of an experiment's motion.
+
+A profile is a sequence of segments, each defining the velocity [vx, vy, vz, yaw_rate] and the
+displacement from the segment's own start, in closed form and vectorised over t. Profiles carry no
+start position; `profile.from_start(pose)` binds one and gives a drivers.interfaces.Trajectory.
+Combine with `a + b` (sequence) and `a * n` (repeat). SI units: m, m/s, rad, rad/s, s.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+Vec4 = tuple[float, float, float, float]
+
+
+def _vec4(v: Sequence[float] | float, name: str) -> np.ndarray:
+    """Accept (vx, vy), (vx, vy, vz) or (vx, vy, vz, yaw_rate); pad with zeros."""
+    arr = np.atleast_1d(np.asarray(v, dtype=float))
+    if arr.ndim != 1 or not 1 <= arr.size <= 4:
+        raise ValueError(f"{name} must have 1 to 4 components [x, y, z, yaw], got {v!r}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {v!r}")
+    return np.concatenate([arr, np.zeros(4 - arr.size)])
+
+
+def _check_duration(duration: float, name: str) -> float:
+    duration = float(duration)
+    if not math.isfinite(duration) or duration <= 0:
+        raise ValueError(f"{name}: duration must be a positive number of seconds, got {duration!r}")
+    return duration
+
+
+class Segment:
+    """One piece of motion, local time tau in [0, duration]."""
+
+    name: str
+    duration: float
+
+    def velocity(self, tau: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def displacement(self, tau: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def acceleration(self, tau: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def max_acceleration(self) -> np.ndarray:
+        """Per-component peak |acceleration| (4,), exact where closed form allows."""
+        tau = np.linspace(0.0, self.duration, 2001)
+        return np.max(np.abs(self.acceleration(tau)), axis=0)
+
+    def __add__(self, other: "Segment | Profile") -> "Profile":
+        return Profile([self]) + other
+
+    def __mul__(self, n: int) -> "Profile":
+        return Profile([self]) * n
+
+    def as_profile(self) -> "Profile":
+        return Profile([self])
+
+
+@dataclass(frozen=True, eq=False)
+class Ramp(Segment):
+    """Velocity changing linearly from v_from to v_to (constant acceleration); v_from == v_to is constant."""
+
+    v_from: np.ndarray
+    v_to: np.ndarray
+    duration: float
+    name: str = "ramp"
+
+    def velocity(self, tau):
+        s = (tau / self.duration)[:, None]
+        return self.v_from + (self.v_to - self.v_from) * s
+
+    def displacement(self, tau):
+        t = tau[:, None]
+        a = (self.v_to - self.v_from) / self.duration
+        return self.v_from * t + 0.5 * a * t * t
+
+    def acceleration(self, tau):
+        a = (self.v_to - self.v_from) / self.duration
+        return np.broadcast_to(a, (tau.size, 4)).copy()
+
+    def max_acceleration(self):
+        return np.abs((self.v_to - self.v_from) / self.duration)
+
+
+@dataclass(frozen=True, eq=False)
+class Circle(Segment):
+    """Circular motion in the x-y plane about a centre radius `radius` from the segment's start.
+
+    The start sits at angle `phase` on the circle (0 = the point +x of the centre). Angular rate
+    `omega` (rad/s, > 0) with direction +1 counter-clockwise (seen from +z) or -1. `spin_up` s of
+    constant angular acceleration let the motion start from rest, so the stage never sees a
+    velocity jump, and `spin_down` s bring it back to rest; both are part of `duration`.
+    """
+
+    radius: float
+    omega: float
+    duration: float
+    phase: float = 0.0
+    direction: int = 1
+    spin_up: float = 0.0
+    spin_down: float = 0.0
+    name: str = "circle"
+
+    def _angle(self, tau):
+        """Swept angle theta(tau) >= 0, its rate and its acceleration (trapezoidal rate profile)."""
+        w, tu, td, T = self.omega, self.spin_up, self.spin_down, self.duration
+        tau = np.asarray(tau, dtype=float)
+        theta = w * tau - (0.5 * w * tu if tu > 0 else 0.0)
+        rate = np.full_like(tau, w)
+        acc = np.zeros_like(tau)
+        if tu > 0:
+            up = tau < tu
+            theta = np.where(up, 0.5 * w / tu * tau**2, theta)
+            rate = np.where(up, w / tu * tau, rate)
+            acc = np.where(up, w / tu, acc)
+        if td > 0:
+            left = T - tau
+            down = left < td
+            theta_end = w * T - 0.5 * w * (tu + td)
+            theta = np.where(down, theta_end - 0.5 * w / td * left**2, theta)
+            rate = np.where(down, w / td * left, rate)
+            acc = np.where(down, -w / td, acc)
+        return theta, rate, acc
+
+    def displacement(self, tau):
+        theta, _, _ = self._angle(tau)
+        ang = self.phase + self.direction * theta
+        out = np.zeros((tau.size, 4))
+        out[:, 0] = self.radius * (np.cos(ang) - math.cos(self.phase))
+        out[:, 1] = self.radius * (np.sin(ang) - math.sin(self.phase))
+        return out
+
+    def velocity(self, tau):
+        theta, rate, _ = self._angle(tau)
+        ang = self.phase + self.direction * theta
+        out = np.zeros((tau.size, 4))
+        out[:, 0] = -self.radius * self.direction * rate * np.sin(ang)
+        out[:, 1] = self.radius * self.direction * rate * np.cos(ang)
+        return out
+
+    def acceleration(self, tau):
+        theta, rate, acc = self._angle(tau)
+        ang = self.phase + self.direction * theta
+        d, r = self.direction, self.radius
+        out = np.zeros((tau.size, 4))
+        out[:, 0] = -r * d * acc * np.sin(ang) - r * rate**2 * np.cos(ang)
+        out[:, 1] = r * d * acc * np.cos(ang) - r * rate**2 * np.sin(ang)
+        return out
+
+    def max_acceleration(self):
+        # |a| = r * sqrt(acc^2 + rate^4) peaks where a spin phase meets full rate omega
+        ramps = [t for t in (self.spin_up, self.spin_down) if t > 0]
+        acc = self.omega / min(ramps) if ramps else 0.0
+        peak = self.radius * math.hypot(acc, self.omega**2)
+        return np.array([peak, peak, 0.0, 0.0])
+
+
+@dataclass(frozen=True, eq=False)
+class Sine(Segment):
+    """Velocity v(t) = amplitude * sin(2 pi f t + phase); phase 0 starts and ends (whole periods) at rest."""
+
+    amplitude: np.ndarray
+    frequency: float
+    duration: float
+    phase: float = 0.0
+    name: str = "sine"
+
+    def velocity(self, tau):
+        return self.amplitude * np.sin(2 * math.pi * self.frequency * tau + self.phase)[:, None]
+
+    def displacement(self, tau):
+        w = 2 * math.pi * self.frequency
+        return self.amplitude * ((math.cos(self.phase) - np.cos(w * tau + self.phase)) / w)[:, None]
+
+    def acceleration(self, tau):
+        w = 2 * math.pi * self.frequency
+        return self.amplitude * (w * np.cos(w * tau + self.phase))[:, None]
+
+    def max_acceleration(self):
+        return np.abs(self.amplitude) * 2 * math.pi * self.frequency
+
+
+class Profile:
+    """A sequence of segments; exact pose offset and velocity at any t, vectorised."""
+
+    def __init__(self, segments: Sequence[Segment]):
+        if not segments:
+            raise ValueError("a profile needs at least one segment")
+        self.segments: tuple[Segment, ...] = tuple(segments)
+        durations = np.array([s.duration for s in self.segments])
+        self._starts = np.concatenate([[0.0], np.cumsum(durations)])
+        offsets = [np.zeros(4)]
+        for seg in self.segments:
+            offsets.append(offsets[-1] + seg.displacement(np.array([seg.duration]))[0])
+        self._offsets = np.array(offsets)
+
+    @property
+    def duration(self) -> float:
+        return float(self._starts[-1])
+
+    def __add__(self, other: "Profile | Segment") -> "Profile":
+        other_segments = other.segments if isinstance(other, Profile) else (other,)
+        return Profile(self.segments + tuple(other_segments))
+
+    def __mul__(self, n: int) -> "Profile":
+        if not isinstance(n, int) or n < 1:
+            raise ValueError(f"a profile can be repeated a positive whole number of times, not {n!r}")
+        return Profile(self.segments * n)
+
+    def as_profile(self) -> "Profile":
+        return self
+
+    def _locate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Segment index and local time for each t; t is clamped to [0, duration]."""
+        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
+        idx = np.searchsorted(self._starts, t, side="right") - 1
+        idx = np.clip(idx, 0, len(self.segments) - 1)
+        return idx, t - self._starts[idx]
+
+    def _evaluate(self, t, what: str) -> np.ndarray:
+        idx, tau = self._locate(t)
+        out = np.zeros((tau.size, 4))
+        for i in np.unique(idx):
+            mask = idx == i
+            out[mask] = getattr(self.segments[i], what)(tau[mask])
+            if what == "displacement":
+                out[mask] += self._offsets[i]
+        return out
+
+    def displacement(self, t) -> np.ndarray:
+        """Pose offset [x, y, z, yaw] from the start at each t, (N, 4); held after the end."""
+        return self._evaluate(t, "displacement")
+
+    def velocity(self, t) -> np.ndarray:
+        """[vx, vy, vz, yaw_rate] at each t, (N, 4); zero after the end."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        v = self._evaluate(t, "velocity")
+        v[(t < 0) | (t > self.duration)] = 0.0
+        return v
+
+    def acceleration(self, t) -> np.ndarray:
+        return self._evaluate(t, "acceleration")
+
+    def segment_name(self, t: float) -> str:
+        idx, _ = self._locate(t)
+        return self.segments[int(idx[0])].name
+
+    def segment_bounds(self) -> list[tuple[str, float, float]]:
+        """(name, start, end) of every segment, for events and for skipping transients in metrics."""
+        return [(s.name, float(a), float(b)) for s, a, b in zip(self.segments, self._starts, self._starts[1:])]
+
+    def velocity_jumps(self) -> list[tuple[float, np.ndarray]]:
+        """(t, jump) where velocity is discontinuous, including the start from rest and the final stop."""
+        jumps = []
+        edges = [(0.0, np.zeros(4), self.segments[0].velocity(np.array([0.0]))[0])]
+        for i, (a, b) in enumerate(zip(self.segments, self.segments[1:])):
+            edges.append((float(self._starts[i + 1]), a.velocity(np.array([a.duration]))[0],
+                          b.velocity(np.array([0.0]))[0]))
+        last = self.segments[-1]
+        edges.append((self.duration, last.velocity(np.array([last.duration]))[0], np.zeros(4)))
+        for t, before, after in edges:
+            jump = after - before
+            if np.any(np.abs(jump) > 1e-12):
+                jumps.append((t, jump))
+        return jumps
+
+    def max_speed(self) -> np.ndarray:
+        """Per-component peak |velocity| (4,), from dense sampling plus segment ends."""
+        t = self._dense_times()
+        return np.max(np.abs(self.velocity(t)), axis=0)
+
+    def max_acceleration(self) -> np.ndarray:
+        """Per-component peak |acceleration| over the segments (4,); jumps are reported separately."""
+        return np.max([s.max_acceleration() for s in self.segments], axis=0)
+
+    def envelope(self, start: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """(min, max) absolute pose reached from `start`, per component."""
+        t = self._dense_times()
+        pose = _vec4(start, "start") + self.displacement(t)
+        return pose.min(axis=0), pose.max(axis=0)
+
+    def _dense_times(self) -> np.ndarray:
+        # 1 ms sampling: a circle's extreme is missed by at most r*(1-cos(omega*0.5 ms)), < 1e-5 r at pi rad/s
+        n = max(2, int(math.ceil(self.duration / 1e-3)) + 1)
+        return np.unique(np.concatenate([np.linspace(0.0, self.duration, n), self._starts]))
+
+    def from_start(self, start: Sequence[float]) -> "BoundTrajectory":
+        return BoundTrajectory(self, _vec4(start, "start"))
+
+
+@dataclass(frozen=True)
+class BoundTrajectory:
+    """A profile anchored at a start pose: satisfies drivers.interfaces.Trajectory."""
+
+    profile: Profile
+    start: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        return self.profile.duration
+
+    def position(self, t) -> np.ndarray:
+        return self.start + self.profile.displacement(t)
+
+    def velocity(self, t) -> np.ndarray:
+        return self.profile.velocity(t)
+
+    def segment_name(self, t: float) -> str:
+        return self.profile.segment_name(t)
+
+
+# ---- constructors used by protocol scripts -------------------------------------------------
+
+def constant(velocity: Sequence[float], duration: float, name: str = "constant") -> Ramp:
+    """Move at a constant velocity [vx, vy, vz, yaw_rate] for `duration` s."""
+    v = _vec4(velocity, "velocity")
+    return Ramp(v, v, _check_duration(duration, name), name)
+
+
+def dwell(duration: float, name: str = "dwell") -> Ramp:
+    """Stand still for `duration` s."""
+    return constant((0.0,), duration, name)
+
+
+def ramp(v_from: Sequence[float], v_to: Sequence[float], *, accel: float | None = None,
+         duration: float | None = None, name: str = "ramp") -> Ramp:
+    """Change velocity linearly, given either the acceleration magnitude (m/s^2) or the duration."""
+    a, b = _vec4(v_from, "v_from"), _vec4(v_to, "v_to")
+    if (accel is None) == (duration is None):
+        raise ValueError(f"{name}: give exactly one of accel= or duration=")
+    if accel is not None:
+        if not accel > 0:
+            raise ValueError(f"{name}: accel must be positive, got {accel!r}")
+        duration = float(np.max(np.abs(b - a))) / accel
+        if duration == 0:
+            raise ValueError(f"{name}: v_from equals v_to; use constant() or dwell()")
+    return Ramp(a, b, _check_duration(duration, name), name)
+
+
+def trapezoid(velocity: Sequence[float], duration: float, *, accel: float, name: str = "move") -> Profile:
+    """Accelerate from rest to `velocity`, cruise, decelerate to rest; `duration` is the cruise time."""
+    v = _vec4(velocity, "velocity")
+    zero = np.zeros(4)
+    return (ramp(zero, v, accel=accel, name=f"{name}:accelerate") + constant(v, duration, name)
+            + ramp(v, zero, accel=accel, name=f"{name}:decelerate"))
+
+
+def circle(radius: float, omega: float, *, revolutions: float | None = None, duration: float | None = None,
+           phase: float = 0.0, direction: str | int = "ccw", spin_up: float = 0.0,
+           spin_down: float | None = None, name: str = "circle") -> Circle:
+    """A circle of `radius` m at `omega` rad/s; length as revolutions at full rate, or duration.
+
+    spin_down defaults to spin_up, so a circle with a spin-up also ends at rest.
+    """
+    spin_down = spin_up if spin_down is None else spin_down
+    if not radius > 0 or not omega > 0:
+        raise ValueError(f"{name}: radius and omega must be positive, got radius={radius!r}, omega={omega!r}")
+    d = {"ccw": 1, "cw": -1, 1: 1, -1: -1}.get(direction)
+    if d is None:
+        raise ValueError(f"{name}: direction must be 'ccw' or 'cw', got {direction!r}")
+    if (revolutions is None) == (duration is None):
+        raise ValueError(f"{name}: give exactly one of revolutions= or duration=")
+    if spin_up < 0 or spin_down < 0:
+        raise ValueError(f"{name}: spin_up and spin_down must be >= 0, got {spin_up!r}, {spin_down!r}")
+    if revolutions is not None:
+        duration = spin_up + spin_down + 2 * math.pi * revolutions / omega
+    if duration < spin_up + spin_down:
+        raise ValueError(f"{name}: duration {duration!r} s is shorter than spin-up + spin-down")
+    return Circle(float(radius), float(omega), _check_duration(duration, name), float(phase), d,
+                  float(spin_up), float(spin_down), name)
+
+
+def sine(amplitude: Sequence[float], frequency: float, *, cycles: float | None = None,
+         duration: float | None = None, phase: float = 0.0, name: str = "sine") -> Sine:
+    """Sinusoidal velocity of peak `amplitude` [m/s per axis] at `frequency` Hz."""
+    if not frequency > 0:
+        raise ValueError(f"{name}: frequency must be positive, got {frequency!r}")
+    if (cycles is None) == (duration is None):
+        raise ValueError(f"{name}: give exactly one of cycles= or duration=")
+    if cycles is not None:
+        duration = cycles / frequency
+    return Sine(_vec4(amplitude, "amplitude"), float(frequency), _check_duration(duration, name), float(phase), name)
+
+
+def circle_start(centre: Sequence[float], radius: float, phase: float = 0.0) -> np.ndarray:
+    """The start pose that puts a circle segment with this phase around `centre`."""
+    c = _vec4(centre, "centre")
+    return c + np.array([radius * math.cos(phase), radius * math.sin(phase), 0.0, 0.0])
