@@ -16,6 +16,7 @@ _TOLERANCE = 1e-12  # m: ignore float round-off at a travel boundary
 
 def check_profile(profile: Profile, start: np.ndarray, limits: StageLimits, *, where: str = "profile") -> None:
     """Raise LimitError for travel, velocity, acceleration or yaw violations (nothing has moved)."""
+    profile = profile.as_profile()
     lo, hi = profile.envelope(start)
     for i, axis in enumerate(AXES):
         if lo[i] < limits.travel_min[i] - _TOLERANCE or hi[i] > limits.travel_max[i] + _TOLERANCE:

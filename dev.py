@@ -1,0 +1,79 @@
+#!/usr/bin/env python3
+"""Set up the project's virtual environment (once) and run the demo or the tests.
+
+    python3 dev.py demo     # simulated NanoCube experiments, logs and plots in logs/
+    python3 dev.py test     # the whole test suite
+    python3 dev.py bench    # every benchmark
+
+Only needs python3 (3.11+): creates .venv in the repo and installs the project into it, again only
+when pyproject.toml changes.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+VENV = ROOT / ".venv"
+PY = VENV / "bin" / "python"
+STAMP = VENV / ".rig-installed"
+
+
+def ensure_env() -> None:
+    if sys.version_info < (3, 11):
+        sys.exit(f"rig needs Python >= 3.11, this is {sys.version.split()[0]}")
+    want = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
+    if PY.exists() and STAMP.exists() and STAMP.read_text() == want:
+        return
+    if not PY.exists():
+        print("creating .venv ...", flush=True)
+        venv.EnvBuilder(with_pip=True).create(VENV)
+    print("installing rig and its dependencies into .venv ...", flush=True)
+    pip = [str(PY), "-m", "pip", "install", "--disable-pip-version-check", "-q"]
+    subprocess.run(pip + ["--upgrade", "pip"], check=True)
+    subprocess.run(pip + ["-e", f"{ROOT}[test]"], check=True)
+    STAMP.write_text(want)
+
+
+def run(*cmd: str) -> int:
+    print("$", " ".join(cmd), flush=True)
+    return subprocess.call(list(cmd), cwd=ROOT)
+
+
+def demo() -> int:
+    rig = str(VENV / "bin" / "rig")
+    for name in ("nanocube_translation_x", "nanocube_circle"):
+        rc = run(rig, "run", f"protocols/{name}.py", "--out", f"logs/demo_{name}.mcap")
+        if rc:
+            return rc
+    print("\nlogs and plots: logs/demo_*.mcap, logs/demo_*.png  (try: .venv/bin/rig info logs/demo_nanocube_circle.mcap)")
+    return 0
+
+
+def test() -> int:
+    return run(str(PY), "-m", "pytest", *sys.argv[2:])
+
+
+def bench() -> int:
+    rc = 0
+    for script in sorted((ROOT / "benchmarks").glob("bench_*.py")):
+        rc |= run(str(PY), str(script.relative_to(ROOT)))
+    return rc
+
+
+def main() -> int:
+    commands = {"demo": demo, "test": test, "bench": bench}
+    if len(sys.argv) < 2 or sys.argv[1] not in commands:
+        print(__doc__)
+        return 2
+    ensure_env()
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    return commands[sys.argv[1]]()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,214 @@
+"""`rig` command line: run, analyze, compare, info, sim.
+
+Exit codes (DESIGN.md): 0 ok, 1 runtime failure, 2 bad input, 130 interrupted. Errors are one line
+on stderr naming what is wrong; --debug adds the traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import signal
+import sys
+import time
+import traceback
+from pathlib import Path
+
+EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class BadInput(ValueError):
+    """Usage errors found by the CLI itself."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse's own exit code is 2 as well, but keep it to one line
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def _parse_set(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise BadInput(f"--set {item!r}: expected KEY=VALUE, e.g. --set tau_p=0.05")
+        out[key.strip()] = value.strip()
+    return out
+
+
+class Progress:
+    """A one-line progress bar on a terminal; silent when stderr is not a terminal."""
+
+    def __init__(self, label: str, stream=sys.stderr):
+        self.label, self.stream = label, stream
+        self.enabled = stream.isatty()
+        self._last = -1.0
+        self._start = time.monotonic()
+
+    def __call__(self, fraction: float, t: float) -> None:
+        if not self.enabled or fraction - self._last < 0.005 and fraction < 1.0:
+            return
+        self._last = fraction
+        width = 30
+        bar = "#" * int(round(fraction * width))
+        self.stream.write(f"\r{self.label} [{bar:<{width}}] {100 * fraction:5.1f}%  t={t:6.2f} s")
+        self.stream.flush()
+
+    def done(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+# ---- commands ------------------------------------------------------------------------------
+
+def cmd_run(args) -> int:
+    import numpy as np
+
+    from drivers.clock import MonotonicClock, VirtualClock
+    from drivers.registry import SceneView, open_camera, open_stage
+    from rig.estimation import EstimatorConfig, derive_settings
+    from rig.expected import marker_states
+    from rig.metrics import compare, transient_mask
+    from rig.plot import plot_run
+    from rig.protocol import load_protocol, marker_offsets
+    from rig.recorder import Recorder
+    from rig.report import metrics_table
+    from rig.runner import Runner
+
+    loaded = load_protocol(args.protocol)
+    protocol = loaded.protocol
+    capture = protocol.capture
+    calibration = capture.calibration()
+    markers = marker_offsets(capture)
+    trajectory = protocol.trajectory()
+    spec = protocol.estimator
+    try:
+        settings = derive_settings(spec.name, spec.model, spec.settings, trajectory, markers, calibration)
+    except ValueError as exc:
+        raise BadInput(f"{loaded.path}: estimator: {exc}") from None
+    config = EstimatorConfig(spec.name, spec.model, settings, dict(capture.features))
+
+    simulated = args.stage == "sim" and args.camera == "sim"
+    clock = VirtualClock() if simulated and not args.realtime else MonotonicClock()
+    stage = open_stage(args.stage, clock, seed=args.seed)
+    view = SceneView(calibration.matrix, calibration.principal_point, markers, capture.width, capture.height,
+                     capture.fps, capture.marker_radius_px)
+    camera = open_camera(args.camera, clock, stage, view, seed=args.seed)
+    progress = Progress(protocol.name)
+    runner = Runner(loaded, stage, camera, clock, config, calibration, progress=progress)
+    try:
+        runner.check()
+    except BaseException:
+        stage.close()
+        raise
+
+    out = Path(args.out) if args.out else Path("logs") / f"{protocol.name}_{dt.datetime.now():%Y%m%d-%H%M%S}.mcap"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    plot_path = Path(args.plot) if args.plot else out.with_suffix(".png")
+    wall_offset = time.time() - runner.origin
+    with Recorder(out, time_offset=wall_offset) as recorder:
+        try:
+            record = runner.run(recorder)
+        finally:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the log short
+            progress.done()
+            print(f"log: {out}", file=sys.stderr)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    t, expected, estimated = record.arrays()
+    bounds = [start for _, start, _ in protocol.profile.segment_bounds()]
+    keep = transient_mask(t, bounds, protocol.transient) & (t <= protocol.profile.duration)
+    metrics = compare(t, expected, estimated, record.params, keep)
+    print(f"{protocol.name}: {record.frames} frames ({record.dropped} dropped), estimator {config.name}, "
+          f"model {config.model}")
+    print(metrics_table(metrics, um_per_px=1e6 / calibration.scale))
+    points = np.asarray(record.points)
+    tp = np.clip(t, 0.0, protocol.profile.duration)
+    poses, vels = trajectory.position(tp), trajectory.velocity(tp)
+    reference = np.asarray([marker_states(p, v, markers, calibration)[0] for p, v in zip(poses, vels)])
+    plot_run(plot_path, f"{protocol.name}: {config.name} / {config.model}", t, record.params, estimated, expected,
+             points, reference, protocol.profile.segment_bounds())
+    print(f"plot: {plot_path}")
+    return EXIT_OK
+
+
+def cmd_sim(args) -> int:
+    if args.device == "pi":
+        from drivers.simulators.pi_gcs_sim import main as pi_main
+        return pi_main(args.rest)
+    from drivers.simulators.ur_sim import main as ur_main
+    return ur_main(args.rest)
+
+
+# ---- parser --------------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="rig", description="Run and analyse motion-estimation experiments on a stage + camera rig.")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    run = sub.add_parser("run", help="run a protocol script and log it to MCAP",
+                         description="Run PROTOCOL on the chosen stage and camera (default: the simulated rig), "
+                                     "log everything to MCAP, print expected vs estimated, write a PNG plot.")
+    run.add_argument("protocol", help="protocol script, e.g. protocols/nanocube_translation_x.py")
+    run.add_argument("--stage", default="sim", help="sim | pi:/dev/ttyUSB0[?baud=115200&mode=wave] | "
+                                                     "pi:socket://HOST:PORT | ur:HOST (default: sim)")
+    run.add_argument("--camera", default="sim", help="sim[?drop=P&jitter=S&noise=G] | opencv:INDEX | "
+                                                      "opencv:PATH_OR_URL (default: sim)")
+    run.add_argument("--out", help="MCAP file to write (default: logs/<protocol>_<time>.mcap)")
+    run.add_argument("--plot", help="PNG plot to write (default: next to the log)")
+    run.add_argument("--realtime", action="store_true", help="pace a simulated run in real time")
+    run.add_argument("--seed", type=int, default=0, help="random seed of the simulated rig (default 0)")
+    run.set_defaults(func=cmd_run)
+
+    sim = sub.add_parser("sim", help="start a wire-level simulated controller (pi or ur)",
+                         description="rig sim pi [--tcp PORT] | rig sim ur [--host 127.0.0.1]; pass --help after "
+                                     "the device for its options.")
+    sim.add_argument("device", choices=["pi", "ur"])
+    sim.add_argument("rest", nargs=argparse.REMAINDER, help="options of the simulator")
+    sim.set_defaults(func=cmd_sim)
+
+    from rig import offline  # analyze, compare, info
+
+    offline.add_commands(sub)
+    return parser
+
+
+def _error_code(exc: BaseException) -> int:
+    from drivers.interfaces import CameraError, LimitError, StageError
+
+    if isinstance(exc, (StageError, CameraError)):
+        return EXIT_FAILURE
+    if isinstance(exc, (LimitError, ValueError, FileNotFoundError)):
+        return EXIT_BAD_INPUT
+    return EXIT_FAILURE
+
+
+def _terminate(signum, frame) -> None:
+    """SIGTERM takes the same safe path as Ctrl-C: stop the stage, close the log."""
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("rig: interrupted: stage stopped, log closed", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as exc:
+        from rig.runner import Interrupted
+
+        if isinstance(exc, Interrupted):
+            print("rig: interrupted: stage stopped, log closed", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        if args.debug:
+            traceback.print_exc()
+        print(f"rig: error: {exc}", file=sys.stderr)
+        return _error_code(exc)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,53 @@
+"""PNG of expected vs estimated over time, beside the tracked trajectory in the image plane."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rig.report import unit_of  # noqa: E402
+
+
+def plot_run(path: Path | str, title: str, t: np.ndarray, params: tuple[str, ...], estimated: np.ndarray,
+             expected: np.ndarray | None, points: np.ndarray | None, reference_points: np.ndarray | None = None,
+             segments: list[tuple[str, float, float]] | None = None) -> Path:
+    k = len(params)
+    fig = plt.figure(figsize=(13, 2.4 * max(k, 2) + 0.6), constrained_layout=True)
+    grid = fig.add_gridspec(max(k, 2), 3)
+    axes = [fig.add_subplot(grid[i, :2]) for i in range(k)]
+    for j, (ax, p) in enumerate(zip(axes, params)):
+        if expected is not None:
+            ax.plot(t, expected[:, j], color="black", lw=1.5, ls="--", label="expected (commanded)")
+        ax.plot(t, estimated[:, j], color="tab:red", lw=1.0, label="estimated")
+        for _, start, _ in (segments or [])[1:]:
+            ax.axvline(start, color="0.85", lw=0.8, zorder=0)
+        ax.set_ylabel(f"{p} [{unit_of(p)}]")
+        ax.grid(alpha=0.3)
+        if expected is not None:
+            lo, hi = np.nanmin(expected[:, j]), np.nanmax(expected[:, j])
+            pad = max(0.5 * (hi - lo), 0.25 * max(abs(lo), abs(hi)), 1e-3)
+            ax.set_ylim(lo - pad, hi + pad)  # keep the start-up transient from flattening the plot
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time since profile start [s]")
+    axes[0].set_title(title, loc="left", fontsize=10)
+    ax = fig.add_subplot(grid[:, 2])
+    if points is not None and points.size:
+        for m in range(points.shape[1]):
+            if reference_points is not None:
+                ax.plot(reference_points[:, m, 0], reference_points[:, m, 1], color="black", ls="--", lw=1.2,
+                        label="commanded" if m == 0 else None)
+            ax.plot(points[:, m, 0], points[:, m, 1], color="tab:blue", lw=0.8, label="tracked" if m == 0 else None)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [px] (image plane)")
+    ax.set_ylabel("y [px] (up)")
+    ax.set_title("tracked feature points", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,72 @@
+"""Human and machine summaries of expected vs estimated: the table `rig run` prints, CSV and JSON."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import IO
+
+import numpy as np
+
+UNITS = {"omega": "rad/s", "b": "px/s", "a": "1/s"}
+
+
+def unit_of(param: str) -> str:
+    return UNITS.get(param.rstrip("0123456789"), "")
+
+
+def _fmt(value: float | None, digits: int = 4) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return f"{value:.{digits}g}"
+
+
+def metrics_table(metrics: dict[str, dict], *, um_per_px: float | None = None) -> str:
+    """Fixed-width table, one row per parameter."""
+    header = ["param", "unit", "RMSE", "RMSE %", "bias", "lag ms", "converged s", "samples"]
+    rows = [header]
+    for p, m in metrics.items():
+        lag = None if m["lag_s"] is None else 1e3 * m["lag_s"]
+        rows.append([p, unit_of(p), _fmt(m["rmse"]), _fmt(m["rmse_pct"], 3), _fmt(m["bias"]), _fmt(lag, 3),
+                     _fmt(m["converged_s"], 3), str(m["samples"])])
+    widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
+    lines = ["  ".join(c.rjust(w) if i > 1 else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths))) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    if um_per_px:
+        extra = [f"{p}: RMSE {m['rmse'] * um_per_px:.3g} um/s, bias {m['bias'] * um_per_px:.3g} um/s"
+                 for p, m in metrics.items() if p.startswith("b") and math.isfinite(m["rmse"])]
+        if extra:
+            lines.append("in stage units: " + "; ".join(extra))
+    return "\n".join(lines)
+
+
+def write_csv(path: Path | str | IO, t: np.ndarray, params: tuple[str, ...], values: np.ndarray) -> None:
+    """CSV contract: header `t,<param>,...`, t in s from the first frame, one row per frame."""
+    own = isinstance(path, (str, Path))
+    f = open(path, "w", newline="") if own else path
+    try:
+        w = csv.writer(f)
+        w.writerow(["t", *params])
+        t0 = float(t[0]) if len(t) else 0.0
+        for ti, row in zip(t, values):
+            w.writerow([f"{ti - t0:.9f}", *(repr(float(v)) if math.isfinite(v) else "" for v in row)])
+    finally:
+        if own:
+            f.close()
+
+
+def _clean(obj):
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def summary_json(model: str, estimator: str, params: tuple[str, ...], frames: int, metrics: dict, **extra) -> str:
+    """JSON contract: {"model", "estimator", "params", "frames", "metrics": {PARAM: {...}}} + extras."""
+    return json.dumps(_clean({"model": model, "estimator": estimator, "params": list(params), "frames": frames,
+                              "metrics": metrics, **extra}))

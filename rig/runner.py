@@ -1,0 +1,219 @@
+"""The RunEngine: executes a protocol on a Stage and a Camera, safely, and records everything.
+
+Order of work: check the whole trajectory against the stage limits (nothing moves before that),
+log metadata, move to the start, settle, start the trajectory, then per frame: drain actual
+positions, log the commanded samples, extract features, estimate, log expected vs estimated.
+Whatever happens (Ctrl-C, a driver fault, an exception), the stage is stopped first and the
+caller's recorder is closed, so every captured frame stays readable.
+"""
+from __future__ import annotations
+
+import math
+import platform
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+import rig
+from drivers.interfaces import Camera, Clock, Stage
+from rig.calibration import Calibration
+from rig.estimation import EstimatorConfig, build_estimator, build_extractor
+from rig.expected import expected_params
+from rig.protocol import LoadedProtocol, as_start_pose, marker_offsets
+from rig.safety import check_profile
+
+COMMAND_RATE = 100.0  # Hz, /stage/command samples (the profile is exact; this is for plotting)
+LEAD = 0.2  # s of frames before the profile starts, so the estimator starts at rest
+TAIL = 0.2  # s of frames after the profile ends
+
+
+class Interrupted(Exception):
+    """Ctrl-C or SIGTERM during a run."""
+
+
+@dataclass
+class RunRecord:
+    """What the report and the plot need; the log holds everything else."""
+
+    params: tuple[str, ...]
+    t: list[float] = field(default_factory=list)  # profile time of each frame (s)
+    estimated: list[list[float]] = field(default_factory=list)
+    expected: list[list[float]] = field(default_factory=list)
+    flags: list[tuple[str, ...]] = field(default_factory=list)
+    points: list[np.ndarray] = field(default_factory=list)  # image-plane px per frame
+    expected_points: list[np.ndarray] = field(default_factory=list)
+    dropped: int = 0
+    frames: int = 0
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        k = len(self.params)
+        return (np.asarray(self.t), np.asarray(self.expected).reshape(-1, k), np.asarray(self.estimated).reshape(-1, k))
+
+
+def software_metadata() -> dict:
+    try:
+        revision = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=2,
+                                  cwd=Path(__file__).resolve().parent).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        revision = ""
+    return {"version": rig.__version__, "git_revision": revision or "unknown",
+            "python": sys.version.split()[0], "platform": platform.platform()}
+
+
+class Runner:
+    def __init__(self, loaded: LoadedProtocol, stage: Stage, camera: Camera, clock: Clock,
+                 config: EstimatorConfig, calibration: Calibration,
+                 progress: Callable[[float, float], None] | None = None):
+        self.loaded = loaded
+        self.protocol = loaded.protocol
+        self.stage, self.camera, self.clock = stage, camera, clock
+        self.recorder = None
+        self.config = config
+        self.calibration = calibration
+        self.progress = progress
+        self.trajectory = self.protocol.trajectory()
+        self.markers = marker_offsets(self.protocol.capture)
+        self.estimator = build_estimator(config)
+        self.extractor = build_extractor(config, len(self.markers), calibration.principal_point)
+        self.origin = clock.now()
+        self.t0 = math.nan  # profile start, run time
+
+    def run_time(self, clock_t: float) -> float:
+        """Clock time -> run time (s since the run began), quantised to the log's nanoseconds so a
+        re-analysis from the log sees bit-identical timestamps."""
+        return round((clock_t - self.origin) * 1e9) / 1e9
+
+    # -- phases ----------------------------------------------------------------------------
+    def check(self) -> None:
+        """Connect (queries only) and reject the profile if it breaks any limit; nothing has moved.
+
+        The caller closes the stage if this raises."""
+        self.stage.connect()
+        start = as_start_pose(self.protocol.start)
+        check_profile(self.protocol.profile, start, self.stage.limits(), where=str(self.loaded.path))
+        self.stage.check(self.trajectory)
+
+    def write_metadata(self) -> None:
+        rec, p = self.recorder, self.protocol
+        rec.metadata("rig", software_metadata())
+        rec.metadata("protocol", {"name": p.name, "file": str(self.loaded.path), "sha256": self.loaded.sha256,
+                                  "description": p.description, "duration_s": p.profile.duration,
+                                  "start_m": list(as_start_pose(p.start)), "transient_s": p.transient,
+                                  "segments": p.profile.segment_bounds()})
+        rec.metadata("calibration", self.calibration.as_dict())
+        rec.metadata("capture", {"width": p.capture.width, "height": p.capture.height, "fps": p.capture.fps,
+                                 "markers_m": self.markers.tolist()})
+        rec.metadata("estimator", {**self.config.as_dict(), "effective": self.estimator.settings})
+        rec.metadata("hardware", {"stage": self.stage.describe(), "camera": self.camera.describe(),
+                                  "clock": "virtual" if self.clock.is_virtual else "monotonic"})
+        rec.attach(self.loaded.path.name, self.loaded.source.encode(), "text/x-python", 0.0)
+
+    def run(self, recorder) -> RunRecord:
+        """Run the checked protocol, logging to `recorder` (which the caller closes)."""
+        self.recorder = recorder
+        record = RunRecord(params=tuple(self.estimator.model.params))
+        try:
+            self.write_metadata()
+            self._event("info", f"protocol {self.protocol.name}: moving to start")
+            self.stage.move_to(as_start_pose(self.protocol.start))
+            self.clock.sleep_until(self.clock.now() + self.protocol.settle)
+            self.camera.open()
+            t0_clock = self.clock.now() + LEAD
+            self.t0 = self.run_time(t0_clock)
+            self.stage.start(self.trajectory, t0_clock)
+            recorder.metadata("run", {"profile_start_s": self.t0, "lead_s": LEAD, "tail_s": TAIL})
+            self._event("info", "profile started")
+            self._loop(record)
+            self._event("info", f"profile finished: {record.frames} frames, {record.dropped} dropped")
+        except KeyboardInterrupt:
+            self._safe_stop()
+            self._event("error", "interrupted by the user: stage stopped")
+            raise Interrupted("interrupted") from None
+        except BaseException as exc:
+            self._safe_stop()
+            self._event("error", f"run aborted: {type(exc).__name__}: {exc}")
+            raise
+        finally:
+            self._safe_stop()
+            self._safe_close()
+        return record
+
+    def _loop(self, record: RunRecord) -> None:
+        rec, traj, model = self.recorder, self.trajectory, self.estimator.model
+        duration = traj.duration
+        next_command = self.t0
+        last_seq: int | None = None
+        segment = None
+        while True:
+            frame = self.camera.grab()
+            if frame is None:
+                self._event("warning", "camera stream ended before the profile did")
+                break
+            t = self.run_time(frame.t)
+            tp = t - self.t0
+            if tp > duration + TAIL:
+                break
+            frame.t = t
+            for sample in self.stage.poll():
+                rec.actual(type(sample)(self.run_time(sample.t), sample.pose, sample.device_t))
+            while next_command <= t:
+                tc = next_command - self.t0
+                tc_arr = np.array([tc])
+                rec.command(next_command, traj.position(tc_arr)[0], traj.velocity(tc_arr)[0],
+                            traj.segment_name(tc) if 0 <= tc <= duration else "hold")
+                next_command = round(next_command + 1.0 / COMMAND_RATE, 9)
+            if last_seq is not None and frame.seq > last_seq + 1:
+                lost = frame.seq - last_seq - 1
+                record.dropped += lost
+                rec.event(t, "warning", f"{lost} frame(s) dropped before seq {frame.seq}")
+            last_seq = frame.seq
+            name = traj.segment_name(tp) if 0 <= tp <= duration else ("hold" if tp < 0 else "end")
+            if name != segment:
+                rec.event(t, "info", f"segment {name} at profile t={tp:.3f} s")
+                segment = name
+
+            points = self.extractor.extract(frame.image)
+            estimate = self.estimator.update(t, points, frame.seq)
+            expected = expected_params(model, traj, np.array([tp]), self.markers, self.calibration)[0]
+            params = model.params
+            expected_d = dict(zip(params, map(float, expected)))
+            rec.image(frame)
+            rec.annotations(t, frame.seq, self.calibration.to_pixels(points))
+            rec.features(t, frame.seq, points)
+            rec.estimate(t, frame.seq, model.name, self.estimator.name, estimate.params, estimate.flags)
+            rec.expected(t, frame.seq, expected_d)
+
+            record.t.append(tp)
+            record.estimated.append([estimate.params[p] for p in params])
+            record.expected.append(list(expected_d.values()))
+            record.flags.append(tuple(estimate.flags))
+            record.points.append(np.asarray(points, dtype=float))
+            record.frames += 1
+            if self.progress is not None:
+                self.progress(min(max(tp / duration, 0.0), 1.0), tp)
+
+    # -- cleanup ---------------------------------------------------------------------------
+    def _event(self, level: str, message: str) -> None:
+        if self.recorder is None:
+            return
+        try:
+            self.recorder.event(self.run_time(self.clock.now()), level, message)
+        except Exception:  # the log may already be closed after a fault; the stop matters more
+            pass
+
+    def _safe_stop(self) -> None:
+        try:
+            self.stage.stop()
+        except Exception as exc:
+            self._event("error", f"stop failed: {exc}")
+
+    def _safe_close(self) -> None:
+        for close in (self.camera.close, self.stage.close):
+            try:
+                close()
+            except Exception as exc:
+                self._event("warning", f"close failed: {exc}")
