@@ -1,0 +1,96 @@
+"""The topics of a rig log: one description (name, schema, encoding) shared by recorder and reader.
+
+Protobuf topics carry Foxglove schemas (their FileDescriptorSet is the MCAP schema); JSON topics
+carry a jsonschema so Foxglove can browse and plot them. The payload fields are the contract in
+DESIGN.md ("MCAP contract"); numbers that are not finite are written as null.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import Any
+
+from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from mcap_protobuf.schema import build_file_descriptor_set
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One channel of the log. proto is the message class of protobuf topics (None for JSON)."""
+
+    name: str
+    schema_name: str
+    message_encoding: str  # "protobuf" | "json"
+    schema_encoding: str  # "protobuf" | "jsonschema"
+    schema_data: bytes
+    proto: Any = None
+
+
+def _proto_topic(name: str, message_class: Any) -> Topic:
+    fds = build_file_descriptor_set(message_class)
+    return Topic(name, message_class.DESCRIPTOR.full_name, "protobuf", "protobuf",
+                 fds.SerializeToString(), message_class)
+
+
+def _json_topic(name: str, schema_name: str, properties: dict, description: str) -> Topic:
+    schema = {
+        "title": schema_name,
+        "description": description,
+        "type": "object",
+        "properties": properties,
+        "required": list(properties),
+    }
+    return Topic(name, schema_name, "json", "jsonschema", json.dumps(schema).encode())
+
+
+_NUMBER = {"type": ["number", "null"]}
+_POSE = {"type": "array", "items": _NUMBER, "minItems": 4, "maxItems": 4,
+         "description": "[x, y, z] in m, yaw in rad"}
+_PARAMS = {"type": "object", "additionalProperties": _NUMBER,
+           "description": "parameter name -> value in the model's units (rad/s, px/s)"}
+
+IMAGE = _proto_topic("/camera/image", RawImage)
+ANNOTATIONS = _proto_topic("/camera/annotations", ImageAnnotations)
+EVENTS = _proto_topic("/events", Log)
+STAGE_COMMAND = _json_topic(
+    "/stage/command", "rig.StageCommand",
+    {"t": {"type": "number", "description": "rig clock, s"},
+     "position": _POSE,
+     "velocity": {**_POSE, "description": "[vx, vy, vz] in m/s, yaw rate in rad/s"},
+     "segment": {"type": "string"}},
+    "Setpoint streamed to the stage",
+)
+STAGE_ACTUAL = _json_topic(
+    "/stage/actual", "rig.StageActual",
+    {"t": {"type": "number", "description": "rig clock, s"},
+     "position": _POSE,
+     "device_t": {**_NUMBER, "description": "the controller's own timestamp, s (null if none)"}},
+    "Actual stage pose read back",
+)
+FEATURES = _json_topic(
+    "/features", "rig.Features",
+    {"seq": {"type": "integer", "description": "frame sequence number"},
+     "points": {"type": "array",
+                "items": {"type": "array", "items": _NUMBER, "minItems": 2, "maxItems": 2},
+                "description": "[x, y] image-plane px (origin at centre, y up); null = lost"}},
+    "Feature points tracked on one frame",
+)
+ESTIMATE = _json_topic(
+    "/estimate", "rig.Estimate",
+    {"model": {"type": "string"},
+     "estimator": {"type": "string"},
+     "params": _PARAMS,
+     "flags": {"type": "array", "items": {"type": "string"}}},
+    "Motion parameters estimated from one frame",
+)
+EXPECTED = _json_topic(
+    "/expected", "rig.Expected",
+    {"params": _PARAMS},
+    "Motion parameters implied by the commanded profile and the calibration",
+)
+
+ALL: tuple[Topic, ...] = (IMAGE, ANNOTATIONS, STAGE_COMMAND, STAGE_ACTUAL, FEATURES, ESTIMATE,
+                          EXPECTED, EVENTS)
+BY_NAME: dict[str, Topic] = {topic.name: topic for topic in ALL}
