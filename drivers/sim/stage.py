@@ -28,6 +28,7 @@ class SimStageSettings:
     position_noise: float = 2e-9  # m, 1 sigma sensor noise on reported positions
     feedback_rate: float = 100.0  # Hz, actual-position samples delivered by poll()
     initial: tuple[float, float, float] = (50e-6, 50e-6, 50e-6)
+    in_position_tolerance: float = 1e-9  # m, move_to returns once this close
 
 
 class SimStage:
@@ -79,7 +80,7 @@ class SimStage:
             raise StageError("sim stage: not connected")
 
     def move_to(self, pose: Sequence[float], timeout: float = 30.0) -> None:
-        """Go there along a straight line at half the velocity limit, then settle 5 lag constants."""
+        """Go there along a straight line at half the velocity limit, then settle within tolerance."""
         self._require_connected()
         self.commands.append("move_to")
         target = np.zeros(4)
@@ -95,9 +96,18 @@ class SimStage:
         line = _Line(start, target, max(travel, 1e-9))
         with self._lock:
             self._trajectory, self._t0 = line, t_start
-        self.clock.sleep_until(t_start + travel + 5 * self.settings.servo_lag)
+        self.clock.sleep_until(t_start + travel)
+        deadline = t_start + timeout
+        while True:  # settle: wait until the lagging servo is within tolerance of the target
+            with self._lock:
+                self._advance()
+                error = float(np.max(np.abs(self._pos[:3] - target[:3])))
+            if error <= self.settings.in_position_tolerance:
+                break
+            if self.clock.now() > deadline:
+                raise StageError(f"sim stage: not in position after {timeout} s (error {error * 1e9:.1f} nm)")
+            self.clock.sleep_until(self.clock.now() + self.settings.servo_lag)
         with self._lock:
-            self._advance()
             self._trajectory = None
             self._hold = target
 
