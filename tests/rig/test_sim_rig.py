@@ -35,9 +35,10 @@ def test_sim_stage_follows_a_ramp_with_servo_lag():
     clock.sleep_until(t0 + 1.5)
     samples = stage.poll()
     assert len(samples) == pytest.approx(160, abs=2)  # 100 Hz feedback
-    lag = stage.settings.servo_lag
-    # in steady state a first-order servo trails a ramp by v * tau
-    expected = traj.position(np.array([1.5]))[0, 0] - 6e-6 * lag
+    dt = 1.0 / stage.settings.servo_rate
+    alpha = 1.0 - math.exp(-dt / stage.settings.servo_lag)
+    # in steady state the discretised first-order servo trails a ramp by v * dt * (1/alpha - 1) (~ v * tau)
+    expected = traj.position(np.array([1.5]))[0, 0] - 6e-6 * dt * (1.0 / alpha - 1.0)
     assert stage.true_pose()[0] == pytest.approx(expected, abs=2e-10)
     noise = np.std([s.pose[1] for s in samples])
     assert 0.5e-9 < noise < 4e-9  # position noise setting is 2 nm
