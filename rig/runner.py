@@ -99,6 +99,7 @@ class Runner:
 
     def write_metadata(self) -> None:
         rec, p = self.recorder, self.protocol
+        rec.record_clock(self.clock)
         rec.metadata("rig", software_metadata())
         rec.metadata("protocol", {"name": p.name, "file": str(self.loaded.path), "sha256": self.loaded.sha256,
                                   "description": p.description, "duration_s": p.profile.duration,
