@@ -1,0 +1,368 @@
+"""PIStage: a PI NanoCube on an E-727 (or any GCS 2 controller) as a drivers.interfaces.Stage.
+
+SI units here; the wire speaks um and um/s, converted only where commands are formatted and
+replies parsed. Axis k of the pose (x, y, z) is the k-th controller axis (SAI? order, or `axes`).
+
+Two ways to run a trajectory:
+- mode="stream": the driver's thread sends a MOV setpoint sampled from trajectory.position() every
+  1/rate_hz on the rig clock, and reads POS? after each (the actual-position samples).
+- mode="wave": the trajectory is sampled at servo time x WTR (WTR chosen near rate_hz) into one
+  PNT wave table per axis, uploaded in start(); the thread starts the generators (WGO) at t0 and
+  reads the data recorder (actual positions every servo time x RTR, triggered by WGO) back with
+  DRR? while the wave plays, mapping recorder sample i to host time t_WGO + i x sample time.
+"""
+from __future__ import annotations
+
+import math
+import threading
+from typing import Sequence
+
+import numpy as np
+import serial
+
+from drivers.interfaces import Clock, LimitError, StageError, StageLimits, StageSample, Trajectory
+from drivers.pi_gcs.gcs import GCSClient, GCSProtocolError, parse_gcs_array
+from drivers.pi_gcs.profile import check_trajectory, rate_divider, sample
+
+UM_PER_M = 1e6  # the controller speaks um
+SERVO_TIME_PARAM = "0x0E000200"  # E-727: servo update time in s
+WAVE_TABLE_POINTS = 65536  # E-727 points per wave table
+RECORDER_POINTS = 262144  # E-727 data recorder, shared by the configured tables
+PNT_CHUNK = 100  # wave points per WAV line, keeps lines far below the controller's buffer
+DRR_CHUNK = 1000  # recorder rows per DRR? query
+START_TOLERANCE = 1e-6  # m: how far from the trajectory's start start() accepts the stage
+ERR_CHECK_RATE = 10.0  # Hz: ERR? during streaming (each MOV is not checked on its own)
+DEFAULT_MAX_ACCELERATION = 0.5  # m/s^2 per axis: well below a P-611.3's resonance-limited capability
+
+
+class PIStage:
+    """Stage protocol over GCS (pyserial: /dev/ttyUSB0, /dev/pts/N or socket://HOST:PORT)."""
+
+    def __init__(self, url: str, clock: Clock, *, mode: str = "stream", rate_hz: float = 100.0,
+                 timeout: float = 1.0, baud: int = 115200, axes: Sequence[str] | None = None,
+                 max_velocity: float | None = None, max_acceleration: float = DEFAULT_MAX_ACCELERATION):
+        """max_velocity: m/s per axis, written to the controller with VEL at connect (None: keep
+        and use the controller's VEL?). max_acceleration: m/s^2 per axis, checked by check()."""
+        if mode not in ("stream", "wave"):
+            raise ValueError(f"pi_gcs: mode must be 'stream' or 'wave', got {mode!r}")
+        for label, value in (("rate_hz", rate_hz), ("timeout", timeout), ("max_acceleration", max_acceleration)):
+            if not value > 0:
+                raise ValueError(f"pi_gcs: {label} must be > 0, got {value}")
+        if max_velocity is not None and not max_velocity > 0:
+            raise ValueError(f"pi_gcs: max_velocity must be > 0 m/s, got {max_velocity}")
+        if axes is not None and len(axes) != 3:
+            raise ValueError(f"pi_gcs: axes must name 3 controller axes (x, y, z), got {list(axes)}")
+        self.name = "pi"
+        self.url, self.clock, self.mode, self.rate_hz = url, clock, mode, float(rate_hz)
+        self.timeout, self.baud = float(timeout), int(baud)
+        self._axes_setting = list(axes) if axes is not None else None
+        self._max_velocity_setting = max_velocity
+        self._max_acceleration = float(max_acceleration)
+        self._where = f"PI controller on {url}"
+        self._client: GCSClient | None = None
+        self._port: serial.SerialBase | None = None
+        self._axes: list[str] = []
+        self._generators: list[int] = []
+        self._idn = ""
+        self._limits: StageLimits | None = None
+        self._servo_time: float | None = None
+        self._thread: threading.Thread | None = None
+        self._halt = threading.Event()
+        self._samples: list[StageSample] = []
+        self._samples_lock = threading.Lock()
+        self._fault: StageError | None = None
+        self._wave_active = False
+
+    # -- lifecycle -----------------------------------------------------------------------------
+    def connect(self) -> None:
+        if self._client is not None:
+            return
+        if self.clock.is_virtual:
+            raise StageError(f"{self._where}: real hardware needs a real-time clock, not a virtual one")
+        try:
+            port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0, write_timeout=self.timeout)
+        except (serial.SerialException, ValueError, OSError) as exc:
+            raise StageError(f"{self._where}: cannot open the port: {exc}") from exc
+        try:
+            client = GCSClient(port, self._where, self.timeout)
+        except (AttributeError, OSError, serial.SerialException) as exc:
+            port.close()
+            raise StageError(f"{self._where}: transport has no pollable file descriptor: {exc}") from exc
+        try:
+            self._setup(client)
+        except BaseException:
+            port.close()
+            raise
+        self._port, self._client = port, client
+
+    def _setup(self, client: GCSClient) -> None:
+        lines = client.query("*IDN?")
+        self._idn = lines[0] if len(lines) == 1 and lines[0] else ""
+        if not self._idn:
+            raise GCSProtocolError(f"{self._where}: unexpected reply to '*IDN?': {lines!r}")
+        client.error_code()  # clear an error latched before we connected
+        available = client.query("SAI?")
+        axes = self._axes_setting or available[:3]
+        if len(axes) != 3 or any(a not in available for a in axes):
+            raise StageError(f"{self._where}: needs 3 axes {axes} among the controller's axes {available}")
+        self._axes = axes
+        self._generators = [available.index(a) + 1 for a in axes]  # E-727: generator n drives axis n
+        tmn = client.query_floats("TMN?", axes)
+        tmx = client.query_floats("TMX?", axes)
+        client.set("SVO " + self._pairs([1] * 3))
+        client.set("VCO " + self._pairs([1] * 3))  # so VEL limits every closed-loop move
+        if self._max_velocity_setting is not None:
+            client.set("VEL " + self._pairs([f"{self._max_velocity_setting * UM_PER_M:.6f}"] * 3))
+        vel = client.query_floats("VEL?", axes)
+        if self.mode == "wave":
+            self._servo_time = self._query_servo_time(client)
+        self._limits = StageLimits(
+            travel_min=tuple(tmn[a] / UM_PER_M for a in axes), travel_max=tuple(tmx[a] / UM_PER_M for a in axes),
+            max_velocity=tuple(vel[a] / UM_PER_M for a in axes), max_acceleration=(self._max_acceleration,) * 3)
+
+    def _query_servo_time(self, client: GCSClient) -> float:
+        command = f"SPA? {self._axes[0]} {SERVO_TIME_PARAM}"
+        lines = client.query(command)
+        try:
+            value = float(lines[0].rpartition("=")[2])
+        except (IndexError, ValueError):
+            raise GCSProtocolError(f"{self._where}: unexpected reply to {command!r}: {lines!r}") from None
+        if not 0 < value < 0.01:
+            raise GCSProtocolError(f"{self._where}: implausible servo time {value} s from {command!r}")
+        return value
+
+    def close(self) -> None:
+        """Stop, wait for the driver's thread, release the port. Idempotent."""
+        if self._client is None:
+            return
+        self.stop()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(self.timeout * 3 + 1.0)
+        self._thread = None
+        if self._port is not None:
+            self._port.close()
+        self._client = self._port = None
+
+    def limits(self) -> StageLimits:
+        self._require()
+        assert self._limits is not None
+        return self._limits
+
+    def describe(self) -> dict:
+        lim = self._limits
+        return {
+            "driver": "pi_gcs", "port": self.url, "idn": self._idn, "axes": list(self._axes),
+            "mode": self.mode, "rate_hz": self.rate_hz, "timeout_s": self.timeout, "baud": self.baud,
+            "servo_time_s": self._servo_time,
+            "travel_m": [list(lim.travel_min), list(lim.travel_max)] if lim else None,
+            "max_velocity_m_s": list(lim.max_velocity) if lim else self._max_velocity_setting,
+            "max_acceleration_m_s2": self._max_acceleration,
+        }
+
+    # -- checks and moves ----------------------------------------------------------------------
+    def _require(self) -> GCSClient:
+        if self._client is None:
+            raise StageError(f"{self._where}: not connected")
+        return self._client
+
+    def _pairs(self, values: Sequence[object]) -> str:
+        return " ".join(f"{a} {v}" for a, v in zip(self._axes, values))
+
+    def _mov(self, pose_m: Sequence[float]) -> str:
+        return "MOV " + self._pairs([f"{p * UM_PER_M:.6f}" for p in pose_m[:3]])
+
+    def check(self, trajectory: Trajectory) -> None:
+        """Travel (TMN?/TMX?), velocity (VEL? or the setting), acceleration and no yaw; never moves."""
+        self._require()
+        check_trajectory(trajectory, self.limits(), self._where)
+
+    def move_to(self, pose: Sequence[float], timeout: float = 30.0) -> None:
+        """MOV there (the controller validates it: error 7 raises GCSLimitError), wait for ONT?."""
+        client = self._require()
+        if self._running():
+            raise StageError(f"{self._where}: move_to while a trajectory is running")
+        if len(pose) not in (3, 4) or (len(pose) == 4 and pose[3] != 0):
+            raise LimitError(f"{self._where}: pose must be [x, y, z] or [x, y, z, 0] (no yaw axis), got {list(pose)}")
+        client.set(self._mov(pose))
+        deadline = self.clock.now() + timeout
+        while True:
+            on_target = client.query_axes("ONT?", self._axes)
+            if all(v == "1" for v in on_target.values()):
+                return
+            if self.clock.now() > deadline:
+                pos = self.actual().pose
+                raise StageError(f"{self._where}: not on target {list(pose[:3])} m within {timeout} s "
+                                 f"(at {list(pos[:3])} m)")
+            self.clock.sleep_until(self.clock.now() + 0.005)
+
+    def _read_position(self, client: GCSClient) -> StageSample:
+        t_send = self.clock.now()
+        pos = client.query_floats("POS?", self._axes)
+        t = 0.5 * (t_send + self.clock.now())  # the controller sampled it somewhere in the round trip
+        return StageSample(t, _pose([pos[a] for a in self._axes]))
+
+    def actual(self) -> StageSample:
+        client = self._require()
+        with client.lock:
+            return self._read_position(client)
+
+    # -- running -------------------------------------------------------------------------------
+    def _running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self, trajectory: Trajectory, t0: float) -> None:
+        client = self._require()
+        if self._running():
+            raise StageError(f"{self._where}: a trajectory is already running")
+        self.check(trajectory)
+        start = sample(trajectory, np.zeros(1))[0]
+        here = np.array(self.actual().pose)
+        off = float(np.max(np.abs(here[:3] - start[:3])))
+        if off > START_TOLERANCE:
+            raise StageError(f"{self._where}: stage is {off * 1e6:.3f} um from the trajectory's start "
+                             f"{list(start[:3])} m; move_to it first")
+        self._halt.clear()
+        self._fault = None
+        with self._samples_lock:
+            self._samples = []
+        if self.mode == "stream":
+            target = self._stream
+        else:
+            plan = self._upload_wave(client, trajectory)
+            if self.clock.now() > t0:
+                raise StageError(f"{self._where}: wave upload finished {self.clock.now() - t0:.3f} s after t0; "
+                                 "start with a later t0")
+            target = lambda tr, t: self._play_wave(tr, t, plan)  # noqa: E731
+        self._thread = threading.Thread(target=self._run, args=(target, trajectory, t0), daemon=True,
+                                        name=f"pi_gcs {self.mode}")
+        self._thread.start()
+
+    def _run(self, target, trajectory: Trajectory, t0: float) -> None:
+        try:
+            target(trajectory, t0)
+        except StageError as exc:
+            self._fault = exc
+            self.stop()
+        except Exception as exc:  # a bug or a broken trajectory must still stop the stage
+            self._fault = StageError(f"{self._where}: driver thread failed: {exc!r}")
+            self.stop()
+
+    def _deliver(self, samples: list[StageSample]) -> None:
+        with self._samples_lock:
+            self._samples.extend(samples)
+
+    def _stream(self, trajectory: Trajectory, t0: float) -> None:
+        client = self._require()
+        period = 1.0 / self.rate_hz
+        last = int(math.ceil(trajectory.duration * self.rate_hz - 1e-9))
+        check_every = max(1, round(self.rate_hz / ERR_CHECK_RATE))
+        k = 0
+        while k <= last and not self._halt.is_set():
+            self.clock.sleep_until(t0 + k * period)
+            if self._halt.is_set():
+                break
+            command = self._mov(sample(trajectory, np.array([k * period]))[0])
+            with client.lock:
+                client.send(command)
+                if k % check_every == 0 or k == last:
+                    client.check_error(command)
+                reading = self._read_position(client)
+            self._deliver([reading])
+            # late (a slow link, a stalled host): skip setpoints whose time has already passed
+            k = max(k + 1, min(last, int((self.clock.now() - t0) * self.rate_hz)))
+
+    def _upload_wave(self, client: GCSClient, trajectory: Trajectory) -> dict:
+        servo = self._servo_time
+        assert servo is not None
+        duration = trajectory.duration
+        wtr, n_points = rate_divider(duration, servo, self.rate_hz, WAVE_TABLE_POINTS)
+        table = sample(trajectory, np.arange(n_points) * servo * wtr)[:, :3] * UM_PER_M
+        rtr, n_records = rate_divider(duration, servo, self.rate_hz, RECORDER_POINTS // 3)
+        with client.lock:
+            for j, gen in enumerate(self._generators):
+                for first in range(0, n_points, PNT_CHUNK):
+                    chunk = table[first:first + PNT_CHUNK, j]
+                    values = " ".join(f"{v:.4f}" for v in chunk)
+                    client.send(f"WAV {gen} {'X' if first == 0 else '&'} PNT 1 {chunk.size} {values}")
+                client.check_error(f"WAV {gen} ... PNT (table of {n_points} points)")
+                count = client.query(f"WAV? {gen} 1")
+                if count != [f"{gen} 1={n_points}"]:
+                    raise GCSProtocolError(f"{self._where}: wave table {gen} holds {count!r}, sent {n_points} points")
+            gens = self._generators
+            client.set("WSL " + " ".join(f"{g} {g}" for g in gens))
+            client.set("WGC " + " ".join(f"{g} 1" for g in gens))
+            client.set(f"WTR 0 {wtr} 1")
+            for j, axis in enumerate(self._axes):
+                client.set(f"DRC {j + 1} {axis} 2")
+            client.set(f"RTR {rtr}")
+            client.set("DRT 0 9 0")
+        return {"wtr": wtr, "points": n_points, "rtr": rtr, "records": n_records, "dt": servo * rtr}
+
+    def _play_wave(self, trajectory: Trajectory, t0: float, plan: dict) -> None:
+        client = self._require()
+        self.clock.sleep_until(t0)
+        if self._halt.is_set():
+            return
+        start = "WGO " + " ".join(f"{g} 1" for g in self._generators)
+        with client.lock:
+            client.send(start)
+            t_start = self.clock.now()
+            self._wave_active = True
+            client.check_error(start)
+        dt, needed = plan["dt"], plan["records"]
+        tables = " ".join(str(j + 1) for j in range(3))
+        period = 1.0 / self.rate_hz
+        give_up = t_start + trajectory.duration + 10 * period + 2 * self.timeout
+        got, tick = 0, t_start
+        while got < needed and not self._halt.is_set():
+            tick += period
+            self.clock.sleep_until(tick)
+            recorded = int(client.query_axes("DRL?", ["1"])["1"])
+            while got < min(recorded, needed) and not self._halt.is_set():
+                n = min(DRR_CHUNK, min(recorded, needed) - got)
+                command = f"DRR? {got + 1} {n} {tables}"
+                header, data = parse_gcs_array(client.query(command), command, self._where)
+                if data.shape != (n, 3):
+                    raise GCSProtocolError(f"{self._where}: {command!r} returned {data.shape[0]} rows")
+                device_t = (got + np.arange(n)) * dt
+                self._deliver([StageSample(float(t_start + d), _pose(r), float(d)) for d, r in zip(device_t, data)])
+                got += n
+            if got < needed and self.clock.now() > give_up:
+                raise StageError(f"{self._where}: data recorder stalled at {got} of {needed} samples")
+        with client.lock:
+            if self._wave_active and not self._halt.is_set():
+                client.set("WGO " + " ".join(f"{g} 0" for g in self._generators))
+                self._wave_active = False
+
+    def poll(self) -> list[StageSample]:
+        """Samples since the last call; raises the driver thread's StageError once it faulted."""
+        if self._fault is not None:
+            raise StageError(str(self._fault)) from self._fault
+        with self._samples_lock:
+            out, self._samples = self._samples, []
+        return out
+
+    def stop(self) -> None:
+        """#24 (stop all, immediate) and WGO gen 0 if a wave was started. Idempotent, any thread."""
+        self._halt.set()
+        client = self._client
+        if client is None:
+            return
+        try:
+            client.stop_all()
+        except StageError:
+            return  # the link is gone; nothing more can reach the controller
+        if self._wave_active and client.lock.acquire(timeout=self.timeout):
+            try:
+                client.send("WGO " + " ".join(f"{g} 0" for g in self._generators))
+                self._wave_active = False
+            except StageError:
+                pass  # #24 already stopped the generators; the link died after it
+            finally:
+                client.lock.release()
+
+
+def _pose(values_um: Sequence[float]) -> tuple[float, float, float, float]:
+    """Controller um (x, y, z) -> pose [x, y, z, yaw=0] in m."""
+    x, y, z = (float(v) / UM_PER_M for v in values_um)
+    return (x, y, z, 0.0)
