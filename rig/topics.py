@@ -48,6 +48,7 @@ def _json_topic(name: str, schema_name: str, properties: dict, description: str)
 _NUMBER = {"type": ["number", "null"]}
 _POSE = {"type": "array", "items": _NUMBER, "minItems": 4, "maxItems": 4,
          "description": "[x, y, z] in m, yaw in rad"}
+_SEQ = {"type": "integer", "description": "frame sequence number"}
 _PARAMS = {"type": "object", "additionalProperties": _NUMBER,
            "description": "parameter name -> value in the model's units (rad/s, px/s)"}
 
@@ -71,7 +72,7 @@ STAGE_ACTUAL = _json_topic(
 )
 FEATURES = _json_topic(
     "/features", "rig.Features",
-    {"seq": {"type": "integer", "description": "frame sequence number"},
+    {"seq": _SEQ,
      "points": {"type": "array",
                 "items": {"type": "array", "items": _NUMBER, "minItems": 2, "maxItems": 2},
                 "description": "[x, y] image-plane px (origin at centre, y up); null = lost"}},
@@ -79,7 +80,8 @@ FEATURES = _json_topic(
 )
 ESTIMATE = _json_topic(
     "/estimate", "rig.Estimate",
-    {"model": {"type": "string"},
+    {"seq": _SEQ,
+     "model": {"type": "string"},
      "estimator": {"type": "string"},
      "params": _PARAMS,
      "flags": {"type": "array", "items": {"type": "string"}}},
@@ -87,7 +89,7 @@ ESTIMATE = _json_topic(
 )
 EXPECTED = _json_topic(
     "/expected", "rig.Expected",
-    {"params": _PARAMS},
+    {"seq": _SEQ, "params": _PARAMS},
     "Motion parameters implied by the commanded profile and the calibration",
 )
 
