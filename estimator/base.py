@@ -1,0 +1,148 @@
+"""The estimator contract (Estimate, Estimator) and the behaviour every estimator shares.
+
+Shared behaviour, so the estimators cannot drift apart: settings are validated and coerced once
+(CLI strings like `--set tau_p=0.05` included); frames without usable points give a flagged
+estimate holding the last value; every value handed out is finite.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from estimator.models import MotionModel, get_model
+
+WARMING_UP = "warming_up"  # not yet informed by enough data (first frame, reaching, filters settling)
+ILL_CONDITIONED = "ill_conditioned"  # point geometry makes the solve unreliable: value held
+SLIDING_LOST = "sliding_lost"  # observer error far beyond its sliding band: gain too low, value suspect
+NO_FEATURES = "no_features"  # no points (None, empty or NaN rows) this frame: value held
+TOO_FEW_POINTS = "too_few_points"  # fewer points than the model needs: value held
+FLAGS = (WARMING_UP, ILL_CONDITIONED, SLIDING_LOST, NO_FEATURES, TOO_FEW_POINTS)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Motion parameters at frame time t (s); flags from FLAGS; seq is the frame's sequence number."""
+
+    t: float
+    params: dict[str, float]
+    flags: tuple[str, ...]
+    seq: int | None = None
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """Turns a stream of per-frame points into parameter estimates of one motion model."""
+
+    name: str
+    model: MotionModel
+    settings: dict  # every setting with its effective value, for the log
+
+    def update(self, t: float, points: np.ndarray | None, seq: int | None = None) -> Estimate:
+        """Consume one frame's points (N, 2) in image-plane px taken at time t (strictly increasing)."""
+        ...
+
+    def reset(self) -> None:
+        """Forget everything, as if just constructed."""
+        ...
+
+
+_TRUE = {"1", "true", "yes", "on"}
+_FALSE = {"0", "false", "no", "off"}
+
+
+def _coerce(estimator: str, key: str, value: Any, default: Any) -> Any:
+    kind = type(default)
+    bad = ValueError(f"bad value {value!r} for setting '{key}' of {estimator}: expected {kind.__name__}")
+    if kind is bool:
+        if isinstance(value, (bool, np.bool_)):
+            return bool(value)
+        if isinstance(value, str) and value.strip().lower() in _TRUE | _FALSE:
+            return value.strip().lower() in _TRUE
+        raise bad
+    if isinstance(value, (bool, np.bool_)):
+        raise bad
+    try:
+        number = float(value.strip()) if isinstance(value, str) else float(value)
+    except (TypeError, ValueError):
+        raise bad from None
+    if np.isnan(number) or (kind is int and not np.isfinite(number)):
+        raise bad
+    if kind is int:
+        if number != int(number):
+            raise bad
+        return int(number)
+    return number
+
+
+def resolve_settings(estimator: str, defaults: dict[str, Any], given: dict[str, Any]) -> dict[str, Any]:
+    """defaults overridden by given, each coerced to its default's type; unknown keys refused."""
+    out = dict(defaults)
+    for key, value in given.items():
+        if key not in defaults:
+            raise ValueError(f"unknown setting '{key}' for {estimator} (known: {', '.join(defaults)})")
+        out[key] = _coerce(estimator, key, value, defaults[key])
+    return out
+
+
+def require(ok: bool, estimator: str, key: str, rule: str, value: Any) -> None:
+    if not ok:
+        raise ValueError(f"setting '{key}' of {estimator} must be {rule}, got {value!r}")
+
+
+class BaseEstimator:
+    """Input handling shared by all estimators; subclasses implement `_start` and `_step`.
+
+    update(): points None, empty or with any NaN row -> NO_FEATURES; fewer than model.min_points
+    -> TOO_FEW_POINTS; both hold the last output. The next usable frame restarts the internal
+    state (`_start`) if the point count changed or, for estimators with `restart_after_gap`, if
+    frames were missing; otherwise `_step` advances. `self._out` is the output.
+    """
+
+    name: str = ""
+    DEFAULTS: dict[str, Any] = {}
+    restart_after_gap = True
+
+    def __init__(self, model: str | MotionModel, **settings: Any):
+        self.model = get_model(model)
+        self.settings = resolve_settings(self.name, self.DEFAULTS, settings)
+        self._check_settings()
+        self.reset()
+
+    def _check_settings(self) -> None:
+        """Subclasses refuse out-of-range settings here (ValueError naming setting and value)."""
+
+    def reset(self) -> None:
+        self._out = np.zeros(len(self.model.params))
+        self._t_prev: float | None = None
+        self._n_coords = 0
+        self._gap = True
+
+    def update(self, t: float, points: np.ndarray | None, seq: int | None = None) -> Estimate:
+        t = float(t)
+        if self._t_prev is not None and not t > self._t_prev:
+            raise ValueError(f"{self.name}: frame time {t!r} does not follow the previous one {self._t_prev!r}")
+        pts = None if points is None else np.asarray(points, dtype=float).reshape(-1, 2)
+        if pts is None or len(pts) == 0 or not np.isfinite(pts).all():
+            flags: tuple[str, ...] = (NO_FEATURES,)
+            self._gap = True
+        elif len(pts) < self.model.min_points:
+            flags = (TOO_FEW_POINTS,)
+            self._gap = True
+        else:
+            flat = np.ascontiguousarray(pts.reshape(-1))
+            if flat.size != self._n_coords or (self._gap and self.restart_after_gap):
+                flags = self._start(flat)
+            else:
+                flags = self._step(t - self._t_prev, flat)
+            self._n_coords, self._gap, self._t_prev = flat.size, False, t
+        return Estimate(t, dict(zip(self.model.params, self._out.tolist())), flags, seq)
+
+    def _start(self, flat: np.ndarray) -> tuple[str, ...]:
+        """(Re)initialise from one frame's flat points (2N,); the output stays as held."""
+        raise NotImplementedError
+
+    def _step(self, dt: float, flat: np.ndarray) -> tuple[str, ...]:
+        """Advance by dt > 0 to this frame's flat points; update self._out; return flags."""
+        raise NotImplementedError

@@ -1,0 +1,277 @@
+"""Compiled inner loops shared by the estimators (numba; no scipy, so small dense algebra by hand).
+
+Conventions: points are flat float64 arrays (2N,) ordered x1, y1, x2, y2, ...; a motion model is
+its monomial basis (6, 2, k): a point's two regressor rows are sum_m mono_m(x, y) * basis[m] with
+mono = (1, x, y, x^2, x*y, y^2) (see models.py). Every function writes into caller-owned scratch
+so the per-sub-step loop allocates nothing.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def regressor_into(basis: np.ndarray, pts: np.ndarray, phi: np.ndarray) -> None:
+    """phi (2N, k) <- the model regressor at the flat points."""
+    k = basis.shape[2]
+    for i in range(pts.shape[0] // 2):
+        x = pts[2 * i]
+        y = pts[2 * i + 1]
+        xx, xy, yy = x * x, x * y, y * y
+        for r in range(2):
+            for c in range(k):
+                phi[2 * i + r, c] = (basis[0, r, c] + x * basis[1, r, c] + y * basis[2, r, c]
+                                     + xx * basis[3, r, c] + xy * basis[4, r, c] + yy * basis[5, r, c])
+
+
+@njit(cache=True)
+def spd_inverse(a: np.ndarray, inv: np.ndarray) -> bool:
+    """inv <- a^-1 for symmetric positive definite a by Cholesky; a's lower triangle is destroyed.
+
+    Returns False (inv untouched) when a is not numerically positive definite (or holds NaN).
+    """
+    k = a.shape[0]
+    for j in range(k):
+        d = a[j, j]
+        for p in range(j):
+            d -= a[j, p] * a[j, p]
+        if not d > 0.0:
+            return False
+        d = np.sqrt(d)
+        a[j, j] = d
+        for i in range(j + 1, k):
+            e = a[i, j]
+            for p in range(j):
+                e -= a[i, p] * a[j, p]
+            a[i, j] = e / d
+    for c in range(k):  # solve L L^T x = e_c, one column at a time
+        for i in range(k):
+            e = 1.0 if i == c else 0.0
+            for p in range(i):
+                e -= a[i, p] * inv[p, c]
+            inv[i, c] = e / a[i, i]
+        for i in range(k - 1, -1, -1):
+            e = inv[i, c]
+            for p in range(i + 1, k):
+                e -= a[p, i] * inv[p, c]
+            inv[i, c] = e / a[i, i]
+    return True
+
+
+@njit(cache=True)
+def lstsq_into(phi: np.ndarray, u: np.ndarray, cond_max: float, theta: np.ndarray,
+               g: np.ndarray, ginv: np.ndarray, s: np.ndarray) -> float:
+    """Least squares phi theta = u; returns the condition estimate, writes theta only if <= cond_max.
+
+    The estimate is sqrt(cond_1) of the column-equilibrated normal matrix, i.e. the condition
+    number of the regressor with its columns scaled to unit norm (within a factor sqrt(k) of the
+    2-norm one). Equilibration makes it independent of the parameters' units (rad/s vs px/s), so
+    it measures the point geometry, as the thesis's det(Phi^T Phi) (4.24) does. inf = singular.
+    """
+    rows, k = phi.shape
+    for a in range(k):
+        for b in range(a, k):
+            acc = 0.0
+            for r in range(rows):
+                acc += phi[r, a] * phi[r, b]
+            g[a, b] = acc
+            g[b, a] = acc
+    for a in range(k):
+        if not g[a, a] > 0.0:
+            return np.inf
+        s[a] = 1.0 / np.sqrt(g[a, a])
+    norm = 0.0
+    for b in range(k):
+        col = 0.0
+        for a in range(k):
+            g[a, b] *= s[a] * s[b]
+            col += abs(g[a, b])
+        norm = max(norm, col)
+    if not spd_inverse(g, ginv):
+        return np.inf
+    inv_norm = 0.0
+    for b in range(k):
+        col = 0.0
+        for a in range(k):
+            col += abs(ginv[a, b])
+        inv_norm = max(inv_norm, col)
+    cond = np.sqrt(norm * inv_norm)
+    if not cond <= cond_max:
+        return cond
+    for a in range(k):  # g's upper triangle is spare now: g[0] <- s * phi^T u
+        acc = 0.0
+        for r in range(rows):
+            acc += phi[r, a] * u[r]
+        g[0, a] = s[a] * acc
+    for a in range(k):
+        acc = 0.0
+        for b in range(k):
+            acc += ginv[a, b] * g[0, b]
+        theta[a] = s[a] * acc
+    return cond
+
+
+@njit(cache=True)
+def observer_frame(meas: np.ndarray, h: float, n_sub: int, basis: np.ndarray, twisting: bool,
+                   g1: float, g2: float, tau_c: float, tau_p: float, wn: float, zeta: float,
+                   cond_max: float, boxcar: bool, z: np.ndarray, v: np.ndarray, xhat: np.ndarray,
+                   w: np.ndarray, u_prev: np.ndarray, ueq: np.ndarray, theta: np.ndarray,
+                   theta_f: np.ndarray, out: np.ndarray, phi: np.ndarray, g: np.ndarray,
+                   ginv: np.ndarray, s: np.ndarray, t_prev: np.ndarray) -> tuple[float, int]:
+    """One frame period of the thesis observer: n_sub sub-steps of length h, all points at once.
+
+    Per sub-step and coordinate (appendix A order): interpolator wn^2/(s^2+2 zeta wn s+wn^2) driven
+    by the frame's measurement (backward Euler on (z, dz/dt); identical to the appendix's
+    two-step recursion at constant h, and still right when a dropped frame lengthens h);
+    sigma = z - xhat; control u = g1 sgn(sigma) + g2 sigma (first order: g1 = M, g2 = D) or
+    u = g1 sqrt|sigma| sgn(sigma) + w, dw/dt = g2 sgn(sigma) (super-twisting); trapezoidal
+    observer xhat += h (u + u_prev)/2; Tustin low-pass tau_c gives u_eq. Then the least squares
+    u_eq = Phi(z) theta (held when ill-conditioned) and a Tustin low-pass tau_p on theta.
+    out <- theta_f after the frame, or its mean over the frame's sub-steps if boxcar.
+    Returns (max |sigma| over the frame, number of ill-conditioned sub-steps).
+    """
+    n2 = z.shape[0]
+    k = theta.shape[0]
+    den = 1.0 + 2.0 * h * zeta * wn + h * h * wn * wn
+    hw2 = h * wn * wn
+    ac = h / tau_c if tau_c > 0.0 else 0.0
+    ap = h / tau_p if tau_p > 0.0 else 0.0
+    sigma_max = 0.0
+    n_ill = 0
+    for a in range(k):
+        out[a] = 0.0
+    for _ in range(n_sub):
+        for j in range(n2):
+            v[j] = (v[j] + hw2 * (meas[j] - z[j])) / den
+            z[j] += h * v[j]
+            sig = z[j] - xhat[j]
+            sgn = 1.0 if sig > 0.0 else (-1.0 if sig < 0.0 else 0.0)
+            if twisting:
+                u = g1 * np.sqrt(abs(sig)) * sgn + w[j]
+                w[j] += h * g2 * sgn
+            else:
+                u = g1 * sgn + g2 * sig
+            xhat[j] += 0.5 * h * (u + u_prev[j])
+            if tau_c > 0.0:
+                ueq[j] = (ac * (u + u_prev[j]) + (2.0 - ac) * ueq[j]) / (2.0 + ac)
+            else:
+                ueq[j] = u
+            u_prev[j] = u
+            sigma_max = max(sigma_max, abs(sig))
+        for a in range(k):
+            t_prev[a] = theta[a]
+        regressor_into(basis, z, phi)
+        if not lstsq_into(phi, ueq, cond_max, theta, g, ginv, s) <= cond_max:
+            n_ill += 1
+        for a in range(k):
+            if tau_p > 0.0:
+                theta_f[a] = (ap * (theta[a] + t_prev[a]) + (2.0 - ap) * theta_f[a]) / (2.0 + ap)
+            else:
+                theta_f[a] = theta[a]
+            if boxcar:
+                out[a] += theta_f[a] / n_sub
+    if not boxcar:
+        for a in range(k):
+            out[a] = theta_f[a]
+    return sigma_max, n_ill
+
+
+@njit(cache=True)
+def _flow(basis: np.ndarray, x: np.ndarray, n2: int, dx: np.ndarray, jac: np.ndarray,
+          phi: np.ndarray) -> None:
+    """dx <- d/dt [points; theta] = [Phi(points) theta; 0] and jac <- its Jacobian."""
+    k = basis.shape[2]
+    n = n2 + k
+    regressor_into(basis, x[:n2], phi)
+    for i in range(n):
+        dx[i] = 0.0
+        for j in range(n):
+            jac[i, j] = 0.0
+    for i in range(n2 // 2):
+        px = x[2 * i]
+        py = x[2 * i + 1]
+        for r in range(2):
+            row = 2 * i + r
+            for c in range(k):
+                th = x[n2 + c]
+                dx[row] += phi[row, c] * th
+                jac[row, n2 + c] = phi[row, c]
+                jac[row, 2 * i] += (basis[1, r, c] + 2.0 * px * basis[3, r, c] + py * basis[4, r, c]) * th
+                jac[row, 2 * i + 1] += (basis[2, r, c] + px * basis[4, r, c] + 2.0 * py * basis[5, r, c]) * th
+
+
+@njit(cache=True)
+def _matmul_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    for i in range(a.shape[0]):
+        for j in range(b.shape[1]):
+            acc = 0.0
+            for m in range(a.shape[1]):
+                acc += a[i, m] * b[m, j]
+            out[i, j] = acc
+
+
+@njit(cache=True)
+def ekf_frame(x: np.ndarray, p: np.ndarray, meas: np.ndarray, dt: float, n_sub: int,
+              basis: np.ndarray, q: float, q_points: float, r: float) -> None:
+    """Extended Kalman filter step on the motion model, in place on state x = [points; theta], p.
+
+    Predict: RK4 over dt in n_sub steps on the state and its transition matrix F (variational
+    equation dF/dt = J F); P <- F P F^T + dt diag(q_points, ..., q, ...) (random-walk params).
+    Update with the measured points (H = [I 0], R = r I).
+    """
+    n2 = meas.shape[0]
+    k = basis.shape[2]
+    n = n2 + k
+    h = dt / n_sub
+    f = np.eye(n)
+    kx = np.zeros((4, n))
+    kf = np.zeros((4, n, n))
+    xs = np.empty(n)
+    fs = np.empty((n, n))
+    jac = np.empty((n, n))
+    phi = np.empty((n2, k))
+    frac = (0.0, 0.5, 0.5, 1.0)
+    weight = (1.0, 2.0, 2.0, 1.0)
+    for _ in range(n_sub):
+        for st in range(4):
+            prev = max(st - 1, 0)  # stage 0 uses frac 0: the value of kx[0] does not matter
+            for i in range(n):
+                xs[i] = x[i] + frac[st] * h * kx[prev, i]
+                for j in range(n):
+                    fs[i, j] = f[i, j] + frac[st] * h * kf[prev, i, j]
+            _flow(basis, xs, n2, kx[st], jac, phi)
+            _matmul_into(jac, fs, kf[st])
+        for st in range(4):
+            c = h / 6.0 * weight[st]
+            for i in range(n):
+                x[i] += c * kx[st, i]
+                for j in range(n):
+                    f[i, j] += c * kf[st, i, j]
+    fp = np.empty((n, n))
+    _matmul_into(f, p, fp)
+    _matmul_into(fp, f.T, p)
+    for i in range(n):
+        p[i, i] += dt * (q_points if i < n2 else q)
+    sm = p[:n2, :n2].copy()
+    for i in range(n2):
+        sm[i, i] += r
+    sinv = np.empty((n2, n2))
+    if not spd_inverse(sm, sinv):
+        return
+    gain = np.empty((n, n2))
+    _matmul_into(p[:, :n2], sinv, gain)
+    innov = meas - x[:n2]
+    for i in range(n):
+        for j in range(n2):
+            x[i] += gain[i, j] * innov[j]
+    kp = np.empty((n, n))
+    _matmul_into(gain, p[:n2, :].copy(), kp)
+    for i in range(n):
+        for j in range(n):
+            p[i, j] -= kp[i, j]
+    for i in range(n):
+        for j in range(i + 1, n):
+            avg = 0.5 * (p[i, j] + p[j, i])
+            p[i, j] = avg
+            p[j, i] = avg

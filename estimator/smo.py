@@ -1,0 +1,104 @@
+"""The thesis's sliding mode observer with equivalent control (chapter 4, appendix A).
+
+Per frame the compiled loop (kernels.observer_frame) runs `substeps` sub-steps of length
+h = (t_k - t_{k-1}) / substeps from the actual timestamps (a dropped frame makes a longer step):
+interpolator -> observer with switching control -> low-pass u_eq (tau_c) -> least squares
+u_eq = Phi(x_int) theta (conditioning checked; held when ill-conditioned) -> low-pass (tau_p).
+
+Defaults are the thesis simulation's (tau_c 1 ms, tau_p 10 ms, 200 sub-steps, wn 50, zeta 1,
+bias 0.001; M = 40 as in estimator-findings.md), with two deliberate departures:
+- boxcar = True: the output is averaged over the last frame period. Sampled once per frame the
+  filtered estimate carries the interpolator's frame-rate ripple at a fixed phase, which shows up
+  as a bias (estimator-findings.md: RMSE 0.091 -> 0.0056 rad/s on rendered frames, for ~dt/2
+  more lag). boxcar = False gives the thesis's plain sampled output.
+- The appendix code overwrites u_prev before its Tustin filter (so u_eq = u); the filter here is
+  the intended one.
+M must exceed the fastest tracked point's image speed (px/s) or the observer cannot follow: that
+is detected (|sigma| beyond lost_ratio * M * h for lost_frames frames in a row) and flagged
+SLIDING_LOST. The initial state is the appendix's: observer at the first measurement + bias.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from estimator import kernels
+from estimator.base import ILL_CONDITIONED, SLIDING_LOST, WARMING_UP, BaseEstimator, require
+from estimator.models import DEFAULT_COND_MAX
+
+COMMON = {
+    "tau_c": 0.001,  # s, equivalent-control low-pass (0 = none)
+    "tau_p": 0.01,  # s, output low-pass (0 = none)
+    "substeps": 200,  # sub-steps per frame period
+    "wn": 50.0,  # rad/s, interpolator natural frequency
+    "zeta": 1.0,  # interpolator damping
+    "bias": 0.001,  # px, initial observer offset from the first measurement (appendix)
+    "cond_max": DEFAULT_COND_MAX,  # regressor condition number above which theta is held
+    "boxcar": True,  # average the output over the last frame period (see module docstring)
+    "lost_ratio": 10.0,  # sliding band, in units of the ideal chattering amplitude
+    "lost_frames": 3,  # consecutive frames outside the band before SLIDING_LOST
+}
+
+
+class SlidingModeObserver(BaseEstimator):
+    """First-order sliding mode observer: u = M sgn(sigma) + D sigma (D = 0: pure switching)."""
+
+    name = "smo"
+    DEFAULTS = {"M": 40.0, "D": 0.0, **COMMON}
+
+    def _check_settings(self) -> None:
+        s = self.settings
+        for key in ("tau_c", "tau_p", "bias", "D"):
+            if key in s:
+                require(s[key] >= 0, self.name, key, ">= 0", s[key])
+        for key in ("wn", "zeta", "cond_max", "lost_ratio", "M", "L", "k1", "k2"):
+            if key in s:
+                require(s[key] > 0, self.name, key, "> 0", s[key])
+        for key in ("substeps", "lost_frames"):
+            require(s[key] >= 1, self.name, key, ">= 1", s[key])
+
+    def _gains(self) -> tuple[bool, float, float]:
+        """(super-twisting?, g1, g2) for kernels.observer_frame."""
+        return False, self.settings["M"], self.settings["D"]
+
+    def _band(self, h: float) -> float:
+        """|sigma| expected while sliding; far beyond it means the sliding mode is lost."""
+        return self.settings["lost_ratio"] * self.settings["M"] * h
+
+    def reset(self) -> None:
+        super().reset()
+        self._theta = np.zeros(len(self.model.params))  # least-squares solution (held when ill)
+        self._theta_f = np.zeros(len(self.model.params))  # after the tau_p low-pass
+
+    def _start(self, flat: np.ndarray) -> tuple[str, ...]:
+        """Observer at rest on the measurement + bias, moving as the held parameters say."""
+        s, k = self.settings, len(self.model.params)
+        vel = self.model.regressor(flat.reshape(-1, 2)) @ self._theta
+        self._z, self._v = flat.copy(), vel.copy()
+        self._xhat = flat + s["bias"]
+        self._w, self._u_prev, self._ueq = vel.copy(), vel.copy(), vel.copy()
+        self._scratch = (np.empty((flat.size, k)), np.empty((k, k)), np.empty((k, k)), np.empty(k), np.empty(k))
+        self._elapsed, self._reached, self._outside = 0.0, False, 0
+        self._settle = 4.0 * (2.0 * s["zeta"] / s["wn"] + s["tau_c"] + s["tau_p"])
+        return (WARMING_UP,)
+
+    def _step(self, dt: float, flat: np.ndarray) -> tuple[str, ...]:
+        s = self.settings
+        n_sub = s["substeps"]
+        h = dt / n_sub
+        twisting, g1, g2 = self._gains()
+        sigma_max, n_ill = kernels.observer_frame(
+            flat, h, n_sub, self.model.basis, twisting, g1, g2, s["tau_c"], s["tau_p"], s["wn"], s["zeta"],
+            s["cond_max"], s["boxcar"], self._z, self._v, self._xhat, self._w, self._u_prev, self._ueq,
+            self._theta, self._theta_f, self._out, *self._scratch)
+        self._elapsed += dt
+        outside = sigma_max > self._band(h)
+        self._outside = self._outside + 1 if outside else 0
+        self._reached = self._reached or not outside
+        flags = []
+        if not self._reached or self._elapsed < self._settle:
+            flags.append(WARMING_UP)
+        if n_ill:
+            flags.append(ILL_CONDITIONED)
+        if self._outside >= s["lost_frames"]:
+            flags.append(SLIDING_LOST)
+        return tuple(flags)
