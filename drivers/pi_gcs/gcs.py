@@ -12,6 +12,7 @@ answers junk ends in a StageError that names the port and the command.
 from __future__ import annotations
 
 import select
+import socket
 import threading
 import time
 from typing import Iterable
@@ -125,6 +126,16 @@ def parse_gcs_array(lines: list[str], command: str, where: str) -> tuple[dict[st
     return header, data
 
 
+def _send_immediately(fd: int) -> None:
+    """On a TCP link, switch Nagle off: a query written right after a set command would otherwise
+    wait for the peer's delayed ACK (tens of ms per exchange)."""
+    try:
+        with socket.fromfd(fd, socket.AF_INET, socket.SOCK_STREAM) as sock:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    except OSError:
+        pass  # not a socket: a serial device or pty has no Nagle to switch off
+
+
 class GCSClient:
     """One GCS conversation over an open pyserial port (serial device or socket://).
 
@@ -138,6 +149,7 @@ class GCSClient:
         self.timeout = timeout
         self.lock = threading.RLock()
         self._fd = port.fileno()
+        _send_immediately(self._fd)
         self._rx = bytearray()
         self._desynced = False
         self._stop_expected = False
