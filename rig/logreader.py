@@ -149,8 +149,7 @@ class LogReader:
             try:
                 image, encoding = to_image(to_message(message.data))
             except Exception as error:  # malformed payload: protobuf, CDR or image codec errors
-                raise LogError(f"{self.path}: {topic} message at log time {message.log_time} ns: "
-                               f"{error}") from error
+                raise self._bad_message(topic, message, error) from error
             seq = message.sequence if message.sequence > last_seq else last_seq + 1
             last_seq = seq
             device_t = message.publish_time / 1e9 if message.publish_time != message.log_time else None
@@ -161,15 +160,15 @@ class LogReader:
         """(t, payload) per message of a JSON topic, streamed; protobuf topics (e.g. /events)
         come as dicts with the proto field names."""
         self._require_topic(topic)
+        decoders: dict[int, Callable[[bytes], Any]] = {}
         for schema, channel, message in self._messages(topic):
-            if channel.message_encoding == "json":
-                payload = json.loads(message.data)
-            elif channel.message_encoding == "protobuf":
-                payload = MessageToDict(self._decoder(schema, channel)(message.data),
-                                        preserving_proto_field_name=True)
-            else:
-                raise LogError(f"{self.path}: {topic} has message encoding "
-                               f"{channel.message_encoding!r}; messages() reads json and protobuf topics")
+            decode = decoders.get(channel.id)
+            if decode is None:
+                decode = decoders[channel.id] = self._payload_decoder(schema, channel)
+            try:
+                payload = decode(message.data)
+            except Exception as error:  # malformed payload: JSON or protobuf errors
+                raise self._bad_message(topic, message, error) from error
             yield self._t(message.log_time), payload
 
     # -- lifecycle ------------------------------------------------------------------------
@@ -227,7 +226,7 @@ class LogReader:
                     return
                 if decompress and isinstance(record, Chunk):
                     try:
-                        yield from breakup_chunk(record)
+                        yield from breakup_chunk(record, validate_crc=True)
                     except Exception as error:  # zstd/lz4/struct errors of a damaged chunk
                         raise LogError(f"{self.path}: corrupt chunk ({record.compression}, "
                                        f"{len(record.data)} bytes): {error}") from error
@@ -262,6 +261,18 @@ class LogReader:
             elif isinstance(record, Schema):
                 schemas[record.id] = record
         return channels, schemas, counts, (start, end) if start is not None else None
+
+    def _payload_decoder(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:
+        if channel.message_encoding == "json":
+            return json.loads
+        if channel.message_encoding == "protobuf":
+            to_message = self._decoder(schema, channel)
+            return lambda data: MessageToDict(to_message(data), preserving_proto_field_name=True)
+        raise LogError(f"{self.path}: {channel.topic} has message encoding {channel.message_encoding!r}; "
+                       "messages() reads json and protobuf topics")
+
+    def _bad_message(self, topic: str, message: Message, error: Exception) -> LogError:
+        return LogError(f"{self.path}: {topic} message at log time {message.log_time} ns: {error}")
 
     def _topic_list(self) -> str:
         return ", ".join(t["topic"] for t in self.summary()["topics"]) or "none"
