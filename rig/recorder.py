@@ -44,11 +44,11 @@ from rig import __version__, topics
 from rig.topics import Topic
 
 ZSTD_LEVEL = 1
-"""zstd's default level 3 runs at 100-160 MB/s on camera-like noisy frames (about 900-1300
-frames/s of 320x240), level 1 at 500-700 MB/s for a ratio of ~1.17 instead of 1.2-1.5 (measured
-with benchmarks/bench_log.py frames). mcap 1.6 calls ``zstandard.compress(chunk)`` with no level
-option, so _use_zstd_level points mcap.writer's module reference at one with this level; every
-mcap writer in the process then uses it (the output is ordinary zstd)."""
+"""On camera-like frames (benchmarks/bench_log.py's) zstd's default level 3 compresses 1 MiB
+chunks at ~110 MB/s to 1.84x, level 1 at ~700 MB/s to 1.80x: level 3 alone would use most of the
+1 ms a 320x240 frame may take. mcap 1.6 calls ``zstandard.compress(chunk)`` with no level option,
+so _use_zstd_level points mcap.writer's module reference at one with this level; every mcap
+writer in the process then uses it (the output is ordinary zstd)."""
 
 
 def _use_zstd_level(level: int) -> None:
