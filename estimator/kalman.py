@@ -45,8 +45,8 @@ class MotionKalman(BaseEstimator):
     def _step(self, dt: float, flat: np.ndarray) -> tuple[str, ...]:
         s, n2 = self.settings, flat.size
         kernels.ekf_frame(self._x, self._p, flat, dt, s["substeps"], self.model.basis, s["q"], s["q_points"], s["r"])
-        # Conditioning of the geometry the parameters are read from (the velocities do not matter).
-        _, _, ok = solve(self.model, self._x[:n2].reshape(-1, 2), np.zeros(n2), cond_max=s["cond_max"])
+        # Conditioning of the measured geometry (the velocities do not matter), as for the others.
+        _, _, ok = solve(self.model, flat.reshape(-1, 2), np.zeros(n2), cond_max=s["cond_max"])
         if not ok:
             return (ILL_CONDITIONED,)
         self._out = self._x[n2:].copy()

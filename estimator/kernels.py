@@ -113,7 +113,8 @@ def lstsq_into(phi: np.ndarray, u: np.ndarray, cond_max: float, theta: np.ndarra
 
 
 @njit(cache=True)
-def observer_frame(meas: np.ndarray, h: float, n_sub: int, basis: np.ndarray, twisting: bool,
+def observer_frame(meas: np.ndarray, meas_prev: np.ndarray, ramp: bool, h: float, n_sub: int,
+                   basis: np.ndarray, twisting: bool,
                    g1: float, g2: float, tau_c: float, tau_p: float, wn: float, zeta: float,
                    cond_max: float, boxcar: bool, z: np.ndarray, v: np.ndarray, xhat: np.ndarray,
                    w: np.ndarray, u_prev: np.ndarray, ueq: np.ndarray, theta: np.ndarray,
@@ -127,7 +128,9 @@ def observer_frame(meas: np.ndarray, h: float, n_sub: int, basis: np.ndarray, tw
     sigma = z - xhat; control u = g1 sgn(sigma) + g2 sigma (first order: g1 = M, g2 = D) or
     u = g1 sqrt|sigma| sgn(sigma) + w, dw/dt = g2 sgn(sigma) (super-twisting); trapezoidal
     observer xhat += h (u + u_prev)/2; Tustin low-pass tau_c gives u_eq. Then the least squares
-    u_eq = Phi(z) theta (held when ill-conditioned) and a Tustin low-pass tau_p on theta.
+    u_eq = Phi(z) theta and a Tustin low-pass tau_p on theta; both are held on an ill-conditioned
+    sub-step. With ramp, the interpolator's input goes linearly from meas_prev to meas over the
+    frame instead of jumping to meas.
     out <- theta_f after the frame, or its mean over the frame's sub-steps if boxcar.
     Returns (max |sigma| over the frame, number of ill-conditioned sub-steps).
     """
@@ -141,9 +144,11 @@ def observer_frame(meas: np.ndarray, h: float, n_sub: int, basis: np.ndarray, tw
     n_ill = 0
     for a in range(k):
         out[a] = 0.0
-    for _ in range(n_sub):
+    for i in range(n_sub):
+        frac = (i + 1.0) / n_sub if ramp else 1.0
         for j in range(n2):
-            v[j] = (v[j] + hw2 * (meas[j] - z[j])) / den
+            m = meas_prev[j] + frac * (meas[j] - meas_prev[j])
+            v[j] = (v[j] + hw2 * (m - z[j])) / den
             z[j] += h * v[j]
             sig = z[j] - xhat[j]
             sgn = 1.0 if sig > 0.0 else (-1.0 if sig < 0.0 else 0.0)
@@ -162,10 +167,12 @@ def observer_frame(meas: np.ndarray, h: float, n_sub: int, basis: np.ndarray, tw
         for a in range(k):
             t_prev[a] = theta[a]
         regressor_into(basis, z, phi)
-        if not lstsq_into(phi, ueq, cond_max, theta, g, ginv, s) <= cond_max:
-            n_ill += 1
+        ok = lstsq_into(phi, ueq, cond_max, theta, g, ginv, s) <= cond_max
+        n_ill += 0 if ok else 1
         for a in range(k):
-            if tau_p > 0.0:
+            if not ok:
+                pass  # hold the filtered output (theta is held too)
+            elif tau_p > 0.0:
                 theta_f[a] = (ap * (theta[a] + t_prev[a]) + (2.0 - ap) * theta_f[a]) / (2.0 + ap)
             else:
                 theta_f[a] = theta[a]

@@ -137,15 +137,24 @@ def get_model(model: str | MotionModel) -> MotionModel:
 def solve(model: MotionModel, points: np.ndarray, velocities: np.ndarray, *,
           cond_max: float = DEFAULT_COND_MAX,
           fallback: np.ndarray | None = None) -> tuple[np.ndarray, float, bool]:
-    """Least-squares parameters from point velocities: (theta, cond, ok).
+    """Least-squares parameters from point velocities (N, 2): (theta, cond, ok); see solve_regressor."""
+    return solve_regressor(model.regressor(points), velocities, cond_max=cond_max, fallback=fallback)
 
-    cond is the regressor's equilibrated condition number (kernels.lstsq_into; inf when singular,
-    e.g. coincident points for rigid, where det(Phi^T Phi) = 2((x1-x2)^2 + (y1-y2)^2), eq. 4.24).
-    When cond > cond_max, ok is False and theta is `fallback` (zeros if None): always finite.
+
+def solve_regressor(phi: np.ndarray, velocities: np.ndarray, *, cond_max: float = DEFAULT_COND_MAX,
+                    fallback: np.ndarray | None = None) -> tuple[np.ndarray, float, bool]:
+    """Least squares phi theta = velocities (flattened): (theta, cond, ok), theta always finite.
+
+    cond is the regressor's equilibrated condition number (kernels.lstsq_into; inf when singular:
+    coincident points for rigid, where det(Phi^T Phi) = 2((x1-x2)^2 + (y1-y2)^2), eq. 4.24, or
+    x1 == x2 for the square 3-state system of eq. 4.22/4.23). When cond > cond_max, ok is False
+    and theta is `fallback` (zeros if None). Taking a regressor, not a model, allows such subsets.
     """
-    phi = model.regressor(points)
+    phi = np.ascontiguousarray(phi, dtype=float)
+    u = np.ascontiguousarray(velocities, dtype=float).reshape(-1)
+    if phi.ndim != 2 or phi.shape[0] != u.size:
+        raise ValueError(f"regressor shape {phi.shape} does not match {u.size} velocity components")
     k = phi.shape[1]
     theta = np.zeros(k) if fallback is None else np.array(fallback, dtype=float)
-    cond = kernels.lstsq_into(phi, np.ascontiguousarray(velocities, dtype=float).reshape(-1), float(cond_max),
-                              theta, np.empty((k, k)), np.empty((k, k)), np.empty(k))
+    cond = kernels.lstsq_into(phi, u, float(cond_max), theta, np.empty((k, k)), np.empty((k, k)), np.empty(k))
     return theta, float(cond), bool(cond <= cond_max)

@@ -34,6 +34,7 @@ COMMON = {
     "bias": 0.001,  # px, initial observer offset from the first measurement (appendix)
     "cond_max": DEFAULT_COND_MAX,  # regressor condition number above which theta is held
     "boxcar": True,  # average the output over the last frame period (see module docstring)
+    "ramp": False,  # drive the interpolator by a ramp from the previous frame's points, not a step
     "lost_ratio": 10.0,  # sliding band, in units of the ideal chattering amplitude
     "lost_frames": 3,  # consecutive frames outside the band before SLIDING_LOST
 }
@@ -64,16 +65,12 @@ class SlidingModeObserver(BaseEstimator):
         """|sigma| expected while sliding; far beyond it means the sliding mode is lost."""
         return self.settings["lost_ratio"] * self.settings["M"] * h
 
-    def reset(self) -> None:
-        super().reset()
-        self._theta = np.zeros(len(self.model.params))  # least-squares solution (held when ill)
-        self._theta_f = np.zeros(len(self.model.params))  # after the tau_p low-pass
-
     def _start(self, flat: np.ndarray) -> tuple[str, ...]:
-        """Observer at rest on the measurement + bias, moving as the held parameters say."""
+        """Observer on the measurement + bias, already moving as the held output says."""
         s, k = self.settings, len(self.model.params)
-        vel = self.model.regressor(flat.reshape(-1, 2)) @ self._theta
-        self._z, self._v = flat.copy(), vel.copy()
+        self._theta, self._theta_f = self._out.copy(), self._out.copy()
+        vel = self.model.regressor(flat.reshape(-1, 2)) @ self._out
+        self._z, self._v, self._meas_prev = flat.copy(), vel.copy(), flat
         self._xhat = flat + s["bias"]
         self._w, self._u_prev, self._ueq = vel.copy(), vel.copy(), vel.copy()
         self._scratch = (np.empty((flat.size, k)), np.empty((k, k)), np.empty((k, k)), np.empty(k), np.empty(k))
@@ -87,9 +84,10 @@ class SlidingModeObserver(BaseEstimator):
         h = dt / n_sub
         twisting, g1, g2 = self._gains()
         sigma_max, n_ill = kernels.observer_frame(
-            flat, h, n_sub, self.model.basis, twisting, g1, g2, s["tau_c"], s["tau_p"], s["wn"], s["zeta"],
+            flat, self._meas_prev, s["ramp"], h, n_sub, self.model.basis, twisting, g1, g2, s["tau_c"], s["tau_p"], s["wn"], s["zeta"],
             s["cond_max"], s["boxcar"], self._z, self._v, self._xhat, self._w, self._u_prev, self._ueq,
             self._theta, self._theta_f, self._out, *self._scratch)
+        self._meas_prev = flat
         self._elapsed += dt
         outside = sigma_max > self._band(h)
         self._outside = self._outside + 1 if outside else 0
