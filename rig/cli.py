@@ -176,10 +176,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _error_code(exc: BaseException) -> int:
     from drivers.interfaces import CameraError, LimitError, StageError
+    from rig.logreader import LogError
 
     if isinstance(exc, (StageError, CameraError)):
         return EXIT_FAILURE
-    if isinstance(exc, (LimitError, ValueError, FileNotFoundError)):
+    if isinstance(exc, (LimitError, ValueError, FileNotFoundError, LogError)):
         return EXIT_BAD_INPUT
     return EXIT_FAILURE
 

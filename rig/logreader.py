@@ -37,8 +37,8 @@ from rig.recorder import JSON_KEYS
 _MAGIC = b"\x89MCAP0\r\n"
 
 
-class LogError(Exception):
-    """The log cannot be read as asked: missing, not MCAP, corrupt, or no such topic."""
+class LogError(ValueError):
+    """The log cannot be read as asked: missing, not MCAP, corrupt, or no such topic (bad input)."""
 
 
 class _WholeReads:

@@ -24,7 +24,8 @@ def transient_mask(t: np.ndarray, boundaries: list[float], transient: float, war
 
 
 def _lag(t: np.ndarray, expected: np.ndarray, estimated: np.ndarray, keep: np.ndarray) -> float | None:
-    """Delay (s) that best aligns estimate with expectation; None when the expectation is flat."""
+    """Delay (s) that best aligns estimate with expectation over `keep` (which should include the
+    changes: that is where a lag shows); None when the expectation is flat."""
     if keep.sum() < 10 or np.ptp(expected[keep]) < 1e-9 * max(1.0, np.max(np.abs(expected))):
         return None
     dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
@@ -42,13 +43,19 @@ def _lag(t: np.ndarray, expected: np.ndarray, estimated: np.ndarray, keep: np.nd
     return best
 
 
-def _converged(t: np.ndarray, err: np.ndarray, tol: float) -> float | None:
-    """First time after which |err| <= tol for CONVERGED_HOLD s (or to the end)."""
+def _converged(t: np.ndarray, expected: np.ndarray, err: np.ndarray, tol: float) -> float | None:
+    """Seconds from the onset of motion (the expectation first leaving its initial value by more
+    than tol; the first sample if it starts moving) until |err| <= tol for CONVERGED_HOLD s."""
+    if t.size == 0:
+        return None
+    moved = np.nonzero(np.abs(expected - expected[0]) > tol)[0]
+    onset_i = 0 if abs(expected[0]) > tol or moved.size == 0 else int(moved[0])
     ok = np.abs(err) <= tol
+    ok[:onset_i] = False
     for i in np.nonzero(ok)[0]:
         window = (t >= t[i]) & (t <= t[i] + CONVERGED_HOLD)
         if np.all(ok[window]):
-            return float(t[i])
+            return float(t[i] - t[onset_i])
     return None
 
 
@@ -73,8 +80,8 @@ def compare(t: np.ndarray, expected: np.ndarray, estimated: np.ndarray, params: 
             "rmse": rmse,
             "bias": float(np.mean(sel)) if sel.size else math.nan,
             "rmse_pct": 100.0 * rmse / scale if scale > 0 else None,
-            "lag_s": _lag(t, expected[:, j], np.where(finite, estimated[:, j], 0.0), keep),
-            "converged_s": _converged(t[finite], err[finite], tol),
+            "lag_s": _lag(t, expected[:, j], np.where(finite, estimated[:, j], 0.0), finite),
+            "converged_s": _converged(t[finite], expected[finite, j], err[finite], tol),
             "scale": scale,
             "samples": int(sel.size),
         }

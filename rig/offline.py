@@ -207,11 +207,12 @@ def cmd_analyze(args) -> int:
     if args.json:
         print(summary_json(model.name, est.name, model.params, len(track.t), metrics, settings=est.settings))
     else:
-        print(f"{args.log}: {len(track.t)} frames, estimator {est.name}, model {model.name}")
-        print(metrics_table(metrics) if metrics else "no expected values in this log: estimates only")
+        human = sys.stderr if args.csv == "-" else sys.stdout  # keep stdout pure CSV when piping
+        print(f"{args.log}: {len(track.t)} frames, estimator {est.name}, model {model.name}", file=human)
+        print(metrics_table(metrics) if metrics else "no expected values in this log: estimates only", file=human)
         for label, path in (("csv", args.csv), ("plot", args.plot), ("log", args.out)):
             if path and path != "-":
-                print(f"{label}: {path}")
+                print(f"{label}: {path}", file=human)
     return 0
 
 

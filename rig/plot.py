@@ -16,6 +16,11 @@ def plot_run(path: Path | str, title: str, t: np.ndarray, params: tuple[str, ...
              expected: np.ndarray | None, points: np.ndarray | None, reference_points: np.ndarray | None = None,
              segments: list[tuple[str, float, float]] | None = None) -> Path:
     k = len(params)
+    group_peak: dict[str, float] = {}
+    if expected is not None:
+        for j, p in enumerate(params):
+            g = unit_of(p)
+            group_peak[g] = max(group_peak.get(g, 0.0), float(np.nanmax(np.abs(expected[:, j]))))
     fig = plt.figure(figsize=(13, 2.4 * max(k, 2) + 0.6), constrained_layout=True)
     grid = fig.add_gridspec(max(k, 2), 3)
     axes = [fig.add_subplot(grid[i, :2]) for i in range(k)]
@@ -29,7 +34,7 @@ def plot_run(path: Path | str, title: str, t: np.ndarray, params: tuple[str, ...
         ax.grid(alpha=0.3)
         if expected is not None:
             lo, hi = np.nanmin(expected[:, j]), np.nanmax(expected[:, j])
-            pad = max(0.5 * (hi - lo), 0.25 * max(abs(lo), abs(hi)), 1e-3)
+            pad = max(0.5 * (hi - lo), 0.25 * max(abs(lo), abs(hi)), 0.25 * group_peak[unit_of(p)], 1e-3)
             ax.set_ylim(lo - pad, hi + pad)  # keep the start-up transient from flattening the plot
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time since profile start [s]")

@@ -90,75 +90,59 @@ class Ramp(Segment):
 
 
 @dataclass(frozen=True, eq=False)
-class Circle(Segment):
-    """Circular motion in the x-y plane about a centre radius `radius` from the segment's start.
+class Arc(Segment):
+    """Motion along a circle in the x-y plane, the angular rate changing linearly from rate_from to
+    rate_to (rad/s, >= 0) over the segment, so a circle can spin up from rest and back down.
 
-    The start sits at angle `phase` on the circle (0 = the point +x of the centre). Angular rate
-    `omega` (rad/s, > 0) with direction +1 counter-clockwise (seen from +z) or -1. `spin_up` s of
-    constant angular acceleration let the motion start from rest, so the stage never sees a
-    velocity jump, and `spin_down` s bring it back to rest; both are part of `duration`.
+    The segment starts at angle `phase` on a circle of `radius` (0 = the point +x of the centre);
+    direction +1 is counter-clockwise seen from +z, -1 clockwise.
     """
 
     radius: float
-    omega: float
+    phase: float
+    rate_from: float
+    rate_to: float
     duration: float
-    phase: float = 0.0
     direction: int = 1
-    spin_up: float = 0.0
-    spin_down: float = 0.0
     name: str = "circle"
 
     def _angle(self, tau):
-        """Swept angle theta(tau) >= 0, its rate and its acceleration (trapezoidal rate profile)."""
-        w, tu, td, T = self.omega, self.spin_up, self.spin_down, self.duration
-        tau = np.asarray(tau, dtype=float)
-        theta = w * tau - (0.5 * w * tu if tu > 0 else 0.0)
-        rate = np.full_like(tau, w)
-        acc = np.zeros_like(tau)
-        if tu > 0:
-            up = tau < tu
-            theta = np.where(up, 0.5 * w / tu * tau**2, theta)
-            rate = np.where(up, w / tu * tau, rate)
-            acc = np.where(up, w / tu, acc)
-        if td > 0:
-            left = T - tau
-            down = left < td
-            theta_end = w * T - 0.5 * w * (tu + td)
-            theta = np.where(down, theta_end - 0.5 * w / td * left**2, theta)
-            rate = np.where(down, w / td * left, rate)
-            acc = np.where(down, -w / td, acc)
-        return theta, rate, acc
+        """Angle on the circle, its rate and its acceleration at local time tau."""
+        acc = (self.rate_to - self.rate_from) / self.duration
+        swept = self.rate_from * tau + 0.5 * acc * tau**2
+        rate = self.rate_from + acc * tau
+        return self.phase + self.direction * swept, self.direction * rate, self.direction * acc
+
+    @property
+    def end_phase(self) -> float:
+        return float(self._angle(np.array([self.duration]))[0][0])
 
     def displacement(self, tau):
-        theta, _, _ = self._angle(tau)
-        ang = self.phase + self.direction * theta
+        ang, _, _ = self._angle(tau)
         out = np.zeros((tau.size, 4))
         out[:, 0] = self.radius * (np.cos(ang) - math.cos(self.phase))
         out[:, 1] = self.radius * (np.sin(ang) - math.sin(self.phase))
         return out
 
     def velocity(self, tau):
-        theta, rate, _ = self._angle(tau)
-        ang = self.phase + self.direction * theta
+        ang, rate, _ = self._angle(tau)
         out = np.zeros((tau.size, 4))
-        out[:, 0] = -self.radius * self.direction * rate * np.sin(ang)
-        out[:, 1] = self.radius * self.direction * rate * np.cos(ang)
+        out[:, 0] = -self.radius * rate * np.sin(ang)
+        out[:, 1] = self.radius * rate * np.cos(ang)
         return out
 
     def acceleration(self, tau):
-        theta, rate, acc = self._angle(tau)
-        ang = self.phase + self.direction * theta
-        d, r = self.direction, self.radius
+        ang, rate, acc = self._angle(tau)
+        r = self.radius
         out = np.zeros((tau.size, 4))
-        out[:, 0] = -r * d * acc * np.sin(ang) - r * rate**2 * np.cos(ang)
-        out[:, 1] = r * d * acc * np.cos(ang) - r * rate**2 * np.sin(ang)
+        out[:, 0] = -r * acc * np.sin(ang) - r * rate**2 * np.cos(ang)
+        out[:, 1] = r * acc * np.cos(ang) - r * rate**2 * np.sin(ang)
         return out
 
     def max_acceleration(self):
-        # |a| = r * sqrt(acc^2 + rate^4) peaks where a spin phase meets full rate omega
-        ramps = [t for t in (self.spin_up, self.spin_down) if t > 0]
-        acc = self.omega / min(ramps) if ramps else 0.0
-        peak = self.radius * math.hypot(acc, self.omega**2)
+        # |a| = r * sqrt(acc^2 + rate^4) grows with the rate: largest at the faster end
+        acc = (self.rate_to - self.rate_from) / self.duration
+        peak = self.radius * math.hypot(acc, max(self.rate_from, self.rate_to) ** 2)
         return np.array([peak, peak, 0.0, 0.0])
 
 
@@ -354,10 +338,12 @@ def trapezoid(velocity: Sequence[float], duration: float, *, accel: float, name:
 
 def circle(radius: float, omega: float, *, revolutions: float | None = None, duration: float | None = None,
            phase: float = 0.0, direction: str | int = "ccw", spin_up: float = 0.0,
-           spin_down: float | None = None, name: str = "circle") -> Circle:
-    """A circle of `radius` m at `omega` rad/s; length as revolutions at full rate, or duration.
+           spin_down: float | None = None, name: str = "circle") -> Profile:
+    """A circle of `radius` m at `omega` rad/s for `revolutions` at full rate (or `duration` s).
 
-    spin_down defaults to spin_up, so a circle with a spin-up also ends at rest.
+    `spin_up` s of constant angular acceleration start it from rest and `spin_down` s (default:
+    spin_up) bring it back to rest; they are separate segments (`name:spin-up`, `name:spin-down`)
+    before and after the full-rate part, so reports can leave their transients out.
     """
     spin_down = spin_up if spin_down is None else spin_down
     if not radius > 0 or not omega > 0:
@@ -370,11 +356,17 @@ def circle(radius: float, omega: float, *, revolutions: float | None = None, dur
     if spin_up < 0 or spin_down < 0:
         raise ValueError(f"{name}: spin_up and spin_down must be >= 0, got {spin_up!r}, {spin_down!r}")
     if revolutions is not None:
-        duration = spin_up + spin_down + 2 * math.pi * revolutions / omega
-    if duration < spin_up + spin_down:
-        raise ValueError(f"{name}: duration {duration!r} s is shorter than spin-up + spin-down")
-    return Circle(float(radius), float(omega), _check_duration(duration, name), float(phase), d,
-                  float(spin_up), float(spin_down), name)
+        duration = 2 * math.pi * revolutions / omega
+    duration = _check_duration(duration, name)
+    arcs: list[Segment] = []
+    if spin_up > 0:
+        arcs.append(Arc(float(radius), float(phase), 0.0, float(omega), float(spin_up), d, f"{name}:spin-up"))
+        phase = arcs[-1].end_phase
+    arcs.append(Arc(float(radius), float(phase), float(omega), float(omega), duration, d, name))
+    if spin_down > 0:
+        arcs.append(Arc(float(radius), arcs[-1].end_phase, float(omega), 0.0, float(spin_down), d,
+                        f"{name}:spin-down"))
+    return Profile(arcs)
 
 
 def sine(amplitude: Sequence[float], frequency: float, *, cycles: float | None = None,

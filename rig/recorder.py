@@ -5,8 +5,8 @@ in s and time_offset_ns = round(time_offset * 1e9) (the runner picks time_offset
 Unix wall time; the reader subtracts it again, exactly). The offset is stored in the `clock`
 metadata record. publish_time is the device's own timestamp (raw, in ns) where the device gives
 one, otherwise equal to log_time as MCAP requires. seq arguments go to the MCAP message
-`sequence` field and into the payload of the per-frame JSON topics (/features as the contract
-says; /estimate and /expected too, so they can be joined by frame without the MCAP record).
+`sequence` field. Every JSON payload carries its t (rig clock, s); the per-frame ones (/features,
+/estimate, /expected) also carry seq, so they can be joined by frame from the JSON alone.
 
 Crash safety: the open chunk is closed and handed to the OS at least once per flush_interval of
 rig time (checked on every write) and of wall time (checked on every write, and by a background
@@ -237,20 +237,20 @@ class Recorder:
 
     def features(self, t: float, seq: int, points: Any) -> None:
         """Feature points of frame seq: (N, 2) image-plane px (y up); NaN rows = lost points."""
-        payload = {"seq": int(seq), "points": _points("points", points)}
+        payload = {"t": t, "seq": int(seq), "points": _points("points", points)}
         self._write_json(topics.FEATURES, t, payload, sequence=seq)
 
     def estimate(self, t: float, seq: int, model: str, estimator: str, params: dict,
                  flags: tuple = ()) -> None:
         """The estimator's parameters for frame seq, with flags such as 'ill-conditioned'."""
-        payload = {"seq": int(seq), "model": model, "estimator": estimator,
+        payload = {"t": t, "seq": int(seq), "model": model, "estimator": estimator,
                    "params": _params(params),
                    "flags": [str(flag) for flag in flags]}
         self._write_json(topics.ESTIMATE, t, payload, sequence=seq)
 
     def expected(self, t: float, seq: int, params: dict) -> None:
         """The parameters the commanded profile implies for frame seq."""
-        payload = {"seq": int(seq), "params": _params(params)}
+        payload = {"t": t, "seq": int(seq), "params": _params(params)}
         self._write_json(topics.EXPECTED, t, payload, sequence=seq)
 
     def event(self, t: float, level: str, message: str, name: str = "rig") -> None:

@@ -2,7 +2,8 @@
 
 Protobuf topics carry Foxglove schemas (their FileDescriptorSet is the MCAP schema); JSON topics
 carry a jsonschema so Foxglove can browse and plot them. The payload fields are the contract in
-DESIGN.md ("MCAP contract"); numbers that are not finite are written as null.
+DESIGN.md ("MCAP contract"), extended compatibly: every JSON payload has its t (rig clock, s) and
+the per-frame ones their frame seq. Numbers that are not finite are written as null.
 """
 from __future__ import annotations
 
@@ -48,6 +49,7 @@ def _json_topic(name: str, schema_name: str, properties: dict, description: str)
 _NUMBER = {"type": ["number", "null"]}
 _POSE = {"type": "array", "items": _NUMBER, "minItems": 4, "maxItems": 4,
          "description": "[x, y, z] in m, yaw in rad"}
+_T = {"type": "number", "description": "rig clock, s"}
 _SEQ = {"type": "integer", "description": "frame sequence number"}
 _PARAMS = {"type": "object", "additionalProperties": _NUMBER,
            "description": "parameter name -> value in the model's units (rad/s, px/s)"}
@@ -57,7 +59,7 @@ ANNOTATIONS = _proto_topic("/camera/annotations", ImageAnnotations)
 EVENTS = _proto_topic("/events", Log)
 STAGE_COMMAND = _json_topic(
     "/stage/command", "rig.StageCommand",
-    {"t": {"type": "number", "description": "rig clock, s"},
+    {"t": _T,
      "position": _POSE,
      "velocity": {**_POSE, "description": "[vx, vy, vz] in m/s, yaw rate in rad/s"},
      "segment": {"type": "string"}},
@@ -65,14 +67,14 @@ STAGE_COMMAND = _json_topic(
 )
 STAGE_ACTUAL = _json_topic(
     "/stage/actual", "rig.StageActual",
-    {"t": {"type": "number", "description": "rig clock, s"},
+    {"t": _T,
      "position": _POSE,
      "device_t": {**_NUMBER, "description": "the controller's own timestamp, s (null if none)"}},
     "Actual stage pose read back",
 )
 FEATURES = _json_topic(
     "/features", "rig.Features",
-    {"seq": _SEQ,
+    {"t": _T, "seq": _SEQ,
      "points": {"type": "array",
                 "items": {"type": "array", "items": _NUMBER, "minItems": 2, "maxItems": 2},
                 "description": "[x, y] image-plane px (origin at centre, y up); null = lost"}},
@@ -80,7 +82,7 @@ FEATURES = _json_topic(
 )
 ESTIMATE = _json_topic(
     "/estimate", "rig.Estimate",
-    {"seq": _SEQ,
+    {"t": _T, "seq": _SEQ,
      "model": {"type": "string"},
      "estimator": {"type": "string"},
      "params": _PARAMS,
@@ -89,7 +91,7 @@ ESTIMATE = _json_topic(
 )
 EXPECTED = _json_topic(
     "/expected", "rig.Expected",
-    {"seq": _SEQ, "params": _PARAMS},
+    {"t": _T, "seq": _SEQ, "params": _PARAMS},
     "Motion parameters implied by the commanded profile and the calibration",
 )
 

@@ -38,16 +38,16 @@ def test_circle_is_a_circle_about_its_centre():
     c = circle(um(10), math.pi, revolutions=3, spin_up=0.5)
     start = circle_start(centre, um(10))
     t = np.linspace(0, c.duration, 5001)
-    pos = c.from_start(start).position(t) if hasattr(c, "from_start") else None
-    pos = c.as_profile().from_start(start).position(t)
+    pos = c.from_start(start).position(t)
     r = np.hypot(pos[:, 0] - centre[0], pos[:, 1] - centre[1])
     assert np.allclose(r, 10e-6, atol=1e-15)
-    assert _integrates(c.as_profile()) < 1e-9
-    full = c.as_profile().velocity([1.0])[0]
+    assert _integrates(c) < 1e-9
+    assert c.duration == pytest.approx(1.0 + 6.0)
+    full = c.velocity([1.0])[0]
     assert np.hypot(full[0], full[1]) == pytest.approx(10e-6 * math.pi)
     # counter-clockwise: starting at +x of the centre, the stage first moves towards +y
     assert pos[50, 1] > centre[1]
-    assert c.as_profile().velocity_jumps() == []
+    assert c.velocity_jumps() == []
 
 
 def test_sine_starts_and_ends_at_rest():

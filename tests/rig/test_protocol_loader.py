@@ -23,9 +23,12 @@ def test_shipped_nanocube_protocols_fit_the_stage(name):
 
 def test_circle_protocol_is_thesis_circle():
     p = load_protocol(ROOT / "protocols" / "nanocube_circle.py").protocol
-    c = p.profile.segments[0]
-    assert c.radius == pytest.approx(10e-6) and c.omega == pytest.approx(3.141592653589793) and c.direction == 1
-    assert (c.duration - c.spin_up - c.spin_down) * c.omega >= 3 * 2 * 3.141592653589793
+    names = [s.name for s in p.profile.segments]
+    assert names[:3] == ["circle:spin-up", "circle", "circle:spin-down"]
+    c = p.profile.segments[1]
+    assert c.radius == pytest.approx(10e-6) and c.rate_from == c.rate_to == pytest.approx(3.141592653589793)
+    assert c.direction == 1  # counter-clockwise
+    assert c.duration * c.rate_to >= 3 * 2 * 3.141592653589793
 
 
 @pytest.mark.parametrize("text, needle", [
