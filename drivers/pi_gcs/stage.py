@@ -80,7 +80,8 @@ class PIStage:
         if self.clock.is_virtual:
             raise StageError(f"{self._where}: real hardware needs a real-time clock, not a virtual one")
         try:
-            port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0, write_timeout=self.timeout)
+            port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0, write_timeout=self.timeout,
+                                         exclusive=True)
         except (serial.SerialException, ValueError, OSError) as exc:
             raise StageError(f"{self._where}: cannot open the port: {exc}") from exc
         try:
@@ -96,6 +97,7 @@ class PIStage:
         self._port, self._client = port, client
 
     def _setup(self, client: GCSClient) -> None:
+        client.send("")  # ends a partial line a previous client may have left in the controller
         lines = client.query("*IDN?")
         self._idn = lines[0] if len(lines) == 1 and lines[0] else ""
         if not self._idn:

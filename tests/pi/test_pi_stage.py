@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+import serial
 
 from drivers.clock import VirtualClock
 from drivers.interfaces import LimitError, Stage, StageError
@@ -240,3 +241,18 @@ def test_settings_are_validated_and_virtual_clock_refused(sim):
         PIStage(sim.pty, VirtualClock(), rate_hz=0)
     with pytest.raises(StageError, match="needs a real-time clock"):
         PIStage(sim.pty, VirtualClock()).connect()
+
+
+def test_connect_after_a_client_left_a_partial_line(sim, stage_factory):
+    leftover = serial.serial_for_url(sim.pty, timeout=0)
+    leftover.write(b"MOV 1 ")  # never finished
+    leftover.close()
+    stage = stage_factory(sim.pty)
+    assert "E-727" in stage.describe()["idn"]
+    assert stage.actual().pose == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_second_driver_on_the_same_port_is_refused(sim, stage_factory, clock):
+    stage_factory(sim.pty)
+    with pytest.raises(StageError, match="cannot open the port: .*lock"):
+        PIStage(sim.pty, clock).connect()
