@@ -94,7 +94,3 @@ EXPECTED = _json_topic(
     {"t": _T, "seq": _SEQ, "params": _PARAMS},
     "Motion parameters implied by the commanded profile and the calibration",
 )
-
-ALL: tuple[Topic, ...] = (IMAGE, ANNOTATIONS, STAGE_COMMAND, STAGE_ACTUAL, FEATURES, ESTIMATE,
-                          EXPECTED, EVENTS)
-BY_NAME: dict[str, Topic] = {topic.name: topic for topic in ALL}

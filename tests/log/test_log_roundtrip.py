@@ -63,11 +63,11 @@ def test_every_topic_round_trips(tmp_path, make_frame):
         assert payloads("/stage/actual") == [
             (0.02, {"t": 0.02, "position": [1e-6, 2e-6, 3e-6, 0.0], "device_t": 7.25}),
             (0.03, {"t": 0.03, "position": [1e-6, 2e-6, 3e-6, 0.0], "device_t": None})]
-        assert payloads("/features") == [(0.0, {"seq": 0, "points": [[1.5, -2.0], [None, None]]})]
+        assert payloads("/features") == [(0.0, {"t": 0.0, "seq": 0, "points": [[1.5, -2.0], [None, None]]})]
         assert payloads("/estimate") == [
-            (0.0, {"seq": 0, "model": "rigid", "estimator": "smo",
+            (0.0, {"t": 0.0, "seq": 0, "model": "rigid", "estimator": "smo",
                    "params": {"omega": 0.5, "b1": 1.0, "b2": None}, "flags": ["ill-conditioned"]})]
-        assert payloads("/expected") == [(0.0, {"seq": 0, "params": {"omega": 0.5, "b1": 1.0, "b2": 2.0}})]
+        assert payloads("/expected") == [(0.0, {"t": 0.0, "seq": 0, "params": {"omega": 0.5, "b1": 1.0, "b2": 2.0}})]
 
         [(t, event)] = log.messages("/events")
         assert t == pytest.approx(0.04, abs=1e-9)
