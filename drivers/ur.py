@@ -1,0 +1,728 @@
+"""A Universal Robots arm as a rig Stage, through ur_rtde's RTDE control and receive interfaces.
+
+Pose mapping. A stage pose [x, y, z, yaw] is the TCP pose: x, y, z are the TCP position in the
+robot base frame minus `base_pose`'s position, and yaw is a rotation about base z applied to the
+reference tool orientation (`base_pose`'s rotation vector, or the TCP orientation read at connect
+when base_pose is None), so the tool keeps pointing the way it did (e.g. down) while it yaws. The
+TCP rotates about itself, so yaw plus translation is true rigid planar motion of a plate held at
+the TCP.
+
+Following a trajectory. A driver thread runs at the controller rate (initPeriod/waitPeriod) and
+streams speedL each cycle with
+
+    v = v_traj(t_now) + clamp(K * (p_traj(t_sample) - p_actual(t_sample)))
+
+feed-forward velocity from the trajectory plus a proportional correction (K = 5 /s, at most
+1 cm/s and 0.05 rad/s) computed against the pose the robot reported and the trajectory at the
+time of that report, so drift cannot accumulate and latency does not bias the correction. speedL's
+acceleration is max_accel: the arm ramps through velocity steps at that rate. If the arm falls
+more than 5 mm or 0.05 rad behind, the run aborts.
+
+Timestamps. Every RTDE packet carries the controller `timestamp` (s since controller start). Each
+new packet's host-clock read time minus its timestamp is an upper bound of the clock offset; the
+minimum over the last 2 s is the offset estimate (the least-delayed packet, tracking slow drift).
+Samples are (device timestamp + offset, pose, device timestamp).
+
+Faults. ur_rtde drops sends silently once the link is down, so every cycle checks isConnected()
+on both interfaces, data freshness (0.5 s), safety_status_bits (bit 2 protective stop, bit 7
+emergency stop) and, while running, the control script's runtime state; the first fault stops
+the arm if the link still works and is raised by poll(). Before the blocking ur_rtde
+constructors (they hold the GIL and can hang on a silent peer) a short socket handshake with
+timeouts checks that a controller answers on 30004 and 29999.
+
+If this process dies, the arm must not keep going at the last speedL: connect() arms the
+controller's RTDE watchdog (setWatchdog, 2 Hz) and the driver thread writes the command register
+at least every 0.1 s (kickWatchdog when it has nothing to send), so the controller stops the
+program within 0.5 s of the last write. Stages still open at interpreter exit are closed.
+"""
+from __future__ import annotations
+
+import atexit
+import importlib.metadata
+import math
+import socket
+import struct
+import threading
+import time
+import weakref
+from collections import deque
+from typing import Sequence
+
+import numpy as np
+
+from drivers.interfaces import Clock, LimitError, StageError, StageLimits, StageSample, Trajectory
+
+RTDE_PORT = 30004
+DASHBOARD_PORT = 29999
+PREFLIGHT_TIMEOUT = 2.0  # s per socket operation of the pre-connect handshake
+PROTECTIVE_STOP_BIT = 1 << 2
+EMERGENCY_STOP_BIT = 1 << 7
+RUNTIME_PLAYING = 2
+
+POSITION_GAIN = 5.0  # 1/s
+CORRECTION_LIMIT = 0.01  # m/s
+YAW_CORRECTION_LIMIT = 0.05  # rad/s
+TRACKING_LIMIT = 0.005  # m; further behind than this aborts the run
+YAW_TRACKING_LIMIT = 0.05  # rad
+FOLLOW_TOLERANCE = 5e-4  # m; check(): largest lag the acceleration limit may cause
+YAW_FOLLOW_TOLERANCE = 5e-3  # rad
+START_TOLERANCE = 1e-3  # m; start() needs the arm this close to the trajectory's start
+YAW_START_TOLERANCE = 0.01  # rad
+MOVE_TOLERANCE = 2e-4  # m; move_to() arrives within this
+YAW_MOVE_TOLERANCE = 2e-3  # rad
+STOP_DECELERATION = 10.0  # m/s^2, stop(): UR's speedStop default
+WATCHDOG_FREQUENCY = 2.0  # Hz: the controller stops the program after 0.5 s without a register write
+KICK_INTERVAL = 0.1  # s: longest gap between register writes when the driver has nothing to send
+STALE_DATA = 0.5  # s without a new RTDE packet = controller frozen or link down
+STUCK_THREAD = 1.0  # s without a driver-thread cycle = blocked in a ur_rtde call
+OFFSET_WINDOW = 2.0  # s of packets for the clock-offset minimum
+BUFFER_SECONDS = 120.0  # samples kept when nobody polls
+DEFAULT_REACH = 1.3  # m; without a workspace, travel is this box around the base (UR10e reach)
+RECEIVE_VARIABLES = ["timestamp", "actual_TCP_pose", "actual_TCP_speed", "safety_status_bits",
+                     "runtime_state", "robot_mode", "safety_mode"]
+
+_IDLE, _MOVE_REQUESTED, _MOVING, _RUNNING = "idle", "move requested", "moving", "running"
+_OPEN: "weakref.WeakSet[URStage]" = weakref.WeakSet()
+
+
+@atexit.register
+def _close_open_stages() -> None:
+    """A crashed runner must not leave the arm streaming nor abort in ur_rtde's destructors."""
+    for stage in list(_OPEN):
+        stage.close()
+
+
+def _rotvec_to_matrix(rv: Sequence[float]) -> np.ndarray:
+    rv = np.asarray(rv, dtype=float)
+    angle = float(np.linalg.norm(rv))
+    if angle < 1e-12:
+        return np.eye(3)
+    x, y, z = rv / angle
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
+
+
+def _matrix_to_rotvec(r: np.ndarray) -> list[float]:
+    """Angle in [0, pi]; near pi (tool pointing down) the axis comes from the symmetric part."""
+    cos = max(-1.0, min(1.0, (float(np.trace(r)) - 1.0) / 2.0))
+    angle = math.acos(cos)
+    vee = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / 2.0
+    if angle < math.pi / 2:
+        s = float(np.linalg.norm(vee))
+        return (vee * (math.asin(min(1.0, s)) / s)).tolist() if s > 1e-12 else vee.tolist()
+    kk = ((r + r.T) / 2.0 - cos * np.eye(3)) / (1.0 - cos)
+    i = int(np.argmax(np.diag(kk)))
+    axis = kk[:, i] / math.sqrt(max(kk[i, i], 1e-300))
+    if float(axis @ vee) < 0:
+        axis = -axis
+    return (axis * angle).tolist()
+
+
+def _rot_z(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _interpolate(table: np.ndarray, step: float, tau: float) -> list[float]:
+    """Linear interpolation in a table sampled every `step` s from 0."""
+    x = tau / step
+    i = min(int(x), table.shape[0] - 2)
+    f = min(1.0, x - i)
+    a, b = table[i], table[i + 1]
+    return (a + (b - a) * f).tolist()
+
+
+def _positive(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"URStage: {name} must be a positive number, got {value!r}")
+    return value
+
+
+class _OffsetTracker:
+    """Host-minus-controller clock offset: the minimum of (read time - timestamp) over a window."""
+
+    def __init__(self, window: float) -> None:
+        self.window = window
+        self._candidates: deque[tuple[float, float]] = deque()  # (device_t, offset), offsets increasing
+
+    def add(self, device_t: float, host_t: float) -> None:
+        offset = host_t - device_t
+        while self._candidates and self._candidates[-1][1] >= offset:
+            self._candidates.pop()
+        self._candidates.append((device_t, offset))
+        while self._candidates[0][0] < device_t - self.window:
+            self._candidates.popleft()
+
+    @property
+    def offset(self) -> float:
+        return self._candidates[0][1]
+
+    @property
+    def known(self) -> bool:
+        return bool(self._candidates)
+
+
+class URStage:
+    """A UR e-series (or CB3 with frequency=125) arm over RTDE. Pose [x, y, z, yaw] in m and rad."""
+
+    def __init__(self, host: str, clock: Clock, *, frequency: float = 500.0, max_speed: float = 0.25,
+                 max_accel: float = 1.0, max_yaw_rate: float = 1.0,
+                 workspace: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
+                 base_pose: Sequence[float] | None = None) -> None:
+        self.host = host
+        self.clock = clock
+        self.frequency = _positive("frequency", frequency)
+        self.max_speed = _positive("max_speed", max_speed)
+        self.max_accel = _positive("max_accel", max_accel)
+        self.max_yaw_rate = _positive("max_yaw_rate", max_yaw_rate)
+        if workspace is None:
+            lo, hi = (-DEFAULT_REACH,) * 3, (DEFAULT_REACH,) * 3
+        else:
+            lo, hi = (tuple(float(v) for v in corner) for corner in workspace)
+            if len(lo) != 3 or len(hi) != 3 or not all(a < b for a, b in zip(lo, hi)):
+                raise ValueError(f"URStage: workspace must be ((xmin, ymin, zmin), (xmax, ymax, zmax)) "
+                                 f"with min < max, got {workspace!r}")
+        self.workspace = (lo, hi)
+        if base_pose is not None:
+            base_pose = [float(v) for v in base_pose]
+            if len(base_pose) != 6 or not all(math.isfinite(v) for v in base_pose):
+                raise ValueError(f"URStage: base_pose must be a UR pose [x, y, z, rx, ry, rz], got {base_pose!r}")
+        self.base_pose = base_pose
+        self.name = f"ur:{host}"
+        self.period = 1.0 / self.frequency
+
+        self._receive = None
+        self._control = None
+        self._identity: dict = {}
+        self._origin = np.zeros(3)
+        self._reference = np.eye(3)  # tool orientation at yaw 0
+        self._lock = threading.Lock()
+        self._samples: deque[StageSample] = deque(maxlen=int(BUFFER_SECONDS * self.frequency))
+        self._last: StageSample | None = None
+        self._last_device_t: float | None = None
+        self._last_speed = 0.0
+        self._offset = _OffsetTracker(OFFSET_WINDOW)
+        self._yaw_near = 0.0
+        self._fault: StageError | None = None
+        self._fault_seen = False
+        self._stop_requested = False
+        self._quit = False
+        self._thread: threading.Thread | None = None
+        self._heartbeat = 0.0
+        self._mode = _IDLE
+        self._plan: tuple | None = None  # (positions, velocities, grid step, t0, duration)
+        self._move_target: tuple[list[float], float] | None = None
+        self._move_op = 0
+        self._move_done: threading.Event | None = None
+        self._move_stopped = False
+        self._last_data_host = 0.0
+        self._last_send = 0.0
+
+    # -- connection ----------------------------------------------------------------------------
+    def connect(self) -> None:
+        if self._control is not None:
+            return
+        if self.clock.is_virtual:
+            raise StageError(f"{self.name}: a UR arm moves in real time; it needs a real clock, not a virtual one")
+        self._identity = self._preflight()
+        try:
+            import rtde_control
+            import rtde_receive
+        except ImportError as exc:
+            raise StageError(f"{self.name}: ur_rtde is not installed ({exc})") from None
+        try:
+            self._receive = rtde_receive.RTDEReceiveInterface(self.host, self.frequency, RECEIVE_VARIABLES)
+        except Exception as exc:
+            self._receive = None
+            raise StageError(f"{self.name}: RTDE receive interface failed: {exc}") from None
+        if not self._receive.isConnected():
+            self._release()
+            raise StageError(f"{self.name}: controller accepted RTDE but sent no data")
+        try:
+            self._control = rtde_control.RTDEControlInterface(self.host, self.frequency)
+        except Exception as exc:
+            self._release()
+            raise StageError(f"{self.name}: RTDE control interface failed: {exc}") from None
+        if not self._control.setWatchdog(WATCHDOG_FREQUENCY):
+            self._release()
+            raise StageError(f"{self.name}: controller refused setWatchdog (control script not running?)")
+        self._last_send = time.monotonic()
+        self._fault, self._fault_seen, self._quit, self._stop_requested = None, False, False, False
+        self._mode, self._plan = _IDLE, None
+        self._samples.clear()
+        self._offset = _OffsetTracker(OFFSET_WINDOW)
+        self._last = self._last_device_t = None
+        self._init_reference()
+        self._heartbeat = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name=f"{self.name} driver", daemon=True)
+        self._thread.start()
+        _OPEN.add(self)
+
+    def _preflight(self) -> dict:
+        """Handshake with plain sockets and timeouts, so a wrong or silent host fails fast and clearly."""
+        def connect(port: int) -> socket.socket:
+            try:
+                return socket.create_connection((self.host, port), timeout=PREFLIGHT_TIMEOUT)
+            except socket.timeout:
+                raise StageError(f"{self.name}: no answer from {self.host}:{port} within {PREFLIGHT_TIMEOUT:g} s "
+                                 f"(wrong address, or the controller is off?)") from None
+            except OSError as exc:
+                raise StageError(f"{self.name}: cannot connect to {self.host}:{port}: "
+                                 f"{exc.strerror or exc}") from None
+
+        def recv_exact(sock: socket.socket, n: int) -> bytes:
+            data = b""
+            while len(data) < n:
+                chunk = sock.recv(n - len(data))
+                if not chunk:
+                    raise ConnectionError("connection closed")
+                data += chunk
+            return data
+
+        def request(sock: socket.socket, kind: int, payload: bytes) -> bytes:
+            sock.sendall(struct.pack(">HB", len(payload) + 3, kind) + payload)
+            while True:
+                size, got = struct.unpack(">HB", recv_exact(sock, 3))
+                body = recv_exact(sock, size - 3)
+                if got == kind:
+                    return body
+
+        try:
+            with connect(RTDE_PORT) as sock:
+                if not request(sock, ord("V"), struct.pack(">H", 2))[:1] == b"\x01":
+                    raise StageError(f"{self.name}: controller refused RTDE protocol version 2")
+                version = struct.unpack(">IIII", request(sock, ord("v"), b"")[:16])
+        except (OSError, ConnectionError, struct.error) as exc:
+            if isinstance(exc, socket.timeout):
+                raise StageError(f"{self.name}: {self.host}:{RTDE_PORT} accepted but did not answer the RTDE "
+                                 f"handshake within {PREFLIGHT_TIMEOUT:g} s") from None
+            raise StageError(f"{self.name}: RTDE handshake with {self.host}:{RTDE_PORT} failed: {exc}") from None
+        identity = {"controller_version": ".".join(str(v) for v in version)}
+        if version[0] >= 10:  # PolyScope X: no dashboard server
+            return identity
+        try:
+            with connect(DASHBOARD_PORT) as sock:
+                reader = sock.makefile("rb")
+                reader.readline()  # welcome
+                for key, command in (("polyscope", "PolyscopeVersion"), ("serial_number", "get serial number"),
+                                     ("robot_model", "get robot model")):
+                    sock.sendall(command.encode() + b"\n")
+                    identity[key] = reader.readline().decode("utf-8", "replace").strip()
+        except (OSError, ConnectionError) as exc:
+            raise StageError(f"{self.name}: dashboard server {self.host}:{DASHBOARD_PORT} did not answer: "
+                             f"{exc}") from None
+        return identity
+
+    def _init_reference(self) -> None:
+        """Read ~0.1 s of packets: orientation reference, origin and the initial clock offset."""
+        start = time.monotonic()
+        first = None
+        while time.monotonic() - start < (1.0 if first is None else 0.1):
+            reading = self._read()
+            first = first or reading
+            time.sleep(self.period / 2)
+        if first is None:
+            self._release()
+            raise StageError(f"{self.name}: no RTDE data after connecting")
+        tcp = first[1]
+        if self.base_pose is None:
+            self._origin = np.zeros(3)
+            self._reference = _rotvec_to_matrix(tcp[3:])
+        else:
+            self._origin = np.array(self.base_pose[:3])
+            self._reference = _rotvec_to_matrix(self.base_pose[3:])
+        self._yaw_near = 0.0
+        device_t, tcp, _ = self._read_latest()
+        self._last = self._to_sample(device_t, tcp)
+
+    def close(self) -> None:
+        """Stop, end the control script, disconnect. Never blocks for long, even if the link died."""
+        _OPEN.discard(self)
+        if self._control is None and self._receive is None:
+            return
+        self.stop()
+        self._quit = True
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        control, link_ok = self._control, self._link_ok()
+        done = threading.Event()
+
+        def teardown() -> None:
+            try:
+                if control is not None and link_ok:
+                    control.speedStop(STOP_DECELERATION)
+                    control.stopScript()
+            finally:
+                done.set()
+
+        threading.Thread(target=teardown, name=f"{self.name} close", daemon=True).start()
+        done.wait(timeout=2.0)
+        self._release()
+
+    def _release(self) -> None:
+        for iface in (self._control, self._receive):
+            if iface is not None:
+                try:
+                    iface.disconnect()
+                except Exception:
+                    pass  # the link is gone either way
+        self._control = self._receive = None
+
+    def _link_ok(self) -> bool:
+        try:
+            return (self._receive is not None and self._control is not None and self._receive.isConnected()
+                    and self._control.isConnected() and time.monotonic() - self._last_data_host < STALE_DATA)
+        except Exception:
+            return False
+
+    # -- reading -------------------------------------------------------------------------------
+    def _read_latest(self) -> tuple[float, list[float], float]:
+        r = self._receive
+        device_t = r.getTimestamp()
+        tcp = r.getActualTCPPose()
+        again = r.getTimestamp()
+        if again != device_t:  # a packet landed between the two reads: take both from the new one
+            tcp, device_t = r.getActualTCPPose(), again
+        return device_t, tcp, self.clock.now()
+
+    def _read(self) -> tuple[float, list[float]] | None:
+        """The newest packet if it is new: updates the offset estimate and freshness."""
+        device_t, tcp, host_t = self._read_latest()
+        if device_t == self._last_device_t:
+            return None
+        self._last_device_t = device_t
+        self._offset.add(device_t, host_t)
+        self._last_data_host = time.monotonic()
+        return device_t, tcp
+
+    def _to_sample(self, device_t: float, tcp: list[float]) -> StageSample:
+        rel = _rotvec_to_matrix(tcp[3:]) @ self._reference.T
+        yaw = math.atan2(rel[1, 0], rel[0, 0])
+        yaw = self._yaw_near + _wrap(yaw - self._yaw_near)
+        self._yaw_near = yaw
+        p = np.asarray(tcp[:3]) - self._origin
+        return StageSample(device_t + self._offset.offset, (float(p[0]), float(p[1]), float(p[2]), yaw), device_t)
+
+    # -- Stage verbs ---------------------------------------------------------------------------
+    def limits(self) -> StageLimits:
+        lo, hi = self.workspace
+        return StageLimits(travel_min=lo, travel_max=hi, max_velocity=(self.max_speed,) * 3,
+                           max_acceleration=(self.max_accel,) * 3, max_yaw_rate=self.max_yaw_rate,
+                           max_yaw_acceleration=self.max_accel)
+
+    def check(self, trajectory: Trajectory) -> None:
+        """Workspace, speed (|v| and per axis), yaw rate, and acceleration as following lag.
+
+        UR's speedL ramps the arm at max_accel (rotation at the same number in rad/s^2), so a
+        velocity step is not an error by itself; what counts is how far a velocity ramp-limited at
+        max_accel falls behind the trajectory: more than 0.5 mm or 5 mrad is refused.
+        """
+        duration = float(trajectory.duration)
+        if not math.isfinite(duration) or duration <= 0:
+            raise LimitError(f"{self.name}: trajectory duration must be positive and finite, got {duration!r}")
+        t = np.append(np.arange(0.0, duration, self.period), duration)
+        pos = np.asarray(trajectory.position(t), dtype=float)
+        vel = np.asarray(trajectory.velocity(t), dtype=float)
+        if pos.shape != (t.size, 4) or vel.shape != (t.size, 4):
+            raise LimitError(f"{self.name}: trajectory must give (N, 4) position and velocity, "
+                             f"got {pos.shape} and {vel.shape}")
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
+            raise LimitError(f"{self.name}: trajectory has non-finite positions or velocities")
+        lo, hi = self.workspace
+        for axis, name in enumerate("xyz"):
+            for bad, bound, word in ((pos[:, axis] < lo[axis], lo[axis], "below"),
+                                     (pos[:, axis] > hi[axis], hi[axis], "above")):
+                if bad.any():
+                    k = int(np.argmax(bad))
+                    raise LimitError(f"{self.name}: trajectory {name} = {pos[k, axis]:.4f} m at t = {t[k]:.3f} s is "
+                                     f"{word} the workspace limit {bound:.4f} m")
+        speed = np.linalg.norm(vel[:, :3], axis=1)
+        if np.max(speed) > self.max_speed * (1 + 1e-9):
+            k = int(np.argmax(speed))
+            raise LimitError(f"{self.name}: trajectory speed {speed[k]:.4f} m/s at t = {t[k]:.3f} s exceeds "
+                             f"max_speed {self.max_speed:g} m/s")
+        yaw_rate = np.abs(vel[:, 3])
+        if np.max(yaw_rate) > self.max_yaw_rate * (1 + 1e-9):
+            k = int(np.argmax(yaw_rate))
+            raise LimitError(f"{self.name}: trajectory yaw rate {vel[k, 3]:.4f} rad/s at t = {t[k]:.3f} s exceeds "
+                             f"max_yaw_rate {self.max_yaw_rate:g} rad/s")
+        self._check_following(t, vel)
+
+    def _check_following(self, t: np.ndarray, vel: np.ndarray) -> None:
+        step = self.max_accel * self.period
+        # from rest before the start, to rest after the end (the arm decelerates at max_accel)
+        settle = int(math.ceil(self.max_speed / self.max_accel / self.period)) + 1
+        full = np.vstack([np.zeros((1, 4)), vel, np.zeros((settle, 4))])
+        dv = np.diff(full, axis=0)
+        if np.max(np.linalg.norm(dv[:, :3], axis=1)) <= step * (1 + 1e-9) and np.max(np.abs(dv[:, 3])) <= step * (1 + 1e-9):
+            return  # the ramp-limited arm matches the trajectory exactly
+        dt = self.period
+        vx = vy = vz = w = 0.0
+        lx = ly = lz = lw = 0.0
+        for k, (tx, ty, tz, tw) in enumerate(full[1:].tolist()):
+            dx, dy, dz = tx - vx, ty - vy, tz - vz
+            n = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if n > step:
+                dx, dy, dz = dx * step / n, dy * step / n, dz * step / n
+            vx, vy, vz = vx + dx, vy + dy, vz + dz
+            w += max(-step, min(step, tw - w))
+            lx, ly, lz, lw = lx + (tx - vx) * dt, ly + (ty - vy) * dt, lz + (tz - vz) * dt, lw + (tw - w) * dt
+            lag = math.sqrt(lx * lx + ly * ly + lz * lz)
+            if lag > FOLLOW_TOLERANCE or abs(lw) > YAW_FOLLOW_TOLERANCE:
+                when = t[min(k, t.size - 1)]
+                raise LimitError(
+                    f"{self.name}: trajectory needs more acceleration than max_accel {self.max_accel:g} m/s^2 "
+                    f"(rad/s^2 for yaw): the arm would lag {lag * 1e3:.2f} mm / {abs(lw) * 1e3:.1f} mrad behind at "
+                    f"t = {when:.3f} s (allowed {FOLLOW_TOLERANCE * 1e3:g} mm / {YAW_FOLLOW_TOLERANCE * 1e3:g} mrad)")
+
+    def _require_connected(self) -> None:
+        if self._control is None:
+            raise StageError(f"{self.name}: not connected")
+        if self._fault is not None:
+            raise self._fault
+
+    def move_to(self, pose: Sequence[float], timeout: float = 30.0) -> None:
+        """moveL to the pose at max_speed / max_accel; blocks until there (0.2 mm, 2 mrad)."""
+        x, y, z, yaw = (float(v) for v in pose)
+        lo, hi = self.workspace
+        for value, name, a, b in zip((x, y, z), "xyz", lo, hi):
+            if not a <= value <= b:
+                raise LimitError(f"{self.name}: move_to {name} = {value:.4f} m is outside the workspace [{a}, {b}] m")
+        self._require_connected()
+        position = self._origin + [x, y, z]
+        rotation = _matrix_to_rotvec(_rot_z(yaw) @ self._reference)
+        done = threading.Event()
+        with self._lock:
+            if self._mode != _IDLE:
+                raise StageError(f"{self.name}: cannot move_to while {self._mode}")
+            self._move_target = ([*position.tolist(), *rotation], yaw)
+            self._move_done = done
+            self._move_stopped = False
+            self._mode = _MOVE_REQUESTED
+        deadline = time.monotonic() + timeout
+        while not done.wait(0.05):
+            self._check_stuck()
+            if time.monotonic() > deadline:
+                self.stop()
+                raise StageError(f"{self.name}: move_to {list(pose)} did not arrive within {timeout:g} s")
+        if self._fault is not None:
+            raise self._fault
+        if self._move_stopped:
+            raise StageError(f"{self.name}: move_to {list(pose)} interrupted by stop()")
+
+    def start(self, trajectory: Trajectory, t0: float) -> None:
+        """Follow the trajectory from clock time t0; the arm must already be at its start."""
+        self._require_connected()
+        duration = float(trajectory.duration)
+        if not math.isfinite(duration) or duration <= 0:
+            raise StageError(f"{self.name}: trajectory duration must be positive and finite, got {duration!r}")
+        t = np.linspace(0.0, duration, int(math.ceil(duration / self.period)) + 1)
+        positions = np.asarray(trajectory.position(t), dtype=float)
+        velocities = np.asarray(trajectory.velocity(t), dtype=float)
+        here = self._last
+        error = math.dist(here.pose[:3], positions[0, :3])
+        yaw_error = abs(here.pose[3] - positions[0, 3])
+        if error > START_TOLERANCE or yaw_error > YAW_START_TOLERANCE:
+            raise StageError(f"{self.name}: arm is {error * 1e3:.2f} mm / {yaw_error * 1e3:.1f} mrad from the "
+                             f"trajectory's start {positions[0].tolist()}; move_to it first")
+        with self._lock:
+            if self._mode != _IDLE:
+                raise StageError(f"{self.name}: cannot start a trajectory while {self._mode}")
+            self._plan = (positions, velocities, float(t[1]), float(t0), duration)
+            self._mode = _RUNNING
+
+    def poll(self) -> list[StageSample]:
+        if self._control is None:
+            raise StageError(f"{self.name}: not connected")
+        self._check_stuck()
+        with self._lock:
+            samples = list(self._samples)
+            self._samples.clear()
+        if self._fault is not None and (not samples or self._fault_seen):
+            raise self._fault
+        if self._fault is not None:
+            self._fault_seen = True  # hand over what arrived before the fault; raise on the next call
+        return samples
+
+    def _check_stuck(self) -> None:
+        if self._thread is not None and self._thread.is_alive() and self._fault is None:
+            stuck = time.monotonic() - self._heartbeat
+            if stuck > STUCK_THREAD:
+                self._fail(StageError(f"{self.name}: driver blocked in a ur_rtde call for {stuck:.1f} s "
+                                      f"(controller not responding)"))
+
+    def actual(self) -> StageSample:
+        self._require_connected()
+        return self._last
+
+    def stop(self) -> None:
+        """Request an immediate stop; the driver thread sends it within one cycle. No locks taken."""
+        self._stop_requested = True
+
+    def describe(self) -> dict:
+        try:
+            ur_rtde = importlib.metadata.version("ur_rtde")
+        except importlib.metadata.PackageNotFoundError:
+            ur_rtde = None
+        return {
+            "driver": "ur", "host": self.host, **self._identity, "ur_rtde": ur_rtde,
+            "frequency": self.frequency, "max_speed": self.max_speed, "max_accel": self.max_accel,
+            "max_yaw_rate": self.max_yaw_rate, "workspace": [list(c) for c in self.workspace],
+            "base_pose": self.base_pose, "origin": self._origin.tolist(),
+            "reference_rotation": _matrix_to_rotvec(self._reference),
+            "position_gain": POSITION_GAIN, "clock_offset": self._offset.offset if self._offset.known else None,
+        }
+
+    # -- the driver thread ---------------------------------------------------------------------
+    def _fail(self, error: StageError) -> None:
+        """Record the first fault and stop the arm if the link still works (bounded wait)."""
+        with self._lock:
+            if self._fault is not None:
+                return
+            self._fault = error
+            self._mode, self._plan = _IDLE, None
+            done, self._move_done = self._move_done, None
+        if done is not None:
+            done.set()
+        control = self._control
+        if control is not None and self._link_ok():
+            stopped = threading.Event()
+
+            def send_stop() -> None:
+                try:
+                    control.speedStop(STOP_DECELERATION)
+                finally:
+                    stopped.set()
+
+            threading.Thread(target=send_stop, name=f"{self.name} fault stop", daemon=True).start()
+            stopped.wait(timeout=1.0)
+
+    def _run(self) -> None:
+        control = self._control
+        while not self._quit:
+            cycle = control.initPeriod()
+            try:
+                self._cycle(control)
+            except StageError as exc:
+                self._fail(exc)
+                return
+            except Exception as exc:  # a ur_rtde error: report it rather than die silently
+                self._fail(StageError(f"{self.name}: driver error: {exc!r}"))
+                return
+            self._heartbeat = time.monotonic()
+            control.waitPeriod(cycle)
+
+    def _cycle(self, control) -> None:
+        receive = self._receive
+        if not (receive.isConnected() and control.isConnected()):
+            raise StageError(f"{self.name}: lost the RTDE connection to the controller")
+        reading = self._read()
+        if reading is not None:
+            sample = self._to_sample(*reading)
+            speed = receive.getActualTCPSpeed()
+            self._last_speed = math.sqrt(speed[0] ** 2 + speed[1] ** 2 + speed[2] ** 2)
+            with self._lock:
+                self._samples.append(sample)
+                self._last = sample
+        elif time.monotonic() - self._last_data_host > STALE_DATA:
+            raise StageError(f"{self.name}: no RTDE data for {STALE_DATA:g} s (controller frozen or link down)")
+        bits = receive.getSafetyStatusBits()
+        if bits & EMERGENCY_STOP_BIT:
+            raise StageError(f"{self.name}: emergency stop (safety_status_bits {bits:#x})")
+        if bits & PROTECTIVE_STOP_BIT:
+            raise StageError(f"{self.name}: protective stop (safety_status_bits {bits:#x}); "
+                             f"clear it on the pendant before moving again")
+        runtime_state = receive.getRuntimeState()
+        if runtime_state != RUNTIME_PLAYING:
+            raise StageError(f"{self.name}: the control script is not running on the controller "
+                             f"(runtime_state {runtime_state}; stopped on the pendant or by the RTDE watchdog?)")
+
+        if self._stop_requested:
+            self._stop_requested = False
+            with self._lock:
+                mode, self._mode, self._plan = self._mode, _IDLE, None
+                done, self._move_done = self._move_done, None
+            self._move_stopped = done is not None
+            if mode == _MOVING:
+                control.stopL(STOP_DECELERATION, False)
+            elif mode == _RUNNING or self._last_speed > 1e-4:
+                control.speedStop(STOP_DECELERATION)
+            if done is not None:
+                done.set()
+            return
+
+        mode = self._mode
+        if mode == _RUNNING:
+            self._follow(control)
+        elif mode == _MOVE_REQUESTED:
+            target, _ = self._move_target
+            self._move_op = control.getAsyncOperationProgressEx().operationId()
+            if not control.moveL(target, self.max_speed, self.max_accel, True):
+                raise StageError(f"{self.name}: controller refused moveL to {target} "
+                                 f"(runtime_state {receive.getRuntimeState()})")
+            self._last_send = time.monotonic()
+            self._mode = _MOVING
+        elif mode == _MOVING:
+            status = control.getAsyncOperationProgressEx()
+            if status.operationId() != self._move_op and not status.isAsyncOperationRunning():
+                self._finish_move()
+        if time.monotonic() - self._last_send > KICK_INTERVAL:
+            control.kickWatchdog()
+            self._last_send = time.monotonic()
+
+    def _finish_move(self) -> None:
+        target, yaw = self._move_target
+        here = self._last
+        error = math.dist(np.asarray(here.pose[:3]) + self._origin, target[:3])
+        yaw_error = abs(_wrap(here.pose[3] - yaw))
+        if error > MOVE_TOLERANCE or yaw_error > YAW_MOVE_TOLERANCE:
+            raise StageError(f"{self.name}: moveL ended {error * 1e3:.2f} mm / {yaw_error * 1e3:.1f} mrad "
+                             f"from its target")
+        self._yaw_near = yaw + _wrap(here.pose[3] - yaw)  # report yaw on the branch that was asked for
+        with self._lock:
+            self._last = StageSample(here.t, (*here.pose[:3], self._yaw_near), here.device_t)
+            self._mode = _IDLE
+            done, self._move_done = self._move_done, None
+        if done is not None:
+            done.set()
+
+    def _follow(self, control) -> None:
+        positions, velocities, step, t0, duration = self._plan
+        now = self.clock.now()
+        tau = now - t0
+        if tau < 0:
+            return
+        if tau >= duration:
+            with self._lock:
+                self._mode, self._plan = _IDLE, None
+            control.speedStop(self.max_accel)
+            return
+        sample = self._last
+        ref = _interpolate(positions, step, min(max(sample.t - t0, 0.0), duration))
+        ex, ey, ez = ref[0] - sample.pose[0], ref[1] - sample.pose[1], ref[2] - sample.pose[2]
+        eyaw = ref[3] - sample.pose[3]
+        error = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if error > TRACKING_LIMIT or abs(eyaw) > YAW_TRACKING_LIMIT:
+            raise StageError(f"{self.name}: arm is {error * 1e3:.2f} mm / {abs(eyaw) * 1e3:.1f} mrad behind the "
+                             f"trajectory at t = {tau:.3f} s (limits {TRACKING_LIMIT * 1e3:g} mm / "
+                             f"{YAW_TRACKING_LIMIT * 1e3:g} mrad)")
+        scale = min(1.0, CORRECTION_LIMIT / (POSITION_GAIN * error)) if error > 0 else 1.0
+        ff = _interpolate(velocities, step, tau)
+        vx = ff[0] + POSITION_GAIN * ex * scale
+        vy = ff[1] + POSITION_GAIN * ey * scale
+        vz = ff[2] + POSITION_GAIN * ez * scale
+        wz = ff[3] + max(-YAW_CORRECTION_LIMIT, min(YAW_CORRECTION_LIMIT, POSITION_GAIN * eyaw))
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if speed > self.max_speed:
+            vx, vy, vz = (v * self.max_speed / speed for v in (vx, vy, vz))
+        wz = max(-self.max_yaw_rate, min(self.max_yaw_rate, wz))
+        if not control.speedL([vx, vy, vz, 0.0, 0.0, wz], self.max_accel, self.period):
+            raise StageError(f"{self.name}: controller refused speedL (runtime_state "
+                             f"{self._receive.getRuntimeState()}: control script not running?)")
+        self._last_send = time.monotonic()
