@@ -157,8 +157,8 @@ class LogReader:
                         encoding=encoding)
 
     def messages(self, topic: str) -> Iterator[tuple[float, dict]]:
-        """(t, payload) per message of a JSON topic, streamed; protobuf topics (e.g. /events)
-        come as dicts with the proto field names."""
+        """(t, payload) per message of a JSON topic, streamed; protobuf topics (e.g. /events,
+        /camera/annotations) come as dicts with the proto field names (MessageToDict)."""
         self._require_topic(topic)
         decoders: dict[int, Callable[[bytes], Any]] = {}
         for schema, channel, message in self._messages(topic):
@@ -233,33 +233,31 @@ class LogReader:
                 else:
                     yield record
 
-    def _messages(self, topic: str) -> Iterator[tuple[Schema | None, Channel, Message]]:
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
+    def _scan(self, schemas: dict[int, Schema], channels: dict[int, Channel]
+              ) -> Iterator[tuple[Schema | None, Channel, Message]]:
+        """Every message with its schema and channel, filling schemas and channels as they come."""
         for record in self._records(decompress=True):
             if isinstance(record, Message):
                 channel = channels.get(record.channel_id)
-                if channel is not None and channel.topic == topic:
+                if channel is not None:
                     yield schemas.get(channel.schema_id), channel, record
             elif isinstance(record, Channel):
                 channels[record.id] = record
             elif isinstance(record, Schema):
                 schemas[record.id] = record
 
+    def _messages(self, topic: str) -> Iterator[tuple[Schema | None, Channel, Message]]:
+        return (found for found in self._scan({}, {}) if found[1].topic == topic)
+
     def _scan_counts(self) -> tuple[dict[int, Channel], dict[int, Schema], dict[int, int], tuple | None]:
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
         counts: dict[int, int] = {}
         start = end = None
-        for record in self._records(decompress=True):
-            if isinstance(record, Message):
-                counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
-                start = record.log_time if start is None else min(start, record.log_time)
-                end = record.log_time if end is None else max(end, record.log_time)
-            elif isinstance(record, Channel):
-                channels[record.id] = record
-            elif isinstance(record, Schema):
-                schemas[record.id] = record
+        for _, channel, message in self._scan(schemas, channels):
+            counts[channel.id] = counts.get(channel.id, 0) + 1
+            start = message.log_time if start is None else min(start, message.log_time)
+            end = message.log_time if end is None else max(end, message.log_time)
         return channels, schemas, counts, (start, end) if start is not None else None
 
     def _payload_decoder(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:

@@ -11,9 +11,10 @@ one, otherwise equal to log_time as MCAP requires. seq arguments go to the MCAP 
 Crash safety: the open chunk is closed and handed to the OS at least once per flush_interval of
 rig time (checked on every write) and of wall time (checked on every write, and by a background
 thread while nothing is written), so a killed process loses at most the last flush_interval.
-(There is no fsync: a power cut may lose what the OS had not written yet.) Memory holds at most one
-chunk, compressed with zstd level 1 (see ZSTD_LEVEL). Arguments are checked before anything is written, so a bad call raises ValueError and
-leaves the file intact. All methods may be called from several threads.
+(There is no fsync: a power cut may lose what the OS had not written yet.) Memory holds at most
+one chunk, compressed with zstd level 1 (see ZSTD_LEVEL). Arguments are checked before anything
+is written, so a bad call raises ValueError and leaves the file intact. All methods may be called
+from several threads.
 """
 from __future__ import annotations
 
@@ -70,23 +71,23 @@ _MARKER_COLOR = Color(r=0.1, g=0.9, b=0.2, a=1.0)
 _MARKER_DIAMETER = 12.0  # px
 
 
-def jsonable(value: Any) -> Any:
+def _jsonable(value: Any) -> Any:
     """value as plain JSON types: numpy arrays/scalars -> lists/numbers, non-finite -> None."""
     if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
+        return _jsonable(value.tolist())
     if isinstance(value, np.generic):
-        return jsonable(value.item())
+        return _jsonable(value.item())
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
+        return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
+        return [_jsonable(v) for v in value]
     return value
 
 
 def _json_bytes(payload: dict) -> bytes:
-    return json.dumps(jsonable(payload), allow_nan=False, separators=(",", ":")).encode()
+    return json.dumps(_jsonable(payload), allow_nan=False, separators=(",", ":")).encode()
 
 
 def _vector(name: str, values: Any, length: int) -> list:
@@ -151,7 +152,7 @@ class Recorder:
             if isinstance(value, str):
                 record[key] = value
             else:
-                record[key] = json.dumps(jsonable(value), allow_nan=False)
+                record[key] = json.dumps(_jsonable(value), allow_nan=False)
                 encoded.append(key)
         if JSON_KEYS in record:
             raise ValueError(f"metadata key {JSON_KEYS!r} is reserved")
