@@ -100,3 +100,35 @@ def test_killed_idle_writer_was_flushed_by_the_wall_clock(tmp_path):
         [frame] = log.frames()
         np.testing.assert_array_equal(frame.image, noisy_image(0, 160, 120))
         assert log.summary()["messages"] == 4
+
+
+def test_a_log_cut_at_any_byte_reads_exactly_its_complete_chunks(tmp_path):
+    from drivers.interfaces import Frame
+    from mcap.reader import make_reader
+    from rig.recorder import Recorder
+
+    whole = tmp_path / "whole.mcap"
+    with Recorder(whole, chunk_size=10_000) as rec:
+        rec.metadata("protocol", {"name": "cut"})
+        for i in range(60):
+            rec.image(Frame(noisy_image(i, 64, 48), t=i / 30, seq=i))
+    data = whole.read_bytes()
+    with open(whole, "rb") as f:
+        reader = make_reader(f)
+        chunks = reader.get_summary().chunk_indexes
+        log_times = [m.log_time for _, _, m in reader.iter_messages()]
+    assert len(chunks) > 10
+
+    cut = tmp_path / "cut.mcap"
+    # from the first chunk on (header and metadata come before it) to past the last one
+    end = chunks[-1].chunk_start_offset + chunks[-1].chunk_length
+    for size in range(chunks[0].chunk_start_offset, end + 50, 997):
+        cut.write_bytes(data[:size])
+        expected = sum(1 for c in chunks if c.chunk_start_offset + c.chunk_length <= size
+                       for t in log_times if c.message_start_time <= t <= c.message_end_time)
+        with LogReader(cut) as log:
+            assert not log.complete
+            frames = list(log.frames()) if expected else []
+            assert [f.seq for f in frames] == list(range(expected)), f"cut at {size} bytes"
+            assert log.summary()["messages"] == expected
+            assert log.metadata()["protocol"] == {"name": "cut"}
