@@ -30,6 +30,7 @@ def spd_inverse(a: np.ndarray, inv: np.ndarray) -> bool:
     """inv <- a^-1 for symmetric positive definite a by Cholesky; a's lower triangle is destroyed.
 
     Returns False (inv untouched) when a is not numerically positive definite (or holds NaN).
+    The factor's diagonal is kept as reciprocals: multiplications instead of divisions.
     """
     k = a.shape[0]
     for j in range(k):
@@ -38,24 +39,24 @@ def spd_inverse(a: np.ndarray, inv: np.ndarray) -> bool:
             d -= a[j, p] * a[j, p]
         if not d > 0.0:
             return False
-        d = np.sqrt(d)
-        a[j, j] = d
+        r = 1.0 / np.sqrt(d)
+        a[j, j] = r
         for i in range(j + 1, k):
             e = a[i, j]
             for p in range(j):
                 e -= a[i, p] * a[j, p]
-            a[i, j] = e / d
+            a[i, j] = e * r
     for c in range(k):  # solve L L^T x = e_c, one column at a time
         for i in range(k):
             e = 1.0 if i == c else 0.0
             for p in range(i):
                 e -= a[i, p] * inv[p, c]
-            inv[i, c] = e / a[i, i]
+            inv[i, c] = e * a[i, i]
         for i in range(k - 1, -1, -1):
             e = inv[i, c]
             for p in range(i + 1, k):
                 e -= a[p, i] * inv[p, c]
-            inv[i, c] = e / a[i, i]
+            inv[i, c] = e * a[i, i]
     return True
 
 
@@ -114,12 +115,12 @@ def lstsq_into(phi: np.ndarray, u: np.ndarray, cond_max: float, theta: np.ndarra
 
 @njit(cache=True)
 def observer_frame(meas: np.ndarray, meas_prev: np.ndarray, ramp: bool, h: float, n_sub: int,
-                   basis: np.ndarray, twisting: bool,
-                   g1: float, g2: float, tau_c: float, tau_p: float, wn: float, zeta: float,
-                   cond_max: float, boxcar: bool, z: np.ndarray, v: np.ndarray, xhat: np.ndarray,
-                   w: np.ndarray, u_prev: np.ndarray, ueq: np.ndarray, theta: np.ndarray,
-                   theta_f: np.ndarray, out: np.ndarray, phi: np.ndarray, g: np.ndarray,
-                   ginv: np.ndarray, s: np.ndarray, t_prev: np.ndarray) -> tuple[float, int]:
+                   basis: np.ndarray, twisting: bool, g1: float, g2: float, tau_c: float, tau_p: float,
+                   wn: float, zeta: float, cond_max: float, boxcar: bool,
+                   z: np.ndarray, v: np.ndarray, xhat: np.ndarray, w: np.ndarray, u_prev: np.ndarray,
+                   ueq: np.ndarray, theta: np.ndarray, theta_f: np.ndarray, out: np.ndarray,
+                   phi: np.ndarray, g: np.ndarray, ginv: np.ndarray, s: np.ndarray,
+                   t_prev: np.ndarray) -> tuple[float, int]:
     """One frame period of the thesis observer: n_sub sub-steps of length h, all points at once.
 
     Per sub-step and coordinate (appendix A order): interpolator wn^2/(s^2+2 zeta wn s+wn^2) driven
@@ -145,9 +146,9 @@ def observer_frame(meas: np.ndarray, meas_prev: np.ndarray, ramp: bool, h: float
     for a in range(k):
         out[a] = 0.0
     for i in range(n_sub):
-        frac = (i + 1.0) / n_sub if ramp else 1.0
+        frac = (i + 1.0) / n_sub
         for j in range(n2):
-            m = meas_prev[j] + frac * (meas[j] - meas_prev[j])
+            m = meas_prev[j] + frac * (meas[j] - meas_prev[j]) if ramp else meas[j]
             v[j] = (v[j] + hw2 * (m - z[j])) / den
             z[j] += h * v[j]
             sig = z[j] - xhat[j]
@@ -167,16 +168,16 @@ def observer_frame(meas: np.ndarray, meas_prev: np.ndarray, ramp: bool, h: float
         for a in range(k):
             t_prev[a] = theta[a]
         regressor_into(basis, z, phi)
-        ok = lstsq_into(phi, ueq, cond_max, theta, g, ginv, s) <= cond_max
-        n_ill += 0 if ok else 1
-        for a in range(k):
-            if not ok:
-                pass  # hold the filtered output (theta is held too)
-            elif tau_p > 0.0:
-                theta_f[a] = (ap * (theta[a] + t_prev[a]) + (2.0 - ap) * theta_f[a]) / (2.0 + ap)
-            else:
-                theta_f[a] = theta[a]
-            if boxcar:
+        if lstsq_into(phi, ueq, cond_max, theta, g, ginv, s) <= cond_max:
+            for a in range(k):
+                if tau_p > 0.0:
+                    theta_f[a] = (ap * (theta[a] + t_prev[a]) + (2.0 - ap) * theta_f[a]) / (2.0 + ap)
+                else:
+                    theta_f[a] = theta[a]
+        else:
+            n_ill += 1  # theta and theta_f held
+        if boxcar:
+            for a in range(k):
                 out[a] += theta_f[a] / n_sub
     if not boxcar:
         for a in range(k):

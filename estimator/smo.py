@@ -13,6 +13,12 @@ bias 0.001; M = 40 as in estimator-findings.md), with two deliberate departures:
   more lag). boxcar = False gives the thesis's plain sampled output.
 - The appendix code overwrites u_prev before its Tustin filter (so u_eq = u); the filter here is
   the intended one.
+The interpolator is driven by the latest frame's points (a step each frame, as in the appendix).
+With dropped frames that step input lets the interpolator catch up during the longer period, so
+the frame-averaged speed swings around every drop (omega RMSE 0.22 rad/s with 10 % drops in the
+tests); ramp = True drives it instead by a ramp from the previous frame's points to the latest
+(the thesis's "linear interpolation block"), which removes both that and the frame-rate ripple
+(0.0014 rad/s) for about the same lag at t50.
 M must exceed the fastest tracked point's image speed (px/s) or the observer cannot follow: that
 is detected (|sigma| beyond lost_ratio * M * h for lost_frames frames in a row) and flagged
 SLIDING_LOST. The initial state is the appendix's: observer at the first measurement + bias.
@@ -46,14 +52,15 @@ class SlidingModeObserver(BaseEstimator):
     name = "smo"
     DEFAULTS = {"M": 40.0, "D": 0.0, **COMMON}
 
+    NON_NEGATIVE = ("tau_c", "tau_p", "bias", "D")
+    POSITIVE = ("M", "wn", "zeta", "cond_max", "lost_ratio")
+
     def _check_settings(self) -> None:
         s = self.settings
-        for key in ("tau_c", "tau_p", "bias", "D"):
-            if key in s:
-                require(s[key] >= 0, self.name, key, ">= 0", s[key])
-        for key in ("wn", "zeta", "cond_max", "lost_ratio", "M", "L", "k1", "k2"):
-            if key in s:
-                require(s[key] > 0, self.name, key, "> 0", s[key])
+        for key in self.NON_NEGATIVE:
+            require(s[key] >= 0, self.name, key, ">= 0", s[key])
+        for key in self.POSITIVE:
+            require(s[key] > 0, self.name, key, "> 0", s[key])
         for key in ("substeps", "lost_frames"):
             require(s[key] >= 1, self.name, key, ">= 1", s[key])
 
@@ -84,9 +91,9 @@ class SlidingModeObserver(BaseEstimator):
         h = dt / n_sub
         twisting, g1, g2 = self._gains()
         sigma_max, n_ill = kernels.observer_frame(
-            flat, self._meas_prev, s["ramp"], h, n_sub, self.model.basis, twisting, g1, g2, s["tau_c"], s["tau_p"], s["wn"], s["zeta"],
-            s["cond_max"], s["boxcar"], self._z, self._v, self._xhat, self._w, self._u_prev, self._ueq,
-            self._theta, self._theta_f, self._out, *self._scratch)
+            flat, self._meas_prev, s["ramp"], h, n_sub, self.model.basis, twisting, g1, g2, s["tau_c"],
+            s["tau_p"], s["wn"], s["zeta"], s["cond_max"], s["boxcar"], self._z, self._v, self._xhat, self._w,
+            self._u_prev, self._ueq, self._theta, self._theta_f, self._out, *self._scratch)
         self._meas_prev = flat
         self._elapsed += dt
         outside = sigma_max > self._band(h)
