@@ -8,9 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
+from drivers.interfaces import Frame
 from log_frames import noisy_image
 from rig.logreader import LogReader
+from rig.recorder import Recorder
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -103,10 +106,6 @@ def test_killed_idle_writer_was_flushed_by_the_wall_clock(tmp_path):
 
 
 def test_a_log_cut_at_any_byte_reads_exactly_its_complete_chunks(tmp_path):
-    from drivers.interfaces import Frame
-    from mcap.reader import make_reader
-    from rig.recorder import Recorder
-
     whole = tmp_path / "whole.mcap"
     with Recorder(whole, chunk_size=10_000) as rec:
         rec.metadata("protocol", {"name": "cut"})

@@ -4,6 +4,7 @@ import time
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from drivers.clock import VirtualClock
 from drivers.interfaces import StageSample
@@ -96,8 +97,6 @@ def test_every_topic_round_trips(tmp_path, make_frame):
 
 
 def test_log_times_are_rig_time_plus_offset(tmp_path, make_frame):
-    from mcap.reader import make_reader
-
     path = tmp_path / "run.mcap"
     with Recorder(path, time_offset=OFFSET) as rec:
         rec.image(make_frame(0, t=2.5, device_t=0.75))
