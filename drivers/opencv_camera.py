@@ -71,9 +71,9 @@ class OpenCVCamera:
         self._cap = cap
         self._seq, self._ended, self._latest, self._t0, self.dropped = 0, False, None, None, 0
         if self.kind != "file":
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._capture_loop, args=(cap,), daemon=True,
-                                            name=f"capture:{self.name}")
+            self._stop = threading.Event()  # its own per thread: a stuck old one stays stopped
+            self._thread = threading.Thread(target=self._capture_loop, args=(cap, self._stop),
+                                            daemon=True, name=f"capture:{self.name}")
             self._thread.start()
 
     def close(self) -> None:
@@ -163,16 +163,18 @@ class OpenCVCamera:
             self.clock.sleep_until(self._t0 + self._seq / self.fps)
         return self._frame(image, self.clock.now(), cap)
 
-    def _capture_loop(self, cap: cv2.VideoCapture) -> None:
+    def _capture_loop(self, cap: cv2.VideoCapture, stop: threading.Event) -> None:
         try:
-            while not self._stop.is_set():
+            while not stop.is_set():
                 ok = cap.grab()
                 t = self.clock.now()
                 image = cap.retrieve()[1] if ok else None
-                if image is None:
+                if image is None or stop.is_set():
                     break
                 frame = self._frame(image, t, cap)
                 with self._cond:
+                    if stop.is_set():  # closed (and maybe reopened) while converting
+                        break
                     if self._latest is not None:
                         self.dropped += 1
                     self._latest = frame
@@ -180,5 +182,6 @@ class OpenCVCamera:
         finally:
             cap.release()
             with self._cond:
-                self._ended = True
-                self._cond.notify_all()
+                if stop is self._stop:  # not superseded by a reopen
+                    self._ended = True
+                    self._cond.notify_all()
