@@ -142,9 +142,7 @@ class FeatureExtractor:
     def _thesis(self, gray: np.ndarray) -> np.ndarray:
         if self.n_markers == 1:
             m = cv2.moments(self._mask(gray), binaryImage=True)
-            found = np.array([[m["m10"] / m["m00"], m["m01"] / m["m00"]]]) if m["m00"] > 0 else np.full((1, 2), np.nan)
-            self._locked = True
-            return found
+            return np.array([[m["m10"] / m["m00"], m["m01"] / m["m00"]]]) if m["m00"] > 0 else np.full((1, 2), np.nan)
         return self._assign(self._blobs(gray), range(self.n_markers))
 
     def _roi_centroid(self, gray: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, float, bool]:

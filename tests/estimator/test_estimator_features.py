@@ -1,9 +1,10 @@
 """Feature extraction on rendered frames (320x240, dark anti-aliased discs r = 5 px, noise 2 grey levels)."""
 import numpy as np
 import pytest
-from est_synth import render_discs
+from est_synth import render_discs, trajectory
 
 from estimator.features import FeatureExtractor, to_pixels
+from estimator.models import get_model
 from estimator.registry import ESTIMATORS, make_estimator, run_batch
 
 H, W = 240, 320
@@ -96,3 +97,32 @@ def test_rendered_counter_clockwise_rotation_gives_positive_omega():
         settings = {"M": 100.0} if name == "smo" else {}  # markers move at 60 px/s
         out = run_batch(make_estimator(name, "rigid", **settings), times, points)
         assert out[-1].params["omega"] == pytest.approx(omega, abs=0.05), name
+
+
+def test_rendered_rigid_motion_end_to_end():
+    """estimator-findings.md's second scenario: two r = 4 px marks at ~30 px, omega 2, b (1.5, -0.9),
+    30 fps, frames rendered with noise, features by roi_centroid; RMSE of omega after 1 s.
+
+    Measured (findings in brackets): smo M = 100 boxcar 0.0029 (0.0056), the thesis output 0.095
+    (0.091), M = 40 below the marks' 60 px/s: 0.43 and flagged (0.35), fdls 0.0085 (0.0157),
+    kalman q = 0.1 0.0028 (0.0077), stsmo 0.0029. Feature RMS error 0.008 px.
+    """
+    times = np.arange(301) / 30.0
+    theta = np.array([2.0, 1.5, -0.9])
+    truth = trajectory(get_model("rigid"), lambda t: theta, np.array([[30.0, 0.0], [-20.0, 22.0]]), times)
+    fx = FeatureExtractor(n_markers=2)
+    points = np.array([fx.extract(render_discs(to_pixels(p, CENTRE), radius=4.0, rng=RNG)) for p in truth])
+    if np.linalg.norm(points[0, 0] - truth[0, 0]) > 1:
+        points = points[:, ::-1]  # numbering by angle: compare like with like
+    assert np.sqrt(np.mean((points - truth) ** 2)) < 0.015
+    after = times >= 1.0
+    for name, settings, bound, flagged in [("smo", {"M": 100.0}, 0.006, False),
+                                           ("smo", {"M": 100.0, "boxcar": False}, 0.14, False),
+                                           ("smo", {"M": 40.0}, None, True), ("fdls", {}, 0.014, False),
+                                           ("kalman", {}, 0.005, False), ("stsmo", {}, 0.006, False)]:
+        out = run_batch(make_estimator(name, "rigid", **settings), times, list(points))
+        omega = np.array([e.params["omega"] for e in out])
+        lost = any("sliding_lost" in e.flags for e in out[30:])
+        assert lost == flagged, (name, settings)
+        if bound is not None:
+            assert np.sqrt(np.mean((omega[after] - 2.0) ** 2)) < bound, (name, settings)
