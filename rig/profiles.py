@@ -210,6 +210,10 @@ class Profile:
 
     def _evaluate(self, t, what: str) -> np.ndarray:
         idx, tau = self._locate(t)
+        if idx[0] == idx[-1] and (idx.size <= 2 or np.all(idx == idx[0])):  # one segment: the common case
+            seg = int(idx[0])
+            out = getattr(self.segments[seg], what)(tau)
+            return out + self._offsets[seg] if what == "displacement" else out
         out = np.zeros((tau.size, 4))
         for i in np.unique(idx):
             mask = idx == i

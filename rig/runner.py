@@ -161,12 +161,8 @@ class Runner:
             frame.t = t
             for sample in self.stage.poll():
                 rec.actual(type(sample)(self.run_time(sample.t), sample.pose, sample.device_t))
-            while next_command <= t:
-                tc = next_command - self.t0
-                tc_arr = np.array([tc])
-                rec.command(next_command, traj.position(tc_arr)[0], traj.velocity(tc_arr)[0],
-                            traj.segment_name(tc) if 0 <= tc <= duration else "hold")
-                next_command = round(next_command + 1.0 / COMMAND_RATE, 9)
+            if next_command <= t:
+                next_command = self._record_commands(next_command, t)
             if last_seq is not None and frame.seq > last_seq + 1:
                 lost = frame.seq - last_seq - 1
                 record.dropped += lost
@@ -196,6 +192,17 @@ class Runner:
             record.frames += 1
             if self.progress is not None:
                 self.progress(min(max(tp / duration, 0.0), 1.0), tp)
+
+    def _record_commands(self, first: float, until: float) -> float:
+        """Log the commanded samples due from run time `first` up to `until`; returns the next due time."""
+        traj, duration = self.trajectory, self.trajectory.duration
+        n = int(math.floor((until - first) * COMMAND_RATE + 1e-9)) + 1
+        times = np.round(first + np.arange(n) / COMMAND_RATE, 9)
+        tc = times - self.t0
+        positions, velocities = traj.position(tc), traj.velocity(tc)
+        for t, tci, p, v in zip(times, tc, positions, velocities):
+            self.recorder.command(float(t), p, v, traj.segment_name(tci) if 0 <= tci <= duration else "hold")
+        return float(np.round(first + n / COMMAND_RATE, 9))
 
     # -- cleanup ---------------------------------------------------------------------------
     def _event(self, level: str, message: str) -> None:

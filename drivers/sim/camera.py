@@ -47,6 +47,7 @@ class SimCamera:
         self._pp = principal_point
         self._markers = np.asarray(markers, dtype=float).reshape(-1, 2)
         self._rng = np.random.default_rng(seed + 7919)
+        self._seed = seed
         self._field = self._make_field()
         self._seq = -1
         self._t_start: float | None = None
@@ -60,6 +61,7 @@ class SimCamera:
     def open(self) -> None:
         self._t_start = self.clock.now()
         self._seq = -1
+        cv2.setRNGSeed(self._seed)
 
     def close(self) -> None:
         self._t_start = None
@@ -93,8 +95,12 @@ class SimCamera:
         if s.blur_sigma > 0:
             img = cv2.GaussianBlur(img, (0, 0), s.blur_sigma)
         if s.noise_sigma > 0:
-            img += self._rng.standard_normal(img.shape, dtype=np.float32) * np.float32(s.noise_sigma)
-        return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+            # OpenCV's generator is ~6x faster than numpy's here; it is seeded in open()
+            noise = np.empty_like(img)
+            cv2.randn(noise, 0.0, s.noise_sigma)
+            img += noise
+        np.maximum(img, 0.0, out=img)
+        return cv2.convertScaleAbs(img)  # rounds and saturates to 0..255
 
     def grab(self, timeout: float = 2.0) -> Frame:
         if self._t_start is None:
