@@ -72,6 +72,7 @@ class PIStage:
         self._samples_lock = threading.Lock()
         self._fault: StageError | None = None
         self._wave_active = False
+        self._wave_plan: dict | None = None
 
     # -- lifecycle -----------------------------------------------------------------------------
     def connect(self) -> None:
@@ -159,6 +160,7 @@ class PIStage:
             "travel_m": [list(lim.travel_min), list(lim.travel_max)] if lim else None,
             "max_velocity_m_s": list(lim.max_velocity) if lim else self._max_velocity_setting,
             "max_acceleration_m_s2": self._max_acceleration,
+            "last_wave": self._wave_plan,
         }
 
     # -- checks and moves ----------------------------------------------------------------------
@@ -298,7 +300,8 @@ class PIStage:
                 client.set(f"DRC {j + 1} {axis} 2")
             client.set(f"RTR {rtr}")
             client.set("DRT 0 9 0")
-        return {"wtr": wtr, "points": n_points, "rtr": rtr, "records": n_records, "dt": servo * rtr}
+        self._wave_plan = {"wtr": wtr, "points": n_points, "rtr": rtr, "records": n_records, "dt": servo * rtr}
+        return self._wave_plan
 
     def _play_wave(self, trajectory: Trajectory, t0: float, plan: dict) -> None:
         client = self._require()

@@ -668,20 +668,19 @@ def main(argv: list[str] | None = None) -> int:
     master, slave, path = open_raw_pty()
     os.set_blocking(master, False)
     links: dict[object, Link] = {master: Link(controller, args.fault)}
-    server = None
-    print(f"pty: {path}", flush=True)
-    if args.tcp is not None:
-        server = socket.create_server(("127.0.0.1", args.tcp))
-        print(f"tcp: 127.0.0.1:{server.getsockname()[1]}", flush=True)
-
     running = True
 
     def _quit(signum: int, frame: object) -> None:
         nonlocal running
         running = False
 
+    # handlers first: whoever reads the pty line may signal us right away
     signal.signal(signal.SIGTERM, _quit)
     signal.signal(signal.SIGINT, _quit)
+    server = socket.create_server(("127.0.0.1", args.tcp)) if args.tcp is not None else None
+    print(f"pty: {path}", flush=True)
+    if server:
+        print(f"tcp: 127.0.0.1:{server.getsockname()[1]}", flush=True)
     try:
         while running:
             watched = list(links) + ([server] if server else [])

@@ -116,6 +116,9 @@ def test_unknown_query_gets_no_reply_then_error_2(gcs):
     with pytest.raises(GCSTimeout):
         short.query("POS? 7")  # a refused query is silent too
     assert gcs.error_code() == 15
+    with pytest.raises(GCSTimeout):
+        short.query("SPA? 1 0x12345678")
+    assert gcs.error_code() == 54
 
 
 def test_set_raises_typed_error(gcs):

@@ -61,8 +61,10 @@ def test_controller_refusing_a_velocity_is_a_clear_error(sim, stage_factory):
 @pytest.mark.parametrize("trajectory, message", [
     (Line([90e-6, 50e-6, 50e-6], [6e-6, 0, 0], 2.0), "x reaches 100.002 um at t=1.667 s, outside the travel"),
     (Line([50e-6, 1e-6, 50e-6], [0, -1e-6, 0], 2.0), "y reaches -0.001 um at t=1.001 s"),
-    (Line([10e-6, 10e-6, 10e-6], [0, 0, 6e-3], 0.01), "z velocity 6000.000 um/s .* exceeds the limit 5000.000 um/s"),
-    (Circle([50e-6, 50e-6, 50e-6], 10e-6, 250.0, 0.1), "x acceleration 0.62[0-9] m/s\\^2 at t=.* exceeds the limit 0.5 m/s\\^2"),
+    (Line([10e-6, 10e-6, 10e-6], [0, 0, 6e-3], 0.01),
+     "z velocity 6000.000 um/s .* exceeds the limit 5000.000 um/s"),
+    (Circle([50e-6, 50e-6, 50e-6], 10e-6, 250.0, 0.1),
+     "x acceleration 0.62[0-9] m/s\\^2 at t=.* exceeds the limit 0.5 m/s\\^2"),
     (Yaw([50e-6, 50e-6, 50e-6], [0, 0, 0], 1.0), "no yaw axis"),
 ])
 def test_check_refuses_before_any_motion(sim, stage_factory, trajectory, message):
@@ -117,7 +119,9 @@ def test_wave_mode_follows_a_circle_from_the_recorder(sim, stage_factory, clock)
     assert np.max(np.abs(pose - expected)) < 0.05e-6
     radius = np.hypot(pose[:, 0] - 50e-6, pose[:, 1] - 50e-6)
     assert np.max(np.abs(radius - 10e-6)) < 0.05e-6
-    assert stage.describe()["servo_time_s"] == 5e-5
+    info = stage.describe()
+    assert info["servo_time_s"] == 5e-5
+    assert info["last_wave"] == {"wtr": 200, "points": 201, "rtr": 200, "records": 201, "dt": pytest.approx(0.01)}
     stage.move_to([50e-6, 50e-6, 50e-6])  # the generators were released: MOV works again
 
 
