@@ -6,6 +6,7 @@ estimate holding the last value; every value handed out is finite.
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -91,7 +92,7 @@ def require(ok: bool, estimator: str, key: str, rule: str, value: Any) -> None:
         raise ValueError(f"setting '{key}' of {estimator} must be {rule}, got {value!r}")
 
 
-class BaseEstimator:
+class BaseEstimator(ABC):
     """Input handling shared by all estimators; subclasses implement `_start` and `_step`.
 
     update(): points None, empty or with any NaN row -> NO_FEATURES; fewer than model.min_points
@@ -131,7 +132,7 @@ class BaseEstimator:
             flags = (TOO_FEW_POINTS,)
             self._gap = True
         else:
-            flat = np.ascontiguousarray(pts.reshape(-1))
+            flat = pts.reshape(-1).copy()  # state may keep it: never alias the caller's buffer
             if flat.size != self._n_coords or (self._gap and self.restart_after_gap):
                 flags = self._start(flat)
             else:
@@ -139,10 +140,10 @@ class BaseEstimator:
             self._n_coords, self._gap, self._t_prev = flat.size, False, t
         return Estimate(t, dict(zip(self.model.params, self._out.tolist())), flags, seq)
 
+    @abstractmethod
     def _start(self, flat: np.ndarray) -> tuple[str, ...]:
         """(Re)initialise from one frame's flat points (2N,); the output stays as held."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _step(self, dt: float, flat: np.ndarray) -> tuple[str, ...]:
         """Advance by dt > 0 to this frame's flat points; update self._out; return flags."""
-        raise NotImplementedError

@@ -20,12 +20,12 @@ class FiniteDifference(BaseEstimator):
         require(self.settings["cond_max"] > 0, self.name, "cond_max", "> 0", self.settings["cond_max"])
 
     def _start(self, flat: np.ndarray) -> tuple[str, ...]:
-        self._prev = flat.copy()
+        self._prev = flat
         return (WARMING_UP,)
 
     def _step(self, dt: float, flat: np.ndarray) -> tuple[str, ...]:
         mid = (0.5 * (flat + self._prev)).reshape(-1, 2)
         vel = (flat - self._prev) / dt
-        self._prev = flat.copy()
+        self._prev = flat
         self._out, _, ok = solve(self.model, mid, vel, cond_max=self.settings["cond_max"], fallback=self._out)
         return () if ok else (ILL_CONDITIONED,)

@@ -76,6 +76,7 @@ class FeatureExtractor:
         self._pos = np.full((self.n_markers, 2), np.nan)  # last pixel (col, row) per marker
         self._prev = np.full((self.n_markers, 2), np.nan)  # the one before, for the prediction
         self._mass = np.full(self.n_markers, np.nan)  # roi weight when found
+        self._seen = np.zeros((self.n_markers, 2), dtype=bool)  # found in the last frame
         self._locked = False
 
     def extract(self, image: np.ndarray) -> np.ndarray:
@@ -86,8 +87,9 @@ class FeatureExtractor:
         else:
             found = self._track(gray)
         seen = ~np.isnan(found)
-        self._prev = np.where(seen, self._pos, np.nan)
+        self._prev = np.where(seen & self._seen, self._pos, np.nan)  # velocity only from consecutive frames
         self._pos = np.where(seen, found, self._pos)  # a lost marker is looked for where it was last
+        self._seen = seen
         h, w = gray.shape
         pp = self.principal_point or ((w - 1) / 2.0, (h - 1) / 2.0)
         return np.stack([found[:, 0] - pp[0], pp[1] - found[:, 1]], axis=1)
