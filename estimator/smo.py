@@ -21,7 +21,8 @@ tests); ramp = True drives it instead by a ramp from the previous frame's points
 (0.0014 rad/s) for about the same lag at t50.
 M must exceed the fastest tracked point's image speed (px/s) or the observer cannot follow: that
 is detected (|sigma| beyond lost_ratio * M * h for lost_frames frames in a row) and flagged
-SLIDING_LOST. The initial state is the appendix's: observer at the first measurement + bias.
+SLIDING_LOST. With the combined control (D > 0) the linear term can carry the rest of the speed
+(see _band). The initial state is the appendix's: observer at the first measurement + bias.
 """
 from __future__ import annotations
 
@@ -69,8 +70,15 @@ class SlidingModeObserver(BaseEstimator):
         return False, self.settings["M"], self.settings["D"]
 
     def _band(self, h: float) -> float:
-        """|sigma| expected while sliding; far beyond it means the sliding mode is lost."""
-        return self.settings["lost_ratio"] * self.settings["M"] * h
+        """|sigma| expected while sliding; far beyond it means the sliding mode is lost.
+
+        Switching alone chatters within ~M h. With D > 0 the linear term may carry the speed
+        the switching gain lacks, from a boundary layer |sigma| = (speed - M) / D: that is
+        still tracking, so the layer is allowed for (speed from the observer's own u_eq).
+        """
+        s = self.settings
+        layer = max(float(np.max(np.abs(self._ueq))) - s["M"], 0.0) / s["D"] if s["D"] > 0 else 0.0
+        return s["lost_ratio"] * (s["M"] * h + layer)
 
     def _start(self, flat: np.ndarray) -> tuple[str, ...]:
         """Observer on the measurement + bias, already moving as the held output says."""

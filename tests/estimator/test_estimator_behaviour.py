@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from est_synth import rmse, trajectory
 
-from estimator.base import Estimator
+from estimator.base import FLAGS, Estimator
 from estimator.models import get_model
 from estimator.registry import ESTIMATORS, list_settings, make_estimator, run_batch
 
@@ -37,6 +37,7 @@ def test_streaming_equals_batch_bit_for_bit(name):
     est = make_estimator(name, "rigid")
     stream = [est.update(t, p) for t, p in zip(times, pts)]
     assert [(e.t, e.params, e.flags) for e in batch] == [(e.t, e.params, e.flags) for e in stream]
+    assert {f for e in batch for f in e.flags} <= set(FLAGS)
     est.reset()
     again = [est.update(t, p) for t, p in zip(times, pts)]
     assert [(e.params, e.flags) for e in again] == [(e.params, e.flags) for e in batch]
@@ -92,6 +93,15 @@ def test_gain_below_point_speed_flags_sliding_lost():
     assert rmse(low, truth, TIMES, ("omega", "b1", "b2"), after=1.0)[0] > 0.1  # 0.19: what the flag is for
     weak = run_batch(make_estimator("stsmo", "rigid", L=10), TIMES, pts)
     assert all("sliding_lost" in e.flags for e in weak[10:])
+
+
+def test_combined_control_carries_speed_beyond_the_switching_gain():
+    """u = D sigma + M sgn(sigma): with D = 150 (the appendix's value) M = 5 suffices for 20 px/s."""
+    pts = list(ccw(np.array([[10.0, 0.0], [-5.0, 8.0]]), 2.0, TIMES))
+    out = run_batch(make_estimator("smo", "rigid", M=5.0, D=150.0), TIMES, pts)
+    assert not any("sliding_lost" in e.flags for e in out)
+    truth = np.tile([2.0, 0.0, 0.0], (len(TIMES), 1))
+    assert rmse(out, truth, TIMES, ("omega", "b1", "b2"), after=1.0)[0] < 0.01  # measured 0.0058
 
 
 def test_warming_up_then_clean():
