@@ -112,7 +112,11 @@ class SimCamera:
             self.clock.sleep_until(t)
             if s.drop_probability > 0 and self._rng.random() < s.drop_probability:
                 continue  # lost frame: the sequence number shows the gap
+            # the exposure is when the pose was read: with a real-time clock and a controller behind
+            # a serial line that is later than scheduled, and stamping it so keeps the data honest
+            before = self.clock.now()
             pose = np.asarray(self._pose_source(), dtype=float)
+            exposure = 0.5 * (before + self.clock.now())
             image = self.render(self.marker_pixels(pose))
-            stamp = t + (self._rng.normal(0.0, s.timestamp_jitter) if s.timestamp_jitter > 0 else 0.0)
+            stamp = exposure + (self._rng.normal(0.0, s.timestamp_jitter) if s.timestamp_jitter > 0 else 0.0)
             return Frame(image=image, t=stamp, seq=self._seq, device_t=t)

@@ -193,3 +193,27 @@ def test_ctrl_c_stops_the_stage_and_closes_the_log(tmp_path):
     assert summary.get("complete", True)
     counts = {t["topic"]: t["count"] for t in summary["topics"]}
     assert frames == counts["/camera/image"] > 5
+
+
+def test_info_and_compare(translation_log, capsys):
+    capsys.readouterr()
+    assert main(["info", str(translation_log)]) == 0
+    out = capsys.readouterr().out
+    assert "/camera/image" in out and "foxglove.RawImage" in out and "[protocol]" in out
+    assert main(["compare", str(translation_log), "--estimators", "smo,fdls", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["estimators"]
+    assert set(rows) == {"smo", "fdls"}
+    # the filtered SMO beats raw finite differences on noise; both track the 12 px/s steps
+    assert rows["smo"]["b1"]["rmse"] < rows["fdls"]["b1"]["rmse"] < 0.2 * V_PX
+
+
+def test_analyze_writes_csv_plot_and_new_log(translation_log, tmp_path, capsys):
+    csv_path, png, new = tmp_path / "a.csv", tmp_path / "a.png", tmp_path / "a.mcap"
+    assert main(["analyze", str(translation_log), "--estimator", "kalman", "--csv", str(csv_path),
+                 "--plot", str(png), "--out", str(new)]) == 0
+    assert csv_path.read_text().splitlines()[0] == "t,b1,b2"
+    assert png.stat().st_size > 10_000
+    with LogReader(new) as r:
+        counts = {t["topic"]: t["count"] for t in r.summary()["topics"]}
+        assert r.metadata()["estimator"]["name"] == "kalman"
+    assert counts["/camera/image"] == counts["/estimate"] > 300
