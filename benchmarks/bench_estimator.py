@@ -2,8 +2,8 @@
 
     .venv/bin/python benchmarks/bench_estimator.py
 
-Estimators: frames/s of update() on the rigid model with 2 points (a counter-clockwise rotation),
-the SMO at its 200 sub-steps per frame against finite-difference least squares (the cheapest
+Estimators (default settings): frames/s of update() on the rigid model with 2 points (a
+counter-clockwise rotation at 30 fps), the SMO at its 200 sub-steps per frame against finite-difference least squares (the cheapest
 honest estimator) and against the 3000 frames/s target. Features: ms/frame at 320x240 with two
 dark markers, ROI centroid tracking against the thesis's full-frame blur + threshold + centroid.
 The process is pinned to one core and numba is warmed up (compiled or loaded from cache) first.
@@ -25,6 +25,7 @@ from estimator.registry import make_estimator  # noqa: E402
 
 TARGET_FPS = 3000.0
 FRAMES = 6000
+CHUNK = 200
 REPEATS = 3
 
 
@@ -35,15 +36,18 @@ def rotation_points(n: int, fps: float = 30.0) -> tuple[np.ndarray, list[np.ndar
     return times, list(pts)
 
 
-def frames_per_second(name: str, times: np.ndarray, points: list[np.ndarray]) -> float:
-    best = np.inf
+def frames_per_second(names: tuple[str, ...], times: np.ndarray, points: list[np.ndarray]) -> dict[str, float]:
+    """Best chunk of CHUNK frames over REPEATS interleaved passes: robust to other load on the core."""
+    best = {name: np.inf for name in names}
     for _ in range(REPEATS):
-        est = make_estimator(name, "rigid", **({"M": 40.0} if name == "smo" else {}))
-        start = time.perf_counter()
-        for t, p in zip(times, points):
-            est.update(t, p)
-        best = min(best, time.perf_counter() - start)
-    return len(times) / best
+        for name in names:
+            est = make_estimator(name, "rigid")
+            for i in range(0, len(times) - CHUNK + 1, CHUNK):
+                start = time.perf_counter()
+                for t, p in zip(times[i:i + CHUNK], points[i:i + CHUNK]):
+                    est.update(t, p)
+                best[name] = min(best[name], time.perf_counter() - start)
+    return {name: CHUNK / value for name, value in best.items()}
 
 
 def rendered_frames(n: int, width: int = 320, height: int = 240) -> list[np.ndarray]:
@@ -60,24 +64,25 @@ def rendered_frames(n: int, width: int = 320, height: int = 240) -> list[np.ndar
     return out
 
 
-def ms_per_frame(method: str, frames: list[np.ndarray]) -> float:
+def ms_per_frame(method: str, frames: list[np.ndarray], chunk: int = 50) -> float:
     best = np.inf
     for _ in range(REPEATS):
         fx = FeatureExtractor(method, n_markers=2)
-        start = time.perf_counter()
-        for img in frames:
-            fx.extract(img)
-        best = min(best, time.perf_counter() - start)
-    return best / len(frames) * 1e3
+        for i in range(0, len(frames) - chunk + 1, chunk):
+            start = time.perf_counter()
+            for img in frames[i:i + chunk]:
+                fx.extract(img)
+            best = min(best, time.perf_counter() - start)
+    return best / chunk * 1e3
 
 
 def main() -> None:
     core = min(os.sched_getaffinity(0))
     os.sched_setaffinity(0, {core})
     times, points = rotation_points(FRAMES)
-    for name in ("smo", "fdls", "kalman", "stsmo"):  # warm-up: numba compile or cache load
-        frames_per_second(name, times[:20], points[:20])
-    fps = {name: frames_per_second(name, times, points) for name in ("smo", "fdls", "kalman", "stsmo")}
+    names = ("smo", "fdls", "kalman", "stsmo")
+    frames_per_second(names, times[:CHUNK], points[:CHUNK])  # warm-up: numba compile or cache load
+    fps = frames_per_second(names, times, points)
     print(f"estimators, rigid model, 2 points, {FRAMES} frames, core {core}:")
     for name, value in fps.items():
         print(f"  {name:7s} {value:10.0f} frames/s  {1e6 / value:7.1f} us/frame")
