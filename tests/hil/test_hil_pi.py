@@ -1,0 +1,72 @@
+"""Hardware in the loop, PI: `rig run` drives the simulated E-727 over a pty with real pyserial,
+the simulated camera images where the controller says the stage is, and the run meets the same
+accuracy bar as the simulated stage. A controller that dies mid-run ends the run with exit 1 and a
+readable log."""
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.simulators.pty_link import SimulatorProcess
+from rig.logreader import LogReader
+
+ROOT = Path(__file__).resolve().parents[2]
+V_PX = 12.0  # 6 um/s at 2 px/um
+
+
+def _rig(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "rig.cli", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture
+def pi_sim():
+    with SimulatorProcess("drivers.simulators.pi_gcs_sim") as sim:
+        yield sim
+
+
+def test_translation_over_the_pi_controller_meets_the_bar(pi_sim, tmp_path):
+    out = tmp_path / "hil.mcap"
+    done = _rig("run", "protocols/nanocube_translation_x.py", "--stage", f"pi:{pi_sim.pty}", "--realtime",
+                "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    with LogReader(out) as r:
+        start = r.metadata()["run"]["profile_start_s"]
+        hardware = r.metadata()["hardware"]
+        est = [(t - start, m["params"]) for t, m in r.messages("/estimate")]
+        actual = [m for _, m in r.messages("/stage/actual")]
+    assert hardware["stage"]["driver"].startswith("pi")
+    t = np.array([x[0] for x in est])
+    b1 = np.array([x[1]["b1"] for x in est])
+    b2 = np.array([x[1]["b2"] for x in est])
+    cruise = ((t > 1.506) & (t < 5.006)) | ((t > 7.512) & (t < 11.012))
+    expected = np.where(t[cruise] < 6, V_PX, -V_PX)
+    rmse = float(np.sqrt(np.mean((b1[cruise] - expected) ** 2)))
+    assert rmse < 0.05 * V_PX, f"b1 RMSE {rmse:.3f} px/s over the PI controller"
+    assert abs(np.mean(b2[cruise])) < 0.02 * V_PX
+    # actual positions came from the controller (POS?) on the host clock, covering the run
+    xs = np.array([a["position"][0] for a in actual])
+    assert len(actual) > 200 and xs.min() < 21e-6 and xs.max() > 43e-6
+
+
+def test_controller_killed_mid_run_exits_1_with_a_readable_log(pi_sim, tmp_path):
+    out = tmp_path / "fault.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "protocols/nanocube_translation_x.py",
+                             "--stage", f"pi:{pi_sim.pty}", "--realtime", "--out", str(out)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 2_000_000):
+        time.sleep(0.1)
+    pi_sim.kill()
+    _, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 1, stderr
+    lines = [line for line in stderr.splitlines() if line.startswith("rig: error")]
+    assert len(lines) == 1
+    with LogReader(out) as r:
+        frames = sum(1 for _ in r.frames())
+        events = [m.get("message", "") for _, m in r.messages("/events")]
+    assert frames > 20
+    assert any("aborted" in e for e in events)
