@@ -487,6 +487,12 @@ class URStage:
         if self._fault is not None:
             raise self._fault
 
+    def _after_pending_stop(self) -> None:
+        """A stop() issued before a new command must not cancel it: let the driver thread take it first."""
+        deadline = time.monotonic() + 10 * STUCK_THREAD
+        while self._stop_requested and self._fault is None and time.monotonic() < deadline:
+            time.sleep(self.period / 2)
+
     def move_to(self, pose: Sequence[float], timeout: float = 30.0) -> None:
         """moveL to the pose at max_speed / max_accel; blocks until there (0.2 mm, 2 mrad)."""
         x, y, z, yaw = (float(v) for v in pose)
@@ -495,6 +501,7 @@ class URStage:
             if not a <= value <= b:
                 raise LimitError(f"{self.name}: move_to {name} = {value:.4f} m is outside the workspace [{a}, {b}] m")
         self._require_connected()
+        self._after_pending_stop()
         position = self._origin + [x, y, z]
         rotation = _matrix_to_rotvec(_rot_z(yaw) @ self._reference)
         done = threading.Event()
@@ -531,6 +538,7 @@ class URStage:
         if error > START_TOLERANCE or yaw_error > YAW_START_TOLERANCE:
             raise StageError(f"{self.name}: arm is {error * 1e3:.2f} mm / {yaw_error * 1e3:.1f} mrad from the "
                              f"trajectory's start {positions[0].tolist()}; move_to it first")
+        self._after_pending_stop()
         with self._lock:
             if self._mode != _IDLE:
                 raise StageError(f"{self.name}: cannot start a trajectory while {self._mode}")

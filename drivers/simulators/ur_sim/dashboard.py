@@ -44,9 +44,7 @@ def reply(ctl: "Controller", line: str) -> tuple[str, bool]:
             return "No program loaded", True
         if low == "isprogramsaved":
             return "true <unnamed>", True
-        if low == "stop":
-            if ctl.script is None:
-                return "Failed to execute: stop", True
+        if low == "stop":  # answered "Stopped" also when nothing runs (ur_rtde relies on it)
             ctl.end_program("stopped from the dashboard")
             return "Stopped", True
         if low == "pause":

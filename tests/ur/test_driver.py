@@ -1,0 +1,165 @@
+"""URStage against the simulated controller: identity, timestamps, move_to, following, stop."""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+import rtde_receive
+
+from drivers.interfaces import LimitError, Stage, StageError
+from drivers.simulators.ur_sim import kinematics
+from drivers.ur import URStage
+from trajectories import Polyline, square
+
+WORKSPACE = ((0.2, -0.2, 0.2), (0.7, 0.4, 0.6))
+START = (0.45, 0.10, 0.40, 0.0)
+
+
+@pytest.fixture(scope="module")
+def stage(sim, clock):
+    """One connected stage for the module (connect + close cost ~2 s)."""
+    s = URStage(sim.host, clock, workspace=WORKSPACE)
+    s.connect()
+    yield s
+    s.close()
+
+
+def collect(stage, until: float, clock) -> list:
+    samples = []
+    while clock.now() < until:
+        time.sleep(0.02)
+        samples += stage.poll()
+    return samples
+
+
+def test_is_a_stage_with_identity_and_limits(stage, sim):
+    assert isinstance(stage, Stage) and stage.name == f"ur:{sim.host}"
+    info = stage.describe()
+    assert info["driver"] == "ur" and info["controller_version"] == "5.11.1.108318"
+    assert info["serial_number"] == "20215300001" and info["robot_model"] == "UR5"
+    limits = stage.limits()
+    assert limits.travel_min == WORKSPACE[0] and limits.travel_max == WORKSPACE[1]
+    assert limits.max_velocity == (0.25,) * 3 and limits.max_yaw_rate == 1.0
+
+
+def test_samples_are_on_the_host_clock_at_the_controller_rate(stage, clock):
+    stage.poll()
+    time.sleep(0.3)
+    now = clock.now()
+    samples = stage.poll()
+    t = np.array([s.t for s in samples])
+    device = np.array([s.device_t for s in samples])
+    assert len(samples) > 0.3 * 500 * 0.5  # a loaded host skips some (RTDE keeps only the newest packet)
+    assert np.all(np.diff(device) > 0) and np.median(np.diff(device)) == pytest.approx(0.002)
+    # host time = controller time + the tracked offset (it moves only as a new least-delayed packet
+    # shows up); the newest sample is only a few ms old
+    offsets = t - device
+    assert np.ptp(offsets) < 1e-3
+    assert now - 0.05 < t[-1] <= now
+    assert stage.actual().device_t >= device[-1]
+
+
+def test_move_to_arrives_and_reports_the_requested_yaw(stage):
+    stage.move_to((0.40, 0.05, 0.35, 0.2))
+    pose = stage.actual().pose
+    assert pose == pytest.approx((0.40, 0.05, 0.35, 0.2), abs=2e-4)
+    stage.move_to(START)
+    assert stage.actual().pose == pytest.approx(START, abs=2e-4)
+
+
+def test_follows_a_translation_and_yaw_square(stage, clock):
+    """2 cm square at 1 cm/s with 0.2 rad/s yaw: position within 0.5 mm (corners: the arm ramps
+    through each 1.4 cm/s velocity step at 1 m/s^2, ~0.1 mm lag), yaw within 5 mrad."""
+    stage.move_to(START)
+    trajectory = square(START, side=0.02, speed=0.01, yaw_rate=0.2)
+    stage.check(trajectory)
+    stage.poll()
+    t0 = clock.now() + 0.05
+    stage.start(trajectory, t0)
+    samples = collect(stage, t0 + trajectory.duration + 0.3, clock)
+    t = np.array([s.t for s in samples])
+    actual = np.array([s.pose for s in samples])
+    during = (t >= t0) & (t <= t0 + trajectory.duration)
+    error = actual[during] - trajectory.position(t[during] - t0)
+    position_error = np.linalg.norm(error[:, :3], axis=1)
+    assert position_error.max() < 5e-4 and np.sqrt(np.mean(position_error ** 2)) < 1e-4
+    assert np.abs(error[:, 3]).max() < 5e-3
+    end = trajectory.position(trajectory.duration)[0]
+    assert actual[-1][:3] == pytest.approx(end[:3], abs=2e-4)  # back at the start corner
+    assert actual[-1][3] == pytest.approx(end[3], abs=1e-3) and end[3] == pytest.approx(1.55)  # turned 1.55 rad
+
+
+def here(stage) -> tuple[float, float, float, float]:
+    """The current pose (tests continue from where the last one ended: moveL rotates slowly)."""
+    return stage.actual().pose
+
+
+def test_stop_from_another_thread_halts_a_run(stage, clock):
+    x, y, z, yaw = here(stage)
+    line = Polyline([(x, y, z), (x + 0.15, y, z)], speed=0.05, yaw0=yaw)
+    t0 = clock.now() + 0.02
+    stage.start(line, t0)
+    threading.Timer(0.5, stage.stop).start()
+    samples = collect(stage, t0 + 1.0, clock)
+    stage.stop()  # idempotent, also when already stopped
+    stage.stop()
+    xs = np.array([s.pose[0] for s in samples])
+    t = np.array([s.t for s in samples])
+    halted = xs[t > t0 + 0.7]
+    assert np.ptp(halted) < 1e-6  # at rest (speedStop at 10 m/s^2 takes 5 ms)
+    assert x + 0.05 * 0.4 < halted[0] < x + 0.05 * 0.7
+    assert isinstance(stage.poll(), list)  # a stop is not a fault
+    stage.move_to((x, y, z, yaw))  # usable again, also right after a stop()
+
+
+def test_stop_interrupts_move_to(stage):
+    x, y, z, yaw = here(stage)
+    threading.Timer(0.2, stage.stop).start()
+    started = time.monotonic()
+    with pytest.raises(StageError, match="interrupted by stop"):
+        stage.move_to((0.25, -0.15, 0.25, yaw))
+    assert time.monotonic() - started < 0.5
+    moved = math.dist(here(stage)[:3], (x, y, z))
+    assert 0.01 < moved < 0.2  # it had started and stopped short
+    stage.move_to((x, y, z, yaw))
+
+
+def test_start_refuses_when_not_at_the_start(stage, clock):
+    x, y, z, yaw = here(stage)
+    elsewhere = square((x + 0.01, y, z, yaw), 0.01, 0.01, 0.0, yaw_ramp=0.0)
+    with pytest.raises(StageError, match="move_to it first"):
+        stage.start(elsewhere, clock.now())
+
+
+def test_move_to_outside_the_workspace_is_a_limit_error(stage):
+    with pytest.raises(LimitError, match="z = 0.1000 m is outside the workspace"):
+        stage.move_to((0.4, 0.1, 0.1, 0.0))
+
+
+def test_virtual_clock_is_refused(sim):
+    from drivers.clock import VirtualClock
+    with pytest.raises(StageError, match="real clock"):
+        URStage(sim.host, VirtualClock()).connect()
+
+
+def test_base_pose_sets_origin_and_yaw_reference(start_sim, clock):
+    own = start_sim()
+    home = kinematics.forward(kinematics.HOME_Q)[1]
+    reference = kinematics.rotvec_to_matrix([0, 0, -0.1]) @ home  # tool down, turned 0.1 rad from home
+    base = (0.40, 0.10, 0.40, *kinematics.matrix_to_rotvec(reference))
+    stage = URStage(own.host, clock, base_pose=base)
+    stage.connect()
+    try:
+        assert stage.actual().pose[3] == pytest.approx(0.1)  # yaw is measured from base_pose's rotation
+        stage.move_to((0.01, 0.02, -0.03, 0.2))
+        r = rtde_receive.RTDEReceiveInterface(own.host, 500.0, ["timestamp", "actual_TCP_pose"])
+        tcp = r.getActualTCPPose()
+        r.disconnect()
+        assert tcp[:3] == pytest.approx([0.41, 0.12, 0.37], abs=2e-4)
+        expected = kinematics.rotvec_to_matrix([0, 0, 0.2]) @ reference
+        assert kinematics.rotvec_to_matrix(tcp[3:]) == pytest.approx(expected, abs=2e-3)
+    finally:
+        stage.close()
