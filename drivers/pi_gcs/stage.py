@@ -265,7 +265,9 @@ class PIStage:
             self.clock.sleep_until(t0 + k * period)
             if self._halt.is_set():
                 break
-            command = self._mov(sample(trajectory, np.array([k * period]))[0])
+            # the profile at the moment of sending: a late wake-up costs no tracking error
+            tau = max(k * period, self.clock.now() - t0) if k < last else trajectory.duration
+            command = self._mov(sample(trajectory, np.array([tau]))[0])
             with client.lock:
                 client.send(command)
                 if k % check_every == 0 or k == last:

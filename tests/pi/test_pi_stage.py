@@ -132,7 +132,8 @@ def test_socket_transport_streams(start_sim, stage_factory, clock):
     t0, samples = run(stage, trajectory, clock)
     pose = np.array([s.pose for s in samples])
     expected = trajectory.position(np.clip(np.array([s.t for s in samples]) - t0 - LAG, 0, 0.5))
-    assert len(samples) >= 20 and np.max(np.abs(pose - expected)) < 0.2e-6
+    assert len(samples) >= 20
+    assert np.max(np.abs(pose - expected)) < 0.2e-6
 
 
 @pytest.mark.parametrize("mode", ["stream", "wave"])
