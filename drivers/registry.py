@@ -20,10 +20,10 @@ class SpecError(ValueError):
 
 
 def _split(spec: str, kind: str, known: tuple[str, ...]) -> tuple[str, str, dict[str, str]]:
-    scheme, _, rest = spec.partition(":")
+    head, _, query = spec.partition("?")
+    scheme, _, target = head.partition(":")
     if scheme not in known:
         raise SpecError(f"--{kind} {spec!r}: unknown driver {scheme!r} (known: {', '.join(known)})")
-    target, _, query = rest.partition("?")
     return scheme, target, dict(parse_qsl(query))
 
 

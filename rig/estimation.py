@@ -16,6 +16,10 @@ from rig.calibration import Calibration
 from rig.expected import max_image_speed
 
 GAIN_MARGIN = 1.5  # the SMO gain must exceed the fastest mark's image speed (estimator-findings.md)
+# Rig defaults where the estimator's own (thesis) default suits a simulation, not a lab camera:
+# feeding the interpolator a ramp between frames keeps a dropped frame from kicking the observer
+# (circle with 10 % drops: omega RMSE 5.2 % -> 0.15 %, for ~16 ms more lag).
+RIG_DEFAULTS = {"ramp": True}
 
 
 @dataclass(frozen=True)
@@ -37,10 +41,12 @@ class EstimatorConfig:
 
 def derive_settings(name: str, model: str, settings: dict, trajectory, markers: np.ndarray,
                     calibration: Calibration) -> dict:
-    """Validate the protocol's settings and fill the ones that depend on the motion (the SMO gain M)."""
+    """Validate the protocol's settings and fill the ones that depend on the motion (the SMO gain M)
+    and the rig's defaults; the result is logged, so `rig analyze` repeats it exactly."""
     get_model(model)  # unknown model -> ValueError naming the known ones
     defaults = list_settings(name)  # unknown estimator -> ValueError
-    out = dict(settings)
+    out = {k: v for k, v in RIG_DEFAULTS.items() if k in defaults}
+    out.update(settings)
     if "M" in defaults and "M" not in out:
         speed = max_image_speed(trajectory, markers, calibration)
         out["M"] = max(float(defaults["M"]), round(GAIN_MARGIN * speed, 3))

@@ -12,7 +12,6 @@ import math
 import platform
 import subprocess
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -35,23 +34,56 @@ class Interrupted(Exception):
     """Ctrl-C or SIGTERM during a run."""
 
 
-@dataclass
-class RunRecord:
-    """What the report and the plot need; the log holds everything else."""
+class Columns:
+    """A growable float table: a few numbers per frame in one array, so memory stays small and a
+    long run does not pile up Python objects (8 bytes per value, capacity doubling)."""
 
-    params: tuple[str, ...]
-    t: list[float] = field(default_factory=list)  # profile time of each frame (s)
-    estimated: list[list[float]] = field(default_factory=list)
-    expected: list[list[float]] = field(default_factory=list)
-    flags: list[tuple[str, ...]] = field(default_factory=list)
-    points: list[np.ndarray] = field(default_factory=list)  # image-plane px per frame
-    expected_points: list[np.ndarray] = field(default_factory=list)
-    dropped: int = 0
-    frames: int = 0
+    def __init__(self, width: int):
+        self._data = np.empty((1024, width))
+        self._n = 0
+
+    def append(self, row) -> None:
+        if self._n == len(self._data):
+            self._data = np.concatenate([self._data, np.empty_like(self._data)])
+        self._data[self._n] = row
+        self._n += 1
+
+    def array(self) -> np.ndarray:
+        return self._data[: self._n]
+
+    def __len__(self) -> int:
+        return self._n
+
+
+class RunRecord:
+    """What the report and the plot need, per frame; the log holds everything else."""
+
+    def __init__(self, params: tuple[str, ...], n_markers: int):
+        self.params = params
+        self.n_markers = n_markers
+        k = len(params)
+        self._rows = Columns(1 + 2 * k + 2 * n_markers)  # t, estimated, expected, points
+        self.flagged = 0  # frames with any estimator flag
+        self.dropped = 0
+
+    @property
+    def frames(self) -> int:
+        return len(self._rows)
+
+    def add(self, t: float, estimated, expected, points: np.ndarray, flags) -> None:
+        self._rows.append(np.concatenate([[t], estimated, expected, np.ravel(points)]))
+        self.flagged += bool(flags)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(t, expected (N, k), estimated (N, k))."""
+        a, k = self._rows.array(), len(self.params)
+        return a[:, 0], a[:, 1 + k:1 + 2 * k], a[:, 1:1 + k]
+
+    @property
+    def points(self) -> np.ndarray:
+        """Tracked image-plane points (N, M, 2)."""
         k = len(self.params)
-        return (np.asarray(self.t), np.asarray(self.expected).reshape(-1, k), np.asarray(self.estimated).reshape(-1, k))
+        return self._rows.array()[:, 1 + 2 * k:].reshape(-1, self.n_markers, 2)
 
 
 def software_metadata() -> dict:
@@ -116,7 +148,7 @@ class Runner:
     def run(self, recorder) -> RunRecord:
         """Run the checked protocol, logging to `recorder` (which the caller closes)."""
         self.recorder = recorder
-        record = RunRecord(params=tuple(self.estimator.model.params))
+        record = RunRecord(tuple(self.estimator.model.params), len(self.markers))
         try:
             self.write_metadata()
             self._event("info", f"protocol {self.protocol.name}: moving to start")
@@ -184,12 +216,7 @@ class Runner:
             rec.estimate(t, frame.seq, model.name, self.estimator.name, estimate.params, estimate.flags)
             rec.expected(t, frame.seq, expected_d)
 
-            record.t.append(tp)
-            record.estimated.append([estimate.params[p] for p in params])
-            record.expected.append(list(expected_d.values()))
-            record.flags.append(tuple(estimate.flags))
-            record.points.append(np.asarray(points, dtype=float))
-            record.frames += 1
+            record.add(tp, [estimate.params[p] for p in params], expected, points, estimate.flags)
             if self.progress is not None:
                 self.progress(min(max(tp / duration, 0.0), 1.0), tp)
 
