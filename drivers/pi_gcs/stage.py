@@ -4,8 +4,9 @@ SI units here; the wire speaks um and um/s, converted only where commands are fo
 replies parsed. Axis k of the pose (x, y, z) is the k-th controller axis (SAI? order, or `axes`).
 
 Two ways to run a trajectory:
-- mode="stream": the driver's thread sends a MOV setpoint sampled from trajectory.position() every
-  1/rate_hz on the rig clock, and reads POS? after each (the actual-position samples).
+- mode="stream": the driver's thread wakes every 1/rate_hz on the rig clock (clock.sleep_until),
+  sends a MOV setpoint sampled from trajectory.position() at that moment, and reads POS? after
+  each (the actual-position samples, stamped at the middle of the POS? round trip).
 - mode="wave": the trajectory is sampled at servo time x WTR (WTR chosen near rate_hz) into one
   PNT wave table per axis, uploaded in start(); the thread starts the generators (WGO) at t0 and
   reads the data recorder (actual positions every servo time x RTR, triggered by WGO) back with
@@ -13,6 +14,7 @@ Two ways to run a trajectory:
 """
 from __future__ import annotations
 
+import functools
 import math
 import threading
 from typing import Sequence
@@ -236,7 +238,7 @@ class PIStage:
             if self.clock.now() > t0:
                 raise StageError(f"{self._where}: wave upload finished {self.clock.now() - t0:.3f} s after t0; "
                                  "start with a later t0")
-            target = lambda tr, t: self._play_wave(tr, t, plan)  # noqa: E731
+            target = functools.partial(self._play_wave, plan=plan)
         self._thread = threading.Thread(target=self._run, args=(target, trajectory, t0), daemon=True,
                                         name=f"pi_gcs {self.mode}")
         self._thread.start()
@@ -305,7 +307,7 @@ class PIStage:
         self._wave_plan = {"wtr": wtr, "points": n_points, "rtr": rtr, "records": n_records, "dt": servo * rtr}
         return self._wave_plan
 
-    def _play_wave(self, trajectory: Trajectory, t0: float, plan: dict) -> None:
+    def _play_wave(self, trajectory: Trajectory, t0: float, *, plan: dict) -> None:
         client = self._require()
         self.clock.sleep_until(t0)
         if self._halt.is_set():
