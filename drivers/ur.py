@@ -465,6 +465,7 @@ class URStage:
         dt = self.period
         vx = vy = vz = w = 0.0
         lx = ly = lz = lw = 0.0
+        worst, worst_yaw, first = 0.0, 0.0, None
         for k, (tx, ty, tz, tw) in enumerate(full[1:].tolist()):
             dx, dy, dz = tx - vx, ty - vy, tz - vz
             n = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -474,18 +475,21 @@ class URStage:
             w += max(-step, min(step, tw - w))
             lx, ly, lz, lw = lx + (tx - vx) * dt, ly + (ty - vy) * dt, lz + (tz - vz) * dt, lw + (tw - w) * dt
             lag = math.sqrt(lx * lx + ly * ly + lz * lz)
-            if lag > FOLLOW_TOLERANCE or abs(lw) > YAW_FOLLOW_TOLERANCE:
-                when = t[min(k, t.size - 1)]
-                raise LimitError(
-                    f"{self.name}: trajectory needs more acceleration than max_accel {self.max_accel:g} m/s^2 "
-                    f"(rad/s^2 for yaw): the arm would lag {lag * 1e3:.2f} mm / {abs(lw) * 1e3:.1f} mrad behind at "
-                    f"t = {when:.3f} s (allowed {FOLLOW_TOLERANCE * 1e3:g} mm / {YAW_FOLLOW_TOLERANCE * 1e3:g} mrad)")
+            worst, worst_yaw = max(worst, lag), max(worst_yaw, abs(lw))
+            if first is None and (lag > FOLLOW_TOLERANCE or abs(lw) > YAW_FOLLOW_TOLERANCE):
+                first = t[min(k, t.size - 1)]
+        if first is not None:
+            raise LimitError(
+                f"{self.name}: trajectory needs more acceleration than max_accel {self.max_accel:g} m/s^2 "
+                f"(rad/s^2 for yaw): the arm would lag up to {worst * 1e3:.2f} mm / {worst_yaw * 1e3:.1f} mrad "
+                f"behind, first beyond {FOLLOW_TOLERANCE * 1e3:g} mm / {YAW_FOLLOW_TOLERANCE * 1e3:g} mrad at "
+                f"t = {first:.3f} s")
 
     def _require_connected(self) -> None:
         if self._control is None:
             raise StageError(f"{self.name}: not connected")
         if self._fault is not None:
-            raise self._fault
+            raise StageError(*self._fault.args)
 
     def _after_pending_stop(self) -> None:
         """A stop() issued before a new command must not cancel it: let the driver thread take it first."""
@@ -519,7 +523,7 @@ class URStage:
                 self.stop()
                 raise StageError(f"{self.name}: move_to {list(pose)} did not arrive within {timeout:g} s")
         if self._fault is not None:
-            raise self._fault
+            raise StageError(*self._fault.args)
         if self._move_stopped:
             raise StageError(f"{self.name}: move_to {list(pose)} interrupted by stop()")
 
@@ -553,7 +557,7 @@ class URStage:
             samples = list(self._samples)
             self._samples.clear()
         if self._fault is not None and (not samples or self._fault_seen):
-            raise self._fault
+            raise StageError(*self._fault.args)
         if self._fault is not None:
             self._fault_seen = True  # hand over what arrived before the fault; raise on the next call
         return samples
@@ -593,7 +597,10 @@ class URStage:
         with self._lock:
             if self._fault is not None:
                 return
-            self._fault = error
+            # keep only the message: a traceback would pin the driver's frames, and with them the ur_rtde
+            # objects, until the cyclic GC frees them at a random moment, holding the GIL ~1 s in their
+            # destructors; poll() and friends raise fresh copies
+            self._fault = StageError(*error.args)
             self._mode, self._plan = _IDLE, None
             done, self._move_done = self._move_done, None
         if done is not None:
@@ -620,8 +627,11 @@ class URStage:
             except StageError as exc:
                 self._fail(exc)
                 return
-            except Exception as exc:  # a ur_rtde error: report it rather than die silently
-                self._fail(StageError(f"{self.name}: driver error: {exc!r}"))
+            except Exception as exc:  # ur_rtde raised (e.g. its own reconnect attempt failed)
+                if self._receive.isConnected() and control.isConnected():
+                    self._fail(StageError(f"{self.name}: ur_rtde error: {exc}"))
+                else:
+                    self._fail(StageError(f"{self.name}: lost the RTDE connection to the controller ({exc})"))
                 return
             self._heartbeat = time.monotonic()
             control.waitPeriod(cycle)
