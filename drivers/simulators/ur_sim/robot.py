@@ -253,7 +253,8 @@ class Arm:
                 return
             self.q = q
             self.qd = (self.q - q_before) / dt
-        if isinstance(self.motion, Idle):
+        if self.motion.done and not isinstance(self.motion, Idle):  # at rest: no integration or IK until the next command
+            self.motion = Idle()
             self.qd[:] = 0.0
 
     def pose(self) -> list[float]:
