@@ -366,12 +366,19 @@ class URStage:
         self._release()
 
     def _release(self) -> None:
-        for iface in (self._control, self._receive):
-            if iface is not None:
-                try:
-                    iface.disconnect()
-                except Exception:
-                    pass  # the link is gone either way
+        """Disconnect both interfaces side by side (each ur_rtde disconnect sleeps 0.5 s)."""
+        def disconnect(iface) -> None:
+            try:
+                iface.disconnect()
+            except Exception:
+                pass  # the link is gone either way
+
+        threads = [threading.Thread(target=disconnect, args=(iface,), name=f"{self.name} disconnect", daemon=True)
+                   for iface in (self._control, self._receive) if iface is not None]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join(timeout=5.0)
         self._control = self._receive = None
 
     def _link_ok(self) -> bool:

@@ -92,7 +92,7 @@ def test_safety_stop_mid_run(start_sim, stage_factory, clock, flag, message, sta
     assert clock.now() - t0 < 0.5 + 0.3  # noticed within a few cycles of the stop
     assert dashboard(sim.host, "safetystatus") == f"Safetystatus: {status}"
     with pytest.raises(StageError, match=message):
-        stage.move_to(stage.limits().travel_min + (0.0,))  # faults are sticky until reconnect
+        stage.move_to((0.40, 0.10, 0.40, 0.0))  # faults are sticky until close() + connect()
 
 
 def test_nothing_listening_is_a_clear_error_at_once(clock):
