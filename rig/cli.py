@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import shutil
 import signal
 import sys
 import time
@@ -36,21 +37,25 @@ def _parse_set(items: list[str]) -> dict[str, str]:
 
 
 class Progress:
-    """A one-line progress bar on a terminal; silent when stderr is not a terminal."""
+    """A one-line progress bar with a live readout on a terminal; silent when stderr is not one."""
 
     def __init__(self, label: str, stream=sys.stderr):
         self.label, self.stream = label, stream
         self.enabled = stream.isatty()
         self._last = -1.0
-        self._start = time.monotonic()
+        self._last_write = 0.0
 
-    def __call__(self, fraction: float, t: float) -> None:
-        if not self.enabled or fraction - self._last < 0.005 and fraction < 1.0:
+    def __call__(self, fraction: float, t: float | None, live: str = "") -> None:
+        now = time.monotonic()
+        if not self.enabled or (now - self._last_write < 0.1 and fraction < 1.0):
             return
-        self._last = fraction
-        width = 30
+        self._last, self._last_write = fraction, now
+        width = 24
         bar = "#" * int(round(fraction * width))
-        self.stream.write(f"\r{self.label} [{bar:<{width}}] {100 * fraction:5.1f}%  t={t:6.2f} s")
+        clock = "" if t is None else f"t={t:6.2f} s  "
+        line = f"{self.label} [{bar:<{width}}] {100 * fraction:5.1f}%  {clock}{live}"
+        columns = shutil.get_terminal_size((100, 20)).columns
+        self.stream.write("\r" + line[: columns - 1].ljust(columns - 1))
         self.stream.flush()
 
     def done(self) -> None:

@@ -104,6 +104,8 @@ def extract_track(reader: LogReader, context: LogContext, image_topic: str | Non
         points.append(extractor.extract(frame.image))
         if progress is not None and len(t) % 30 == 0:
             progress(len(t))
+    if progress is not None:
+        progress(len(t))
     if not t:
         raise AnalysisError(f"{reader.path}: the image topic has no frames")
     return Track(np.asarray(t), np.asarray(seq), np.asarray(points, dtype=float), size)
@@ -188,8 +190,11 @@ def cmd_analyze(args) -> int:
     with LogReader(args.log) as reader:
         context = read_context(reader, args)
         progress = Progress("analyze")
+        total = max(1, max((t["count"] for t in reader.summary()["topics"] if t["topic"] == args.image_topic
+                            or (args.image_topic is None and "Image" in t["schema"])), default=1))
         track = extract_track(reader, context, args.image_topic,
-                              progress=(lambda n: progress(0.0, n)) if progress.enabled else None)
+                              progress=(lambda n: progress(min(n / total, 1.0), None, f"{n} frames"))
+                              if progress.enabled else None)
         progress.done()
         est, estimated, flags = estimate_track(track, context.config, overrides)
         model = est.model

@@ -33,6 +33,9 @@ def metrics_table(metrics: dict[str, dict], *, um_per_px: float | None = None) -
     widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
     lines = ["  ".join(c.rjust(w) if i > 1 else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths))) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.append("RMSE and bias over the samples counted (transients after segment changes left out); RMSE % of "
+                 "the peak expected value; lag: delay of the estimate; converged: from motion onset until "
+                 "within 5 % for 1 s")
     if um_per_px:
         extra = [f"{p}: RMSE {m['rmse'] * um_per_px:.3g} um/s, bias {m['bias'] * um_per_px:.3g} um/s"
                  for p, m in metrics.items() if p.startswith("b") and math.isfinite(m["rmse"])]

@@ -99,7 +99,7 @@ def software_metadata() -> dict:
 class Runner:
     def __init__(self, loaded: LoadedProtocol, stage: Stage, camera: Camera, clock: Clock,
                  config: EstimatorConfig, calibration: Calibration,
-                 progress: Callable[[float, float], None] | None = None):
+                 progress: Callable[[float, float, str], None] | None = None):
         self.loaded = loaded
         self.protocol = loaded.protocol
         self.stage, self.camera, self.clock = stage, camera, clock
@@ -217,8 +217,9 @@ class Runner:
             rec.expected(t, frame.seq, expected_d)
 
             record.add(tp, [estimate.params[p] for p in params], expected, points, estimate.flags)
-            if self.progress is not None:
-                self.progress(min(max(tp / duration, 0.0), 1.0), tp)
+            if self.progress is not None:  # live comparison on the progress line
+                live = "  ".join(f"{p} {estimate.params[p]:+.4g} (exp {expected_d[p]:+.4g})" for p in params)
+                self.progress(min(max(tp / duration, 0.0), 1.0), tp, live)
 
     def _record_commands(self, first: float, until: float) -> float:
         """Log the commanded samples due from run time `first` up to `until`; returns the next due time."""
