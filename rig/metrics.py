@@ -6,6 +6,7 @@ import math
 import numpy as np
 
 CONVERGED_BAND = 0.05  # |error| within 5 % of the parameter group's peak expected value
+ZERO_SCALE = 1e-9  # a group whose expected values never exceed this is "expected zero": no % figures
 CONVERGED_HOLD = 1.0  # ... and staying there for this long (s)
 MAX_LAG = 0.5  # s, largest lag searched
 
@@ -43,18 +44,34 @@ def _lag(t: np.ndarray, expected: np.ndarray, estimated: np.ndarray, keep: np.nd
     return best
 
 
+def _aligned_rmse(t: np.ndarray, expected: np.ndarray, estimated: np.ndarray, keep: np.ndarray,
+                  lag: float | None) -> float:
+    """RMSE once the estimate is shifted back by its lag: accuracy apart from delay. Only samples
+    counted at both t and t + lag enter, so a shifted step transient does not."""
+    if not lag:
+        sel = (estimated - expected)[keep]
+        return float(np.sqrt(np.mean(sel**2))) if sel.size else math.nan
+    valid = keep & (t + lag <= t[-1]) & (np.interp(t + lag, t, keep.astype(float)) > 0.999)
+    shifted = np.interp(t[valid] + lag, t, estimated)
+    return float(np.sqrt(np.mean((shifted - expected[valid]) ** 2))) if valid.any() else math.nan
+
+
 def _converged(t: np.ndarray, expected: np.ndarray, err: np.ndarray, tol: float) -> float | None:
     """Seconds from the onset of motion (the expectation first leaving its initial value by more
-    than tol; the first sample if it starts moving) until |err| <= tol for CONVERGED_HOLD s."""
+    than tol; the first sample if it starts moving) until |err| <= tol for CONVERGED_HOLD s while
+    the parameter is still moving (|expected| > tol somewhere in that window). None if it never
+    does: a lagging estimate of a sine does not "converge" once the motion has stopped."""
     if t.size == 0:
         return None
     moved = np.nonzero(np.abs(expected - expected[0]) > tol)[0]
-    onset_i = 0 if abs(expected[0]) > tol or moved.size == 0 else int(moved[0])
+    if abs(expected[0]) <= tol and moved.size == 0:
+        return None  # never moves: nothing to converge to
+    onset_i = 0 if abs(expected[0]) > tol else int(moved[0])
     ok = np.abs(err) <= tol
     ok[:onset_i] = False
     for i in np.nonzero(ok)[0]:
         window = (t >= t[i]) & (t <= t[i] + CONVERGED_HOLD)
-        if np.all(ok[window]):
+        if np.all(ok[window]) and np.any(np.abs(expected[window]) > tol):
             return float(t[i] - t[onset_i])
     return None
 
@@ -73,14 +90,18 @@ def compare(t: np.ndarray, expected: np.ndarray, estimated: np.ndarray, params: 
     for j, p in enumerate(params):
         err = estimated[:, j] - expected[:, j]
         scale = scales[unit_group(p)]
+        if scale <= ZERO_SCALE:
+            scale = 0.0
         sel = err[keep]
         rmse = float(np.sqrt(np.mean(sel**2))) if sel.size else math.nan
-        tol = CONVERGED_BAND * scale if scale > 0 else 1e-9
+        lag = _lag(t, expected[:, j], np.where(finite, estimated[:, j], 0.0), finite)
+        tol = CONVERGED_BAND * scale if scale > 0 else CONVERGED_BAND
         out[p] = {
             "rmse": rmse,
             "bias": float(np.mean(sel)) if sel.size else math.nan,
             "rmse_pct": 100.0 * rmse / scale if scale > 0 else None,
-            "lag_s": _lag(t, expected[:, j], np.where(finite, estimated[:, j], 0.0), finite),
+            "lag_s": lag,
+            "rmse_aligned": _aligned_rmse(t, expected[:, j], estimated[:, j], keep, lag),
             "converged_s": _converged(t[finite], expected[finite, j], err[finite], tol),
             "scale": scale,
             "samples": int(sel.size),

@@ -24,17 +24,17 @@ def _fmt(value: float | None, digits: int = 4) -> str:
 
 def metrics_table(metrics: dict[str, dict], *, um_per_px: float | None = None) -> str:
     """Fixed-width table, one row per parameter."""
-    header = ["param", "unit", "RMSE", "RMSE %", "bias", "lag ms", "converged s", "samples"]
+    header = ["param", "unit", "RMSE", "RMSE %", "bias", "lag ms", "RMSE lag-aligned", "converged s", "samples"]
     rows = [header]
     for p, m in metrics.items():
         lag = None if m["lag_s"] is None else 1e3 * m["lag_s"]
         rows.append([p, unit_of(p), _fmt(m["rmse"]), _fmt(m["rmse_pct"], 3), _fmt(m["bias"]), _fmt(lag, 3),
-                     _fmt(m["converged_s"], 3), str(m["samples"])])
+                     _fmt(m["rmse_aligned"]), _fmt(m["converged_s"], 3), str(m["samples"])])
     widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
     lines = ["  ".join(c.rjust(w) if i > 1 else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths))) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     lines.append("RMSE and bias over the samples counted (transients after segment changes left out); RMSE % of "
-                 "the peak expected value; lag: delay of the estimate; converged: from motion onset until "
+                 "the peak expected value; lag: delay of the estimate (RMSE lag-aligned: after taking it out); converged: from motion onset until "
                  "within 5 % for 1 s")
     if um_per_px:
         extra = [f"{p}: RMSE {m['rmse'] * um_per_px:.3g} um/s, bias {m['bias'] * um_per_px:.3g} um/s"

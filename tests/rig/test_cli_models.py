@@ -1,0 +1,92 @@
+"""Several marks and richer models on the simulated rig, foreign logs, and driver faults at the CLI."""
+import json
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from mcap_protobuf.writer import Writer
+
+from rig.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _variant(tmp_path: Path, model: str, markers: str) -> Path:
+    text = (ROOT / "protocols" / "nanocube_circle.py").read_text()
+    text = text.replace('model="rotation"', f'model="{model}"')
+    text = text.replace("look_at=CENTRE[:2])", f"look_at=CENTRE[:2], markers={markers})")
+    path = tmp_path / f"circle_{model}.py"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("model, markers", [
+    ("rigid", "((-8e-6, 0.0), (8e-6, 0.0))"),
+    ("affine", "((-8e-6, -5e-6), (8e-6, -5e-6), (0.0, 8e-6))"),
+])
+def test_multi_marker_models_on_the_sim_rig(tmp_path, capsys, model, markers):
+    """The plate circles without turning: rotation/deformation terms ~0, b follows the circle
+    (a sine at 0.5 Hz, so the SMO's ~0.15 s output lag dominates plain RMSE: judge it aligned)."""
+    out = tmp_path / f"{model}.mcap"
+    assert main(["run", str(_variant(tmp_path, model, markers)), "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["analyze", str(out), "--json"]) == 0
+    metrics = json.loads(capsys.readouterr().out)["metrics"]
+    peak_b = 10e-6 * math.pi * 2e6  # 62.8 px/s
+    for b in ("b1", "b2"):
+        assert metrics[b]["scale"] == pytest.approx(peak_b, rel=5e-3)  # peak as sampled at 30 fps
+        assert metrics[b]["rmse_aligned"] < 0.05 * peak_b, (b, metrics[b])
+        assert 0.0 < metrics[b]["lag_s"] < 0.2
+    for p, m in metrics.items():
+        if not p.startswith("b"):
+            assert abs(m["bias"]) < 0.02 and m["rmse"] < 0.1, (p, m)
+
+
+def _foreign_log(path: Path, v_px: float, fps: float = 25.0, frames: int = 100) -> None:
+    """A log rig did not write: Foxglove PNG frames of a dark disc moving right at v_px px/s."""
+    with open(path, "wb") as f, Writer(f) as w:
+        for k in range(frames):
+            t = k / fps
+            img = np.full((120, 160), 210, np.uint8)
+            cv2.circle(img, (int(round((40 + v_px * t) * 16)), 60 * 16), 5 * 16, 40, -1, cv2.LINE_AA, shift=4)
+            img = cv2.GaussianBlur(img, (0, 0), 1.0)
+            ok, png = cv2.imencode(".png", img)
+            ns = int(1.7e18) + int(round(t * 1e9))
+            msg = CompressedImage(data=png.tobytes(), format="png", frame_id="cam")
+            msg.timestamp.FromNanoseconds(ns)
+            w.write_message("/cam/compressed", msg, log_time=ns, publish_time=ns)
+
+
+def test_analyze_a_foreign_log(tmp_path, capsys):
+    log = tmp_path / "foreign.mcap"
+    _foreign_log(log, v_px=20.0)
+    capsys.readouterr()
+    assert main(["analyze", str(log), "--model", "translation", "--estimator", "fdls", "--scale", "1e6",
+                 "--center", "80,60", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["metrics"] == {} and out["frames"] == 100
+    csv = tmp_path / "f.csv"
+    assert main(["analyze", str(log), "--model", "translation", "--csv", str(csv)]) == 0
+    rows = np.array([[float(x) if x else np.nan for x in line.split(",")] for line in csv.read_text().splitlines()[1:]])
+    assert rows[0, 0] == 0.0 and rows[-1, 0] == pytest.approx(99 / 25.0)
+    late = rows[rows[:, 0] > 1.5]
+    assert np.nanmean(late[:, 1]) == pytest.approx(20.0, rel=0.03)
+    assert abs(np.nanmean(late[:, 2])) < 0.3
+
+
+def test_wrong_pi_port_is_a_clear_error_without_a_hang(tmp_path):
+    start = time.monotonic()
+    done = subprocess.run([sys.executable, "-m", "rig.cli", "run", "protocols/nanocube_translation_x.py",
+                           "--stage", "pi:/dev/nonexistent-tty", "--out", str(tmp_path / "x.mcap")], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert time.monotonic() - start < 30
+    assert done.returncode == 1
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "/dev/nonexistent-tty" in lines[0], done.stderr
+    assert not (tmp_path / "x.mcap").exists()
