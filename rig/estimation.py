@@ -45,13 +45,18 @@ def derive_settings(name: str, model: str, settings: dict, trajectory, markers: 
     and the rig's defaults; the result is logged, so `rig analyze` repeats it exactly."""
     get_model(model)  # unknown model -> ValueError naming the known ones
     defaults = list_settings(name)  # unknown estimator -> ValueError
-    out = {k: v for k, v in RIG_DEFAULTS.items() if k in defaults}
-    out.update(settings)
+    out = {**rig_defaults(name), **settings}
     if "M" in defaults and "M" not in out:
         speed = max_image_speed(trajectory, markers, calibration)
         out["M"] = max(float(defaults["M"]), round(GAIN_MARGIN * speed, 3))
     make_estimator(name, model, **out)  # unknown or malformed setting -> ValueError, before any motion
     return out
+
+
+def rig_defaults(name: str) -> dict:
+    """The rig's defaults that apply to estimator `name` (those it has a setting for)."""
+    defaults = list_settings(name)
+    return {k: v for k, v in RIG_DEFAULTS.items() if k in defaults}
 
 
 def build_estimator(config: EstimatorConfig, overrides: dict | None = None):

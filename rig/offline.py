@@ -17,7 +17,7 @@ import numpy as np
 from estimator.models import get_model
 from estimator.registry import list_settings
 from rig.calibration import Calibration
-from rig.estimation import EstimatorConfig, build_estimator, build_extractor
+from rig.estimation import EstimatorConfig, build_estimator, build_extractor, rig_defaults
 from rig.expected import expected_params, marker_states
 from rig.logreader import LogReader
 from rig.metrics import compare, transient_mask
@@ -59,7 +59,7 @@ def read_context(reader: LogReader, args) -> LogContext:
     name = getattr(args, "estimator", None)
     if name and name != config.name:
         list_settings(name)  # unknown estimator -> ValueError naming the known ones
-        config = EstimatorConfig(name, config.model, {}, config.features)
+        config = EstimatorConfig(name, config.model, rig_defaults(name), config.features)
     if args.model:
         get_model(args.model)
         config = EstimatorConfig(config.name, args.model, config.settings, config.features)
@@ -246,26 +246,56 @@ def _write_analysis_log(reader: LogReader, args, context: LogContext, track: Tra
                 rec.expected(frame.t, frame.seq, dict(zip(est.model.params, map(float, expected[i]))))
 
 
+# the one knob per estimator that trades noise against lag, swept by `rig compare --plot`
+KNOBS: dict[str, tuple[str | None, tuple]] = {
+    "smo": ("tau_p", (0.005, 0.01, 0.02, 0.05, 0.1, 0.2)),
+    "stsmo": ("tau_p", (0.005, 0.01, 0.02, 0.05, 0.1, 0.2)),
+    "kalman": ("q", (0.001, 0.01, 0.1, 1.0, 10.0, 100.0)),
+    "fdls": (None, (None,)),
+}
+
+
+def _config_for(name: str, context: LogContext) -> EstimatorConfig:
+    if name == context.config.name:
+        return context.config
+    return EstimatorConfig(name, context.config.model, rig_defaults(name), context.config.features)
+
+
 def cmd_compare(args) -> int:
     names = [n.strip() for n in args.estimators.split(",") if n.strip()]
     for n in names:
         list_settings(n)
-    rows = {}
+    rows, sweeps = {}, {}
     with LogReader(args.log) as reader:
         context = read_context(reader, args)
         track = extract_track(reader, context, args.image_topic)
+        expected = None
         for name in names:
-            config = context.config if name == context.config.name else EstimatorConfig(
-                name, context.config.model, {}, context.config.features)
+            config = _config_for(name, context)
             est, estimated, _ = estimate_track(track, config, {})
-            expected = expected_for(reader, context, est.model, track)
+            if expected is None:
+                expected = expected_for(reader, context, est.model, track)
             rows[name] = metrics_for(track, context, est.model.params, expected, estimated)
+            if args.plot and expected is not None:
+                knob, values = KNOBS.get(name, (None, (None,)))
+                sweeps[name] = [(value, metrics_for(track, context, est.model.params, expected,
+                                                    estimate_track(track, config, {knob: value} if knob else {})[1]))
+                                for value in values]
+    if args.plot:
+        if not sweeps:
+            raise AnalysisError(f"{args.log}: no expected values in this log, nothing to plot against")
+        from rig.plot import plot_tradeoff
+
+        plot_tradeoff(args.plot, f"{Path(args.log).name}: RMSE against lag ({context.config.model})",
+                      {n: (KNOBS.get(n, (None,))[0], s) for n, s in sweeps.items()})
     if args.json:
         print(json.dumps({"model": context.config.model, "frames": len(track.t), "estimators": rows}, default=str))
         return 0
     for name, metrics in rows.items():
         print(f"== {name} ({context.config.model}, {len(track.t)} frames)")
         print(metrics_table(metrics) if metrics else "no expected values in this log")
+    if args.plot:
+        print(f"plot: {args.plot}")
     return 0
 
 
@@ -313,6 +343,8 @@ def add_commands(sub) -> None:
     common(c)
     c.add_argument("--estimators", default="smo,fdls,kalman,stsmo", help="comma-separated (default: all)")
     c.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    c.add_argument("--plot", metavar="PNG", help="RMSE against lag, sweeping each estimator's smoothing knob "
+                                               "(smo/stsmo tau_p, kalman q)")
     c.set_defaults(func=cmd_compare)
 
     i = sub.add_parser("info", help="topics, counts, duration, metadata of a log")

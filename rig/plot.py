@@ -56,3 +56,27 @@ def plot_run(path: Path | str, title: str, t: np.ndarray, params: tuple[str, ...
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_tradeoff(path: Path | str, title: str, sweeps: dict[str, tuple[str | None, list]]) -> Path:
+    """RMSE against lag per parameter, one line per estimator through its knob's values."""
+    params = list(next(iter(sweeps.values()))[1][0][1])
+    fig, axes = plt.subplots(1, len(params), figsize=(5.2 * len(params), 4.2), constrained_layout=True, squeeze=False)
+    for ax, p in zip(axes[0], params):
+        for name, (knob, points) in sweeps.items():
+            lag = [1e3 * (m[p]["lag_s"] or 0.0) for _, m in points]
+            rmse = [m[p]["rmse"] for _, m in points]
+            ax.plot(lag, rmse, marker="o", label=name)
+            for (value, _), x, y in zip(points, lag, rmse):
+                if knob:
+                    ax.annotate(f"{knob}={value:g}", (x, y), fontsize=6, xytext=(3, 3), textcoords="offset points")
+        ax.set_xlabel("lag [ms]")
+        ax.set_ylabel(f"RMSE {p} [{unit_of(p)}]")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -195,7 +195,7 @@ def test_ctrl_c_stops_the_stage_and_closes_the_log(tmp_path):
     assert frames == counts["/camera/image"] > 5
 
 
-def test_info_and_compare(translation_log, capsys):
+def test_info_and_compare(translation_log, capsys, tmp_path):
     capsys.readouterr()
     assert main(["info", str(translation_log)]) == 0
     out = capsys.readouterr().out
@@ -205,6 +205,9 @@ def test_info_and_compare(translation_log, capsys):
     assert set(rows) == {"smo", "fdls"}
     # the filtered SMO beats raw finite differences on noise; both track the 12 px/s steps
     assert rows["smo"]["b1"]["rmse"] < rows["fdls"]["b1"]["rmse"] < 0.2 * V_PX
+    png = tmp_path / "tradeoff.png"
+    assert main(["compare", str(translation_log), "--plot", str(png)]) == 0
+    assert "== kalman" in capsys.readouterr().out and png.stat().st_size > 10_000
 
 
 def test_analyze_writes_csv_plot_and_new_log(translation_log, tmp_path, capsys):
