@@ -689,8 +689,7 @@ class URStage:
             target, _ = self._move_target
             self._move_op = control.getAsyncOperationProgressEx().operationId()
             if not control.moveL(target, self.max_speed, self.max_accel, True):
-                raise StageError(f"{self.name}: controller refused moveL to {target} "
-                                 f"(runtime_state {receive.getRuntimeState()})")
+                raise StageError(f"{self.name}: controller refused moveL to {target}: {self._refusal(control)}")
             self._last_send = time.monotonic()
             self._mode = _MOVING
         elif mode == _MOVING:
@@ -700,6 +699,18 @@ class URStage:
         if time.monotonic() - self._last_send > KICK_INTERVAL:
             control.kickWatchdog()
             self._last_send = time.monotonic()
+
+    @staticmethod
+    def _refusal(control) -> str:
+        """Why the control script refused a command, from the control interface's own state (the
+        receive interface's newest packet may not show it yet)."""
+        if control.isEmergencyStopped():
+            return "emergency stop"
+        if control.isProtectiveStopped():
+            return "protective stop; clear it on the pendant before moving again"
+        if not control.isProgramRunning():
+            return "the control script is not running"
+        return "control script not ready (busy with another command?)"
 
     def _finish_move(self) -> None:
         target, yaw = self._move_target
@@ -748,6 +759,5 @@ class URStage:
             vx, vy, vz = (v * self.max_speed / speed for v in (vx, vy, vz))
         wz = max(-self.max_yaw_rate, min(self.max_yaw_rate, wz))
         if not control.speedL([vx, vy, vz, 0.0, 0.0, wz], self.max_accel, self.period):
-            raise StageError(f"{self.name}: controller refused speedL (runtime_state "
-                             f"{self._receive.getRuntimeState()}: control script not running?)")
+            raise StageError(f"{self.name}: controller refused speedL: {self._refusal(control)}")
         self._last_send = time.monotonic()

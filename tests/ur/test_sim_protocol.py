@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 import socket
 import struct
+import threading
 import time
 
 import numpy as np
@@ -127,68 +128,120 @@ def test_control_handshake_uploads_script(sim, receive, control):
     assert control.getRobotStatus() & 0b11 == 0b11  # powered, program running
 
 
-def test_speedl_integrates_translation_and_yaw(receive, control):
-    v, w, accel, decel = np.array([0.02, -0.01, 0.005]), 0.3, 5.0, 10.0
-    p0, ts0 = receive.getActualTCPPose(), receive.getTimestamp()
-    for _ in range(400):
+class Trace:
+    """Every U packet of one 500 Hz output recipe, read by a raw client in a thread: what the
+    controller did cycle by cycle, however late the test's own ur_rtde calls ran on a busy host."""
+
+    NAMES = ["timestamp", "actual_TCP_pose", "actual_TCP_speed", "actual_q", "actual_qd"]
+
+    def __init__(self, host: str) -> None:
+        self.raw = RawRTDE(host)
+        self.raw.request("V", struct.pack(">H", 2))
+        self.raw.request("O", struct.pack(">d", 500.0) + (",".join(self.NAMES) + ",").encode())
+        self.raw.request("S")
+        self.rows: list[tuple] = []
+        self.unpack = struct.Struct(">B25d").unpack
+        self.thread = threading.Thread(target=self._read, daemon=True)
+        self.thread.start()
+
+    def _read(self) -> None:
+        try:
+            while True:
+                self.rows.append(self.unpack(self.raw.receive("U"))[1:])
+        except (OSError, AssertionError, struct.error):
+            return
+
+    def stop(self) -> dict[str, np.ndarray]:
+        time.sleep(0.05)  # a few more cycles at rest
+        self.raw.sock.shutdown(socket.SHUT_RDWR)
+        self.thread.join(2.0)
+        self.raw.close()
+        rows = np.array(self.rows)
+        return {"t": rows[:, 0], "pose": rows[:, 1:7], "speed": rows[:, 7:13], "q": rows[:, 13:19],
+                "qd": rows[:, 19:25]}
+
+
+def stream(control, n: int, command, *args) -> None:
+    for _ in range(n):
         cycle = control.initPeriod()
-        control.speedL([*v, 0.0, 0.0, w], accel, 0.002)
+        command(*args)
         control.waitPeriod(cycle)
-    commanded = receive.getTimestamp() - ts0
+
+
+def cycles_between(t: np.ndarray, mask: np.ndarray) -> int:
+    """Controller cycles from the first to the last True (inclusive)."""
+    idx = np.flatnonzero(mask)
+    return round((t[idx[-1]] - t[idx[0]]) / 0.002) + 1
+
+
+def test_speedl_integrates_translation_and_yaw(sim, control):
+    v, w, accel, decel, dt = np.array([0.02, -0.01, 0.005]), 0.3, 5.0, 10.0, 0.002
+    trace = Trace(sim.host)
+    stream(control, 400, control.speedL, [*v, 0.0, 0.0, w], accel, dt)
     assert control.speedStop(decel)
-    p1 = receive.getActualTCPPose()
-    # cruise minus the ramp-up lag plus the stopping distance, per component (both ramps scale with |v|)
-    speed = np.linalg.norm(v)
-    linear = v * (commanded - speed / (2 * accel) + speed / (2 * decel))
-    assert np.array(p1[:3]) - p0[:3] == pytest.approx(linear, abs=3e-4)
-    turn = rotation(p1) @ rotation(p0).T
-    assert turn[2, 2] == pytest.approx(1.0, abs=1e-9)  # a rotation about base z only
-    yaw = math.atan2(turn[1, 0], turn[0, 0])
-    assert yaw == pytest.approx(w * (commanded - w / (2 * accel) + w / (2 * decel)), abs=5e-3)
-    assert receive.getActualTCPSpeed() == pytest.approx([0.0] * 6, abs=1e-12)
+    data = trace.stop()
+    speed, pose = data["speed"], data["pose"]
+    assert np.allclose(np.diff(data["t"]), dt)  # every cycle seen
+    cruise = np.all(np.abs(speed - [*v, 0, 0, w]) < 1e-12, axis=1)
+    assert cruise.sum() > 200
+    # ramps at the given rates: rotation 0.3 rad/s at 5 rad/s^2 up = 30 cycles, at 10 down = 15
+    turning = np.abs(speed[:, 5]) > 0
+    t = data["t"]
+    ramp_up = t[np.flatnonzero(cruise)[0]] - t[np.flatnonzero(turning)[0]]
+    assert ramp_up / dt == pytest.approx(w / accel / dt - 1, abs=1)  # the first turning sample is 1 cycle in
+    assert cycles_between(t, turning) - cycles_between(t, cruise) == pytest.approx(w / accel / dt + w / decel / dt,
+                                                                                  abs=2)
+    # the pose is the integral of the reported velocity, translation and rotation about base z
+    assert pose[-1, :3] - pose[0, :3] == pytest.approx(speed[1:, :3].sum(axis=0) * dt, abs=1e-9)
+    turn = rotation(pose[-1]) @ rotation(pose[0]).T
+    assert turn[2, 2] == pytest.approx(1.0, abs=1e-9)
+    assert math.atan2(turn[1, 0], turn[0, 0]) == pytest.approx(speed[1:, 5].sum() * dt, abs=1e-9)
+    assert np.all(speed[-5:] == 0.0)
 
 
-def test_movel_reaches_pose_at_its_speed(receive, control):
+def test_movel_reaches_pose_at_its_speed(sim, receive, control):
     start = receive.getActualTCPPose()
     target = [start[0] - 0.05, start[1] + 0.02, start[2] - 0.03, *start[3:]]
-    ts0 = receive.getTimestamp()
+    trace = Trace(sim.host)
     assert control.moveL(target, 0.1, 0.5)
-    elapsed = receive.getTimestamp() - ts0
+    data = trace.stop()
     assert receive.getActualTCPPose() == pytest.approx(target, abs=1e-6)
+    linear = np.linalg.norm(data["speed"][:, :3], axis=1)
+    assert linear.max() == pytest.approx(0.1)
     distance = math.dist(start[:3], target[:3])
-    assert elapsed == pytest.approx(distance / 0.1 + 0.1 / 0.5, abs=0.03)  # trapezoid
+    assert cycles_between(data["t"], linear > 0) * 0.002 == pytest.approx(distance / 0.1 + 0.1 / 0.5,
+                                                                         abs=0.005)  # trapezoid
 
 
-def test_speedstop_decelerates_at_the_given_rate(receive, control):
-    for _ in range(150):
-        cycle = control.initPeriod()
-        control.speedL([0.1, 0.0, 0.0, 0.0, 0.0, 0.0], 2.0, 0.002)
-        control.waitPeriod(cycle)
-    assert receive.getActualTCPSpeed()[0] == pytest.approx(0.1)
-    x0 = receive.getActualTCPPose()[0]
-    ts0 = receive.getTimestamp()
+def test_speedstop_decelerates_at_the_given_rate(sim, control):
+    trace = Trace(sim.host)
+    stream(control, 150, control.speedL, [0.1, 0.0, 0.0, 0.0, 0.0, 0.0], 2.0, 0.002)
     assert control.speedStop(2.0)
-    assert receive.getActualTCPPose()[0] - x0 == pytest.approx(0.1 ** 2 / (2 * 2.0), abs=3e-4)
-    assert receive.getTimestamp() - ts0 == pytest.approx(0.05, abs=0.02)
-    assert receive.getActualTCPSpeed()[0] == 0.0
+    data = trace.stop()
+    t, vx, x = data["t"], data["speed"][:, 0], data["pose"][:, 0]
+    last_cruise = np.flatnonzero(np.isclose(vx, 0.1))[-1]
+    stopping = slice(last_cruise, None)
+    assert cycles_between(t[stopping], vx[stopping] > 0) - 1 == pytest.approx(0.1 / 2.0 / 0.002, abs=1)  # 25
+    assert x[-1] - x[last_cruise] == pytest.approx(0.1 ** 2 / (2 * 2.0), abs=1e-4)
+    assert vx[-1] == 0.0
 
 
-def test_speedj_turns_joints_and_servol_follows(receive, control):
-    q0 = receive.getActualQ()
-    for _ in range(250):
-        cycle = control.initPeriod()
-        control.speedJ([0, 0, 0, 0, 0, 0.5], 5.0, 0.002)
-        control.waitPeriod(cycle)
+def test_speedj_turns_joints_and_servol_follows(sim, receive, control):
+    trace = Trace(sim.host)
+    stream(control, 250, control.speedJ, [0, 0, 0, 0, 0, 0.5], 5.0, 0.002)
     assert control.speedStop(5.0)
-    q1 = receive.getActualQ()
-    assert q1[5] - q0[5] == pytest.approx(0.5 * 0.5, abs=0.02) and q1[:5] == pytest.approx(q0[:5])
+    data = trace.stop()
+    q, qd = data["q"], data["qd"]
+    assert qd[:, 5].max() == pytest.approx(0.5) and np.all(qd[:, :5] == 0.0)
+    assert q[-1, 5] - q[0, 5] == pytest.approx(qd[1:, 5].sum() * 0.002, abs=1e-9)
+    assert q[-1, :5] == pytest.approx(q[0, :5])
+    # the TCP follows the wrist: a rotation about the tool axis, here base -z (tool down)
+    turn = rotation(data["pose"][-1]) @ rotation(data["pose"][0]).T
+    assert math.atan2(turn[1, 0], turn[0, 0]) == pytest.approx(-(q[-1, 5] - q[0, 5]), abs=1e-6)
     # servoL towards a pose 1 cm away: a first-order lag with time constant = lookahead time
     start = receive.getActualTCPPose()
     target = [start[0] + 0.01, *start[1:]]
-    for _ in range(250):
-        cycle = control.initPeriod()
-        control.servoL(target, 0.5, 0.5, 0.002, 0.05, 300)
-        control.waitPeriod(cycle)
+    stream(control, 250, control.servoL, target, 0.5, 0.5, 0.002, 0.05, 300)
     control.servoStop()
     assert receive.getActualTCPPose()[0] == pytest.approx(target[0], abs=1e-4)
 

@@ -2,7 +2,10 @@
 
 One lock guards everything the cycle and the connection threads share. Each cycle (2 ms, absolute
 schedule, controller `timestamp` = cycles * 2 ms since start): inject scheduled faults, run one pass
-of the control script, step the arm, then stream U packets to every started RTDE client.
+of the control script, step the arm, then stream U packets to every started RTDE client. A
+simulator starved of CPU runs the missed cycles back to back (each still streamed, as a controller
+would), so the controller clock and the arm keep real time; only a stall over 1 s (SIGSTOP)
+pauses the clock.
 """
 from __future__ import annotations
 
@@ -415,16 +418,17 @@ class Controller:
         self.execution_time = (time.perf_counter() - started) * 1e3  # ms, like the real field
 
     def run(self) -> None:
-        """The cycle on an absolute schedule until `stopping` is set; falls back in step after a stall."""
+        """The cycle on an absolute schedule until `stopping` is set."""
         next_t = time.monotonic()
         while not self.stopping.is_set():
+            behind = time.monotonic() - next_t
+            if behind > 1.0:  # stalled (e.g. SIGSTOP): resume from now, the controller clock paused
+                next_t = time.monotonic()
             self.tick()
             next_t += self.dt
             delay = next_t - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            elif delay < -0.1:  # stalled (e.g. SIGSTOP): resume from now, the controller clock paused
-                next_t = time.monotonic()
 
     # -- servers -------------------------------------------------------------------------------
     def bind(self) -> None:
