@@ -25,8 +25,10 @@ Samples are (device timestamp + offset, pose, device timestamp).
 
 Faults. ur_rtde drops sends silently once the link is down, so every cycle checks isConnected()
 on both interfaces, data freshness (0.5 s), safety_status_bits (bit 2 protective stop, bit 7
-emergency stop) and, while running, the control script's runtime state; the first fault stops
-the arm if the link still works and is raised by poll(). Before the blocking ur_rtde
+emergency stop) and the control script's runtime state; the first fault stops the arm if the
+link still works and is raised by poll() (and by every later call until close() + connect()).
+stop() only sets a flag (safe from any thread or a signal handler); the driver thread sends
+speedStop (or stopL during a move) at 10 m/s^2 within one cycle. Before the blocking ur_rtde
 constructors (they hold the GIL and can hang on a silent peer) a short socket handshake with
 timeouts checks that a controller answers on 30004 and 29999.
 
@@ -34,6 +36,12 @@ If this process dies, the arm must not keep going at the last speedL: connect() 
 controller's RTDE watchdog (setWatchdog, 2 Hz) and the driver thread writes the command register
 at least every 0.1 s (kickWatchdog when it has nothing to send), so the controller stops the
 program within 0.5 s of the last write. Stages still open at interpreter exit are closed.
+
+Limits. check() refuses positions outside the workspace, |v| above max_speed, yaw rates above
+max_yaw_rate, and acceleration the arm cannot give: it simulates the velocity ramp-limited at
+max_accel (what speedL does) and refuses a lag over 0.5 mm / 5 mrad, so small velocity steps
+pass and a 0.2 rad/s yaw step from rest (20 mrad lag at 1 rad/s^2) needs a ramp. move_to uses
+moveL at max_speed / max_accel.
 """
 from __future__ import annotations
 
@@ -467,7 +475,8 @@ class URStage:
         settle = int(math.ceil(self.max_speed / self.max_accel / self.period)) + 1
         full = np.vstack([np.zeros((1, 4)), vel, np.zeros((settle, 4))])
         dv = np.diff(full, axis=0)
-        if np.max(np.linalg.norm(dv[:, :3], axis=1)) <= step * (1 + 1e-9) and np.max(np.abs(dv[:, 3])) <= step * (1 + 1e-9):
+        limit = step * (1 + 1e-9)
+        if np.max(np.linalg.norm(dv[:, :3], axis=1)) <= limit and np.max(np.abs(dv[:, 3])) <= limit:
             return  # the ramp-limited arm matches the trajectory exactly
         dt = self.period
         vx = vy = vz = w = 0.0

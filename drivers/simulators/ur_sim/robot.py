@@ -253,7 +253,7 @@ class Arm:
                 return
             self.q = q
             self.qd = (self.q - q_before) / dt
-        if self.motion.done and not isinstance(self.motion, Idle):  # at rest: no integration or IK until the next command
+        if self.motion.done and not isinstance(self.motion, Idle):  # at rest: no integration or IK until told
             self.motion = Idle()
             self.qd[:] = 0.0
 
