@@ -1,6 +1,6 @@
 """`--stage SPEC` / `--camera SPEC` -> a driver, by scheme, like pyserial's serial_for_url.
 
-Stage: `sim`, `pi:/dev/ttyUSB0[?baud=115200&mode=wave]`, `pi:socket://HOST:PORT`, `ur:HOST`.
+Stage: `sim` (a NanoCube; `sim:ur` a UR-like planar carrier with yaw), `pi:/dev/ttyUSB0[?baud=115200&mode=wave]`, `pi:socket://HOST:PORT`, `ur:HOST`.
 Camera: `sim`, `opencv:0`, `opencv:PATH_OR_URL`. Driver modules are imported only when chosen, so
 a missing optional library only matters to the user who picks that driver.
 """
@@ -42,9 +42,12 @@ def _no_leftovers(options: dict[str, str], spec: str) -> None:
 def open_stage(spec: str, clock: Clock, *, seed: int = 0) -> Stage:
     scheme, target, options = _split(spec, "stage", ("sim", "pi", "ur"))
     if scheme == "sim":
-        from drivers.sim.stage import SimStage
+        from drivers.sim.stage import PRESETS, SimStage
+        preset = target or "nanocube"
+        if preset not in PRESETS:
+            raise SpecError(f"--stage {spec!r}: unknown simulated stage {preset!r} (known: {', '.join(PRESETS)})")
         _no_leftovers(options, spec)
-        return SimStage(clock, seed=seed)
+        return SimStage(clock, PRESETS[preset], seed=seed, model=f"simulated {preset}")
     if scheme == "pi":
         from drivers.pi_gcs import PIStage
         if not target:
@@ -97,10 +100,41 @@ def open_camera(spec: str, clock: Clock, stage: Stage, view: SceneView, *, seed:
     return OpenCVCamera(source, clock, width=view.width, height=view.height, fps=view.fps)
 
 
-def pose_source_for(stage: Stage) -> Callable[[], np.ndarray]:
-    """Where the simulated camera sees the stage: the true pose of a simulated stage, else what the
-    (possibly simulated) controller reports, so hardware-in-the-loop runs image the real motion."""
+def pose_source_for(stage: Stage) -> Callable[[float], np.ndarray]:
+    """Where the simulated camera sees the stage at exposure time t: the true pose of a simulated
+    stage, else what the (possibly simulated) controller reports, so hardware-in-the-loop runs image
+    the real motion."""
     true_pose = getattr(stage, "true_pose", None)
     if true_pose is not None:
         return true_pose
-    return lambda: np.asarray(stage.actual().pose, dtype=float)
+    return ReportedPose(stage)
+
+
+class ReportedPose:
+    """The controller's latest reported pose, carried forward to the exposure time.
+
+    A report is a few ms old when it arrives (RTDE streams at 500 Hz; a POS? reply takes a round
+    trip), and at 16 px/s a 10 ms error is a 5 px/s velocity error at 30 fps. The velocity between
+    the last two reports extrapolates it, for at most MAX_EXTRAPOLATION s.
+    """
+
+    MAX_EXTRAPOLATION = 0.05
+
+    def __init__(self, stage: Stage):
+        self.stage = stage
+        self._previous = None
+        self._latest = None
+
+    def __call__(self, t: float) -> np.ndarray:
+        sample = self.stage.actual()
+        if self._latest is None or sample.t > self._latest.t:
+            self._previous, self._latest = self._latest, sample
+        latest = np.asarray(self._latest.pose, dtype=float)
+        if self._previous is None:
+            return latest
+        span = self._latest.t - self._previous.t
+        ahead = min(max(t - self._latest.t, 0.0), self.MAX_EXTRAPOLATION)
+        if not 0 < span <= 0.1:
+            return latest
+        velocity = (latest - np.asarray(self._previous.pose, dtype=float)) / span
+        return latest + velocity * ahead

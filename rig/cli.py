@@ -94,7 +94,7 @@ def cmd_run(args) -> int:
         raise BadInput(f"{loaded.path}: estimator: {exc}") from None
     config = EstimatorConfig(spec.name, spec.model, settings, dict(capture.features))
 
-    simulated = args.stage == "sim" and args.camera == "sim"
+    simulated = args.stage.split(":")[0].split("?")[0] == "sim" and args.camera.split("?")[0] == "sim"
     clock = VirtualClock() if simulated and not args.realtime else MonotonicClock()
     stage = open_stage(args.stage, clock, seed=args.seed)
     view = SceneView(calibration.matrix, calibration.principal_point, markers, capture.width, capture.height,
@@ -157,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Run PROTOCOL on the chosen stage and camera (default: the simulated rig), "
                                      "log everything to MCAP, print expected vs estimated, write a PNG plot.")
     run.add_argument("protocol", help="protocol script, e.g. protocols/nanocube_translation_x.py")
-    run.add_argument("--stage", default="sim", help="sim | pi:/dev/ttyUSB0[?baud=115200&mode=wave] | "
+    run.add_argument("--stage", default="sim", help="sim | sim:ur | pi:/dev/ttyUSB0[?baud=115200&mode=wave] | "
                                                      "pi:socket://HOST:PORT | ur:HOST (default: sim)")
     run.add_argument("--camera", default="sim", help="sim[?drop=P&jitter=S&noise=G] | opencv:INDEX | "
                                                       "opencv:PATH_OR_URL (default: sim)")

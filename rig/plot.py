@@ -12,6 +12,21 @@ import numpy as np  # noqa: E402
 from rig.report import unit_of  # noqa: E402
 
 
+def match_markers(points: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Reorder reference marks (N, M, 2) to the tracker's numbering, by the nearest assignment at
+    the first frame where every mark was found (the tracker numbers marks by angle, not as the
+    protocol lists them)."""
+    from itertools import permutations
+
+    found = np.nonzero(np.all(np.isfinite(points), axis=(1, 2)))[0]
+    m = points.shape[1]
+    if found.size == 0 or m > 7:
+        return reference
+    p0, r0 = points[found[0]], reference[found[0]]
+    best = min(permutations(range(m)), key=lambda perm: float(np.sum((p0 - r0[list(perm)]) ** 2)))
+    return reference[:, list(best)]
+
+
 def plot_run(path: Path | str, title: str, t: np.ndarray, params: tuple[str, ...], estimated: np.ndarray,
              expected: np.ndarray | None, points: np.ndarray | None, reference_points: np.ndarray | None = None,
              segments: list[tuple[str, float, float]] | None = None) -> Path:
@@ -41,6 +56,8 @@ def plot_run(path: Path | str, title: str, t: np.ndarray, params: tuple[str, ...
     axes[0].set_title(title, loc="left", fontsize=10)
     ax = fig.add_subplot(grid[:, 2])
     if points is not None and points.size:
+        if reference_points is not None:
+            reference_points = match_markers(points, reference_points)
         for m in range(points.shape[1]):
             if reference_points is not None:
                 ax.plot(reference_points[:, m, 0], reference_points[:, m, 1], color="black", ls="--", lw=1.2,

@@ -1,7 +1,7 @@
 """A simulated microscope camera: dark marks on a bright field, imaged where the stage really is.
 
-Each frame asks `pose_source` for the stage pose at exposure time (the simulated stage's true pose,
-or what a simulated controller reports), maps the marks through a known stage->image calibration,
+Each frame asks `pose_source(t)` for the stage pose at exposure time t (the simulated stage's true
+pose, or what a simulated controller reports), maps the marks through a known stage->image calibration,
 and renders them with anti-aliased edges, optical blur, sensor noise and 8-bit quantisation.
 Dropped frames and timestamp jitter can be switched on to exercise the estimator's timing.
 """
@@ -35,7 +35,7 @@ class SimCameraSettings:
 class SimCamera:
     """Implements drivers.interfaces.Camera by rendering the scene at each exposure time."""
 
-    def __init__(self, clock: Clock, pose_source: Callable[[], np.ndarray], stage_to_image: np.ndarray,
+    def __init__(self, clock: Clock, pose_source: Callable[[float], np.ndarray], stage_to_image: np.ndarray,
                  principal_point: tuple[float, float], markers: np.ndarray,
                  settings: SimCameraSettings = SimCameraSettings(), seed: int = 0):
         self.name = "sim"
@@ -115,7 +115,7 @@ class SimCamera:
             # the exposure is when the pose was read: with a real-time clock and a controller behind
             # a serial line that is later than scheduled, and stamping it so keeps the data honest
             before = self.clock.now()
-            pose = np.asarray(self._pose_source(), dtype=float)
+            pose = np.asarray(self._pose_source(before), dtype=float)
             exposure = 0.5 * (before + self.clock.now())
             image = self.render(self.marker_pixels(pose))
             stamp = exposure + (self._rng.normal(0.0, s.timestamp_jitter) if s.timestamp_jitter > 0 else 0.0)

@@ -29,13 +29,28 @@ class SimStageSettings:
     feedback_rate: float = 100.0  # Hz, actual-position samples delivered by poll()
     initial: tuple[float, float, float] = (50e-6, 50e-6, 50e-6)
     in_position_tolerance: float = 1e-9  # m, move_to returns once this close
+    max_yaw_rate: float = 0.0  # rad/s; 0 = no yaw axis
+    max_yaw_acceleration: float = 0.0  # rad/s^2
+
+
+# `--stage sim:NAME`: stages to simulate. "ur" is a UR-like planar carrier (TCP x, y, z and yaw about
+# the base z) so UR protocols run on the virtual clock without a controller.
+PRESETS: dict[str, SimStageSettings] = {
+    "nanocube": SimStageSettings(),
+    "ur": SimStageSettings(travel_min=(-0.8, -0.8, 0.0), travel_max=(0.8, 0.8, 1.0), max_velocity=0.25,
+                           max_acceleration=1.0, servo_lag=0.004, servo_rate=500.0, position_noise=20e-6,
+                           feedback_rate=125.0, initial=(0.40, -0.10, 0.30), in_position_tolerance=1e-6,
+                           max_yaw_rate=1.0, max_yaw_acceleration=2.0),
+}
 
 
 class SimStage:
     """Implements drivers.interfaces.Stage without hardware."""
 
-    def __init__(self, clock: Clock, settings: SimStageSettings = SimStageSettings(), seed: int = 0):
+    def __init__(self, clock: Clock, settings: SimStageSettings = SimStageSettings(), seed: int = 0,
+                 model: str = "simulated NanoCube (P-611.3-like)"):
         self.name = "sim"
+        self.model = model
         self.clock = clock
         self.settings = settings
         self._rng = np.random.default_rng(seed)
@@ -63,16 +78,14 @@ class SimStage:
 
     def limits(self) -> StageLimits:
         s = self.settings
-        return StageLimits(s.travel_min, s.travel_max, (s.max_velocity,) * 3, (s.max_acceleration,) * 3)
+        return StageLimits(s.travel_min, s.travel_max, (s.max_velocity,) * 3, (s.max_acceleration,) * 3,
+                           s.max_yaw_rate, s.max_yaw_acceleration)
 
     def check(self, trajectory: Trajectory) -> None:
-        """Nothing beyond the generic limit check: the simulated stage has no extra constraints."""
-        t = np.linspace(0.0, trajectory.duration, 64)
-        if np.any(np.abs(trajectory.position(t)[:, 3]) > 0):
-            raise LimitError("sim stage: has no yaw axis, but the profile commands a yaw")
+        """Nothing beyond the generic limit check (which covers the yaw axis too)."""
 
     def describe(self) -> dict:
-        return {"driver": "sim", "model": "simulated NanoCube (P-611.3-like)", **asdict(self.settings)}
+        return {"driver": "sim", "model": self.model, **asdict(self.settings)}
 
     # -- motion ----------------------------------------------------------------------------
     def _require_connected(self) -> None:
@@ -140,7 +153,8 @@ class SimStage:
             return StageSample(self._t, tuple(self._noisy(self._pos)))
 
     def true_pose(self, t: float | None = None) -> np.ndarray:
-        """Noise-free pose at the clock's now (for the simulated camera, which sees the real stage)."""
+        """Noise-free pose for the simulated camera, which sees the real stage. The stage lives on the
+        same clock, so the exposure time t is its now()."""
         with self._lock:
             self._advance()
             return self._pos.copy()

@@ -90,3 +90,36 @@ def test_wrong_pi_port_is_a_clear_error_without_a_hang(tmp_path):
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "/dev/nonexistent-tty" in lines[0], done.stderr
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_ur_rigid_square_on_the_simulated_carrier(tmp_path, capsys):
+    """Translation plus yaw with two marks: true rigid planar motion for the rigid model."""
+    out = tmp_path / "ur.mcap"
+    assert main(["run", str(ROOT / "protocols" / "ur_rigid_square.py"), "--stage", "sim:ur", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["analyze", str(out), "--json"]) == 0
+    metrics = json.loads(capsys.readouterr().out)["metrics"]
+    assert metrics["omega"]["scale"] == pytest.approx(0.2, rel=1e-6)
+    assert metrics["omega"]["rmse"] < 0.05 * 0.2
+    for b in ("b1", "b2"):
+        assert metrics[b]["rmse"] < 0.05 * metrics[b]["scale"]
+
+
+def test_nanocube_refuses_the_ur_protocol(capsys, tmp_path):
+    capsys.readouterr()
+    out = tmp_path / "x.mcap"
+    assert main(["run", str(ROOT / "protocols" / "ur_rigid_square.py"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "outside the stage travel 0.000..100.000 um" in err[0]
+    assert not out.exists()
+
+
+def test_yaw_needs_a_yaw_axis(tmp_path, capsys):
+    text = (ROOT / "protocols" / "nanocube_translation_x.py").read_text()
+    text = text.replace('dwell(1.0, name="hold")', 'dwell(1.0, name="hold") + ramp((0, 0, 0, 0), (0, 0, 0, 0.1), '
+                        'duration=0.5) + ramp((0, 0, 0, 0.1), (0, 0, 0, 0), duration=0.5)')
+    path = tmp_path / "yaw.py"
+    path.write_text(text)
+    assert main(["run", str(path), "--out", str(tmp_path / "y.mcap")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no yaw axis" in err[0]
