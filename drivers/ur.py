@@ -709,14 +709,18 @@ class URStage:
             control.kickWatchdog()
             self._last_send = time.monotonic()
 
-    @staticmethod
-    def _refusal(control) -> str:
-        """Why the control script refused a command, from the control interface's own state (the
-        receive interface's newest packet may not show it yet)."""
-        if control.isEmergencyStopped():
-            return "emergency stop"
-        if control.isProtectiveStopped():
-            return "protective stop; clear it on the pendant before moving again"
+    def _refusal(self, control) -> str:
+        """Why the control script refused a command. The control interface saw the reason first;
+        the receive interface (a separate connection) shows it within a few cycles."""
+        for _ in range(10):
+            bits, runtime_state = self._receive.getSafetyStatusBits(), self._receive.getRuntimeState()
+            if bits & EMERGENCY_STOP_BIT:
+                return f"emergency stop (safety_status_bits {bits:#x})"
+            if bits & PROTECTIVE_STOP_BIT:
+                return f"protective stop (safety_status_bits {bits:#x}); clear it on the pendant before moving again"
+            if runtime_state != RUNTIME_PLAYING:
+                return f"the control script is not running (runtime_state {runtime_state})"
+            time.sleep(self.period)
         if not control.isProgramRunning():
             return "the control script is not running"
         return "control script not ready (busy with another command?)"

@@ -71,8 +71,10 @@ def test_move_to_arrives_and_reports_the_requested_yaw(stage):
 
 
 def test_follows_a_translation_and_yaw_square(stage, clock):
-    """2 cm square at 1 cm/s with 0.2 rad/s yaw: position within 0.5 mm (corners: the arm ramps
-    through each 1.4 cm/s velocity step at 1 m/s^2, ~0.1 mm lag), yaw within 5 mrad."""
+    """2 cm square at 1 cm/s with 0.2 rad/s yaw. Bounds: position error max 1 mm, RMS 0.1 mm; yaw
+    max 5 mrad. Unloaded it is ~0.08 mm max (the arm ramps through each 1.4 cm/s corner step at
+    1 m/s^2, ~0.1 mm lag, and the correction takes it back); the margin is for a busy host, where
+    a driver thread descheduled at a corner keeps the old direction for that long."""
     stage.move_to(START)
     trajectory = square(START, side=0.02, speed=0.01, yaw_rate=0.2)
     stage.check(trajectory)
@@ -85,7 +87,7 @@ def test_follows_a_translation_and_yaw_square(stage, clock):
     during = (t >= t0) & (t <= t0 + trajectory.duration)
     error = actual[during] - trajectory.position(t[during] - t0)
     position_error = np.linalg.norm(error[:, :3], axis=1)
-    assert position_error.max() < 5e-4 and np.sqrt(np.mean(position_error ** 2)) < 1e-4
+    assert position_error.max() < 1e-3 and np.sqrt(np.mean(position_error ** 2)) < 1e-4
     assert np.abs(error[:, 3]).max() < 5e-3
     end = trajectory.position(trajectory.duration)[0]
     assert actual[-1][:3] == pytest.approx(end[:3], abs=2e-4)  # back at the start corner

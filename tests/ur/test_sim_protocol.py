@@ -12,6 +12,7 @@ import pytest
 import rtde_control
 import rtde_receive
 
+from conftest import wait_for
 from drivers.simulators.ur_sim import kinematics
 
 # What ur_rtde 1.6.5's RTDEReceiveInterface asks a 5.11 controller for by default (58 names)
@@ -291,7 +292,7 @@ def test_dashboard_replies(sim, receive):
         "20215300001", "true", "Robotmode: RUNNING", "Stopped", "Powering off",
         "Robotmode: POWER_OFF", "Failed to execute: play", "Powering on", "Brake releasing", "Robotmode: RUNNING",
         "Protective stop releasing", "could not understand: 'fly me to the moon'", "Disconnected"]
-    assert receive.getRobotMode() == 7
+    assert wait_for(lambda: receive.getRobotMode() == 7, 0.5)
 
 
 def test_triggered_protective_stop_needs_5_s_before_unlock(start_sim):
@@ -299,7 +300,8 @@ def test_triggered_protective_stop_needs_5_s_before_unlock(start_sim):
     c = rtde_control.RTDEControlInterface(own.host)
     r = rtde_receive.RTDEReceiveInterface(own.host)
     c.triggerProtectiveStop()
-    assert r.isProtectiveStopped() and r.getSafetyStatusBits() & 0b100 and r.getRuntimeState() == 4
+    assert wait_for(r.isProtectiveStopped, 0.5)  # the receive connection may be a packet behind
+    assert r.getSafetyStatusBits() & 0b100 and r.getRuntimeState() == 4
     assert not c.speedL([0.01, 0, 0, 0, 0, 0], 1.0, 0.002)  # refused: program paused
     assert dashboard(own.host, "unlock protective stop")[1].startswith("Cannot unlock protective stop until 5s")
     c.disconnect()
