@@ -10,9 +10,6 @@ from __future__ import annotations
 
 import faulthandler
 import os
-import random
-import select
-import signal
 import subprocess
 import sys
 import time
@@ -21,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from drivers.clock import MonotonicClock
+from drivers.simulators.ur_sim.process import URSimulatorProcess, unused_loopback  # noqa: F401 (tests import it)
 from drivers.ur import URStage
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -41,49 +39,7 @@ def hang_guard():
     faulthandler.cancel_dump_traceback_later()
 
 
-_used: set[str] = set()
-
-
-def unused_loopback() -> str:
-    """A 127.0.0.x this run has not used yet (sims bind fixed ports, so each needs its own)."""
-    free = [f"127.0.0.{i}" for i in range(2, 255) if f"127.0.0.{i}" not in _used]
-    host = random.choice(free)
-    _used.add(host)
-    return host
-
-
-class Sim:
-    """One simulated controller process; `host` is its address."""
-
-    def __init__(self, *flags: str) -> None:
-        for _ in range(10):
-            self.host = unused_loopback()
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "drivers.simulators.ur_sim", "--host", self.host, *flags],
-                cwd=ROOT, stdout=subprocess.PIPE, text=True)
-            line = self._ready_line(timeout=15.0)
-            if line == f"ur: {self.host}":
-                return
-            self.stop()  # address taken (another run?): try the next one
-        raise RuntimeError("could not start the UR simulator on any loopback address")
-
-    def _ready_line(self, timeout: float) -> str:
-        readable, _, _ = select.select([self.proc.stdout], [], [], timeout)
-        return self.proc.stdout.readline().strip() if readable else ""
-
-    def kill(self) -> None:
-        self.proc.send_signal(signal.SIGKILL)
-        self.proc.wait(5)
-
-    def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.kill()
-        self.proc.stdout.close()
-        return self.proc.returncode
+Sim = URSimulatorProcess  # one simulated controller process; `host` is its address
 
 
 @pytest.fixture(scope="module")

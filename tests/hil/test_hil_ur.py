@@ -1,0 +1,70 @@
+"""Hardware in the loop, UR: `rig run` drives the simulated e-series controller through the real
+ur_rtde client, the simulated camera images the two marks where RTDE says the TCP is, and the
+rigid model sees the translation and the yaw. A controller killed mid-run ends it with exit 1."""
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.simulators.ur_sim.process import URSimulatorProcess
+from rig.logreader import LogReader
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def ur_sim():
+    with URSimulatorProcess() as sim:
+        yield sim
+
+
+def _run(host: str, out: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "protocols/ur_rigid_square.py", "--stage",
+                             f"ur:{host}", "--realtime", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.timeout(150)
+def test_rigid_square_over_the_ur_controller(ur_sim, tmp_path):
+    out = tmp_path / "ur.mcap"
+    proc = _run(ur_sim.host, out)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    with LogReader(out) as r:
+        start = r.metadata()["run"]["profile_start_s"]
+        assert r.metadata()["hardware"]["stage"]["driver"] == "ur"
+        est = [(t - start, m["params"]) for t, m in r.messages("/estimate")]
+        exp = [m["params"] for _, m in r.messages("/expected")]
+        actual = [m for _, m in r.messages("/stage/actual")]
+    t = np.array([e[0] for e in est])
+    omega = np.array([e[1]["omega"] for e in est])
+    omega_exp = np.array([e["omega"] for e in exp])
+    cruise = np.zeros(t.size, bool)
+    for a in (0.75, 6.0, 11.25, 16.5):  # the four sides at full speed and yaw rate (+0.5 s settling)
+        cruise |= (t > a + 0.5) & (t < a + 4.75)
+    assert np.allclose(np.abs(omega_exp[cruise]), 0.2)
+    rmse = float(np.sqrt(np.mean((omega[cruise] - omega_exp[cruise]) ** 2)))
+    assert rmse < 0.05 * 0.2, f"omega RMSE {rmse:.4f} rad/s over the UR controller"
+    assert len(actual) > 5000 and all(a["device_t"] is not None for a in actual[:10])
+    yaw = np.array([a["position"][3] for a in actual])
+    assert yaw.max() == pytest.approx(1.0, abs=0.02)  # +0.2 rad/s for 5 s per side
+
+
+@pytest.mark.timeout(120)
+def test_ur_controller_killed_mid_run_exits_1_with_a_readable_log(ur_sim, tmp_path):
+    out = tmp_path / "fault.mcap"
+    proc = _run(ur_sim.host, out)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 1_000_000):
+        time.sleep(0.1)
+    ur_sim.kill()
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 1, stderr
+    assert len([line for line in stderr.splitlines() if line.startswith("rig: error")]) == 1
+    with LogReader(out) as r:
+        frames = sum(1 for _ in r.frames())
+        events = [m.get("message", "") for _, m in r.messages("/events")]
+    assert frames > 10 and any("aborted" in e for e in events)
