@@ -70,3 +70,35 @@ def test_controller_killed_mid_run_exits_1_with_a_readable_log(pi_sim, tmp_path)
         events = [m.get("message", "") for _, m in r.messages("/events")]
     assert frames > 20
     assert any("aborted" in e for e in events)
+
+
+def test_ctrl_c_stops_the_pi_controller(pi_sim, tmp_path):
+    """SIGINT mid-run: exit 130, a readable log, and the controller itself reports no motion."""
+    import signal
+
+    import serial
+
+    from drivers.pi_gcs import GCSClient
+
+    out = tmp_path / "ctrl_c.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "protocols/nanocube_circle.py",
+                             "--stage", f"pi:{pi_sim.pty}", "--realtime", "--out", str(out)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 2_000_000):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 130, stderr
+    with LogReader(out) as r:
+        assert sum(1 for _ in r.frames()) > 20
+    with serial.serial_for_url(pi_sim.pty, baudrate=115200, timeout=0) as port:
+        time.sleep(0.1)
+        port.reset_input_buffer()  # whatever the killed session left unread
+        gcs = GCSClient(port, pi_sim.pty, timeout=1.0)
+        moving = gcs.query_byte(5, "#5")
+        first = gcs.query_floats("POS?", ["1", "2", "3"])
+        time.sleep(0.3)
+        again = gcs.query_floats("POS?", ["1", "2", "3"])
+    assert int(moving, 16) == 0
+    assert all(abs(again[a] - first[a]) < 1e-3 for a in first)  # um: standing still
