@@ -128,6 +128,8 @@ class Runner:
         start = as_start_pose(self.protocol.start)
         check_profile(self.protocol.profile, start, self.stage.limits(), where=str(self.loaded.path))
         self.stage.check(self.trajectory)
+        self.camera.open()  # a camera that cannot open fails here, before anything moves
+        self.camera.close()
 
     def write_metadata(self) -> None:
         rec, p = self.recorder, self.protocol

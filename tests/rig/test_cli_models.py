@@ -123,3 +123,18 @@ def test_yaw_needs_a_yaw_axis(tmp_path, capsys):
     assert main(["run", str(path), "--out", str(tmp_path / "y.mcap")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no yaw axis" in err[0]
+
+
+def test_a_camera_that_cannot_open_fails_before_anything_moves(tmp_path, capsys, monkeypatch):
+    import drivers.registry
+
+    made = []
+    real = drivers.registry.open_stage
+    monkeypatch.setattr(drivers.registry, "open_stage", lambda *a, **k: made.append(real(*a, **k)) or made[-1])
+    out = tmp_path / "x.mcap"
+    capsys.readouterr()
+    assert main(["run", str(ROOT / "protocols" / "nanocube_circle.py"), "--camera", "opencv:/nonexistent.avi",
+                 "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "/nonexistent.avi" in err[0]
+    assert not out.exists() and made[0].commands == []
