@@ -27,6 +27,11 @@ def _split(spec: str, kind: str, known: tuple[str, ...]) -> tuple[str, str, dict
     return scheme, target, dict(parse_qsl(query))
 
 
+def is_simulated(spec: str) -> bool:
+    """True for `sim...` specs: in-process simulations that can share a virtual clock."""
+    return spec.partition("?")[0].partition(":")[0] == "sim"
+
+
 def _number(options: dict[str, str], key: str, default: float, spec: str) -> float:
     try:
         return float(options.pop(key, default))

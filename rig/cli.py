@@ -71,10 +71,10 @@ def cmd_run(args) -> int:
     import numpy as np
 
     from drivers.clock import MonotonicClock, VirtualClock
-    from drivers.registry import SceneView, open_camera, open_stage
+    from drivers.registry import SceneView, is_simulated, open_camera, open_stage
     from rig.estimation import EstimatorConfig, derive_settings
     from rig.expected import marker_states
-    from rig.metrics import compare, transient_mask
+    from rig.metrics import score
     from rig.plot import plot_run
     from rig.protocol import load_protocol, marker_offsets
     from rig.recorder import Recorder
@@ -94,7 +94,8 @@ def cmd_run(args) -> int:
         raise BadInput(f"{loaded.path}: estimator: {exc}") from None
     config = EstimatorConfig(spec.name, spec.model, settings, dict(capture.features))
 
-    simulated = args.stage.split(":")[0].split("?")[0] == "sim" and args.camera.split("?")[0] == "sim"
+    # a virtual clock only when nothing real is attached: real devices keep real time
+    simulated = is_simulated(args.stage) and is_simulated(args.camera)
     clock = VirtualClock() if simulated and not args.realtime else MonotonicClock()
     stage = open_stage(args.stage, clock, seed=args.seed)
     view = SceneView(calibration.matrix, calibration.principal_point, markers, capture.width, capture.height,
@@ -122,13 +123,12 @@ def cmd_run(args) -> int:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
     t, expected, estimated = record.arrays()
-    bounds = [start for _, start, _ in protocol.profile.segment_bounds()]
-    keep = transient_mask(t, bounds, protocol.transient) & (t <= protocol.profile.duration)
-    metrics = compare(t, expected, estimated, record.params, keep)
+    metrics = score(t, expected, estimated, record.params, protocol.profile.segment_bounds(), protocol.transient,
+                    protocol.profile.duration)
     print(f"{protocol.name}: {record.frames} frames ({record.dropped} dropped), estimator {config.name}, "
           f"model {config.model}")
     print(metrics_table(metrics, um_per_px=1e6 / calibration.scale))
-    points = np.asarray(record.points)
+    points = record.points
     tp = np.clip(t, 0.0, protocol.profile.duration)
     poses, vels = trajectory.position(tp), trajectory.velocity(tp)
     reference = np.asarray([marker_states(p, v, markers, calibration)[0] for p, v in zip(poses, vels)])

@@ -107,3 +107,12 @@ def compare(t: np.ndarray, expected: np.ndarray, estimated: np.ndarray, params: 
             "samples": int(sel.size),
         }
     return out
+
+
+def score(t: np.ndarray, expected: np.ndarray, estimated: np.ndarray, params: tuple[str, ...],
+          segments: list[tuple[str, float, float]], transient: float, duration: float | None) -> dict[str, dict]:
+    """compare() over a run in profile time: segment-change transients and the tail left out."""
+    keep = transient_mask(t, [start for _, start, _ in segments], transient)
+    if duration is not None:
+        keep &= t <= duration
+    return compare(t, expected, estimated, tuple(params), keep)

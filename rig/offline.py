@@ -18,9 +18,9 @@ from estimator.models import get_model
 from estimator.registry import list_settings
 from rig.calibration import Calibration
 from rig.estimation import EstimatorConfig, build_estimator, build_extractor, rig_defaults
-from rig.expected import expected_params, marker_states
+from rig.expected import expected_params
 from rig.logreader import LogReader
-from rig.metrics import compare, transient_mask
+from rig.metrics import score
 from rig.report import metrics_table, summary_json, write_csv
 
 
@@ -168,11 +168,8 @@ def _profile_time(track: Track, context: LogContext) -> np.ndarray:
 def metrics_for(track: Track, context: LogContext, params, expected, estimated) -> dict:
     if expected is None:
         return {}
-    tp = _profile_time(track, context)
-    keep = transient_mask(tp, [s for _, s, _ in context.segments], context.transient)
-    if context.duration is not None:
-        keep &= tp <= context.duration
-    return compare(tp, expected, estimated, tuple(params), keep)
+    return score(_profile_time(track, context), expected, estimated, tuple(params), context.segments,
+                 context.transient, context.duration)
 
 
 # ---- commands ------------------------------------------------------------------------------

@@ -12,7 +12,7 @@ from typing import Sequence
 
 import numpy as np
 
-from drivers.interfaces import Clock, LimitError, StageError, StageLimits, StageSample, Trajectory
+from drivers.interfaces import Clock, StageError, StageLimits, StageSample, Trajectory
 
 
 @dataclass(frozen=True)
