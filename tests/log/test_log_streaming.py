@@ -1,7 +1,6 @@
 """Reading streams: memory stays at about one chunk however many frames the log holds."""
 import tracemalloc
 
-import numpy as np
 
 from drivers.interfaces import Frame
 from log_frames import noisy_image

@@ -3,7 +3,6 @@ reproduces the online estimates, bad input exits 2 without moving anything, Ctrl
 with a readable log."""
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
