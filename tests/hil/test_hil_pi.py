@@ -52,17 +52,14 @@ def test_translation_over_the_pi_controller_meets_the_bar(pi_sim, tmp_path):
     assert len(actual) > 200 and xs.min() < 21e-6 and xs.max() > 43e-6
 
 
-def test_controller_killed_mid_run_exits_1_with_a_readable_log(pi_sim, tmp_path):
+def test_controller_killed_mid_run_exits_1_with_a_readable_log(pi_sim, tmp_path, rig_process):
     out = tmp_path / "fault.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "protocols/nanocube_translation_x.py",
-                             "--stage", f"pi:{pi_sim.pty}", "--realtime", "--out", str(out)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 2_000_000):
-        time.sleep(0.1)
+    run = rig_process("run", "protocols/nanocube_translation_x.py", "--stage", f"pi:{pi_sim.pty}", "--realtime",
+                      "--out", str(out))
+    run.wait_for_log(out, 2_000_000)
     pi_sim.kill()
-    _, stderr = proc.communicate(timeout=30)
-    assert proc.returncode == 1, stderr
+    code, stderr = run.finish()
+    assert code == 1, stderr
     lines = [line for line in stderr.splitlines() if line.startswith("rig: error")]
     assert len(lines) == 1
     with LogReader(out) as r:
@@ -72,7 +69,7 @@ def test_controller_killed_mid_run_exits_1_with_a_readable_log(pi_sim, tmp_path)
     assert any("aborted" in e for e in events)
 
 
-def test_ctrl_c_stops_the_pi_controller(pi_sim, tmp_path):
+def test_ctrl_c_stops_the_pi_controller(pi_sim, tmp_path, rig_process):
     """SIGINT mid-run: exit 130, a readable log, and the controller itself reports no motion."""
     import signal
 
@@ -81,15 +78,12 @@ def test_ctrl_c_stops_the_pi_controller(pi_sim, tmp_path):
     from drivers.pi_gcs import GCSClient
 
     out = tmp_path / "ctrl_c.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "protocols/nanocube_circle.py",
-                             "--stage", f"pi:{pi_sim.pty}", "--realtime", "--out", str(out)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 2_000_000):
-        time.sleep(0.1)
-    proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=30)
-    assert proc.returncode == 130, stderr
+    run = rig_process("run", "protocols/nanocube_circle.py", "--stage", f"pi:{pi_sim.pty}", "--realtime",
+                      "--out", str(out))
+    run.wait_for_log(out, 2_000_000)
+    run.proc.send_signal(signal.SIGINT)
+    code, stderr = run.finish()
+    assert code == 130, stderr
     with LogReader(out) as r:
         assert sum(1 for _ in r.frames()) > 20
     with serial.serial_for_url(pi_sim.pty, baudrate=115200, timeout=0) as port:

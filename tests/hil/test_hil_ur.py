@@ -1,9 +1,6 @@
 """Hardware in the loop, UR: `rig run` drives the simulated e-series controller through the real
 ur_rtde client, the simulated camera images the two marks where RTDE says the TCP is, and the
 rigid model sees the translation and the yaw. A controller killed mid-run ends it with exit 1."""
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,18 +18,15 @@ def ur_sim():
         yield sim
 
 
-def _run(host: str, out: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "protocols/ur_rigid_square.py", "--stage",
-                             f"ur:{host}", "--realtime", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+def _run(rig_process, host: str, out: Path):
+    return rig_process("run", "protocols/ur_rigid_square.py", "--stage", f"ur:{host}", "--realtime", "--out", str(out))
 
 
 @pytest.mark.timeout(150)
-def test_rigid_square_over_the_ur_controller(ur_sim, tmp_path):
+def test_rigid_square_over_the_ur_controller(ur_sim, tmp_path, rig_process):
     out = tmp_path / "ur.mcap"
-    proc = _run(ur_sim.host, out)
-    stdout, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 0, stderr
+    code, stderr = _run(rig_process, ur_sim.host, out).finish(timeout=120)
+    assert code == 0, stderr
     with LogReader(out) as r:
         start = r.metadata()["run"]["profile_start_s"]
         assert r.metadata()["hardware"]["stage"]["driver"] == "ur"
@@ -54,15 +48,13 @@ def test_rigid_square_over_the_ur_controller(ur_sim, tmp_path):
 
 
 @pytest.mark.timeout(120)
-def test_ur_controller_killed_mid_run_exits_1_with_a_readable_log(ur_sim, tmp_path):
+def test_ur_controller_killed_mid_run_exits_1_with_a_readable_log(ur_sim, tmp_path, rig_process):
     out = tmp_path / "fault.mcap"
-    proc = _run(ur_sim.host, out)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 1_000_000):
-        time.sleep(0.1)
+    run = _run(rig_process, ur_sim.host, out)
+    run.wait_for_log(out, 1_000_000)
     ur_sim.kill()
-    _, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 1, stderr
+    code, stderr = run.finish()
+    assert code == 1, stderr
     assert len([line for line in stderr.splitlines() if line.startswith("rig: error")]) == 1
     with LogReader(out) as r:
         frames = sum(1 for _ in r.frames())

@@ -4,9 +4,6 @@ with a readable log."""
 import json
 import math
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -174,17 +171,13 @@ def test_analyze_bad_input(tmp_path, capsys, translation_log):
     _one_line_error(capsys, 2, ["analyze", str(empty)], "no image topic")
 
 
-def test_ctrl_c_stops_the_stage_and_closes_the_log(tmp_path):
+def test_ctrl_c_stops_the_stage_and_closes_the_log(tmp_path, rig_process):
     out = tmp_path / "interrupted.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", str(PROTOCOLS / "nanocube_circle.py"),
-                             "--realtime", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 400_000):
-        time.sleep(0.1)
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=30)
-    assert proc.returncode == 130, stderr
+    run = rig_process("run", str(PROTOCOLS / "nanocube_circle.py"), "--realtime", "--out", str(out))
+    run.wait_for_log(out, 400_000)
+    run.proc.send_signal(signal.SIGINT)
+    code, stderr = run.finish()
+    assert code == 130, stderr
     assert "interrupted" in stderr
     with LogReader(out) as r:
         summary = r.summary()

@@ -1,0 +1,47 @@
+"""Shared fixtures: `rig run` as a child process, to interrupt or fault it mid-run."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class RigProcess:
+    """`python -m rig.cli ARGS...` from the repo root, output captured."""
+
+    def __init__(self, *args: str) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-m", "rig.cli", *args], cwd=ROOT, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
+
+    def wait_for_log(self, path: Path, min_bytes: int, timeout: float = 60.0) -> None:
+        """Block until the run has written min_bytes to its log (it is well under way by then)."""
+        deadline = time.monotonic() + timeout
+        while not (path.exists() and path.stat().st_size >= min_bytes):
+            if time.monotonic() > deadline or self.proc.poll() is not None:
+                raise AssertionError(f"rig never logged {min_bytes} bytes to {path}: {self.proc.stderr.read()}")
+            time.sleep(0.1)
+
+    def finish(self, timeout: float = 60.0) -> tuple[int, str]:
+        """(exit code, stderr) once the process ends."""
+        _, stderr = self.proc.communicate(timeout=timeout)
+        return self.proc.returncode, stderr
+
+
+@pytest.fixture
+def rig_process():
+    started: list[RigProcess] = []
+
+    def _start(*args: str) -> RigProcess:
+        started.append(RigProcess(*args))
+        return started[-1]
+
+    yield _start
+    for p in started:
+        if p.proc.poll() is None:
+            p.proc.kill()
+            p.proc.wait(5)
