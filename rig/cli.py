@@ -67,6 +67,16 @@ class Progress:
 
 # ---- commands ------------------------------------------------------------------------------
 
+def _fresh_log_path(name: str) -> Path:
+    """logs/<name>_<time>.mcap, never an existing file (two runs in one second get -2, -3, ...)."""
+    stem = Path("logs") / f"{name}_{dt.datetime.now():%Y%m%d-%H%M%S}"
+    path, n = stem.with_suffix(".mcap"), 1
+    while path.exists():
+        n += 1
+        path = Path(f"{stem}-{n}.mcap")
+    return path
+
+
 def cmd_run(args) -> int:
     import numpy as np
 
@@ -109,7 +119,7 @@ def cmd_run(args) -> int:
         stage.close()
         raise
 
-    out = Path(args.out) if args.out else Path("logs") / f"{protocol.name}_{dt.datetime.now():%Y%m%d-%H%M%S}.mcap"
+    out = Path(args.out) if args.out else _fresh_log_path(protocol.name)
     out.parent.mkdir(parents=True, exist_ok=True)
     plot_path = Path(args.plot) if args.plot else out.with_suffix(".png")
     wall_offset = time.time() - runner.origin

@@ -43,7 +43,10 @@ def derive_settings(name: str, model: str, settings: dict, trajectory, markers: 
                     calibration: Calibration) -> dict:
     """Validate the protocol's settings and fill the ones that depend on the motion (the SMO gain M)
     and the rig's defaults; the result is logged, so `rig analyze` repeats it exactly."""
-    get_model(model)  # unknown model -> ValueError naming the known ones
+    motion_model = get_model(model)  # unknown model -> ValueError naming the known ones
+    if len(markers) < motion_model.min_points:
+        raise ValueError(f"model {model!r} needs at least {motion_model.min_points} marks, the capture has "
+                         f"{len(markers)} (capture.markers)")
     defaults = list_settings(name)  # unknown estimator -> ValueError
     out = {**rig_defaults(name), **settings}
     if "M" in defaults and "M" not in out:

@@ -207,12 +207,12 @@ class Runner:
                 rec.event(t, "info", f"segment {name} at profile t={tp:.3f} s")
                 segment = name
 
+            rec.image(frame)  # first: a frame once captured is in the log, whatever fails next
             points = self.extractor.extract(frame.image)
             estimate = self.estimator.update(t, points, frame.seq)
             expected = expected_params(model, traj, np.array([tp]), self.markers, self.calibration)[0]
             params = model.params
             expected_d = dict(zip(params, map(float, expected)))
-            rec.image(frame)
             rec.annotations(t, frame.seq, self.calibration.to_pixels(points))
             rec.features(t, frame.seq, points)
             rec.estimate(t, frame.seq, model.name, self.estimator.name, estimate.params, estimate.flags)

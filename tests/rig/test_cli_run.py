@@ -150,6 +150,9 @@ def test_bad_input_exits_2_and_moves_nothing(tmp_path, capsys, monkeypatch):
     model = tmp_path / "model.py"
     model.write_text(source.replace('model="translation"', 'model="spiral"'))
     _one_line_error(capsys, 2, ["run", str(model), "--out", str(out)], "unknown model 'spiral'")
+    marks = tmp_path / "marks.py"
+    marks.write_text(source.replace('model="translation"', 'model="affine"'))
+    _one_line_error(capsys, 2, ["run", str(marks), "--out", str(out)], "needs at least 3 marks, the capture has 1")
     setting = tmp_path / "setting.py"
     setting.write_text(source.replace('{"tau_p": 0.1}', '{"tau_x": 0.1}'))
     _one_line_error(capsys, 2, ["run", str(setting), "--out", str(out)], "unknown setting 'tau_x'")
