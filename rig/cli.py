@@ -77,11 +77,26 @@ def _fresh_log_path(name: str) -> Path:
     return path
 
 
+def _open_rig(args, capture):
+    """Clock, stage and camera from --stage/--camera; a virtual clock only when nothing real is
+    attached (real devices keep real time) and --realtime was not asked for."""
+    from drivers.clock import MonotonicClock, VirtualClock
+    from drivers.registry import SceneView, is_simulated, open_camera, open_stage
+    from rig.protocol import marker_offsets
+
+    simulated = is_simulated(args.stage) and is_simulated(args.camera)
+    clock = VirtualClock() if simulated and not args.realtime else MonotonicClock()
+    stage = open_stage(args.stage, clock, seed=args.seed)
+    scene = capture.calibration()
+    view = SceneView(scene.matrix, scene.principal_point, marker_offsets(capture), capture.width, capture.height,
+                     capture.fps, capture.marker_radius_px)
+    return clock, stage, open_camera(args.camera, clock, stage, view, seed=args.seed)
+
+
 def cmd_run(args) -> int:
     import numpy as np
 
-    from drivers.clock import MonotonicClock, VirtualClock
-    from drivers.registry import SceneView, is_simulated, open_camera, open_stage
+    from rig.calibrate import load_calibration
     from rig.estimation import EstimatorConfig, derive_settings
     from rig.expected import marker_states
     from rig.metrics import score
@@ -94,8 +109,10 @@ def cmd_run(args) -> int:
     loaded = load_protocol(args.protocol)
     protocol = loaded.protocol
     capture = protocol.capture
-    calibration = capture.calibration()
     markers = marker_offsets(capture)
+    # the protocol's view is what a simulated camera sees; a measured calibration, if given, is what
+    # the expected values and the feature coordinates use
+    calibration = load_calibration(args.calibration) if args.calibration else capture.calibration()
     trajectory = protocol.trajectory()
     spec = protocol.estimator
     try:
@@ -104,13 +121,7 @@ def cmd_run(args) -> int:
         raise BadInput(f"{loaded.path}: estimator: {exc}") from None
     config = EstimatorConfig(spec.name, spec.model, settings, dict(capture.features))
 
-    # a virtual clock only when nothing real is attached: real devices keep real time
-    simulated = is_simulated(args.stage) and is_simulated(args.camera)
-    clock = VirtualClock() if simulated and not args.realtime else MonotonicClock()
-    stage = open_stage(args.stage, clock, seed=args.seed)
-    view = SceneView(calibration.matrix, calibration.principal_point, markers, capture.width, capture.height,
-                     capture.fps, capture.marker_radius_px)
-    camera = open_camera(args.camera, clock, stage, view, seed=args.seed)
+    clock, stage, camera = _open_rig(args, capture)
     progress = Progress(protocol.name)
     runner = Runner(loaded, stage, camera, clock, config, calibration, progress=progress)
     try:
@@ -148,6 +159,39 @@ def cmd_run(args) -> int:
     return EXIT_OK
 
 
+def cmd_calibrate(args) -> int:
+    from rig.calibrate import grid, measure
+    from rig.estimation import EstimatorConfig, build_extractor
+    from rig.protocol import as_start_pose, load_protocol, marker_offsets
+
+    protocol = load_protocol(args.protocol).protocol
+    capture = protocol.capture
+    markers = marker_offsets(capture)
+    centre = as_start_pose(protocol.start)
+    if args.centre:
+        try:
+            x, y = (float(v) * 1e-6 for v in args.centre.split(","))
+        except ValueError:
+            raise BadInput(f"--centre {args.centre!r}: expected X,Y in um, e.g. --centre 50,50") from None
+        centre[:2] = x, y
+    if not (args.span > 0 and 1 <= args.grid <= 15):
+        raise BadInput(f"--span must be > 0 um and --grid 1..15, got {args.span}, {args.grid}")
+    poses = grid(centre, args.span * 1e-6, args.grid)
+    clock, stage, camera = _open_rig(args, capture)
+    principal_point = ((capture.width - 1) / 2.0, (capture.height - 1) / 2.0)
+    extractor = build_extractor(EstimatorConfig("", "", {}, dict(capture.features)), len(markers), principal_point)
+    stage.connect()
+    try:
+        result = measure(stage, camera, clock, extractor, poses, markers, principal_point)
+    finally:
+        stage.stop()
+        stage.close()
+    result.save(args.out, {"stage": stage.describe(), "camera": camera.describe()})
+    print(f"calibration: {result.summary()}")
+    print(f"written to {args.out}; use it with: rig run PROTOCOL --calibration {args.out}")
+    return EXIT_OK
+
+
 def cmd_sim(args) -> int:
     if args.device == "pi":
         from drivers.simulators.pi_gcs_sim import main as pi_main
@@ -175,7 +219,23 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--plot", help="PNG plot to write (default: next to the log)")
     run.add_argument("--realtime", action="store_true", help="pace a simulated run in real time")
     run.add_argument("--seed", type=int, default=0, help="random seed of the simulated rig (default 0)")
+    run.add_argument("--calibration", metavar="JSON", help="measured calibration from `rig calibrate` (default: "
+                                                          "the protocol's capture view)")
     run.set_defaults(func=cmd_run)
+
+    cal = sub.add_parser("calibrate", help="measure the stage -> image calibration on a grid",
+                         description="Step the stage over a grid around the protocol's start (or --centre), "
+                                     "track the marks, fit the 2x3 affine stage -> image map, write it as JSON.")
+    cal.add_argument("protocol", help="protocol whose capture settings (size, marks) to use")
+    cal.add_argument("--stage", default="sim", help="as for rig run (default: sim)")
+    cal.add_argument("--camera", default="sim", help="as for rig run (default: sim)")
+    cal.add_argument("--centre", help="X,Y grid centre in um (default: the protocol's start)")
+    cal.add_argument("--span", type=float, default=20.0, help="grid width in um (default 20)")
+    cal.add_argument("--grid", type=int, default=3, help="points per side (default 3)")
+    cal.add_argument("--out", default="calibration.json", help="file to write (default calibration.json)")
+    cal.add_argument("--realtime", action="store_true", help="pace a simulated rig in real time")
+    cal.add_argument("--seed", type=int, default=0)
+    cal.set_defaults(func=cmd_calibrate)
 
     sim = sub.add_parser("sim", help="start a wire-level simulated controller (pi or ur)",
                          description="rig sim pi [--tcp PORT] | rig sim ur [--host 127.0.0.1]; pass --help after "

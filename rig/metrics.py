@@ -94,7 +94,8 @@ def compare(t: np.ndarray, expected: np.ndarray, estimated: np.ndarray, params: 
             scale = 0.0
         sel = err[keep]
         rmse = float(np.sqrt(np.mean(sel**2))) if sel.size else math.nan
-        lag = _lag(t, expected[:, j], np.where(finite, estimated[:, j], 0.0), finite)
+        moving = scale > 0 and np.ptp(expected[finite, j]) > 0.01 * scale  # a flat expectation has no lag
+        lag = _lag(t, expected[:, j], np.where(finite, estimated[:, j], 0.0), finite) if moving else None
         tol = CONVERGED_BAND * scale if scale > 0 else CONVERGED_BAND
         out[p] = {
             "rmse": rmse,

@@ -138,3 +138,37 @@ def test_a_camera_that_cannot_open_fails_before_anything_moves(tmp_path, capsys,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "/nonexistent.avi" in err[0]
     assert not out.exists() and made[0].commands == []
+
+
+def test_calibrate_recovers_the_simulated_view(tmp_path, capsys):
+    """The simulated camera looks through a known view (rotated 0.3 rad here): calibration finds it,
+    and a run with the measured calibration scores like one with the true view."""
+    text = (ROOT / "protocols" / "nanocube_translation_x.py").read_text()
+    text = text.replace("look_at=um(32, 50))", "look_at=um(32, 50), rotation=0.3)")
+    protocol = tmp_path / "rotated.py"
+    protocol.write_text(text)
+    cal = tmp_path / "cal.json"
+    assert main(["calibrate", str(protocol), "--span", "30", "--grid", "4", "--out", str(cal)]) == 0
+    summary = capsys.readouterr().out
+    rotation = float(summary.split("rotation ")[1].split(" deg")[0])
+    assert rotation == pytest.approx(math.degrees(0.3), abs=0.05)
+    measured = np.array(json.loads(cal.read_text())["matrix"])
+    from rig.protocol import load_protocol
+    true = load_protocol(protocol).protocol.capture.calibration().matrix
+    assert np.allclose(measured[:, :2], true[:, :2], rtol=0, atol=2e-3 * 2e6)  # 0.1 % of the scale
+    assert np.allclose(measured[:, 2], true[:, 2], atol=0.05)  # px
+    out = tmp_path / "run.mcap"
+    assert main(["run", str(protocol), "--calibration", str(cal), "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["analyze", str(out), "--json"]) == 0
+    metrics = json.loads(capsys.readouterr().out)["metrics"]
+    assert metrics["b1"]["rmse"] < 0.05 * 12.0 and metrics["b2"]["rmse"] < 0.05 * 12.0
+    assert metrics["b1"]["scale"] == pytest.approx(12.0 * math.cos(0.3), rel=2e-3)
+
+
+def test_calibrate_refuses_a_grid_outside_travel(tmp_path, capsys):
+    capsys.readouterr()
+    assert main(["calibrate", str(ROOT / "protocols" / "nanocube_translation_x.py"), "--centre", "95,50",
+                 "--out", str(tmp_path / "c.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "outside the stage travel" in err[0]
