@@ -78,6 +78,7 @@ START_TOLERANCE = 1e-3  # m; start() needs the arm this close to the trajectory'
 YAW_START_TOLERANCE = 0.01  # rad
 MOVE_TOLERANCE = 2e-4  # m; move_to() arrives within this
 YAW_MOVE_TOLERANCE = 2e-3  # rad
+MOVE_SETTLE = 0.5  # s after moveL reports done for the received pose to arrive within tolerance
 STOP_DECELERATION = 10.0  # m/s^2, stop(): UR's speedStop default
 WATCHDOG_FREQUENCY = 2.0  # Hz: the controller stops the program after 0.5 s without a register write
 KICK_INTERVAL = 0.1  # s: longest gap between register writes when the driver has nothing to send
@@ -226,6 +227,7 @@ class URStage:
         self._plan: tuple | None = None  # (positions, velocities, grid step, t0, duration)
         self._move_target: tuple[list[float], float] | None = None
         self._move_op = 0
+        self._settle_deadline: float | None = None  # monotonic s; set once moveL reports done
         self._move_done: threading.Event | None = None
         self._move_stopped = False
         self._last_data_host = 0.0
@@ -701,10 +703,15 @@ class URStage:
                 raise StageError(f"{self.name}: controller refused moveL to {target}: {self._refusal(control)}")
             self._last_send = time.monotonic()
             self._mode = _MOVING
+            self._settle_deadline = None
         elif mode == _MOVING:
             status = control.getAsyncOperationProgressEx()
             if status.operationId() != self._move_op and not status.isAsyncOperationRunning():
-                self._finish_move()
+                # the control connection reports "done" before the receive stream shows the arm
+                # there (a loaded host delays it by a few cycles): allow MOVE_SETTLE for the pose
+                if self._settle_deadline is None:
+                    self._settle_deadline = time.monotonic() + MOVE_SETTLE
+                self._finish_move(final=time.monotonic() >= self._settle_deadline)
         if time.monotonic() - self._last_send > KICK_INTERVAL:
             control.kickWatchdog()
             self._last_send = time.monotonic()
@@ -725,12 +732,15 @@ class URStage:
             return "the control script is not running"
         return "control script not ready (busy with another command?)"
 
-    def _finish_move(self) -> None:
+    def _finish_move(self, final: bool) -> None:
+        """Done once the reported pose is at the target; a StageError if it still is not when final."""
         target, yaw = self._move_target
         here = self._last
         error = math.dist(np.asarray(here.pose[:3]) + self._origin, target[:3])
         yaw_error = abs(_wrap(here.pose[3] - yaw))
         if error > MOVE_TOLERANCE or yaw_error > YAW_MOVE_TOLERANCE:
+            if not final:
+                return
             raise StageError(f"{self.name}: moveL ended {error * 1e3:.2f} mm / {yaw_error * 1e3:.1f} mrad "
                              f"from its target")
         self._yaw_near = yaw + _wrap(here.pose[3] - yaw)  # report yaw on the branch that was asked for
