@@ -10,7 +10,7 @@ from rig.safety import check_profile
 from rig.protocol import as_start_pose
 
 ROOT = Path(__file__).resolve().parents[2]
-NANOCUBE = ["nanocube_translation_x.py", "nanocube_circle.py", "nanocube_circle_slow.py"]
+NANOCUBE = ["nanocube_translation_x.py", "nanocube_circle.py", "nanocube_circle_slow.py", "nanocube_sine_y.py"]
 
 
 @pytest.mark.parametrize("name", NANOCUBE)
