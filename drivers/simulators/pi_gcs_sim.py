@@ -16,7 +16,6 @@ import argparse
 import math
 import os
 import select
-import signal
 import socket
 import sys
 import time
@@ -24,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.simulators.pty_link import open_raw_pty, write_all
+from drivers.simulators.pty_link import StopSignals, open_raw_pty, write_all
 
 SERVO_TIME = 50e-6  # s, E-727 servo cycle (parameter 0x0E000200)
 SERVO_TIME_PARAM = 0x0E000200
@@ -668,21 +667,13 @@ def main(argv: list[str] | None = None) -> int:
     master, slave, path = open_raw_pty()
     os.set_blocking(master, False)
     links: dict[object, Link] = {master: Link(controller, args.fault)}
-    running = True
-
-    def _quit(signum: int, frame: object) -> None:
-        nonlocal running
-        running = False
-
-    # handlers first: whoever reads the pty line may signal us right away
-    signal.signal(signal.SIGTERM, _quit)
-    signal.signal(signal.SIGINT, _quit)
+    stop = StopSignals()  # first: whoever reads the pty line may signal us right away
     server = socket.create_server(("127.0.0.1", args.tcp)) if args.tcp is not None else None
     print(f"pty: {path}", flush=True)
     if server:
         print(f"tcp: 127.0.0.1:{server.getsockname()[1]}", flush=True)
     try:
-        while running:
+        while stop.running:
             watched = list(links) + ([server] if server else [])
             ready, _, _ = select.select(watched, [], [], 0.2)
             for r in ready:

@@ -43,6 +43,19 @@ def write_all(fd: int, data: bytes) -> None:
         view = view[n:]
 
 
+class StopSignals:
+    """SIGTERM/SIGINT end a simulator's serve loop cleanly: it runs while `running` is True.
+    Install it before announcing the device, since whoever reads that line may signal at once."""
+
+    def __init__(self) -> None:
+        self.running = True
+        signal.signal(signal.SIGTERM, self._stop)
+        signal.signal(signal.SIGINT, self._stop)
+
+    def _stop(self, signum: int, frame: object) -> None:
+        self.running = False
+
+
 class SimulatorProcess:
     """A simulator module (`python -m MODULE ARGS`) running as a child process.
 
@@ -122,16 +135,9 @@ class SimulatorProcess:
 def echo_main() -> int:
     """Echo every byte back on a fresh pty until SIGTERM/SIGINT (benchmark baseline)."""
     master, slave, path = open_raw_pty()
-    running = True
-
-    def _quit(signum: int, frame: object) -> None:
-        nonlocal running
-        running = False
-
-    signal.signal(signal.SIGTERM, _quit)
-    signal.signal(signal.SIGINT, _quit)
+    stop = StopSignals()
     print(f"pty: {path}", flush=True)
-    while running:
+    while stop.running:
         ready, _, _ = select.select([master], [], [], 0.2)
         if ready:
             write_all(master, os.read(master, 65536))
