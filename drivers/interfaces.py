@@ -8,7 +8,7 @@ profiles that command one.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
@@ -173,11 +173,3 @@ class Camera(Protocol):
         ...
 
     def describe(self) -> dict: ...
-
-
-@dataclass
-class DriverInfo:
-    """Free-form identity of a device, kept in the log's `hardware` metadata."""
-
-    driver: str
-    details: dict = field(default_factory=dict)

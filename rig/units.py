@@ -1,7 +1,6 @@
 """Micrometre helpers for the edges (protocol scripts, reports); everything inside is SI."""
 from __future__ import annotations
 
-from typing import Sequence
 
 import numpy as np
 
@@ -18,10 +17,3 @@ def um(*values: float) -> np.ndarray | float:
 def um_s(*values: float) -> np.ndarray | float:
     """Micrometres per second -> m/s (same shape rules as um)."""
     return um(*values)
-
-
-def to_um(values: float | Sequence[float]) -> float | np.ndarray:
-    """Metres -> micrometres, for reports."""
-    if np.isscalar(values):
-        return float(values) / UM
-    return np.asarray(values, dtype=float) / UM
