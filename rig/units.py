@@ -1,7 +1,6 @@
 """Micrometre helpers for the edges (protocol scripts, reports); everything inside is SI."""
 from __future__ import annotations
 
-
 import numpy as np
 
 UM = 1e-6
