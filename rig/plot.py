@@ -38,7 +38,8 @@ def plot_run(path: Path | str, title: str, t: np.ndarray, params: tuple[str, ...
             group_peak[g] = max(group_peak.get(g, 0.0), float(np.nanmax(np.abs(expected[:, j]))))
     fig = plt.figure(figsize=(13, 2.4 * max(k, 2) + 0.6), constrained_layout=True)
     grid = fig.add_gridspec(max(k, 2), 3)
-    axes = [fig.add_subplot(grid[i, :2]) for i in range(k)]
+    rows = max(k, 2)
+    axes = [fig.add_subplot(grid[i * rows // k:(i + 1) * rows // k, :2]) for i in range(k)]  # fill the height
     for j, (ax, p) in enumerate(zip(axes, params)):
         if expected is not None:
             ax.plot(t, expected[:, j], color="black", lw=1.5, ls="--", label="expected (commanded)")
