@@ -40,11 +40,12 @@ def _parse_set(items: list[str]) -> dict[str, str]:
 class Progress:
     """A one-line progress bar with a live readout on a terminal; silent when stderr is not one."""
 
-    def __init__(self, label: str, stream=sys.stderr):
-        self.label, self.stream = label, stream
-        self.enabled = stream.isatty()
+    def __init__(self, label: str, stream=None, enabled: bool | None = None):
+        self.label, self.stream = label, stream if stream is not None else sys.stderr
+        self.enabled = self.stream.isatty() if enabled is None else enabled
         self._last = -1.0
         self._last_write = 0.0
+        self._start = time.monotonic()
 
     def __call__(self, fraction: float, t: float | None, live: str = "") -> None:
         now = time.monotonic()
@@ -54,10 +55,20 @@ class Progress:
         width = 24
         bar = "#" * int(round(fraction * width))
         clock = "" if t is None else f"t={t:6.2f} s  "
-        line = f"{self.label} [{bar:<{width}}] {100 * fraction:5.1f}%  {clock}{live}"
+        line = f"{self.label} [{bar:<{width}}] {100 * fraction:5.1f}%  {self._eta(fraction, now)}{clock}{live}"
         columns = shutil.get_terminal_size((100, 20)).columns
         self.stream.write("\r" + line[: columns - 1].ljust(columns - 1))
         self.stream.flush()
+
+    def _eta(self, fraction: float, now: float) -> str:
+        """Remaining time at the average rate so far; blank until there is a rate to go by."""
+        elapsed = now - self._start
+        if fraction >= 1.0:
+            return f"{elapsed:5.1f} s  "
+        if fraction < 0.02 or elapsed < 0.5:
+            return ""
+        left = elapsed * (1.0 - fraction) / fraction
+        return f"ETA {left:4.0f} s  " if left < 600 else f"ETA {left / 60:4.0f} min  "
 
     def done(self) -> None:
         if self.enabled:

@@ -1,247 +1,23 @@
-"""Offline work on logs: `rig analyze` (re-extract features, re-estimate), `rig compare`, `rig info`.
+"""Offline commands on logs: `rig analyze`, `rig sweep`, `rig compare`, `rig info`.
 
-Frames are streamed from the log (constant memory); only the tracked points, a few numbers per
-frame, are kept. With the log's own settings and no overrides, analyze repeats the online chain
-exactly, so its estimates equal the logged ones bit for bit.
+The work itself is rig.analysis (prepare a log once, estimate many times); this module parses
+options, fans the work out (rig.executors: inline, process pool or Dask), shows progress and
+prints tables. Several logs or a sweep give one summary table; one log gives the detailed one.
 """
 from __future__ import annotations
 
+import itertools
 import json
-import math
 import sys
-from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-import numpy as np
-
-from estimator.models import get_model
-from estimator.registry import list_settings
-from rig.calibration import Calibration
-from rig.estimation import EstimatorConfig, build_estimator, build_extractor, rig_defaults
-from rig.expected import expected_params
+from rig.analysis import (AnalysisError, AnalysisOptions, PreparedLog, Result, estimate, frame_count, prepare,
+                          profile_time)
+from rig.executors import open_executor
 from rig.logreader import LogReader
-from rig.metrics import score
-from rig.report import metrics_table, summary_json, write_csv
-
-
-class AnalysisError(ValueError):
-    """The log cannot be analysed as asked (bad option for this log); names the reason."""
-
-
-@dataclass
-class LogContext:
-    """What a log says about itself (own logs), or what the user told us (foreign logs)."""
-
-    config: EstimatorConfig
-    calibration: Calibration | None
-    n_markers: int
-    markers: np.ndarray | None
-    profile_start: float | None
-    segments: list[tuple[str, float, float]]
-    transient: float
-    duration: float | None
-    logged_model: str | None
-
-
-@dataclass
-class Track:
-    t: np.ndarray  # run time of each frame (s)
-    seq: np.ndarray
-    points: np.ndarray  # (N, M, 2) image-plane px, NaN where not found
-    size: tuple[int, int]  # width, height
-
-
-def read_context(reader: LogReader, args) -> LogContext:
-    meta = reader.metadata()
-    logged = meta.get("estimator")
-    config = EstimatorConfig.from_dict(logged) if logged else EstimatorConfig("smo", "translation", {}, {})
-    logged_model = config.model if logged else None
-    name = getattr(args, "estimator", None)
-    if name and name != config.name:
-        list_settings(name)  # unknown estimator -> ValueError naming the known ones
-        config = EstimatorConfig(name, config.model, rig_defaults(name), config.features)
-    if args.model:
-        get_model(args.model)
-        config = EstimatorConfig(config.name, args.model, config.settings, config.features)
-    calibration = Calibration.from_dict(meta["calibration"]) if "calibration" in meta else None
-    if args.scale is not None or args.center is not None:
-        calibration = _foreign_calibration(args, calibration)
-    capture = meta.get("capture", {})
-    markers = np.asarray(capture["markers_m"], dtype=float).reshape(-1, 2) if "markers_m" in capture else None
-    n_markers = args.markers or (len(markers) if markers is not None else get_model(config.model).min_points)
-    protocol = meta.get("protocol", {})
-    run = meta.get("run", {})
-    return LogContext(config, calibration, n_markers, markers, run.get("profile_start_s"),
-                      [tuple(s) for s in protocol.get("segments", [])], float(protocol.get("transient_s", 0.5)),
-                      protocol.get("duration_s"), logged_model)
-
-
-def _foreign_calibration(args, calibration: Calibration | None) -> Calibration:
-    if args.center is None:
-        raise AnalysisError("--scale needs --center X,Y (pixel column, row of the image-plane origin)")
-    try:
-        cx, cy = (float(v) for v in args.center.split(","))
-    except ValueError:
-        raise AnalysisError(f"--center {args.center!r}: expected X,Y in pixels, e.g. --center 160,120") from None
-    scale = args.scale if args.scale is not None else (calibration.scale if calibration else 1.0)
-    if not scale > 0:
-        raise AnalysisError(f"--scale {scale!r}: must be positive px per m")
-    return Calibration(np.array([[scale, 0.0, 0.0], [0.0, scale, 0.0]]), (cx, cy))
-
-
-def extract_track(reader: LogReader, context: LogContext, image_topic: str | None, progress=None) -> Track:
-    """Stream every frame through the feature extractor; keep only the points."""
-    extractor = None
-    t, seq, points = [], [], []
-    size = (0, 0)
-    for frame in reader.frames(image_topic):
-        if extractor is None:
-            size = (frame.image.shape[1], frame.image.shape[0])
-            pp = context.calibration.principal_point if context.calibration else ((size[0] - 1) / 2, (size[1] - 1) / 2)
-            extractor = build_extractor(context.config, context.n_markers, pp)
-        t.append(frame.t)
-        seq.append(frame.seq)
-        points.append(extractor.extract(frame.image))
-        if progress is not None and len(t) % 30 == 0:
-            progress(len(t))
-    if progress is not None:
-        progress(len(t))
-    if not t:
-        raise AnalysisError(f"{reader.path}: the image topic has no frames")
-    return Track(np.asarray(t), np.asarray(seq), np.asarray(points, dtype=float), size)
-
-
-def estimate_track(track: Track, config: EstimatorConfig, overrides: dict) -> tuple:
-    """Run one estimator over a track, frame by frame as online: (estimator, values (N,k), flags)."""
-    est = build_estimator(config, overrides)
-    values, flags = [], []
-    for t, seq, pts in zip(track.t, track.seq, track.points):
-        e = est.update(float(t), pts, int(seq))
-        values.append([e.params[p] for p in est.model.params])
-        flags.append(tuple(e.flags))
-    return est, np.asarray(values, dtype=float).reshape(len(track.t), -1), flags
-
-
-class _SampledTrajectory:
-    """The commanded motion as logged on /stage/command, interpolated (for models not logged)."""
-
-    def __init__(self, t: np.ndarray, position: np.ndarray, velocity: np.ndarray):
-        self.t, self.p, self.v = t, position, velocity
-        self.duration = float(t[-1] - t[0])
-
-    def _interp(self, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-        return np.stack([np.interp(t, self.t, values[:, i]) for i in range(values.shape[1])], axis=1)
-
-    def position(self, t):
-        return self._interp(self.p, np.atleast_1d(t))
-
-    def velocity(self, t):
-        return self._interp(self.v, np.atleast_1d(t))
-
-
-def expected_for(reader: LogReader, context: LogContext, model, track: Track) -> np.ndarray | None:
-    """Expected parameters at each frame: as logged when the model is the logged one, else recomputed
-    from the logged commands; None for foreign logs."""
-    if context.logged_model == model.name:
-        by_seq = {m["seq"]: m["params"] for _, m in reader.messages("/expected")}
-        if by_seq:
-            return np.asarray([[_num(by_seq.get(int(s), {}).get(p)) for p in model.params] for s in track.seq])
-    if context.calibration is None or context.markers is None:
-        return None
-    cmds = list(reader.messages("/stage/command"))
-    if not cmds:
-        return None
-    traj = _SampledTrajectory(np.array([m["t"] for _, m in cmds]), np.array([m["position"] for _, m in cmds]),
-                              np.array([m["velocity"] for _, m in cmds]))
-    return expected_params(model, traj, track.t, context.markers, context.calibration)
-
-
-def _num(v) -> float:
-    return math.nan if v is None else float(v)
-
-
-def _profile_time(track: Track, context: LogContext) -> np.ndarray:
-    start = context.profile_start if context.profile_start is not None else float(track.t[0])
-    return track.t - start
-
-
-def metrics_for(track: Track, context: LogContext, params, expected, estimated) -> dict:
-    if expected is None:
-        return {}
-    return score(_profile_time(track, context), expected, estimated, tuple(params), context.segments,
-                 context.transient, context.duration)
-
-
-# ---- commands ------------------------------------------------------------------------------
-
-def _parse_overrides(args) -> dict:
-    from rig.cli import _parse_set
-
-    return _parse_set(args.set)
-
-
-def cmd_analyze(args) -> int:
-    from rig.cli import Progress
-
-    overrides = _parse_overrides(args)
-    with LogReader(args.log) as reader:
-        context = read_context(reader, args)
-        progress = Progress("analyze")
-        total = max(1, max((t["count"] for t in reader.summary()["topics"] if t["topic"] == args.image_topic
-                            or (args.image_topic is None and "Image" in t["schema"])), default=1))
-        track = extract_track(reader, context, args.image_topic,
-                              progress=(lambda n: progress(min(n / total, 1.0), None, f"{n} frames"))
-                              if progress.enabled else None)
-        progress.done()
-        est, estimated, flags = estimate_track(track, context.config, overrides)
-        model = est.model
-        expected = expected_for(reader, context, model, track)
-        metrics = metrics_for(track, context, model.params, expected, estimated)
-        if args.out:
-            _write_analysis_log(reader, args, context, track, est, estimated, flags, expected)
-    if args.csv:
-        write_csv(sys.stdout if args.csv == "-" else args.csv, track.t, model.params, estimated)
-    if args.plot:
-        from rig.plot import plot_run
-
-        plot_run(args.plot, f"{Path(args.log).name}: {est.name} / {model.name}", _profile_time(track, context),
-                 model.params, estimated, expected, track.points, None, context.segments)
-    if args.json:
-        print(summary_json(model.name, est.name, model.params, len(track.t), metrics, settings=est.settings))
-    else:
-        human = sys.stderr if args.csv == "-" else sys.stdout  # keep stdout pure CSV when piping
-        print(f"{args.log}: {len(track.t)} frames, estimator {est.name}, model {model.name}", file=human)
-        print(metrics_table(metrics) if metrics else "no expected values in this log: estimates only", file=human)
-        for label, path in (("csv", args.csv), ("plot", args.plot), ("log", args.out)):
-            if path and path != "-":
-                print(f"{label}: {path}", file=human)
-    return 0
-
-
-def _write_analysis_log(reader: LogReader, args, context: LogContext, track: Track, est, estimated, flags,
-                        expected) -> None:
-    """A new MCAP with the frames, the new features and estimates, and the old metadata + new settings."""
-    from rig.recorder import Recorder
-
-    meta = reader.metadata()
-    with Recorder(args.out, time_offset=float(meta.get("clock", {}).get("time_offset", 0.0))) as rec:
-        for name, values in meta.items():
-            if name != "estimator":
-                rec.metadata(name, values)
-        rec.metadata("estimator", {**EstimatorConfig(est.name, est.model.name, est.settings,
-                                                     context.config.features).as_dict(),
-                                   "effective": est.settings, "source_log": str(args.log)})
-        for i, frame in enumerate(reader.frames(args.image_topic)):
-            rec.image(frame)
-            pts = track.points[i]
-            if context.calibration is not None:
-                rec.annotations(frame.t, frame.seq, context.calibration.to_pixels(pts))
-            rec.features(frame.t, frame.seq, pts)
-            rec.estimate(frame.t, frame.seq, est.model.name, est.name,
-                         dict(zip(est.model.params, map(float, estimated[i]))), flags[i])
-            if expected is not None:
-                rec.expected(frame.t, frame.seq, dict(zip(est.model.params, map(float, expected[i]))))
-
+from estimator.registry import list_settings
+from rig.report import METRIC_COLUMNS, fmt, format_table, metric_cells, metrics_table, summary_json, write_csv
 
 # the one knob per estimator that trades noise against lag, swept by `rig compare --plot`
 KNOBS: dict[str, tuple[str | None, tuple]] = {
@@ -250,48 +26,345 @@ KNOBS: dict[str, tuple[str | None, tuple]] = {
     "kalman": ("q", (0.001, 0.01, 0.1, 1.0, 10.0, 100.0)),
     "fdls": (None, (None,)),
 }
+# `rig compare`'s default line-up: the thesis observer, the same with the combined control
+# u = D sigma + M sgn(sigma), super-twisting, the model-based Kalman filter, the finite-difference floor
+DEFAULT_LINEUP = "smo,smo:D=100,stsmo,kalman,fdls"
 
 
-def _config_for(name: str, context: LogContext) -> EstimatorConfig:
-    if name == context.config.name:
-        return context.config
-    return EstimatorConfig(name, context.config.model, rig_defaults(name), context.config.features)
+# ---- inputs --------------------------------------------------------------------------------
+
+def expand_logs(items: list[str]) -> list[Path]:
+    """Files as given; folders become every *.mcap below them, sorted."""
+    logs: list[Path] = []
+    for item in items:
+        path = Path(item)
+        if path.is_dir():
+            found = sorted(path.rglob("*.mcap"))
+            if not found:
+                raise AnalysisError(f"{path}: folder holds no .mcap logs")
+            logs.extend(found)
+        else:
+            logs.append(path)
+    return logs
+
+
+def parse_grid(items: list[str] | None) -> list[dict[str, str]]:
+    """`--set KEY=V1,V2 --set K2=...` -> every combination, in the order given (first key slowest)."""
+    axes: dict[str, list[str]] = {}
+    for item in items or []:
+        key, sep, values = item.partition("=")
+        listed = [v.strip() for v in values.split(",") if v.strip()]
+        if not sep or not key.strip() or not listed:
+            raise AnalysisError(f"--set {item!r}: expected KEY=V1,V2,..., e.g. --set tau_p=0.01,0.03,0.1")
+        axes[key.strip()] = listed
+    return [dict(zip(axes, combo)) for combo in itertools.product(*axes.values())]
+
+
+def parse_variant(spec: str) -> tuple[str, dict[str, str]]:
+    """`smo:D=100:tau_p=0.05` -> ("smo", {"D": "100", "tau_p": "0.05"}): an estimator with settings."""
+    name, *settings = spec.strip().split(":")
+    grid = parse_grid(settings)
+    if len(grid) != 1:
+        raise AnalysisError(f"estimator {spec!r}: one value per setting, e.g. smo:D=100")
+    return name, grid[0]
+
+
+# ---- fan-out -------------------------------------------------------------------------------
+
+Variant = tuple[str | None, dict]  # (estimator name or None for the log's own, overrides)
+
+
+def _prepare_and_estimate(path: str, options: AnalysisOptions, variants: list[tuple[int, Variant]]
+                          ) -> tuple[PreparedLog, list[tuple[int, Result]]]:
+    """One worker task: prepare a log, then run the (numbered) variants asked for on it."""
+    prepared = prepare(path, options)
+    return prepared, _estimate_many(prepared, variants)
+
+
+def _estimate_many(prepared: PreparedLog, variants: list[tuple[int, Variant]]) -> list[tuple[int, Result]]:
+    return [(k, estimate(prepared, name, overrides)) for k, (name, overrides) in variants]
+
+
+class BatchProgress:
+    """Frames and logs done, with an ETA; on a terminal only, and never with --quiet."""
+
+    def __init__(self, label: str, paths: list[Path], image_topic: str | None, quiet: bool) -> None:
+        from rig.cli import Progress
+
+        self.bar = Progress(label, enabled=False if quiet else None)
+        counts = [frame_count(p, image_topic) for p in paths] if self.bar.enabled else []
+        self.total_frames = sum(counts)
+        self.logs, self.logs_done, self.frames_done = len(paths), 0, 0
+        self.tasks, self.tasks_done = 0, 0
+
+    def frames(self, n: int) -> None:
+        """Frame-level progress of the one log being prepared in this process."""
+        self._show(self.frames_done + n)
+
+    def task_done(self, frames: int = 0, log_done: bool = False) -> None:
+        self.tasks_done += 1
+        self.logs_done += int(log_done)
+        self.frames_done += frames
+        self._show(self.frames_done)
+
+    def _show(self, frames: int) -> None:
+        if self.total_frames:
+            fraction = 0.9 * min(frames / self.total_frames, 1.0) + 0.1 * self.tasks_done / max(self.tasks, 1)
+        else:
+            fraction = self.tasks_done / max(self.tasks, 1)
+        self.bar(min(fraction, 1.0), None, f"{frames} frames, {self.logs_done}/{self.logs} logs")
+
+    def done(self) -> None:
+        self.bar.done()
+
+
+def run_batch(paths: list[Path], options: AnalysisOptions, variants: list[Variant], args,
+              label: str) -> list[tuple[Path, PreparedLog | Exception, list[Result]]]:
+    """Prepare every log once and run every variant on it, spread over the executor's workers.
+
+    With more workers than logs the variants go out as tasks of their own. A log that cannot be
+    read is reported in its row (its exception), not fatal to the others."""
+    progress = BatchProgress(label, paths, options.image_topic, getattr(args, "quiet", False))
+    executor = open_executor(getattr(args, "jobs", None), getattr(args, "scheduler", None),
+                             len(paths) * len(variants))
+    numbered = list(enumerate(variants))
+    split = executor.workers > len(paths) and len(variants) > 1
+    chunks = [numbered[k::executor.workers] for k in range(min(executor.workers, len(numbered)))] if split else []
+    progress.tasks = len(paths) * (1 + len(chunks))
+    prepared: dict[int, PreparedLog | Exception] = {}
+    results: dict[int, list[tuple[int, Result]]] = {i: [] for i in range(len(paths))}
+
+    def first_stage_done(i: int, outcome: PreparedLog | Exception, found: list) -> None:
+        prepared[i] = outcome
+        results[i].extend(found)
+        frames = len(outcome.track.t) if isinstance(outcome, PreparedLog) else 0
+        progress.task_done(frames, log_done=not chunks or not isinstance(outcome, PreparedLog))
+
+    try:
+        if executor.workers == 1:  # inline: frame-level progress
+            for i, path in enumerate(paths):
+                try:
+                    log = prepare(path, options, progress.frames)
+                    first_stage_done(i, log, _estimate_many(log, numbered))
+                except Exception as error:  # one unreadable log must not sink the batch
+                    first_stage_done(i, error, [])
+        else:
+            stage1 = {executor.submit(_prepare_and_estimate, str(p), options, [] if split else numbered): i
+                      for i, p in enumerate(paths)}
+            stage2: dict[Any, int] = {}
+            for future in executor.as_completed(stage1):
+                i = stage1[future]
+                try:
+                    log, found = future.result()
+                except Exception as error:
+                    first_stage_done(i, error, [])
+                    continue
+                first_stage_done(i, log, found)
+                stage2.update({executor.submit(_estimate_many, log, chunk): i for chunk in chunks})
+            for future in executor.as_completed(stage2):
+                results[stage2[future]].extend(future.result())
+                progress.task_done(log_done=False)
+    finally:
+        executor.close()
+        progress.done()
+    return [(path, prepared[i], [r for _, r in sorted(results[i], key=lambda kr: kr[0])])
+            for i, path in enumerate(paths)]
+
+
+# ---- output --------------------------------------------------------------------------------
+
+def _failure_code(rows) -> int:
+    """0 if every log was analysed; else the CLI's code for the worst failure (2 bad input, 1 other)."""
+    from rig.cli import _error_code
+
+    codes = [_error_code(p) for _, p, _ in rows if isinstance(p, Exception)]
+    return max(codes, default=0)
+
+
+def _summary_rows(rows, keys: list[str]) -> list[list[str]]:
+    """One line per (log, run, parameter) for the text and CSV tables."""
+    table = [["log", "estimator", "model", *keys, "frames", "param", *METRIC_COLUMNS]]
+    for path, prepared, results in rows:
+        if isinstance(prepared, Exception):
+            table.append([path.name, "-", "-", *["-"] * len(keys), "-", "-", "failed", "", "", ""])
+            continue
+        for r in results:
+            head = [path.name, r.estimator, r.model, *(str(r.overrides.get(k, "")) for k in keys), str(r.frames)]
+            if not r.metrics:
+                table.append([*head, "-", "no expected values", "", "", ""])
+            for param, m in r.metrics.items():
+                table.append([*head, param, *metric_cells(m)])
+    return table
+
+
+def _result_json(r: Result, prepared: PreparedLog) -> dict:
+    return {"path": r.path, "estimator": r.estimator, "model": r.model, "params": list(r.params),
+            "frames": r.frames, "overrides": r.overrides, "settings": r.settings, "metrics": r.metrics,
+            "notes": prepared.notes}
+
+
+def _print_summary(rows, keys: list[str], args) -> int:
+    if args.json:
+        out = []
+        for path, prepared, results in rows:
+            if isinstance(prepared, Exception):
+                out.append({"path": str(path), "error": str(prepared)})
+            out.extend(_result_json(r, prepared) for r in results)
+        from rig.report import _clean
+
+        print(json.dumps(_clean({"runs": out}), default=str))
+    else:
+        table = _summary_rows(rows, keys)
+        print(format_table(table, left=3 + len(keys)))
+        for path, prepared, _ in rows:
+            if isinstance(prepared, Exception):
+                print(f"{path}: failed: {prepared}")
+            for note in prepared.notes if isinstance(prepared, PreparedLog) else []:
+                print(f"{path.name}: {note}")
+    if getattr(args, "csv", None):
+        import csv
+
+        with open(args.csv, "w", newline="") as f:
+            csv.writer(f).writerows(_summary_rows(rows, keys))
+        if not args.quiet:
+            print(f"csv: {args.csv}", file=sys.stderr)
+    return _failure_code(rows)
+
+
+# ---- commands ------------------------------------------------------------------------------
+
+def _overrides(args) -> dict:
+    from rig.cli import _parse_set
+
+    return _parse_set(args.set)
+
+
+def cmd_analyze(args) -> int:
+    options = AnalysisOptions.from_args(args)
+    overrides = _overrides(args)
+    logs = expand_logs(args.log)
+    if len(logs) > 1:
+        extra = [flag for flag, value in (("--plot", args.plot), ("--out", args.out)) if value]
+        if extra:
+            raise AnalysisError(f"{' and '.join(extra)} take one log; {len(logs)} logs were given")
+        return _print_summary(run_batch(logs, options, [(None, overrides)], args, "analyze"), [], args)
+    (path, prepared, results), = run_batch(logs, options, [(None, overrides)], args, "analyze")
+    if isinstance(prepared, Exception):
+        raise prepared
+    result = results[0]
+    track, context = prepared.track, prepared.context
+    if args.out:
+        _write_analysis_log(path, args, prepared, result)
+    if args.csv:
+        write_csv(sys.stdout if args.csv == "-" else args.csv, track.t, result.params, result.estimated)
+    if args.plot:
+        from rig.plot import plot_run
+
+        plot_run(args.plot, f"{path.name}: {result.estimator} / {result.model}", profile_time(track, context),
+                 result.params, result.estimated, prepared.expected, track.points, None, context.segments)
+    if args.json:
+        print(summary_json(result.model, result.estimator, result.params, result.frames, result.metrics,
+                           settings=result.settings, notes=prepared.notes))
+        return 0
+    human = sys.stderr if args.csv == "-" else sys.stdout  # keep stdout pure CSV when piping
+    print(f"{path}: {result.frames} frames, estimator {result.estimator}, model {result.model}", file=human)
+    print(metrics_table(result.metrics) if result.metrics else "no expected values in this log: estimates only",
+          file=human)
+    for note in prepared.notes:
+        print(f"note: {note}", file=human)
+    if not args.quiet:
+        for label, out in (("csv", args.csv), ("plot", args.plot), ("log", args.out)):
+            if out and out != "-":
+                print(f"{label}: {out}", file=human)
+    return 0
+
+
+def _write_analysis_log(path: Path, args, prepared: PreparedLog, result: Result) -> None:
+    """A new MCAP with the frames, the new features and estimates, and the old metadata + new settings."""
+    from rig.estimation import EstimatorConfig
+    from rig.recorder import Recorder
+
+    track, context = prepared.track, prepared.context
+    row_of = {int(f): k for k, f in enumerate(track.file_index)}
+    with LogReader(path) as reader:
+        meta = reader.metadata()
+        with Recorder(args.out, time_offset=float(meta.get("clock", {}).get("time_offset", 0.0))) as rec:
+            for name, values in meta.items():
+                if name != "estimator":
+                    rec.metadata(name, values)
+            rec.metadata("estimator", {**EstimatorConfig(result.estimator, result.model, result.settings,
+                                                         context.config.features).as_dict(),
+                                       "effective": result.settings, "source_log": str(path)})
+            for i, frame in enumerate(reader.frames(args.image_topic)):
+                k = row_of.get(i)
+                if k is None:  # a frame dropped for a repeated stamp
+                    continue
+                rec.image(frame)
+                pts = track.points[k]
+                if context.calibration is not None:
+                    rec.annotations(frame.t, frame.seq, context.calibration.to_pixels(pts))
+                rec.features(frame.t, frame.seq, pts)
+                rec.estimate(frame.t, frame.seq, result.model, result.estimator,
+                             dict(zip(result.params, map(float, result.estimated[k]))), result.flags[k])
+                if prepared.expected is not None:
+                    rec.expected(frame.t, frame.seq, dict(zip(result.params, map(float, prepared.expected[k]))))
+
+
+def cmd_sweep(args) -> int:
+    grid = parse_grid(args.set)
+    if not grid:
+        raise AnalysisError("rig sweep needs at least one --set KEY=V1,V2,...")
+    logs = expand_logs(args.log)
+    rows = run_batch(logs, AnalysisOptions.from_args(args), [(None, point) for point in grid], args, "sweep")
+    return _print_summary(rows, list(grid[0]), args)
 
 
 def cmd_compare(args) -> int:
-    names = [n.strip() for n in args.estimators.split(",") if n.strip()]
-    for n in names:
-        list_settings(n)
-    rows, sweeps = {}, {}
-    with LogReader(args.log) as reader:
-        context = read_context(reader, args)
-        track = extract_track(reader, context, args.image_topic)
-        expected = None
-        for name in names:
-            config = _config_for(name, context)
-            est, estimated, _ = estimate_track(track, config, {})
-            if expected is None:
-                expected = expected_for(reader, context, est.model, track)
-            rows[name] = metrics_for(track, context, est.model.params, expected, estimated)
-            if args.plot and expected is not None:
-                knob, values = KNOBS.get(name, (None, (None,)))
-                sweeps[name] = [(value, metrics_for(track, context, est.model.params, expected,
-                                                    estimate_track(track, config, {knob: value} if knob else {})[1]))
-                                for value in values]
+    lineup = [parse_variant(spec) for spec in args.estimators.split(",") if spec.strip()]
+    labels = [spec.strip() for spec in args.estimators.split(",") if spec.strip()]
+    for name, _ in lineup:
+        list_settings(name)
+    variants: list[Variant] = list(lineup)
+    sweep_of: list[tuple[int, Any]] = []  # (lineup index, knob value) of each extra variant
     if args.plot:
-        if not sweeps:
+        for n, (name, settings) in enumerate(lineup):
+            knob, values = KNOBS.get(name, (None, (None,)))
+            for value in values:
+                variants.append((name, {**settings, knob: value} if knob else dict(settings)))
+                sweep_of.append((n, value))
+    (path, prepared, results), = run_batch(expand_logs([args.log]), AnalysisOptions.from_args(args), variants,
+                                           args, "compare")
+    if isinstance(prepared, Exception):
+        raise prepared
+    model, frames = results[0].model, results[0].frames
+    rows = {label: r.metrics for label, r in zip(labels, results)}
+    if args.plot:
+        if prepared.expected is None:
             raise AnalysisError(f"{args.log}: no expected values in this log, nothing to plot against")
         from rig.plot import plot_tradeoff
 
-        plot_tradeoff(args.plot, f"{Path(args.log).name}: RMSE against lag ({context.config.model})",
-                      {n: (KNOBS.get(n, (None,))[0], s) for n, s in sweeps.items()})
+        sweeps: dict[str, tuple[str | None, list]] = {}
+        for (n, value), r in zip(sweep_of, results[len(lineup):]):
+            knob = KNOBS.get(lineup[n][0], (None,))[0]
+            sweeps.setdefault(labels[n], (knob, []))[1].append((value, r.metrics))
+        plot_tradeoff(args.plot, f"{Path(args.log).name}: RMSE against lag ({model})", sweeps)
     if args.json:
-        print(json.dumps({"model": context.config.model, "frames": len(track.t), "estimators": rows}, default=str))
+        from rig.report import _clean
+
+        print(json.dumps(_clean({"model": model, "frames": frames, "estimators": rows,
+                                 "settings": {label: r.settings for label, r in zip(labels, results)}}), default=str))
         return 0
-    for name, metrics in rows.items():
-        print(f"== {name} ({context.config.model}, {len(track.t)} frames)")
-        print(metrics_table(metrics) if metrics else "no expected values in this log")
-    if args.plot:
+    table = [["estimator", "param", *METRIC_COLUMNS, "RMSE lag-aligned"]]
+    for label, metrics in rows.items():
+        for param, m in metrics.items():
+            table.append([label, param, *metric_cells(m), fmt(m.get("rmse_aligned"))])
+        if not metrics:
+            table.append([label, "-", "no expected values", "", "", "", ""])
+    print(f"{path}: {frames} frames, model {model}")
+    print(format_table(table, left=2))
+    for note in prepared.notes:
+        print(f"note: {note}")
+    if args.plot and not args.quiet:
         print(f"plot: {args.plot}")
     return 0
 
@@ -315,31 +388,47 @@ def cmd_info(args) -> int:
 
 
 def add_commands(sub) -> None:
-    def common(p):
-        p.add_argument("log", help="MCAP log (a rig run, or a foreign log with images)")
+    def common(p, many: bool):
+        if many:
+            p.add_argument("log", nargs="+", help="MCAP logs or folders of them (rig runs, ROS 2 bags, Foxglove files)")
+        else:
+            p.add_argument("log", help="MCAP log (a rig run, or a foreign log with images)")
         p.add_argument("--model", help="motion model: translation, rotation, rigid, affine (default: the log's)")
-        p.add_argument("--image-topic", help="image topic (default: the first image topic found)")
+        p.add_argument("--image-topic", help="image topic (default: the log's only image topic)")
         p.add_argument("--scale", type=float, help="foreign logs: px per m of the image plane")
         p.add_argument("--center", help="foreign logs: X,Y pixel column,row of the image-plane origin")
         p.add_argument("--markers", type=int, help="number of marks to track (default: the log's)")
+        p.add_argument("--jobs", type=int, help="worker processes (default: every core this process may use)")
+        p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed scheduler")
+        p.add_argument("--quiet", action="store_true", help="no progress bar or file notices (for scripts)")
+        p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
-    a = sub.add_parser("analyze", help="re-extract features and re-estimate from a log",
+    a = sub.add_parser("analyze", help="re-extract features and re-estimate from logs",
                        description="Stream the logged frames through feature extraction and an estimator "
                                    "(the log's own settings unless overridden) and compare against the "
-                                   "logged expected motion.")
-    common(a)
+                                   "logged expected motion. Several logs (or folders) give one summary table.")
+    common(a, many=True)
     a.add_argument("--estimator", help="smo, fdls, kalman, stsmo (default: the log's)")
     a.add_argument("--set", action="append", metavar="KEY=VALUE", help="override an estimator setting (repeatable)")
-    a.add_argument("--csv", metavar="PATH", help="write t,<param>,... per frame ('-' for stdout)")
-    a.add_argument("--json", action="store_true", help="print one JSON summary object on stdout")
+    a.add_argument("--csv", metavar="PATH", help="one log: t,<param>,... per frame ('-' for stdout); "
+                                                 "several: the summary table")
     a.add_argument("--out", metavar="NEW.mcap", help="write a new log with the new features and estimates")
     a.add_argument("--plot", metavar="PNG", help="write expected vs estimated plot")
     a.set_defaults(func=cmd_analyze)
 
+    s = sub.add_parser("sweep", help="run an estimator over a grid of settings on logs",
+                       description="Every combination of the --set values on every log: one summary table. "
+                                   "Frames are read and tracked once per log.")
+    common(s, many=True)
+    s.add_argument("--estimator", help="smo, fdls, kalman, stsmo (default: the log's)")
+    s.add_argument("--set", action="append", metavar="KEY=V1,V2", help="a setting and its values (repeatable)")
+    s.add_argument("--csv", metavar="PATH", help="write the summary table as CSV")
+    s.set_defaults(func=cmd_sweep)
+
     c = sub.add_parser("compare", help="side-by-side metrics of several estimators on one log")
-    common(c)
-    c.add_argument("--estimators", default="smo,fdls,kalman,stsmo", help="comma-separated (default: all)")
-    c.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    common(c, many=False)
+    c.add_argument("--estimators", default=DEFAULT_LINEUP,
+                   help=f"comma-separated, NAME or NAME:KEY=VALUE[:KEY=VALUE] (default: {DEFAULT_LINEUP})")
     c.add_argument("--plot", metavar="PNG", help="RMSE against lag, sweeping each estimator's smoothing knob "
                                                "(smo/stsmo tau_p, kalman q)")
     c.set_defaults(func=cmd_compare)

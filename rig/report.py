@@ -16,7 +16,7 @@ def unit_of(param: str) -> str:
     return UNITS.get(param.rstrip("0123456789"), "")
 
 
-def _fmt(value: float | None, digits: int = 4) -> str:
+def fmt(value: float | None, digits: int = 4) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "-"
     return f"{value:.{digits}g}"
@@ -24,15 +24,11 @@ def _fmt(value: float | None, digits: int = 4) -> str:
 
 def metrics_table(metrics: dict[str, dict], *, um_per_px: float | None = None) -> str:
     """Fixed-width table, one row per parameter."""
-    header = ["param", "unit", "RMSE", "RMSE %", "bias", "lag ms", "RMSE lag-aligned", "converged s", "samples"]
+    header = ["param", "unit", *METRIC_COLUMNS, "RMSE lag-aligned", "converged s", "samples"]
     rows = [header]
     for p, m in metrics.items():
-        lag = None if m["lag_s"] is None else 1e3 * m["lag_s"]
-        rows.append([p, unit_of(p), _fmt(m["rmse"]), _fmt(m["rmse_pct"], 3), _fmt(m["bias"]), _fmt(lag, 3),
-                     _fmt(m["rmse_aligned"]), _fmt(m["converged_s"], 3), str(m["samples"])])
-    widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
-    lines = ["  ".join(c.rjust(w) if i > 1 else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths))) for r in rows]
-    lines.insert(1, "  ".join("-" * w for w in widths))
+        rows.append([p, unit_of(p), *metric_cells(m), fmt(m["rmse_aligned"]), fmt(m["converged_s"], 3), str(m["samples"])])
+    lines = format_table(rows, left=2).splitlines()
     lines.append("RMSE and bias over the samples counted (transients after segment changes left out); RMSE % of "
                  "the peak expected value; lag: delay of the estimate (RMSE lag-aligned: after taking it out); converged: from motion onset until "
                  "within 5 % for 1 s")
@@ -42,6 +38,25 @@ def metrics_table(metrics: dict[str, dict], *, um_per_px: float | None = None) -
         if extra:
             lines.append("in stage units: " + "; ".join(extra))
     return "\n".join(lines)
+
+
+def format_table(rows: list[list[str]], left: int = 1) -> str:
+    """Fixed-width text table: rows[0] is the header, underlined; the first `left` columns are
+    left-aligned (names), the rest right-aligned (numbers)."""
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) if i < left else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))).rstrip()
+             for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+METRIC_COLUMNS = ("RMSE", "RMSE %", "bias", "lag ms")
+
+
+def metric_cells(m: dict) -> list[str]:
+    """The METRIC_COLUMNS of one parameter's metrics, formatted."""
+    lag = None if m.get("lag_s") is None else 1e3 * m["lag_s"]
+    return [fmt(m.get("rmse")), fmt(m.get("rmse_pct"), 3), fmt(m.get("bias")), fmt(lag, 3)]
 
 
 def write_csv(path: Path | str | IO, t: np.ndarray, params: tuple[str, ...], values: np.ndarray) -> None:

@@ -202,7 +202,9 @@ def test_info_and_compare(translation_log, capsys, tmp_path):
     assert rows["smo"]["b1"]["rmse"] < rows["fdls"]["b1"]["rmse"] < 0.2 * V_PX
     png = tmp_path / "tradeoff.png"
     assert main(["compare", str(translation_log), "--plot", str(png)]) == 0
-    assert "== kalman" in capsys.readouterr().out and png.stat().st_size > 10_000
+    lines = capsys.readouterr().out.splitlines()
+    listed = {line.split()[0] for line in lines[3:] if line.strip()}
+    assert {"smo", "smo:D=100", "stsmo", "kalman", "fdls"} <= listed and png.stat().st_size > 10_000
 
 
 def test_analyze_writes_csv_plot_and_new_log(translation_log, tmp_path, capsys):

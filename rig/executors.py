@@ -1,0 +1,114 @@
+"""Where batch work runs: inline, a local process pool, or a Dask distributed cluster.
+
+The analysis stages are plain functions of picklable arguments, so all three give identical
+results; only the wall time differs. Every executor has the same two calls, submit() and
+as_completed(), with concurrent.futures semantics (result() re-raises the task's exception).
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+from typing import Any, Callable, Iterable, Iterator, Protocol
+
+
+class Executor(Protocol):
+    workers: int
+
+    def submit(self, fn: Callable, *args: Any) -> Any: ...
+
+    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]: ...
+
+    def close(self) -> None: ...
+
+
+def available_cores() -> int:
+    """Cores this process may run on (its affinity mask, e.g. under taskset or a CI quota)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
+class _Done:
+    """An already-computed future (inline execution)."""
+
+    def __init__(self, fn: Callable, args: tuple) -> None:
+        try:
+            self._value, self._error = fn(*args), None
+        except Exception as error:  # re-raised by result(), like a pool's future
+            self._value, self._error = None, error
+
+    def result(self) -> Any:
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+class InlineExecutor:
+    """Runs each task in this process at submit(): no start-up cost, frame-level progress possible."""
+
+    workers = 1
+
+    def submit(self, fn: Callable, *args: Any) -> _Done:
+        return _Done(fn, args)
+
+    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
+        return iter(list(futures))
+
+    def close(self) -> None:
+        pass
+
+
+class LocalPool:
+    """A process pool on this machine; forked workers inherit the imported modules and numba's cache."""
+
+    def __init__(self, workers: int) -> None:
+        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else None
+        self.workers = workers
+        self._pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(method))
+
+    def submit(self, fn: Callable, *args: Any) -> cf.Future:
+        return self._pool.submit(fn, *args)
+
+    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
+        return cf.as_completed(list(futures))
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskCluster:
+    """Tasks on a running Dask distributed scheduler (its workers must have rig installed)."""
+
+    def __init__(self, address: str, timeout: float = 10.0) -> None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ValueError("--scheduler needs Dask distributed: pip install 'rig[cluster]'") from None
+        try:
+            self._client = Client(address, timeout=timeout, set_as_default=False)
+        except OSError as error:
+            raise ConnectionError(f"cannot reach the Dask scheduler at {address}: {error}") from None
+        self.workers = max(1, sum(w.get("nthreads", 1) for w in self._client.scheduler_info()["workers"].values()))
+
+    def submit(self, fn: Callable, *args: Any) -> Any:
+        return self._client.submit(fn, *args, pure=False)
+
+    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
+        from distributed import as_completed
+
+        return iter(as_completed(list(futures)))
+
+    def close(self) -> None:
+        self._client.close()
+
+
+def open_executor(jobs: int | None, scheduler: str | None, tasks: int) -> Executor:
+    """A Dask client when a scheduler is named; else a pool of `jobs` processes (default: every
+    core this process may use), or inline when only one process would work anyway."""
+    if scheduler:
+        return DaskCluster(scheduler)
+    if jobs is not None and jobs < 1:
+        raise ValueError(f"--jobs {jobs}: must be >= 1")
+    workers = min(jobs or available_cores(), max(tasks, 1))
+    return InlineExecutor() if workers <= 1 else LocalPool(workers)
