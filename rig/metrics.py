@@ -117,3 +117,20 @@ def score(t: np.ndarray, expected: np.ndarray, estimated: np.ndarray, params: tu
     if duration is not None:
         keep &= t <= duration
     return compare(t, expected, estimated, tuple(params), keep)
+
+
+def effective_lag(metrics: dict[str, dict], param: str) -> float:
+    """A parameter's lag; for one whose expectation is flat (no lag of its own) the lag of the
+    same estimator on the parameters that move, which is the same filter; 0 if none moves."""
+    own = metrics[param]["lag_s"]
+    if own is not None:
+        return own
+    return max((m["lag_s"] for m in metrics.values() if m["lag_s"] is not None), default=0.0)
+
+
+def best_within_lag(sweep: list[tuple[object, dict]], param: str, budget: float) -> tuple[object, dict] | None:
+    """The knob value whose RMSE of `param` is lowest among those lagging at most `budget` s (see
+    effective_lag; half a millisecond of slack for rounding): the estimator allowed that much lag."""
+    fits = [(value, m[param]) for value, m in sweep
+            if param in m and math.isfinite(m[param]["rmse"]) and effective_lag(m, param) <= budget + 5e-4]
+    return min(fits, key=lambda vm: vm[1]["rmse"], default=None)

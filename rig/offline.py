@@ -348,6 +348,7 @@ def cmd_compare(args) -> int:
             knob = KNOBS.get(lineup[n][0], (None,))[0]
             sweeps.setdefault(labels[n], (knob, []))[1].append((value, r.metrics))
         plot_tradeoff(args.plot, f"{Path(args.log).name}: RMSE against lag ({model})", sweeps)
+        matched = matched_lag_table(sweeps, results[0].params)
     if args.json:
         from rig.report import _clean
 
@@ -362,11 +363,32 @@ def cmd_compare(args) -> int:
             table.append([label, "-", "no expected values", "", "", "", ""])
     print(f"{path}: {frames} frames, model {model}")
     print(format_table(table, left=2))
+    if args.plot:
+        print("\nbest RMSE within a lag budget (knob value), over the --plot sweep:")
+        print(matched)
     for note in prepared.notes:
         print(f"note: {note}")
     if args.plot and not args.quiet:
         print(f"plot: {args.plot}")
     return 0
+
+
+def matched_lag_table(sweeps: dict[str, tuple[str | None, list]], params: tuple[str, ...]) -> str:
+    """Each estimator at the lags the others reach: the lowest RMSE of each parameter among its
+    knob values that lag no more than the budget (the lags of the first estimator's sweep)."""
+    from rig.metrics import best_within_lag, effective_lag
+
+    first = next(iter(sweeps.values()))[1]
+    table = [["param", "lag <= ms", *sweeps]]
+    for param in params:
+        budgets = sorted({round(effective_lag(m, param), 4) for _, m in first if param in m} - {0.0})
+        for budget in budgets:
+            row = [param, fmt(1e3 * budget, 3)]
+            for knob, sweep in sweeps.values():
+                best = best_within_lag(sweep, param, budget)
+                row.append("-" if best is None else fmt(best[1]["rmse"]) + (f" ({knob}={best[0]:g})" if knob else ""))
+            table.append(row)
+    return format_table(table, left=2)
 
 
 def cmd_info(args) -> int:

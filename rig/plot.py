@@ -9,6 +9,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from rig.metrics import effective_lag  # noqa: E402
 from rig.report import unit_of  # noqa: E402
 
 
@@ -77,17 +78,20 @@ def plot_run(path: Path | str, title: str, t: np.ndarray, params: tuple[str, ...
 
 
 def plot_tradeoff(path: Path | str, title: str, sweeps: dict[str, tuple[str | None, list]]) -> Path:
-    """RMSE against lag per parameter, one line per estimator through its knob's values."""
+    """RMSE against lag per parameter, one line per estimator through its knob's values (a flat
+    parameter is placed at its estimator's lag on the moving ones: metrics.effective_lag)."""
     params = list(next(iter(sweeps.values()))[1][0][1])
     fig, axes = plt.subplots(1, len(params), figsize=(5.2 * len(params), 4.2), constrained_layout=True, squeeze=False)
     for ax, p in zip(axes[0], params):
+        labelled: set[str] = set()  # estimators sharing a knob lie close together: label the first only
         for name, (knob, points) in sweeps.items():
-            lag = [1e3 * (m[p]["lag_s"] or 0.0) for _, m in points]
+            lag = [1e3 * effective_lag(m, p) for _, m in points]
             rmse = [m[p]["rmse"] for _, m in points]
             ax.plot(lag, rmse, marker="o", label=name)
             for (value, _), x, y in zip(points, lag, rmse):
-                if knob:
+                if knob and knob not in labelled:
                     ax.annotate(f"{knob}={value:g}", (x, y), fontsize=6, xytext=(3, 3), textcoords="offset points")
+            labelled.add(knob or "")
         ax.set_xlabel("lag [ms]")
         ax.set_ylabel(f"RMSE {p} [{unit_of(p)}]")
         ax.set_yscale("log")
