@@ -258,6 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     from rig import offline  # analyze, compare, info
 
     offline.add_commands(sub)
+    from rig import html_report
+
+    html_report.add_command(sub)
     return parser
 
 
