@@ -84,7 +84,7 @@ def frame_png(prepared: PreparedLog, frame) -> bytes:
     image = frame.image
     h, w = image.shape[:2]
     width_in = 7.5
-    fig, ax = plt.subplots(figsize=(width_in, width_in * h / w + 0.7), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(width_in, width_in * h / w + 0.45), constrained_layout=True)
     if image.ndim == 2:
         limits = {"vmin": 0, "vmax": 255} if image.dtype == np.uint8 else {}
         ax.imshow(image, cmap="gray", interpolation="nearest", **limits)
@@ -97,15 +97,14 @@ def frame_png(prepared: PreparedLog, frame) -> bytes:
         found = np.nonzero(np.all(np.isfinite(xy), axis=1))[0]
         if found.size:
             a, b = xy[found[0]], xy[found[-1]]
-            ax.plot(*a, "o", ms=6, mfc="none", mec="tab:green", mew=1.6, label="first" if m == 0 else None)
+            ax.plot(*a, "o", ms=9, mfc="none", mec="lime", mew=1.8, label="first" if m == 0 else None)
             ax.plot(*b, "x", ms=7, color="tab:red", mew=1.6, label="last" if m == 0 else None)
-            ax.annotate(str(m), a, xytext=(6, 6), textcoords="offset points", color="tab:green", fontsize=9)
+            ax.annotate(str(m), a, xytext=(7, 7), textcoords="offset points", color="tab:green", fontsize=9)
     ax.set_xlim(-0.5, w - 0.5)
     ax.set_ylim(h - 0.5, -0.5)
     ax.set_xlabel("pixel column")
     ax.set_ylabel("pixel row")
-    ax.set_title(f"tracks over the frame at t = {frame.t:.3f} s (seq {frame.seq}), {w}x{h}", loc="left",
-                 fontsize=10)
+    ax.set_title(f"tracks over the first logged frame (seq {frame.seq}), {w}x{h} px", loc="left", fontsize=10)
     ax.legend(loc="upper right", fontsize=8, framealpha=0.8)
     return _png(fig)
 
@@ -124,6 +123,7 @@ def scored_mask(prepared: PreparedLog, estimated: np.ndarray) -> np.ndarray:
 def errors_png(prepared: PreparedLog, result: Result) -> bytes:
     """Histogram of estimated - expected per parameter, over the scored samples."""
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     keep = scored_mask(prepared, result.estimated)
     err = result.estimated - prepared.expected
@@ -136,13 +136,14 @@ def errors_png(prepared: PreparedLog, result: Result) -> bytes:
         e = err[keep, j]
         if e.size:
             ax.hist(e, bins=min(50, max(10, e.size // 6)), color="tab:blue", alpha=0.85)
-            ax.axvline(0.0, color="black", lw=1.0, ls="--")
+            ax.axvline(0.0, color="black", lw=1.0, ls="--", label="no error")
             ax.axvline(float(np.mean(e)), color="tab:red", lw=1.2, label=f"bias {fmt(float(np.mean(e)))}")
             ax.legend(fontsize=8, loc="upper right")
         else:
             ax.text(0.5, 0.5, "no scored samples", ha="center", va="center", transform=ax.transAxes)
         ax.set_xlabel(f"{p} estimated - expected [{unit_of(p)}]")
         ax.set_ylabel("samples")
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
         ax.set_title(f"{p}: {e.size} scored samples, RMSE {fmt(float(np.sqrt(np.mean(e ** 2))) if e.size else None)}",
                      loc="left", fontsize=9)
         ax.grid(alpha=0.3)
@@ -275,12 +276,14 @@ def calibration_section(prepared: PreparedLog, meta: dict, options: AnalysisOpti
 
 
 def settings_section(result: Result) -> str:
-    rows = [[_td("estimator"), _td(result.estimator, "mono")], [_td("model"), _td(result.model, "mono")],
-            [_td("parameters"), _td(", ".join(result.params), "mono")], [_td("frames"), _td(str(result.frames), "mono")]]
+    rows = []
     for key, value in result.settings.items():
         mark = ' <span class="override">(--set)</span>' if key in result.overrides else ""
         rows.append([_td(key, "mono"), f'<td class="mono">{esc(_json_text(value))}{mark}</td>'])
-    return _table(["setting", "value"], rows, "settings")
+    intro = (f"<p>{esc(result.estimator)}, model {esc(result.model)} ({esc(', '.join(result.params))}): the "
+             "effective settings, the log's own"
+             + (" with the --set overrides marked" if result.overrides else "") + "</p>")
+    return intro + _table(["setting", "value"], rows, "settings")
 
 
 def notes_section(notes: list[str]) -> str:
