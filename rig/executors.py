@@ -97,7 +97,7 @@ class DaskCluster:
     def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
         from distributed import as_completed
 
-        return iter(as_completed(list(futures)))
+        return iter(as_completed(list(futures), loop=self._client.loop))
 
     def close(self) -> None:
         self._client.close()

@@ -312,7 +312,7 @@ def _write_analysis_log(path: Path, args, prepared: PreparedLog, result: Result)
 
 def cmd_sweep(args) -> int:
     grid = parse_grid(args.set)
-    if not grid:
+    if not args.set:
         raise AnalysisError("rig sweep needs at least one --set KEY=V1,V2,...")
     logs = expand_logs(args.log)
     rows = run_batch(logs, AnalysisOptions.from_args(args), [(None, point) for point in grid], args, "sweep")

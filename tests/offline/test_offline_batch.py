@@ -1,0 +1,141 @@
+"""Several logs, sweeps, and where the work runs: inline, a process pool, a Dask cluster."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from rig.analysis import AnalysisOptions, estimate, prepare
+from rig.cli import main
+from rig.offline import parse_grid, parse_variant
+
+
+def _json(capsys, argv: list[str]) -> dict:
+    capsys.readouterr()
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_analyze_a_folder_prints_one_table(run_logs, capsys):
+    capsys.readouterr()
+    assert main(["analyze", str(run_logs), "--jobs", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "nanocube_circle.mcap" in out and "nanocube_translation_x.mcap" in out
+    rows = {line.split()[0] + " " + line.split()[4]: line for line in out.splitlines()[2:] if line.strip()}
+    assert {"nanocube_circle.mcap omega", "nanocube_translation_x.mcap b1",
+            "nanocube_translation_x.mcap b2"} <= set(rows)
+
+
+def test_batch_rows_equal_single_log_analysis(run_logs, capsys):
+    runs = _json(capsys, ["analyze", str(run_logs), "--json", "--jobs", "1"])["runs"]
+    for run in runs:
+        single = _json(capsys, ["analyze", run["path"], "--json"])
+        assert single["metrics"] == run["metrics"] and single["settings"] == run["settings"]
+
+
+def test_an_unreadable_log_fails_its_row_not_the_batch(run_logs, tmp_path, capsys):
+    bad = tmp_path / "not_a_log.mcap"
+    bad.write_bytes(b"hello")
+    capsys.readouterr()
+    code = main(["analyze", str(run_logs / "nanocube_circle.mcap"), str(bad), "--jobs", "1"])
+    out = capsys.readouterr().out
+    assert code == 2  # bad input, but the good log was still analysed
+    assert "nanocube_circle.mcap" in out and "omega" in out
+    assert "not_a_log.mcap: failed:" in out and "not an MCAP file" in out
+
+
+def test_plot_and_out_take_one_log(run_logs, capsys):
+    capsys.readouterr()
+    assert main(["analyze", str(run_logs), "--plot", "x.png"]) == 2
+    assert "take one log" in capsys.readouterr().err
+
+
+def test_sweep_runs_the_whole_grid_and_matches_analyze(run_logs, capsys):
+    log = str(run_logs / "nanocube_translation_x.mcap")
+    runs = _json(capsys, ["sweep", log, "--set", "tau_p=0.01,0.1", "--set", "M=40,80", "--json", "--jobs", "1"])["runs"]
+    assert [r["overrides"] for r in runs] == [{"tau_p": "0.01", "M": "40"}, {"tau_p": "0.01", "M": "80"},
+                                              {"tau_p": "0.1", "M": "40"}, {"tau_p": "0.1", "M": "80"}]
+    assert [r["settings"]["tau_p"] for r in runs] == [0.01, 0.01, 0.1, 0.1]
+    one = _json(capsys, ["analyze", log, "--set", "tau_p=0.01", "--set", "M=80", "--json"])
+    assert runs[1]["metrics"] == one["metrics"]
+    # the heavier output filter is smoother on the constant segments (the trade-off a sweep shows)
+    assert runs[2]["metrics"]["b1"]["rmse"] < runs[0]["metrics"]["b1"]["rmse"]
+
+
+def test_sweep_text_table_and_csv(run_logs, tmp_path, capsys):
+    csv_path = tmp_path / "sweep.csv"
+    capsys.readouterr()
+    assert main(["sweep", str(run_logs), "--set", "tau_p=0.02,0.05", "--csv", str(csv_path), "--jobs", "1"]) == 0
+    out = capsys.readouterr().out
+    header = out.splitlines()[0].split()
+    assert header[:4] == ["log", "estimator", "model", "tau_p"]
+    lines = csv_path.read_text().splitlines()
+    assert lines[0].startswith("log,estimator,model,tau_p,frames,param,RMSE")
+    assert len(lines) == 1 + 2 * (1 + 2)  # two values x (circle omega + translation b1, b2)
+
+
+@pytest.mark.parametrize("bad", ["tau_p", "tau_p=", "=1,2"])
+def test_sweep_rejects_malformed_grids(bad, run_logs, capsys):
+    capsys.readouterr()
+    assert main(["sweep", str(run_logs), "--set", bad]) == 2
+    assert "--set" in capsys.readouterr().err
+
+
+def test_grid_and_variant_parsing():
+    assert parse_grid(["a=1,2", "b=x"]) == [{"a": "1", "b": "x"}, {"a": "2", "b": "x"}]
+    assert parse_grid([]) == [{}]  # one point: the settings as they are
+    assert parse_variant("smo:D=100:tau_p=0.05") == ("smo", {"D": "100", "tau_p": "0.05"})
+    assert parse_variant("kalman") == ("kalman", {})
+
+
+def test_process_pool_gives_the_inline_numbers(run_logs, capsys):
+    argv = ["sweep", str(run_logs), "--set", "tau_p=0.01,0.03,0.1", "--json"]
+    inline = _json(capsys, argv + ["--jobs", "1"])
+    pooled = _json(capsys, argv + ["--jobs", "2"])
+    assert pooled == inline
+
+
+def test_one_log_many_variants_splits_over_workers(run_logs, capsys):
+    argv = ["sweep", str(run_logs / "nanocube_circle.mcap"), "--set", "tau_p=0.01,0.02,0.05,0.1", "--json"]
+    assert _json(capsys, argv + ["--jobs", "2"]) == _json(capsys, argv + ["--jobs", "1"])
+
+
+def test_dask_cluster_gives_the_same_numbers(run_logs, capsys):
+    distributed = pytest.importorskip("distributed")
+    argv = ["sweep", str(run_logs), "--set", "tau_p=0.03,0.1", "--json"]
+    local = _json(capsys, argv + ["--jobs", "2"])
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        remote = _json(capsys, argv + ["--scheduler", cluster.scheduler_address])
+    assert remote == local
+
+
+def test_an_unreachable_scheduler_is_a_clear_error(run_logs, capsys):
+    capsys.readouterr()
+    assert main(["analyze", str(run_logs), "--scheduler", "tcp://127.0.0.1:9", "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "Dask scheduler at tcp://127.0.0.1:9" in err and "Traceback" not in err
+
+
+def test_compare_prints_the_line_up_and_the_matched_lag_table(run_logs, tmp_path, capsys):
+    png = tmp_path / "tradeoff.png"
+    capsys.readouterr()
+    assert main(["compare", str(run_logs / "nanocube_circle.mcap"), "--plot", str(png), "--jobs", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "best RMSE within a lag budget" in out and png.stat().st_size > 10_000
+    table = out.split("best RMSE within a lag budget")[1].splitlines()
+    assert table[1].split()[4:] == ["smo", "smo:D=100", "stsmo", "kalman", "fdls"]
+
+
+def test_compare_jobs_do_not_change_the_numbers(run_logs, capsys):
+    argv = ["compare", str(run_logs / "nanocube_translation_x.mcap"), "--json"]
+    assert _json(capsys, argv + ["--jobs", "1"]) == _json(capsys, argv + ["--jobs", "2"])
+
+
+def test_prepare_once_estimate_many_is_what_analyze_does(run_logs):
+    prepared = prepare(run_logs / "nanocube_circle.mcap", AnalysisOptions())
+    a = estimate(prepared, "kalman", {"q": "0.01"})
+    b = estimate(prepared, "kalman", {"q": 0.01})
+    assert a.settings["q"] == b.settings["q"] == 0.01
+    assert (a.estimated == b.estimated).all()
