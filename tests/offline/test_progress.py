@@ -1,0 +1,47 @@
+"""Progress of long analyses: a bar with frames, logs and an ETA on a terminal; silent for scripts."""
+from __future__ import annotations
+
+import io
+
+from rig.cli import Progress, main
+
+
+class Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_eta_from_the_rate_so_far(monkeypatch):
+    now = [100.0]
+    monkeypatch.setattr("rig.cli.time.monotonic", lambda: now[0])
+    out = Terminal()
+    bar = Progress("analyze", stream=out)
+    now[0] += 10.0
+    bar(0.25, None, "300 frames, 0/4 logs")
+    line = out.getvalue()
+    assert "25.0%" in line and "ETA   30 s" in line and "300 frames, 0/4 logs" in line
+    now[0] += 30.0
+    bar(1.0, None, "")
+    assert "40.0 s" in out.getvalue().split("\r")[-1]  # done: the time it took
+
+
+def test_no_eta_before_there_is_a_rate(monkeypatch):
+    out = Terminal()
+    Progress("x", stream=out)(0.01, None, "")
+    assert "ETA" not in out.getvalue()
+
+
+def test_progress_is_off_when_not_a_terminal_or_quiet():
+    assert not Progress("x", stream=io.StringIO()).enabled
+    assert not Progress("x", stream=Terminal(), enabled=False).enabled
+
+
+def test_batch_progress_on_a_terminal_and_quiet(run_logs, capsys, monkeypatch):
+    terminal = Terminal()
+    monkeypatch.setattr("sys.stderr", terminal)
+    assert main(["analyze", str(run_logs), "--jobs", "1"]) == 0
+    shown = terminal.getvalue()
+    assert "analyze [" in shown and "2/2 logs" in shown and "670 frames" in shown
+    terminal.seek(0), terminal.truncate()
+    assert main(["analyze", str(run_logs), "--jobs", "1", "--quiet"]) == 0
+    assert terminal.getvalue() == ""
