@@ -1,0 +1,323 @@
+"""`rig report`: one self-contained HTML page per log, with the numbers of `rig analyze`, that a
+browser renders offline (headless Chromium, screenshot checked for plots)."""
+import base64
+import contextlib
+import io
+import json
+import os
+import shutil
+import signal
+import subprocess
+import time
+from html.parser import HTMLParser
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from mcap_protobuf.writer import Writer
+
+from rig.analysis import AnalysisOptions, estimate, prepare
+from rig.cli import main
+from rig.html_report import scored_mask
+from rig.report import fmt
+
+ROOT = Path(__file__).resolve().parents[2]
+CHROMIUM = "/usr/bin/chromium"
+RENDER_TIMEOUT_S = 30.0
+SECTIONS = {"estimates", "tracks", "metrics", "errors", "notes", "settings", "calibration", "metadata"}
+
+
+class Page(HTMLParser):
+    """Tags, attributes, section ids, the metrics table's cells and the text of one page."""
+
+    def __init__(self, text: str) -> None:
+        super().__init__(convert_charrefs=True)
+        self.tags: list[tuple[str, dict]] = []
+        self.text: list[str] = []
+        self.metrics: dict[str, list[tuple[str, str | None]]] = {}  # param -> [(text, data-value)]
+        self._table: list[str] = []
+        self._row: str | None = None
+        self._cell: dict | None = None
+        self.feed(text)
+        self.close()
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        self.tags.append((tag, attrs))
+        if tag == "table":
+            self._table.append(attrs.get("class", ""))
+        in_metrics = bool(self._table) and self._table[-1] == "metrics"
+        if in_metrics and tag == "th" and "data-param" in attrs:
+            self._row = attrs["data-param"]
+            self.metrics[self._row] = []
+        if in_metrics and tag == "td" and self._row is not None:
+            self._cell = {"value": attrs.get("data-value"), "text": ""}
+
+    def handle_endtag(self, tag):
+        if tag == "table" and self._table:
+            self._table.pop()
+        if tag == "td" and self._cell is not None:
+            self.metrics[self._row].append((self._cell["text"].strip(), self._cell["value"]))
+            self._cell = None
+        if tag == "tr":
+            self._row = None
+
+    def handle_data(self, data):
+        self.text.append(data)
+        if self._cell is not None:
+            self._cell["text"] += data
+
+    def all(self, tag: str) -> list[dict]:
+        return [a for t, a in self.tags if t == tag]
+
+    @property
+    def ids(self) -> set[str]:
+        return {a["id"] for _, a in self.tags if "id" in a}
+
+    @property
+    def plain(self) -> str:
+        return " ".join(" ".join(self.text).split())
+
+
+def _quiet_main(argv: list[str]) -> tuple[int, str]:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(argv)
+    return code, out.getvalue()
+
+
+@pytest.fixture(scope="module")
+def translation_log(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "translation.mcap"
+    code, _ = _quiet_main(["run", str(ROOT / "protocols" / "nanocube_translation_x.py"), "--out", str(out)])
+    assert code == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def translation_report(translation_log):
+    out = translation_log.with_name("report.html")
+    start = time.monotonic()
+    code, stdout = _quiet_main(["report", str(translation_log), "-o", str(out)])
+    seconds = time.monotonic() - start
+    assert code == 0
+    assert stdout.strip() == f"report: {out}"
+    assert seconds < 30, seconds
+    return out
+
+
+def write_foreign_log(path: Path, frames: int = 50, v_px: float = 20.0, metadata: dict | None = None) -> None:
+    """A log rig did not write: Foxglove PNG frames of a dark disc moving right at v_px px/s."""
+    with open(path, "wb") as f, Writer(f) as w:
+        if metadata:
+            w.add_metadata("acquisition", metadata)
+        for k in range(frames):
+            t = k / 25.0
+            img = np.full((120, 160), 210, np.uint8)
+            cv2.circle(img, (int(round((40 + v_px * t) * 16)), 60 * 16), 5 * 16, 40, -1, cv2.LINE_AA, shift=4)
+            ok, png = cv2.imencode(".png", cv2.GaussianBlur(img, (0, 0), 1.0))
+            ns = int(1.7e18) + int(round(t * 1e9))
+            msg = CompressedImage(data=png.tobytes(), format="png", frame_id="cam")
+            msg.timestamp.FromNanoseconds(ns)
+            w.write_message("/cam/compressed", msg, log_time=ns, publish_time=ns)
+
+
+@pytest.fixture(scope="module")
+def foreign_report(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("foreign")
+    log = folder / "foreign.mcap"
+    write_foreign_log(log, metadata={"operator": "<script>alert('x')</script> & co", "long": "y" * 5000})
+    code, stdout = _quiet_main(["report", str(log), "--model", "translation", "--estimator", "fdls",
+                                "--scale", "1e6", "--center", "80,60"])
+    assert code == 0
+    out = log.with_suffix(".html")  # default: next to the log
+    assert stdout.strip() == f"report: {out}"
+    return out
+
+
+def _png_of(src: str) -> np.ndarray:
+    head = "data:image/png;base64,"
+    assert src.startswith(head), src[:60]
+    image = cv2.imdecode(np.frombuffer(base64.b64decode(src[len(head):], validate=True), np.uint8), cv2.IMREAD_COLOR)
+    assert image is not None and image.shape[0] > 100 and image.shape[1] > 100
+    return image
+
+
+def _assert_self_contained(text: str, page: Page) -> None:
+    for needle in ("http://", "https://", 'src="//', "href=", "url(", "@import"):
+        assert needle not in text, needle
+    assert not page.all("script") and not page.all("link") and not page.all("iframe") and not page.all("a")
+    for tag, attrs in page.tags:
+        for name in ("src", "href", "srcset", "data", "poster", "action"):
+            if name in attrs:
+                assert tag == "img" and name == "src" and attrs[name].startswith("data:image/png;base64,"), (tag, name)
+
+
+# ---- the page --------------------------------------------------------------------------------
+
+def test_report_is_self_contained_html_with_every_section(translation_report, translation_log):
+    text = translation_report.read_text(encoding="utf-8")
+    page = Page(text)
+    assert text.startswith("<!DOCTYPE html>")
+    _assert_self_contained(text, page)
+    assert SECTIONS <= page.ids
+    images = page.all("img")
+    assert len(images) >= 3  # expected vs estimated, tracks over a frame, error histogram
+    for img in images:
+        _png_of(img["src"])
+        assert img.get("alt")
+    plain = page.plain
+    import rig
+
+    assert f"rig report: {translation_log.name}" in plain
+    assert str(translation_log) in plain and f"rig version {rig.__version__}" in plain and "analysed 20" in plain
+    assert "smo / translation" in plain
+    assert "no expected values" not in plain
+    # metadata: every record of the log, long values cut with the whole folded away
+    for record in ("clock", "rig", "protocol", "calibration", "capture", "estimator", "hardware", "run"):
+        assert record in plain
+    assert page.all("details")
+    # calibration and settings
+    assert "from the log" in plain and "159.5, 119.5" in plain and "0.5 um per px" in plain
+    assert "tau_p 0.1" in plain and "substeps 200" in plain
+    assert "none: no frames lost" in plain
+
+
+def test_report_metrics_are_those_of_analyze_json(translation_report, translation_log, capsys):
+    capsys.readouterr()
+    assert main(["analyze", str(translation_log), "--json", "--quiet"]) == 0
+    analysed = json.loads(capsys.readouterr().out)["metrics"]
+    shown = Page(translation_report.read_text(encoding="utf-8")).metrics
+    assert set(shown) == set(analysed) == {"b1", "b2"}
+    for param, m in analysed.items():
+        lag_ms = None if m["lag_s"] is None else 1e3 * m["lag_s"]
+        want = [(m["rmse"], 4), (m["rmse_pct"], 3), (m["bias"], 4), (lag_ms, 3), (m["rmse_aligned"], 4),
+                (m["converged_s"], 3), (m["samples"], None)]
+        cells = shown[param][1:]  # after the unit
+        assert len(cells) == len(want), cells
+        for (text, value), (expected, digits) in zip(cells, want):
+            if expected is None:
+                assert text == "-" and value is None
+                continue
+            assert float(value) == pytest.approx(expected, rel=1e-12, abs=1e-15)
+            assert text == (str(expected) if digits is None else fmt(expected, digits))
+
+
+def test_error_histogram_counts_the_samples_the_metrics_count(translation_log):
+    prepared = prepare(translation_log, AnalysisOptions())
+    result = estimate(prepared, None, {})
+    keep = scored_mask(prepared, result.estimated)
+    assert all(int(keep.sum()) == m["samples"] for m in result.metrics.values())
+
+
+def test_report_of_a_foreign_log_has_estimates_and_tracks_but_no_metrics(foreign_report):
+    text = foreign_report.read_text(encoding="utf-8")
+    page = Page(text)
+    _assert_self_contained(text, page)
+    assert SECTIONS <= page.ids
+    images = page.all("img")
+    assert len(images) == 2  # estimates and tracks over the frame; no histogram without expected values
+    for img in images:
+        _png_of(img["src"])
+    plain = page.plain
+    assert "no expected values in this log: estimates only, no metrics" in plain
+    assert "no expected values in this log: no error histogram" in plain
+    assert not page.metrics and 'class="metrics"' not in text
+    assert "fdls / translation" in plain and "from --scale / --center" in plain
+    # the log's own text is escaped, not markup; a long value is cut
+    assert "<script>" not in text and "&lt;script&gt;alert(&#x27;x&#x27;)&lt;/script&gt; &amp; co" in text
+    assert "y" * 200 not in plain.split("whole value")[0]
+    assert "whole value (5000 characters)" in plain
+
+
+def test_report_bad_input_exits_2_with_one_line(tmp_path, translation_log, capsys):
+    def one_line_error(argv, needle):
+        capsys.readouterr()
+        assert main(argv) == 2
+        captured = capsys.readouterr()
+        err = captured.err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
+        assert captured.out == ""
+
+    out = tmp_path / "r.html"
+    one_line_error(["report", str(tmp_path / "missing.mcap"), "-o", str(out)], "no such file")
+    one_line_error(["report", str(translation_log), "-o", str(translation_log)], "that is the log itself")
+    one_line_error(["report", str(translation_log), "-o", str(tmp_path / "r.mcap")], "expected an .html file")
+    one_line_error(["report", str(translation_log), "-o", str(out), "--set", "tau_p"], "expected KEY=VALUE")
+    one_line_error(["report", str(translation_log), "-o", str(out), "--estimator", "nope"], "nope")
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exited:  # argparse's own usage errors exit 2 from the parser
+        main(["report", str(translation_log), "-o", str(out), "--bogus"])
+    assert exited.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unrecognized arguments: --bogus" in err[0], err
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+# ---- rendered in a browser -------------------------------------------------------------------
+
+def _require_chromium() -> None:
+    if not os.access(CHROMIUM, os.X_OK):
+        if os.environ.get("RIG_REQUIRE_CHROMIUM"):
+            pytest.fail(f"RIG_REQUIRE_CHROMIUM is set but {CHROMIUM} is missing (apt-get install chromium)")
+        pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium)")
+
+
+def screenshot(page: Path, png: Path, profile: Path, size=(1280, 2400)) -> np.ndarray:
+    """Headless Chromium's screenshot of the page, offline, in its own process group (killed on timeout)."""
+    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+           "--disable-background-networking", "--disable-component-update", "--disable-sync",
+           f"--user-data-dir={profile}", f"--screenshot={png}", f"--window-size={size[0]},{size[1]}",
+           page.resolve().as_uri()]
+    log = png.with_suffix(".log")
+    with open(log, "wb") as output:
+        proc = subprocess.Popen(cmd, stdout=output, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True)
+        try:
+            code = proc.wait(timeout=RENDER_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            code = None
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)  # the browser's helpers, if any are left
+            proc.wait()
+    tail = log.read_text(errors="replace")[-2000:]
+    assert code == 0, f"chromium {'timed out' if code is None else f'exited {code}'}: {tail}"
+    assert png.exists() and png.stat().st_size > 50_000, tail
+    image = cv2.imread(str(png), cv2.IMREAD_COLOR)
+    assert image is not None and image.shape[:2] == (size[1], size[0])
+    return image
+
+
+def _colour_pixels(image: np.ndarray, bgr: tuple[int, int, int], tol: int = 40) -> int:
+    return int(np.all(np.abs(image.astype(int) - np.array(bgr)) <= tol, axis=2).sum())
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("which", ["translation", "foreign"])
+def test_report_renders_in_headless_chromium(which, request, tmp_path):
+    _require_chromium()
+    page = request.getfixturevalue(f"{which}_report")
+    start = time.monotonic()
+    image = screenshot(page, tmp_path / f"{which}.png", tmp_path / "profile")
+    assert time.monotonic() - start < RENDER_TIMEOUT_S
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    assert grey.std() > 20  # not a blank page
+    assert (grey < 60).sum() > 5_000  # text and axes
+    orange = _colour_pixels(image, (14, 127, 255))  # tab:orange, the tracks over the frame
+    red = _colour_pixels(image, (40, 39, 214))  # tab:red, estimated line and the last-position cross
+    blue = _colour_pixels(image, (191, 139, 64), tol=45)  # tab:blue at alpha 0.85, the error histogram
+    assert orange > 200, orange
+    assert red > 100, red
+    if which == "translation":
+        assert blue > 5_000, blue  # the histogram's bars
+    # the plots are drawn where the page puts them: the first image fills the top of the page
+    top = image[200:800]
+    assert _colour_pixels(top, (40, 39, 214)) > 50
+
+
+def test_chromium_is_installed_when_ci_requires_it():
+    if os.environ.get("RIG_REQUIRE_CHROMIUM"):
+        assert os.access(CHROMIUM, os.X_OK) and shutil.which(CHROMIUM)
