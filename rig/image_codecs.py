@@ -1,12 +1,15 @@
 """Image messages -> numpy: a registry of decoders chosen by MCAP schema name.
 
 A decoder takes a message already decoded by its encoding (protobuf object, ROS 2 CDR object)
-and returns (image, encoding): HxW uint8 "mono8" or HxWx3 uint8 "rgb8", always a fresh writable
-array. Colour stays colour (bgr8 is reordered to rgb8); consumers convert to grey if they want.
-Supporting another schema is one decorated function here; the log reader does not change.
+and returns (image, encoding): HxW uint8 "mono8", HxWx3 uint8 "rgb8" or HxW uint16 "mono16",
+always a fresh writable array. Colour stays colour (bgr8 is reordered to rgb8); consumers convert
+to grey if they want. mono16 is brought to mono8 by a Mono16Scaler, one per stream, because the
+feature extractor (and the recorder) take 8-bit frames. Supporting another schema is one
+decorated function here; the log reader does not change.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import cv2
@@ -16,8 +19,24 @@ ImageDecoder = Callable[[Any], tuple[np.ndarray, str]]
 
 _DECODERS: dict[str, ImageDecoder] = {}
 
-# raw encoding -> (channels, reverse channel order to get RGB)
-_RAW_LAYOUTS = {"mono8": (1, False), "8UC1": (1, False), "rgb8": (3, False), "bgr8": (3, True)}
+
+class UnsupportedImage(ValueError):
+    """The image is well formed but in an encoding or format rig does not read (not damage)."""
+
+
+@dataclass(frozen=True)
+class _Layout:
+    channels: int
+    sample: str  # numpy dtype of one sample, little-endian
+    reverse: bool  # channel order is BGR: reverse to get RGB
+    encoding: str  # what it decodes to
+
+
+_RAW_LAYOUTS = {
+    "mono8": _Layout(1, "u1", False, "mono8"), "8UC1": _Layout(1, "u1", False, "mono8"),
+    "rgb8": _Layout(3, "u1", False, "rgb8"), "bgr8": _Layout(3, "u1", True, "rgb8"),
+    "mono16": _Layout(1, "<u2", False, "mono16"), "16UC1": _Layout(1, "<u2", False, "mono16"),
+}
 
 
 def image_decoder(*schema_names: str) -> Callable[[ImageDecoder], ImageDecoder]:
@@ -40,22 +59,70 @@ def image_schemas() -> tuple[str, ...]:
     return tuple(_DECODERS)
 
 
-def raw_to_array(width: int, height: int, encoding: str, step: int, data: bytes) -> tuple[np.ndarray, str]:
-    """Unpack a row-padded raw buffer (step bytes per row) to mono8 or rgb8."""
+def stamp_ns(msg: Any) -> int | None:
+    """The message's own time in ns: ROS 2 header.stamp (sec, nanosec) or Foxglove timestamp
+    (seconds, nanos); None where it has none or it is zero (unset)."""
+    header = getattr(msg, "header", None)
+    if header is not None:
+        stamp = header.stamp
+        ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+    elif hasattr(msg, "timestamp"):
+        ns = int(msg.timestamp.seconds) * 1_000_000_000 + int(msg.timestamp.nanos)
+    else:
+        return None
+    return ns if ns > 0 else None
+
+
+def raw_to_array(width: int, height: int, encoding: str, step: int, data: bytes,
+                 big_endian: bool = False) -> tuple[np.ndarray, str]:
+    """Unpack a row-padded raw buffer (step bytes per row) to mono8, rgb8 or mono16 (native uint16)."""
     layout = _RAW_LAYOUTS.get(encoding)
     if layout is None:
-        raise ValueError(f"raw image encoding {encoding!r} is not supported "
-                         f"(supported: {', '.join(_RAW_LAYOUTS)})")
-    channels, reverse = layout
-    row_bytes = width * channels
+        raise UnsupportedImage(f"raw image encoding {encoding!r} is not supported "
+                               f"(supported: {', '.join(_RAW_LAYOUTS)})")
+    sample = np.dtype(layout.sample)
+    if big_endian:
+        sample = sample.newbyteorder(">")
+    row_bytes = width * layout.channels * sample.itemsize
     if step < row_bytes or len(data) < step * height:
         raise ValueError(f"raw {encoding} image {width}x{height}: step {step} and "
                          f"{len(data)} data bytes are too small")
     rows = np.frombuffer(data, np.uint8, count=step * height).reshape(height, step)[:, :row_bytes]
-    if channels == 1:
-        return rows.copy(), "mono8"
-    pixels = rows.reshape(height, width, 3)
-    return (pixels[..., ::-1] if reverse else pixels).copy(order="C"), "rgb8"
+    pixels = rows.view(sample).reshape((height, width) if layout.channels == 1 else (height, width, layout.channels))
+    if layout.reverse:
+        pixels = pixels[..., ::-1]
+    return np.array(pixels, dtype=sample.newbyteorder("="), order="C"), layout.encoding  # fresh, writable
+
+
+class Mono16Scaler:
+    """mono16 -> mono8 by one linear map for the whole stream: v * 255 / (2**bits - 1), rounded.
+
+    A 12-bit camera stored in 16 bits (0..4095) would be crushed to 0..15 by >> 8, so the bit
+    depth is taken from the stream's first mono16 frame (its brightest pixel's bit count, rounded
+    up to an even 10, 12, 14 or 16 as cameras have) and then kept: the map never changes with
+    content, so a mark's contrast, and the tracker's roi weights, mean the same in every frame
+    (a per-frame stretch would make them jump). Brighter pixels later saturate at 255. A first
+    frame darker than a quarter of the camera's range picks too few bits; it is the rig's
+    bright field behind dark marks that makes this hold. 8-bit images pass through.
+    """
+
+    def __init__(self) -> None:
+        self.bits: int | None = None
+
+    def __call__(self, image: np.ndarray, encoding: str) -> tuple[np.ndarray, str]:
+        if encoding != "mono16":
+            return image, encoding
+        if self.bits is None:
+            self.bits = self.depth(int(image.max()) if image.size else 0)
+        full = (1 << self.bits) - 1
+        scaled = (image.astype(np.uint32) * 510 + full) // (2 * full)  # round(v * 255 / full)
+        return np.minimum(scaled, 255).astype(np.uint8), "mono8"
+
+    @staticmethod
+    def depth(brightest: int) -> int:
+        """Bits of a camera whose brightest pixel is `brightest`: 8 (8-bit data in 16), 10..16."""
+        bits = max(brightest.bit_length(), 8)
+        return bits if bits == 8 else min(16, max(10, bits + bits % 2))
 
 
 def compressed_to_array(data: bytes, fmt: str) -> tuple[np.ndarray, str]:
@@ -63,9 +130,12 @@ def compressed_to_array(data: bytes, fmt: str) -> tuple[np.ndarray, str]:
     image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise ValueError(f"cannot decode compressed image (format {fmt!r}, {len(data)} bytes)")
+    if image.dtype == np.uint16 and image.ndim == 2:
+        return image, "mono16"
     if image.dtype != np.uint8:
-        raise ValueError(f"compressed image (format {fmt!r}) is {image.dtype}; only 8-bit images "
-                         "are supported")
+        raise UnsupportedImage(f"compressed image (format {fmt!r}) is {image.dtype} with "
+                               f"{1 if image.ndim == 2 else image.shape[2]} channel(s); only 8-bit "
+                               "images and 16-bit grey are supported")
     if image.ndim == 2:
         return image, "mono8"
     code = cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB
@@ -74,7 +144,9 @@ def compressed_to_array(data: bytes, fmt: str) -> tuple[np.ndarray, str]:
 
 @image_decoder("foxglove.RawImage", "sensor_msgs/msg/Image")
 def _raw(msg: Any) -> tuple[np.ndarray, str]:
-    return raw_to_array(msg.width, msg.height, msg.encoding, msg.step, msg.data)
+    # Foxglove RawImage has no byte order field: little-endian, as its 16-bit encodings are defined
+    return raw_to_array(msg.width, msg.height, msg.encoding, msg.step, msg.data,
+                        big_endian=bool(getattr(msg, "is_bigendian", 0)))
 
 
 @image_decoder("foxglove.CompressedImage", "sensor_msgs/msg/CompressedImage")

@@ -2,30 +2,43 @@
 
 Everything streams: messages are read in file order one chunk at a time (for rig logs and
 rosbag2 that is time order within a topic), so memory stays constant however long the log. Times
-come back on the rig clock: t = (log_time - time_offset_ns) / 1e9 with the offset from the log's
-`clock` metadata record; foreign logs have none, so their t is log_time in s (Unix time for
-rosbag2). Frame.device_t is publish_time in s where it differs from log_time, else None.
+come back on the rig clock: t = (time_ns - time_offset_ns) / 1e9 with the offset from the log's
+`clock` metadata record; foreign logs have none, so their t is Unix time in s. A frame's time is
+its message's own stamp (Foxglove `timestamp`, ROS 2 `header.stamp`) where it has one, else its
+log time (`frame_time_source` says which); rig writes the two equal. Frames are not re-ordered:
+a caller that needs time order sorts. Frame.device_t is publish_time in s where it differs from
+log_time, else None.
 
-A log that was not closed cleanly (the process crashed or was killed) has no index and ends in a
-partly written chunk. It is read by a scan up to the last complete record: what was flushed is
-all there, summary() included (complete=False).
+Damage is survived, not fatal: what cannot be read is skipped and described in `losses`, one line
+per damaged part. A complete log is read chunk by chunk through its index, so a chunk that fails
+its CRC or will not decompress costs only its own messages (counted from its message indexes). A
+log without a usable index (the process crashed, or the summary is damaged) is scanned record by
+record up to the last complete one; a record header that makes no sense ends the scan, and the
+bytes after it are reported lost. A message that will not decode is skipped and counted per
+topic. Only a file that is not MCAP at all, an image encoding rig does not read, or an image
+topic with no readable frame raise LogError (bad input), naming the path.
 
 Iterators open their own file handle, so several may run interleaved (e.g. frames beside
-messages) and each stays valid until exhausted; a file that is not an MCAP log, or a corrupt
-chunk, raises LogError naming the path.
+messages) and each stays valid until exhausted.
 """
 from __future__ import annotations
 
 import json
 import os
+import struct
+import zlib
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO, Callable, Iterator
 
 from google.protobuf.json_format import MessageToDict
-from mcap.exceptions import EndOfFile, McapError
-from mcap.reader import SeekingReader
-from mcap.records import Attachment, Channel, Chunk, McapRecord, Message, Metadata, Schema
-from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile
+from mcap.opcode import Opcode
+from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd, Footer, Header,
+                          McapRecord, Message, MessageIndex, Metadata, MetadataIndex, Schema, Statistics,
+                          SummaryOffset)
+from mcap.stream_reader import MAGIC_SIZE, CRCValidationError, breakup_chunk
 from mcap.summary import Summary
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
@@ -35,30 +48,73 @@ from rig import image_codecs, topics
 from rig.recorder import JSON_KEYS
 
 _MAGIC = b"\x89MCAP0\r\n"
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
+_FOOTER_SIZE = _RECORD_HEAD.size + 8 + 8 + 4
+_OPCODES = {int(op) for op in Opcode}
+_READERS: dict[int, Callable[[ReadDataStream, int], McapRecord]] = {
+    Opcode.HEADER: lambda s, n: Header.read(s), Opcode.FOOTER: lambda s, n: Footer.read(s),
+    Opcode.SCHEMA: lambda s, n: Schema.read(s), Opcode.CHANNEL: lambda s, n: Channel.read(s),
+    Opcode.MESSAGE: Message.read, Opcode.CHUNK: lambda s, n: Chunk.read(s),
+    Opcode.MESSAGE_INDEX: lambda s, n: MessageIndex.read(s), Opcode.CHUNK_INDEX: lambda s, n: ChunkIndex.read(s),
+    Opcode.ATTACHMENT: lambda s, n: Attachment.read(s),
+    Opcode.ATTACHMENT_INDEX: lambda s, n: AttachmentIndex.read(s),
+    Opcode.STATISTICS: lambda s, n: Statistics.read(s), Opcode.METADATA: lambda s, n: Metadata.read(s),
+    Opcode.METADATA_INDEX: lambda s, n: MetadataIndex.read(s),
+    Opcode.SUMMARY_OFFSET: lambda s, n: SummaryOffset.read(s), Opcode.DATA_END: lambda s, n: DataEnd.read(s),
+}
+_MESSAGE_RECORDS = frozenset({Opcode.CHUNK, Opcode.MESSAGE_INDEX, Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL})
 
 
 class LogError(ValueError):
-    """The log cannot be read as asked: missing, not MCAP, corrupt, or no such topic (bad input)."""
+    """The log cannot be read as asked: missing, not MCAP, unreadable, or no such topic (bad input)."""
 
 
-class _WholeReads:
-    """A file view whose read(n) returns exactly n bytes or raises EndOfFile, so a record cut off
-    by a crash ends a scan cleanly instead of being parsed from a short read."""
+class _Unreadable(Exception):
+    """A record that cannot be read; str() says why."""
 
-    def __init__(self, file: BinaryIO, size: int) -> None:
+
+class _Stop(Exception):
+    """A record header at pos that makes no sense, or a record cut off by the end of the file:
+    nothing after pos can be framed."""
+
+    def __init__(self, pos: int, opcode: int | None, reason: str, cut: bool) -> None:
+        super().__init__(reason)
+        self.pos, self.opcode, self.cut = pos, opcode, cut
+
+
+class _Bounded:
+    """A file view whose read(n) returns exactly n bytes before `end` or raises EndOfFile, so a
+    damaged length inside a record can neither read past the record nor allocate more than it holds."""
+
+    def __init__(self, file: BinaryIO, end: int) -> None:
         self._file = file
-        self._size = size
-        self._pos = file.tell()
+        self._left = end - file.tell()
 
     def read(self, n: int) -> bytes:
-        if n > self._size - self._pos:
+        if n > self._left:
             raise EndOfFile()
-        self._pos += n
+        self._left -= n
         return self._file.read(n)
 
 
+@dataclass
+class _LostChunk:
+    """A chunk that could not be read, and what its message indexes say it held."""
+
+    offset: int
+    reason: str
+    start: int | None = None  # log time ns of its first and last message
+    end: int | None = None
+    counts: dict[int, int] | None = field(default_factory=dict)  # channel id -> messages; None: unknown
+
+
 class LogReader:
-    """One MCAP log file, read with a context manager: ``with LogReader(path) as log: ...``."""
+    """One MCAP log file, read with a context manager: ``with LogReader(path) as log: ...``.
+
+    After reading, `losses` lists what could not be read (human-readable lines, each once) and
+    `frame_time_source` says where the last frames() stream took Frame.t from: "header stamp",
+    "log time", or "header stamp, log time where absent".
+    """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
@@ -76,7 +132,14 @@ class LogReader:
             self._file.close()
             what = "the file is empty" if not head else f"it starts with {head[:8]!r}"
             raise LogError(f"{self.path}: not an MCAP file ({what})")
-        self._complete, self._index = self._read_index()
+        self.frame_time_source: str | None = None
+        # described once, however often the log is read; callables: lines quoting times, formatted
+        # when asked for, as the clock offset is only known once the metadata has been read
+        self._lost: dict[object, str | Callable[[], str]] = {}
+        self._skipped: dict[object, tuple[int, str]] = {}  # counted: the most one read found
+        self._complete = self._size >= 2 * MAGIC_SIZE and self._tail() == _MAGIC
+        self._end = self._size - MAGIC_SIZE if self._complete else self._size  # where records stop
+        self._index = self._read_index()
         self._summary: dict | None = None
         self._decoders: dict[int, Callable[[bytes], Any]] = {}
         self._factories = (ProtobufDecoderFactory(), Ros2DecoderFactory())
@@ -84,34 +147,37 @@ class LogReader:
 
     @property
     def complete(self) -> bool:
-        """True if the log was closed cleanly (it ends with a footer)."""
+        """True if the log was closed cleanly (it ends with the closing magic)."""
         return self._complete
+
+    @property
+    def losses(self) -> list[str]:
+        """What could not be read so far, one line per damaged part (empty for a sound log)."""
+        return [*(line() if callable(line) else line for line in self._lost.values()),
+                *(line for _, line in self._skipped.values())]
 
     # -- whole-file information -----------------------------------------------------------
 
     def metadata(self) -> dict[str, dict]:
-        """name -> values, JSON-encoded values decoded; records of one name merge in file order."""
+        """name -> values, JSON-encoded values decoded; records of one name merge in file order.
+        A value that does not decode is left out (and listed in losses)."""
         merged: dict[str, dict] = {}
         for record in self._metadata_records():
-            values = dict(record.metadata)
-            encoded = json.loads(values.pop(JSON_KEYS, "[]"))
-            for key in encoded:
-                values[key] = json.loads(values[key])
-            merged.setdefault(record.name, {}).update(values)
+            merged.setdefault(record.name, {}).update(self._metadata_values(record))
         return merged
 
     def attachments(self) -> list[tuple[str, str, bytes]]:
-        """(name, media_type, data) of every attachment, in file order."""
+        """(name, media_type, data) of every attachment whose CRC holds, in file order."""
         if self._index is not None:
-            records = self._seeking().iter_attachments()
+            records = self._indexed_records(self._index.attachment_indexes, Opcode.ATTACHMENT)
         else:
-            records = (r for r in self._records(decompress=False) if isinstance(r, Attachment))
-        return [(a.name, a.media_type, a.data) for a in records]
+            records = (r for _, r in self._scanned({Opcode.ATTACHMENT}))
+        return [(a.name, a.media_type, a.data) for a in records if isinstance(a, Attachment)]
 
     def summary(self) -> dict:
         """Topics with schema names and message counts, start/end (rig clock s), duration (s).
 
-        From the index of a complete log; a log that was not closed cleanly is scanned once.
+        From the index of a complete log; a log without a usable index is scanned once.
         Keys: path, complete, topics [{topic, schema, encoding, count}], messages, start, end,
         duration, time_offset (add it to start/end for log time, Unix time for rig runs).
         """
@@ -139,36 +205,58 @@ class LogReader:
 
     def frames(self, topic: str | None = None) -> Iterator[Frame]:
         """Decoded frames of an image topic (default: /camera/image, or the log's only image
-        topic), streamed. Frame.seq is the message's sequence number where it increases (rig logs),
-        else the frame's count (foreign logs often leave it 0)."""
+        topic), streamed in file order. Frame.seq is the message's sequence number where it
+        increases (rig logs), else the frame's count (foreign logs often leave it 0). mono16 frames
+        come as mono8 (image_codecs.Mono16Scaler, one map for the whole stream).
+
+        A frame that will not decode is skipped and counted in losses; an unsupported encoding
+        on the first frame, or no readable frame where the log had some, raises LogError."""
         topic = self._image_topic(topic)
+        to_8bit = image_codecs.Mono16Scaler()
+        skipped = _Skips(self)
         last_seq = -1
+        sources: set[str] = set()
         for schema, channel, message in self._messages(topic):
-            to_image = image_codecs.decoder_for(schema.name if schema else "")
-            to_message = self._decoder(schema, channel)
+            to_message, to_image = self._decoder(schema, channel), self._image_decoder(schema, topic)
             try:
-                image, encoding = to_image(to_message(message.data))
-            except Exception as error:  # malformed payload: protobuf, CDR or image codec errors
-                raise self._bad_message(topic, message, error) from error
+                decoded = to_message(message.data)
+                image, encoding = to_8bit(*to_image(decoded))
+            except image_codecs.UnsupportedImage as error:
+                if not sources:  # how the log is written, not damage: say so at once
+                    raise LogError(f"{self.path}: {topic}: {error}") from None
+                skipped.undecodable(topic, self._t(message.log_time), error)
+                continue
+            except Exception as error:  # a damaged payload: protobuf, CDR or image codec errors
+                skipped.undecodable(topic, self._t(message.log_time), error)
+                continue
+            stamp = image_codecs.stamp_ns(decoded)
+            sources.add("header stamp" if stamp is not None else "log time")
+            self.frame_time_source = ("header stamp, log time where absent" if len(sources) > 1
+                                      else next(iter(sources)))
             seq = message.sequence if message.sequence > last_seq else last_seq + 1
             last_seq = seq
             device_t = message.publish_time / 1e9 if message.publish_time != message.log_time else None
-            yield Frame(image=image, t=self._t(message.log_time), seq=seq, device_t=device_t,
-                        encoding=encoding)
+            yield Frame(image=image, t=self._t(message.log_time if stamp is None else stamp), seq=seq,
+                        device_t=device_t, encoding=encoding)
+        if not sources and (skipped or self._lost):
+            raise LogError(f"{self.path}: no readable frame on {topic}{self._damage_note()}")
 
     def messages(self, topic: str) -> Iterator[tuple[float, dict]]:
         """(t, payload) per message of a JSON topic, streamed; protobuf topics (e.g. /events,
-        /camera/annotations) come as dicts with the proto field names (MessageToDict)."""
+        /camera/annotations) come as dicts with the proto field names (MessageToDict). A message
+        that will not decode is skipped and counted in losses."""
         self._require_topic(topic)
         decoders: dict[int, Callable[[bytes], Any]] = {}
+        skipped = _Skips(self)
         for schema, channel, message in self._messages(topic):
             decode = decoders.get(channel.id)
             if decode is None:
                 decode = decoders[channel.id] = self._payload_decoder(schema, channel)
             try:
                 payload = decode(message.data)
-            except Exception as error:  # malformed payload: JSON or protobuf errors
-                raise self._bad_message(topic, message, error) from error
+            except Exception as error:  # a damaged payload: JSON or protobuf errors
+                skipped.undecodable(topic, self._t(message.log_time), error)
+                continue
             yield self._t(message.log_time), payload
 
     # -- lifecycle ------------------------------------------------------------------------
@@ -182,83 +270,290 @@ class LogReader:
     def __exit__(self, *exc_info: object) -> None:
         self.close()
 
-    # -- internals ------------------------------------------------------------------------
+    # -- records ----------------------------------------------------------------------------
 
-    def _read_index(self) -> tuple[bool, Summary | None]:
-        """(closed cleanly, its summary section); a log without a usable index is scanned."""
-        if self._size < 2 * MAGIC_SIZE:
-            return False, None
+    def _tail(self) -> bytes:
         self._file.seek(-MAGIC_SIZE, os.SEEK_END)
-        if self._file.read(MAGIC_SIZE) != _MAGIC:
-            return False, None
+        return self._file.read(MAGIC_SIZE)
+
+    def _record(self, file: BinaryIO, offset: int, opcode: int, length: int) -> McapRecord:
+        """The record whose body (length bytes) follows its header at offset; _Unreadable if the
+        body does not parse as that record, or an attachment fails its CRC."""
+        file.seek(offset + _RECORD_HEAD.size)
         try:
-            return True, self._seeking().get_summary()
-        except (McapError, ValueError, OSError):
-            return True, None  # a damaged index: the records themselves may be fine
+            record = _READERS[opcode](ReadDataStream(_Bounded(file, offset + _RECORD_HEAD.size + length)), length)
+        except (EndOfFile, struct.error, UnicodeDecodeError, ValueError) as error:
+            raise _Unreadable(f"damaged {_name(opcode)} record ({type(error).__name__})") from None
+        if isinstance(record, Attachment):
+            _check_attachment(file, offset, record)
+        return record
 
-    def _seeking(self) -> SeekingReader:
-        self._file.seek(0)
-        return SeekingReader(self._file)
+    def _record_at(self, file: BinaryIO, offset: int, opcode: int, length: int | None = None) -> McapRecord:
+        """The record an index points to at offset, which must be of that opcode (and length)."""
+        file.seek(offset)
+        head = file.read(_RECORD_HEAD.size)
+        if len(head) < _RECORD_HEAD.size:
+            raise _Unreadable("index points past the end of the file")
+        found, body = _RECORD_HEAD.unpack(head)
+        if found != opcode or (length is not None and _RECORD_HEAD.size + body != length) \
+                or offset + _RECORD_HEAD.size + body > self._end:
+            raise _Unreadable("record header damaged")
+        return self._record(file, offset, opcode, body)
 
-    def _time_offset_ns(self) -> int:
-        clock = self.metadata().get("clock", {})
-        if "time_offset_ns" in clock:
-            return int(clock["time_offset_ns"])
-        return round(float(clock.get("time_offset", 0.0)) * 1e9)
+    def _headers(self, file: BinaryIO, start: int, end: int) -> Iterator[tuple[int, int, int]]:
+        """(offset, opcode, length) of each record from start to end in file order. Raises _Stop
+        at a header that makes no sense or a record that runs past the end."""
+        pos = start
+        while pos < end:
+            file.seek(pos)
+            head = file.read(_RECORD_HEAD.size)
+            if len(head) < _RECORD_HEAD.size:
+                raise _Stop(pos, None, "a record header cut off", cut=not self._complete)
+            opcode, length = _RECORD_HEAD.unpack(head)
+            if opcode not in _OPCODES and opcode < 0x80:  # 0x80 and up: private records, skipped
+                raise _Stop(pos, opcode, f"opcode 0x{opcode:02x}", cut=False)
+            if pos + _RECORD_HEAD.size + length > end:
+                raise _Stop(pos, opcode, f"{_name(opcode)} of {length} bytes runs past the end",
+                            cut=not self._complete)
+            yield pos, opcode, length
+            pos += _RECORD_HEAD.size + length
 
-    def _t(self, log_time: int) -> float:
-        return (log_time - self._offset_ns) / 1e9
+    def _stopped(self, file: BinaryIO, stop: _Stop) -> str | Callable[[], str]:
+        """The loss line for the end of a scan: a cut file (no closing magic), or damage."""
+        rest = self._end - stop.pos
+        if not stop.cut:
+            return f"record header at byte {stop.pos} damaged ({stop}): the remaining {rest} bytes unreadable, lost"
+        cut = f"file cut short (not closed cleanly): the last {rest} bytes"
+        if stop.opcode == Opcode.CHUNK and rest >= _RECORD_HEAD.size + 16:
+            file.seek(stop.pos + _RECORD_HEAD.size)
+            start, end = struct.unpack("<QQ", file.read(16))
+            return lambda: f"{cut}, a partly written chunk{self._span(start, end)}, unreadable, lost"
+        return f"{cut}, a partly written record, unreadable, lost"
+
+    def _scanned(self, wanted: set[int]) -> Iterator[tuple[int, McapRecord | _LostChunk]]:
+        """(offset, record) of the wanted opcodes in file order, by a scan of the data section (a
+        log without a usable index). Damage is noted in losses; a chunk that will not parse comes
+        as a _LostChunk."""
+        with open(self.path, "rb") as file:
+            try:
+                for offset, opcode, length in self._headers(file, MAGIC_SIZE, self._end):
+                    if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+                        return
+                    if opcode not in wanted:
+                        continue
+                    try:
+                        yield offset, self._record(file, offset, opcode, length)
+                    except _Unreadable as error:
+                        if opcode == Opcode.CHUNK:
+                            yield offset, _LostChunk(offset, str(error))
+                        elif opcode != Opcode.MESSAGE_INDEX:  # only ever read to count a lost chunk
+                            self._lost[offset] = f"{_name(opcode)} record at byte {offset} unreadable ({error}): skipped"
+            except _Stop as stop:
+                self._lost["end"] = self._stopped(file, stop)
+
+    def _indexed_records(self, indexes: list, opcode: int) -> Iterator[McapRecord]:
+        """The records an index points to (metadata, attachments); damaged ones noted and skipped."""
+        with open(self.path, "rb") as file:
+            for entry in indexes:
+                try:
+                    yield self._record_at(file, entry.offset, opcode, entry.length)
+                except _Unreadable as error:
+                    self._lost[entry.offset] = (f"{_name(opcode)} record at byte {entry.offset} unreadable "
+                                                f"({error}): skipped")
 
     def _metadata_records(self) -> Iterator[Metadata]:
         if self._index is not None:
-            return self._seeking().iter_metadata()
-        return (r for r in self._records(decompress=False) if isinstance(r, Metadata))
+            records = self._indexed_records(self._index.metadata_indexes, Opcode.METADATA)
+        else:
+            records = (r for _, r in self._scanned({Opcode.METADATA}))
+        return (r for r in records if isinstance(r, Metadata))
 
-    def _records(self, decompress: bool) -> Iterator[McapRecord]:
-        """Every record in file order (chunks opened if decompress), up to the last complete one."""
+    def _metadata_values(self, record: Metadata) -> dict:
+        values = dict(record.metadata)
+        try:
+            encoded = json.loads(values.pop(JSON_KEYS, "[]"))
+        except ValueError:
+            encoded = []
+            self._lost[("metadata", record.name)] = (f"metadata {record.name!r}: the list of JSON values is "
+                                                     "unreadable: values left as text")
+        for key in encoded if isinstance(encoded, list) else ():
+            try:
+                values[key] = json.loads(values[key])
+            except (KeyError, TypeError, ValueError):
+                values.pop(key, None)
+                self._lost[("metadata", record.name, str(key))] = (f"metadata {record.name!r}: value of "
+                                                                   f"{key!r} unreadable: skipped")
+        return values
+
+    # -- the index ----------------------------------------------------------------------------
+
+    def _read_index(self) -> Summary | None:
+        """The summary section of a complete log, its CRC checked; None (scan instead) where
+        there is none or it is damaged (noted in losses)."""
+        if not self._complete or self._size < 2 * MAGIC_SIZE + _FOOTER_SIZE:
+            return None
+        footer_at = self._end - _FOOTER_SIZE
+        try:
+            footer = self._record_at(self._file, footer_at, Opcode.FOOTER, _FOOTER_SIZE)
+            assert isinstance(footer, Footer)
+            if footer.summary_start == 0:
+                return None  # written without one: nothing lost
+            if not MAGIC_SIZE <= footer.summary_start <= footer_at:
+                raise _Unreadable("footer damaged")
+            if footer.summary_crc and footer.summary_crc != self._crc(footer.summary_start, footer_at + _FOOTER_SIZE - 4):
+                raise _Unreadable("CRC mismatch")
+            summary = Summary()
+            for offset, opcode, length in self._headers(self._file, footer.summary_start, footer_at):
+                _add_to_summary(summary, self._record(self._file, offset, opcode, length) if opcode in _READERS else None)
+        except (_Unreadable, _Stop) as error:
+            reason = f"record header at byte {error.pos} damaged" if isinstance(error, _Stop) else str(error)
+            self._lost["summary"] = f"index (summary section) unreadable ({reason}): the log is read by scanning"
+            return None
+        return summary if summary.chunk_indexes else None
+
+    def _crc(self, start: int, end: int) -> int:
+        crc = 0
+        self._file.seek(start)
+        while start < end:
+            block = self._file.read(min(1 << 20, end - start))
+            crc = zlib.crc32(block, crc)
+            start += len(block)
+        return crc
+
+    # -- messages -----------------------------------------------------------------------------
+
+    def _chunks(self, channel_ids: set[int] | None) -> Iterator[McapRecord]:
+        """The records of every chunk (of one of these channels) in file order: through the index
+        where there is one, else by a scan. A chunk that cannot be read is noted in losses."""
+        if self._index is None:
+            yield from self._scanned_chunks()
+            return
+        chunk_indexes = sorted(self._index.chunk_indexes, key=lambda c: c.chunk_start_offset)
         with open(self.path, "rb") as file:
-            stream = _WholeReads(file, self._size)
-            records = StreamReader(stream, emit_chunks=True).records  # type: ignore[arg-type]
-            while True:
+            for chunk_index in chunk_indexes:
+                if channel_ids and chunk_index.message_index_offsets \
+                        and not channel_ids & chunk_index.message_index_offsets.keys():
+                    continue
                 try:
-                    record = next(records)
-                except (StopIteration, EndOfFile):
-                    return
-                if decompress and isinstance(record, Chunk):
-                    try:
-                        yield from breakup_chunk(record, validate_crc=True)
-                    except Exception as error:  # zstd/lz4/struct errors of a damaged chunk
-                        raise LogError(f"{self.path}: corrupt chunk ({record.compression}, "
-                                       f"{len(record.data)} bytes): {error}") from error
-                else:
-                    yield record
+                    records = _open_chunk(self._record_at(file, chunk_index.chunk_start_offset, Opcode.CHUNK,
+                                                          chunk_index.chunk_length))
+                except _Unreadable as error:
+                    self._lose_chunk(_LostChunk(chunk_index.chunk_start_offset, str(error),
+                                                chunk_index.message_start_time, chunk_index.message_end_time,
+                                                self._indexed_counts(file, chunk_index)), self._index.channels)
+                    continue
+                yield from records
 
-    def _scan(self, schemas: dict[int, Schema], channels: dict[int, Channel]
-              ) -> Iterator[tuple[Schema | None, Channel, Message]]:
-        """Every message with its schema and channel, filling schemas and channels as they come."""
-        for record in self._records(decompress=True):
+    def _indexed_counts(self, file: BinaryIO, chunk_index: ChunkIndex) -> dict[int, int] | None:
+        """Messages per channel in a chunk, from its message indexes; None if they are damaged too."""
+        try:
+            return {channel: len(self._record_at(file, offset, Opcode.MESSAGE_INDEX).records)  # type: ignore
+                    for channel, offset in chunk_index.message_index_offsets.items()} or None
+        except _Unreadable:
+            return None
+
+    def _scanned_chunks(self) -> Iterator[McapRecord]:
+        """Scan mode: the records of each chunk, and any records outside chunks. A chunk that
+        cannot be read is noted once the message indexes after it have said what it held."""
+        channels: dict[int, Channel] = {}
+        lost: _LostChunk | None = None
+        for offset, record in self._scanned(set(_MESSAGE_RECORDS)):
+            if isinstance(record, MessageIndex) and lost is not None and lost.counts is not None:
+                lost.counts[record.channel_id] = len(record.records)
+                continue
+            if lost is not None:
+                self._lose_chunk(lost, channels)
+                lost = None
+            if isinstance(record, _LostChunk):
+                lost = record
+                continue
+            if isinstance(record, Chunk):
+                try:
+                    records = _open_chunk(record)
+                except _Unreadable as error:
+                    lost = _LostChunk(offset, str(error), record.message_start_time, record.message_end_time)
+                    continue
+            elif isinstance(record, MessageIndex):
+                continue
+            else:
+                records = [record]
+            for inner in records:
+                if isinstance(inner, Channel):
+                    channels[inner.id] = inner
+            yield from records
+        if lost is not None:
+            self._lose_chunk(lost, channels)
+
+    def _lose_chunk(self, lost: _LostChunk, channels: dict[int, Channel]) -> None:
+        if lost.counts:
+            per_topic = ", ".join(f"{n} {channels[c].topic if c in channels else f'on channel {c}'}"
+                                  for c, n in sorted(lost.counts.items()))
+            held = f"{sum(lost.counts.values())} messages ({per_topic})"
+        else:
+            held = "its messages"
+        self._lost[lost.offset] = lambda: (f"chunk at byte {lost.offset} unreadable ({lost.reason}): {held}"
+                                           f"{self._span(lost.start, lost.end)}, lost")
+
+    def _span(self, start: int | None, end: int | None) -> str:
+        if start is None:
+            return ""
+        return f", t {self._t(start):.2f}-{self._t(start if end is None else end):.2f} s"
+
+    def _messages(self, topic: str | None) -> Iterator[tuple[Schema | None, Channel, Message]]:
+        """Every message (of topic, if given) with its schema and channel, in file order. Messages
+        whose channel or schema record was lost are skipped and counted."""
+        index = self._index
+        schemas: dict[int, Schema] = dict(index.schemas) if index else {}
+        channels: dict[int, Channel] = dict(index.channels) if index else {}
+        # chunks are skipped when their index says they hold none of the topic's channels
+        wanted = {c.id for c in channels.values() if c.topic == topic} if topic is not None else None
+        skipped = _Skips(self)
+        for record in self._chunks(wanted):
             if isinstance(record, Message):
                 channel = channels.get(record.channel_id)
-                if channel is not None:
-                    yield schemas.get(channel.schema_id), channel, record
+                if channel is None:
+                    skipped.add(("channel", record.channel_id), lambda n, c=record.channel_id: (
+                        f"{n} message(s) on channel {c}, whose channel record was lost: skipped, lost"))
+                    continue
+                if topic is not None and channel.topic != topic:
+                    continue
+                schema = schemas.get(channel.schema_id)
+                if channel.schema_id != 0 and schema is None:
+                    skipped.add(("schema", channel.topic), lambda n, name=channel.topic: (
+                        f"{n} {name} message(s), whose schema record was lost: skipped, lost"))
+                    continue
+                yield schema, channel, record
             elif isinstance(record, Channel):
                 channels[record.id] = record
             elif isinstance(record, Schema):
                 schemas[record.id] = record
-
-    def _messages(self, topic: str) -> Iterator[tuple[Schema | None, Channel, Message]]:
-        return (found for found in self._scan({}, {}) if found[1].topic == topic)
 
     def _scan_counts(self) -> tuple[dict[int, Channel], dict[int, Schema], dict[int, int], tuple | None]:
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
         counts: dict[int, int] = {}
         start = end = None
-        for _, channel, message in self._scan(schemas, channels):
+        for schema, channel, message in self._messages(None):
+            channels.setdefault(channel.id, channel)
+            if schema is not None:
+                schemas.setdefault(schema.id, schema)
             counts[channel.id] = counts.get(channel.id, 0) + 1
             start = message.log_time if start is None else min(start, message.log_time)
             end = message.log_time if end is None else max(end, message.log_time)
         return channels, schemas, counts, (start, end) if start is not None else None
+
+    # -- decoding -----------------------------------------------------------------------------
+
+    def _time_offset_ns(self) -> int:
+        clock = self.metadata().get("clock", {})
+        exact = clock.get("time_offset_ns")
+        if isinstance(exact, int):
+            return exact
+        seconds = clock.get("time_offset", 0.0)
+        return round(seconds * 1e9) if isinstance(seconds, (int, float)) else 0
+
+    def _t(self, ns: int) -> float:
+        return (ns - self._offset_ns) / 1e9
 
     def _payload_decoder(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:
         if channel.message_encoding == "json":
@@ -269,17 +564,49 @@ class LogReader:
         raise LogError(f"{self.path}: {channel.topic} has message encoding {channel.message_encoding!r}; "
                        "messages() reads json and protobuf topics")
 
-    def _bad_message(self, topic: str, message: Message, error: Exception) -> LogError:
-        return LogError(f"{self.path}: {topic} message at log time {message.log_time} ns: {error}")
+    def _image_decoder(self, schema: Schema | None, topic: str) -> image_codecs.ImageDecoder:
+        decode = image_codecs.decoder_for(schema.name if schema else "")
+        if decode is None:
+            raise LogError(f"{self.path}: {topic} has a channel with schema "
+                           f"{schema.name if schema else 'none'!r}, not an image schema")
+        return decode
+
+    def _decoder(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:
+        decoder = self._decoders.get(channel.id)
+        if decoder is None:
+            for factory in self._factories:
+                try:
+                    decoder = factory.decoder_for(channel.message_encoding, schema)
+                except Exception as error:  # a schema the factory cannot parse (damaged or foreign)
+                    raise LogError(f"{self.path}: {channel.topic}: schema {schema.name if schema else ''!r} "
+                                   f"unreadable: {error}") from None
+                if decoder is not None:
+                    break
+            else:
+                raise LogError(f"{self.path}: {channel.topic}: no decoder for message encoding "
+                               f"{channel.message_encoding!r} with schema "
+                               f"{schema.encoding if schema else 'none'!r}")
+            self._decoders[channel.id] = decoder
+        return decoder
+
+    # -- topics -------------------------------------------------------------------------------
 
     def _topic_list(self) -> str:
         return ", ".join(t["topic"] for t in self.summary()["topics"]) or "none"
+
+    def _damage_note(self) -> str:
+        """For an error that damage may explain: the first loss, and how many more."""
+        losses = self.losses
+        if not losses:
+            return ""
+        more = f" (and {len(losses) - 1} more)" if len(losses) > 1 else ""
+        return f"; damaged log: {losses[0]}{more}"
 
     def _require_topic(self, topic: str) -> dict:
         for listed in self.summary()["topics"]:
             if listed["topic"] == topic:
                 return listed
-        raise LogError(f"{self.path}: no topic {topic!r} (topics: {self._topic_list()})")
+        raise LogError(f"{self.path}: no topic {topic!r} (topics: {self._topic_list()}){self._damage_note()}")
 
     def _image_topic(self, topic: str | None) -> str:
         if topic is not None:
@@ -295,19 +622,79 @@ class LogReader:
         if len(found) == 1:
             return found[0]
         if not found:
-            raise LogError(f"{self.path} has no image topic (topics: {self._topic_list()})")
+            raise LogError(f"{self.path} has no image topic (topics: {self._topic_list()}){self._damage_note()}")
         raise LogError(f"{self.path} has several image topics ({', '.join(found)}): choose one")
 
-    def _decoder(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:
-        decoder = self._decoders.get(channel.id)
-        if decoder is None:
-            for factory in self._factories:
-                decoder = factory.decoder_for(channel.message_encoding, schema)
-                if decoder is not None:
-                    break
-            else:
-                raise LogError(f"{self.path}: {channel.topic}: no decoder for message encoding "
-                               f"{channel.message_encoding!r} with schema "
-                               f"{schema.encoding if schema else 'none'!r}")
-            self._decoders[channel.id] = decoder
-        return decoder
+
+class _Skips:
+    """Messages one read skipped, counted by kind, for losses: one line per kind holding the
+    largest count any read found (a log is often read more than once)."""
+
+    def __init__(self, reader: LogReader) -> None:
+        self._reader = reader
+        self._counts: dict[object, int] = {}
+        self._lines: dict[object, Callable[[int], str]] = {}
+
+    def add(self, key: object, line: Callable[[int], str]) -> None:
+        """One more message of this kind; line(n) describes n of them (the first one's is kept)."""
+        n = self._counts[key] = self._counts.get(key, 0) + 1
+        line = self._lines.setdefault(key, line)
+        if n > self._reader._skipped.get(key, (0, ""))[0]:
+            self._reader._skipped[key] = (n, line(n))
+
+    def undecodable(self, topic: str, t: float, error: Exception) -> None:
+        why = _one_line(error)
+        self.add((topic, "undecodable"),
+                 lambda n: f"{n} {topic} message(s) undecodable (first at t {t:.2f} s: {why}): skipped, lost")
+
+    def __bool__(self) -> bool:
+        return bool(self._counts)
+
+
+def _one_line(error: Exception) -> str:
+    text = " ".join(str(error).split()) or type(error).__name__
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def _name(opcode: int | None) -> str:
+    try:
+        return Opcode(opcode).name.lower().replace("_", " ")
+    except ValueError:
+        return f"opcode 0x{opcode:02x} record" if opcode is not None else "record"
+
+
+def _check_attachment(file: BinaryIO, offset: int, attachment: Attachment) -> None:
+    """An attachment's CRC covers its fields from log_time through data (0: not written)."""
+    body = file.tell() - offset - _RECORD_HEAD.size
+    file.seek(offset + _RECORD_HEAD.size + body - 4)
+    (stored,) = struct.unpack("<I", file.read(4))
+    if stored:
+        file.seek(offset + _RECORD_HEAD.size)
+        if zlib.crc32(file.read(body - 4)) != stored:
+            raise _Unreadable("CRC mismatch")
+
+
+def _open_chunk(chunk: McapRecord) -> list[McapRecord]:
+    """The records inside a chunk, its CRC checked; _Unreadable if it fails or will not decompress."""
+    assert isinstance(chunk, Chunk)
+    try:
+        return breakup_chunk(chunk, validate_crc=True)
+    except CRCValidationError:
+        raise _Unreadable("CRC mismatch") from None
+    except Exception as error:  # zstd/lz4 errors, records cut short inside: damage
+        raise _Unreadable(f"{chunk.compression or 'uncompressed'}: {_one_line(error)}") from None
+
+
+def _add_to_summary(summary: Summary, record: McapRecord | None) -> None:
+    if isinstance(record, Statistics):
+        summary.statistics = record
+    elif isinstance(record, Schema):
+        summary.schemas[record.id] = record
+    elif isinstance(record, Channel):
+        summary.channels[record.id] = record
+    elif isinstance(record, ChunkIndex):
+        summary.chunk_indexes.append(record)
+    elif isinstance(record, AttachmentIndex):
+        summary.attachment_indexes.append(record)
+    elif isinstance(record, MetadataIndex):
+        summary.metadata_indexes.append(record)

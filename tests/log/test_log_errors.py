@@ -52,17 +52,23 @@ def test_a_log_cut_before_its_first_flush_has_no_topics(tmp_path):
     rec.close()
 
 
-def test_corrupt_chunk(tmp_path):
+def test_a_corrupt_chunk_is_skipped_and_reported(tmp_path):
     path = tmp_path / "corrupt.mcap"
-    with Recorder(path) as rec:
+    with Recorder(path, chunk_size=500) as rec:
         for i in range(50):
             rec.command(i * 0.01, [i, 0, 0, 0], [0] * 4, "ramp")
     with open(path, "rb") as f:
-        chunk = make_reader(f).get_summary().chunk_indexes[0]
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert len(chunks) > 3
+    chunk = chunks[1]
     data = bytearray(path.read_bytes())
     middle = chunk.chunk_start_offset + chunk.chunk_length // 2
     data[middle:middle + 16] = b"\xff" * 16
     path.write_bytes(bytes(data))
     with LogReader(path) as log:
-        with pytest.raises(LogError, match=f"{path}: corrupt chunk \\(zstd"):
-            list(log.messages("/stage/command"))
+        read = [m["position"][0] for _, m in log.messages("/stage/command")]
+        assert log.losses == [f"chunk at byte {chunk.chunk_start_offset} unreadable (CRC mismatch): "
+                              f"{50 - len(read)} messages ({50 - len(read)} /stage/command), "
+                              f"t {chunk.message_start_time / 1e9:.2f}-{chunk.message_end_time / 1e9:.2f} s, lost"]
+    lost = {round(chunk.message_start_time / 1e7) + k for k in range(50 - len(read))}
+    assert read == [i for i in range(50) if i not in lost]

@@ -110,11 +110,14 @@ def test_ros2_image_mono8_bgr8_and_compressed(tmp_path):
         np.testing.assert_array_equal(compressed.image, mono)
 
 
-def test_unsupported_raw_encoding_names_it(tmp_path):
-    path = tmp_path / "mono16.mcap"
+@pytest.mark.parametrize("encoding", ["32FC1", "yuv422"])
+def test_unsupported_raw_encoding_names_it(tmp_path, encoding):
+    path = tmp_path / "depth.mcap"
     with open(path, "wb") as f, ProtobufWriter(f) as writer:
-        writer.write_message("/depth", RawImage(width=2, height=2, encoding="mono16", step=4, data=bytes(8)),
-                             log_time=T0, publish_time=T0)
+        for i in range(3):
+            writer.write_message("/depth", RawImage(width=2, height=2, encoding=encoding, step=8, data=bytes(16)),
+                                 log_time=T0 + i, publish_time=T0 + i)
     with LogReader(path) as log:
-        with pytest.raises(LogError, match="'mono16' is not supported"):
+        with pytest.raises(LogError, match=f"/depth: raw image encoding '{encoding}' is not supported "
+                                           r"\(supported: mono8, 8UC1, rgb8, bgr8, mono16, 16UC1\)"):
             list(log.frames())
