@@ -395,8 +395,9 @@ def cmd_info(args) -> int:
     with LogReader(args.log) as reader:
         summary = reader.summary()
         meta = reader.metadata()
+        losses = reader.losses  # what reading the summary and metadata found damaged
     if args.json:
-        print(json.dumps({"summary": summary, "metadata": meta}, default=str))
+        print(json.dumps({"summary": summary, "metadata": meta, "losses": losses}, default=str))
         return 0
     print(f"{args.log}")
     print(f"  duration {summary['duration']:.3f} s, {summary['messages']} messages"
@@ -406,6 +407,8 @@ def cmd_info(args) -> int:
     for name, values in meta.items():
         text = json.dumps(values, default=str)
         print(f"  [{name}] {text if len(text) < 160 else text[:157] + '...'}")
+    for loss in losses:
+        print(f"  note: {loss}")
     return 0
 
 
