@@ -23,7 +23,7 @@ RIG = [sys.executable, "-m", "rig.cli"]
 LIMIT_MB = 500.0
 
 
-def _protocol(minutes: float, path: Path) -> Path:
+def circle_protocol(minutes: float, path: Path) -> Path:
     """The thesis circle at 640x480 for `minutes` of full-rate motion."""
     import math
 
@@ -55,7 +55,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(dir=ROOT / "logs") as tmp:
         rows = []
         for minutes in (1.0, args.minutes):
-            proto = _protocol(minutes, Path(tmp) / f"circle_{minutes:g}min.py")
+            proto = circle_protocol(minutes, Path(tmp) / f"circle_{minutes:g}min.py")
             log = Path(tmp) / f"circle_{minutes:g}min.mcap"
             run_mb, run_s = peak_mb(RIG + ["run", str(proto), "--out", str(log)])
             size = log.stat().st_size / 1e6
