@@ -216,7 +216,7 @@ def _value_cell(value) -> str:
     text = _json_text(value)
     if len(text) <= VALUE_CHARS:
         return _td(text, "mono")
-    whole = text if len(text) <= FOLDED_CHARS else text[:FOLDED_CHARS] + f" ... ({len(text) - FOLDED_CHARS} more characters)"
+    whole = text if len(text) <= FOLDED_CHARS else f"{text[:FOLDED_CHARS]} ... ({len(text) - FOLDED_CHARS} more characters)"
     return (f'<td class="mono">{esc(text[:VALUE_CHARS - 3])}...'
             f"<details><summary>whole value ({len(text)} characters)</summary><pre>{esc(whole)}</pre></details></td>")
 
@@ -268,7 +268,8 @@ def calibration_section(prepared: PreparedLog, meta: dict, options: AnalysisOpti
         [_td("stage -> image-plane matrix [px/m | px]"),
          _td("; ".join(" ".join(f"{v:.6g}" for v in row) for row in m), "mono")],
         [_td("scale"), _td(f"{c.scale:.6g} px/m ({1e6 / c.scale:.4g} um per px)" if c.scale > 0 else "-", "mono")],
-        [_td("principal point (pixel column, row)"), _td(f"{c.principal_point[0]:.6g}, {c.principal_point[1]:.6g}", "mono")],
+        [_td("principal point (pixel column, row)"),
+         _td(f"{c.principal_point[0]:.6g}, {c.principal_point[1]:.6g}", "mono")],
         [_td("image size"), _td(f"{w} x {h} px", "mono")],
         [_td("image plane"), _td("x right, y up, origin at the principal point; pixel (col, row) = (cx + x, cy - y)")],
     ]
@@ -357,6 +358,8 @@ def cmd_report(args) -> int:
         raise AnalysisError(f"-o {out}: that is the log itself; give another file")
     if out.suffix.lower() not in (".html", ".htm"):
         raise AnalysisError(f"-o {out}: expected an .html file")
+    if not out.parent.is_dir():
+        raise AnalysisError(f"-o {out}: no such folder {out.parent}")
     options = AnalysisOptions.from_args(args)
     overrides = _parse_set(args.set)
     bar = Progress("report", enabled=False if args.quiet else None)

@@ -245,6 +245,7 @@ def test_report_bad_input_exits_2_with_one_line(tmp_path, translation_log, capsy
     one_line_error(["report", str(tmp_path / "missing.mcap"), "-o", str(out)], "no such file")
     one_line_error(["report", str(translation_log), "-o", str(translation_log)], "that is the log itself")
     one_line_error(["report", str(translation_log), "-o", str(tmp_path / "r.mcap")], "expected an .html file")
+    one_line_error(["report", str(translation_log), "-o", str(tmp_path / "no" / "r.html")], "no such folder")
     one_line_error(["report", str(translation_log), "-o", str(out), "--set", "tau_p"], "expected KEY=VALUE")
     one_line_error(["report", str(translation_log), "-o", str(out), "--estimator", "nope"], "nope")
     capsys.readouterr()
