@@ -59,13 +59,28 @@ class InlineExecutor:
         pass
 
 
+def _single_threaded_worker() -> None:
+    """Several workers share the cores: OpenCV's own thread pool would only make them fight."""
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 class LocalPool:
-    """A process pool on this machine; forked workers inherit the imported modules and numba's cache."""
+    """A process pool on this machine.
+
+    Workers come from a fork server that has imported the analysis modules but run nothing:
+    forking this process instead would copy OpenCV's thread pool mid-use, and a worker touching it
+    deadlocks (seen: cv2.setNumThreads in a forked child hangs in pthread_cond_destroy)."""
 
     def __init__(self, workers: int) -> None:
-        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else None
+        methods = multiprocessing.get_all_start_methods()
+        context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+        if context.get_start_method() == "forkserver":
+            context.set_forkserver_preload(["rig.analysis", "rig.offline"])
         self.workers = workers
-        self._pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(method))
+        self._pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                                            initializer=_single_threaded_worker)
 
     def submit(self, fn: Callable, *args: Any) -> cf.Future:
         return self._pool.submit(fn, *args)
