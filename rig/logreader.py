@@ -347,7 +347,7 @@ class LogReader:
                         if opcode == Opcode.CHUNK:
                             yield offset, _LostChunk(offset, str(error))
                         elif opcode != Opcode.MESSAGE_INDEX:  # only ever read to count a lost chunk
-                            self._lost[offset] = f"{_name(opcode)} record at byte {offset} unreadable ({error}): skipped"
+                            self._skip_record(offset, opcode, error)
             except _Stop as stop:
                 self._lost["end"] = self._stopped(file, stop)
 
@@ -358,8 +358,10 @@ class LogReader:
                 try:
                     yield self._record_at(file, entry.offset, opcode, entry.length)
                 except _Unreadable as error:
-                    self._lost[entry.offset] = (f"{_name(opcode)} record at byte {entry.offset} unreadable "
-                                                f"({error}): skipped")
+                    self._skip_record(entry.offset, opcode, error)
+
+    def _skip_record(self, offset: int, opcode: int, error: _Unreadable) -> None:
+        self._lost[offset] = f"{_name(opcode)} record at byte {offset} unreadable ({error}): skipped"
 
     def _metadata_records(self) -> Iterator[Metadata]:
         if self._index is not None:
@@ -400,11 +402,13 @@ class LogReader:
                 return None  # written without one: nothing lost
             if not MAGIC_SIZE <= footer.summary_start <= footer_at:
                 raise _Unreadable("footer damaged")
-            if footer.summary_crc and footer.summary_crc != self._crc(footer.summary_start, footer_at + _FOOTER_SIZE - 4):
+            crc_end = footer_at + _FOOTER_SIZE - 4  # the CRC covers the footer's fields before it
+            if footer.summary_crc and footer.summary_crc != self._crc(footer.summary_start, crc_end):
                 raise _Unreadable("CRC mismatch")
             summary = Summary()
             for offset, opcode, length in self._headers(self._file, footer.summary_start, footer_at):
-                _add_to_summary(summary, self._record(self._file, offset, opcode, length) if opcode in _READERS else None)
+                if opcode in _READERS:
+                    _add_to_summary(summary, self._record(self._file, offset, opcode, length))
         except (_Unreadable, _Stop) as error:
             reason = f"record header at byte {error.pos} damaged" if isinstance(error, _Stop) else str(error)
             self._lost["summary"] = f"index (summary section) unreadable ({reason}): the log is read by scanning"
@@ -685,7 +689,7 @@ def _open_chunk(chunk: McapRecord) -> list[McapRecord]:
         raise _Unreadable(f"{chunk.compression or 'uncompressed'}: {_one_line(error)}") from None
 
 
-def _add_to_summary(summary: Summary, record: McapRecord | None) -> None:
+def _add_to_summary(summary: Summary, record: McapRecord) -> None:
     if isinstance(record, Statistics):
         summary.statistics = record
     elif isinstance(record, Schema):
