@@ -101,9 +101,9 @@ class Mono16Scaler:
     depth is taken from the stream's first mono16 frame (its brightest pixel's bit count, rounded
     up to an even 10, 12, 14 or 16 as cameras have) and then kept: the map never changes with
     content, so a mark's contrast, and the tracker's roi weights, mean the same in every frame
-    (a per-frame stretch would make them jump). Brighter pixels later saturate at 255. A first
-    frame darker than a quarter of the camera's range picks too few bits; it is the rig's
-    bright field behind dark marks that makes this hold. 8-bit images pass through.
+    (a per-frame stretch would make them jump). Brighter pixels later saturate at 255, and a
+    first frame darker than a quarter of the camera's range would pick too few bits: it works
+    because rig's marks are dark on a bright field, which fills the range. 8-bit images pass through.
     """
 
     def __init__(self) -> None:

@@ -1,6 +1,8 @@
 """Frame times from the messages' own stamps, mono16 frames, and encodings rig does not read."""
+import cv2
 import numpy as np
 import pytest
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.reader import make_reader
 from mcap_protobuf.writer import Writer as ProtobufWriter
@@ -128,6 +130,18 @@ def test_foxglove_mono16_and_the_scaler_keeps_its_depth(tmp_path):
     assert scale(np.full((2, 2), 65535, np.uint16), "mono16")[0].max() == 255  # saturates, keeps 12 bits
     assert [Mono16Scaler.depth(v) for v in (200, 255, 256, 1023, 1024, 3000, 4095, 8191, 65535)] == [
         8, 8, 10, 10, 12, 12, 12, 14, 16]
+
+
+def test_a_16_bit_grey_png_comes_as_mono8(tmp_path):
+    image = render(1.0, 4095).astype(np.uint16)
+    ok, png = cv2.imencode(".png", image)
+    path = tmp_path / "png16.mcap"
+    with open(path, "wb") as f, ProtobufWriter(f) as writer:
+        writer.write_message("/cam", CompressedImage(data=png.tobytes(), format="png"), log_time=T0, publish_time=T0)
+    with LogReader(path) as log:
+        [frame] = log.frames()
+    assert ok and frame.encoding == "mono8"
+    np.testing.assert_array_equal(frame.image, Mono16Scaler()(image, "mono16")[0])
 
 
 def test_analyze_on_an_unsupported_encoding_exits_2_naming_it(tmp_path, capsys):
