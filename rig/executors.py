@@ -59,11 +59,30 @@ class InlineExecutor:
         pass
 
 
-def _single_threaded_worker() -> None:
-    """Several workers share the cores: OpenCV's own thread pool would only make them fight."""
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc mallopt parameters
+_MALLOC_THRESHOLD = 32 * 1024 * 1024  # bytes: frame buffers and decompressed chunks stay on the heap
+
+
+def tune_worker() -> None:
+    """Set up a worker process for frame-heavy work.
+
+    - Several workers share the cores: OpenCV's own thread pool would only make them fight, so
+      OpenCV runs single-threaded.
+    - Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which makes glibc mmap and unmap
+      every frame-sized buffer: `rig analyze` ran 2.5x slower (3.6 s -> 8.9 s for 3658 frames at
+      640x480). Explicit thresholds keep such buffers on the heap (3.1 s). No effect off glibc."""
+    import ctypes
+    import ctypes.util
+
     import cv2
 
     cv2.setNumThreads(1)
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        libc.mallopt(_M_TRIM_THRESHOLD, _MALLOC_THRESHOLD)
+        libc.mallopt(_M_MMAP_THRESHOLD, _MALLOC_THRESHOLD)
+    except (OSError, AttributeError):
+        pass
 
 
 class LocalPool:
@@ -77,10 +96,10 @@ class LocalPool:
         methods = multiprocessing.get_all_start_methods()
         context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
         if context.get_start_method() == "forkserver":
-            context.set_forkserver_preload(["rig.analysis", "rig.offline"])
+            context.set_forkserver_preload(["rig.worker_preload"])
         self.workers = workers
         self._pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                                            initializer=_single_threaded_worker)
+                                            initializer=tune_worker)
 
     def submit(self, fn: Callable, *args: Any) -> cf.Future:
         return self._pool.submit(fn, *args)
@@ -105,6 +124,7 @@ class DaskCluster:
         except OSError as error:
             raise ConnectionError(f"cannot reach the Dask scheduler at {address}: {error}") from None
         self.workers = max(1, sum(w.get("nthreads", 1) for w in self._client.scheduler_info()["workers"].values()))
+        self._client.run(tune_worker)  # Dask starts its workers fresh (spawn), so this is safe there
 
     def submit(self, fn: Callable, *args: Any) -> Any:
         return self._client.submit(fn, *args, pure=False)
