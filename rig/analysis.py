@@ -22,7 +22,7 @@ import numpy as np
 from estimator.models import get_model
 from estimator.registry import list_settings
 from rig.calibration import Calibration
-from rig.estimation import EstimatorConfig, build_estimator, build_extractor, rig_defaults
+from rig.estimation import GAIN_MARGIN, EstimatorConfig, build_estimator, build_extractor, rig_defaults
 from rig.expected import expected_params
 from rig.logreader import LogReader
 from rig.metrics import score
@@ -104,7 +104,8 @@ class Result:
 def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
     meta = reader.metadata()
     logged = meta.get("estimator")
-    config = EstimatorConfig.from_dict(logged) if logged else EstimatorConfig("smo", "translation", {}, {})
+    config = EstimatorConfig.from_dict(logged) if logged else EstimatorConfig("smo", "translation",
+                                                                              rig_defaults("smo"), {})
     logged_model = config.model if logged else None
     if options.estimator and options.estimator != config.name:
         config = config_for(options.estimator, config)
@@ -240,9 +241,25 @@ def prepare(path: str | Path, options: AnalysisOptions, progress: Progress | Non
     with LogReader(path) as reader:
         context = read_context(reader, options)
         track = extract_track(reader, context, options.image_topic, progress, notes)
+        if context.logged_model is None:
+            context.config = _gain_from_track(context.config, track)
         expected = expected_for(reader, context, context.config.model, track)
         notes[:0] = list(getattr(reader, "losses", []))
     return PreparedLog(str(path), context, track, expected, notes)
+
+
+def _gain_from_track(config: EstimatorConfig, track: Track) -> EstimatorConfig:
+    """A foreign log has no profile to size the SMO gain from (rig.estimation.derive_settings), but
+    its track shows how fast the marks move: M = GAIN_MARGIN x the 99th-percentile image speed, at
+    least the estimator's default, unless the user set M."""
+    defaults = list_settings(config.name)
+    if "M" not in defaults or "M" in config.settings or len(track.t) < 3:
+        return config
+    speed = np.linalg.norm(np.diff(track.points, axis=0), axis=2) / np.diff(track.t)[:, None]
+    speed = speed[np.isfinite(speed)]
+    fastest = float(np.percentile(speed, 99)) if speed.size else 0.0
+    gain = max(float(defaults["M"]), round(GAIN_MARGIN * fastest, 3))
+    return EstimatorConfig(config.name, config.model, {**config.settings, "M": gain}, config.features)
 
 
 def frame_count(path: str | Path, image_topic: str | None = None) -> int:
