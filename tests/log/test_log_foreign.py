@@ -8,28 +8,11 @@ from mcap_protobuf.writer import Writer as ProtobufWriter
 from mcap_ros2.writer import Writer as Ros2Writer
 
 from log_frames import noisy_image
+from ros2_msgdefs import ROS_COMPRESSED, ROS_IMAGE
 from rig.logreader import LogError, LogReader
 
 T0 = 1_700_000_000_000_000_000  # ns, Unix time as rosbag2 writes it
 
-ROS_HEADER = """
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-"""
-ROS_IMAGE = """std_msgs/Header header
-uint32 height
-uint32 width
-string encoding
-uint8 is_bigendian
-uint32 step
-uint8[] data
-""" + ROS_HEADER
-ROS_COMPRESSED = """std_msgs/Header header
-string format
-uint8[] data
-""" + ROS_HEADER
 
 
 def encoded(image: np.ndarray, ext: str) -> bytes:

@@ -14,7 +14,8 @@ from rig.cli import main
 from rig.image_codecs import Mono16Scaler
 from rig.logreader import LogReader
 from rig.recorder import Recorder
-from test_log_foreign import ROS_IMAGE, T0
+from ros2_msgdefs import ROS_IMAGE
+from test_log_foreign import T0
 
 W, H = 64, 48
 MARK = (30.37, 21.81)  # pixel column, row of the mark's centre

@@ -19,24 +19,13 @@ from mcap_ros2.writer import Writer as Ros2Writer
 from drivers.clock import VirtualClock
 from drivers.sim.camera import SimCamera, SimCameraSettings
 from rig.cli import main
+from ros2_msgdefs import ROS_IMAGE
 
 WIDTH, HEIGHT, FPS, SECONDS = 160, 120, 30.0, 6.0
 START = np.array([50.0, 70.0])  # pixel column, row of the mark at t = 0
 VELOCITY = np.array([15.0, -6.0])  # px/s in columns, rows: right and up
 B_EXPECTED = (VELOCITY[0], -VELOCITY[1])  # image plane: x right, y up
 T0 = 1_700_000_000_000_000_000  # ns: rosbag2 writes Unix time
-ROS_IMAGE = """std_msgs/Header header
-uint32 height
-uint32 width
-string encoding
-uint8 is_bigendian
-uint32 step
-uint8[] data
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-"""
 
 
 def rendered_frames():
