@@ -19,7 +19,7 @@ class Executor(Protocol):
 
     def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]: ...
 
-    def close(self) -> None: ...
+    def close(self, abort: bool = False) -> None: ...
 
 
 def available_cores() -> int:
@@ -55,7 +55,7 @@ class InlineExecutor:
     def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
         return iter(list(futures))
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
         pass
 
 
@@ -107,7 +107,12 @@ class LocalPool:
     def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
         return cf.as_completed(list(futures))
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
+        """Wait for the workers; on abort (Ctrl-C, an error) stop them now instead of letting the
+        running tasks finish a log each."""
+        if abort:
+            for process in list(getattr(self._pool, "_processes", {}).values()):  # no public handle
+                process.terminate()
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -134,7 +139,8 @@ class DaskCluster:
 
         return iter(as_completed(list(futures), loop=self._client.loop))
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
+        """Disconnect; the scheduler forgets this client's tasks (and cancels them) when it goes."""
         self._client.close()
 
 

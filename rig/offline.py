@@ -164,8 +164,12 @@ def run_batch(paths: list[Path], options: AnalysisOptions, variants: list[Varian
             for future in executor.as_completed(stage2):
                 results[stage2[future]].extend(future.result())
                 progress.task_done(log_done=False)
-    finally:
+    except BaseException:
+        executor.close(abort=True)
+        raise
+    else:
         executor.close()
+    finally:
         progress.done()
     return [(path, prepared[i], [r for _, r in sorted(results[i], key=lambda kr: kr[0])])
             for i, path in enumerate(paths)]

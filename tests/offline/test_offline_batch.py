@@ -139,3 +139,42 @@ def test_prepare_once_estimate_many_is_what_analyze_does(run_logs):
     b = estimate(prepared, "kalman", {"q": 0.01})
     assert a.settings["q"] == b.settings["q"] == 0.01
     assert (a.estimated == b.estimated).all()
+
+
+def descendants(pid: int) -> list[str]:
+    import subprocess
+
+    found, todo = [], [str(pid)]
+    while todo:
+        kids = subprocess.run(["pgrep", "-P", todo.pop()], capture_output=True, text=True).stdout.split()
+        found += kids
+        todo += kids
+    return found
+
+
+def test_sigterm_during_a_pooled_batch_stops_the_workers_and_exits_130(run_logs, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    batch = tmp_path / "batch"
+    batch.mkdir()
+    for i in range(12):
+        os.link(run_logs / "nanocube_circle.mcap", batch / f"run{i}.mcap")
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "sweep", str(batch), "--set", "tau_p=0.01,0.1",
+                             "--jobs", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(2.0)  # the pool is up and working
+    children = descendants(proc.pid)  # the fork server and its workers
+    assert len(children) >= 3, children
+    assert proc.poll() is None, "the batch ended before it could be interrupted"
+    start = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    assert time.monotonic() - start < 5.0
+    time.sleep(0.5)
+    alive = [c for c in children if os.path.exists(f"/proc/{c}")
+             and "zombie" not in open(f"/proc/{c}/status").read().lower()]
+    assert not alive, f"worker processes left running: {alive}"
