@@ -64,12 +64,13 @@ def open_stage(spec: str, clock: Clock, *, seed: int = 0) -> Stage:
             raise SpecError(f"{spec!r}: mode must be stream or wave, not {mode!r}")
         _no_leftovers(options, spec)
         return PIStage(target, clock, mode=mode, rate_hz=rate, baud=baud)
-    from drivers.ur import URStage
+    from drivers.isolated import IsolatedStage
     if not target:
         raise SpecError(f"--stage {spec!r}: give the robot's address, e.g. ur:192.168.1.10")
     frequency = _number(options, "frequency", 500.0, spec)
     _no_leftovers(options, spec)
-    return URStage(target, clock, frequency=frequency)
+    # ur_rtde can crash its process when the link drops: run it in a child (drivers/isolated.py)
+    return IsolatedStage(f"ur:{target}", clock, "drivers.ur", "URStage", target, frequency=frequency)
 
 
 @dataclass(frozen=True)

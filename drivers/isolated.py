@@ -1,0 +1,176 @@
+"""A Stage driven from a child process, so a crash in a native driver library cannot take the rig down.
+
+ur_rtde reconnects on its own when the link drops, from its receive thread as well as from the
+sending call, and its reconnect can crash the process (seen: SIGSEGV when the controller was
+killed mid-run; the C++ reconnect throws from inside a catch block and races the other thread).
+In a child process such a crash is only the child's death: the rig sees it as a StageError naming
+the signal, stops, closes its log and exits 1, as for any lost link. The arm is then stopped by
+the controller itself (the driver sets its RTDE watchdog), since the child's sockets are closed.
+
+The child owns the real driver object and answers one call at a time over a pipe. stop() does not
+use the call pipe: it writes one byte to a pipe of its own, which a thread in the child turns
+into the driver's stop(), so it stays immediate and safe from a signal handler even while another
+call is waiting (a multiprocessing.Event is not: its set() waits for the waiter, forever if the
+child died waiting). The child
+ignores SIGINT (Ctrl-C belongs to the rig, which stops the stage itself) and stops and closes the
+driver if the rig goes away.
+"""
+from __future__ import annotations
+
+import importlib
+import multiprocessing
+import signal
+import threading
+from typing import Any, Sequence
+
+from drivers.interfaces import Clock, LimitError, StageError, StageLimits, StageSample, Trajectory
+
+CALL_TIMEOUT = 10.0  # s, for calls that only talk to the driver (poll, actual, limits, ...)
+CONNECT_TIMEOUT = 60.0  # s, connect includes the driver's own connection timeouts
+_ERRORS = {"LimitError": LimitError, "StageError": StageError}
+
+
+def _serve(conn, stop_requests, module: str, cls: str, args: tuple, kwargs: dict) -> None:
+    """The child: build the driver on the shared monotonic clock and run calls until close."""
+    from drivers.clock import MonotonicClock
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        stage = getattr(importlib.import_module(module), cls)(*args, MonotonicClock(), **kwargs)
+    except Exception as error:
+        conn.send(("error", type(error).__name__, str(error)))
+        return
+    conn.send(("ok", stage.name))
+
+    def stopper() -> None:
+        while True:
+            try:
+                stop_requests.recv_bytes()
+            except (EOFError, OSError):
+                return  # the rig is gone; the main loop stops the driver
+            try:
+                stage.stop()
+            except Exception:
+                pass  # the next call reports the fault
+
+    threading.Thread(target=stopper, name="stop requests", daemon=True).start()
+    while True:
+        try:
+            method, call_args = conn.recv()
+        except (EOFError, OSError):  # the rig is gone: leave nothing moving
+            stage.stop()
+            stage.close()
+            return
+        try:
+            conn.send(("ok", getattr(stage, method)(*call_args)))
+        except Exception as error:
+            conn.send(("error", type(error).__name__, str(error)))
+        if method == "close":
+            return
+
+
+class IsolatedStage:
+    """Implements drivers.interfaces.Stage by forwarding to `module.cls(*args, clock, **kwargs)`
+    built in a child process (the driver's clock there is MonotonicClock, the same time base)."""
+
+    def __init__(self, label: str, clock: Clock, module: str, cls: str, *args: Any, **kwargs: Any) -> None:
+        if clock.is_virtual:
+            raise StageError(f"{label}: this driver runs in real time; it needs a real clock, not a virtual one")
+        self.name = label
+        context = multiprocessing.get_context("spawn")
+        self._conn, child_conn = context.Pipe()
+        stop_reader, self._stop_writer = context.Pipe(duplex=False)
+        self._process = context.Process(target=_serve, name=f"{label} driver", daemon=True,
+                                        args=(child_conn, stop_reader, module, cls, args, kwargs))
+        self._lock = threading.Lock()
+        self._closed = False
+        self._process.start()
+        child_conn.close()
+        stop_reader.close()
+        self.name = self._reply("start", CONNECT_TIMEOUT)
+
+    # -- the Stage interface ---------------------------------------------------------------------
+    def connect(self) -> None:
+        self._call("connect", timeout=CONNECT_TIMEOUT)
+
+    def limits(self) -> StageLimits:
+        return self._call("limits")
+
+    def check(self, trajectory: Trajectory) -> None:
+        self._call("check", trajectory)
+
+    def move_to(self, pose: Sequence[float], timeout: float = 30.0) -> None:
+        self._call("move_to", list(pose), timeout, timeout=timeout + CALL_TIMEOUT)
+
+    def start(self, trajectory: Trajectory, t0: float) -> None:
+        self._call("start", trajectory, t0)
+
+    def poll(self) -> list[StageSample]:
+        return self._call("poll")
+
+    def actual(self) -> StageSample:
+        return self._call("actual")
+
+    def describe(self) -> dict:
+        return self._call("describe")
+
+    def stop(self) -> None:
+        """Immediate and signal-safe: no I/O on the call pipe (see the module docstring)."""
+        if not self._closed:
+            try:
+                self._stop_writer.send_bytes(b"s")
+            except OSError:
+                pass  # the child is gone: nothing of ours is moving the stage any more
+
+    def close(self) -> None:
+        """Stop, close the driver in the child and end it; idempotent, bounded in time."""
+        if self._closed:
+            return
+        self.stop()
+        try:
+            if self._process.is_alive():
+                self._call("close")
+        except StageError:
+            pass  # dead or hung: it is ended below either way
+        finally:
+            self._closed = True
+            self._process.join(timeout=5.0)
+            if self._process.is_alive():
+                self._process.kill()
+                self._process.join(timeout=5.0)
+            self._conn.close()
+            self._stop_writer.close()
+
+    # -- the pipe --------------------------------------------------------------------------------
+    def _call(self, method: str, *args: Any, timeout: float | None = None) -> Any:
+        timeout = CALL_TIMEOUT if timeout is None else timeout
+        with self._lock:
+            if self._closed:
+                raise StageError(f"{self.name}: closed")
+            try:
+                self._conn.send((method, args))
+            except (BrokenPipeError, OSError):
+                raise self._died() from None
+            return self._reply(method, timeout)
+
+    def _reply(self, method: str, timeout: float) -> Any:
+        try:
+            ready = self._conn.poll(timeout)
+            reply = self._conn.recv() if ready else None
+        except (EOFError, OSError):
+            raise self._died() from None
+        if reply is None:
+            self._process.kill()
+            raise StageError(f"{self.name}: driver process did not answer {method} within {timeout:g} s "
+                             "(stopped it; the controller's watchdog stops the arm)")
+        if reply[0] == "ok":
+            return reply[1]
+        _, kind, message = reply
+        raise _ERRORS.get(kind, StageError)(message if kind in _ERRORS else f"{self.name}: {kind}: {message}")
+
+    def _died(self) -> StageError:
+        self._process.join(timeout=2.0)
+        code = self._process.exitcode
+        how = f"killed by {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit code {code}"
+        return StageError(f"{self.name}: driver process died ({how}): the link to the controller was lost; "
+                          "the controller's watchdog stops the arm")
