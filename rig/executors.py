@@ -9,6 +9,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing
 import os
+import queue
 from typing import Any, Callable, Iterable, Iterator, Protocol
 
 
@@ -17,7 +18,14 @@ class Executor(Protocol):
 
     def submit(self, fn: Callable, *args: Any) -> Any: ...
 
-    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]: ...
+    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
+        """Futures as they finish; may yield None now and then while none has (a cue to read
+        progress())."""
+        ...
+
+    def progress(self) -> list[tuple[Any, int]]:
+        """(key, count) reports that tasks sent with report_progress since the last call."""
+        ...
 
     def close(self, abort: bool = False) -> None: ...
 
@@ -55,6 +63,9 @@ class InlineExecutor:
     def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
         return iter(list(futures))
 
+    def progress(self) -> list[tuple[Any, int]]:
+        return []
+
     def close(self, abort: bool = False) -> None:
         pass
 
@@ -63,7 +74,17 @@ _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc mallopt parameters
 _MALLOC_THRESHOLD = 32 * 1024 * 1024  # bytes: frame buffers and decompressed chunks stay on the heap
 
 
-def tune_worker() -> None:
+_PROGRESS: Any = None  # in a pool worker: the queue its progress reports go to
+PROGRESS_EVERY = 1.0  # s between a running task's progress reports
+
+
+def report_progress(key: Any, count: int) -> None:
+    """From inside a task: `count` units of task `key` are done (a no-op outside a local pool)."""
+    if _PROGRESS is not None:
+        _PROGRESS.put_nowait((key, count))
+
+
+def tune_worker(progress_queue: Any = None) -> None:
     """Set up a worker process for frame-heavy work.
 
     - Several workers share the cores: OpenCV's own thread pool would only make them fight, so
@@ -76,6 +97,8 @@ def tune_worker() -> None:
 
     import cv2
 
+    global _PROGRESS
+    _PROGRESS = progress_queue
     cv2.setNumThreads(1)
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
@@ -98,14 +121,29 @@ class LocalPool:
         if context.get_start_method() == "forkserver":
             context.set_forkserver_preload(["rig.worker_preload"])
         self.workers = workers
+        self._progress = context.Queue()
         self._pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                                            initializer=tune_worker)
+                                            initializer=tune_worker, initargs=(self._progress,))
 
     def submit(self, fn: Callable, *args: Any) -> cf.Future:
         return self._pool.submit(fn, *args)
 
     def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
-        return cf.as_completed(list(futures))
+        """Finished futures as they finish; waits in short steps so progress() can be read between."""
+        pending = set(futures)
+        while pending:
+            done, pending = cf.wait(pending, timeout=0.25, return_when=cf.FIRST_COMPLETED)
+            if not done:
+                yield None  # nothing finished yet: the caller may look at progress()
+            yield from done
+
+    def progress(self) -> list[tuple[Any, int]]:
+        reports = []
+        while True:
+            try:
+                reports.append(self._progress.get_nowait())
+            except queue.Empty:
+                return reports
 
     def close(self, abort: bool = False) -> None:
         """Wait for the workers; on abort (Ctrl-C, an error) stop them now instead of letting the
@@ -138,6 +176,9 @@ class DaskCluster:
         from distributed import as_completed
 
         return iter(as_completed(list(futures), loop=self._client.loop))
+
+    def progress(self) -> list[tuple[Any, int]]:
+        return []  # per finished task only: workers elsewhere cannot reach a local queue
 
     def close(self, abort: bool = False) -> None:
         """Disconnect; the scheduler forgets this client's tasks (and cancels them) when it goes."""

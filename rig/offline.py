@@ -9,12 +9,13 @@ from __future__ import annotations
 import itertools
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
 from rig.analysis import (AnalysisError, AnalysisOptions, PreparedLog, Result, estimate, frame_count, prepare,
                           profile_time)
-from rig.executors import open_executor
+from rig.executors import PROGRESS_EVERY, open_executor, report_progress
 from rig.logreader import LogReader
 from estimator.registry import list_settings
 from rig.report import METRIC_COLUMNS, fmt, format_table, metric_cells, metrics_table, summary_json, write_csv
@@ -74,10 +75,19 @@ def parse_variant(spec: str) -> tuple[str, dict[str, str]]:
 Variant = tuple[str | None, dict]  # (estimator name or None for the log's own, overrides)
 
 
-def _prepare_and_estimate(path: str, options: AnalysisOptions, variants: list[tuple[int, Variant]]
-                          ) -> tuple[PreparedLog, list[tuple[int, Result]]]:
-    """One worker task: prepare a log, then run the (numbered) variants asked for on it."""
-    prepared = prepare(path, options)
+def _prepare_and_estimate(path: str, options: AnalysisOptions, variants: list[tuple[int, Variant]],
+                          key: int = 0) -> tuple[PreparedLog, list[tuple[int, Result]]]:
+    """One worker task: prepare a log, then run the (numbered) variants asked for on it. Frames
+    done are reported as they go (rig.executors.report_progress), at most once a second."""
+    last = [0.0]
+
+    def frames_done(n: int) -> None:
+        now = time.monotonic()
+        if now - last[0] >= PROGRESS_EVERY:
+            last[0] = now
+            report_progress(key, n)
+
+    prepared = prepare(path, options, frames_done)
     return prepared, _estimate_many(prepared, variants)
 
 
@@ -96,16 +106,19 @@ class BatchProgress:
         self.total_frames = sum(counts)
         self.logs, self.logs_done, self.frames_done = len(paths), 0, 0
         self.tasks, self.tasks_done = 0, 0
+        self.running: dict[int, int] = {}  # log index -> frames done so far, of logs being prepared
 
-    def frames(self, n: int) -> None:
-        """Frame-level progress of the one log being prepared in this process."""
-        self._show(self.frames_done + n)
+    def frames(self, n: int, key: int) -> None:
+        """Frames done so far of a log being prepared (here, or reported by a worker)."""
+        self.running[key] = n
+        self._show(self.frames_done + sum(self.running.values()))
 
-    def task_done(self, frames: int = 0, log_done: bool = False) -> None:
+    def task_done(self, frames: int = 0, log_done: bool = False, key: int | None = None) -> None:
+        self.running.pop(key, None)
         self.tasks_done += 1
         self.logs_done += int(log_done)
         self.frames_done += frames
-        self._show(self.frames_done)
+        self._show(self.frames_done + sum(self.running.values()))
 
     def _show(self, frames: int) -> None:
         if self.total_frames:
@@ -138,21 +151,25 @@ def run_batch(paths: list[Path], options: AnalysisOptions, variants: list[Varian
         prepared[i] = outcome
         results[i].extend(found)
         frames = len(outcome.track.t) if isinstance(outcome, PreparedLog) else 0
-        progress.task_done(frames, log_done=not chunks or not isinstance(outcome, PreparedLog))
+        progress.task_done(frames, log_done=not chunks or not isinstance(outcome, PreparedLog), key=i)
 
     try:
         if executor.workers == 1:  # inline: frame-level progress
             for i, path in enumerate(paths):
                 try:
-                    log = prepare(path, options, progress.frames)
+                    log = prepare(path, options, lambda n, key=i: progress.frames(n, key))
                     first_stage_done(i, log, _estimate_many(log, numbered))
                 except Exception as error:  # one unreadable log must not sink the batch
                     first_stage_done(i, error, [])
         else:
-            stage1 = {executor.submit(_prepare_and_estimate, str(p), options, [] if split else numbered): i
+            stage1 = {executor.submit(_prepare_and_estimate, str(p), options, [] if split else numbered, i): i
                       for i, p in enumerate(paths)}
             stage2: dict[Any, int] = {}
             for future in executor.as_completed(stage1):
+                for key, n in executor.progress():
+                    progress.frames(n, key)
+                if future is None:
+                    continue
                 i = stage1[future]
                 try:
                     log, found = future.result()
@@ -162,6 +179,8 @@ def run_batch(paths: list[Path], options: AnalysisOptions, variants: list[Varian
                 first_stage_done(i, log, found)
                 stage2.update({executor.submit(_estimate_many, log, chunk): i for chunk in chunks})
             for future in executor.as_completed(stage2):
+                if future is None:
+                    continue
                 results[stage2[future]].extend(future.result())
                 progress.task_done(log_done=False)
     except BaseException:

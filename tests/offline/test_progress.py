@@ -45,3 +45,20 @@ def test_batch_progress_on_a_terminal_and_quiet(run_logs, capsys, monkeypatch):
     terminal.seek(0), terminal.truncate()
     assert main(["analyze", str(run_logs), "--jobs", "1", "--quiet"]) == 0
     assert terminal.getvalue() == ""
+
+
+def test_pool_workers_report_frames_while_they_work(run_logs, capsys, monkeypatch, tmp_path):
+    import os
+
+    batch = tmp_path / "batch"
+    batch.mkdir()
+    for i in range(2):
+        os.link(run_logs / "nanocube_circle.mcap", batch / f"run{i}.mcap")
+    terminal = Terminal()
+    monkeypatch.setattr("sys.stderr", terminal)
+    assert main(["analyze", str(batch), "--jobs", "2"]) == 0
+    shown = [part for part in terminal.getvalue().split("\r") if "analyze [" in part]
+    counts = [int(part.split(" frames")[0].split()[-1]) for part in shown]
+    assert counts[-1] == 2 * 297 and "2/2 logs" in shown[-1]
+    # a worker reports its first frames at once, then once a second: seen before any log is done
+    assert any(0 < c < 2 * 297 and "0/2 logs" in p for c, p in zip(counts, shown)), shown
