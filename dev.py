@@ -50,7 +50,9 @@ def demo() -> int:
         rc = run(rig, "run", f"protocols/{name}.py", "--out", f"logs/demo_{name}.mcap")
         if rc:
             return rc
-    print("\nlogs and plots: logs/demo_*.mcap, logs/demo_*.png  (try: .venv/bin/rig info logs/demo_nanocube_circle.mcap)")
+    print("\nlogs and plots: logs/demo_*.mcap, logs/demo_*.png\n"
+          "try: .venv/bin/rig analyze logs/    .venv/bin/rig compare logs/demo_nanocube_circle.mcap --plot tradeoff.png\n"
+          "     .venv/bin/rig report logs/demo_nanocube_circle.mcap    .venv/bin/rig info logs/demo_nanocube_circle.mcap")
     return 0
 
 
