@@ -22,7 +22,8 @@ import numpy as np
 from estimator.models import get_model
 from estimator.registry import list_settings
 from rig.calibration import Calibration
-from rig.estimation import GAIN_MARGIN, EstimatorConfig, build_estimator, build_extractor, rig_defaults
+from rig.estimation import (GAIN_MARGIN, EstimatorConfig, build_estimator, build_extractor, fill_from_expected,
+                            rig_defaults)
 from rig.expected import expected_params
 from rig.logreader import LogReader
 from rig.metrics import score
@@ -302,6 +303,8 @@ def estimate_track(track: Track, config: EstimatorConfig, overrides: dict) -> tu
 def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dict | None = None) -> Result:
     """Stage 2: one estimator (default: the log's, or the one asked for) with overrides, scored."""
     config = prepared.context.config if estimator is None else config_for(estimator, prepared.context.config)
+    settings = fill_from_expected(config.name, config.settings, prepared.expected, prepared.track.t)
+    config = EstimatorConfig(config.name, config.model, settings, config.features)
     overrides = dict(overrides or {})
     est, values, flags = estimate_track(prepared.track, config, overrides)
     params = tuple(est.model.params)

@@ -127,7 +127,8 @@ def cmd_run(args) -> int:
     trajectory = protocol.trajectory()
     spec = protocol.estimator
     try:
-        settings = derive_settings(spec.name, spec.model, spec.settings, trajectory, markers, calibration)
+        settings = derive_settings(spec.name, spec.model, spec.settings, trajectory, markers, calibration,
+                                   capture.fps)
     except ValueError as exc:
         raise BadInput(f"{loaded.path}: estimator: {exc}") from None
     config = EstimatorConfig(spec.name, spec.model, settings, dict(capture.features))

@@ -13,7 +13,7 @@ from estimator.features import FeatureExtractor
 from estimator.models import get_model
 from estimator.registry import list_settings, make_estimator
 from rig.calibration import Calibration
-from rig.expected import max_image_speed
+from rig.expected import expected_params, max_image_speed
 
 GAIN_MARGIN = 1.5  # the SMO gain must exceed the fastest mark's image speed (estimator-findings.md)
 # Rig defaults where the estimator's own (thesis) default suits a simulation, not a lab camera:
@@ -39,10 +39,37 @@ class EstimatorConfig:
         return cls(d["name"], d["model"], dict(d.get("settings", {})), dict(d.get("features", {})))
 
 
+Q_FLOOR = 1e-4  # smallest derived Kalman random-walk intensity: a motionless profile still adapts
+
+
+def random_walk_intensity(expected: np.ndarray, t: np.ndarray) -> float:
+    """The Kalman filter's q for a motion: the expected parameters' quadratic variation per second,
+    sum (delta theta)^2 / duration over the frames, the largest over the parameters.
+
+    That is the maximum-likelihood intensity of a random walk with the same path, so the filter
+    expects the parameters to change as much as the profile makes them change. On the demo logs
+    it gives q = 46 (x translation: 12 px/s steps; b1 RMSE 0.072 px/s at 67 ms lag, where the
+    fixed q = 0.1 lagged 367 ms with RMSE 1.08) and q = 0.13 (circle; omega 0.0074 rad/s, 67 ms)."""
+    rows = np.all(np.isfinite(expected), axis=1)
+    if rows.sum() < 2:
+        return Q_FLOOR
+    e, t = expected[rows], t[rows]
+    variation = np.sum(np.diff(e, axis=0) ** 2, axis=0) / max(float(t[-1] - t[0]), 1e-9)
+    return max(Q_FLOOR, round(float(np.max(variation)), 6))
+
+
+def fill_from_expected(name: str, settings: dict, expected: np.ndarray | None, t: np.ndarray) -> dict:
+    """Settings that follow from the expected motion, where the user or the log gave none (q)."""
+    if expected is None or "q" not in list_settings(name) or "q" in settings:
+        return settings
+    return {**settings, "q": random_walk_intensity(expected, t)}
+
+
 def derive_settings(name: str, model: str, settings: dict, trajectory, markers: np.ndarray,
-                    calibration: Calibration) -> dict:
-    """Validate the protocol's settings and fill the ones that depend on the motion (the SMO gain M)
-    and the rig's defaults; the result is logged, so `rig analyze` repeats it exactly."""
+                    calibration: Calibration, fps: float = 30.0) -> dict:
+    """Validate the protocol's settings and fill the ones that depend on the motion (the SMO gain M,
+    the Kalman filter's q) and the rig's defaults; the result is logged, so `rig analyze` repeats
+    it exactly."""
     motion_model = get_model(model)  # unknown model -> ValueError naming the known ones
     if len(markers) < motion_model.min_points:
         raise ValueError(f"model {model!r} needs at least {motion_model.min_points} marks, the capture has "
@@ -52,6 +79,10 @@ def derive_settings(name: str, model: str, settings: dict, trajectory, markers: 
     if "M" in defaults and "M" not in out:
         speed = max_image_speed(trajectory, markers, calibration)
         out["M"] = max(float(defaults["M"]), round(GAIN_MARGIN * speed, 3))
+    if "q" in defaults and "q" not in out:
+        frames = np.arange(0.0, trajectory.duration, 1.0 / fps)
+        out = fill_from_expected(name, out, expected_params(motion_model, trajectory, frames, markers, calibration),
+                                 frames)
     make_estimator(name, model, **out)  # unknown or malformed setting -> ValueError, before any motion
     return out
 
