@@ -62,6 +62,7 @@ class LogContext:
     transient: float
     duration: float | None
     logged_model: str | None
+    logged_estimator: str | None = None  # the estimator the run itself used (None: foreign log)
 
 
 @dataclass
@@ -108,6 +109,7 @@ def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
     config = EstimatorConfig.from_dict(logged) if logged else EstimatorConfig("smo", "translation",
                                                                               rig_defaults("smo"), {})
     logged_model = config.model if logged else None
+    logged_estimator = config.name if logged else None
     if options.estimator and options.estimator != config.name:
         config = config_for(options.estimator, config)
     if options.model:
@@ -123,7 +125,7 @@ def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
     run = meta.get("run", {})
     return LogContext(config, calibration, n_markers, markers, run.get("profile_start_s"),
                       [tuple(s) for s in protocol.get("segments", [])], float(protocol.get("transient_s", 0.5)),
-                      protocol.get("duration_s"), logged_model)
+                      protocol.get("duration_s"), logged_model, logged_estimator)
 
 
 def config_for(name: str, logged: EstimatorConfig) -> EstimatorConfig:
@@ -303,8 +305,9 @@ def estimate_track(track: Track, config: EstimatorConfig, overrides: dict) -> tu
 def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dict | None = None) -> Result:
     """Stage 2: one estimator (default: the log's, or the one asked for) with overrides, scored."""
     config = prepared.context.config if estimator is None else config_for(estimator, prepared.context.config)
-    settings = fill_from_expected(config.name, config.settings, prepared.expected, prepared.track.t)
-    config = EstimatorConfig(config.name, config.model, settings, config.features)
+    if config.name != prepared.context.logged_estimator:  # the run's own settings stay exactly as logged
+        settings = fill_from_expected(config.name, config.settings, prepared.expected, prepared.track.t)
+        config = EstimatorConfig(config.name, config.model, settings, config.features)
     overrides = dict(overrides or {})
     est, values, flags = estimate_track(prepared.track, config, overrides)
     params = tuple(est.model.params)

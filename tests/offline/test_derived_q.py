@@ -41,3 +41,20 @@ def test_offline_kalman_gets_the_logs_q_and_follows_the_steps(run_logs):
     fixed = estimate(prepared, "kalman", {"q": 0.1})  # the estimator's own default
     assert derived.metrics["b1"]["lag_s"] < 0.1 < fixed.metrics["b1"]["lag_s"]
     assert derived.metrics["b1"]["rmse_pct"] < 1.0 < fixed.metrics["b1"]["rmse_pct"]
+
+
+def test_a_logged_kalman_run_is_reanalysed_with_its_own_settings(run_logs, tmp_path, capsys):
+    import json
+
+    from rig.cli import main
+
+    log = tmp_path / "kalman_run.mcap"
+    source = (PROTOCOLS / "nanocube_translation_x.py").read_text()
+    protocol = tmp_path / "kalman_translation.py"
+    protocol.write_text(source.replace('EstimatorSpec("smo"', 'EstimatorSpec("kalman"').replace(
+        'settings={"tau_p": 0.1}', 'settings={"q": 0.1}'))
+    assert main(["run", str(protocol), "--out", str(log), "--plot", str(tmp_path / "k.png")]) == 0
+    capsys.readouterr()
+    assert main(["analyze", str(log), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["estimator"] == "kalman" and summary["settings"]["q"] == 0.1  # not re-derived
