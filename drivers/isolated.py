@@ -62,6 +62,8 @@ def _serve(conn, stop_requests, module: str, cls: str, args: tuple, kwargs: dict
             stage.close()
             return
         try:
+            if method == "close":
+                stage.stop()  # here, not by the stop thread: stop strictly before close
             conn.send(("ok", getattr(stage, method)(*call_args)))
         except Exception as error:
             conn.send(("error", type(error).__name__, str(error)))
@@ -126,12 +128,11 @@ class IsolatedStage:
         """Stop, close the driver in the child and end it; idempotent, bounded in time."""
         if self._closed:
             return
-        self.stop()
         try:
             if self._process.is_alive():
-                self._call("close")
+                self._call("close")  # the child stops, then closes, the driver
         except StageError:
-            pass  # dead or hung: it is ended below either way
+            self.stop()  # hung (or dead): the stop thread may still reach the driver before the end
         finally:
             self._closed = True
             self._process.join(timeout=5.0)
