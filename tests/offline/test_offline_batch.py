@@ -161,7 +161,7 @@ def test_sigterm_during_a_pooled_batch_stops_the_workers_and_exits_130(run_logs,
 
     batch = tmp_path / "batch"
     batch.mkdir()
-    for i in range(12):
+    for i in range(80):  # ~15 s of work on 2 cores: still running, not finishing, when the signal comes
         os.link(run_logs / "nanocube_circle.mcap", batch / f"run{i}.mcap")
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "sweep", str(batch), "--set", "tau_p=0.01,0.1",
                              "--jobs", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
