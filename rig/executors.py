@@ -1,8 +1,8 @@
 """Where batch work runs: inline, a local process pool, or a Dask distributed cluster.
 
 The analysis stages are plain functions of picklable arguments, so all three give identical
-results; only the wall time differs. Every executor has the same two calls, submit() and
-as_completed(), with concurrent.futures semantics (result() re-raises the task's exception).
+results; only the wall time differs. Every executor has the same calls, submit(), wait() and
+done(), with concurrent.futures semantics (result() re-raises the task's exception).
 """
 from __future__ import annotations
 
@@ -10,17 +10,22 @@ import concurrent.futures as cf
 import multiprocessing
 import os
 import queue
-from typing import Any, Callable, Iterable, Iterator, Protocol
+import time
+from typing import Any, Callable, Iterable, Protocol
 
 
 class Executor(Protocol):
-    workers: int
+    workers: int  # how many tasks run at once, this process included where it takes a share
+    parent_works: bool  # the caller runs tasks itself too, beside `workers - 1` processes
 
     def submit(self, fn: Callable, *args: Any) -> Any: ...
 
-    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
-        """Futures as they finish; may yield None now and then while none has (a cue to read
-        progress())."""
+    def wait(self, futures: Iterable[Any], timeout: float) -> list[Any]:
+        """Block until at least one of the futures is done or timeout s pass; the done ones."""
+        ...
+
+    def done(self, futures: Iterable[Any]) -> list[Any]:
+        """The futures already done (no waiting)."""
         ...
 
     def progress(self) -> list[tuple[Any, int]]:
@@ -56,12 +61,16 @@ class InlineExecutor:
     """Runs each task in this process at submit(): no start-up cost, frame-level progress possible."""
 
     workers = 1
+    parent_works = True
 
     def submit(self, fn: Callable, *args: Any) -> _Done:
         return _Done(fn, args)
 
-    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
-        return iter(list(futures))
+    def wait(self, futures: Iterable[Any], timeout: float) -> list[Any]:
+        return list(futures)
+
+    def done(self, futures: Iterable[Any]) -> list[Any]:
+        return list(futures)
 
     def progress(self) -> list[tuple[Any, int]]:
         return []
@@ -109,7 +118,11 @@ def tune_worker(progress_queue: Any = None) -> None:
 
 
 class LocalPool:
-    """A process pool on this machine.
+    """A process pool on this machine, `workers - 1` processes beside the caller, which works too.
+
+    The caller taking a share hides the pool's start-up (~0.85 s: a fresh interpreter importing
+    the analysis modules and loading the compiled kernels) behind work already under way: 8 logs
+    of 957 frames on 2 cores went from 1.36-1.76x to 1.67-1.84x the one-core rate.
 
     Workers come from a fork server that has imported the analysis modules but run nothing:
     forking this process instead would copy OpenCV's thread pool mid-use, and a worker touching it
@@ -121,21 +134,19 @@ class LocalPool:
         if context.get_start_method() == "forkserver":
             context.set_forkserver_preload(["rig.worker_preload"])
         self.workers = workers
+        self.parent_works = True
         self._progress = context.Queue()
-        self._pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=context,
+        self._pool = cf.ProcessPoolExecutor(max_workers=max(workers - 1, 1), mp_context=context,
                                             initializer=tune_worker, initargs=(self._progress,))
 
     def submit(self, fn: Callable, *args: Any) -> cf.Future:
         return self._pool.submit(fn, *args)
 
-    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
-        """Finished futures as they finish; waits in short steps so progress() can be read between."""
-        pending = set(futures)
-        while pending:
-            done, pending = cf.wait(pending, timeout=0.25, return_when=cf.FIRST_COMPLETED)
-            if not done:
-                yield None  # nothing finished yet: the caller may look at progress()
-            yield from done
+    def wait(self, futures: Iterable[Any], timeout: float) -> list[Any]:
+        return list(cf.wait(list(futures), timeout=timeout, return_when=cf.FIRST_COMPLETED).done)
+
+    def done(self, futures: Iterable[Any]) -> list[Any]:
+        return [f for f in futures if f.done()]
 
     def progress(self) -> list[tuple[Any, int]]:
         reports = []
@@ -167,15 +178,23 @@ class DaskCluster:
         except OSError as error:
             raise ConnectionError(f"cannot reach the Dask scheduler at {address}: {error}") from None
         self.workers = max(1, sum(w.get("nthreads", 1) for w in self._client.scheduler_info()["workers"].values()))
+        self.parent_works = False  # the cluster's workers do it all
         self._client.run(tune_worker)  # Dask starts its workers fresh (spawn), so this is safe there
 
     def submit(self, fn: Callable, *args: Any) -> Any:
         return self._client.submit(fn, *args, pure=False)
 
-    def as_completed(self, futures: Iterable[Any]) -> Iterator[Any]:
-        from distributed import as_completed
+    def wait(self, futures: Iterable[Any], timeout: float) -> list[Any]:
+        """Polls: distributed.wait wants a default client, and rig's is not one (set_as_default=False)."""
+        futures, deadline = list(futures), time.monotonic() + timeout
+        while True:
+            done = self.done(futures)
+            if done or time.monotonic() >= deadline:
+                return done
+            time.sleep(0.02)
 
-        return iter(as_completed(list(futures), loop=self._client.loop))
+    def done(self, futures: Iterable[Any]) -> list[Any]:
+        return [f for f in futures if f.done()]
 
     def progress(self) -> list[tuple[Any, int]]:
         return []  # per finished task only: workers elsewhere cannot reach a local queue

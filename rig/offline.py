@@ -10,6 +10,8 @@ import itertools
 import json
 import sys
 import time
+from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -75,10 +77,29 @@ def parse_variant(spec: str) -> tuple[str, dict[str, str]]:
 Variant = tuple[str | None, dict]  # (estimator name or None for the log's own, overrides)
 
 
-def _prepare_and_estimate(path: str, options: AnalysisOptions, variants: list[tuple[int, Variant]],
-                          key: int = 0) -> tuple[PreparedLog, list[tuple[int, Result]]]:
-    """One worker task: prepare a log, then run the (numbered) variants asked for on it. Frames
-    done are reported as they go (rig.executors.report_progress), at most once a second."""
+@dataclass(frozen=True)
+class _Task:
+    """One unit of batch work: prepare a log (path given) or reuse a prepared one, then run the
+    numbered variants on it. Picklable, so it runs the same here, in a pool or on Dask."""
+
+    log: int  # the log's index in the batch
+    variants: tuple[tuple[int, Variant], ...]
+    path: str | None = None
+    options: AnalysisOptions | None = None
+    prepared: PreparedLog | None = None
+
+
+def _run_task(task: _Task, frames_done=None) -> tuple[PreparedLog | None, list[tuple[int, Result]]]:
+    """(the log prepared here, or None if it came prepared; the numbered results)."""
+    prepared = task.prepared
+    if prepared is None:
+        prepared = prepare(task.path, task.options, frames_done or _reporter(task.log))
+    results = [(k, estimate(prepared, name, overrides)) for k, (name, overrides) in task.variants]
+    return (prepared if task.prepared is None else None), results
+
+
+def _reporter(key: int):
+    """Frames done, sent to the batch's progress from a pool worker, at most once a second."""
     last = [0.0]
 
     def frames_done(n: int) -> None:
@@ -87,12 +108,7 @@ def _prepare_and_estimate(path: str, options: AnalysisOptions, variants: list[tu
             last[0] = now
             report_progress(key, n)
 
-    prepared = prepare(path, options, frames_done)
-    return prepared, _estimate_many(prepared, variants)
-
-
-def _estimate_many(prepared: PreparedLog, variants: list[tuple[int, Variant]]) -> list[tuple[int, Result]]:
-    return [(k, estimate(prepared, name, overrides)) for k, (name, overrides) in variants]
+    return frames_done
 
 
 class BatchProgress:
@@ -107,14 +123,19 @@ class BatchProgress:
         self.logs, self.logs_done, self.frames_done = len(paths), 0, 0
         self.tasks, self.tasks_done = 0, 0
         self.running: dict[int, int] = {}  # log index -> frames done so far, of logs being prepared
+        self.prepared: set[int] = set()  # logs whose frames are all counted (late reports are stale)
 
     def frames(self, n: int, key: int) -> None:
         """Frames done so far of a log being prepared (here, or reported by a worker)."""
+        if key in self.prepared:
+            return
         self.running[key] = n
         self._show(self.frames_done + sum(self.running.values()))
 
     def task_done(self, frames: int = 0, log_done: bool = False, key: int | None = None) -> None:
-        self.running.pop(key, None)
+        if frames or log_done:
+            self.running.pop(key, None)
+            self.prepared.add(key)
         self.tasks_done += 1
         self.logs_done += int(log_done)
         self.frames_done += frames
@@ -135,54 +156,70 @@ def run_batch(paths: list[Path], options: AnalysisOptions, variants: list[Varian
               label: str) -> list[tuple[Path, PreparedLog | Exception, list[Result]]]:
     """Prepare every log once and run every variant on it, spread over the executor's workers.
 
-    With more workers than logs the variants go out as tasks of their own. A log that cannot be
-    read is reported in its row (its exception), not fatal to the others."""
+    Work is a queue of tasks: one per log, then, with more workers than logs, the variants in
+    chunks of their own. A local pool is kept a few tasks ahead while this process works the
+    queue too; Dask gets everything at once. A log that cannot be read is reported in its row
+    (its exception), not fatal to the others."""
     progress = BatchProgress(label, paths, options.image_topic, getattr(args, "quiet", False))
     executor = open_executor(getattr(args, "jobs", None), getattr(args, "scheduler", None),
                              len(paths) * len(variants))
-    numbered = list(enumerate(variants))
+    numbered = tuple(enumerate(variants))
     split = executor.workers > len(paths) and len(variants) > 1
     chunks = [numbered[k::executor.workers] for k in range(min(executor.workers, len(numbered)))] if split else []
+    pending = deque(_Task(i, () if split else numbered, str(p), options) for i, p in enumerate(paths))
     progress.tasks = len(paths) * (1 + len(chunks))
     prepared: dict[int, PreparedLog | Exception] = {}
     results: dict[int, list[tuple[int, Result]]] = {i: [] for i in range(len(paths))}
+    ahead = 2 * (executor.workers - 1) if executor.parent_works else len(paths) * (1 + len(chunks))
+    in_flight: dict[Any, _Task] = {}
 
-    def first_stage_done(i: int, outcome: PreparedLog | Exception, found: list) -> None:
-        prepared[i] = outcome
-        results[i].extend(found)
-        frames = len(outcome.track.t) if isinstance(outcome, PreparedLog) else 0
-        progress.task_done(frames, log_done=not chunks or not isinstance(outcome, PreparedLog), key=i)
+    def finished(task: _Task, outcome) -> None:
+        """Book a task's outcome; a newly prepared log queues its variant chunks."""
+        if task.path is None:  # a chunk of variants: its errors are the batch's (bad settings)
+            results[task.log].extend(outcome[1])
+            progress.task_done(key=task.log)
+            return
+        if isinstance(outcome, Exception):  # one unreadable log must not sink the batch
+            prepared[task.log] = outcome
+            progress.task_done(log_done=True, key=task.log)
+            return
+        log, found = outcome
+        prepared[task.log] = log
+        results[task.log].extend(found)
+        pending.extend(_Task(task.log, chunk, prepared=log) for chunk in chunks)
+        progress.task_done(len(log.track.t), log_done=not chunks, key=task.log)
+
+    def collect(futures) -> None:
+        for future in futures:
+            task = in_flight.pop(future)
+            try:
+                outcome = future.result()
+            except Exception as error:
+                if task.path is None:
+                    raise
+                outcome = error
+            finished(task, outcome)
 
     try:
-        if executor.workers == 1:  # inline: frame-level progress
-            for i, path in enumerate(paths):
+        while pending or in_flight:
+            keep = 1 if executor.parent_works else 0  # a task for this process itself
+            while len(pending) > keep and len(in_flight) < ahead:
+                task = pending.popleft()
+                in_flight[executor.submit(_run_task, task)] = task
+            if pending and executor.parent_works:
+                task = pending.popleft()
                 try:
-                    log = prepare(path, options, lambda n, key=i: progress.frames(n, key))
-                    first_stage_done(i, log, _estimate_many(log, numbered))
-                except Exception as error:  # one unreadable log must not sink the batch
-                    first_stage_done(i, error, [])
-        else:
-            stage1 = {executor.submit(_prepare_and_estimate, str(p), options, [] if split else numbered, i): i
-                      for i, p in enumerate(paths)}
-            stage2: dict[Any, int] = {}
-            for future in executor.as_completed(stage1):
-                for key, n in executor.progress():
-                    progress.frames(n, key)
-                if future is None:
-                    continue
-                i = stage1[future]
-                try:
-                    log, found = future.result()
+                    outcome = _run_task(task, lambda n, key=task.log: progress.frames(n, key))
                 except Exception as error:
-                    first_stage_done(i, error, [])
-                    continue
-                first_stage_done(i, log, found)
-                stage2.update({executor.submit(_estimate_many, log, chunk): i for chunk in chunks})
-            for future in executor.as_completed(stage2):
-                if future is None:
-                    continue
-                results[stage2[future]].extend(future.result())
-                progress.task_done(log_done=False)
+                    if task.path is None:
+                        raise
+                    outcome = error
+                finished(task, outcome)
+            elif in_flight:
+                collect(executor.wait(in_flight, timeout=0.25))
+            for key, n in executor.progress():
+                progress.frames(n, key)
+            collect(executor.done(in_flight))
     except BaseException:
         executor.close(abort=True)
         raise
