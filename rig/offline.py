@@ -187,7 +187,7 @@ def run_batch(paths: list[Path], options: AnalysisOptions, variants: list[Varian
         prepared[task.log] = log
         results[task.log].extend(found)
         pending.extend(_Task(task.log, chunk, prepared=log) for chunk in chunks)
-        progress.task_done(len(log.track.t), log_done=not chunks, key=task.log)
+        progress.task_done(len(log.track.t), log_done=True, key=task.log)  # its frames are all read
 
     def collect(futures) -> None:
         for future in futures:
