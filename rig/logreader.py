@@ -13,10 +13,18 @@ Damage is survived, not fatal: what cannot be read is skipped and described in `
 per damaged part. A complete log is read chunk by chunk through its index, so a chunk that fails
 its CRC or will not decompress costs only its own messages (counted from its message indexes). A
 log without a usable index (the process crashed, or the summary is damaged) is scanned record by
-record up to the last complete one; a record header that makes no sense ends the scan, and the
-bytes after it are reported lost. A message that will not decode is skipped and counted per
-topic. Only a file that is not MCAP at all, an image encoding rig does not read, or an image
-topic with no readable frame raise LogError (bad input), naming the path.
+record up to the last complete one. A record header that makes no sense (an unknown opcode, a
+length running past the end) does not end the scan: it searches on for the next whole chunk (a
+plausible chunk header whose data decompresses and passes its CRC) and resumes there, reporting
+the bytes it skipped. Only chunks are searched for: messages live in them (and, in rig logs and
+most others, the schema and channel records too), and a chunk's CRC makes a false find all but
+impossible; metadata or attachments in the skipped bytes are lost with them. If no chunk follows,
+the bytes after the damage are reported lost. (A damaged length that still fits in the file
+frames garbage until a header makes no sense; the search starts there.) verify() reads every chunk
+of a complete log, whose summary() and metadata() read only its index. A message that will not
+decode is skipped and counted per topic. Only a file that is not MCAP at all, an image encoding
+rig does not read, or an image topic with no readable frame raise LogError (bad input), naming
+the path.
 
 Iterators open their own file handle, so several may run interleaved (e.g. frames beside
 messages) and each stays valid until exhausted.
@@ -25,6 +33,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import struct
 import zlib
 from dataclasses import dataclass, field
@@ -63,6 +72,15 @@ _READERS: dict[int, Callable[[ReadDataStream, int], McapRecord]] = {
     Opcode.SUMMARY_OFFSET: lambda s, n: SummaryOffset.read(s), Opcode.DATA_END: lambda s, n: DataEnd.read(s),
 }
 _MESSAGE_RECORDS = frozenset({Opcode.CHUNK, Opcode.MESSAGE_INDEX, Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL})
+# a chunk record up to its compression name: opcode, length, message start/end time, uncompressed
+# size and CRC, compression name length; then the name and the length of the compressed data
+_CHUNK_HEAD = struct.Struct("<BQQQQII")
+_CHUNK_FIELDS = _CHUNK_HEAD.size - _RECORD_HEAD.size + 8  # a chunk's body bytes besides name and data
+_COMPRESSIONS = frozenset({b"", b"lz4", b"zstd"})
+# where a chunk may start: its opcode, then after 36 bytes of lengths, times and CRC a known
+# compression name (a regex, so the bytes that cannot be one are passed over in C, not Python)
+_CHUNK_START = re.compile(rb"\x06.{36}(?:\0\0\0\0|\x03\0\0\0lz4|\x04\0\0\0zstd)", re.DOTALL)
+_SEARCH_BLOCK = 1 << 20  # bytes searched at a time for a chunk to resume a scan at
 
 
 class LogError(ValueError):
@@ -137,6 +155,7 @@ class LogReader:
         # when asked for, as the clock offset is only known once the metadata has been read
         self._lost: dict[object, str | Callable[[], str]] = {}
         self._skipped: dict[object, tuple[int, str]] = {}  # counted: the most one read found
+        self._resumes: dict[int, int | None] = {}  # scan stopped at -> resumed at (None: the rest lost)
         self._complete = self._size >= 2 * MAGIC_SIZE and self._tail() == _MAGIC
         self._end = self._size - MAGIC_SIZE if self._complete else self._size  # where records stop
         self._index = self._read_index()
@@ -168,11 +187,19 @@ class LogReader:
 
     def attachments(self) -> list[tuple[str, str, bytes]]:
         """(name, media_type, data) of every attachment whose CRC holds, in file order."""
-        if self._index is not None:
-            records = self._indexed_records(self._index.attachment_indexes, Opcode.ATTACHMENT)
-        else:
-            records = (r for _, r in self._scanned({Opcode.ATTACHMENT}))
-        return [(a.name, a.media_type, a.data) for a in records if isinstance(a, Attachment)]
+        return [(a.name, a.media_type, a.data) for a in self._attachment_records()]
+
+    def verify(self) -> list[str]:
+        """Read every chunk and attachment, checking CRCs and decompression, and return losses.
+
+        summary() and metadata() of a complete log read only its index, so they cannot see a
+        chunk that went bad; this reads the whole file, one record in memory at a time. Message
+        payloads are not decoded: that is the container checked, not the messages."""
+        for _ in self._messages(None):
+            pass
+        for _ in self._attachment_records():
+            pass
+        return self.losses
 
     def summary(self) -> dict:
         """Topics with schema names and message counts, start/end (rig clock s), duration (s).
@@ -325,8 +352,7 @@ class LogReader:
             return f"record header at byte {stop.pos} damaged ({stop}): the remaining {rest} bytes unreadable, lost"
         cut = f"file cut short (not closed cleanly): the last {rest} bytes"
         if stop.opcode == Opcode.CHUNK and rest >= _RECORD_HEAD.size + 16:
-            file.seek(stop.pos + _RECORD_HEAD.size)
-            start, end = struct.unpack("<QQ", file.read(16))
+            start, end = _chunk_times(file, stop.pos)
             return lambda: f"{cut}, a partly written chunk{self._span(start, end)}, unreadable, lost"
         return f"{cut}, a partly written record, unreadable, lost"
 
@@ -334,22 +360,78 @@ class LogReader:
         """(offset, record) of the wanted opcodes in file order, by a scan of the data section (a
         log without a usable index). Damage is noted in losses; a chunk that will not parse comes
         as a _LostChunk."""
+        last_chunk: int | None = None  # offset of the last chunk framed, for the times a gap spans
         with open(self.path, "rb") as file:
-            try:
-                for offset, opcode, length in self._headers(file, MAGIC_SIZE, self._end):
-                    if opcode in (Opcode.DATA_END, Opcode.FOOTER):
-                        return
-                    if opcode not in wanted:
-                        continue
-                    try:
-                        yield offset, self._record(file, offset, opcode, length)
-                    except _Unreadable as error:
+            pos: int | None = MAGIC_SIZE
+            while pos is not None:
+                try:
+                    for offset, opcode, length in self._headers(file, pos, self._end):
+                        if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+                            return
                         if opcode == Opcode.CHUNK:
-                            yield offset, _LostChunk(offset, str(error))
-                        elif opcode != Opcode.MESSAGE_INDEX:  # only ever read to count a lost chunk
-                            self._skip_record(offset, opcode, error)
-            except _Stop as stop:
-                self._lost["end"] = self._stopped(file, stop)
+                            last_chunk = offset
+                        if opcode not in wanted:
+                            continue
+                        try:
+                            yield offset, self._record(file, offset, opcode, length)
+                        except _Unreadable as error:
+                            if opcode == Opcode.CHUNK:
+                                yield offset, _LostChunk(offset, str(error))
+                            elif opcode != Opcode.MESSAGE_INDEX:  # only ever read to count a lost chunk
+                                self._skip_record(offset, opcode, error)
+                    return
+                except _Stop as stop:
+                    pos = self._resume(file, stop, last_chunk)
+
+    def _resume(self, file: BinaryIO, stop: _Stop, last_chunk: int | None) -> int | None:
+        """Where a scan stopped by a senseless header resumes: the next whole chunk, the bytes
+        skipped noted in losses; None if none follows (the rest noted lost). Found once per log,
+        as every read of a log without an index scans it (metadata, frames, counts)."""
+        if stop.pos not in self._resumes:
+            resume = self._resumes[stop.pos] = self._next_chunk(file, stop.pos + 1)
+            self._lost[("header", stop.pos)] = (self._stopped(file, stop) if resume is None
+                                                else self._skipped_line(file, stop, last_chunk, resume))
+        return self._resumes[stop.pos]
+
+    def _skipped_line(self, file: BinaryIO, stop: _Stop, last_chunk: int | None, resume: int) -> Callable[[], str]:
+        """The loss line for bytes a scan skipped: where, and the log times the gap spans (from
+        the end of the last chunk before it to the start of the chunk after), so what it held."""
+        before = _chunk_times(file, last_chunk)[1] if last_chunk is not None else None
+        after = _chunk_times(file, resume)[0]
+
+        def line() -> str:
+            span = (f"t {self._t(before):.2f}-{self._t(after):.2f} s" if before is not None
+                    else f"before t {self._t(after):.2f} s")
+            return (f"record header at byte {stop.pos} damaged ({stop}): bytes {stop.pos}-{resume - 1} skipped, "
+                    f"scanning resumed at the next chunk (byte {resume}); any messages logged {span} lost")
+        return line
+
+    def _next_chunk(self, file: BinaryIO, start: int) -> int | None:
+        """The offset of the first whole chunk at or after start, or None. Searched a block at a
+        time (memory stays bounded); a candidate must match _CHUNK_START and then the chunk
+        header's internal consistency, which rules out nearly every stray 0x06 byte before any
+        chunk data is read and decompressed."""
+        pos = start
+        while pos < self._end:
+            file.seek(pos)
+            block = file.read(min(_SEARCH_BLOCK + _CHUNK_HEAD.size + 4 + 8, self._end - pos))
+            found = _CHUNK_START.search(block)
+            while found is not None and found.start() < _SEARCH_BLOCK:
+                i = found.start()
+                length = _chunk_length(block, i, self._end - pos - i)
+                if length is not None and self._whole_chunk(file, pos + i, length):
+                    return pos + i
+                found = _CHUNK_START.search(block, i + 1)
+            pos += _SEARCH_BLOCK
+        return None
+
+    def _whole_chunk(self, file: BinaryIO, offset: int, length: int) -> bool:
+        """True if the chunk at offset reads, decompresses and passes its CRC."""
+        try:
+            _open_chunk(self._record(file, offset, Opcode.CHUNK, length))
+        except _Unreadable:
+            return False
+        return True
 
     def _indexed_records(self, indexes: list, opcode: int) -> Iterator[McapRecord]:
         """The records an index points to (metadata, attachments); damaged ones noted and skipped."""
@@ -362,6 +444,13 @@ class LogReader:
 
     def _skip_record(self, offset: int, opcode: int, error: _Unreadable) -> None:
         self._lost[offset] = f"{_name(opcode)} record at byte {offset} unreadable ({error}): skipped"
+
+    def _attachment_records(self) -> Iterator[Attachment]:
+        if self._index is not None:
+            records = self._indexed_records(self._index.attachment_indexes, Opcode.ATTACHMENT)
+        else:
+            records = (r for _, r in self._scanned({Opcode.ATTACHMENT}))
+        return (r for r in records if isinstance(r, Attachment))
 
     def _metadata_records(self) -> Iterator[Metadata]:
         if self._index is not None:
@@ -676,6 +765,30 @@ def _check_attachment(file: BinaryIO, offset: int, attachment: Attachment) -> No
         file.seek(offset + _RECORD_HEAD.size)
         if zlib.crc32(file.read(body - 4)) != stored:
             raise _Unreadable("CRC mismatch")
+
+
+def _chunk_times(file: BinaryIO, offset: int) -> tuple[int, int]:
+    """Log time ns of the first and last message of the chunk at offset, from its header."""
+    file.seek(offset + _RECORD_HEAD.size)
+    start, end = struct.unpack("<QQ", file.read(16))
+    return start, end
+
+
+def _chunk_length(block: bytes, i: int, room: int) -> int | None:
+    """The body length of the chunk whose header starts at block[i], if that header is plausible
+    (the record fits in the room left in the file, a known compression, a data length that adds
+    up to the record length, times in order), else None: cheap, so stray 0x06 bytes cost little."""
+    if i + _CHUNK_HEAD.size > len(block):
+        return None
+    _, length, start, end, size, _, n = _CHUNK_HEAD.unpack_from(block, i)
+    at = i + _CHUNK_HEAD.size
+    if n > 4 or start > end or _RECORD_HEAD.size + length > room or at + n + 8 > len(block) \
+            or block[at:at + n] not in _COMPRESSIONS:
+        return None
+    (data,) = struct.unpack_from("<Q", block, at + n)
+    if data != length - _CHUNK_FIELDS - n or (n == 0 and size != data):
+        return None
+    return length
 
 
 def _open_chunk(chunk: McapRecord) -> list[McapRecord]:

@@ -452,13 +452,18 @@ def matched_lag_table(sweeps: dict[str, tuple[str | None, list]], params: tuple[
 
 
 def cmd_info(args) -> int:
+    """Topics, counts and metadata from the index. --verify reads every chunk as well, as the
+    index cannot show a chunk gone bad: exit 1 if it finds damage (a finding about the log, like a
+    failed check; exit 2 stays for input that is not a readable MCAP log)."""
     with LogReader(args.log) as reader:
         summary = reader.summary()
         meta = reader.metadata()
-        losses = reader.losses  # what reading the summary and metadata found damaged
+        # without --verify, what reading the summary and metadata found damaged
+        losses = reader.verify() if args.verify else reader.losses
+    code = 1 if args.verify and losses else 0
     if args.json:
         print(json.dumps({"summary": summary, "metadata": meta, "losses": losses}, default=str))
-        return 0
+        return code
     print(f"{args.log}")
     print(f"  duration {summary['duration']:.3f} s, {summary['messages']} messages"
           + ("" if summary.get("complete", True) else "  (file not finished cleanly: recovered by scanning)"))
@@ -469,7 +474,7 @@ def cmd_info(args) -> int:
         print(f"  [{name}] {text if len(text) < 160 else text[:157] + '...'}")
     for loss in losses:
         print(f"  note: {loss}")
-    return 0
+    return code
 
 
 def add_commands(sub) -> None:
@@ -521,4 +526,6 @@ def add_commands(sub) -> None:
     i = sub.add_parser("info", help="topics, counts, duration, metadata of a log")
     i.add_argument("log")
     i.add_argument("--json", action="store_true")
+    i.add_argument("--verify", action="store_true",
+                   help="read every chunk, checking CRCs and decompression; exit 1 if any is damaged")
     i.set_defaults(func=cmd_info)

@@ -1,6 +1,8 @@
 """Damaged logs: what is readable is read, what is not is listed in LogReader.losses, never a traceback."""
 import io
+import json
 import struct
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -126,15 +128,101 @@ def test_a_bad_chunk_in_a_cut_log_is_counted_from_the_message_indexes_after_it(l
     assert losses == [chunk_lost(data, bad)]
 
 
-def test_a_damaged_record_header_ends_a_scan_with_the_rest_reported(log):
+def t_s(ns: int) -> str:
+    return f"{(ns - OFFSET_NS) / 1e9:.2f}"
+
+
+def skipped_line(chunks, last: int, k: int, at: int, reason: str) -> str:
+    """The loss line for a scan that stopped at byte `at` after framing chunks[last] and resumed at chunks[k]."""
+    resume = chunks[k].chunk_start_offset
+    return (f"record header at byte {at} damaged ({reason}): bytes {at}-{resume - 1} skipped, scanning resumed "
+            f"at the next chunk (byte {resume}); any messages logged "
+            f"t {t_s(chunks[last].message_end_time)}-{t_s(chunks[k].message_start_time)} s lost")
+
+
+@pytest.mark.parametrize("where", ["opcode", "length"])
+def test_a_damaged_record_header_in_a_crashed_log_is_skipped_to_the_next_chunk(log, where):
+    """A crashed log (no footer, so scanned) with chunk 5's header damaged mid-file: the scan
+    resumes at chunk 6, so only chunk 5's frames are lost, and the loss line names the bytes skipped."""
     path, data, chunks = log
+    crashed = data[:chunks[9].chunk_start_offset]
+    whole, _ = seqs(write(path, crashed))
     at = chunks[5].chunk_start_offset
-    damaged = bytearray(data[:chunks[9].chunk_start_offset])
-    damaged[at] = 0x42  # no such opcode
+    damaged = bytearray(crashed)
+    if where == "opcode":
+        damaged[at] = 0x42  # no such opcode
+        reason = "opcode 0x42"
+    else:
+        damaged[at + 8] ^= 0xFF  # the top byte of its length: far past the end of the file
+        length = struct.unpack_from("<Q", damaged, at + 1)[0]
+        reason = f"chunk of {length} bytes runs past the end"
     got, losses = seqs(write(path, damaged))
-    assert got == list(range(first_frame(data, chunks[5])))
+    lost = held(data, chunks[5])[0]
+    assert got == [i for i in whole if i not in lost]
+    assert len(got) == len(whole) - len(lost) > first_frame(data, chunks[6])  # frames after the damage too
+    assert losses == [skipped_line(chunks, 4, 6, at, reason)]
+
+
+def test_the_search_for_the_next_chunk_streams(log):
+    """16 MB of noise between a damaged header and the next chunk: searched in blocks, so memory
+    stays at about a block (1 MiB), not the bytes skipped."""
+    path, data, chunks = log
+    at, resume = chunks[5].chunk_start_offset, chunks[6].chunk_start_offset
+    noise = np.random.default_rng(5).bytes(16 << 20)
+    damaged = data[:at] + b"\x42" + data[at + 1:resume] + noise + data[resume:chunks[9].chunk_start_offset]
+    out = write(path, damaged)
+    tracemalloc.start()
+    try:
+        with LogReader(out) as reader:
+            got = [f.seq for f in reader.frames()]
+            losses = reader.losses
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert got == [i for i in range(first_frame(data, chunks[9])) if i not in held(data, chunks[5])[0]]
+    assert [line.split(";")[0] for line in losses] == [
+        f"record header at byte {at} damaged (opcode 0x42): bytes {at}-{resume + len(noise) - 1} skipped, "
+        f"scanning resumed at the next chunk (byte {resume + len(noise)})"]
+    assert peak < 4e6, f"peak {peak / 1e6:.1f} MB searching {len(noise) / 1e6:.0f} MB"
+
+
+def test_a_damaged_message_index_header_costs_no_frames(log):
+    path, data, chunks = log
+    at = chunks[3].chunk_start_offset + chunks[3].chunk_length  # its first message index
+    damaged = bytearray(data[:chunks[9].chunk_start_offset])
+    damaged[at] = 0x42
+    got, losses = seqs(write(path, damaged))
+    assert got == list(range(first_frame(data, chunks[9])))
+    assert losses == [skipped_line(chunks, 3, 4, at, "opcode 0x42")]
+
+
+def test_a_damaged_record_header_with_no_chunk_after_it_ends_the_scan(log):
+    path, data, chunks = log
+    at = chunks[8].chunk_start_offset
+    damaged = bytearray(data[:chunks[9].chunk_start_offset])
+    damaged[at] = 0x42
+    got, losses = seqs(write(path, damaged))
+    assert got == list(range(first_frame(data, chunks[8])))
     assert losses == [f"record header at byte {at} damaged (opcode 0x42): the remaining "
                       f"{len(damaged) - at} bytes unreadable, lost"]
+
+
+def test_info_verify_reads_every_chunk(log, capsys):
+    """`rig info` reads the index only; --verify reads every chunk: exit 0 when clean, 1 with
+    the damage noted (a finding about the log, not bad input)."""
+    path, data, chunks = log
+    capsys.readouterr()
+    assert main(["info", str(path), "--verify"]) == 0
+    assert "note:" not in capsys.readouterr().out
+    bad = chunks[4]
+    damaged = write(path, flipped(data, bad.chunk_start_offset + bad.chunk_length // 2))
+    assert main(["info", str(damaged)]) == 0  # the index alone looks sound
+    assert "note:" not in capsys.readouterr().out
+    assert main(["info", str(damaged), "--verify"]) == 1
+    out = capsys.readouterr().out
+    assert [line for line in out.splitlines() if "note:" in line] == [f"  note: {chunk_lost(data, bad)}"]
+    assert main(["info", str(damaged), "--verify", "--json"]) == 1
+    assert json.loads(capsys.readouterr().out)["losses"] == [chunk_lost(data, bad)]
 
 
 def test_damaged_metadata_and_attachment_are_skipped(log):

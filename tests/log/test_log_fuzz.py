@@ -1,5 +1,6 @@
 """Fuzz: a real rig log cut at random bytes and with random single bytes flipped. `rig analyze` and
-`rig info` always end with 0, 1 or 2 and no traceback; a damaged chunk costs its frames, not the run."""
+`rig info` (also with --verify) always end with 0, 1 or 2 and no traceback; a damaged chunk costs its
+frames, not the run, and a damaged record header in a scanned log costs the bytes up to the next chunk."""
 import random
 
 import pytest
@@ -50,14 +51,17 @@ def run(capsys, *argv: str) -> tuple[int, str, str]:
 
 
 def check(capsys, path, label: str) -> tuple[int, str]:
-    """analyze and info on one damaged log: a clean exit code, and one error line when not 0."""
-    for command in ("analyze", "info"):
-        code, out, err = run(capsys, command, str(path))
+    """analyze, info and info --verify on one damaged log: a clean exit code, and one error line
+    when not 0 (but for --verify's 1: damage found, noted on stdout)."""
+    for command in (["analyze"], ["info"], ["info", "--verify"]):
+        code, out, err = run(capsys, *command, str(path))
         assert code in (0, 1, 2), f"{label}: rig {command} exited {code}"
         assert "Traceback" not in out + err, f"{label}: rig {command}: {err}"
-        if code:
+        if command[-1] == "--verify" and code == 1:
+            assert not err and "  note: " in out, f"{label}: {out}{err}"
+        elif code:
             assert len(err.splitlines()) == 1 and err.startswith("rig: error: "), f"{label}: {err}"
-        if command == "analyze":
+        if command == ["analyze"]:
             result = code, out
     return result
 
@@ -98,3 +102,20 @@ def test_random_byte_flips(rig_log, tmp_path, capsys, cut):
             damaged_chunks += 1
             assert code == 0 and "unreadable (" in out and " lost" in out, f"flip at {offset}: {out}"
     assert damaged_chunks >= 5  # most of a rig log is chunks of frames
+
+
+@pytest.mark.parametrize("byte", [0, 8], ids=["opcode", "length"])
+def test_damaged_chunk_headers_in_a_scanned_log(rig_log, tmp_path, capsys, byte):
+    """Each chunk header of a cut log damaged in turn (an unknown opcode, or a length far past
+    the end): the scan resumes at the next chunk, so the run is still analysed."""
+    data, chunks = rig_log
+    data = data[:chunks[-1].chunk_start_offset + 1000]
+    path = tmp_path / "header.mcap"
+    # the first chunks hold the channel records; the last one is cut, so the one before has none after it
+    for chunk in chunks[2:-2]:
+        damaged = bytearray(data)
+        damaged[chunk.chunk_start_offset + byte] ^= 0x40 if byte == 0 else 0xFF
+        path.write_bytes(bytes(damaged))
+        code, out = check(capsys, path, f"header of the chunk at {chunk.chunk_start_offset}")
+        assert code == 0 and f"record header at byte {chunk.chunk_start_offset} damaged" in out \
+            and "scanning resumed at the next chunk" in out, out
