@@ -474,6 +474,8 @@ def cmd_info(args) -> int:
         print(f"  [{name}] {text if len(text) < 160 else text[:157] + '...'}")
     for loss in losses:
         print(f"  note: {loss}")
+    if args.verify and not losses:
+        print("  verified: every chunk and attachment read back intact")
     return code
 
 

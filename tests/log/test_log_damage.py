@@ -213,7 +213,8 @@ def test_info_verify_reads_every_chunk(log, capsys):
     path, data, chunks = log
     capsys.readouterr()
     assert main(["info", str(path), "--verify"]) == 0
-    assert "note:" not in capsys.readouterr().out
+    clean = capsys.readouterr().out
+    assert "note:" not in clean and "verified: every chunk and attachment read back intact" in clean
     bad = chunks[4]
     damaged = write(path, flipped(data, bad.chunk_start_offset + bad.chunk_length // 2))
     assert main(["info", str(damaged)]) == 0  # the index alone looks sound
@@ -221,6 +222,7 @@ def test_info_verify_reads_every_chunk(log, capsys):
     assert main(["info", str(damaged), "--verify"]) == 1
     out = capsys.readouterr().out
     assert [line for line in out.splitlines() if "note:" in line] == [f"  note: {chunk_lost(data, bad)}"]
+    assert "verified" not in out
     assert main(["info", str(damaged), "--verify", "--json"]) == 1
     assert json.loads(capsys.readouterr().out)["losses"] == [chunk_lost(data, bad)]
 
