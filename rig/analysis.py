@@ -22,8 +22,8 @@ import numpy as np
 from estimator.models import get_model
 from estimator.registry import list_settings
 from rig.calibration import Calibration
-from rig.estimation import (GAIN_MARGIN, EstimatorConfig, build_estimator, build_extractor, fill_from_expected,
-                            rig_defaults)
+from rig.estimation import (EstimatorConfig, build_estimator, build_extractor, fill_from_expected, rig_defaults,
+                            smo_gain)
 from rig.expected import expected_params
 from rig.logreader import LogReader
 from rig.metrics import score
@@ -253,7 +253,7 @@ def prepare(path: str | Path, options: AnalysisOptions, progress: Progress | Non
 
 def _gain_from_track(config: EstimatorConfig, track: Track) -> EstimatorConfig:
     """A foreign log has no profile to size the SMO gain from (rig.estimation.derive_settings), but
-    its track shows how fast the marks move: M = GAIN_MARGIN x the 99th-percentile image speed, at
+    its track shows how fast the marks move: M = rig.estimation.smo_gain of the 99th-percentile image speed, at
     least the estimator's default, unless the user set M."""
     defaults = list_settings(config.name)
     if "M" not in defaults or "M" in config.settings or len(track.t) < 3:
@@ -261,8 +261,8 @@ def _gain_from_track(config: EstimatorConfig, track: Track) -> EstimatorConfig:
     speed = np.linalg.norm(np.diff(track.points, axis=0), axis=2) / np.diff(track.t)[:, None]
     speed = speed[np.isfinite(speed)]
     fastest = float(np.percentile(speed, 99)) if speed.size else 0.0
-    gain = max(float(defaults["M"]), round(GAIN_MARGIN * fastest, 3))
-    return EstimatorConfig(config.name, config.model, {**config.settings, "M": gain}, config.features)
+    return EstimatorConfig(config.name, config.model, {**config.settings, "M": smo_gain(fastest, defaults)},
+                           config.features)
 
 
 def frame_count(path: str | Path, image_topic: str | None = None) -> int:

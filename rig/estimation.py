@@ -42,6 +42,11 @@ class EstimatorConfig:
 Q_FLOOR = 1e-4  # smallest derived Kalman random-walk intensity: a motionless profile still adapts
 
 
+def smo_gain(speed: float, defaults: dict) -> float:
+    """The SMO gain for marks moving up to `speed` px/s: GAIN_MARGIN x that, at least the default."""
+    return max(float(defaults["M"]), round(GAIN_MARGIN * speed, 3))
+
+
 def random_walk_intensity(expected: np.ndarray, t: np.ndarray) -> float:
     """The Kalman filter's q for a motion: the expected parameters' quadratic variation per second,
     sum (delta theta)^2 / duration over the frames, the largest over the parameters.
@@ -78,7 +83,7 @@ def derive_settings(name: str, model: str, settings: dict, trajectory, markers: 
     out = {**rig_defaults(name), **settings}
     if "M" in defaults and "M" not in out:
         speed = max_image_speed(trajectory, markers, calibration)
-        out["M"] = max(float(defaults["M"]), round(GAIN_MARGIN * speed, 3))
+        out["M"] = smo_gain(speed, defaults)
     if "q" in defaults and "q" not in out:
         frames = np.arange(0.0, trajectory.duration, 1.0 / fps)
         out = fill_from_expected(name, out, expected_params(motion_model, trajectory, frames, markers, calibration),

@@ -14,7 +14,6 @@ import datetime as dt
 import html
 import io
 import json
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,11 +53,10 @@ def timeline_png(prepared: PreparedLog, result: Result, title: str) -> bytes:
     from rig.plot import plot_run
 
     track, context = prepared.track, prepared.context
-    with tempfile.TemporaryDirectory(prefix="rig-report-") as tmp:
-        path = Path(tmp) / "timeline.png"
-        plot_run(path, title, profile_time(track, context), result.params, result.estimated, prepared.expected,
-                 track.points, None, context.segments)
-        return path.read_bytes()
+    buf = io.BytesIO()
+    plot_run(buf, title, profile_time(track, context), result.params, result.estimated, prepared.expected,
+             track.points, None, context.segments)
+    return buf.getvalue()
 
 
 def pixel_tracks(prepared: PreparedLog) -> np.ndarray:

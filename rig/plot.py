@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import BinaryIO
 
 import matplotlib
 
@@ -28,9 +29,10 @@ def match_markers(points: np.ndarray, reference: np.ndarray) -> np.ndarray:
     return reference[:, list(best)]
 
 
-def plot_run(path: Path | str, title: str, t: np.ndarray, params: tuple[str, ...], estimated: np.ndarray,
+def plot_run(path: Path | str | BinaryIO, title: str, t: np.ndarray, params: tuple[str, ...], estimated: np.ndarray,
              expected: np.ndarray | None, points: np.ndarray | None, reference_points: np.ndarray | None = None,
-             segments: list[tuple[str, float, float]] | None = None) -> Path:
+             segments: list[tuple[str, float, float]] | None = None) -> Path | BinaryIO:
+    """Write the figure as PNG to a path, or to a binary file object (rig report embeds it)."""
     k = len(params)
     group_peak: dict[str, float] = {}
     if expected is not None:
@@ -71,8 +73,8 @@ def plot_run(path: Path | str, title: str, t: np.ndarray, params: tuple[str, ...
     ax.set_title("tracked feature points", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    path = Path(path)
-    fig.savefig(path, dpi=110)
+    path = Path(path) if isinstance(path, (str, Path)) else path
+    fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
     return path
 
