@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from drivers.clock import MonotonicClock
+from drivers.isolated import IsolatedStage
 from drivers.simulators.ur_sim.process import URSimulatorProcess, unused_loopback  # noqa: F401 (tests import it)
 from drivers.ur import URStage
 
@@ -79,6 +80,25 @@ def stage_factory(clock):
         stage = URStage(host, clock, **kw)
         stage.connect()
         stages.append(stage)
+        return stage
+
+    yield _make
+    for stage in stages:
+        stage.close()
+
+
+@pytest.fixture
+def isolated_stage_factory(clock):
+    """Factory: a connected URStage in its own process, as `open_stage("ur:HOST")` gives the rig.
+
+    Tests that cut the link use it: ur_rtde's reconnect after a lost link can crash its process
+    (see drivers/isolated.py), and here that is the driver process, not pytest."""
+    stages: list[IsolatedStage] = []
+
+    def _make(host: str, **kw) -> IsolatedStage:
+        stage = IsolatedStage(f"ur:{host}", clock, "drivers.ur", "URStage", host, **kw)
+        stages.append(stage)
+        stage.connect()
         return stage
 
     yield _make

@@ -44,27 +44,32 @@ def dashboard(host: str, command: str) -> str:
         return reader.readline().strip()
 
 
-def test_controller_killed_mid_run(start_sim, stage_factory, clock):
+# ur_rtde itself reports a lost link; its reconnect can instead crash the driver's process, which
+# the rig sees as the same fault (drivers/isolated.py). Either way: a StageError, within a second.
+LINK_LOST = ("lost the RTDE connection", "no RTDE data", "driver process died")
+
+
+def test_controller_killed_mid_run(start_sim, isolated_stage_factory, clock):
     sim = start_sim()
-    stage = stage_factory(sim.host)
+    stage = isolated_stage_factory(sim.host)
     run_line(stage, clock)
     time.sleep(0.3)
     assert stage.poll()
     sim.kill()
     error, after = poll_until_error(stage, timeout=3.0)
     assert error is not None and after < 1.0, after
-    assert "lost the RTDE connection" in str(error) or "no RTDE data" in str(error)
+    assert any(text in str(error) for text in LINK_LOST), error
     started = time.monotonic()
     stage.stop()
     stage.close()
     assert time.monotonic() - started < 3.0
-    with pytest.raises(StageError, match="not connected"):
+    with pytest.raises(StageError, match="closed"):
         stage.poll()
 
 
-def test_controller_frozen_mid_run(start_sim, stage_factory, clock):
+def test_controller_frozen_mid_run(start_sim, isolated_stage_factory, clock):
     sim = start_sim()
-    stage = stage_factory(sim.host)
+    stage = isolated_stage_factory(sim.host)
     run_line(stage, clock)
     time.sleep(0.3)
     sim.proc.send_signal(signal.SIGSTOP)
