@@ -10,6 +10,7 @@ import concurrent.futures as cf
 import multiprocessing
 import os
 import queue
+import threading
 import time
 from typing import Any, Callable, Iterable, Protocol
 
@@ -120,9 +121,10 @@ def tune_worker(progress_queue: Any = None) -> None:
 class LocalPool:
     """A process pool on this machine, `workers - 1` processes beside the caller, which works too.
 
-    The caller taking a share hides the pool's start-up (~0.85 s: a fresh interpreter importing
-    the analysis modules and loading the compiled kernels) behind work already under way: 8 logs
-    of 957 frames on 2 cores went from 1.36-1.76x to 1.67-1.84x the one-core rate.
+    The caller taking a share hides the pool's start-up (~0.6-0.8 s: the fork server importing
+    the analysis modules and loading the compiled kernels) behind work already under way. For
+    that, submit() never blocks: the first process start waits for the fork server's preload, so
+    a feeder thread hands the tasks to the pool while the caller gets on with its own.
 
     Workers come from a fork server that has imported the analysis modules but run nothing:
     forking this process instead would copy OpenCV's thread pool mid-use, and a worker touching it
@@ -138,9 +140,26 @@ class LocalPool:
         self._progress = context.Queue()
         self._pool = cf.ProcessPoolExecutor(max_workers=max(workers - 1, 1), mp_context=context,
                                             initializer=tune_worker, initargs=(self._progress,))
+        self._outbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._feeder = threading.Thread(target=self._feed, name="pool feeder", daemon=True)
+        self._feeder.start()
 
     def submit(self, fn: Callable, *args: Any) -> cf.Future:
-        return self._pool.submit(fn, *args)
+        future: cf.Future = cf.Future()
+        self._outbox.put((future, fn, args))
+        return future
+
+    def _feed(self) -> None:
+        while (item := self._outbox.get()) is not None:
+            future, fn, args = item
+            if not future.set_running_or_notify_cancel():
+                continue  # cancelled before it reached the pool (an abort)
+            try:
+                inner = self._pool.submit(fn, *args)
+            except Exception as error:  # the pool broke or was shut down
+                future.set_exception(error)
+                continue
+            inner.add_done_callback(lambda done, outer=future: _pass_on(done, outer))
 
     def wait(self, futures: Iterable[Any], timeout: float) -> list[Any]:
         return list(cf.wait(list(futures), timeout=timeout, return_when=cf.FIRST_COMPLETED).done)
@@ -160,9 +179,31 @@ class LocalPool:
         """Wait for the workers; on abort (Ctrl-C, an error) stop them now instead of letting the
         running tasks finish a log each."""
         if abort:
+            while True:  # tasks the feeder has not handed on yet never start
+                try:
+                    item = self._outbox.get_nowait()
+                except queue.Empty:
+                    break
+                if item is not None:
+                    item[0].cancel()
+        self._outbox.put(None)
+        self._feeder.join(timeout=None if not abort else 5.0)
+        if abort:
             for process in list(getattr(self._pool, "_processes", {}).values()):  # no public handle
                 process.terminate()
         self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _pass_on(inner: cf.Future, outer: cf.Future) -> None:
+    """Copy a pool future's outcome to the future submit() returned."""
+    if inner.cancelled():
+        outer.cancel() or outer.set_exception(cf.CancelledError())
+        return
+    error = inner.exception()
+    if error is not None:
+        outer.set_exception(error)
+    else:
+        outer.set_result(inner.result())
 
 
 class DaskCluster:

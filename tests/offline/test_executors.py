@@ -1,0 +1,70 @@
+"""The local pool's contract: futures behave as concurrent.futures', submit() hands work to a
+feeder thread (so the caller is not held while the fork server starts), and an abort leaves no
+task running and no process behind."""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import os
+import time
+
+import pytest
+
+from rig.executors import InlineExecutor, LocalPool
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def _fail(message: str) -> None:
+    raise ValueError(message)
+
+
+def _sleep(seconds: float) -> int:
+    time.sleep(seconds)
+    return os.getpid()
+
+
+def test_pool_results_and_errors_come_back_like_inline():
+    pool = LocalPool(2)
+    try:
+        futures = [pool.submit(_square, k) for k in range(6)]
+        failing = pool.submit(_fail, "bad settings")
+        done = set()
+        while len(done) < 7:
+            done.update(pool.wait(set(futures + [failing]) - done, timeout=10.0))
+        assert [f.result() for f in futures] == [InlineExecutor().submit(_square, k).result() for k in range(6)]
+        with pytest.raises(ValueError, match="bad settings"):
+            failing.result()
+    finally:
+        pool.close()
+
+
+def test_submit_returns_before_the_pool_has_started():
+    """The first process start waits for the fork server's preload; submit() must not."""
+    pool = LocalPool(2)
+    try:
+        future = pool.submit(_sleep, 0.0)
+        assert not future.done()  # handed on, not run in the caller
+        assert future.result(timeout=30.0) != os.getpid()
+    finally:
+        pool.close()
+
+
+def test_abort_cancels_what_has_not_started_and_ends_the_workers():
+    pool = LocalPool(2)
+    futures = [pool.submit(_sleep, 5.0) for _ in range(4)]
+    deadline = time.monotonic() + 30.0
+    while not getattr(pool._pool, "_processes", None) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    processes = list(pool._pool._processes.values())
+    assert processes
+    started = time.monotonic()
+    pool.close(abort=True)
+    assert time.monotonic() - started < 4.0  # did not wait for the 5 s tasks
+    for future in futures:  # cancelled, or failed because its worker was terminated: no result
+        assert future.done()
+        assert future.cancelled() or future.exception(timeout=0) is not None
+    for process in processes:
+        process.join(timeout=5.0)
+        assert not process.is_alive()
