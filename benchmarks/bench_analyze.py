@@ -5,11 +5,13 @@
 Makes one simulated circle run at 640x480, 30 fps (hard-linked --logs times into a folder), then:
 - one core: `rig analyze LOG --jobs 1` frames/s, against reading + decoding the frames alone
   (the floor) and the 600 frames/s target (20x real time);
-- batch: `rig analyze FOLDER` over every log with --jobs 1 pinned to one core, then --jobs 2 on
-  two cores: the speed-up, target >= 1.7x;
+- batch: `rig analyze FOLDER` over every log, each time a fresh `rig` process as a user runs it
+  (start-up included): --jobs 1 pinned to one core, then --jobs 2 on two cores, alternated
+  --repeat times because the machine is shared: the speed-up of each pair and their median,
+  target >= 1.7x;
 - Dask: the same batch through a local Dask cluster (2 worker processes on 127.0.0.1): its rate,
   and whether its numbers equal the pool's (they must, exactly).
-Everything runs in this process after a warm-up (imports, numba cache), so start-up does not count.
+The one-core and Dask figures run in this process after a warm-up (imports, numba cache).
 """
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ import contextlib
 import io
 import json
 import os
+import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -46,6 +50,14 @@ def rig_json(argv: list[str]) -> tuple[dict, float]:
     return json.loads(out.getvalue()), seconds
 
 
+def rig_process_seconds(argv: list[str]) -> float:
+    """Wall time of one fresh `rig` process (as from a shell), with this process's affinity."""
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import sys; from rig.cli import main; sys.exit(main(sys.argv[1:]))",
+                    *argv, "--quiet", "--json"], cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
 def pin(cores: int) -> None:
     allowed = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     if len(allowed) < cores:
@@ -64,6 +76,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=30.0, help="length of the run (s of motion)")
     ap.add_argument("--logs", type=int, default=8, help="logs in the batch")
+    ap.add_argument("--repeat", type=int, default=3, help="alternated serial/pooled batch pairs")
     args = ap.parse_args()
     all_cores = set(os.sched_getaffinity(0))
     with tempfile.TemporaryDirectory() as tmp:
@@ -83,10 +96,15 @@ def main() -> int:
         rig_json(["analyze", str(log), "--jobs", "1"])  # warm-up
         one_s = min(rig_json(["analyze", str(log), "--jobs", "1"])[1] for _ in range(3))
         floor_fps = max(read_only_fps(log) for _ in range(2))
-        serial, serial_s = rig_json(["analyze", str(batch), "--jobs", "1"])
-        os.sched_setaffinity(0, all_cores)
-        pin(2)
-        pooled, pooled_s = rig_json(["analyze", str(batch), "--jobs", "2"])
+        serial_s, pooled_s = [], []
+        for _ in range(args.repeat):
+            os.sched_setaffinity(0, all_cores)
+            pin(1)
+            serial_s.append(rig_process_seconds(["analyze", str(batch), "--jobs", "1"]))
+            os.sched_setaffinity(0, all_cores)
+            pin(2)
+            pooled_s.append(rig_process_seconds(["analyze", str(batch), "--jobs", "2"]))
+        pooled, pooled_here_s = rig_json(["analyze", str(batch), "--jobs", "2"])  # Dask's reference
         dask_s, same = float("nan"), None
         try:
             from distributed import LocalCluster
@@ -102,22 +120,25 @@ def main() -> int:
 
     one_fps = frames / one_s
     total = frames * args.logs
-    serial_fps, pooled_fps, dask_fps = total / serial_s, total / pooled_s, total / dask_s
-    speedup = pooled_fps / serial_fps
+    speedups = [a / b for a, b in zip(serial_s, pooled_s)]
+    speedup = statistics.median(speedups)
+    serial_fps, pooled_fps, dask_fps = total / min(serial_s), total / min(pooled_s), total / dask_s
     print(f"log: 640x480 at 30 fps, {frames} frames, {size_mb:.0f} MB")
     print(f"rig analyze, one core:               {one_fps:7.0f} frames/s ({one_fps / 30:.0f}x real time)")
     print(f"  baseline read + decode only:       {floor_fps:7.0f} frames/s   ratio analyze/baseline "
           f"{one_fps / floor_fps:.2f}")
     print(f"  target {ONE_CORE_TARGET:.0f} frames/s:                ratio {one_fps / ONE_CORE_TARGET:.2f} "
           f"({'ok' if one_fps >= ONE_CORE_TARGET else 'BELOW TARGET'})")
-    print(f"batch of {args.logs} logs, --jobs 1 on one core: {serial_fps:7.0f} frames/s")
-    print(f"batch of {args.logs} logs, --jobs 2 on two cores: {pooled_fps:7.0f} frames/s   speed-up {speedup:.2f} "
+    print(f"batch of {args.logs} logs, fresh `rig analyze` processes, best of {args.repeat}:")
+    print(f"  --jobs 1 on one core:              {serial_fps:7.0f} frames/s")
+    print(f"  --jobs 2 on two cores:             {pooled_fps:7.0f} frames/s")
+    print(f"  speed-up per pair: {', '.join(f'{x:.2f}' for x in speedups)}; median {speedup:.2f} "
           f"(target {SPEEDUP_TARGET}: {'ok' if speedup >= SPEEDUP_TARGET else 'BELOW TARGET'})")
     if same is None:
         print("dask: distributed not installed, skipped")
     else:
         print(f"batch on a local Dask cluster (2 workers): {dask_fps:7.0f} frames/s   ratio to the pool "
-              f"{dask_fps / pooled_fps:.2f}; numbers identical to the pool's: {'yes' if same else 'NO'}")
+              f"{pooled_here_s / dask_s:.2f} (both in this process); numbers identical to the pool's: {'yes' if same else 'NO'}")
     return 0 if same in (None, True) else 1
 
 

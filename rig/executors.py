@@ -131,10 +131,7 @@ class LocalPool:
     deadlocks (seen: cv2.setNumThreads in a forked child hangs in pthread_cond_destroy)."""
 
     def __init__(self, workers: int) -> None:
-        methods = multiprocessing.get_all_start_methods()
-        context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-        if context.get_start_method() == "forkserver":
-            context.set_forkserver_preload(["rig.worker_preload"])
+        context = _pool_context()
         self.workers = workers
         self.parent_works = True
         self._progress = context.Queue()
@@ -192,6 +189,27 @@ class LocalPool:
             for process in list(getattr(self._pool, "_processes", {}).values()):  # no public handle
                 process.terminate()
         self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _pool_context():
+    """The pool's multiprocessing context: a fork server preloading rig.worker_preload, else spawn."""
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if context.get_start_method() == "forkserver":
+        context.set_forkserver_preload(["rig.worker_preload"])
+    return context
+
+
+def start_fork_server() -> None:
+    """Start the pool's fork server now, without waiting for it.
+
+    It then loads the analysis modules (~0.6 s) while this process loads its own, instead of
+    after: on 8 logs on 2 cores the pool's first worker starts that much sooner. Harmless if no
+    pool follows (the server idles, and ends with this process)."""
+    if available_cores() > 1 and _pool_context().get_start_method() == "forkserver":
+        from multiprocessing import forkserver
+
+        forkserver.ensure_running()
 
 
 def _pass_on(inner: cf.Future, outer: cf.Future) -> None:

@@ -68,3 +68,19 @@ def test_abort_cancels_what_has_not_started_and_ends_the_workers():
     for process in processes:
         process.join(timeout=5.0)
         assert not process.is_alive()
+
+
+def test_batch_command_lines_start_the_fork_server_early(tmp_path):
+    from rig.cli import _may_pool
+
+    log, folder = tmp_path / "a.mcap", tmp_path / "logs"
+    log.write_bytes(b"")
+    folder.mkdir()
+    assert _may_pool(["analyze", str(folder)])
+    assert _may_pool(["analyze", str(log), str(log)])
+    assert _may_pool(["compare", str(log)]) and _may_pool(["sweep", str(log), "--set", "tau_p=0.1,0.2"])
+    assert not _may_pool(["analyze", str(log)])  # one log: analysed in this process
+    assert not _may_pool(["analyze", str(folder), "--jobs", "1"])
+    assert not _may_pool(["analyze", str(folder), "--jobs=1"])
+    assert not _may_pool(["compare", str(log), "--scheduler", "tcp://127.0.0.1:8786"])
+    assert not _may_pool(["run", "protocols/translation_x.py"]) and not _may_pool([])
