@@ -12,6 +12,7 @@ import os
 import queue
 import threading
 import time
+import uuid
 from typing import Any, Callable, Iterable, Protocol
 
 
@@ -88,10 +89,14 @@ _PROGRESS: Any = None  # in a pool worker: the queue its progress reports go to
 PROGRESS_EVERY = 1.0  # s between a running task's progress reports
 
 
+_TASK = threading.local()  # on a Dask worker: the running task's progress queue (tasks share a worker)
+
+
 def report_progress(key: Any, count: int) -> None:
-    """From inside a task: `count` units of task `key` are done (a no-op outside a local pool)."""
-    if _PROGRESS is not None:
-        _PROGRESS.put_nowait((key, count))
+    """From inside a task: `count` units of task `key` are done (a no-op when run inline)."""
+    target = getattr(_TASK, "progress", None) or _PROGRESS
+    if target is not None:
+        target.put_nowait((key, count))
 
 
 def tune_worker(progress_queue: Any = None) -> None:
@@ -240,8 +245,12 @@ class DaskCluster:
         self.parent_works = False  # the cluster's workers do it all
         self._client.run(tune_worker)  # Dask starts its workers fresh (spawn), so this is safe there
 
+        from distributed import Queue
+
+        self._progress = Queue(f"rig-progress-{uuid.uuid4().hex}", client=self._client)
+
     def submit(self, fn: Callable, *args: Any) -> Any:
-        return self._client.submit(fn, *args, pure=False)
+        return self._client.submit(_reporting_to, self._progress.name, fn, *args, pure=False)
 
     def wait(self, futures: Iterable[Any], timeout: float) -> list[Any]:
         """Polls: distributed.wait wants a default client, and rig's is not one (set_as_default=False)."""
@@ -256,11 +265,42 @@ class DaskCluster:
         return [f for f in futures if f.done()]
 
     def progress(self) -> list[tuple[Any, int]]:
-        return []  # per finished task only: workers elsewhere cannot reach a local queue
+        try:
+            return [tuple(report) for report in self._progress.get(batch=True)]
+        except Exception:  # progress is a nicety: a busy or lost scheduler shows up in the results
+            return []
 
     def close(self, abort: bool = False) -> None:
         """Disconnect; the scheduler forgets this client's tasks (and cancels them) when it goes."""
+        try:
+            self._progress.close()
+        except Exception:
+            pass
         self._client.close()
+
+
+class _SchedulerQueue:
+    """A Dask worker's end of the client's progress queue (a queue on the scheduler)."""
+
+    def __init__(self, name: str) -> None:
+        from distributed import Queue
+
+        self._queue = Queue(name)
+
+    def put_nowait(self, item: tuple) -> None:
+        try:
+            self._queue.put(list(item), timeout=1.0)
+        except Exception:
+            pass  # never fail a task over its progress report
+
+
+def _reporting_to(queue_name: str, fn: Callable, *args: Any) -> Any:
+    """Run a task on a Dask worker with its report_progress() calls going to the client's queue."""
+    _TASK.progress = _SchedulerQueue(queue_name)
+    try:
+        return fn(*args)
+    finally:
+        _TASK.progress = None
 
 
 def open_executor(jobs: int | None, scheduler: str | None, tasks: int) -> Executor:

@@ -62,3 +62,25 @@ def test_pool_workers_report_frames_while_they_work(run_logs, capsys, monkeypatc
     assert counts[-1] == 2 * 297 and "2/2 logs" in shown[-1]
     # a worker reports its first frames at once, then once a second: seen before any log is done
     assert any(0 < c < 2 * 297 and "0/2 logs" in p for c, p in zip(counts, shown)), shown
+
+
+def test_dask_workers_report_frames_while_they_work(run_logs, capsys, monkeypatch, tmp_path):
+    """Through a queue on the scheduler: the bar moves before a log is done, as with the pool."""
+    import os
+
+    import pytest
+
+    distributed = pytest.importorskip("distributed")
+    batch = tmp_path / "batch"
+    batch.mkdir()
+    for i in range(2):
+        os.link(run_logs / "nanocube_circle.mcap", batch / f"run{i}.mcap")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        terminal = Terminal()
+        monkeypatch.setattr("sys.stderr", terminal)
+        assert main(["analyze", str(batch), "--scheduler", cluster.scheduler_address]) == 0
+    shown = [part for part in terminal.getvalue().split("\r") if "analyze [" in part]
+    counts = [int(part.split(" frames")[0].split()[-1]) for part in shown]
+    assert counts[-1] == 2 * 297 and "2/2 logs" in shown[-1]
+    assert any(0 < c < 2 * 297 and "0/2 logs" in p for c, p in zip(counts, shown)), shown
