@@ -155,7 +155,7 @@ class LogReader:
         # when asked for, as the clock offset is only known once the metadata has been read
         self._lost: dict[object, str | Callable[[], str]] = {}
         self._skipped: dict[object, tuple[int, str]] = {}  # counted: the most one read found
-        self._resumes: dict[int, int | None] = {}  # scan stopped at -> resumed at (None: the rest lost)
+        self._resumes: dict[tuple, int | None] = {}  # (stopped at, last chunk) -> resumed at (None: rest lost)
         self._complete = self._size >= 2 * MAGIC_SIZE and self._tail() == _MAGIC
         self._end = self._size - MAGIC_SIZE if self._complete else self._size  # where records stop
         self._index = self._read_index()
@@ -384,14 +384,19 @@ class LogReader:
                     pos = self._resume(file, stop, last_chunk)
 
     def _resume(self, file: BinaryIO, stop: _Stop, last_chunk: int | None) -> int | None:
-        """Where a scan stopped by a senseless header resumes: the next whole chunk, the bytes
-        skipped noted in losses; None if none follows (the rest noted lost). Found once per log,
-        as every read of a log without an index scans it (metadata, frames, counts)."""
-        if stop.pos not in self._resumes:
-            resume = self._resumes[stop.pos] = self._next_chunk(file, stop.pos + 1)
+        """Where a scan stopped by a senseless header resumes: the first whole chunk after the last
+        chunk it framed, the bytes skipped noted in losses; None if none follows (the rest noted
+        lost). The search starts there, not at the stop: a damaged length that still fits in the
+        file sends the scan into later data, where it stops only after the chunks in between.
+        Each scan resumes past its last chunk, so it always gets further. Found once per log, as
+        every read of a log without an index scans it (metadata, frames, counts)."""
+        key = (stop.pos, last_chunk)
+        if key not in self._resumes:
+            start = (MAGIC_SIZE if last_chunk is None else last_chunk) + 1
+            resume = self._resumes[key] = self._next_chunk(file, start)
             self._lost[("header", stop.pos)] = (self._stopped(file, stop) if resume is None
                                                 else self._skipped_line(file, stop, last_chunk, resume))
-        return self._resumes[stop.pos]
+        return self._resumes[key]
 
     def _skipped_line(self, file: BinaryIO, stop: _Stop, last_chunk: int | None, resume: int) -> Callable[[], str]:
         """The loss line for bytes a scan skipped: where, and the log times the gap spans (from
@@ -402,7 +407,9 @@ class LogReader:
         def line() -> str:
             span = (f"t {self._t(before):.2f}-{self._t(after):.2f} s" if before is not None
                     else f"before t {self._t(after):.2f} s")
-            return (f"record header at byte {stop.pos} damaged ({stop}): bytes {stop.pos}-{resume - 1} skipped, "
+            skipped = (f"bytes {stop.pos}-{resume - 1} skipped" if resume > stop.pos
+                       else f"the records after the chunk at byte {last_chunk} misframed")
+            return (f"record header at byte {stop.pos} damaged ({stop}): {skipped}, "
                     f"scanning resumed at the next chunk (byte {resume}); any messages logged {span} lost")
         return line
 

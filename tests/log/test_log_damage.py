@@ -163,6 +163,25 @@ def test_a_damaged_record_header_in_a_crashed_log_is_skipped_to_the_next_chunk(l
     assert losses == [skipped_line(chunks, 4, 6, at, reason)]
 
 
+def test_a_chunk_length_damaged_within_the_file_costs_no_frames(log):
+    """Chunk 5's record length damaged to a value that still fits in the file. The chunk itself
+    reads (its fields carry their own lengths and its CRC passes), but the scan then jumps into
+    chunk 7's data and stops on the garbage there. It resumes at the first whole chunk after the
+    last chunk it framed (chunk 6), not after the garbage, so chunks 6 and 7 are read too."""
+    path, data, chunks = log
+    crashed = data[:chunks[9].chunk_start_offset]
+    whole, _ = seqs(write(path, crashed))
+    at = chunks[5].chunk_start_offset
+    inside_7 = chunks[7].chunk_start_offset + chunks[7].chunk_length // 2
+    damaged = bytearray(crashed)
+    struct.pack_into("<Q", damaged, at + 1, inside_7 - at - 9)  # the length counts from after the header
+    got, losses = seqs(write(path, damaged))
+    assert got == whole
+    assert len(losses) == 1 and losses[0].startswith("record header at byte ")
+    assert (f"the records after the chunk at byte {at} misframed, scanning resumed at the next chunk "
+            f"(byte {chunks[6].chunk_start_offset})") in losses[0], losses
+
+
 def test_the_search_for_the_next_chunk_streams(log):
     """16 MB of noise between a damaged header and the next chunk: searched in blocks, so memory
     stays at about a block (1 MiB), not the bytes skipped."""
