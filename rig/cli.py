@@ -256,12 +256,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("rest", nargs=argparse.REMAINDER, help="options of the simulator")
     sim.set_defaults(func=cmd_sim)
 
-    from rig import offline  # analyze, compare, info
+    from rig import offline_cli  # analyze, sweep, compare, info, report
 
-    offline.add_commands(sub)
-    from rig import html_report
-
-    html_report.add_command(sub)
+    offline_cli.add_commands(sub)
     return parser
 
 

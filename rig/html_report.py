@@ -373,21 +373,3 @@ def cmd_report(args) -> int:
     if not args.quiet:
         print(f"report: {out}")
     return 0
-
-
-def add_command(sub) -> None:
-    r = sub.add_parser("report", help="analyse a log and write a self-contained HTML report",
-                       description="Analyse LOG as `rig analyze` does and write one HTML file that opens "
-                                   "offline: expected vs estimated, the tracks over a logged frame, the error "
-                                   "histogram, metrics, metadata, calibration, settings and notes.")
-    r.add_argument("log", help="MCAP log (a rig run, or a foreign log with images)")
-    r.add_argument("-o", "--out", metavar="REPORT.html", help="HTML file to write (default: next to the log)")
-    r.add_argument("--estimator", help="smo, fdls, kalman, stsmo (default: the log's)")
-    r.add_argument("--model", help="motion model: translation, rotation, rigid, affine (default: the log's)")
-    r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override an estimator setting (repeatable)")
-    r.add_argument("--image-topic", help="image topic (default: the log's only image topic)")
-    r.add_argument("--scale", type=float, help="foreign logs: px per m of the image plane")
-    r.add_argument("--center", help="foreign logs: X,Y pixel column,row of the image-plane origin")
-    r.add_argument("--markers", type=int, help="number of marks to track (default: the log's)")
-    r.add_argument("--quiet", action="store_true", help="no progress bar or file notice (for scripts)")
-    r.set_defaults(func=cmd_report)

@@ -29,9 +29,6 @@ KNOBS: dict[str, tuple[str | None, tuple]] = {
     "kalman": ("q", (0.001, 0.01, 0.1, 1.0, 10.0, 100.0)),
     "fdls": (None, (None,)),
 }
-# `rig compare`'s default line-up: the thesis observer, the same with the combined control
-# u = D sigma + M sgn(sigma), super-twisting, the model-based Kalman filter, the finite-difference floor
-DEFAULT_LINEUP = "smo,smo:D=100,stsmo,kalman,fdls"
 
 
 # ---- inputs --------------------------------------------------------------------------------
@@ -477,57 +474,3 @@ def cmd_info(args) -> int:
     if args.verify and not losses:
         print("  verified: every chunk and attachment read back intact")
     return code
-
-
-def add_commands(sub) -> None:
-    def common(p, many: bool):
-        if many:
-            p.add_argument("log", nargs="+", help="MCAP logs or folders of them (rig runs, ROS 2 bags, Foxglove files)")
-        else:
-            p.add_argument("log", help="MCAP log (a rig run, or a foreign log with images)")
-        p.add_argument("--model", help="motion model: translation, rotation, rigid, affine (default: the log's)")
-        p.add_argument("--image-topic", help="image topic (default: the log's only image topic)")
-        p.add_argument("--scale", type=float, help="foreign logs: px per m of the image plane")
-        p.add_argument("--center", help="foreign logs: X,Y pixel column,row of the image-plane origin")
-        p.add_argument("--markers", type=int, help="number of marks to track (default: the log's)")
-        p.add_argument("--jobs", type=int, help="worker processes (default: every core this process may use)")
-        p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed scheduler")
-        p.add_argument("--quiet", action="store_true", help="no progress bar or file notices (for scripts)")
-        p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-
-    a = sub.add_parser("analyze", help="re-extract features and re-estimate from logs",
-                       description="Stream the logged frames through feature extraction and an estimator "
-                                   "(the log's own settings unless overridden) and compare against the "
-                                   "logged expected motion. Several logs (or folders) give one summary table.")
-    common(a, many=True)
-    a.add_argument("--estimator", help="smo, fdls, kalman, stsmo (default: the log's)")
-    a.add_argument("--set", action="append", metavar="KEY=VALUE", help="override an estimator setting (repeatable)")
-    a.add_argument("--csv", metavar="PATH", help="one log: t,<param>,... per frame ('-' for stdout); "
-                                                 "several: the summary table")
-    a.add_argument("--out", metavar="NEW.mcap", help="write a new log with the new features and estimates")
-    a.add_argument("--plot", metavar="PNG", help="write expected vs estimated plot")
-    a.set_defaults(func=cmd_analyze)
-
-    s = sub.add_parser("sweep", help="run an estimator over a grid of settings on logs",
-                       description="Every combination of the --set values on every log: one summary table. "
-                                   "Frames are read and tracked once per log.")
-    common(s, many=True)
-    s.add_argument("--estimator", help="smo, fdls, kalman, stsmo (default: the log's)")
-    s.add_argument("--set", action="append", metavar="KEY=V1,V2", help="a setting and its values (repeatable)")
-    s.add_argument("--csv", metavar="PATH", help="write the summary table as CSV")
-    s.set_defaults(func=cmd_sweep)
-
-    c = sub.add_parser("compare", help="side-by-side metrics of several estimators on one log")
-    common(c, many=False)
-    c.add_argument("--estimators", default=DEFAULT_LINEUP,
-                   help=f"comma-separated, NAME or NAME:KEY=VALUE[:KEY=VALUE] (default: {DEFAULT_LINEUP})")
-    c.add_argument("--plot", metavar="PNG", help="RMSE against lag, sweeping each estimator's smoothing knob "
-                                               "(smo/stsmo tau_p, kalman q)")
-    c.set_defaults(func=cmd_compare)
-
-    i = sub.add_parser("info", help="topics, counts, duration, metadata of a log")
-    i.add_argument("log")
-    i.add_argument("--json", action="store_true")
-    i.add_argument("--verify", action="store_true",
-                   help="read every chunk, checking CRCs and decompression; exit 1 if any is damaged")
-    i.set_defaults(func=cmd_info)
