@@ -83,7 +83,7 @@ def add_commands(sub) -> None:
     i.add_argument("--json", action="store_true")
     i.add_argument("--verify", action="store_true",
                    help="read every chunk, checking CRCs and decompression; exit 1 if any is damaged")
-    i.set_defaults(func=_deferred("rig.offline", "cmd_info"))
+    i.set_defaults(func=_deferred("rig.info", "cmd_info"))
 
     r = sub.add_parser("report", help="analyse a log and write a self-contained HTML report",
                        description="Analyse LOG as `rig analyze` does and write one HTML file that opens "
