@@ -1,6 +1,8 @@
 """The Kalman filter's q follows from the motion, as the SMO gain M does (rig.estimation)."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -8,7 +10,7 @@ from rig.analysis import AnalysisOptions, estimate, prepare
 from rig.estimation import Q_FLOOR, derive_settings, random_walk_intensity
 from rig.protocol import load_protocol, marker_offsets
 
-from conftest import PROTOCOLS
+PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
 
 
 def test_a_step_gives_its_square_per_duration():

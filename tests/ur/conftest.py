@@ -9,20 +9,15 @@ pytest-timeout (thread method) fires first for ordinary Python-level hangs.
 from __future__ import annotations
 
 import faulthandler
-import os
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from drivers.clock import MonotonicClock
 from drivers.isolated import IsolatedStage
-from drivers.simulators.ur_sim.process import URSimulatorProcess, unused_loopback  # noqa: F401 (tests import it)
+from drivers.simulators.ur_sim.process import URSimulatorProcess
 from drivers.ur import URStage
 
-ROOT = Path(__file__).resolve().parents[2]
 TEST_TIMEOUT = 40.0  # s, pytest-timeout (thread method)
 HARD_TIMEOUT = 50.0  # s, faulthandler: works even while a constructor holds the GIL
 
@@ -104,20 +99,3 @@ def isolated_stage_factory(clock):
     yield _make
     for stage in stages:
         stage.close()
-
-
-def wait_for(predicate, timeout: float, interval: float = 0.01):
-    """Poll until predicate() is truthy; returns its value or None after timeout."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(interval)
-    return None
-
-
-def run_python(code: str, timeout: float) -> subprocess.CompletedProcess:
-    """Run code in a fresh interpreter (for ur_rtde calls that could hang), killed after timeout."""
-    return subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env={**os.environ, "PYTHONPATH": str(ROOT)})

@@ -12,7 +12,8 @@ import time
 import pytest
 import rtde_receive
 
-from conftest import ROOT, run_python, unused_loopback, wait_for
+from drivers.simulators.ur_sim.process import unused_loopback
+from ur_helpers import ROOT, run_python, wait_for
 from drivers.interfaces import StageError
 from trajectories import Polyline
 
