@@ -19,8 +19,11 @@ acceleration is max_accel: the arm ramps through velocity steps at that rate. If
 more than 5 mm or 0.05 rad behind, the run aborts.
 
 Timestamps. Every RTDE packet carries the controller `timestamp` (s since controller start). Each
-new packet's host-clock read time minus its timestamp is an upper bound of the clock offset; the
-minimum over the last 2 s is the offset estimate (the least-delayed packet, tracking slow drift).
+new packet's host-clock read time minus its timestamp is an upper bound of the clock offset. The
+estimate follows the minimum over the last 2 s (the least-delayed packet): down at once (a packet
+that fast is proof), up by at most 200 ppm of elapsed time. A plain window minimum steps up by
+the delay of a busy spell when the fast packet before it ages out (a few ms, seen on a loaded
+host); the clocks themselves drift far slower (quartz: tens of ppm).
 Samples are (device timestamp + offset, pose, device timestamp).
 
 Faults. ur_rtde drops sends silently once the link is down, so every cycle checks isConnected()
@@ -85,6 +88,7 @@ KICK_INTERVAL = 0.1  # s: longest gap between register writes when the driver ha
 STALE_DATA = 0.5  # s without a new RTDE packet = controller frozen or link down
 STUCK_THREAD = 1.0  # s without a driver-thread cycle = blocked in a ur_rtde call
 OFFSET_WINDOW = 2.0  # s of packets for the clock-offset minimum
+OFFSET_SLEW = 200e-6  # s/s: fastest rise of the offset estimate (clock drift is tens of ppm)
 BUFFER_SECONDS = 120.0  # samples kept when nobody polls
 DEFAULT_REACH = 1.3  # m; without a workspace, travel is this box around the base (UR10e reach)
 RECEIVE_VARIABLES = ["timestamp", "actual_TCP_pose", "actual_TCP_speed", "safety_status_bits",
@@ -153,11 +157,15 @@ def _positive(name: str, value: float) -> float:
 
 
 class _OffsetTracker:
-    """Host-minus-controller clock offset: the minimum of (read time - timestamp) over a window."""
+    """Host-minus-controller clock offset: the minimum of (read time - timestamp) over a window,
+    which the estimate follows down at once and up at no more than `slew` s/s."""
 
-    def __init__(self, window: float) -> None:
+    def __init__(self, window: float, slew: float = OFFSET_SLEW) -> None:
         self.window = window
+        self.slew = slew
         self._candidates: deque[tuple[float, float]] = deque()  # (device_t, offset), offsets increasing
+        self._estimate: float | None = None
+        self._last_t = 0.0
 
     def add(self, device_t: float, host_t: float) -> None:
         offset = host_t - device_t
@@ -166,10 +174,16 @@ class _OffsetTracker:
         self._candidates.append((device_t, offset))
         while self._candidates[0][0] < device_t - self.window:
             self._candidates.popleft()
+        minimum = self._candidates[0][1]
+        if self._estimate is None or minimum <= self._estimate:
+            self._estimate = minimum
+        else:
+            self._estimate = min(minimum, self._estimate + self.slew * max(device_t - self._last_t, 0.0))
+        self._last_t = device_t
 
     @property
     def offset(self) -> float:
-        return self._candidates[0][1]
+        return self._estimate
 
     @property
     def known(self) -> bool:
