@@ -21,6 +21,7 @@ ROOT = Path(__file__).resolve().parent
 VENV = ROOT / ".venv"
 PY = VENV / "bin" / "python"
 STAMP = VENV / ".rig-installed"
+PIP_LOG = VENV / "pip-install.log"
 
 
 def ensure_env() -> None:
@@ -32,10 +33,17 @@ def ensure_env() -> None:
     if not PY.exists():
         print("creating .venv ...", flush=True)
         venv.EnvBuilder(with_pip=True).create(VENV)
-    print("installing rig and its dependencies into .venv ...", flush=True)
-    pip = [str(PY), "-m", "pip", "install", "--disable-pip-version-check", "-q"]
-    subprocess.run(pip + ["--upgrade", "pip"], check=True)
-    subprocess.run(pip + ["-e", f"{ROOT}[test]"], check=True)
+    print(f"installing rig and its dependencies into .venv (pip's output: {PIP_LOG.relative_to(ROOT)}) ...",
+          flush=True)
+    pip = [str(PY), "-m", "pip", "install", "--disable-pip-version-check"]
+    with open(PIP_LOG, "w") as log:
+        for args in (["--upgrade", "pip"], ["-e", f"{ROOT}[test]"]):
+            log.write(f"$ pip install {' '.join(args)}\n")
+            log.flush()
+            code = subprocess.call(pip + args, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+            if code != 0:  # pip's own words, which say what was missing or failed
+                tail = PIP_LOG.read_text(errors="replace").splitlines()[-40:]
+                sys.exit("\n".join(tail) + f"\npip install failed (exit {code}); all of it: {PIP_LOG}")
     STAMP.write_text(want)
 
 
