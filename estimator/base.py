@@ -77,12 +77,30 @@ def _coerce(estimator: str, key: str, value: Any, default: Any) -> Any:
     return number
 
 
-def resolve_settings(estimator: str, defaults: dict[str, Any], given: dict[str, Any]) -> dict[str, Any]:
-    """defaults overridden by given, each coerced to its default's type; unknown keys refused."""
-    out = dict(defaults)
+def canonical_names(estimator: str, given: dict[str, Any], aliases: dict[str, str]) -> dict[str, Any]:
+    """given with each alias (e.g. smo's `gain` for M) replaced by the setting it names; an alias
+    and its setting both given is refused, as one would silently win."""
+    out: dict[str, Any] = {}
+    given_as: dict[str, str] = {}
     for key, value in given.items():
+        name = aliases.get(key, key)
+        if name in out:
+            raise ValueError(f"setting '{name}' of {estimator} given twice, as '{given_as[name]}' and as '{key}'")
+        out[name], given_as[name] = value, key
+    return out
+
+
+def resolve_settings(estimator: str, defaults: dict[str, Any], given: dict[str, Any],
+                     aliases: dict[str, str] | None = None) -> dict[str, Any]:
+    """defaults overridden by given (aliases allowed), each coerced to its default's type; unknown
+    keys refused."""
+    aliases = aliases or {}
+    out = dict(defaults)
+    for key, value in canonical_names(estimator, given, aliases).items():
         if key not in defaults:
-            raise ValueError(f"unknown setting '{key}' for {estimator} (known: {', '.join(defaults)})")
+            others = {k: [a for a, n in aliases.items() if n == k] for k in defaults}
+            known = [k + (f" (or {', '.join(others[k])})" if others[k] else "") for k in defaults]
+            raise ValueError(f"unknown setting '{key}' for {estimator} (known: {', '.join(known)})")
         out[key] = _coerce(estimator, key, value, defaults[key])
     return out
 
@@ -103,11 +121,12 @@ class BaseEstimator(ABC):
 
     name: str = ""
     DEFAULTS: dict[str, Any] = {}
+    ALIASES: dict[str, str] = {}  # other names a setting answers to (`--set gain=20` for smo's M)
     restart_after_gap = True
 
     def __init__(self, model: str | MotionModel, **settings: Any):
         self.model = get_model(model)
-        self.settings = resolve_settings(self.name, self.DEFAULTS, settings)
+        self.settings = resolve_settings(self.name, self.DEFAULTS, settings, self.ALIASES)
         self._check_settings()
         self.reset()
 

@@ -5,7 +5,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from estimator.base import Estimate, Estimator
+from estimator.base import Estimate, Estimator, canonical_names
 from estimator.fdls import FiniteDifference
 from estimator.kalman import MotionKalman
 from estimator.models import MotionModel
@@ -25,6 +25,11 @@ def _lookup(name: str) -> type:
 def make_estimator(name: str, model: str | MotionModel, **settings: Any) -> Estimator:
     """A fresh estimator; settings may be strings (from `--set KEY=VALUE`), coerced to the default's type."""
     return _lookup(name)(model, **settings)
+
+
+def canonical_settings(name: str, settings: dict[str, Any]) -> dict[str, Any]:
+    """settings with aliases (smo's `gain`, `rho` for M) under the names the estimator lists."""
+    return canonical_names(name, settings, _lookup(name).ALIASES)
 
 
 def list_settings(name: str) -> dict[str, Any]:

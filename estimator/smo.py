@@ -52,6 +52,7 @@ class SlidingModeObserver(BaseEstimator):
 
     name = "smo"
     DEFAULTS = {"M": 40.0, "D": 0.0, **COMMON}
+    ALIASES = {"gain": "M", "rho": "M"}  # the switching gain, by the names papers give it
 
     NON_NEGATIVE = ("tau_c", "tau_p", "bias", "D")
     POSITIVE = ("M", "wn", "zeta", "cond_max", "lost_ratio")

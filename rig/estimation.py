@@ -11,7 +11,7 @@ import numpy as np
 
 from estimator.features import FeatureExtractor
 from estimator.models import get_model
-from estimator.registry import list_settings, make_estimator
+from estimator.registry import canonical_settings, list_settings, make_estimator
 from rig.calibration import Calibration
 from rig.expected import expected_params, max_image_speed
 
@@ -80,7 +80,7 @@ def derive_settings(name: str, model: str, settings: dict, trajectory, markers: 
         raise ValueError(f"model {model!r} needs at least {motion_model.min_points} marks, the capture has "
                          f"{len(markers)} (capture.markers)")
     defaults = list_settings(name)  # unknown estimator -> ValueError
-    out = {**rig_defaults(name), **settings}
+    out = {**rig_defaults(name), **canonical_settings(name, settings)}  # `gain` -> M
     if "M" in defaults and "M" not in out:
         speed = max_image_speed(trajectory, markers, calibration)
         out["M"] = smo_gain(speed, defaults)
@@ -100,7 +100,7 @@ def rig_defaults(name: str) -> dict:
 
 def build_estimator(config: EstimatorConfig, overrides: dict | None = None):
     """The estimator object; overrides (e.g. from --set) win over the config's settings."""
-    settings = {**config.settings, **(overrides or {})}
+    settings = {**config.settings, **canonical_settings(config.name, overrides or {})}
     return make_estimator(config.name, config.model, **settings)
 
 

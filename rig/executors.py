@@ -13,6 +13,7 @@ import queue
 import threading
 import time
 import uuid
+from pathlib import Path
 from typing import Any, Callable, Iterable, Protocol
 
 
@@ -137,6 +138,8 @@ class LocalPool:
 
     def __init__(self, workers: int) -> None:
         context = _pool_context()
+        if context.get_start_method() == "forkserver":
+            _ensure_fork_server()
         self.workers = workers
         self.parent_works = True
         self._progress = context.Queue()
@@ -212,9 +215,32 @@ def start_fork_server() -> None:
     after: on 8 logs on 2 cores the pool's first worker starts that much sooner. Harmless if no
     pool follows (the server idles, and ends with this process)."""
     if available_cores() > 1 and _pool_context().get_start_method() == "forkserver":
-        from multiprocessing import forkserver
+        _ensure_fork_server()
 
+
+def _ensure_fork_server() -> None:
+    """Start the fork server unless it runs, importing the same rig as this process.
+
+    Python 3.11's fork server ignores the sys.path it is sent and runs as `python -c`, i.e. with
+    the working directory first on its path: a folder named rig/ or estimator/ where the user
+    stands was imported in place of rig's own (seen: a worker running another checkout's code).
+    So it starts with PYTHONSAFEPATH (-P: the working directory off its path) and with the folder
+    this process's rig came from first on PYTHONPATH. The workers fork from it."""
+    from multiprocessing import forkserver
+
+    here = str(Path(__file__).resolve().parents[1])
+    wanted = {"PYTHONSAFEPATH": "1",
+              "PYTHONPATH": os.pathsep.join([here, *filter(None, [os.environ.get("PYTHONPATH")])])}
+    saved = {key: os.environ.get(key) for key in wanted}
+    os.environ.update(wanted)
+    try:
         forkserver.ensure_running()
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                del os.environ[key]
+            else:
+                os.environ[key] = value
 
 
 def _pass_on(inner: cf.Future, outer: cf.Future) -> None:

@@ -153,6 +153,17 @@ def test_settings_are_complete_and_effective():
         assert make_estimator(name, "rigid").settings == list_settings(name)
 
 
+def test_the_smo_gain_answers_to_gain_and_rho():
+    """`--set gain=20` (the name papers and the issue use) sets M; both at once is refused."""
+    assert make_estimator("smo", "rigid", gain="20").settings["M"] == 20.0
+    assert make_estimator("smo", "rigid", rho=25).settings["M"] == 25.0
+    assert "gain" not in make_estimator("smo", "rigid", gain=20).settings
+    with pytest.raises(ValueError, match=r"^setting 'M' of smo given twice, as 'gain' and as 'M'$"):
+        make_estimator("smo", "rigid", gain=20, M=40)
+    with pytest.raises(ValueError, match=r"^unknown setting 'gain' for kalman"):
+        make_estimator("kalman", "rigid", gain=20)
+
+
 def test_unknown_names_and_bad_values():
     with pytest.raises(ValueError, match=r"^unknown estimator 'x' \(known: smo, fdls, kalman, stsmo\)$"):
         make_estimator("x", "rigid")
@@ -160,7 +171,7 @@ def test_unknown_names_and_bad_values():
         list_settings("x")
     with pytest.raises(ValueError, match=r"^unknown model 'xyz'"):
         make_estimator("smo", "xyz")
-    with pytest.raises(ValueError, match=r"^unknown setting 'tau_x' for smo \(known: M, D, tau_c, tau_p, substeps, "):
+    with pytest.raises(ValueError, match=r"^unknown setting 'tau_x' for smo \(known: M \(or gain, rho\), D, tau_c, tau_p, substeps, "):
         make_estimator("smo", "rigid", tau_x=1)
     for key, value in [("tau_p", "fast"), ("substeps", "2.5"), ("boxcar", "maybe"), ("M", "nan"), ("substeps", True)]:
         with pytest.raises(ValueError, match=rf"^bad value .* for setting '{key}' of smo: expected "):

@@ -36,6 +36,16 @@ def test_a_kalman_protocol_logs_a_q_from_its_profile():
                            capture.calibration(), capture.fps)["q"] == 0.5  # the protocol's own wins
 
 
+def test_a_protocol_may_name_the_smo_gain_gain():
+    """settings={"gain": 60} is M = 60, not a second gain beside a derived M."""
+    protocol = load_protocol(PROTOCOLS / "nanocube_translation_x.py").protocol
+    capture = protocol.capture
+    args = (protocol.trajectory(), marker_offsets(capture), capture.calibration(), capture.fps)
+    derived = derive_settings("smo", "translation", {}, *args)["M"]
+    settings = derive_settings("smo", "translation", {"gain": 60}, *args)
+    assert settings["M"] == 60 != derived and "gain" not in settings
+
+
 def test_offline_kalman_gets_the_logs_q_and_follows_the_steps(run_logs):
     prepared = prepare(run_logs / "nanocube_translation_x.mcap", AnalysisOptions())
     derived = estimate(prepared, "kalman")

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -60,6 +61,38 @@ def test_sweep_runs_the_whole_grid_and_matches_analyze(run_logs, capsys):
     assert runs[1]["metrics"] == one["metrics"]
     # the heavier output filter is smoother on the constant segments (the trade-off a sweep shows)
     assert runs[2]["metrics"]["b1"]["rmse"] < runs[0]["metrics"]["b1"]["rmse"]
+
+
+def test_the_issues_sweep_line_runs_as_written(run_logs, capsys):
+    """`rig sweep LOG... --set tau_p=0.01,0.03,0.1 --set gain=20,40`: gain is the SMO's M, in a pool."""
+    log = str(run_logs / "nanocube_circle.mcap")
+    runs = _json(capsys, ["sweep", log, "--set", "tau_p=0.01,0.03,0.1", "--set", "gain=20,40", "--json",
+                          "--jobs", "2"])["runs"]
+    assert [(r["overrides"]["tau_p"], r["overrides"]["gain"]) for r in runs] == [
+        (tp, g) for tp in ("0.01", "0.03", "0.1") for g in ("20", "40")]
+    assert [r["settings"]["M"] for r in runs] == [20.0, 40.0] * 3
+    same = _json(capsys, ["analyze", log, "--set", "tau_p=0.03", "--set", "M=40", "--json"])
+    assert runs[3]["metrics"] == same["metrics"]
+
+
+def test_pool_workers_run_this_rig_even_beside_a_folder_named_rig(run_logs, tmp_path):
+    """Python 3.11's fork server puts the working directory first on its path: a rig/ folder
+    there must not replace the rig the command runs (rig.executors._ensure_fork_server)."""
+    import subprocess
+    import sys
+
+    shadow = tmp_path / "rig"
+    shadow.mkdir()
+    (shadow / "__init__.py").write_text("raise ImportError('the rig/ folder in the working directory')\n")
+    import os
+
+    script = Path(sys.executable).with_name("rig")  # the console script: its path starts at bin/, not here
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONSAFEPATH", "PYTHONPATH")}
+    result = subprocess.run([str(script), "sweep", str(run_logs / "nanocube_circle.mcap"), "--set", "tau_p=0.05,0.1",
+                             "--jobs", "2", "--quiet", "--json"],
+                            cwd=tmp_path, capture_output=True, text=True, timeout=120, env=env)
+    assert result.returncode == 0, result.stderr
+    assert len(json.loads(result.stdout)["runs"]) == 2
 
 
 def test_sweep_text_table_and_csv(run_logs, tmp_path, capsys):
