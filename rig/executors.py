@@ -87,10 +87,8 @@ _MALLOC_THRESHOLD = 32 * 1024 * 1024  # bytes: frame buffers and decompressed ch
 
 
 _PROGRESS: Any = None  # in a pool worker: the queue its progress reports go to
-PROGRESS_EVERY = 1.0  # s between a running task's progress reports
-
-
 _TASK = threading.local()  # on a Dask worker: the running task's progress queue (tasks share a worker)
+PROGRESS_EVERY = 1.0  # s between a running task's progress reports
 
 
 def report_progress(key: Any, count: int) -> None:
