@@ -278,30 +278,7 @@ def _terminate(signum, frame) -> None:
     raise KeyboardInterrupt
 
 
-POOLED_COMMANDS = ("analyze", "sweep", "compare")
-
-
-def _may_pool(argv: list[str]) -> bool:
-    """Whether this command line will likely fan out over a local process pool: a batch command
-    (analyze of several logs or a folder, sweep, compare) without --jobs 1 or --scheduler. A guess
-    from the raw words, made before the parser (whose setup imports the analysis modules) runs."""
-    words = [w for w in argv if not w.startswith("-")]
-    if not words or words[0] not in POOLED_COMMANDS or any(w.startswith("--scheduler") for w in argv):
-        return False
-    if "--jobs=1" in argv or any(a == "--jobs" and b == "1" for a, b in zip(argv, argv[1:])):
-        return False
-    if words[0] != "analyze":
-        return True
-    paths = [Path(w) for w in words[1:] if Path(w).exists()]
-    return len(paths) > 1 or any(p.is_dir() for p in paths)
-
-
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if _may_pool(argv):
-        from rig.executors import start_fork_server
-
-        start_fork_server()
     parser = build_parser()
     args = parser.parse_args(argv)
     signal.signal(signal.SIGTERM, _terminate)

@@ -136,8 +136,7 @@ class LocalPool:
 
     def __init__(self, workers: int) -> None:
         context = _pool_context()
-        if context.get_start_method() == "forkserver":
-            _ensure_fork_server()
+        _ensure_fork_server(context)
         self.workers = workers
         self.parent_works = True
         self._progress = context.Queue()
@@ -212,18 +211,21 @@ def start_fork_server() -> None:
     It then loads the analysis modules (~0.6 s) while this process loads its own, instead of
     after: on 8 logs on 2 cores the pool's first worker starts that much sooner. Harmless if no
     pool follows (the server idles, and ends with this process)."""
-    if available_cores() > 1 and _pool_context().get_start_method() == "forkserver":
-        _ensure_fork_server()
+    if available_cores() > 1:
+        _ensure_fork_server(_pool_context())
 
 
-def _ensure_fork_server() -> None:
-    """Start the fork server unless it runs, importing the same rig as this process.
+def _ensure_fork_server(context) -> None:
+    """Start the context's fork server unless it runs (or the context spawns), importing the same
+    rig as this process.
 
     Python 3.11's fork server ignores the sys.path it is sent and runs as `python -c`, i.e. with
     the working directory first on its path: a folder named rig/ or estimator/ where the user
     stands was imported in place of rig's own (seen: a worker running another checkout's code).
     So it starts with PYTHONSAFEPATH (-P: the working directory off its path) and with the folder
     this process's rig came from first on PYTHONPATH. The workers fork from it."""
+    if context.get_start_method() != "forkserver":
+        return
     from multiprocessing import forkserver
 
     here = str(Path(__file__).resolve().parents[1])
@@ -243,8 +245,8 @@ def _ensure_fork_server() -> None:
 
 def _pass_on(inner: cf.Future, outer: cf.Future) -> None:
     """Copy a pool future's outcome to the future submit() returned."""
-    if inner.cancelled():
-        outer.cancel() or outer.set_exception(cf.CancelledError())
+    if inner.cancelled():  # outer is already running (the feeder marked it so): it can only fail
+        outer.set_exception(cf.CancelledError())
         return
     error = inner.exception()
     if error is not None:
@@ -258,7 +260,7 @@ class DaskCluster:
 
     def __init__(self, address: str, timeout: float = 10.0) -> None:
         try:
-            from distributed import Client
+            from distributed import Client, Queue
         except ImportError:
             raise ValueError("--scheduler needs Dask distributed: pip install 'rig[cluster]'") from None
         try:
@@ -268,9 +270,6 @@ class DaskCluster:
         self.workers = max(1, sum(w.get("nthreads", 1) for w in self._client.scheduler_info()["workers"].values()))
         self.parent_works = False  # the cluster's workers do it all
         self._client.run(tune_worker)  # Dask starts its workers fresh (spawn), so this is safe there
-
-        from distributed import Queue
-
         self._progress = Queue(f"rig-progress-{uuid.uuid4().hex}", client=self._client)
 
     def submit(self, fn: Callable, *args: Any) -> Any:

@@ -5,6 +5,7 @@ loads only what it uses."""
 from __future__ import annotations
 
 import importlib
+from pathlib import Path
 from typing import Callable
 
 # `rig compare`'s default line-up: the thesis observer, the same with the combined control
@@ -12,13 +13,30 @@ from typing import Callable
 DEFAULT_LINEUP = "smo,smo:D=100,stsmo,kalman,fdls"
 
 
-def _deferred(module: str, name: str) -> Callable:
-    """A command function that imports its module when it runs, not when the parser is built."""
+def _deferred(module: str, name: str, pooled: bool = False) -> Callable:
+    """A command function that imports its module when it runs, not when the parser is built. A
+    `pooled` command that will likely fan out over a local process pool first starts the pool's
+    fork server, which then loads the analysis modules while this process loads its own."""
     def run(args) -> int:
+        if pooled and may_pool(args):
+            from rig.executors import start_fork_server
+
+            start_fork_server()
         return getattr(importlib.import_module(module), name)(args)
 
     run.__qualname__ = f"{module}.{name}"
     return run
+
+
+def may_pool(args) -> bool:
+    """Whether a batch command will likely use a local pool: not --jobs 1 or --scheduler, and for
+    analyze more than one log (several, or a folder); compare and sweep split their variants."""
+    if args.scheduler or args.jobs == 1:
+        return False
+    if args.command != "analyze":
+        return True
+    paths = [Path(p) for p in args.log if Path(p).exists()]
+    return len(paths) > 1 or any(p.is_dir() for p in paths)
 
 
 ONE_LOG = "MCAP log (a rig run, or a foreign log with images)"
@@ -59,7 +77,7 @@ def add_commands(sub) -> None:
                                                  "several: the summary table")
     a.add_argument("--out", metavar="NEW.mcap", help="write a new log with the new features and estimates")
     a.add_argument("--plot", metavar="PNG", help="write expected vs estimated plot")
-    a.set_defaults(func=_deferred("rig.offline", "cmd_analyze"))
+    a.set_defaults(func=_deferred("rig.offline", "cmd_analyze", pooled=True))
 
     s = sub.add_parser("sweep", help="run an estimator over a grid of settings on logs",
                        description="Every combination of the --set values on every log: one summary table. "
@@ -68,7 +86,7 @@ def add_commands(sub) -> None:
     s.add_argument("--estimator", help=ESTIMATOR)
     s.add_argument("--set", action="append", metavar="KEY=V1,V2", help="a setting and its values (repeatable)")
     s.add_argument("--csv", metavar="PATH", help="write the summary table as CSV")
-    s.set_defaults(func=_deferred("rig.offline", "cmd_sweep"))
+    s.set_defaults(func=_deferred("rig.offline", "cmd_sweep", pooled=True))
 
     c = sub.add_parser("compare", help="side-by-side metrics of several estimators on one log")
     common(c, many=False)
@@ -76,7 +94,7 @@ def add_commands(sub) -> None:
                    help=f"comma-separated, NAME or NAME:KEY=VALUE[:KEY=VALUE] (default: {DEFAULT_LINEUP})")
     c.add_argument("--plot", metavar="PNG", help="RMSE against lag, sweeping each estimator's smoothing knob "
                                                "(smo/stsmo tau_p, kalman q)")
-    c.set_defaults(func=_deferred("rig.offline", "cmd_compare"))
+    c.set_defaults(func=_deferred("rig.offline", "cmd_compare", pooled=True))
 
     i = sub.add_parser("info", help="topics, counts, duration, metadata of a log")
     i.add_argument("log")
