@@ -7,6 +7,7 @@ import serial
 from drivers.clock import MonotonicClock
 from drivers.pi_gcs import GCSClient, PIStage
 from drivers.simulators.pty_link import SimulatorProcess
+from stage_fixtures import connected_stages
 
 SIM = "drivers.simulators.pi_gcs_sim"
 
@@ -57,14 +58,4 @@ def clock() -> MonotonicClock:
 @pytest.fixture
 def stage_factory(clock):
     """Factory: stage_factory(url, **kw) -> a connected PIStage, closed after the test."""
-    stages: list[PIStage] = []
-
-    def _make(url: str, **kw) -> PIStage:
-        st = PIStage(url, clock, **kw)
-        stages.append(st)
-        st.connect()
-        return st
-
-    yield _make
-    for st in stages:
-        st.close()
+    yield from connected_stages(lambda url, **kw: PIStage(url, clock, **kw))

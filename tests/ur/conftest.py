@@ -17,6 +17,7 @@ from drivers.clock import MonotonicClock
 from drivers.isolated import IsolatedStage
 from drivers.simulators.ur_sim.process import URSimulatorProcess
 from drivers.ur import URStage
+from stage_fixtures import connected_stages
 
 TEST_TIMEOUT = 40.0  # s, pytest-timeout (thread method)
 HARD_TIMEOUT = 50.0  # s, faulthandler: works even while a constructor holds the GIL
@@ -69,17 +70,7 @@ def clock() -> MonotonicClock:
 @pytest.fixture
 def stage_factory(clock):
     """Factory: a connected URStage on a host, closed after the test."""
-    stages: list[URStage] = []
-
-    def _make(host: str, **kw) -> URStage:
-        stage = URStage(host, clock, **kw)
-        stage.connect()
-        stages.append(stage)
-        return stage
-
-    yield _make
-    for stage in stages:
-        stage.close()
+    yield from connected_stages(lambda host, **kw: URStage(host, clock, **kw))
 
 
 @pytest.fixture
@@ -88,14 +79,5 @@ def isolated_stage_factory(clock):
 
     Tests that cut the link use it: ur_rtde's reconnect after a lost link can crash its process
     (see drivers/isolated.py), and here that is the driver process, not pytest."""
-    stages: list[IsolatedStage] = []
-
-    def _make(host: str, **kw) -> IsolatedStage:
-        stage = IsolatedStage(f"ur:{host}", clock, "drivers.ur", "URStage", host, **kw)
-        stages.append(stage)
-        stage.connect()
-        return stage
-
-    yield _make
-    for stage in stages:
-        stage.close()
+    yield from connected_stages(
+        lambda host, **kw: IsolatedStage(f"ur:{host}", clock, "drivers.ur", "URStage", host, **kw))
