@@ -23,7 +23,7 @@ import rig
 from rig.analysis import AnalysisError, AnalysisOptions, PreparedLog, Result, estimate, frame_count, prepare, \
     profile_time
 from rig.logreader import LogReader
-from rig.metrics import transient_mask
+from rig.metrics import scored_times
 from rig.report import fmt, metric_cells, unit_of
 
 VALUE_CHARS = 160  # metadata values longer than this are cut, the whole value folded away below
@@ -111,10 +111,7 @@ def scored_mask(prepared: PreparedLog, estimated: np.ndarray) -> np.ndarray:
     """The samples rig.metrics.score counts: outside the transients after segment changes, within
     the profile, expected and estimated finite."""
     c = prepared.context
-    t = profile_time(prepared.track, c)
-    keep = transient_mask(t, [start for _, start, _ in c.segments], c.transient)
-    if c.duration is not None:
-        keep &= t <= c.duration
+    keep = scored_times(profile_time(prepared.track, c), c.segments, c.transient, c.duration)
     return keep & np.all(np.isfinite(estimated), axis=1) & np.all(np.isfinite(prepared.expected), axis=1)
 
 

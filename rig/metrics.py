@@ -113,10 +113,17 @@ def compare(t: np.ndarray, expected: np.ndarray, estimated: np.ndarray, params: 
 def score(t: np.ndarray, expected: np.ndarray, estimated: np.ndarray, params: tuple[str, ...],
           segments: list[tuple[str, float, float]], transient: float, duration: float | None) -> dict[str, dict]:
     """compare() over a run in profile time: segment-change transients and the tail left out."""
+    return compare(t, expected, estimated, tuple(params), scored_times(t, segments, transient, duration))
+
+
+def scored_times(t: np.ndarray, segments: list[tuple[str, float, float]], transient: float,
+                 duration: float | None) -> np.ndarray:
+    """The samples score() counts (profile time t): outside the transients after segment changes,
+    within the profile."""
     keep = transient_mask(t, [start for _, start, _ in segments], transient)
     if duration is not None:
         keep &= t <= duration
-    return compare(t, expected, estimated, tuple(params), keep)
+    return keep
 
 
 def effective_lag(metrics: dict[str, dict], param: str) -> float:
