@@ -32,8 +32,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_memory import circle_protocol  # noqa: E402
-from rig.cli import main as rig_main  # noqa: E402
-from rig.logreader import LogReader  # noqa: E402
+from rig.cli.main import main as rig_main  # noqa: E402
+from rig.log.reader import LogReader  # noqa: E402
 
 ONE_CORE_TARGET, SPEEDUP_TARGET = 600.0, 1.7
 
@@ -53,7 +53,7 @@ def rig_json(argv: list[str]) -> tuple[dict, float]:
 def rig_process_seconds(argv: list[str]) -> float:
     """Wall time of one fresh `rig` process (as from a shell), with this process's affinity."""
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-c", "import sys; from rig.cli import main; sys.exit(main(sys.argv[1:]))",
+    subprocess.run([sys.executable, "-c", "import sys; from rig.cli.main import main; sys.exit(main(sys.argv[1:]))",
                     *argv, "--quiet", "--json"], cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
     return time.perf_counter() - start
 

@@ -2,9 +2,9 @@
 
     python benchmarks/bench_log.py
 
-Write: rig.recorder.Recorder.image (protobuf RawImage + zstd chunks, everything the rig pays per
+Write: rig.log.writer.Recorder.image (protobuf RawImage + zstd chunks, everything the rig pays per
 frame) vs the raw mcap writer with no compression given pre-serialised bytes (the floor of what
-any MCAP writer costs). Read: rig.logreader.LogReader.frames (decompress, decode to numpy) vs
+any MCAP writer costs). Read: rig.log.reader.LogReader.frames (decompress, decode to numpy) vs
 mcap's own reader iterating the same file's raw messages without decoding. Frames are camera-like:
 a bright field with dark marks and 8-bit sensor noise (sigma 2 grey levels), all different.
 The rig needs >= 1000 frames/s of 320x240 on one core so simulated runs go far faster than real time.
@@ -24,9 +24,9 @@ from mcap.writer import CompressionType, Writer
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from drivers.interfaces import Frame  # noqa: E402
-from rig import topics  # noqa: E402
-from rig.logreader import LogReader  # noqa: E402
-from rig.recorder import ZSTD_LEVEL, Recorder  # noqa: E402
+from rig.log import topics  # noqa: E402
+from rig.log.reader import LogReader  # noqa: E402
+from rig.log.writer import ZSTD_LEVEL, Recorder  # noqa: E402
 
 POOL = 24  # distinct frames, more than fit in one 1 MiB chunk, so zstd finds no repeats
 REQUIRED_FPS = 1000.0

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-RIG = [sys.executable, "-m", "rig.cli"]
+RIG = [sys.executable, "-m", "rig.cli.main"]
 LIMIT_MB = 500.0
 
 
@@ -49,7 +49,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=10.0)
     args = ap.parse_args()
-    base, _ = peak_mb([sys.executable, "-c", "import rig.cli, rig.runner, rig.offline, numpy, cv2, numba, "
+    base, _ = peak_mb([sys.executable, "-c", "import rig.cli.main, rig.run.runner, rig.offline.batch, numpy, cv2, numba, "
                                              "estimator.smo, matplotlib.pyplot"])
     print(f"baseline (imports only): {base:7.1f} MB")
     with tempfile.TemporaryDirectory(dir=ROOT / "logs") as tmp:

@@ -2,7 +2,7 @@
 
 Run: python benchmarks/bench_pi.py [--seconds S]
 
-Baseline: write b"POS?\\n" to a pty whose other end echoes every byte (drivers.simulators.pty_link),
+Baseline: write b"POS?\\n" to a pty whose other end echoes every byte (simulators.pty_link),
 read until the LF; no GCS at all. Measured: the same query answered by the simulated E-727
 (parsing, servo model, reply formatting) read through GCSClient (framing, decoding, float
 parsing), and PIStage.actual() on top. The ratio is how much of the raw link rate survives.
@@ -18,7 +18,7 @@ import serial
 
 from drivers.clock import MonotonicClock
 from drivers.pi_gcs import GCSClient, PIStage
-from drivers.simulators.pty_link import SimulatorProcess
+from simulators.pty_link import SimulatorProcess
 
 
 def rate(fn, seconds: float) -> float:
@@ -46,8 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=2.0, help="measuring time per case (default 2 s)")
     args = p.parse_args(argv)
 
-    with SimulatorProcess("drivers.simulators.pty_link") as echo, \
-            SimulatorProcess("drivers.simulators.pi_gcs_sim") as sim:
+    with SimulatorProcess("simulators.pty_link") as echo, \
+            SimulatorProcess("simulators.pi_gcs_sim") as sim:
         raw = serial.serial_for_url(echo.pty, baudrate=115200, timeout=0)
         baseline = rate(lambda: echo_round_trip(raw), args.seconds)
         raw.close()

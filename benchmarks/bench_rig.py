@@ -24,9 +24,9 @@ sys.path.insert(0, str(ROOT))
 from drivers.clock import VirtualClock  # noqa: E402
 from drivers.sim.camera import SimCamera  # noqa: E402
 from drivers.sim.stage import SimStage  # noqa: E402
-from rig.cli import main as rig_main  # noqa: E402
-from rig.logreader import LogReader  # noqa: E402
-from rig.protocol import load_protocol, marker_offsets  # noqa: E402
+from rig.cli.main import main as rig_main  # noqa: E402
+from rig.log.reader import LogReader  # noqa: E402
+from rig.run.protocol import load_protocol, marker_offsets  # noqa: E402
 
 SOURCE = ROOT / "protocols" / "nanocube_circle.py"
 REVOLUTIONS = 30  # 60 s of profile, ~1800 frames, so start-up and the plot weigh little

@@ -113,7 +113,7 @@ def driver(host: str, clock: MonotonicClock, seconds: float) -> tuple[np.ndarray
 
 
 def start_simulator(host: str) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "drivers.simulators.ur_sim", "--host", host],
+    proc = subprocess.Popen([sys.executable, "-m", "simulators.ur_sim", "--host", host],
                             cwd=ROOT, stdout=subprocess.PIPE, text=True)
     ready, _, _ = select.select([proc.stdout], [], [], 15.0)
     line = proc.stdout.readline().strip() if ready else ""

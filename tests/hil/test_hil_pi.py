@@ -10,21 +10,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drivers.simulators.pty_link import SimulatorProcess
-from rig.logreader import LogReader
+from simulators.pty_link import SimulatorProcess
+from rig.log.reader import LogReader
 
 ROOT = Path(__file__).resolve().parents[2]
 V_PX = 12.0  # 6 um/s at 2 px/um
 
 
 def _rig(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "rig.cli", *args], cwd=ROOT, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "rig.cli.main", *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout)
 
 
 @pytest.fixture
 def pi_sim():
-    with SimulatorProcess("drivers.simulators.pi_gcs_sim") as sim:
+    with SimulatorProcess("simulators.pi_gcs_sim") as sim:
         yield sim
 
 

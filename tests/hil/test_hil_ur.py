@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drivers.simulators.ur_sim.process import URSimulatorProcess
-from rig.logreader import LogReader
+from simulators.ur_sim.process import URSimulatorProcess
+from rig.log.reader import LogReader
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -12,8 +12,8 @@ from mcap.reader import make_reader
 
 from drivers.interfaces import Frame
 from log_frames import noisy_image
-from rig.logreader import LogReader
-from rig.recorder import Recorder
+from rig.log.reader import LogReader
+from rig.log.writer import Recorder
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -22,7 +22,7 @@ import sys, time
 sys.path[:0] = [{root!r}, {here!r}]
 from log_frames import noisy_image
 from drivers.interfaces import Frame
-from rig.recorder import Recorder
+from rig.log.writer import Recorder
 
 rec = Recorder({path!r}, time_offset=1.7e9, flush_interval={interval})
 rec.metadata("protocol", {{"name": "crash", "duration_s": 10.0}})

@@ -15,10 +15,10 @@ from mcap.writer import Writer
 
 from drivers.interfaces import Frame
 from log_frames import noisy_image
-from rig import topics
-from rig.cli import main
-from rig.logreader import LogError, LogReader
-from rig.recorder import Recorder
+from rig.log import topics
+from rig.cli.main import main
+from rig.log.reader import LogError, LogReader
+from rig.log.writer import Recorder
 
 N = 60
 OFFSET_NS = round(1.7e18)

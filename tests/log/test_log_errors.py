@@ -2,8 +2,8 @@
 import pytest
 from mcap.reader import make_reader
 
-from rig.logreader import LogError, LogReader
-from rig.recorder import Recorder
+from rig.log.reader import LogError, LogReader
+from rig.log.writer import Recorder
 
 
 def test_missing_file(tmp_path):

@@ -9,7 +9,7 @@ from mcap_ros2.writer import Writer as Ros2Writer
 
 from log_frames import noisy_image
 from ros2_msgdefs import ROS_COMPRESSED, ROS_IMAGE
-from rig.logreader import LogError, LogReader
+from rig.log.reader import LogError, LogReader
 
 T0 = 1_700_000_000_000_000_000  # ns, Unix time as rosbag2 writes it
 

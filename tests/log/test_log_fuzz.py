@@ -6,13 +6,13 @@ import random
 import pytest
 from mcap.reader import make_reader
 
-from rig.cli import main
+from rig.cli.main import main
 
 PROTOCOL = '''
 """A short translation for the fuzz test: 4 s at 15 fps, 96x72 px."""
-from rig.profiles import constant, dwell, ramp
-from rig.protocol import Capture, EstimatorSpec, Protocol
-from rig.units import um, um_s
+from rig.run.profiles import constant, dwell, ramp
+from rig.run.protocol import Capture, EstimatorSpec, Protocol
+from rig.core.units import um, um_s
 
 V = um_s(6, 0, 0)
 PROTOCOL = Protocol(

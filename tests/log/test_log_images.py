@@ -10,10 +10,10 @@ from mcap_ros2.writer import Writer as Ros2Writer
 
 from estimator.features import FeatureExtractor
 from log_frames import noisy_image
-from rig.cli import main
-from rig.image_codecs import Mono16Scaler
-from rig.logreader import LogReader
-from rig.recorder import Recorder
+from rig.cli.main import main
+from rig.log.image_codecs import Mono16Scaler
+from rig.log.reader import LogReader
+from rig.log.writer import Recorder
 from ros2_msgdefs import ROS_IMAGE
 from test_log_foreign import T0
 

@@ -8,8 +8,8 @@ from mcap.reader import make_reader
 
 from drivers.clock import VirtualClock
 from drivers.interfaces import StageSample
-from rig.logreader import LogReader
-from rig.recorder import Recorder
+from rig.log.reader import LogReader
+from rig.log.writer import Recorder
 
 OFFSET = 1_765_000_000.123456789  # a Unix wall time, as the runner picks it
 

@@ -4,8 +4,8 @@ import tracemalloc
 
 from drivers.interfaces import Frame
 from log_frames import noisy_image
-from rig.logreader import LogReader
-from rig.recorder import Recorder
+from rig.log.reader import LogReader
+from rig.log.writer import Recorder
 
 N = 2000
 

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from rig.cli import main
+from rig.cli.main import main
 
 PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
 

@@ -1,4 +1,4 @@
-"""The Kalman filter's q follows from the motion, as the SMO gain M does (rig.estimation)."""
+"""The Kalman filter's q follows from the motion, as the SMO gain M does (rig.core.estimator_config)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rig.analysis import AnalysisOptions, estimate, prepare
-from rig.estimation import Q_FLOOR, derive_settings, random_walk_intensity
-from rig.protocol import load_protocol, marker_offsets
+from rig.offline.analysis import AnalysisOptions, estimate, prepare
+from rig.core.estimator_config import Q_FLOOR, derive_settings, random_walk_intensity
+from rig.run.protocol import load_protocol, marker_offsets
 
 PROTOCOLS = Path(__file__).resolve().parents[2] / "protocols"
 
@@ -58,7 +58,7 @@ def test_offline_kalman_gets_the_logs_q_and_follows_the_steps(run_logs):
 def test_a_logged_kalman_run_is_reanalysed_with_its_own_settings(run_logs, tmp_path, capsys):
     import json
 
-    from rig.cli import main
+    from rig.cli.main import main
 
     log = tmp_path / "kalman_run.mcap"
     source = (PROTOCOLS / "nanocube_translation_x.py").read_text()

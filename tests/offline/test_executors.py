@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from rig.executors import InlineExecutor, LocalPool
+from rig.offline.executors import InlineExecutor, LocalPool
 
 
 def _square(x: int) -> int:
@@ -70,8 +70,8 @@ def test_abort_cancels_what_has_not_started_and_ends_the_workers():
 
 
 def test_batch_command_lines_start_the_fork_server_early(tmp_path):
-    from rig.cli import build_parser
-    from rig.offline_cli import may_pool
+    from rig.cli.main import build_parser
+    from rig.cli.offline import may_pool
 
     def _may_pool(argv: list[str]) -> bool:
         return may_pool(build_parser().parse_args(argv))
@@ -87,4 +87,4 @@ def test_batch_command_lines_start_the_fork_server_early(tmp_path):
     assert not _may_pool(["analyze", str(folder), "--jobs=1"])
     assert not _may_pool(["compare", str(log), "--scheduler", "tcp://127.0.0.1:8786"])
     run = build_parser().parse_args(["run", "protocols/translation_x.py"])
-    assert not getattr(run.func, "__qualname__", "").startswith("rig.offline")  # not a pooled command
+    assert not getattr(run.func, "__qualname__", "").startswith("rig.offline.batch")  # not a pooled command

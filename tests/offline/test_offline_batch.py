@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from rig.analysis import AnalysisOptions, estimate, prepare
-from rig.cli import main
-from rig.offline import parse_grid, parse_variant
+from rig.offline.analysis import AnalysisOptions, estimate, prepare
+from rig.cli.main import main
+from rig.offline.batch import parse_grid, parse_variant
 
 
 def _json(capsys, argv: list[str]) -> dict:
@@ -77,7 +77,7 @@ def test_the_issues_sweep_line_runs_as_written(run_logs, capsys):
 
 def test_pool_workers_run_this_rig_even_beside_a_folder_named_rig(run_logs, tmp_path):
     """Python 3.11's fork server puts the working directory first on its path: a rig/ folder
-    there must not replace the rig the command runs (rig.executors._ensure_fork_server)."""
+    there must not replace the rig the command runs (rig.offline.executors._ensure_fork_server)."""
     import subprocess
     import sys
 
@@ -196,7 +196,7 @@ def test_sigterm_during_a_pooled_batch_stops_the_workers_and_exits_130(run_logs,
     batch.mkdir()
     for i in range(80):  # ~15 s of work on 2 cores: still running, not finishing, when the signal comes
         os.link(run_logs / "nanocube_circle.mcap", batch / f"run{i}.mcap")
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "sweep", str(batch), "--set", "tau_p=0.01,0.1",
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli.main", "sweep", str(batch), "--set", "tau_p=0.01,0.1",
                              "--jobs", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(2.0)  # the pool is up and working
     children = descendants(proc.pid)  # the fork server and its workers

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import io
 
-from rig.cli import Progress, main
+from rig.cli.main import Progress, main
 
 
 class Terminal(io.StringIO):
@@ -13,7 +13,7 @@ class Terminal(io.StringIO):
 
 def test_eta_from_the_rate_so_far(monkeypatch):
     now = [100.0]
-    monkeypatch.setattr("rig.cli.time.monotonic", lambda: now[0])
+    monkeypatch.setattr("rig.cli.main.time.monotonic", lambda: now[0])
     out = Terminal()
     bar = Progress("analyze", stream=out)
     now[0] += 10.0

@@ -6,10 +6,10 @@ import serial
 
 from drivers.clock import MonotonicClock
 from drivers.pi_gcs import GCSClient, PIStage
-from drivers.simulators.pty_link import SimulatorProcess
+from simulators.pty_link import SimulatorProcess
 from stage_fixtures import connected_stages
 
-SIM = "drivers.simulators.pi_gcs_sim"
+SIM = "simulators.pi_gcs_sim"
 
 
 @pytest.fixture

@@ -12,7 +12,7 @@ import serial
 
 from drivers.pi_gcs import GCSClient, GCSError, GCSTimeout
 from drivers.pi_gcs.gcs import parse_gcs_array
-from drivers.simulators.pi_gcs_sim import main as sim_main
+from simulators.pi_gcs_sim import main as sim_main
 
 
 def floats(client: GCSClient, command: str, axes=("1", "2", "3")) -> list[float]:

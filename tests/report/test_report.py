@@ -18,10 +18,10 @@ import pytest
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap_protobuf.writer import Writer
 
-from rig.analysis import AnalysisOptions, estimate, prepare
-from rig.cli import main
-from rig.html_report import scored_mask
-from rig.report import fmt
+from rig.offline.analysis import AnalysisOptions, estimate, prepare
+from rig.cli.main import main
+from rig.report.html import scored_mask
+from rig.report.tables import fmt
 
 ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = "/usr/bin/chromium"

@@ -12,7 +12,7 @@ import pytest
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap_protobuf.writer import Writer
 
-from rig.cli import main
+from rig.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -82,7 +82,7 @@ def test_analyze_a_foreign_log(tmp_path, capsys):
 
 def test_wrong_pi_port_is_a_clear_error_without_a_hang(tmp_path):
     start = time.monotonic()
-    done = subprocess.run([sys.executable, "-m", "rig.cli", "run", "protocols/nanocube_translation_x.py",
+    done = subprocess.run([sys.executable, "-m", "rig.cli.main", "run", "protocols/nanocube_translation_x.py",
                            "--stage", "pi:/dev/nonexistent-tty", "--out", str(tmp_path / "x.mcap")], cwd=ROOT,
                           capture_output=True, text=True, timeout=60)
     assert time.monotonic() - start < 30
@@ -153,7 +153,7 @@ def test_calibrate_recovers_the_simulated_view(tmp_path, capsys):
     rotation = float(summary.split("rotation ")[1].split(" deg")[0])
     assert rotation == pytest.approx(math.degrees(0.3), abs=0.05)
     measured = np.array(json.loads(cal.read_text())["matrix"])
-    from rig.protocol import load_protocol
+    from rig.run.protocol import load_protocol
     true = load_protocol(protocol).protocol.capture.calibration().matrix
     assert np.allclose(measured[:, :2], true[:, :2], rtol=0, atol=2e-3 * 2e6)  # 0.1 % of the scale
     assert np.allclose(measured[:, 2], true[:, 2], atol=0.05)  # px

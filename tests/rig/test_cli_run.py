@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import drivers.registry
-from rig.cli import main
-from rig.logreader import LogReader
+from rig.cli.main import main
+from rig.log.reader import LogReader
 
 ROOT = Path(__file__).resolve().parents[2]
 PROTOCOLS = ROOT / "protocols"
@@ -166,7 +166,7 @@ def test_analyze_bad_input(tmp_path, capsys, translation_log):
     _one_line_error(capsys, 2, ["analyze", str(tmp_path / "nope.mcap")], "nope.mcap")
     _one_line_error(capsys, 2, ["analyze", str(translation_log), "--set", "tau_x=1"], "unknown setting 'tau_x'")
     _one_line_error(capsys, 2, ["analyze", str(translation_log), "--model", "spiral"], "unknown model 'spiral'")
-    from rig.recorder import Recorder
+    from rig.log.writer import Recorder
 
     empty = tmp_path / "no_images.mcap"
     with Recorder(empty) as rec:

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from drivers.interfaces import LimitError, StageLimits
-from rig.profiles import circle, circle_start, constant, dwell, ramp, sine, trapezoid
-from rig.safety import check_profile
-from rig.units import um, um_s
+from rig.run.profiles import circle, circle_start, constant, dwell, ramp, sine, trapezoid
+from rig.run.safety import check_profile
+from rig.core.units import um, um_s
 
 NANOCUBE = StageLimits((0, 0, 0), (100e-6,) * 3, (1e-3,) * 3, (0.5,) * 3)
 

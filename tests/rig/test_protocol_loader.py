@@ -5,9 +5,9 @@ import pytest
 
 from drivers.sim.stage import SimStage
 from drivers.clock import VirtualClock
-from rig.protocol import ProtocolError, load_protocol
-from rig.safety import check_profile
-from rig.protocol import as_start_pose
+from rig.run.protocol import ProtocolError, load_protocol
+from rig.run.safety import check_profile
+from rig.run.protocol import as_start_pose
 
 ROOT = Path(__file__).resolve().parents[2]
 NANOCUBE = ["nanocube_translation_x.py", "nanocube_circle.py", "nanocube_circle_slow.py", "nanocube_sine_y.py"]
@@ -36,11 +36,11 @@ def test_circle_protocol_is_thesis_circle():
     ("PROTOCOL = (\n", ":1: syntax error"),
     ("x = 1\n", "defines no PROTOCOL"),
     ("PROTOCOL = 42\n", "PROTOCOL is a int, not a rig Protocol"),
-    ("from rig.profiles import constant\n\nconstant((1, 0), -2.0)\n", ":3: ValueError: constant: duration must be"),
-    ("from rig.profiles import dwell\nfrom rig.protocol import Protocol, Capture\n"
+    ("from rig.run.profiles import constant\n\nconstant((1, 0), -2.0)\n", ":3: ValueError: constant: duration must be"),
+    ("from rig.run.profiles import dwell\nfrom rig.run.protocol import Protocol, Capture\n"
      "PROTOCOL = Protocol(name='x', profile=dwell(1.0), start=(1e-5,), capture=Capture(fps=-1))\n",
      "start=(1e-05,): must be 2 to 4 finite numbers"),
-    ("from rig.profiles import dwell\nfrom rig.protocol import Protocol, Capture\n"
+    ("from rig.run.profiles import dwell\nfrom rig.run.protocol import Protocol, Capture\n"
      "PROTOCOL = Protocol(name='x', profile=dwell(1.0), start=(1e-5, 1e-5), capture=Capture(fps=-1))\n",
      "capture.fps=-1: must be in"),
 ])

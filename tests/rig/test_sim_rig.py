@@ -9,9 +9,9 @@ from drivers.clock import VirtualClock
 from drivers.interfaces import Camera, Stage
 from drivers.sim.camera import SimCamera, SimCameraSettings
 from drivers.sim.stage import SimStage
-from rig.calibration import Calibration
-from rig.profiles import constant, ramp
-from rig.units import um, um_s
+from rig.core.calibration import Calibration
+from rig.run.profiles import constant, ramp
+from rig.core.units import um, um_s
 
 
 def _stage():

@@ -15,7 +15,7 @@ import pytest
 
 from drivers.clock import MonotonicClock
 from drivers.isolated import IsolatedStage
-from drivers.simulators.ur_sim.process import URSimulatorProcess
+from simulators.ur_sim.process import URSimulatorProcess
 from drivers.ur import URStage
 from stage_fixtures import connected_stages
 

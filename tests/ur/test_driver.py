@@ -10,7 +10,7 @@ import pytest
 import rtde_receive
 
 from drivers.interfaces import LimitError, Stage, StageError
-from drivers.simulators.ur_sim import kinematics
+from simulators.ur_sim import kinematics
 from drivers.ur import URStage
 from trajectories import Polyline, square
 

@@ -12,7 +12,7 @@ import time
 import pytest
 import rtde_receive
 
-from drivers.simulators.ur_sim.process import unused_loopback
+from simulators.ur_sim.process import unused_loopback
 from ur_helpers import ROOT, run_python, wait_for
 from drivers.interfaces import StageError
 from trajectories import Polyline

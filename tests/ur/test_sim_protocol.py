@@ -13,7 +13,7 @@ import rtde_control
 import rtde_receive
 
 from ur_helpers import wait_for
-from drivers.simulators.ur_sim import kinematics
+from simulators.ur_sim import kinematics
 
 # What ur_rtde 1.6.5's RTDEReceiveInterface asks a 5.11 controller for by default (58 names)
 DEFAULT_RECEIVE = (

@@ -1,0 +1,116 @@
+"""The command line of the offline commands (analyze, sweep, compare, info, report), kept apart
+from their work: building the parser then loads no analysis module (numba, OpenCV, the MCAP
+readers, ~0.8 s), so `rig --help`, `rig run --help` and `rig sim` start at once and a command
+loads only what it uses."""
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+from typing import Callable
+
+# `rig compare`'s default line-up: the thesis observer, the same with the combined control
+# u = D sigma + M sgn(sigma), super-twisting, the model-based Kalman filter, the finite-difference floor
+DEFAULT_LINEUP = "smo,smo:D=100,stsmo,kalman,fdls"
+
+
+def _deferred(module: str, name: str, pooled: bool = False) -> Callable:
+    """A command function that imports its module when it runs, not when the parser is built. A
+    `pooled` command that will likely fan out over a local process pool first starts the pool's
+    fork server, which then loads the analysis modules while this process loads its own."""
+    def run(args) -> int:
+        if pooled and may_pool(args):
+            from rig.offline.executors import start_fork_server
+
+            start_fork_server()
+        return getattr(importlib.import_module(module), name)(args)
+
+    run.__qualname__ = f"{module}.{name}"
+    return run
+
+
+def may_pool(args) -> bool:
+    """Whether a batch command will likely use a local pool: not --jobs 1 or --scheduler, and for
+    analyze more than one log (several, or a folder); compare and sweep split their variants."""
+    if args.scheduler or args.jobs == 1:
+        return False
+    if args.command != "analyze":
+        return True
+    paths = [Path(p) for p in args.log if Path(p).exists()]
+    return len(paths) > 1 or any(p.is_dir() for p in paths)
+
+
+ONE_LOG = "MCAP log (a rig run, or a foreign log with images)"
+ESTIMATOR = "smo, fdls, kalman, stsmo (default: the log's)"
+OVERRIDE = "override an estimator setting (repeatable)"
+
+
+def _reading_options(p) -> None:
+    """How to read a log: the model to fit, and what a foreign log does not say itself."""
+    p.add_argument("--model", help="motion model: translation, rotation, rigid, affine (default: the log's)")
+    p.add_argument("--image-topic", help="image topic (default: the log's only image topic)")
+    p.add_argument("--scale", type=float, help="foreign logs: px per m of the image plane")
+    p.add_argument("--center", help="foreign logs: X,Y pixel column,row of the image-plane origin")
+    p.add_argument("--markers", type=int, help="number of marks to track (default: the log's)")
+
+
+def add_commands(sub) -> None:
+    """analyze, sweep, compare, info and report."""
+    def common(p, many: bool):
+        if many:
+            p.add_argument("log", nargs="+", help="MCAP logs or folders of them (rig runs, ROS 2 bags, Foxglove files)")
+        else:
+            p.add_argument("log", help=ONE_LOG)
+        _reading_options(p)
+        p.add_argument("--jobs", type=int, help="worker processes (default: every core this process may use)")
+        p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed scheduler")
+        p.add_argument("--quiet", action="store_true", help="no progress bar or file notices (for scripts)")
+        p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+    a = sub.add_parser("analyze", help="re-extract features and re-estimate from logs",
+                       description="Stream the logged frames through feature extraction and an estimator "
+                                   "(the log's own settings unless overridden) and compare against the "
+                                   "logged expected motion. Several logs (or folders) give one summary table.")
+    common(a, many=True)
+    a.add_argument("--estimator", help=ESTIMATOR)
+    a.add_argument("--set", action="append", metavar="KEY=VALUE", help=OVERRIDE)
+    a.add_argument("--csv", metavar="PATH", help="one log: t,<param>,... per frame ('-' for stdout); "
+                                                 "several: the summary table")
+    a.add_argument("--out", metavar="NEW.mcap", help="write a new log with the new features and estimates")
+    a.add_argument("--plot", metavar="PNG", help="write expected vs estimated plot")
+    a.set_defaults(func=_deferred("rig.offline.batch", "cmd_analyze", pooled=True))
+
+    s = sub.add_parser("sweep", help="run an estimator over a grid of settings on logs",
+                       description="Every combination of the --set values on every log: one summary table. "
+                                   "Frames are read and tracked once per log.")
+    common(s, many=True)
+    s.add_argument("--estimator", help=ESTIMATOR)
+    s.add_argument("--set", action="append", metavar="KEY=V1,V2", help="a setting and its values (repeatable)")
+    s.add_argument("--csv", metavar="PATH", help="write the summary table as CSV")
+    s.set_defaults(func=_deferred("rig.offline.batch", "cmd_sweep", pooled=True))
+
+    c = sub.add_parser("compare", help="side-by-side metrics of several estimators on one log")
+    common(c, many=False)
+    c.add_argument("--estimators", default=DEFAULT_LINEUP,
+                   help=f"comma-separated, NAME or NAME:KEY=VALUE[:KEY=VALUE] (default: {DEFAULT_LINEUP})")
+    c.add_argument("--plot", metavar="PNG", help="RMSE against lag, sweeping each estimator's smoothing knob "
+                                               "(smo/stsmo tau_p, kalman q)")
+    c.set_defaults(func=_deferred("rig.offline.batch", "cmd_compare", pooled=True))
+
+    i = sub.add_parser("info", help="topics, counts, duration, metadata of a log")
+    i.add_argument("log")
+    i.add_argument("--json", action="store_true")
+    i.add_argument("--verify", action="store_true",
+                   help="read every chunk, checking CRCs and decompression; exit 1 if any is damaged")
+    i.set_defaults(func=_deferred("rig.cli.info", "cmd_info"))
+
+    r = sub.add_parser("report", help="analyse a log and write a self-contained HTML report",
+                       description="Analyse LOG as `rig analyze` does and write one HTML file that opens "
+                                   "offline: expected vs estimated, the tracks over a logged frame, the error "
+                                   "histogram, metrics, metadata, calibration, settings and notes.")
+    r.add_argument("log", help=ONE_LOG)
+    r.add_argument("-o", "--out", metavar="REPORT.html", help="HTML file to write (default: next to the log)")
+    _reading_options(r)
+    r.add_argument("--estimator", help=ESTIMATOR)
+    r.add_argument("--set", action="append", metavar="KEY=VALUE", help=OVERRIDE)
+    r.add_argument("--quiet", action="store_true", help="no progress bar or file notice (for scripts)")
+    r.set_defaults(func=_deferred("rig.report.html", "cmd_report"))

@@ -1,0 +1,108 @@
+"""Build the feature extractor and estimator a protocol (or a logged run) asks for.
+
+The one place that turns settings into estimator objects, so `rig run` and `rig analyze` cannot
+drift apart: analyze starts from the settings a run logged and applies overrides on top.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from estimator.features import FeatureExtractor
+from estimator.models import get_model
+from estimator.registry import canonical_settings, list_settings, make_estimator
+from rig.core.calibration import Calibration
+from rig.core.expected import expected_params, max_image_speed
+
+GAIN_MARGIN = 1.5  # the SMO gain must exceed the fastest mark's image speed (estimator-findings.md)
+# Rig defaults where the estimator's own (thesis) default suits a simulation, not a lab camera:
+# feeding the interpolator a ramp between frames keeps a dropped frame from kicking the observer
+# (circle with 10 % drops: omega RMSE 5.2 % -> 0.15 %, for ~16 ms more lag).
+RIG_DEFAULTS = {"ramp": True}
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Everything needed to rebuild the estimation chain; logged as the `estimator` metadata."""
+
+    name: str
+    model: str
+    settings: dict
+    features: dict
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "model": self.model, "settings": self.settings, "features": self.features}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "EstimatorConfig":
+        return cls(d["name"], d["model"], dict(d.get("settings", {})), dict(d.get("features", {})))
+
+
+Q_FLOOR = 1e-4  # smallest derived Kalman random-walk intensity: a motionless profile still adapts
+
+
+def smo_gain(speed: float, defaults: dict) -> float:
+    """The SMO gain for marks moving up to `speed` px/s: GAIN_MARGIN x that, at least the default."""
+    return max(float(defaults["M"]), round(GAIN_MARGIN * speed, 3))
+
+
+def random_walk_intensity(expected: np.ndarray, t: np.ndarray) -> float:
+    """The Kalman filter's q for a motion: the expected parameters' quadratic variation per second,
+    sum (delta theta)^2 / duration over the frames, the largest over the parameters.
+
+    That is the maximum-likelihood intensity of a random walk with the same path, so the filter
+    expects the parameters to change as much as the profile makes them change. On the demo logs
+    it gives q = 46 (x translation: 12 px/s steps; b1 RMSE 0.072 px/s at 67 ms lag, where the
+    fixed q = 0.1 lagged 367 ms with RMSE 1.08) and q = 0.13 (circle; omega 0.0074 rad/s, 67 ms)."""
+    rows = np.all(np.isfinite(expected), axis=1)
+    if rows.sum() < 2:
+        return Q_FLOOR
+    e, t = expected[rows], t[rows]
+    variation = np.sum(np.diff(e, axis=0) ** 2, axis=0) / max(float(t[-1] - t[0]), 1e-9)
+    return max(Q_FLOOR, round(float(np.max(variation)), 6))
+
+
+def fill_from_expected(name: str, settings: dict, expected: np.ndarray | None, t: np.ndarray) -> dict:
+    """Settings that follow from the expected motion, where the user or the log gave none (q)."""
+    if expected is None or "q" not in list_settings(name) or "q" in settings:
+        return settings
+    return {**settings, "q": random_walk_intensity(expected, t)}
+
+
+def derive_settings(name: str, model: str, settings: dict, trajectory, markers: np.ndarray,
+                    calibration: Calibration, fps: float = 30.0) -> dict:
+    """Validate the protocol's settings and fill the ones that depend on the motion (the SMO gain M,
+    the Kalman filter's q) and the rig's defaults; the result is logged, so `rig analyze` repeats
+    it exactly."""
+    motion_model = get_model(model)  # unknown model -> ValueError naming the known ones
+    if len(markers) < motion_model.min_points:
+        raise ValueError(f"model {model!r} needs at least {motion_model.min_points} marks, the capture has "
+                         f"{len(markers)} (capture.markers)")
+    defaults = list_settings(name)  # unknown estimator -> ValueError
+    out = {**rig_defaults(name), **canonical_settings(name, settings)}  # `gain` -> M
+    if "M" in defaults and "M" not in out:
+        speed = max_image_speed(trajectory, markers, calibration)
+        out["M"] = smo_gain(speed, defaults)
+    if "q" in defaults and "q" not in out:
+        frames = np.arange(0.0, trajectory.duration, 1.0 / fps)
+        out = fill_from_expected(name, out, expected_params(motion_model, trajectory, frames, markers, calibration),
+                                 frames)
+    make_estimator(name, model, **out)  # unknown or malformed setting -> ValueError, before any motion
+    return out
+
+
+def rig_defaults(name: str) -> dict:
+    """The rig's defaults that apply to estimator `name` (those it has a setting for)."""
+    defaults = list_settings(name)
+    return {k: v for k, v in RIG_DEFAULTS.items() if k in defaults}
+
+
+def build_estimator(config: EstimatorConfig, overrides: dict | None = None):
+    """The estimator object; overrides (e.g. from --set) win over the config's settings."""
+    settings = {**config.settings, **canonical_settings(config.name, overrides or {})}
+    return make_estimator(config.name, config.model, **settings)
+
+
+def build_extractor(config: EstimatorConfig, n_markers: int, principal_point: tuple[float, float]) -> FeatureExtractor:
+    return FeatureExtractor(n_markers=n_markers, principal_point=principal_point, **config.features)

@@ -1,0 +1,315 @@
+"""Re-analysis of one log, in two picklable stages so a pool or a cluster can run them.
+
+prepare(): stream the frames through the feature extractor (the expensive part, once per log) and
+gather what estimation needs: the tracked points, the log's context and the expected values. The
+result is a few numbers per frame, cheap to send to another process.
+estimate(): run one estimator with one set of settings over a prepared log and score it. A sweep
+or a comparison is many estimate() calls on one prepare().
+
+Both are plain functions of their arguments, so results are identical whichever way they run
+(inline, process pool, Dask). With the log's own settings and no overrides, the chain repeats the
+online one exactly: estimates equal the logged ones bit for bit.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from estimator.models import get_model
+from estimator.registry import list_settings
+from rig.core.calibration import Calibration
+from rig.core.estimator_config import (EstimatorConfig, build_estimator, build_extractor, fill_from_expected, rig_defaults,
+                            smo_gain)
+from rig.core.expected import expected_params
+from rig.log.reader import LogReader
+from rig.core.metrics import score
+
+
+class AnalysisError(ValueError):
+    """The log cannot be analysed as asked (bad option for this log); names the reason."""
+
+
+@dataclass(frozen=True)
+class AnalysisOptions:
+    """What the user asked for, beyond the log's own settings (argparse args fit this shape)."""
+
+    estimator: str | None = None
+    model: str | None = None
+    image_topic: str | None = None
+    scale: float | None = None  # foreign logs: px per m
+    center: str | None = None  # foreign logs: "X,Y" pixel column, row of the image-plane origin
+    markers: int | None = None
+
+    @classmethod
+    def from_args(cls, args) -> "AnalysisOptions":
+        return cls(**{name: getattr(args, name, None) for name in cls.__dataclass_fields__})
+
+
+@dataclass
+class LogContext:
+    """What a log says about itself (own logs), or what the user told us (foreign logs)."""
+
+    config: EstimatorConfig
+    calibration: Calibration | None
+    n_markers: int
+    markers: np.ndarray | None
+    profile_start: float | None
+    segments: list[tuple[str, float, float]]
+    transient: float
+    duration: float | None
+    logged_model: str | None
+    logged_estimator: str | None = None  # the estimator the run itself used (None: foreign log)
+
+
+@dataclass
+class Track:
+    t: np.ndarray  # run time of each frame (s), strictly increasing
+    seq: np.ndarray
+    points: np.ndarray  # (N, M, 2) image-plane px, NaN where not found
+    size: tuple[int, int]  # width, height
+    file_index: np.ndarray  # position of each kept frame among the topic's frames in file order
+
+
+@dataclass
+class PreparedLog:
+    """Everything estimate() needs from one log, small enough to ship to a worker."""
+
+    path: str
+    context: LogContext
+    track: Track
+    expected: np.ndarray | None  # (N, k) for context.config.model, None without expectations
+    notes: list[str] = field(default_factory=list)  # what was lost or repaired on the way
+
+
+@dataclass
+class Result:
+    """One estimator run over one prepared log."""
+
+    path: str
+    estimator: str
+    model: str
+    params: tuple[str, ...]
+    settings: dict
+    overrides: dict
+    frames: int
+    estimated: np.ndarray
+    flags: list[tuple[str, ...]]
+    metrics: dict
+
+
+# ---- context -------------------------------------------------------------------------------
+
+def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
+    meta = reader.metadata()
+    logged = meta.get("estimator")
+    config = EstimatorConfig.from_dict(logged) if logged else EstimatorConfig("smo", "translation",
+                                                                              rig_defaults("smo"), {})
+    logged_model = config.model if logged else None
+    logged_estimator = config.name if logged else None
+    if options.estimator and options.estimator != config.name:
+        config = config_for(options.estimator, config)
+    if options.model:
+        get_model(options.model)
+        config = EstimatorConfig(config.name, options.model, config.settings, config.features)
+    calibration = Calibration.from_dict(meta["calibration"]) if "calibration" in meta else None
+    if options.scale is not None or options.center is not None:
+        calibration = _foreign_calibration(options, calibration)
+    capture = meta.get("capture", {})
+    markers = np.asarray(capture["markers_m"], dtype=float).reshape(-1, 2) if "markers_m" in capture else None
+    n_markers = options.markers or (len(markers) if markers is not None else get_model(config.model).min_points)
+    protocol = meta.get("protocol", {})
+    run = meta.get("run", {})
+    return LogContext(config, calibration, n_markers, markers, run.get("profile_start_s"),
+                      [tuple(s) for s in protocol.get("segments", [])], float(protocol.get("transient_s", 0.5)),
+                      protocol.get("duration_s"), logged_model, logged_estimator)
+
+
+def config_for(name: str, logged: EstimatorConfig) -> EstimatorConfig:
+    """The log's own config for its own estimator; another estimator gets the rig's defaults."""
+    if name == logged.name:
+        return logged
+    list_settings(name)  # unknown estimator -> ValueError naming the known ones
+    return EstimatorConfig(name, logged.model, rig_defaults(name), logged.features)
+
+
+def _foreign_calibration(options: AnalysisOptions, calibration: Calibration | None) -> Calibration:
+    if options.center is None:
+        raise AnalysisError("--scale needs --center X,Y (pixel column, row of the image-plane origin)")
+    try:
+        cx, cy = (float(v) for v in str(options.center).split(","))
+    except ValueError:
+        raise AnalysisError(f"--center {options.center!r}: expected X,Y in pixels, e.g. --center 160,120") from None
+    scale = options.scale if options.scale is not None else (calibration.scale if calibration else 1.0)
+    if not scale > 0:
+        raise AnalysisError(f"--scale {scale!r}: must be positive px per m")
+    return Calibration(np.array([[scale, 0.0, 0.0], [0.0, scale, 0.0]]), (cx, cy))
+
+
+# ---- stage 1: frames -> track ----------------------------------------------------------------
+
+Progress = Callable[[int], None]  # called with the number of frames done so far
+
+
+def extract_track(reader: LogReader, context: LogContext, image_topic: str | None,
+                  progress: Progress | None = None, notes: list[str] | None = None) -> Track:
+    """Stream every frame through the feature extractor; keep only the points.
+
+    Frames are stamped by the message's own time where it has one, which need not be the file
+    order: the track is put in time order and a repeated stamp keeps its first frame (notes say
+    how many of each)."""
+    extractor = None
+    t, seq, points = [], [], []
+    size = (0, 0)
+    for frame in reader.frames(image_topic):
+        if extractor is None:
+            size = (frame.image.shape[1], frame.image.shape[0])
+            pp = context.calibration.principal_point if context.calibration else ((size[0] - 1) / 2, (size[1] - 1) / 2)
+            extractor = build_extractor(context.config, context.n_markers, pp)
+        t.append(frame.t)
+        seq.append(frame.seq)
+        points.append(extractor.extract(frame.image))
+        if progress is not None and len(t) % 30 == 0:
+            progress(len(t))
+    if progress is not None:
+        progress(len(t))
+    if not t:
+        raise AnalysisError(f"{reader.path}: the image topic has no frames")
+    track = Track(np.asarray(t), np.asarray(seq), np.asarray(points, dtype=float), size, np.arange(len(t)))
+    return _in_time_order(track, notes if notes is not None else [])
+
+
+def _in_time_order(track: Track, notes: list[str]) -> Track:
+    """Sort by stamp (stable) and drop frames whose stamp repeats an earlier one."""
+    back = int(np.sum(np.diff(track.t) < 0))
+    order = np.argsort(track.t, kind="stable")
+    t = track.t[order]
+    keep = np.concatenate(([True], np.diff(t) > 0))
+    if back:
+        notes.append(f"{back} frame(s) stamped earlier than the frame before them: put back in time order")
+    if not keep.all():
+        notes.append(f"{int((~keep).sum())} frame(s) repeat an earlier frame's stamp: dropped")
+    if not back and keep.all():
+        return track
+    rows = order[keep]
+    return Track(track.t[rows], track.seq[rows], track.points[rows], track.size, track.file_index[rows])
+
+
+class _SampledTrajectory:
+    """The commanded motion as logged on /stage/command, interpolated (for models not logged)."""
+
+    def __init__(self, t: np.ndarray, position: np.ndarray, velocity: np.ndarray):
+        self.t, self.p, self.v = t, position, velocity
+        self.duration = float(t[-1] - t[0])
+
+    def _interp(self, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+        return np.stack([np.interp(t, self.t, values[:, i]) for i in range(values.shape[1])], axis=1)
+
+    def position(self, t):
+        return self._interp(self.p, np.atleast_1d(t))
+
+    def velocity(self, t):
+        return self._interp(self.v, np.atleast_1d(t))
+
+
+def expected_for(reader: LogReader, context: LogContext, model_name: str, track: Track) -> np.ndarray | None:
+    """Expected parameters at each frame: as logged when the model is the logged one, else recomputed
+    from the logged commands; None for foreign logs."""
+    model = get_model(model_name)
+    topics = {t["topic"] for t in reader.summary()["topics"]}
+    if context.logged_model == model.name and "/expected" in topics:
+        by_seq = {m["seq"]: m["params"] for _, m in reader.messages("/expected")}
+        if by_seq:
+            return np.asarray([[_num(by_seq.get(int(s), {}).get(p)) for p in model.params] for s in track.seq])
+    if context.calibration is None or context.markers is None or "/stage/command" not in topics:
+        return None
+    cmds = list(reader.messages("/stage/command"))
+    if not cmds:
+        return None
+    traj = _SampledTrajectory(np.array([m["t"] for _, m in cmds]), np.array([m["position"] for _, m in cmds]),
+                              np.array([m["velocity"] for _, m in cmds]))
+    return expected_params(model, traj, track.t, context.markers, context.calibration)
+
+
+def _num(v) -> float:
+    return math.nan if v is None else float(v)
+
+
+def prepare(path: str | Path, options: AnalysisOptions, progress: Progress | None = None) -> PreparedLog:
+    """Stage 1 for one log: track, context, expected values and notes."""
+    notes: list[str] = []
+    with LogReader(path) as reader:
+        context = read_context(reader, options)
+        track = extract_track(reader, context, options.image_topic, progress, notes)
+        if context.logged_model is None:
+            context.config = _gain_from_track(context.config, track)
+        expected = expected_for(reader, context, context.config.model, track)
+        notes[:0] = list(getattr(reader, "losses", []))
+    return PreparedLog(str(path), context, track, expected, notes)
+
+
+def _gain_from_track(config: EstimatorConfig, track: Track) -> EstimatorConfig:
+    """A foreign log has no profile to size the SMO gain from (rig.core.estimator_config.derive_settings), but
+    its track shows how fast the marks move: M = rig.core.estimator_config.smo_gain of the 99th-percentile image speed, at
+    least the estimator's default, unless the user set M."""
+    defaults = list_settings(config.name)
+    if "M" not in defaults or "M" in config.settings or len(track.t) < 3:
+        return config
+    speed = np.linalg.norm(np.diff(track.points, axis=0), axis=2) / np.diff(track.t)[:, None]
+    speed = speed[np.isfinite(speed)]
+    fastest = float(np.percentile(speed, 99)) if speed.size else 0.0
+    return EstimatorConfig(config.name, config.model, {**config.settings, "M": smo_gain(fastest, defaults)},
+                           config.features)
+
+
+def frame_count(path: str | Path, image_topic: str | None = None) -> int:
+    """Frames on the image topic by the log's summary (for progress); 0 when unknown."""
+    try:
+        with LogReader(path) as reader:
+            listed = reader.summary()["topics"]
+    except ValueError:
+        return 0
+    counts = [t["count"] for t in listed if t["topic"] == image_topic or (image_topic is None and "Image" in t["schema"])]
+    return max(counts, default=0)
+
+
+# ---- stage 2: track -> estimates -> metrics ----------------------------------------------------
+
+def profile_time(track: Track, context: LogContext) -> np.ndarray:
+    start = context.profile_start if context.profile_start is not None else float(track.t[0])
+    return track.t - start
+
+
+def metrics_for(prepared: PreparedLog, params: tuple[str, ...], estimated: np.ndarray) -> dict:
+    if prepared.expected is None:
+        return {}
+    c = prepared.context
+    return score(profile_time(prepared.track, c), prepared.expected, estimated, tuple(params), c.segments,
+                 c.transient, c.duration)
+
+
+def estimate_track(track: Track, config: EstimatorConfig, overrides: dict) -> tuple:
+    """Run one estimator over a track, frame by frame as online: (estimator, values (N,k), flags)."""
+    est = build_estimator(config, overrides)
+    values, flags = [], []
+    for t, seq, pts in zip(track.t, track.seq, track.points):
+        e = est.update(float(t), pts, int(seq))
+        values.append([e.params[p] for p in est.model.params])
+        flags.append(tuple(e.flags))
+    return est, np.asarray(values, dtype=float).reshape(len(track.t), -1), flags
+
+
+def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dict | None = None) -> Result:
+    """Stage 2: one estimator (default: the log's, or the one asked for) with overrides, scored."""
+    config = prepared.context.config if estimator is None else config_for(estimator, prepared.context.config)
+    if config.name != prepared.context.logged_estimator:  # the run's own settings stay exactly as logged
+        settings = fill_from_expected(config.name, config.settings, prepared.expected, prepared.track.t)
+        config = EstimatorConfig(config.name, config.model, settings, config.features)
+    overrides = dict(overrides or {})
+    est, values, flags = estimate_track(prepared.track, config, overrides)
+    params = tuple(est.model.params)
+    return Result(prepared.path, est.name, est.model.name, params, dict(est.settings), overrides,
+                  len(prepared.track.t), values, flags, metrics_for(prepared, params, values))

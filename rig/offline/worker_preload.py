@@ -1,0 +1,19 @@
+"""Imported once by the process pool's fork server (rig.offline.executors.LocalPool), never by hand.
+
+Everything a worker needs is loaded here, before the server forks: the analysis modules, the
+image decoders and the estimators' compiled kernels (numba loads them from its cache on first
+call, ~0.3 s). Every worker then starts warm, which is most of a pool's start-up on short logs.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import rig.offline.analysis  # noqa: F401  (imported for the workers)
+import rig.offline.batch  # noqa: F401
+from estimator.registry import ESTIMATORS, make_estimator
+
+_POINTS = np.array([[10.0, 0.0], [-5.0, 8.0], [3.0, -7.0]])
+for _name in ESTIMATORS:
+    _estimator = make_estimator(_name, "affine")
+    for _k in range(3):
+        _estimator.update(_k / 30.0, _POINTS + 0.1 * _k)

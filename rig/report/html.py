@@ -1,0 +1,372 @@
+"""`rig report LOG -o report.html`: one self-contained HTML page about one analysed log.
+
+The page opens offline: inline CSS, no scripts, no links, images as data: URIs. It holds expected
+vs estimated over time (rig.report.plots.plot_run), the tracks drawn over a logged frame, a histogram of
+the estimation error over the scored samples, and tables of the metrics, the log's metadata, the
+calibration, the estimator settings and the analysis notes. A log without expected values (a
+foreign log) gets the estimates and the tracks, and says so instead of metrics and histogram.
+The analysis is rig.offline.analysis (prepare, estimate): the numbers are those of `rig analyze`.
+"""
+from __future__ import annotations
+
+import base64
+import datetime as dt
+import html
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import rig
+from rig.offline.analysis import AnalysisError, AnalysisOptions, PreparedLog, Result, estimate, frame_count, prepare, \
+    profile_time
+from rig.log.reader import LogReader
+from rig.core.metrics import scored_times
+from rig.report.tables import fmt, metric_cells, unit_of
+
+VALUE_CHARS = 160  # metadata values longer than this are cut, the whole value folded away below
+FOLDED_CHARS = 4000  # ... and the folded value itself is cut here (a log may carry anything)
+
+
+@dataclass
+class Figures:
+    timeline: bytes  # PNG: expected vs estimated per parameter, beside the tracked points
+    frame: bytes | None  # PNG: tracks over a logged frame
+    errors: bytes | None  # PNG: histogram of estimated - expected (None without expected values)
+
+
+# ---- figures ---------------------------------------------------------------------------------
+
+def _png(fig) -> bytes:
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def timeline_png(prepared: PreparedLog, result: Result, title: str) -> bytes:
+    """rig.report.plots.plot_run's figure (as `rig analyze --plot` draws it), as PNG bytes."""
+    from rig.report.plots import plot_run
+
+    track, context = prepared.track, prepared.context
+    buf = io.BytesIO()
+    plot_run(buf, title, profile_time(track, context), result.params, result.estimated, prepared.expected,
+             track.points, None, context.segments)
+    return buf.getvalue()
+
+
+def pixel_tracks(prepared: PreparedLog) -> np.ndarray:
+    """The tracked points (N, M, 2) as pixel column, row (the extractor's principal point when the
+    log has no calibration: the image centre)."""
+    track, calibration = prepared.track, prepared.context.calibration
+    if calibration is not None:
+        return calibration.to_pixels(track.points)
+    cx, cy = (track.size[0] - 1) / 2.0, (track.size[1] - 1) / 2.0
+    return np.stack([cx + track.points[..., 0], cy - track.points[..., 1]], axis=-1)
+
+
+def first_frame(path: str | Path, topic: str | None):
+    """The first logged frame of the image topic (None if it has none)."""
+    with LogReader(path) as reader:
+        return next(iter(reader.frames(topic)), None)
+
+
+def frame_png(prepared: PreparedLog, frame) -> bytes:
+    """The frame with every mark's track over it, in pixel coordinates."""
+    import matplotlib.pyplot as plt
+
+    image = frame.image
+    h, w = image.shape[:2]
+    width_in = 7.5
+    fig, ax = plt.subplots(figsize=(width_in, width_in * h / w + 0.45), constrained_layout=True)
+    if image.ndim == 2:
+        limits = {"vmin": 0, "vmax": 255} if image.dtype == np.uint8 else {}
+        ax.imshow(image, cmap="gray", interpolation="nearest", **limits)
+    else:
+        ax.imshow(image, interpolation="nearest")
+    px = pixel_tracks(prepared)
+    for m in range(px.shape[1]):
+        xy = px[:, m]
+        ax.plot(xy[:, 0], xy[:, 1], color="tab:orange", lw=1.4, label="track" if m == 0 else None)
+        found = np.nonzero(np.all(np.isfinite(xy), axis=1))[0]
+        if found.size:
+            a, b = xy[found[0]], xy[found[-1]]
+            ax.plot(*a, "o", ms=9, mfc="none", mec="lime", mew=1.8, label="first" if m == 0 else None)
+            ax.plot(*b, "x", ms=7, color="tab:red", mew=1.6, label="last" if m == 0 else None)
+            ax.annotate(str(m), a, xytext=(7, 7), textcoords="offset points", color="tab:green", fontsize=9)
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    ax.set_xlabel("pixel column")
+    ax.set_ylabel("pixel row")
+    ax.set_title(f"tracks over the first logged frame (seq {frame.seq}), {w}x{h} px", loc="left", fontsize=10)
+    ax.legend(loc="upper right", fontsize=8, framealpha=0.8)
+    return _png(fig)
+
+
+def scored_mask(prepared: PreparedLog, estimated: np.ndarray) -> np.ndarray:
+    """The samples rig.core.metrics.score counts: outside the transients after segment changes, within
+    the profile, expected and estimated finite."""
+    c = prepared.context
+    keep = scored_times(profile_time(prepared.track, c), c.segments, c.transient, c.duration)
+    return keep & np.all(np.isfinite(estimated), axis=1) & np.all(np.isfinite(prepared.expected), axis=1)
+
+
+def errors_png(prepared: PreparedLog, result: Result) -> bytes:
+    """Histogram of estimated - expected per parameter, over the scored samples."""
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    keep = scored_mask(prepared, result.estimated)
+    err = result.estimated - prepared.expected
+    k = len(result.params)
+    cols = min(k, 3)
+    rows = -(-k // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.0 * rows), constrained_layout=True, squeeze=False)
+    for j, p in enumerate(result.params):
+        ax = axes[j // cols][j % cols]
+        e = err[keep, j]
+        if e.size:
+            ax.hist(e, bins=min(50, max(10, e.size // 6)), color="tab:blue", alpha=0.85)
+            ax.axvline(0.0, color="black", lw=1.0, ls="--", label="no error")
+            ax.axvline(float(np.mean(e)), color="tab:red", lw=1.2, label=f"bias {fmt(float(np.mean(e)))}")
+            ax.legend(fontsize=8, loc="upper right")
+        else:
+            ax.text(0.5, 0.5, "no scored samples", ha="center", va="center", transform=ax.transAxes)
+        ax.set_xlabel(f"{p} estimated - expected [{unit_of(p)}]")
+        ax.set_ylabel("samples")
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
+        ax.set_title(f"{p}: {e.size} scored samples, RMSE {fmt(float(np.sqrt(np.mean(e ** 2))) if e.size else None)}",
+                     loc="left", fontsize=9)
+        ax.grid(alpha=0.3)
+    for j in range(k, rows * cols):
+        axes[j // cols][j % cols].set_visible(False)
+    return _png(fig)
+
+
+def figures(prepared: PreparedLog, result: Result, title: str, image_topic: str | None) -> Figures:
+    frame = first_frame(prepared.path, image_topic)
+    return Figures(timeline_png(prepared, result, title),
+                   frame_png(prepared, frame) if frame is not None else None,
+                   errors_png(prepared, result) if prepared.expected is not None else None)
+
+
+# ---- HTML ------------------------------------------------------------------------------------
+
+CSS = """
+body { font: 14px/1.45 system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; color: #1c1c1c;
+       margin: 24px auto; max-width: 1200px; padding: 0 16px; background: #fff; }
+h1 { font-size: 22px; margin: 0 0 6px; }
+h2 { font-size: 17px; margin: 28px 0 8px; padding-bottom: 3px; border-bottom: 1px solid #ddd; }
+h3 { font-size: 14px; margin: 14px 0 4px; }
+.head { color: #555; margin: 0; }
+.head td { padding: 1px 12px 1px 0; border: 0; }
+table { border-collapse: collapse; margin: 6px 0; }
+th, td { padding: 3px 10px; border: 1px solid #ddd; text-align: left; vertical-align: top; }
+th { background: #f3f4f6; font-weight: 600; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; font-family: ui-monospace, Menlo, Consolas, monospace; }
+td.mono, code, pre { font-family: ui-monospace, Menlo, Consolas, monospace; font-size: 12.5px; }
+td.mono { word-break: break-all; max-width: 820px; }
+pre { white-space: pre-wrap; word-break: break-all; margin: 4px 0; background: #f7f7f7; padding: 6px; }
+img { display: block; max-width: 100%; height: auto; border: 1px solid #eee; margin: 6px 0; }
+.missing { color: #8a4b00; background: #fff5e6; border: 1px solid #f0c890; padding: 8px 12px; display: inline-block; }
+.caption { color: #555; font-size: 12.5px; margin: 2px 0 10px; }
+.override { font-weight: 700; color: #0b5cad; }
+details summary { color: #555; cursor: pointer; font-size: 12px; }
+ul.notes { margin: 4px 0; }
+"""
+
+
+def esc(value) -> str:
+    return html.escape(str(value), quote=True)
+
+
+def _img(png: bytes, alt: str) -> str:
+    return f'<img alt="{esc(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode("ascii")}">'
+
+
+def _table(header: list[str], rows: list[list[str]], cls: str = "") -> str:
+    """rows are already HTML (cells escaped by the caller); header is text."""
+    head = "".join(f"<th>{esc(h)}</th>" for h in header)
+    body = "\n".join("<tr>" + "".join(row) + "</tr>" for row in rows)
+    return f'<table class="{esc(cls)}"><thead><tr>{head}</tr></thead><tbody>\n{body}\n</tbody></table>'
+
+
+def _td(text, cls: str = "", value=None) -> str:
+    attrs = f' class="{esc(cls)}"' if cls else ""
+    if value is not None:
+        attrs += f' data-value="{esc(repr(float(value)))}"'
+    return f"<td{attrs}>{esc(text)}</td>"
+
+
+def _json_text(value) -> str:
+    return value if isinstance(value, str) else json.dumps(value, default=str)
+
+
+def _value_cell(value) -> str:
+    """A metadata value: short ones whole, long ones cut with the rest folded away (itself capped)."""
+    text = _json_text(value)
+    if len(text) <= VALUE_CHARS:
+        return _td(text, "mono")
+    whole = text if len(text) <= FOLDED_CHARS else f"{text[:FOLDED_CHARS]} ... ({len(text) - FOLDED_CHARS} more characters)"
+    return (f'<td class="mono">{esc(text[:VALUE_CHARS - 3])}...'
+            f"<details><summary>whole value ({len(text)} characters)</summary><pre>{esc(whole)}</pre></details></td>")
+
+
+def metrics_section(result: Result) -> str:
+    if not result.metrics:
+        return '<p class="missing">no expected values in this log: estimates only, no metrics</p>'
+    header = ["param", "unit", "RMSE", "RMSE %", "bias", "lag ms", "RMSE lag-aligned", "converged s", "samples"]
+    keys = ["rmse", "rmse_pct", "bias", "lag_s", "rmse_aligned", "converged_s", "samples"]
+    rows = []
+    for p, m in result.metrics.items():
+        cells = [*metric_cells(m), fmt(m.get("rmse_aligned")), fmt(m.get("converged_s"), 3), str(m["samples"])]
+        raw = [m.get(key) for key in keys]
+        raw[3] = None if raw[3] is None else 1e3 * raw[3]  # lag shown in ms
+        rows.append([f'<th data-param="{esc(p)}">{esc(p)}</th>', _td(unit_of(p))]
+                    + [_td(text, "num", value if value is not None and np.isfinite(value) else None)
+                       for text, value in zip(cells, raw)])
+    return (_table(header, rows, "metrics")
+            + '<p class="caption">RMSE and bias over the samples counted (transients after segment changes left out); '
+              "RMSE % of the peak expected value; lag: delay of the estimate (RMSE lag-aligned: after taking it out); "
+              "converged: from motion onset until within 5 % for 1 s.</p>")
+
+
+def metadata_section(meta: dict) -> str:
+    if not meta:
+        return "<p>the log carries no metadata records</p>"
+    rows = []
+    for name, values in meta.items():
+        items = values.items() if isinstance(values, dict) else [("", values)]
+        for n, (key, value) in enumerate(items):
+            rows.append([_td(name if n == 0 else ""), _td(key, "mono"), _value_cell(value)])
+    return _table(["record", "key", "value"], rows, "metadata")
+
+
+def calibration_section(prepared: PreparedLog, meta: dict, options: AnalysisOptions) -> str:
+    c = prepared.context.calibration
+    w, h = prepared.track.size
+    if c is None:
+        cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
+        return (f"<p>no calibration in the log (pass --scale and --center for one): image-plane origin taken at "
+                f"the image centre, pixel ({esc(fmt(cx))}, {esc(fmt(cy))}); estimates in image-plane px</p>")
+    if options.scale is not None or options.center is not None:
+        source = "from --scale / --center"
+    else:
+        source = "from the log" if "calibration" in meta else "-"
+    m = c.matrix
+    rows = [
+        [_td("source"), _td(source)],
+        [_td("stage -> image-plane matrix [px/m | px]"),
+         _td("; ".join(" ".join(f"{v:.6g}" for v in row) for row in m), "mono")],
+        [_td("scale"), _td(f"{c.scale:.6g} px/m ({1e6 / c.scale:.4g} um per px)" if c.scale > 0 else "-", "mono")],
+        [_td("principal point (pixel column, row)"),
+         _td(f"{c.principal_point[0]:.6g}, {c.principal_point[1]:.6g}", "mono")],
+        [_td("image size"), _td(f"{w} x {h} px", "mono")],
+        [_td("image plane"), _td("x right, y up, origin at the principal point; pixel (col, row) = (cx + x, cy - y)")],
+    ]
+    return _table(["", ""], rows, "calibration")
+
+
+def settings_section(result: Result) -> str:
+    rows = []
+    for key, value in result.settings.items():
+        mark = ' <span class="override">(--set)</span>' if key in result.overrides else ""
+        rows.append([_td(key, "mono"), f'<td class="mono">{esc(_json_text(value))}{mark}</td>'])
+    intro = (f"<p>{esc(result.estimator)}, model {esc(result.model)} ({esc(', '.join(result.params))}): the "
+             "effective settings, the log's own"
+             + (" with the --set overrides marked" if result.overrides else "") + "</p>")
+    return intro + _table(["setting", "value"], rows, "settings")
+
+
+def notes_section(notes: list[str]) -> str:
+    if not notes:
+        return "<p>none: no frames lost, dropped or reordered</p>"
+    return '<ul class="notes">' + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul>"
+
+
+def render(prepared: PreparedLog, result: Result, meta: dict, figs: Figures, options: AnalysisOptions,
+           log_path: str, analysed: str) -> str:
+    name = Path(log_path).name
+    title = f"rig report: {name}"
+    head = [("log", log_path), ("absolute path", str(Path(log_path).resolve())), ("analysed", analysed),
+            ("rig version", rig.__version__),
+            ("estimator / model", f"{result.estimator} / {result.model}"),
+            ("frames", f"{result.frames} ({prepared.track.size[0]} x {prepared.track.size[1]} px)")]
+    overrides = ", ".join(f"{k}={v}" for k, v in result.overrides.items())
+    if overrides:
+        head.append(("overrides", overrides))
+    parts = [
+        "<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<title>{esc(title)}</title>", f"<style>{CSS}</style>", "</head>", "<body>",
+        f"<h1>{esc(title)}</h1>",
+        '<table class="head">' + "".join(f"<tr><td>{esc(k)}</td><td>{esc(v)}</td></tr>" for k, v in head) + "</table>",
+        '<h2 id="estimates">Expected vs estimated</h2>',
+        _img(figs.timeline, "expected and estimated parameters over time, and the tracked points"),
+    ]
+    if prepared.expected is None:
+        parts.append('<p class="missing">no expected values in this log: estimates only</p>')
+    parts.append('<h2 id="tracks">Tracks over a logged frame</h2>')
+    parts.append(_img(figs.frame, "tracked trajectory over a logged frame") if figs.frame is not None
+                 else '<p class="missing">the log has no frame to draw the tracks on</p>')
+    parts.append('<p class="caption">every tracked mark from the first to the last frame, drawn in pixel '
+                 "coordinates over the first logged frame (circle: first position, cross: last).</p>")
+    parts.append('<h2 id="metrics">Metrics</h2>')
+    parts.append(metrics_section(result))
+    parts.append('<h2 id="errors">Estimation error</h2>')
+    if figs.errors is not None:
+        parts.append(_img(figs.errors, "histogram of the estimation error per parameter"))
+        parts.append('<p class="caption">estimated - expected over the samples the metrics count.</p>')
+    else:
+        parts.append('<p class="missing">no expected values in this log: no error histogram</p>')
+    parts += ['<h2 id="notes">Notes</h2>', notes_section(prepared.notes),
+              '<h2 id="settings">Estimator settings</h2>', settings_section(result),
+              '<h2 id="calibration">Calibration</h2>', calibration_section(prepared, meta, options),
+              '<h2 id="metadata">Log metadata</h2>', metadata_section(meta),
+              "</body>", "</html>", ""]
+    return "\n".join(parts)
+
+
+# ---- command ---------------------------------------------------------------------------------
+
+def build(log: str | Path, options: AnalysisOptions, overrides: dict, progress=None) -> str:
+    """Analyse one log and return the page."""
+    analysed = dt.datetime.now().astimezone().isoformat(timespec="seconds")
+    prepared = prepare(log, options, progress)
+    result = estimate(prepared, None, overrides)
+    with LogReader(log) as reader:
+        meta = reader.metadata()
+    figs = figures(prepared, result, f"{Path(log).name}: {result.estimator} / {result.model}", options.image_topic)
+    return render(prepared, result, meta, figs, options, str(log), analysed)
+
+
+def cmd_report(args) -> int:
+    from rig.cli.main import Progress, _parse_set
+
+    log = Path(args.log)
+    out = Path(args.out) if args.out else log.with_suffix(".html")
+    if out.resolve() == log.resolve():
+        raise AnalysisError(f"-o {out}: that is the log itself; give another file")
+    if out.suffix.lower() not in (".html", ".htm"):
+        raise AnalysisError(f"-o {out}: expected an .html file")
+    if not out.parent.is_dir():
+        raise AnalysisError(f"-o {out}: no such folder {out.parent}")
+    options = AnalysisOptions.from_args(args)
+    overrides = _parse_set(args.set)
+    bar = Progress("report", enabled=False if args.quiet else None)
+    total = frame_count(log, options.image_topic) if bar.enabled else 0
+    progress = (lambda n: bar(min(n / total, 1.0), None, f"{n} frames")) if total else None
+    try:
+        page = build(log, options, overrides, progress)
+    finally:
+        bar.done()
+    tmp = out.with_name(out.name + ".part")
+    tmp.write_text(page, encoding="utf-8")
+    tmp.replace(out)
+    if not args.quiet:
+        print(f"report: {out}")
+    return 0

@@ -1,0 +1,106 @@
+"""PNG of expected vs estimated over time, beside the tracked trajectory in the image plane."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import BinaryIO
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rig.core.metrics import effective_lag  # noqa: E402
+from rig.report.tables import unit_of  # noqa: E402
+
+
+def match_markers(points: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Reorder reference marks (N, M, 2) to the tracker's numbering, by the nearest assignment at
+    the first frame where every mark was found (the tracker numbers marks by angle, not as the
+    protocol lists them)."""
+    from itertools import permutations
+
+    found = np.nonzero(np.all(np.isfinite(points), axis=(1, 2)))[0]
+    m = points.shape[1]
+    if found.size == 0 or m > 7:
+        return reference
+    p0, r0 = points[found[0]], reference[found[0]]
+    best = min(permutations(range(m)), key=lambda perm: float(np.sum((p0 - r0[list(perm)]) ** 2)))
+    return reference[:, list(best)]
+
+
+def plot_run(path: Path | str | BinaryIO, title: str, t: np.ndarray, params: tuple[str, ...], estimated: np.ndarray,
+             expected: np.ndarray | None, points: np.ndarray | None, reference_points: np.ndarray | None = None,
+             segments: list[tuple[str, float, float]] | None = None) -> Path | BinaryIO:
+    """Write the figure as PNG to a path, or to a binary file object (rig report embeds it)."""
+    k = len(params)
+    group_peak: dict[str, float] = {}
+    if expected is not None:
+        for j, p in enumerate(params):
+            g = unit_of(p)
+            group_peak[g] = max(group_peak.get(g, 0.0), float(np.nanmax(np.abs(expected[:, j]))))
+    fig = plt.figure(figsize=(13, 2.4 * max(k, 2) + 0.6), constrained_layout=True)
+    grid = fig.add_gridspec(max(k, 2), 3)
+    rows = max(k, 2)
+    axes = [fig.add_subplot(grid[i * rows // k:(i + 1) * rows // k, :2]) for i in range(k)]  # fill the height
+    for j, (ax, p) in enumerate(zip(axes, params)):
+        if expected is not None:
+            ax.plot(t, expected[:, j], color="black", lw=1.5, ls="--", label="expected (commanded)")
+        ax.plot(t, estimated[:, j], color="tab:red", lw=1.0, label="estimated")
+        for _, start, _ in (segments or [])[1:]:
+            ax.axvline(start, color="0.85", lw=0.8, zorder=0)
+        ax.set_ylabel(f"{p} [{unit_of(p)}]")
+        ax.grid(alpha=0.3)
+        if expected is not None:
+            lo, hi = np.nanmin(expected[:, j]), np.nanmax(expected[:, j])
+            pad = max(0.5 * (hi - lo), 0.25 * max(abs(lo), abs(hi)), 0.25 * group_peak[unit_of(p)], 1e-3)
+            ax.set_ylim(lo - pad, hi + pad)  # keep the start-up transient from flattening the plot
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time since profile start [s]")
+    axes[0].set_title(title, loc="left", fontsize=10)
+    ax = fig.add_subplot(grid[:, 2])
+    if points is not None and points.size:
+        if reference_points is not None:
+            reference_points = match_markers(points, reference_points)
+        for m in range(points.shape[1]):
+            if reference_points is not None:
+                ax.plot(reference_points[:, m, 0], reference_points[:, m, 1], color="black", ls="--", lw=1.2,
+                        label="commanded" if m == 0 else None)
+            ax.plot(points[:, m, 0], points[:, m, 1], color="tab:blue", lw=0.8, label="tracked" if m == 0 else None)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [px] (image plane)")
+    ax.set_ylabel("y [px] (up)")
+    ax.set_title("tracked feature points", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    path = Path(path) if isinstance(path, (str, Path)) else path
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+    return path
+
+
+def plot_tradeoff(path: Path | str, title: str, sweeps: dict[str, tuple[str | None, list]]) -> Path:
+    """RMSE against lag per parameter, one line per estimator through its knob's values (a flat
+    parameter is placed at its estimator's lag on the moving ones: metrics.effective_lag)."""
+    params = list(next(iter(sweeps.values()))[1][0][1])
+    fig, axes = plt.subplots(1, len(params), figsize=(5.2 * len(params), 4.2), constrained_layout=True, squeeze=False)
+    for ax, p in zip(axes[0], params):
+        labelled: set[str] = set()  # estimators sharing a knob lie close together: label the first only
+        for name, (knob, points) in sweeps.items():
+            lag = [1e3 * effective_lag(m, p) for _, m in points]
+            rmse = [m[p]["rmse"] for _, m in points]
+            ax.plot(lag, rmse, marker="o", label=name)
+            for (value, _), x, y in zip(points, lag, rmse):
+                if knob and knob not in labelled:
+                    ax.annotate(f"{knob}={value:g}", (x, y), fontsize=6, xytext=(3, 3), textcoords="offset points")
+            labelled.add(knob or "")
+        ax.set_xlabel("lag [ms]")
+        ax.set_ylabel(f"RMSE {p} [{unit_of(p)}]")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

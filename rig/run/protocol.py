@@ -1,0 +1,147 @@
+"""Experiment descriptions and the loader for protocol scripts.
+
+A protocol script is a Python file defining `PROTOCOL = Protocol(...)`: it says *what* to run
+(profile, start pose, capture, estimator); the runner decides *how*, and the hardware is picked on
+the command line. Loading reports any fault as one ProtocolError line naming file, line and cause.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from rig.core.calibration import Calibration
+from rig.run.profiles import Profile, Segment
+
+
+class ProtocolError(ValueError):
+    """A protocol file or field is invalid; the message names which and why."""
+
+
+@dataclass(frozen=True)
+class Capture:
+    """What the camera records and how it sees the stage.
+
+    markers: positions of the tracked marks on the moving plate relative to the stage's reference
+    point, in m (the simulated camera draws them; the feature extractor tracks that many).
+    scale / look_at / rotation: the view, i.e. the calibration (px per m; the stage point imaged at
+    the principal point). marker_radius_px: the marks' size on screen.
+    """
+
+    width: int = 320
+    height: int = 240
+    fps: float = 30.0
+    markers: tuple[tuple[float, float], ...] = ((0.0, 0.0),)
+    scale: float = 2.0e6
+    look_at: tuple[float, float] = (50e-6, 50e-6)
+    rotation: float = 0.0
+    marker_radius_px: float = 6.0
+    features: dict = field(default_factory=dict)  # FeatureExtractor settings (method, threshold, ...)
+
+    def calibration(self) -> Calibration:
+        return Calibration.from_view(self.scale, self.look_at, rotation=self.rotation,
+                                     principal_point=((self.width - 1) / 2.0, (self.height - 1) / 2.0))
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """Which estimator and motion model, with settings (unset ones take the estimator's defaults)."""
+
+    name: str = "smo"
+    model: str = "translation"
+    settings: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    name: str
+    profile: Profile
+    start: tuple[float, ...]
+    capture: Capture = Capture()
+    estimator: EstimatorSpec = EstimatorSpec()
+    description: str = ""
+    settle: float = 0.5  # s to hold still at the start before the profile begins
+    transient: float = 0.5  # s after each segment change left out of the accuracy metrics
+
+    def trajectory(self):
+        return self.profile.from_start(self.start)
+
+
+@dataclass(frozen=True)
+class LoadedProtocol:
+    protocol: Protocol
+    path: Path
+    source: str
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.source.encode()).hexdigest()
+
+
+def load_protocol(path: str | Path) -> LoadedProtocol:
+    """Execute a protocol script and validate its PROTOCOL; every failure is a ProtocolError."""
+    path = Path(path)
+    if not path.is_file():
+        raise ProtocolError(f"{path}: no such protocol file")
+    try:
+        source = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ProtocolError(f"{path}: cannot read: {exc}") from None
+    try:
+        code = compile(source, str(path), "exec")
+    except SyntaxError as exc:
+        raise ProtocolError(f"{path}:{exc.lineno}: syntax error: {exc.msg}") from None
+    namespace: dict[str, Any] = {"__file__": str(path), "__name__": "rig_protocol"}
+    try:
+        exec(code, namespace)
+    except Exception as exc:  # the script's own fault: name its line
+        frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename == str(path)]
+        where = f"{path}:{frames[-1].lineno}" if frames else str(path)
+        raise ProtocolError(f"{where}: {type(exc).__name__}: {exc}") from None
+    protocol = namespace.get("PROTOCOL")
+    if protocol is None:
+        raise ProtocolError(f"{path}: defines no PROTOCOL (expected PROTOCOL = Protocol(...))")
+    if not isinstance(protocol, Protocol):
+        raise ProtocolError(f"{path}: PROTOCOL is a {type(protocol).__name__}, not a rig Protocol")
+    validate(protocol, path)
+    return LoadedProtocol(protocol, path, source)
+
+
+def validate(protocol: Protocol, where: str | Path = "protocol") -> None:
+    """Field-level checks that do not need the hardware (limits are checked by rig.run.safety)."""
+    def bad(field_name: str, value: object, why: str) -> ProtocolError:
+        return ProtocolError(f"{where}: {field_name}={value!r}: {why}")
+
+    if isinstance(protocol.profile, Segment):
+        object.__setattr__(protocol, "profile", protocol.profile.as_profile())
+    if not isinstance(protocol.profile, Profile):
+        raise bad("profile", type(protocol.profile).__name__, "must be built from rig.run.profiles")
+    start = np.asarray(protocol.start, dtype=float)
+    if start.ndim != 1 or not 2 <= start.size <= 4 or not np.all(np.isfinite(start)):
+        raise bad("start", protocol.start, "must be 2 to 4 finite numbers [x, y, z, yaw] in m/rad")
+    cap = protocol.capture
+    if not (isinstance(cap.width, int) and isinstance(cap.height, int) and 16 <= cap.width <= 8192
+            and 16 <= cap.height <= 8192):
+        raise bad("capture.width/height", (cap.width, cap.height), "must be whole pixels in 16..8192")
+    if not (math.isfinite(cap.fps) and 0 < cap.fps <= 10000):
+        raise bad("capture.fps", cap.fps, "must be in (0, 10000]")
+    if not cap.markers or any(len(m) != 2 for m in cap.markers):
+        raise bad("capture.markers", cap.markers, "must be one or more (x, y) offsets in m")
+    if not cap.scale > 0:
+        raise bad("capture.scale", cap.scale, "must be positive px per m")
+    if protocol.settle < 0 or protocol.transient < 0:
+        raise bad("settle/transient", (protocol.settle, protocol.transient), "must be >= 0 s")
+
+
+def marker_offsets(capture: Capture) -> np.ndarray:
+    return np.asarray(capture.markers, dtype=float).reshape(-1, 2)
+
+
+def as_start_pose(start: Sequence[float]) -> np.ndarray:
+    s = np.asarray(start, dtype=float)
+    return np.concatenate([s, np.zeros(4 - s.size)])

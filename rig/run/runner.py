@@ -1,0 +1,257 @@
+"""The RunEngine: executes a protocol on a Stage and a Camera, safely, and records everything.
+
+Order of work: check the whole trajectory against the stage limits (nothing moves before that),
+log metadata, move to the start, settle, start the trajectory, then per frame: drain actual
+positions, log the commanded samples, extract features, estimate, log expected vs estimated.
+Whatever happens (Ctrl-C, a driver fault, an exception), the stage is stopped first and the
+caller's recorder is closed, so every captured frame stays readable.
+"""
+from __future__ import annotations
+
+import math
+import platform
+import subprocess
+import sys
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+import rig
+from drivers.interfaces import Camera, Clock, Stage
+from rig.core.calibration import Calibration
+from rig.core.estimator_config import EstimatorConfig, build_estimator, build_extractor
+from rig.core.expected import expected_params
+from rig.run.protocol import LoadedProtocol, as_start_pose, marker_offsets
+from rig.run.safety import check_profile
+
+COMMAND_RATE = 100.0  # Hz, /stage/command samples (the profile is exact; this is for plotting)
+LEAD = 0.2  # s of frames before the profile starts, so the estimator starts at rest
+TAIL = 0.2  # s of frames after the profile ends
+
+
+class Interrupted(Exception):
+    """Ctrl-C or SIGTERM during a run."""
+
+
+class Columns:
+    """A growable float table: a few numbers per frame in one array, so memory stays small and a
+    long run does not pile up Python objects (8 bytes per value, capacity doubling)."""
+
+    def __init__(self, width: int):
+        self._data = np.empty((1024, width))
+        self._n = 0
+
+    def append(self, row) -> None:
+        if self._n == len(self._data):
+            self._data = np.concatenate([self._data, np.empty_like(self._data)])
+        self._data[self._n] = row
+        self._n += 1
+
+    def array(self) -> np.ndarray:
+        return self._data[: self._n]
+
+    def __len__(self) -> int:
+        return self._n
+
+
+class RunRecord:
+    """What the report and the plot need, per frame; the log holds everything else."""
+
+    def __init__(self, params: tuple[str, ...], n_markers: int):
+        self.params = params
+        self.n_markers = n_markers
+        k = len(params)
+        self._rows = Columns(1 + 2 * k + 2 * n_markers)  # t, estimated, expected, points
+        self.flagged = 0  # frames with any estimator flag
+        self.dropped = 0
+
+    @property
+    def frames(self) -> int:
+        return len(self._rows)
+
+    def add(self, t: float, estimated, expected, points: np.ndarray, flags) -> None:
+        self._rows.append(np.concatenate([[t], estimated, expected, np.ravel(points)]))
+        self.flagged += bool(flags)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(t, expected (N, k), estimated (N, k))."""
+        a, k = self._rows.array(), len(self.params)
+        return a[:, 0], a[:, 1 + k:1 + 2 * k], a[:, 1:1 + k]
+
+    @property
+    def points(self) -> np.ndarray:
+        """Tracked image-plane points (N, M, 2)."""
+        k = len(self.params)
+        return self._rows.array()[:, 1 + 2 * k:].reshape(-1, self.n_markers, 2)
+
+
+def software_metadata() -> dict:
+    try:
+        revision = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=2,
+                                  cwd=Path(__file__).resolve().parent).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        revision = ""
+    return {"version": rig.__version__, "git_revision": revision or "unknown",
+            "python": sys.version.split()[0], "platform": platform.platform()}
+
+
+class Runner:
+    def __init__(self, loaded: LoadedProtocol, stage: Stage, camera: Camera, clock: Clock,
+                 config: EstimatorConfig, calibration: Calibration,
+                 progress: Callable[[float, float, str], None] | None = None):
+        self.loaded = loaded
+        self.protocol = loaded.protocol
+        self.stage, self.camera, self.clock = stage, camera, clock
+        self.recorder = None
+        self.config = config
+        self.calibration = calibration
+        self.progress = progress
+        self.trajectory = self.protocol.trajectory()
+        self.markers = marker_offsets(self.protocol.capture)
+        self.estimator = build_estimator(config)
+        self.extractor = build_extractor(config, len(self.markers), calibration.principal_point)
+        self.origin = clock.now()
+        self.t0 = math.nan  # profile start, run time
+
+    def run_time(self, clock_t: float) -> float:
+        """Clock time -> run time (s since the run began), quantised to the log's nanoseconds so a
+        re-analysis from the log sees bit-identical timestamps."""
+        return round((clock_t - self.origin) * 1e9) / 1e9
+
+    # -- phases ----------------------------------------------------------------------------
+    def check(self) -> None:
+        """Connect (queries only) and reject the profile if it breaks any limit; nothing has moved.
+
+        The caller closes the stage if this raises."""
+        self.stage.connect()
+        start = as_start_pose(self.protocol.start)
+        check_profile(self.protocol.profile, start, self.stage.limits(), where=str(self.loaded.path))
+        self.stage.check(self.trajectory)
+        self.camera.open()  # a camera that cannot open fails here, before anything moves
+        self.camera.close()
+
+    def write_metadata(self) -> None:
+        rec, p = self.recorder, self.protocol
+        rec.record_clock(self.clock)
+        rec.metadata("rig", software_metadata())
+        rec.metadata("protocol", {"name": p.name, "file": str(self.loaded.path), "sha256": self.loaded.sha256,
+                                  "description": p.description, "duration_s": p.profile.duration,
+                                  "start_m": list(as_start_pose(p.start)), "transient_s": p.transient,
+                                  "segments": p.profile.segment_bounds()})
+        rec.metadata("calibration", self.calibration.as_dict())
+        rec.metadata("capture", {"width": p.capture.width, "height": p.capture.height, "fps": p.capture.fps,
+                                 "markers_m": self.markers.tolist()})
+        rec.metadata("estimator", {**self.config.as_dict(), "effective": self.estimator.settings})
+        rec.metadata("hardware", {"stage": self.stage.describe(), "camera": self.camera.describe(),
+                                  "clock": "virtual" if self.clock.is_virtual else "monotonic"})
+        rec.attach(self.loaded.path.name, self.loaded.source.encode(), "text/x-python", 0.0)
+
+    def run(self, recorder) -> RunRecord:
+        """Run the checked protocol, logging to `recorder` (which the caller closes)."""
+        self.recorder = recorder
+        record = RunRecord(tuple(self.estimator.model.params), len(self.markers))
+        try:
+            self.write_metadata()
+            self._event("info", f"protocol {self.protocol.name}: moving to start")
+            self.stage.move_to(as_start_pose(self.protocol.start))
+            self.clock.sleep_until(self.clock.now() + self.protocol.settle)
+            self.camera.open()
+            t0_clock = self.clock.now() + LEAD
+            self.t0 = self.run_time(t0_clock)
+            self.stage.start(self.trajectory, t0_clock)
+            recorder.metadata("run", {"profile_start_s": self.t0, "lead_s": LEAD, "tail_s": TAIL})
+            self._event("info", "profile started")
+            self._loop(record)
+            self._event("info", f"profile finished: {record.frames} frames, {record.dropped} dropped")
+        except KeyboardInterrupt:
+            self._safe_stop()
+            self._event("error", "interrupted by the user: stage stopped")
+            raise Interrupted("interrupted") from None
+        except BaseException as exc:
+            self._safe_stop()
+            self._event("error", f"run aborted: {type(exc).__name__}: {exc}")
+            raise
+        finally:
+            self._safe_stop()
+            self._safe_close()
+        return record
+
+    def _loop(self, record: RunRecord) -> None:
+        rec, traj, model = self.recorder, self.trajectory, self.estimator.model
+        duration = traj.duration
+        next_command = self.t0
+        last_seq: int | None = None
+        segment = None
+        while True:
+            frame = self.camera.grab()
+            if frame is None:
+                self._event("warning", "camera stream ended before the profile did")
+                break
+            t = self.run_time(frame.t)
+            tp = t - self.t0
+            if tp > duration + TAIL:
+                break
+            frame.t = t
+            for sample in self.stage.poll():
+                rec.actual(type(sample)(self.run_time(sample.t), sample.pose, sample.device_t))
+            if next_command <= t:
+                next_command = self._record_commands(next_command, t)
+            if last_seq is not None and frame.seq > last_seq + 1:
+                lost = frame.seq - last_seq - 1
+                record.dropped += lost
+                rec.event(t, "warning", f"{lost} frame(s) dropped before seq {frame.seq}")
+            last_seq = frame.seq
+            name = traj.segment_name(tp) if 0 <= tp <= duration else ("hold" if tp < 0 else "end")
+            if name != segment:
+                rec.event(t, "info", f"segment {name} at profile t={tp:.3f} s")
+                segment = name
+
+            rec.image(frame)  # first: a frame once captured is in the log, whatever fails next
+            points = self.extractor.extract(frame.image)
+            estimate = self.estimator.update(t, points, frame.seq)
+            expected = expected_params(model, traj, np.array([tp]), self.markers, self.calibration)[0]
+            params = model.params
+            expected_d = dict(zip(params, map(float, expected)))
+            rec.annotations(t, frame.seq, self.calibration.to_pixels(points))
+            rec.features(t, frame.seq, points)
+            rec.estimate(t, frame.seq, model.name, self.estimator.name, estimate.params, estimate.flags)
+            rec.expected(t, frame.seq, expected_d)
+
+            record.add(tp, [estimate.params[p] for p in params], expected, points, estimate.flags)
+            if self.progress is not None:  # live comparison on the progress line
+                live = "  ".join(f"{p} {estimate.params[p]:+.4g} (exp {expected_d[p]:+.4g})" for p in params)
+                self.progress(min(max(tp / duration, 0.0), 1.0), tp, live)
+
+    def _record_commands(self, first: float, until: float) -> float:
+        """Log the commanded samples due from run time `first` up to `until`; returns the next due time."""
+        traj, duration = self.trajectory, self.trajectory.duration
+        n = int(math.floor((until - first) * COMMAND_RATE + 1e-9)) + 1
+        times = np.round(first + np.arange(n) / COMMAND_RATE, 9)
+        tc = times - self.t0
+        positions, velocities = traj.position(tc), traj.velocity(tc)
+        for t, tci, p, v in zip(times, tc, positions, velocities):
+            self.recorder.command(float(t), p, v, traj.segment_name(tci) if 0 <= tci <= duration else "hold")
+        return float(np.round(first + n / COMMAND_RATE, 9))
+
+    # -- cleanup ---------------------------------------------------------------------------
+    def _event(self, level: str, message: str) -> None:
+        if self.recorder is None:
+            return
+        try:
+            self.recorder.event(self.run_time(self.clock.now()), level, message)
+        except Exception:  # the log may already be closed after a fault; the stop matters more
+            pass
+
+    def _safe_stop(self) -> None:
+        try:
+            self.stage.stop()
+        except Exception as exc:
+            self._event("error", f"stop failed: {exc}")
+
+    def _safe_close(self) -> None:
+        for close in (self.camera.close, self.stage.close):
+            try:
+                close()
+            except Exception as exc:
+                self._event("warning", f"close failed: {exc}")

@@ -1,0 +1,564 @@
+"""The simulated controller: state, the 500 Hz cycle, the three servers and the command line.
+
+One lock guards everything the cycle and the connection threads share. Each cycle (2 ms, absolute
+schedule, controller `timestamp` = cycles * 2 ms since start): inject scheduled faults, run one pass
+of the control script, step the arm, then stream U packets to every started RTDE client. A
+simulator starved of CPU runs the missed cycles back to back (each still streamed, as a controller
+would), so the controller clock and the arm keep real time; only a stall over 1 s (SIGSTOP)
+pauses the clock.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import signal
+import socket
+import sys
+import threading
+import time
+from typing import Callable, Iterator
+
+import numpy as np
+
+from simulators.ur_sim import dashboard, kinematics
+from simulators.ur_sim.robot import Arm, Idle
+from simulators.ur_sim.rtde import OUTPUT_TYPES, RtdeConnection
+from simulators.ur_sim.script import ControlScript, Registers
+
+RTDE_PORT = 30004
+DASHBOARD_PORT = 29999
+SCRIPT_PORT = 30003
+SAFETY_STOP_DECEL = 10.0  # m/s^2 (rad/s^2 for joints) when the program stops or a safety stop hits
+
+_OFFSET_INT = re.compile(r"reg_offset_int = # int register offset\n(\d+)")
+_OFFSET_FLOAT = re.compile(r"reg_offset_float = # float register offset\n(\d+)")
+_PROGRAM_START = re.compile(r"(def|sec)\s+(\w+)\s*\(\s*\)\s*:")
+
+
+class ProgramReader:
+    """Splits the byte stream on port 30003 into programs (`def name():` ... `end` at column 0)."""
+
+    def __init__(self) -> None:
+        self._partial = ""
+        self._name: str | None = None
+        self._lines: list[str] = []
+
+    def feed(self, text: str) -> Iterator[tuple[str | None, str]]:
+        """Yield (program name, program text) for each complete program; (None, line) for a lone command."""
+        self._partial += text
+        *lines, self._partial = self._partial.split("\n")
+        for line in lines:
+            if self._name is None:
+                match = _PROGRAM_START.match(line)
+                if match:
+                    self._name, self._lines = match.group(2), [line]
+                elif line.strip():
+                    yield None, line
+            else:
+                self._lines.append(line)
+                if line.rstrip() == "end":
+                    name, self._name = self._name, None
+                    yield name, "\n".join(self._lines) + "\n"
+
+
+class Controller:
+    """A UR e-series controller (PolyScope 5.11) reduced to what ur_rtde and rig use."""
+
+    # runtime_state
+    STOPPED, PLAYING, PAUSED = 1, 2, 4
+    # robot_mode
+    POWER_OFF, IDLE, RUNNING = 3, 5, 7
+    # safety_mode
+    NORMAL, PROTECTIVE_STOP, ROBOT_EMERGENCY_STOP = 1, 3, 7
+
+    def __init__(self, host: str, *, frequency: float = 500.0, remote_control: bool = True,
+                 protective_stop_after: float | None = None, emergency_stop_after: float | None = None,
+                 log: Callable[[str], None] | None = None) -> None:
+        self.host = host
+        self.frequency = frequency
+        self.dt = 1.0 / frequency
+        self.version = (5, 11, 1, 108318)
+        self.version_string = "5.11.1.108318"
+        self.serial_number = "20215300001"
+        self.remote_control = remote_control
+        self.protective_stop_after = protective_stop_after
+        self.emergency_stop_after = emergency_stop_after
+        self._log = log or (lambda msg: print(f"ur_sim {host}: {msg}", file=sys.stderr, flush=True))
+
+        self.lock = threading.RLock()
+        self.arm = Arm()
+        self.regs = Registers()
+        self.script: ControlScript | None = None
+        self.program_name: str | None = None
+        self.runtime_state = self.STOPPED
+        self.robot_mode = self.RUNNING
+        self.protective_stopped = False
+        self.protective_since = 0.0
+        self.emergency_stopped = False
+        self.ticks = 0
+        self.timestamp = 0.0
+        self.first_motion: float | None = None
+        self.execution_time = 0.0
+        self.qdd = np.zeros(6)
+        self.pose = self.arm.pose()
+        self.speed = self.arm.speed()
+        self.in_int_written = [0.0] * 48  # controller time of each input int register's last write
+        self.digital_out = 0
+        self.analog_out = [0.0, 0.0]
+        self.speed_fraction = 1.0
+        self.external_wrench = (0.0,) * 6
+
+        self.rtde_connections: list[RtdeConnection] = []
+        self._claims: dict[str, RtdeConnection] = {}
+        self._listeners: list[socket.socket] = []
+        self._sockets: set[socket.socket] = set()
+        self._elbow_last: np.ndarray | None = None
+        self.stopping = threading.Event()
+
+    def log(self, msg: str) -> None:
+        self._log(msg)
+
+    # -- names for the dashboard ---------------------------------------------------------------
+    def robot_mode_name(self) -> str:
+        return {self.POWER_OFF: "POWER_OFF", self.IDLE: "IDLE", self.RUNNING: "RUNNING"}[self.robot_mode]
+
+    def safety_mode_name(self) -> str:
+        if self.emergency_stopped:
+            return "ROBOT_EMERGENCY_STOP"
+        return "PROTECTIVE_STOP" if self.protective_stopped else "NORMAL"
+
+    def program_state_name(self) -> str:
+        return {self.STOPPED: "STOPPED", self.PLAYING: "PLAYING", self.PAUSED: "PAUSED"}[self.runtime_state]
+
+    # -- programs ------------------------------------------------------------------------------
+    def start_program(self, name: str, text: str) -> None:
+        with self.lock:
+            if self.script is not None:
+                self.end_program(f"replaced by program {name!r}")
+            self.program_name = name
+            if name != "rtde_control":
+                self.log(f"program {name!r} received; only ur_rtde's rtde_control is simulated, not run")
+                return
+            if self.robot_mode != self.RUNNING or self.safety_stopped():
+                self.log(f"program {name!r} not started: robot is {self.robot_mode_name()}, "
+                         f"safety {self.safety_mode_name()}")
+                return
+            int_offset = _OFFSET_INT.search(text)
+            float_offset = _OFFSET_FLOAT.search(text)
+            self.script = ControlScript(self.arm, self.regs, int(int_offset.group(1)) if int_offset else 0,
+                                        int(float_offset.group(1)) if float_offset else 0,
+                                        self.protective_stop, self.log)
+            self.runtime_state = self.PLAYING
+
+    def end_program(self, why: str) -> None:
+        with self.lock:
+            if self.script is not None:
+                self.log(f"program {self.program_name!r} ended: {why}")
+            self.script = None
+            self.runtime_state = self.STOPPED
+            self._halt_motion()
+
+    def pause_program(self) -> None:
+        with self.lock:
+            if self.script is not None:
+                self.runtime_state = self.PAUSED
+                self._halt_motion()
+
+    def resume_program(self) -> None:
+        with self.lock:
+            if self.script is not None:
+                self.runtime_state = self.PLAYING
+
+    def _halt_motion(self) -> None:
+        if not isinstance(self.arm.motion, Idle):
+            self.arm.stop(SAFETY_STOP_DECEL)
+
+    # -- safety and power ----------------------------------------------------------------------
+    def safety_stopped(self) -> bool:
+        return self.protective_stopped or self.emergency_stopped
+
+    def protective_stop(self, why: str) -> None:
+        with self.lock:
+            if self.protective_stopped:
+                return
+            self.log(f"protective stop: {why}")
+            self.protective_stopped = True
+            self.protective_since = self.timestamp
+            self.pause_program()
+            self._halt_motion()
+
+    def emergency_stop(self, why: str) -> None:
+        with self.lock:
+            if self.emergency_stopped:
+                return
+            self.log(f"emergency stop: {why}")
+            self.emergency_stopped = True
+            self.end_program("emergency stop")
+            self.robot_mode = self.POWER_OFF
+
+    def unlock_protective_stop(self) -> str:
+        with self.lock:
+            if not self.protective_stopped:
+                return "Protective stop releasing"
+            if self.timestamp - self.protective_since < 5.0:
+                return ("Cannot unlock protective stop until 5s after occurrence. "
+                        "Always inspect cause of protective stop before unlocking")
+            self.protective_stopped = False
+            self.arm.fault = None
+            return "Protective stop releasing"
+
+    def restart_safety(self) -> None:
+        with self.lock:
+            self.protective_stopped = False
+            self.emergency_stopped = False
+            self.arm.fault = None
+            self.end_program("safety restarted")
+            self.robot_mode = self.POWER_OFF
+
+    def power_on(self) -> None:
+        with self.lock:
+            if self.robot_mode == self.POWER_OFF and not self.emergency_stopped:
+                self.robot_mode = self.IDLE
+
+    def power_off(self) -> None:
+        with self.lock:
+            self.end_program("power off")
+            self.arm.start(Idle())
+            self.robot_mode = self.POWER_OFF
+
+    def brake_release(self) -> None:
+        with self.lock:
+            if self.robot_mode == self.IDLE:
+                self.robot_mode = self.RUNNING
+
+    # -- RTDE hooks ----------------------------------------------------------------------------
+    def claim_inputs(self, conn: RtdeConnection, names: list[str]) -> set[str]:
+        """Reserve input names for one connection; returns those another connection holds."""
+        with self.lock:
+            taken = {n for n in names if self._claims.get(n, conn) is not conn}
+            if not taken:
+                for n in names:
+                    self._claims[n] = conn
+            return taken
+
+    def rtde_closed(self, conn: RtdeConnection) -> None:
+        with self.lock:
+            if conn in self.rtde_connections:
+                self.rtde_connections.remove(conn)
+            for name in [n for n, c in self._claims.items() if c is conn]:
+                del self._claims[name]
+
+    def write_inputs(self, names: list[str], values: list) -> None:
+        regs = self.regs
+        with self.lock:
+            for name, value in zip(names, values):
+                if name.startswith("input_int_register_"):
+                    regs.in_int[int(name[19:])] = value
+                    self.in_int_written[int(name[19:])] = self.timestamp
+                elif name.startswith("input_double_register_"):
+                    regs.in_double[int(name[22:])] = value
+                elif name.startswith("input_bit_register_"):
+                    bit = 1 << int(name[19:])
+                    regs.in_bits = regs.in_bits | bit if value else regs.in_bits & ~bit
+                elif name == "input_bit_registers0_to_31":
+                    regs.in_bits = (regs.in_bits & ~0xFFFFFFFF) | value
+                elif name == "input_bit_registers32_to_63":
+                    regs.in_bits = (regs.in_bits & ~(0xFFFFFFFF << 32)) | (value << 32)
+                elif name == "external_force_torque":
+                    self.external_wrench = tuple(value)
+                elif name == "speed_slider_fraction" and self._input_set(names, values, "speed_slider_mask"):
+                    self.speed_fraction = min(1.0, max(0.0, value))
+                elif name.endswith("digital_output"):
+                    shift = {"standard": 0, "configurable": 8, "tool": 16}[name.split("_")[0]]
+                    mask = self._input_set(names, values, name + "_mask") << shift
+                    self.digital_out = (self.digital_out & ~mask) | ((value << shift) & mask)
+                elif name.startswith("standard_analog_output_") and name[-1] in "01":
+                    i = int(name[-1])
+                    if self._input_set(names, values, "standard_analog_output_mask") & (1 << i):
+                        self.analog_out[i] = value
+
+    @staticmethod
+    def _input_set(names: list[str], values: list, mask_name: str) -> int:
+        return values[names.index(mask_name)] if mask_name in names else 0
+
+    def output_getter(self, name: str) -> Callable[[], object]:
+        """A zero-argument function giving the current value of one RTDE output variable."""
+        regs, arm = self.regs, self.arm
+        if name.startswith("output_int_register_"):
+            i = int(name[20:])
+            return lambda: regs.out_int[i]
+        if name.startswith("output_double_register_"):
+            i = int(name[23:])
+            return lambda: regs.out_double[i]
+        if name.startswith("input_int_register_"):
+            i = int(name[19:])
+            return lambda: regs.in_int[i]
+        if name.startswith("input_double_register_"):
+            i = int(name[22:])
+            return lambda: regs.in_double[i]
+        if name.startswith(("output_bit_register_", "input_bit_register_")):
+            bit = int(name.rsplit("_", 1)[1])
+            if name.startswith("output"):
+                return lambda: bool(regs.out_bits >> bit & 1)
+            return lambda: bool(regs.in_bits >> bit & 1)
+        if name.endswith("_registers0_to_31"):
+            return (lambda: regs.out_bits & 0xFFFFFFFF) if name.startswith("output") else \
+                (lambda: regs.in_bits & 0xFFFFFFFF)
+        if name.endswith("_registers32_to_63"):
+            return (lambda: regs.out_bits >> 32 & 0xFFFFFFFF) if name.startswith("output") else \
+                (lambda: regs.in_bits >> 32 & 0xFFFFFFFF)
+        zeros6 = (0.0,) * 6
+        powered = lambda: self.robot_mode != self.POWER_OFF  # noqa: E731
+        getters: dict[str, Callable[[], object]] = {
+            "timestamp": lambda: self.timestamp,
+            "target_q": lambda: arm.q, "actual_q": lambda: arm.q,
+            "target_qd": lambda: arm.qd, "actual_qd": lambda: arm.qd,
+            "target_qdd": lambda: self.qdd, "actual_qdd": lambda: self.qdd,
+            "target_current": lambda: zeros6, "actual_current": lambda: zeros6,
+            "actual_current_as_torque": lambda: zeros6, "target_moment": lambda: zeros6,
+            "actual_moment": lambda: zeros6, "joint_control_output": lambda: zeros6,
+            "actual_TCP_pose": lambda: self.pose, "target_TCP_pose": lambda: self.pose,
+            "actual_TCP_speed": lambda: self.speed, "target_TCP_speed": lambda: self.speed,
+            "actual_TCP_force": lambda: self.external_wrench, "ft_raw_wrench": lambda: self.external_wrench,
+            "joint_temperatures": lambda: (31.0, 32.5, 32.0, 34.0, 34.5, 35.0),
+            "actual_execution_time": lambda: self.execution_time,
+            "robot_mode": lambda: self.robot_mode,
+            "joint_mode": lambda: (253,) * 6 if self.robot_mode == self.RUNNING else
+            (255,) * 6 if self.robot_mode == self.IDLE else (239,) * 6,
+            "safety_mode": self._safety_mode, "safety_status": self._safety_mode,
+            "safety_status_bits": self._safety_status_bits,
+            "robot_status_bits": lambda: (1 if powered() else 0) | (2 if self.runtime_state == self.PLAYING else 0),
+            "runtime_state": lambda: self.runtime_state,
+            "actual_tool_accelerometer": lambda: (arm.r.T @ np.array([0.0, 0.0, 9.81])).tolist(),
+            "speed_scaling": lambda: 1.0 if powered() else 0.0,
+            "target_speed_fraction": lambda: self.speed_fraction,
+            "actual_momentum": lambda: 0.0,
+            "actual_main_voltage": lambda: 48.0,
+            "actual_robot_voltage": lambda: 48.0 if powered() else 0.0,
+            "actual_robot_current": lambda: 0.6 if powered() else 0.0,
+            "actual_joint_voltage": lambda: (47.8,) * 6 if powered() else zeros6,
+            "actual_digital_input_bits": lambda: 0,
+            "actual_digital_output_bits": lambda: self.digital_out,
+            "standard_analog_input0": lambda: 0.0, "standard_analog_input1": lambda: 0.0,
+            "standard_analog_output0": lambda: self.analog_out[0],
+            "standard_analog_output1": lambda: self.analog_out[1],
+            "payload": lambda: 0.0, "payload_cog": lambda: (0.0, 0.0, 0.0), "payload_inertia": lambda: zeros6,
+            "elbow_position": self._elbow_position, "elbow_velocity": self._elbow_velocity,
+            "tool_temperature": lambda: 33.0, "script_control_line": lambda: 0,
+        }
+        if name in getters:
+            return getters[name]
+        # the rest (euromap, tool I/O, ...) reads as an idle, unconnected controller: zero of its type
+        kind = OUTPUT_TYPES[name]
+        zero = (0.0,) * 6 if kind == "VECTOR6D" else (0.0,) * 3 if kind == "VECTOR3D" else \
+            (0,) * 6 if kind.startswith("VECTOR6") else 0.0 if kind == "DOUBLE" else 0
+        return lambda: zero
+
+    def _safety_mode(self) -> int:
+        if self.emergency_stopped:
+            return self.ROBOT_EMERGENCY_STOP
+        return self.PROTECTIVE_STOP if self.protective_stopped else self.NORMAL
+
+    def _safety_status_bits(self) -> int:
+        if self.emergency_stopped:
+            return (1 << 6) | (1 << 7) | (1 << 10)
+        if self.protective_stopped:
+            return (1 << 2) | (1 << 10)
+        return 1
+
+    def _elbow_position(self) -> list[float]:
+        return kinematics.forward(self.arm.q)[2][3][:3, 3].tolist()
+
+    def _elbow_velocity(self) -> list[float]:
+        now = np.array(self._elbow_position())
+        last, self._elbow_last = self._elbow_last, now
+        return ((now - last) / self.dt).tolist() if last is not None else [0.0, 0.0, 0.0]
+
+    # -- the controller cycle ------------------------------------------------------------------
+    def _inject_faults(self) -> None:
+        if self.first_motion is None:
+            if isinstance(self.arm.motion, Idle):
+                return
+            self.first_motion = self.timestamp
+        moving_for = self.timestamp - self.first_motion
+        if self.protective_stop_after is not None and moving_for >= self.protective_stop_after:
+            self.protective_stop_after = None
+            self.protective_stop("injected fault (--protective-stop-after)")
+        if self.emergency_stop_after is not None and moving_for >= self.emergency_stop_after:
+            self.emergency_stop_after = None
+            self.emergency_stop("injected fault (--emergency-stop-after)")
+
+    def tick(self) -> None:
+        started = time.perf_counter()
+        with self.lock:
+            self.ticks += 1
+            self.timestamp = self.ticks * self.dt
+            self._inject_faults()
+            if self.script is not None and self.runtime_state == self.PLAYING:
+                if not self.script.cycle():
+                    self.end_program("stopScript")
+                elif self.script.watchdog is not None:
+                    register, frequency = self.script.watchdog
+                    silent = self.timestamp - self.in_int_written[register]
+                    if silent > 1.0 / frequency:
+                        self.end_program(f"RTDE watchdog: input_int_register_{register} not written for "
+                                         f"{silent:.3f} s")
+            qd_before = self.arm.qd.copy()
+            self.arm.step(self.dt)
+            if self.arm.fault is not None and not self.protective_stopped:
+                self.protective_stop(self.arm.fault)
+            self.qdd = (self.arm.qd - qd_before) / self.dt
+            self.pose = self.arm.pose()
+            self.speed = self.arm.speed()
+            packets = [(conn, recipe.pack()) for conn in self.rtde_connections if conn.started
+                       for recipe in conn.outputs if self.ticks % recipe.every == 0]
+        for conn, packet in packets:
+            conn.stream(packet)
+        self.execution_time = (time.perf_counter() - started) * 1e3  # ms, like the real field
+
+    def run(self) -> None:
+        """The cycle on an absolute schedule until `stopping` is set."""
+        next_t = time.monotonic()
+        while not self.stopping.is_set():
+            behind = time.monotonic() - next_t
+            if behind > 1.0:  # stalled (e.g. SIGSTOP): resume from now, the controller clock paused
+                next_t = time.monotonic()
+            self.tick()
+            next_t += self.dt
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+
+    # -- servers -------------------------------------------------------------------------------
+    def bind(self) -> None:
+        """Open the three listening sockets on the loopback host; OSError if any is taken."""
+        for port, handler in ((RTDE_PORT, self._serve_rtde), (DASHBOARD_PORT, self._serve_dashboard),
+                              (SCRIPT_PORT, self._serve_script)):
+            listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                listener.bind((self.host, port))
+            except OSError:
+                listener.close()
+                self.close()
+                raise
+            listener.listen(8)
+            self._listeners.append(listener)
+            threading.Thread(target=self._accept, args=(listener, handler), daemon=True,
+                             name=f"ur_sim-accept-{port}").start()
+
+    def _accept(self, listener: socket.socket, handler: Callable[[socket.socket, str], None]) -> None:
+        while not self.stopping.is_set():
+            try:
+                sock, addr = listener.accept()
+            except OSError:
+                return
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            with self.lock:
+                self._sockets.add(sock)
+            threading.Thread(target=self._handle, args=(handler, sock, f"{addr[0]}:{addr[1]}"), daemon=True,
+                             name=f"ur_sim-conn-{addr[1]}").start()
+
+    def _handle(self, handler: Callable[[socket.socket, str], None], sock: socket.socket, peer: str) -> None:
+        try:
+            handler(sock, peer)
+        finally:
+            with self.lock:
+                self._sockets.discard(sock)
+
+    def _serve_rtde(self, sock: socket.socket, peer: str) -> None:
+        conn = RtdeConnection(sock, peer, self)
+        with self.lock:
+            self.rtde_connections.append(conn)
+        conn.serve()
+
+    def _serve_dashboard(self, sock: socket.socket, peer: str) -> None:
+        dashboard.serve(self, sock)
+
+    def _serve_script(self, sock: socket.socket, peer: str) -> None:
+        reader = ProgramReader()
+        try:
+            while True:
+                chunk = sock.recv(65536)
+                if not chunk:
+                    break
+                for name, text in reader.feed(chunk.decode("utf-8", "replace")):
+                    if name is None:
+                        self.log(f"script port: single command {text.strip()!r} is not simulated; ignored")
+                    else:
+                        self.start_program(name, text)
+        except OSError:
+            pass
+        finally:
+            sock.close()
+
+    def close(self) -> None:
+        self.stopping.set()
+        for listener in self._listeners:
+            listener.close()
+        with self.lock:
+            sockets = list(self._sockets)
+        for sock in sockets:
+            try:
+                sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+            sock.close()
+
+
+def _loopback(host: str) -> str:
+    try:
+        addr = socket.gethostbyname(host)
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"cannot resolve {host!r}: {exc}") from None
+    if not addr.startswith("127."):
+        raise argparse.ArgumentTypeError(f"{host!r} is {addr}, not a loopback address (127.0.0.0/8)")
+    return addr
+
+
+def _seconds(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"expected seconds >= 0, got {text!r}")
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`rig sim ur` / `python -m simulators.ur_sim`: run a simulated UR until SIGTERM/SIGINT."""
+    parser = argparse.ArgumentParser(
+        prog="rig sim ur",
+        description="Simulated UR e-series controller (PolyScope 5.11) for ur_rtde: RTDE on 30004, "
+                    "dashboard on 29999, script port 30003, on a loopback address.")
+    parser.add_argument("--host", type=_loopback, default="127.0.0.1",
+                        help="loopback address to listen on (default 127.0.0.1)")
+    parser.add_argument("--protective-stop-after", type=_seconds, metavar="S",
+                        help="protective stop (safety_status_bits bit 2) S s after the arm first moves")
+    parser.add_argument("--emergency-stop-after", type=_seconds, metavar="S",
+                        help="emergency stop (safety_status_bits bit 7) S s after the arm first moves")
+    parser.add_argument("--no-remote-control", action="store_true",
+                        help="answer 'is in remote control' with false (ur_rtde then refuses to connect "
+                             "unless the host is 127.0.0.1/localhost)")
+    args = parser.parse_args(argv)
+
+    ctl = Controller(args.host, remote_control=not args.no_remote_control,
+                     protective_stop_after=args.protective_stop_after,
+                     emergency_stop_after=args.emergency_stop_after)
+    try:
+        ctl.bind()
+    except OSError as exc:
+        print(f"ur_sim: cannot listen on {args.host}: {exc}", file=sys.stderr)
+        return 1
+
+    def on_signal(signum, frame):
+        ctl.stopping.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    print(f"ur: {args.host}", flush=True)
+    try:
+        ctl.run()
+    finally:
+        ctl.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0

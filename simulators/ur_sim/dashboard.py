@@ -1,0 +1,115 @@
+"""The dashboard server (port 29999): one text command per line, one reply line each.
+
+Replies use the wording of PolyScope 5's dashboard server, since ur_rtde compares some of them
+exactly ("Stopped", "Protective stop releasing", ...). Unknown commands get PolyScope's
+"could not understand: '<cmd>'".
+"""
+from __future__ import annotations
+
+import socket
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from simulators.ur_sim.controller import Controller
+
+WELCOME = "Connected: Universal Robots Dashboard Server"
+
+
+def reply(ctl: "Controller", line: str) -> tuple[str, bool]:
+    """The reply to one command line and whether the connection stays open."""
+    cmd = line.strip()
+    low = cmd.lower()
+    with ctl.lock:
+        if low == "polyscopeversion":
+            return f"URSoftware {ctl.version_string} (Mar 22 2022)", True
+        if low == "version":
+            return f"Version information: {ctl.version_string}", True
+        if low == "get serial number":
+            return ctl.serial_number, True
+        if low == "get robot model":
+            return "UR5", True
+        if low == "is in remote control":
+            return "true" if ctl.remote_control else "false", True
+        if low == "robotmode":
+            return f"Robotmode: {ctl.robot_mode_name()}", True
+        if low == "safetymode":
+            return f"Safetymode: {ctl.safety_mode_name()}", True
+        if low == "safetystatus":
+            return f"Safetystatus: {ctl.safety_mode_name()}", True
+        if low == "programstate":
+            return f"{ctl.program_state_name()} {ctl.program_name or '<unnamed>'}", True
+        if low == "running":
+            return f"Program running: {'true' if ctl.runtime_state == ctl.PLAYING else 'false'}", True
+        if low == "get loaded program":
+            return "No program loaded", True
+        if low == "isprogramsaved":
+            return "true <unnamed>", True
+        if low == "stop":  # answered "Stopped" also when nothing runs (ur_rtde relies on it)
+            ctl.end_program("stopped from the dashboard")
+            return "Stopped", True
+        if low == "pause":
+            if ctl.runtime_state != ctl.PLAYING:
+                return "Failed to execute: pause", True
+            ctl.pause_program()
+            return "Pausing program", True
+        if low == "play":
+            if ctl.script is None or ctl.safety_stopped() or ctl.robot_mode != ctl.RUNNING:
+                return "Failed to execute: play", True
+            ctl.resume_program()
+            return "Starting program", True
+        if low == "power on":
+            ctl.power_on()
+            return "Powering on", True
+        if low == "power off":
+            ctl.power_off()
+            return "Powering off", True
+        if low == "brake release":
+            ctl.brake_release()
+            return "Brake releasing", True
+        if low == "unlock protective stop":
+            return ctl.unlock_protective_stop(), True
+        if low == "close safety popup":
+            return "closing safety popup", True
+        if low == "restart safety":
+            ctl.restart_safety()
+            return "Restarting safety", True
+        if low.startswith("popup"):
+            return "showing popup", True
+        if low == "close popup":
+            return "closing popup", True
+        if low.startswith("addtolog"):
+            ctl.log(f"dashboard log: {cmd[len('addToLog'):].strip()}")
+            return "Added log message", True
+        if low.startswith("load "):
+            return f"File not found: {cmd[5:].strip()}", True
+        if low.startswith("setuserrole "):
+            return f"Setting user role: {cmd[12:].strip()}", True
+        if low == "get operational mode":
+            return "NONE", True
+        if low == "quit":
+            return "Disconnected", False
+        if low == "shutdown":
+            return "Shutting down", False
+    return f"could not understand: '{cmd}'", True
+
+
+def serve(ctl: "Controller", sock: socket.socket) -> None:
+    """Connection thread: welcome line, then command/reply until the client leaves."""
+    buf = b""
+    try:
+        sock.sendall((WELCOME + "\n").encode())
+        while True:
+            while b"\n" not in buf:
+                chunk = sock.recv(4096)
+                if not chunk:
+                    return
+                buf += chunk
+            line, buf = buf.split(b"\n", 1)
+            text, keep_open = reply(ctl, line.decode("utf-8", "replace"))
+            sock.sendall((text + "\n").encode())
+            if not keep_open:
+                return
+    except OSError:
+        return
+    finally:
+        sock.close()
