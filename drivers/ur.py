@@ -61,6 +61,7 @@ from typing import Sequence
 
 import numpy as np
 
+from drivers.clock_offset import OffsetTracker
 from drivers.interfaces import Clock, LimitError, StageError, StageLimits, StageSample, Trajectory
 
 RTDE_PORT = 30004
@@ -88,7 +89,6 @@ KICK_INTERVAL = 0.1  # s: longest gap between register writes when the driver ha
 STALE_DATA = 0.5  # s without a new RTDE packet = controller frozen or link down
 STUCK_THREAD = 1.0  # s without a driver-thread cycle = blocked in a ur_rtde call
 OFFSET_WINDOW = 2.0  # s of packets for the clock-offset minimum
-OFFSET_SLEW = 200e-6  # s/s: fastest rise of the offset estimate (clock drift is tens of ppm)
 BUFFER_SECONDS = 120.0  # samples kept when nobody polls
 DEFAULT_REACH = 1.3  # m; without a workspace, travel is this box around the base (UR10e reach)
 RECEIVE_VARIABLES = ["timestamp", "actual_TCP_pose", "actual_TCP_speed", "safety_status_bits",
@@ -156,40 +156,6 @@ def _positive(name: str, value: float) -> float:
     return value
 
 
-class _OffsetTracker:
-    """Host-minus-controller clock offset: the minimum of (read time - timestamp) over a window,
-    which the estimate follows down at once and up at no more than `slew` s/s."""
-
-    def __init__(self, window: float, slew: float = OFFSET_SLEW) -> None:
-        self.window = window
-        self.slew = slew
-        self._candidates: deque[tuple[float, float]] = deque()  # (device_t, offset), offsets increasing
-        self._estimate: float | None = None
-        self._last_t = 0.0
-
-    def add(self, device_t: float, host_t: float) -> None:
-        offset = host_t - device_t
-        while self._candidates and self._candidates[-1][1] >= offset:
-            self._candidates.pop()
-        self._candidates.append((device_t, offset))
-        while self._candidates[0][0] < device_t - self.window:
-            self._candidates.popleft()
-        minimum = self._candidates[0][1]
-        if self._estimate is None or minimum <= self._estimate:
-            self._estimate = minimum
-        else:
-            self._estimate = min(minimum, self._estimate + self.slew * max(device_t - self._last_t, 0.0))
-        self._last_t = device_t
-
-    @property
-    def offset(self) -> float:
-        return self._estimate
-
-    @property
-    def known(self) -> bool:
-        return bool(self._candidates)
-
-
 class URStage:
     """A UR e-series (or CB3 with frequency=125) arm over RTDE. Pose [x, y, z, yaw] in m and rad."""
 
@@ -229,7 +195,7 @@ class URStage:
         self._last: StageSample | None = None
         self._last_device_t: float | None = None
         self._last_speed = 0.0
-        self._offset = _OffsetTracker(OFFSET_WINDOW)
+        self._offset = OffsetTracker(OFFSET_WINDOW)
         self._yaw_near = 0.0
         self._fault: StageError | None = None
         self._fault_seen = False
@@ -279,7 +245,7 @@ class URStage:
         self._fault, self._fault_seen, self._quit, self._stop_requested = None, False, False, False
         self._mode, self._plan = _IDLE, None
         self._samples.clear()
-        self._offset = _OffsetTracker(OFFSET_WINDOW)
+        self._offset = OffsetTracker(OFFSET_WINDOW)
         self._last = self._last_device_t = None
         self._init_reference()
         self._heartbeat = time.monotonic()

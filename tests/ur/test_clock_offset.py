@@ -3,14 +3,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from drivers.ur import OFFSET_SLEW, OFFSET_WINDOW, _OffsetTracker
+from drivers.clock_offset import OFFSET_SLEW, OffsetTracker
+from drivers.ur import OFFSET_WINDOW
 
 PERIOD = 0.002  # s, 500 Hz RTDE
 
 
 def track(offsets: np.ndarray, delays: np.ndarray) -> np.ndarray:
     """The estimate after each packet, for true offsets and read delays per packet."""
-    tracker = _OffsetTracker(OFFSET_WINDOW)
+    tracker = OffsetTracker(OFFSET_WINDOW)
     out = np.empty(len(offsets))
     for k, (offset, delay) in enumerate(zip(offsets, delays)):
         device_t = 100.0 + k * PERIOD
