@@ -1,7 +1,7 @@
 """`--stage SPEC` / `--camera SPEC` -> a driver, by scheme, like pyserial's serial_for_url.
 
 Stage: `sim` (a NanoCube; `sim:ur` a UR-like planar carrier with yaw), `pi:/dev/ttyUSB0[?baud=115200&mode=wave]`, `pi:socket://HOST:PORT`, `ur:HOST`.
-Camera: `sim`, `opencv:0`, `opencv:PATH_OR_URL`. Driver modules are imported only when chosen, so
+Camera: `sim`, `opencv:0`, `opencv:PATH_OR_URL`, `pylon[:SERIAL][?...]` (options: drivers.pylon_camera). Driver modules are imported only when chosen, so
 a missing optional library only matters to the user who picks that driver.
 """
 from __future__ import annotations
@@ -87,7 +87,7 @@ class SceneView:
 
 
 def open_camera(spec: str, clock: Clock, stage: Stage, view: SceneView, *, seed: int = 0) -> Camera:
-    scheme, target, options = _split(spec, "camera", ("sim", "opencv"))
+    scheme, target, options = _split(spec, "camera", ("sim", "opencv", "pylon"))
     if scheme == "sim":
         from drivers.sim.camera import SimCamera, SimCameraSettings
         settings = SimCameraSettings(
@@ -98,6 +98,9 @@ def open_camera(spec: str, clock: Clock, stage: Stage, view: SceneView, *, seed:
         _no_leftovers(options, spec)
         return SimCamera(clock, pose_source_for(stage), view.stage_to_image, view.principal_point,
                          view.markers, settings, seed=seed)
+    if scheme == "pylon":
+        from drivers.pylon_camera import PylonCamera
+        return PylonCamera.from_spec(target, options, clock, width=view.width, height=view.height, fps=view.fps)
     from drivers.opencv_camera import OpenCVCamera
     if not target:
         raise SpecError(f"--camera {spec!r}: give a device index, file or URL, e.g. opencv:0")
