@@ -11,15 +11,13 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-pytest.importorskip("pypylon")
-
 from drivers.clock import MonotonicClock, VirtualClock  # noqa: E402
 from drivers.interfaces import Camera, CameraError  # noqa: E402
 from drivers.pylon_camera import PylonCamera, PylonSettingsError, parse_options, unwrap_block_id  # noqa: E402
 from rig.cli import main  # noqa: E402
 from rig.logreader import LogReader  # noqa: E402
 
-EMULATED = "0815-0000"  # the first emulated camera's serial
+EMULATED = "0815-0000"  # the first emulated camera's serial (named, so a real camera is never used)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +32,7 @@ def marks_png(tmp_path_factory):
 
 
 def opened(options: dict, **capture) -> PylonCamera:
-    camera = PylonCamera.from_spec("", options, MonotonicClock(), **capture)
+    camera = PylonCamera.from_spec(EMULATED, options, MonotonicClock(), **capture)
     camera.open()
     return camera
 
@@ -107,7 +105,7 @@ def test_bad_options_are_refused_before_the_camera_is_touched(options, needle):
     ({"image_file": "/nonexistent/marks.png"}, "image_file='/nonexistent/marks.png': no such file"),
 ])
 def test_values_the_device_refuses_are_settings_errors(options, needle):
-    camera = PylonCamera.from_spec("", options, MonotonicClock())
+    camera = PylonCamera.from_spec(EMULATED, options, MonotonicClock())
     with pytest.raises(PylonSettingsError) as info:
         camera.open()
     assert needle in str(info.value), str(info.value)
@@ -212,7 +210,7 @@ def test_a_camera_pulled_mid_run_is_a_camera_error():
     try:
         grab(camera, 3)
         threading.Timer(0.1, camera.device.DestroyDevice).start()
-        with pytest.raises(CameraError, match="pylon: stopped grabbing .* after \\d+ frames"):
+        with pytest.raises(CameraError, match=f"pylon:{EMULATED}: stopped grabbing .* after \\d+ frames"):
             for _ in range(500):
                 camera.grab(timeout=2.0)
     finally:
@@ -258,7 +256,7 @@ def run(protocol, out, camera_spec: str) -> int:
 
 def test_rig_run_logs_the_pylon_frames_their_counter_and_the_camera(protocol, marks_png, tmp_path):
     out = tmp_path / "run.mcap"
-    assert run(protocol, out, f"pylon?image_file={marks_png}&exposure_us=1000") == 0
+    assert run(protocol, out, f"pylon:{EMULATED}?image_file={marks_png}&exposure_us=1000") == 0
     with LogReader(out) as reader:
         frames = list(reader.frames())
         camera = reader.metadata()["hardware"]["camera"]
@@ -278,11 +276,11 @@ def test_rig_run_logs_the_pylon_frames_their_counter_and_the_camera(protocol, ma
 def test_rig_run_with_a_refused_setting_exits_2(protocol, tmp_path, capsys):
     out = tmp_path / "refused.mcap"
     capsys.readouterr()
-    assert run(protocol, out, "pylon?exposure_us=1e8") == 2
+    assert run(protocol, out, f"pylon:{EMULATED}?exposure_us=1e8") == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "exposure_us='1e8': the camera refuses" in err[0], err
     assert not out.exists()  # refused before the log and before anything moved
-    assert run(protocol, out, "pylon?colour=1") == 2
+    assert run(protocol, out, f"pylon:{EMULATED}?colour=1") == 2
 
 
 def test_rig_run_with_the_camera_pulled_exits_1_with_a_finished_log(protocol, marks_png, tmp_path,
@@ -298,7 +296,7 @@ def test_rig_run_with_the_camera_pulled_exits_1_with_a_finished_log(protocol, ma
 
     monkeypatch.setattr(PylonCamera, "open", open_then_pull)
     out = tmp_path / "pulled.mcap"
-    assert run(protocol, out, f"pylon?image_file={marks_png}") == 1
+    assert run(protocol, out, f"pylon:{EMULATED}?image_file={marks_png}") == 1
     with LogReader(out) as reader:
         assert reader.complete
         frames = list(reader.frames())
