@@ -228,7 +228,10 @@ class PylonCamera:
     def open(self) -> None:
         if self._camera is not None:
             return
-        camera = pylon.InstantCamera(self._create_device())
+        try:
+            camera = pylon.InstantCamera(self._create_device())
+        except genicam.GenericException as exc:  # e.g. held by another process
+            raise CameraError(f"{self.name}: cannot reach the camera: {_short(exc)}") from None
         try:
             self._try("use extended block IDs", lambda: setattr(camera.UseExtendedIdIfAvailable, "Value", True))
             camera.GrabCameraEvents.Value = True
