@@ -140,9 +140,14 @@ def test_device_stamps_are_monotonic_and_mapped_onto_the_host_clock():
     assert d["timestamps"] == {"source": "ExposureEnd event", "tick_hz": 1e9}
     offset = d["clock_offset"]["offset_s"]
     assert 0 <= offset < 1e-3 and d["clock_offset"]["samples"] == 50
-    # mapped within 1 ms of the host clock once a frame or two came fast (the first frame's
-    # offset is that frame's delay)
-    assert np.abs(t - device_t)[10:].max() < 1e-3
+    # mapped within 1 ms of the host clock from the first frame that arrived within 1 ms on (the
+    # first frame's offset is that frame's delay, and a busy host delays a run of them), and never
+    # off by more again: the estimate rises only by its slew
+    error = t - device_t
+    assert np.all(error >= 0)
+    fast = int(np.argmax(error < 1e-3))
+    assert error[fast] < 1e-3 and fast < 40, error
+    assert error[fast:].max() < 1e-3
     assert min(lags) >= 0  # never stamped after it arrived
 
 
