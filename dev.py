@@ -2,7 +2,7 @@
 """Set up the project's virtual environment (once) and run the demo or the tests.
 
     python3 dev.py demo     # simulated NanoCube experiments, logs and plots in logs/
-    python3 dev.py test     # the whole test suite
+    python3 dev.py test     # the whole test suite (--quick: without the slow ones, under a minute)
     python3 dev.py bench    # every benchmark
 
 Only needs python3 (3.11+): creates .venv in the repo and installs the project into it, again only
@@ -65,7 +65,10 @@ def demo() -> int:
 
 
 def test() -> int:
-    return run(str(PY), "-m", "pytest", *sys.argv[2:])
+    args = sys.argv[2:]
+    if "--quick" in args:  # the tests not marked slow (real-time runs, simulators, pools, browsers)
+        args = [a for a in args if a != "--quick"] + ["-m", "not slow"]
+    return run(str(PY), "-m", "pytest", *args)
 
 
 def bench() -> int:

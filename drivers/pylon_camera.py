@@ -18,7 +18,7 @@ gap in seq. A grab thread takes every result as it arrives into a queue of `buff
 grab() empties oldest first; when it overflows the oldest frame goes (counted in `dropped`).
 
 Mono10/12/16 are brought to mono8 by v * 255 / (2**bits - 1) with the bits of the pixel format,
-the map rig.image_codecs.Mono16Scaler applies to logged mono16 images (the recorder and the
+the map rig.log.image_codecs.Mono16Scaler applies to logged mono16 images (the recorder and the
 feature extractor take 8-bit frames).
 
 trigger=software: a thread fires a software trigger every 1/fps s on the rig clock (a trigger

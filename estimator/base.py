@@ -122,6 +122,8 @@ class BaseEstimator(ABC):
     name: str = ""
     DEFAULTS: dict[str, Any] = {}
     ALIASES: dict[str, str] = {}  # other names a setting answers to (`--set gain=20` for smo's M)
+    KNOB: tuple[str, tuple] | None = None  # the setting trading noise against lag, and values to sweep
+    DERIVED: dict[str, str] = {}  # settings the rig derives from the motion: {setting: "gain" | "random_walk"}
     restart_after_gap = True
 
     def __init__(self, model: str | MotionModel, **settings: Any):

@@ -18,6 +18,8 @@ from estimator.models import DEFAULT_COND_MAX, solve
 
 class MotionKalman(BaseEstimator):
     name = "kalman"
+    KNOB = ("q", (0.001, 0.01, 0.1, 1.0, 10.0, 100.0))
+    DERIVED = {"q": "random_walk"}  # the expected motion's quadratic variation per second
     DEFAULTS = {
         "q": 0.1,  # param random-walk intensity ((unit/s)^2 per s)
         "q_points": 0.01,  # point process noise (px^2 per s): model mismatch

@@ -1,40 +1,70 @@
-"""Estimators by name, with their settings: the one entry point for the rig and the CLI."""
+"""Estimators by name, with their settings: the one entry point for the rig and the CLI.
+
+Adding an estimator is one module (a BaseEstimator subclass declaring its DEFAULTS, and where it
+has them its smoothing KNOB and its DERIVED settings) plus one line in ESTIMATORS. The table names
+modules rather than importing them, so listing names (for --help) loads no compiled kernels.
+"""
 from __future__ import annotations
 
-from typing import Any, Sequence
+import importlib
+from typing import TYPE_CHECKING, Any, Sequence
 
-import numpy as np
+if TYPE_CHECKING:  # the table itself must stay light to import (numba kernels load with the classes)
+    import numpy as np
 
-from estimator.base import Estimate, Estimator, canonical_names
-from estimator.fdls import FiniteDifference
-from estimator.kalman import MotionKalman
-from estimator.models import MotionModel
-from estimator.smo import SlidingModeObserver
-from estimator.supertwisting import SuperTwistingObserver
+    from estimator.base import Estimate, Estimator
+    from estimator.models import MotionModel
 
-ESTIMATORS = {cls.name: cls for cls in (SlidingModeObserver, FiniteDifference, MotionKalman, SuperTwistingObserver)}
+# name: (module, class, the variants `rig compare` runs by default)
+ESTIMATORS: dict[str, tuple[str, str, tuple[str, ...]]] = {
+    "smo": ("estimator.smo", "SlidingModeObserver", ("smo", "smo:D=100")),  # thesis; + combined control
+    "stsmo": ("estimator.supertwisting", "SuperTwistingObserver", ("stsmo",)),
+    "kalman": ("estimator.kalman", "MotionKalman", ("kalman",)),
+    "fdls": ("estimator.fdls", "FiniteDifference", ("fdls",)),  # the floor: least lag
+}
 
 
-def _lookup(name: str) -> type:
+def estimator_class(name: str) -> type:
+    """The class registered as `name`; an unknown name is a ValueError naming the known ones."""
     try:
-        return ESTIMATORS[name]
+        module, cls, _ = ESTIMATORS[name]
     except (KeyError, TypeError):
         raise ValueError(f"unknown estimator '{name}' (known: {', '.join(ESTIMATORS)})") from None
+    return getattr(importlib.import_module(module), cls)
+
+
+def default_lineup() -> str:
+    """`rig compare`'s default line-up, from the table: "smo,smo:D=100,stsmo,...\""""
+    return ",".join(v for _, _, variants in ESTIMATORS.values() for v in variants)
 
 
 def make_estimator(name: str, model: str | MotionModel, **settings: Any) -> Estimator:
     """A fresh estimator; settings may be strings (from `--set KEY=VALUE`), coerced to the default's type."""
-    return _lookup(name)(model, **settings)
+    return estimator_class(name)(model, **settings)
 
 
 def canonical_settings(name: str, settings: dict[str, Any]) -> dict[str, Any]:
     """settings with aliases (smo's `gain`, `rho` for M) under the names the estimator lists."""
-    return canonical_names(name, settings, _lookup(name).ALIASES)
+    from estimator.base import canonical_names
+
+    return canonical_names(name, settings, estimator_class(name).ALIASES)
 
 
 def list_settings(name: str) -> dict[str, Any]:
     """Every setting of an estimator with its default."""
-    return dict(_lookup(name).DEFAULTS)
+    return dict(estimator_class(name).DEFAULTS)
+
+
+def knob(name: str) -> tuple[str, tuple] | None:
+    """The estimator's one setting that trades noise against lag, and the values `compare --plot`
+    sweeps; None for an estimator without one."""
+    return estimator_class(name).KNOB
+
+
+def derived_settings(name: str) -> dict[str, str]:
+    """Settings the rig derives from the motion when not given: {setting: kind}, kind "gain" (a
+    switching gain above the fastest mark's image speed) or "random_walk" (a Kalman intensity)."""
+    return dict(estimator_class(name).DERIVED)
 
 
 def run_batch(estimator: Estimator, times: Sequence[float], points_list: Sequence[np.ndarray | None],

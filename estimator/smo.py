@@ -53,6 +53,8 @@ class SlidingModeObserver(BaseEstimator):
     name = "smo"
     DEFAULTS = {"M": 40.0, "D": 0.0, **COMMON}
     ALIASES = {"gain": "M", "rho": "M"}  # the switching gain, by the names papers give it
+    KNOB = ("tau_p", (0.005, 0.01, 0.02, 0.05, 0.1, 0.2))
+    DERIVED = {"M": "gain"}  # below the fastest mark's image speed the sliding mode is lost
 
     NON_NEGATIVE = ("tau_c", "tau_p", "bias", "D")
     POSITIVE = ("M", "wn", "zeta", "cond_max", "lost_ratio")

@@ -16,6 +16,7 @@ from estimator.smo import COMMON, SlidingModeObserver
 class SuperTwistingObserver(SlidingModeObserver):
     name = "stsmo"
     DEFAULTS = {"L": 5000.0, "k1": 1.5, "k2": 1.1, **COMMON, "tau_c": 0.0}
+    DERIVED: dict[str, str] = {}
     NON_NEGATIVE = ("tau_c", "tau_p", "bias")
     POSITIVE = ("L", "k1", "k2", "wn", "zeta", "cond_max", "lost_ratio")
 

@@ -12,10 +12,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 class RigProcess:
-    """`python -m rig.cli.main ARGS...` from the repo root, output captured."""
+    """`python -m rig.cli ARGS...` from the repo root, output captured."""
 
     def __init__(self, *args: str) -> None:
-        self.proc = subprocess.Popen([sys.executable, "-m", "rig.cli.main", *args], cwd=ROOT, stdout=subprocess.PIPE,
+        self.proc = subprocess.Popen([sys.executable, "-m", "rig.cli", *args], cwd=ROOT, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True)
 
     def wait_for_log(self, path: Path, min_bytes: int, timeout: float = 60.0) -> None:

@@ -17,6 +17,8 @@ def cmd_info(args) -> int:
         # without --verify, what reading the summary and metadata found damaged
         losses = reader.verify() if args.verify else reader.losses
     code = 1 if args.verify and losses else 0
+    if getattr(args, "quiet", False):
+        return code
     if args.json:
         print(json.dumps({"summary": summary, "metadata": meta, "losses": losses}, default=str))
         return code

@@ -1,31 +1,32 @@
 """The command line of the offline commands (analyze, sweep, compare, info, report), kept apart
-from their work: building the parser then loads no analysis module (numba, OpenCV, the MCAP
-readers, ~0.8 s), so `rig --help`, `rig run --help` and `rig sim` start at once and a command
-loads only what it uses."""
+from their work: building the parser loads no analysis module (numba, OpenCV, the MCAP readers),
+so `rig --help`, `rig run --help` and `rig sim` start at once and a command loads only what it
+uses."""
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
-from typing import Callable
 
-# `rig compare`'s default line-up: the thesis observer, the same with the combined control
-# u = D sigma + M sgn(sigma), super-twisting, the model-based Kalman filter, the finite-difference floor
-DEFAULT_LINEUP = "smo,smo:D=100,stsmo,kalman,fdls"
+from estimator.registry import ESTIMATORS, default_lineup
+from rig.cli.common import deferred
 
 
-def _deferred(module: str, name: str, pooled: bool = False) -> Callable:
-    """A command function that imports its module when it runs, not when the parser is built. A
-    `pooled` command that will likely fan out over a local process pool first starts the pool's
-    fork server, which then loads the analysis modules while this process loads its own."""
-    def run(args) -> int:
-        if pooled and may_pool(args):
-            from rig.offline.executors import start_fork_server
+def scheduler_address(text: str) -> str:
+    """A Dask scheduler address, PROTOCOL://HOST:PORT; anything else is a usage error at once."""
+    import argparse
+    import re
 
-            start_fork_server()
-        return getattr(importlib.import_module(module), name)(args)
+    if not re.fullmatch(r"(tcp|tls|ws|wss|ucx)://[^\s/:]+:\d{1,5}", text):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786")
+    return text
 
-    run.__qualname__ = f"{module}.{name}"
-    return run
+
+def start_pool_early(args) -> None:
+    """A batch that will likely fan out over a local process pool first starts the pool's fork
+    server, which then loads the analysis modules while this process loads its own."""
+    if may_pool(args):
+        from rig.offline.executors import start_fork_server
+
+        start_fork_server()
 
 
 def may_pool(args) -> bool:
@@ -40,7 +41,7 @@ def may_pool(args) -> bool:
 
 
 ONE_LOG = "MCAP log (a rig run, or a foreign log with images)"
-ESTIMATOR = "smo, fdls, kalman, stsmo (default: the log's)"
+ESTIMATOR = f"{', '.join(ESTIMATORS)} (default: the log's)"
 OVERRIDE = "override an estimator setting (repeatable)"
 
 
@@ -62,7 +63,10 @@ def add_commands(sub) -> None:
             p.add_argument("log", help=ONE_LOG)
         _reading_options(p)
         p.add_argument("--jobs", type=int, help="worker processes (default: every core this process may use)")
-        p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed scheduler")
+        p.add_argument("--scheduler", metavar="tcp://HOST:PORT", type=scheduler_address,
+                       help="run on this Dask distributed scheduler")
+        p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                       help="give up reaching the scheduler after S seconds (default 10)")
         p.add_argument("--quiet", action="store_true", help="no progress bar or file notices (for scripts)")
         p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
@@ -77,7 +81,7 @@ def add_commands(sub) -> None:
                                                  "several: the summary table")
     a.add_argument("--out", metavar="NEW.mcap", help="write a new log with the new features and estimates")
     a.add_argument("--plot", metavar="PNG", help="write expected vs estimated plot")
-    a.set_defaults(func=_deferred("rig.offline.batch", "cmd_analyze", pooled=True))
+    a.set_defaults(func=deferred("rig.cli.analyze", "cmd_analyze", start_pool_early))
 
     s = sub.add_parser("sweep", help="run an estimator over a grid of settings on logs",
                        description="Every combination of the --set values on every log: one summary table. "
@@ -86,22 +90,23 @@ def add_commands(sub) -> None:
     s.add_argument("--estimator", help=ESTIMATOR)
     s.add_argument("--set", action="append", metavar="KEY=V1,V2", help="a setting and its values (repeatable)")
     s.add_argument("--csv", metavar="PATH", help="write the summary table as CSV")
-    s.set_defaults(func=_deferred("rig.offline.batch", "cmd_sweep", pooled=True))
+    s.set_defaults(func=deferred("rig.cli.analyze", "cmd_sweep", start_pool_early))
 
     c = sub.add_parser("compare", help="side-by-side metrics of several estimators on one log")
     common(c, many=False)
-    c.add_argument("--estimators", default=DEFAULT_LINEUP,
-                   help=f"comma-separated, NAME or NAME:KEY=VALUE[:KEY=VALUE] (default: {DEFAULT_LINEUP})")
+    c.add_argument("--estimators", default=default_lineup(),
+                   help=f"comma-separated, NAME or NAME:KEY=VALUE[:KEY=VALUE] (default: {default_lineup()})")
     c.add_argument("--plot", metavar="PNG", help="RMSE against lag, sweeping each estimator's smoothing knob "
-                                               "(smo/stsmo tau_p, kalman q)")
-    c.set_defaults(func=_deferred("rig.offline.batch", "cmd_compare", pooled=True))
+                                               "(its KNOB: smo/stsmo tau_p, kalman q)")
+    c.set_defaults(func=deferred("rig.cli.analyze", "cmd_compare", start_pool_early))
 
     i = sub.add_parser("info", help="topics, counts, duration, metadata of a log")
     i.add_argument("log")
-    i.add_argument("--json", action="store_true")
+    i.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    i.add_argument("--quiet", action="store_true", help="print nothing; the exit code says (with --verify)")
     i.add_argument("--verify", action="store_true",
                    help="read every chunk, checking CRCs and decompression; exit 1 if any is damaged")
-    i.set_defaults(func=_deferred("rig.cli.info", "cmd_info"))
+    i.set_defaults(func=deferred("rig.cli.info", "cmd_info"))
 
     r = sub.add_parser("report", help="analyse a log and write a self-contained HTML report",
                        description="Analyse LOG as `rig analyze` does and write one HTML file that opens "
@@ -113,4 +118,4 @@ def add_commands(sub) -> None:
     r.add_argument("--estimator", help=ESTIMATOR)
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help=OVERRIDE)
     r.add_argument("--quiet", action="store_true", help="no progress bar or file notice (for scripts)")
-    r.set_defaults(func=_deferred("rig.report.html", "cmd_report"))
+    r.set_defaults(func=deferred("rig.cli.report", "cmd_report"))

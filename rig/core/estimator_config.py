@@ -11,11 +11,11 @@ import numpy as np
 
 from estimator.features import FeatureExtractor
 from estimator.models import get_model
-from estimator.registry import canonical_settings, list_settings, make_estimator
+from estimator.registry import canonical_settings, derived_settings, list_settings, make_estimator
 from rig.core.calibration import Calibration
 from rig.core.expected import expected_params, max_image_speed
 
-GAIN_MARGIN = 1.5  # the SMO gain must exceed the fastest mark's image speed (estimator-findings.md)
+GAIN_MARGIN = 1.5  # a switching gain must exceed the fastest mark's image speed, with margin
 # Rig defaults where the estimator's own (thesis) default suits a simulation, not a lab camera:
 # feeding the interpolator a ramp between frames keeps a dropped frame from kicking the observer
 # (circle with 10 % drops: omega RMSE 5.2 % -> 0.15 %, for ~16 ms more lag).
@@ -42,11 +42,6 @@ class EstimatorConfig:
 Q_FLOOR = 1e-4  # smallest derived Kalman random-walk intensity: a motionless profile still adapts
 
 
-def smo_gain(speed: float, defaults: dict) -> float:
-    """The SMO gain for marks moving up to `speed` px/s: GAIN_MARGIN x that, at least the default."""
-    return max(float(defaults["M"]), round(GAIN_MARGIN * speed, 3))
-
-
 def random_walk_intensity(expected: np.ndarray, t: np.ndarray) -> float:
     """The Kalman filter's q for a motion: the expected parameters' quadratic variation per second,
     sum (delta theta)^2 / duration over the frames, the largest over the parameters.
@@ -64,10 +59,19 @@ def random_walk_intensity(expected: np.ndarray, t: np.ndarray) -> float:
 
 
 def fill_from_expected(name: str, settings: dict, expected: np.ndarray | None, t: np.ndarray) -> dict:
-    """Settings that follow from the expected motion, where the user or the log gave none (q)."""
-    if expected is None or "q" not in list_settings(name) or "q" in settings:
+    """Settings that follow from the expected motion (random-walk intensities), where the user or
+    the log gave none."""
+    if expected is None:
         return settings
-    return {**settings, "q": random_walk_intensity(expected, t)}
+    missing = [k for k, kind in derived_settings(name).items() if kind == "random_walk" and k not in settings]
+    return {**settings, **{k: random_walk_intensity(expected, t) for k in missing}}
+
+
+def fill_gain(name: str, settings: dict, speed: float) -> dict:
+    """Switching gains for marks moving up to `speed` px/s: GAIN_MARGIN x that, at least the default."""
+    defaults = list_settings(name)
+    missing = [k for k, kind in derived_settings(name).items() if kind == "gain" and k not in settings]
+    return {**settings, **{k: max(float(defaults[k]), round(GAIN_MARGIN * speed, 3)) for k in missing}}
 
 
 def derive_settings(name: str, model: str, settings: dict, trajectory, markers: np.ndarray,
@@ -79,12 +83,11 @@ def derive_settings(name: str, model: str, settings: dict, trajectory, markers: 
     if len(markers) < motion_model.min_points:
         raise ValueError(f"model {model!r} needs at least {motion_model.min_points} marks, the capture has "
                          f"{len(markers)} (capture.markers)")
-    defaults = list_settings(name)  # unknown estimator -> ValueError
+    derived = derived_settings(name)  # unknown estimator -> ValueError
     out = {**rig_defaults(name), **canonical_settings(name, settings)}  # `gain` -> M
-    if "M" in defaults and "M" not in out:
-        speed = max_image_speed(trajectory, markers, calibration)
-        out["M"] = smo_gain(speed, defaults)
-    if "q" in defaults and "q" not in out:
+    if "gain" in derived.values():
+        out = fill_gain(name, out, max_image_speed(trajectory, markers, calibration))
+    if "random_walk" in derived.values():
         frames = np.arange(0.0, trajectory.duration, 1.0 / fps)
         out = fill_from_expected(name, out, expected_params(motion_model, trajectory, frames, markers, calibration),
                                  frames)

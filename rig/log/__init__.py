@@ -1,0 +1,1 @@
+"""The MCAP contract: the topics, the writer, the reader (with damage recovery), image codecs."""

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import functools
 import json
-import math
 import threading
 import time
 import types
@@ -42,6 +41,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from drivers.interfaces import Clock, Frame, StageSample
 from rig import __version__
+from rig.core.jsonable import dumps
 from rig.log import topics
 from rig.log.topics import Topic
 
@@ -72,23 +72,8 @@ _MARKER_COLOR = Color(r=0.1, g=0.9, b=0.2, a=1.0)
 _MARKER_DIAMETER = 12.0  # px
 
 
-def _jsonable(value: Any) -> Any:
-    """value as plain JSON types: numpy arrays/scalars -> lists/numbers, non-finite -> None."""
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return _jsonable(value.item())
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    return value
-
-
 def _json_bytes(payload: dict) -> bytes:
-    return json.dumps(_jsonable(payload), allow_nan=False, separators=(",", ":")).encode()
+    return dumps(payload, separators=(",", ":")).encode()
 
 
 def _vector(name: str, values: Any, length: int) -> list:
@@ -153,7 +138,7 @@ class Recorder:
             if isinstance(value, str):
                 record[key] = value
             else:
-                record[key] = json.dumps(_jsonable(value), allow_nan=False)
+                record[key] = dumps(value)
                 encoded.append(key)
         if JSON_KEYS in record:
             raise ValueError(f"metadata key {JSON_KEYS!r} is reserved")
@@ -254,6 +239,18 @@ class Recorder:
         """The parameters the commanded profile implies for frame seq."""
         payload = {"t": t, "seq": int(seq), "params": _params(params)}
         self._write_json(topics.EXPECTED, t, payload, sequence=seq)
+
+    def frame_results(self, t: float, seq: int, pixel_points: Any, points: Any, model: str, estimator: str,
+                      params: dict, flags: tuple, expected: dict | None) -> None:
+        """Everything a frame gave after its image: annotations (when the pixel positions are
+        known), features, the estimate and, where there are expectations, the expected values. The
+        one writer of these records, for runs and for re-analyses written as new logs."""
+        if pixel_points is not None:
+            self.annotations(t, seq, pixel_points)
+        self.features(t, seq, points)
+        self.estimate(t, seq, model, estimator, params, flags)
+        if expected is not None:
+            self.expected(t, seq, expected)
 
     def event(self, t: float, level: str, message: str, name: str = "rig") -> None:
         """A foxglove.Log entry: level is 'debug', 'info', 'warning' or 'error'."""

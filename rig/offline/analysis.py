@@ -20,13 +20,13 @@ from typing import Callable
 import numpy as np
 
 from estimator.models import get_model
-from estimator.registry import list_settings
+from estimator.registry import derived_settings, list_settings
 from rig.core.calibration import Calibration
-from rig.core.estimator_config import (EstimatorConfig, build_estimator, build_extractor, fill_from_expected, rig_defaults,
-                            smo_gain)
+from rig.core.estimator_config import (EstimatorConfig, build_estimator, build_extractor, fill_from_expected,
+                                       fill_gain, rig_defaults)
 from rig.core.expected import expected_params
 from rig.log.reader import LogReader
-from rig.core.metrics import score
+from rig.core.series import MotionSeries
 
 
 class AnalysisError(ValueError):
@@ -252,16 +252,14 @@ def prepare(path: str | Path, options: AnalysisOptions, progress: Progress | Non
 
 
 def _gain_from_track(config: EstimatorConfig, track: Track) -> EstimatorConfig:
-    """A foreign log has no profile to size the SMO gain from (rig.core.estimator_config.derive_settings), but
-    its track shows how fast the marks move: M = rig.core.estimator_config.smo_gain of the 99th-percentile image speed, at
-    least the estimator's default, unless the user set M."""
-    defaults = list_settings(config.name)
-    if "M" not in defaults or "M" in config.settings or len(track.t) < 3:
+    """A foreign log has no profile to size a switching gain from (derive_settings), but its track
+    shows how fast the marks move: fill_gain at the 99th-percentile image speed, unless set."""
+    if "gain" not in derived_settings(config.name).values() or len(track.t) < 3:
         return config
     speed = np.linalg.norm(np.diff(track.points, axis=0), axis=2) / np.diff(track.t)[:, None]
     speed = speed[np.isfinite(speed)]
     fastest = float(np.percentile(speed, 99)) if speed.size else 0.0
-    return EstimatorConfig(config.name, config.model, {**config.settings, "M": smo_gain(fastest, defaults)},
+    return EstimatorConfig(config.name, config.model, fill_gain(config.name, config.settings, fastest),
                            config.features)
 
 
@@ -283,12 +281,11 @@ def profile_time(track: Track, context: LogContext) -> np.ndarray:
     return track.t - start
 
 
-def metrics_for(prepared: PreparedLog, params: tuple[str, ...], estimated: np.ndarray) -> dict:
-    if prepared.expected is None:
-        return {}
+def series_of(prepared: PreparedLog, params: tuple[str, ...], estimated: np.ndarray) -> MotionSeries:
+    """An estimator's output over a prepared log, on profile time, ready to score and plot."""
     c = prepared.context
-    return score(profile_time(prepared.track, c), prepared.expected, estimated, tuple(params), c.segments,
-                 c.transient, c.duration)
+    return MotionSeries(profile_time(prepared.track, c), tuple(params), estimated, prepared.expected,
+                        prepared.track.points, c.segments, c.transient, c.duration)
 
 
 def estimate_track(track: Track, config: EstimatorConfig, overrides: dict) -> tuple:
@@ -312,4 +309,4 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
     est, values, flags = estimate_track(prepared.track, config, overrides)
     params = tuple(est.model.params)
     return Result(prepared.path, est.name, est.model.name, params, dict(est.settings), overrides,
-                  len(prepared.track.t), values, flags, metrics_for(prepared, params, values))
+                  len(prepared.track.t), values, flags, series_of(prepared, params, values).metrics())

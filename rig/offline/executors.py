@@ -326,11 +326,12 @@ def _reporting_to(queue_name: str, fn: Callable, *args: Any) -> Any:
         _TASK.progress = None
 
 
-def open_executor(jobs: int | None, scheduler: str | None, tasks: int) -> Executor:
-    """A Dask client when a scheduler is named; else a pool of `jobs` processes (default: every
-    core this process may use), or inline when only one process would work anyway."""
+def open_executor(jobs: int | None, scheduler: str | None, tasks: int, connect_timeout: float = 10.0) -> Executor:
+    """A Dask client when a scheduler is named (given up after connect_timeout s); else a pool of
+    `jobs` processes (default: every core this process may use), or inline when only one process
+    would work anyway."""
     if scheduler:
-        return DaskCluster(scheduler)
+        return DaskCluster(scheduler, connect_timeout)
     if jobs is not None and jobs < 1:
         raise ValueError(f"--jobs {jobs}: must be >= 1")
     workers = min(jobs or available_cores(), max(tasks, 1))

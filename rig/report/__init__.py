@@ -1,0 +1,1 @@
+"""Presentation shared by both pipelines: text tables, CSV and JSON, PNG plots."""

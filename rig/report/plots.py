@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rig.core.metrics import effective_lag  # noqa: E402
+from rig.core.series import MotionSeries  # noqa: E402
 from rig.report.tables import unit_of  # noqa: E402
 
 
@@ -77,6 +78,12 @@ def plot_run(path: Path | str | BinaryIO, title: str, t: np.ndarray, params: tup
     fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
     return path
+
+
+def plot_series(path: Path | str | BinaryIO, title: str, series: MotionSeries) -> Path | BinaryIO:
+    """plot_run of a run's or a re-analysis's series: the one plot `run`, `analyze` and `report` draw."""
+    return plot_run(path, title, series.t, series.params, series.estimated, series.expected, series.points,
+                    series.reference, series.segments)
 
 
 def plot_tradeoff(path: Path | str, title: str, sweeps: dict[str, tuple[str | None, list]]) -> Path:

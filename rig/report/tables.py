@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 import csv
-import json
+from rig.core.jsonable import dumps
 import math
 from pathlib import Path
 from typing import IO
 
 import numpy as np
+
+from rig.core.metrics import best_within_lag, effective_lag
 
 UNITS = {"omega": "rad/s", "b": "px/s", "a": "1/s"}
 
@@ -74,17 +76,23 @@ def write_csv(path: Path | str | IO, t: np.ndarray, params: tuple[str, ...], val
             f.close()
 
 
-def _clean(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return obj
-
-
 def summary_json(model: str, estimator: str, params: tuple[str, ...], frames: int, metrics: dict, **extra) -> str:
     """JSON contract: {"model", "estimator", "params", "frames", "metrics": {PARAM: {...}}} + extras."""
-    return json.dumps(_clean({"model": model, "estimator": estimator, "params": list(params), "frames": frames,
-                              "metrics": metrics, **extra}))
+    return dumps({"model": model, "estimator": estimator, "params": list(params), "frames": frames,
+                              "metrics": metrics, **extra})
+
+
+def matched_lag_table(sweeps: dict[str, tuple[str | None, list]], params: tuple[str, ...]) -> str:
+    """Each estimator at the lags the others reach: the lowest RMSE of each parameter among its
+    knob values that lag no more than the budget (the lags of the first estimator's sweep)."""
+    first = next(iter(sweeps.values()))[1]
+    table = [["param", "lag <= ms", *sweeps]]
+    for param in params:
+        budgets = sorted({round(effective_lag(m, param), 4) for _, m in first if param in m} - {0.0})
+        for budget in budgets:
+            row = [param, fmt(1e3 * budget, 3)]
+            for knob, sweep in sweeps.values():
+                best = best_within_lag(sweep, param, budget)
+                row.append("-" if best is None else fmt(best[1]["rmse"]) + (f" ({knob}={best[0]:g})" if knob else ""))
+            table.append(row)
+    return format_table(table, left=2)

@@ -213,10 +213,8 @@ class Runner:
             expected = expected_params(model, traj, np.array([tp]), self.markers, self.calibration)[0]
             params = model.params
             expected_d = dict(zip(params, map(float, expected)))
-            rec.annotations(t, frame.seq, self.calibration.to_pixels(points))
-            rec.features(t, frame.seq, points)
-            rec.estimate(t, frame.seq, model.name, self.estimator.name, estimate.params, estimate.flags)
-            rec.expected(t, frame.seq, expected_d)
+            rec.frame_results(t, frame.seq, self.calibration.to_pixels(points), points, model.name,
+                              self.estimator.name, estimate.params, estimate.flags, expected_d)
 
             record.add(tp, [estimate.params[p] for p in params], expected, points, estimate.flags)
             if self.progress is not None:  # live comparison on the progress line

@@ -165,7 +165,7 @@ def test_the_smo_gain_answers_to_gain_and_rho():
 
 
 def test_unknown_names_and_bad_values():
-    with pytest.raises(ValueError, match=r"^unknown estimator 'x' \(known: smo, fdls, kalman, stsmo\)$"):
+    with pytest.raises(ValueError, match=r"^unknown estimator 'x' \(known: smo, stsmo, kalman, fdls\)$"):
         make_estimator("x", "rigid")
     with pytest.raises(ValueError, match=r"^unknown estimator 'x'"):
         list_settings("x")

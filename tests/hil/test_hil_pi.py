@@ -18,7 +18,7 @@ V_PX = 12.0  # 6 um/s at 2 px/um
 
 
 def _rig(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "rig.cli.main", *args], cwd=ROOT, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "rig.cli", *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout)
 
 
@@ -69,22 +69,26 @@ def test_controller_killed_mid_run_exits_1_with_a_readable_log(pi_sim, tmp_path,
     assert any("aborted" in e for e in events)
 
 
-def test_ctrl_c_stops_the_pi_controller(pi_sim, tmp_path, rig_process):
-    """SIGINT mid-run: exit 130, a readable log, and the controller itself reports no motion."""
+@pytest.mark.parametrize("signame, mode", [("SIGINT", "stream"), ("SIGINT", "wave"), ("SIGTERM", "wave"),
+                                           ("SIGHUP", "wave"), ("SIGQUIT", "wave")])
+def test_every_terminating_signal_stops_the_pi_controller(pi_sim, tmp_path, rig_process, signame, mode):
+    """A signal mid-run (Ctrl-C, kill, a closed terminal, Ctrl-\\): exit 130, a log closed with its
+    footer, and the controller itself reports no motion a second later, wave generator included."""
     import signal
 
     import serial
 
     from drivers.pi_gcs import GCSClient
 
-    out = tmp_path / "ctrl_c.mcap"
-    run = rig_process("run", "protocols/nanocube_circle.py", "--stage", f"pi:{pi_sim.pty}", "--realtime",
+    out = tmp_path / f"{signame}.mcap"
+    run = rig_process("run", "protocols/nanocube_circle.py", "--stage", f"pi:{pi_sim.pty}?mode={mode}", "--realtime",
                       "--out", str(out))
     run.wait_for_log(out, 2_000_000)
-    run.proc.send_signal(signal.SIGINT)
+    run.proc.send_signal(getattr(signal, signame))
     code, stderr = run.finish()
     assert code == 130, stderr
     with LogReader(out) as r:
+        assert r.complete  # closed: footer and index written
         assert sum(1 for _ in r.frames()) > 20
     with serial.serial_for_url(pi_sim.pty, baudrate=115200, timeout=0) as port:
         time.sleep(0.1)
@@ -92,7 +96,7 @@ def test_ctrl_c_stops_the_pi_controller(pi_sim, tmp_path, rig_process):
         gcs = GCSClient(port, pi_sim.pty, timeout=1.0)
         moving = gcs.query_byte(5, "#5")
         first = gcs.query_floats("POS?", ["1", "2", "3"])
-        time.sleep(0.3)
+        time.sleep(1.0)
         again = gcs.query_floats("POS?", ["1", "2", "3"])
     assert int(moving, 16) == 0
     assert all(abs(again[a] - first[a]) < 1e-3 for a in first)  # um: standing still

@@ -87,4 +87,4 @@ def test_batch_command_lines_start_the_fork_server_early(tmp_path):
     assert not _may_pool(["analyze", str(folder), "--jobs=1"])
     assert not _may_pool(["compare", str(log), "--scheduler", "tcp://127.0.0.1:8786"])
     run = build_parser().parse_args(["run", "protocols/translation_x.py"])
-    assert not getattr(run.func, "__qualname__", "").startswith("rig.offline.batch")  # not a pooled command
+    assert not getattr(run.func, "__qualname__", "").startswith("rig.cli.analyze")  # not a pooled command

@@ -8,7 +8,7 @@ import pytest
 
 from rig.offline.analysis import AnalysisOptions, estimate, prepare
 from rig.cli.main import main
-from rig.offline.batch import parse_grid, parse_variant
+from rig.core.assignments import parse_grid, parse_variant
 
 
 def _json(capsys, argv: list[str]) -> dict:
@@ -146,7 +146,8 @@ def test_dask_cluster_gives_the_same_numbers(run_logs, capsys):
 
 def test_an_unreachable_scheduler_is_a_clear_error(run_logs, capsys):
     capsys.readouterr()
-    assert main(["analyze", str(run_logs), "--scheduler", "tcp://127.0.0.1:9", "--quiet"]) == 1
+    assert main(["analyze", str(run_logs), "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "1",
+                 "--quiet"]) == 1
     err = capsys.readouterr().err
     assert "Dask scheduler at tcp://127.0.0.1:9" in err and "Traceback" not in err
 
@@ -196,7 +197,7 @@ def test_sigterm_during_a_pooled_batch_stops_the_workers_and_exits_130(run_logs,
     batch.mkdir()
     for i in range(80):  # ~15 s of work on 2 cores: still running, not finishing, when the signal comes
         os.link(run_logs / "nanocube_circle.mcap", batch / f"run{i}.mcap")
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli.main", "sweep", str(batch), "--set", "tau_p=0.01,0.1",
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "sweep", str(batch), "--set", "tau_p=0.01,0.1",
                              "--jobs", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(2.0)  # the pool is up and working
     children = descendants(proc.pid)  # the fork server and its workers
@@ -211,3 +212,22 @@ def test_sigterm_during_a_pooled_batch_stops_the_workers_and_exits_130(run_logs,
     alive = [c for c in children if os.path.exists(f"/proc/{c}")
              and "zombie" not in open(f"/proc/{c}/status").read().lower()]
     assert not alive, f"worker processes left running: {alive}"
+
+
+def test_a_malformed_scheduler_address_is_a_usage_error_at_once(run_logs, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["analyze", str(run_logs), "--scheduler", "garbage"])
+    assert exit_.value.code == 2
+    assert "expected tcp://HOST:PORT" in capsys.readouterr().err
+
+
+def test_compare_of_a_folder_of_several_logs_says_it_takes_one(run_logs, capsys):
+    assert main(["compare", str(run_logs)]) == 2
+    assert "rig compare takes one log" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("lineup, words", [(",", "name at least one estimator"),
+                                           ("smo:tau_p=1,2", "'2' is not an estimator name")])
+def test_a_malformed_line_up_is_bad_input(run_logs, capsys, lineup, words):
+    assert main(["compare", str(run_logs / "nanocube_circle.mcap"), "--estimators", lineup]) == 2
+    assert words in capsys.readouterr().err

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import io
 
-from rig.cli.main import Progress, main
+from rig.cli.common import Progress
+from rig.cli.main import main
 
 
 class Terminal(io.StringIO):
@@ -13,7 +14,7 @@ class Terminal(io.StringIO):
 
 def test_eta_from_the_rate_so_far(monkeypatch):
     now = [100.0]
-    monkeypatch.setattr("rig.cli.main.time.monotonic", lambda: now[0])
+    monkeypatch.setattr("rig.cli.common.time.monotonic", lambda: now[0])
     out = Terminal()
     bar = Progress("analyze", stream=out)
     now[0] += 10.0

@@ -20,7 +20,7 @@ from mcap_protobuf.writer import Writer
 
 from rig.offline.analysis import AnalysisOptions, estimate, prepare
 from rig.cli.main import main
-from rig.report.html import scored_mask
+from rig.offline.report_page import scored_mask
 from rig.report.tables import fmt
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -82,7 +82,7 @@ def test_analyze_a_foreign_log(tmp_path, capsys):
 
 def test_wrong_pi_port_is_a_clear_error_without_a_hang(tmp_path):
     start = time.monotonic()
-    done = subprocess.run([sys.executable, "-m", "rig.cli.main", "run", "protocols/nanocube_translation_x.py",
+    done = subprocess.run([sys.executable, "-m", "rig.cli", "run", "protocols/nanocube_translation_x.py",
                            "--stage", "pi:/dev/nonexistent-tty", "--out", str(tmp_path / "x.mcap")], cwd=ROOT,
                           capture_output=True, text=True, timeout=60)
     assert time.monotonic() - start < 30

@@ -20,10 +20,8 @@ from pathlib import Path
 import numpy as np
 
 import rig
-from rig.offline.analysis import AnalysisError, AnalysisOptions, PreparedLog, Result, estimate, frame_count, prepare, \
-    profile_time
 from rig.log.reader import LogReader
-from rig.core.metrics import scored_times
+from rig.offline.analysis import AnalysisOptions, PreparedLog, Result, estimate, prepare, series_of
 from rig.report.tables import fmt, metric_cells, unit_of
 
 VALUE_CHARS = 160  # metadata values longer than this are cut, the whole value folded away below
@@ -50,12 +48,10 @@ def _png(fig) -> bytes:
 
 def timeline_png(prepared: PreparedLog, result: Result, title: str) -> bytes:
     """rig.report.plots.plot_run's figure (as `rig analyze --plot` draws it), as PNG bytes."""
-    from rig.report.plots import plot_run
+    from rig.report.plots import plot_series
 
-    track, context = prepared.track, prepared.context
     buf = io.BytesIO()
-    plot_run(buf, title, profile_time(track, context), result.params, result.estimated, prepared.expected,
-             track.points, None, context.segments)
+    plot_series(buf, title, series_of(prepared, result.params, result.estimated))
     return buf.getvalue()
 
 
@@ -110,9 +106,7 @@ def frame_png(prepared: PreparedLog, frame) -> bytes:
 def scored_mask(prepared: PreparedLog, estimated: np.ndarray) -> np.ndarray:
     """The samples rig.core.metrics.score counts: outside the transients after segment changes, within
     the profile, expected and estimated finite."""
-    c = prepared.context
-    keep = scored_times(profile_time(prepared.track, c), c.segments, c.transient, c.duration)
-    return keep & np.all(np.isfinite(estimated), axis=1) & np.all(np.isfinite(prepared.expected), axis=1)
+    return series_of(prepared, tuple(range(estimated.shape[1])), estimated).scored()
 
 
 def errors_png(prepared: PreparedLog, result: Result) -> bytes:
@@ -342,31 +336,3 @@ def build(log: str | Path, options: AnalysisOptions, overrides: dict, progress=N
         meta = reader.metadata()
     figs = figures(prepared, result, f"{Path(log).name}: {result.estimator} / {result.model}", options.image_topic)
     return render(prepared, result, meta, figs, options, str(log), analysed)
-
-
-def cmd_report(args) -> int:
-    from rig.cli.main import Progress, _parse_set
-
-    log = Path(args.log)
-    out = Path(args.out) if args.out else log.with_suffix(".html")
-    if out.resolve() == log.resolve():
-        raise AnalysisError(f"-o {out}: that is the log itself; give another file")
-    if out.suffix.lower() not in (".html", ".htm"):
-        raise AnalysisError(f"-o {out}: expected an .html file")
-    if not out.parent.is_dir():
-        raise AnalysisError(f"-o {out}: no such folder {out.parent}")
-    options = AnalysisOptions.from_args(args)
-    overrides = _parse_set(args.set)
-    bar = Progress("report", enabled=False if args.quiet else None)
-    total = frame_count(log, options.image_topic) if bar.enabled else 0
-    progress = (lambda n: bar(min(n / total, 1.0), None, f"{n} frames")) if total else None
-    try:
-        page = build(log, options, overrides, progress)
-    finally:
-        bar.done()
-    tmp = out.with_name(out.name + ".part")
-    tmp.write_text(page, encoding="utf-8")
-    tmp.replace(out)
-    if not args.quiet:
-        print(f"report: {out}")
-    return 0

@@ -1,0 +1,6 @@
+"""`python -m rig.cli ...` is `rig ...`."""
+import sys
+
+from rig.cli.main import main
+
+sys.exit(main())

@@ -1,0 +1,84 @@
+"""What every command shares: exit codes, the one-line parser errors, the error-to-exit-code rule,
+the terminal progress bar, and commands that import their module only when they run."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import shutil
+import sys
+import time
+from typing import Callable
+
+EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_UNTRUSTED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+class BadInput(ValueError):
+    """Usage errors found by the CLI itself."""
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse's own exit code is 2 as well, but keep it to one line
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def error_code(exc: BaseException) -> int:
+    """The exit code of a failure: a driver fault is 1, anything the user gave wrongly is 2."""
+    from drivers.interfaces import CameraError, LimitError, StageError
+    from rig.log.reader import LogError
+
+    if isinstance(exc, (StageError, CameraError)):
+        return EXIT_FAILURE
+    if isinstance(exc, (LimitError, ValueError, FileNotFoundError, LogError)):
+        return EXIT_BAD_INPUT
+    return EXIT_FAILURE
+
+
+def deferred(module: str, name: str, before: Callable | None = None) -> Callable:
+    """A command function that imports its module when it runs, not when the parser is built, so
+    `rig --help` and light commands start at once. `before(args)` runs first (e.g. to start a pool)."""
+    def run(args) -> int:
+        if before is not None:
+            before(args)
+        return getattr(importlib.import_module(module), name)(args)
+
+    run.__qualname__ = f"{module}.{name}"
+    return run
+
+
+class Progress:
+    """A one-line progress bar with a live readout on a terminal; silent when stderr is not one."""
+
+    def __init__(self, label: str, stream=None, enabled: bool | None = None):
+        self.label, self.stream = label, stream if stream is not None else sys.stderr
+        self.enabled = self.stream.isatty() if enabled is None else enabled
+        self._last = -1.0
+        self._last_write = 0.0
+        self._start = time.monotonic()
+
+    def __call__(self, fraction: float, t: float | None, live: str = "") -> None:
+        now = time.monotonic()
+        if not self.enabled or (now - self._last_write < 0.1 and fraction < 1.0):
+            return
+        self._last, self._last_write = fraction, now
+        width = 24
+        bar = "#" * int(round(fraction * width))
+        clock = "" if t is None else f"t={t:6.2f} s  "
+        line = f"{self.label} [{bar:<{width}}] {100 * fraction:5.1f}%  {self._eta(fraction, now)}{clock}{live}"
+        columns = shutil.get_terminal_size((100, 20)).columns
+        self.stream.write("\r" + line[: columns - 1].ljust(columns - 1))
+        self.stream.flush()
+
+    def _eta(self, fraction: float, now: float) -> str:
+        """Remaining time at the average rate so far; blank until there is a rate to go by."""
+        elapsed = now - self._start
+        if fraction >= 1.0:
+            return f"{elapsed:5.1f} s  "
+        if fraction < 0.02 or elapsed < 0.5:
+            return ""
+        left = elapsed * (1.0 - fraction) / fraction
+        return f"ETA {left:4.0f} s  " if left < 600 else f"ETA {left / 60:4.0f} min  "
+
+    def done(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()

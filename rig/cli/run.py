@@ -1,0 +1,124 @@
+"""`rig run`, `rig calibrate` and `rig sim`: the commands that drive hardware (or its simulators)."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from rig.cli.common import EXIT_OK, BadInput, Progress
+
+
+def cmd_run(args) -> int:
+    from rig.report.plots import plot_series
+    from rig.report.tables import metrics_table
+    from rig.run.experiment import fresh_log_path, run_protocol
+    from rig.run.protocol import load_protocol
+
+    loaded = load_protocol(args.protocol)
+    out = Path(args.out) if args.out else fresh_log_path(loaded.protocol.name)
+    progress = Progress(loaded.protocol.name, enabled=False if args.quiet else None)
+    try:
+        outcome = run_protocol(loaded, stage=args.stage, camera=args.camera, out=out,
+                               calibration=args.calibration, realtime=args.realtime, seed=args.seed,
+                               progress=progress)
+    finally:
+        progress.done()
+        if out.exists() and not args.quiet:
+            print(f"log: {out}", file=sys.stderr)
+    print(f"{outcome.protocol}: {outcome.frames} frames ({outcome.dropped} dropped), estimator {outcome.estimator}, "
+          f"model {outcome.model}")
+    print(metrics_table(outcome.metrics, um_per_px=1e6 / outcome.calibration.scale))
+    plot_path = args.plot or outcome.log.with_suffix(".png")
+    plot_series(plot_path, f"{outcome.protocol}: {outcome.estimator} / {outcome.model}", outcome.series)
+    if not args.quiet:
+        print(f"plot: {plot_path}")
+    return EXIT_OK
+
+
+def cmd_calibrate(args) -> int:
+    from rig.core.estimator_config import EstimatorConfig, build_extractor
+    from rig.run.calibrate import grid, measure
+    from rig.run.experiment import open_rig
+    from rig.run.protocol import as_start_pose, load_protocol, marker_offsets
+
+    protocol = load_protocol(args.protocol).protocol
+    capture = protocol.capture
+    markers = marker_offsets(capture)
+    centre = as_start_pose(protocol.start)
+    if args.center:
+        try:
+            x, y = (float(v) * 1e-6 for v in args.center.split(","))
+        except ValueError:
+            raise BadInput(f"--center {args.center!r}: expected X,Y in um, e.g. --center 50,50") from None
+        centre[:2] = x, y
+    if not (args.span > 0 and 1 <= args.grid <= 15):
+        raise BadInput(f"--span must be > 0 um and --grid 1..15, got {args.span}, {args.grid}")
+    poses = grid(centre, args.span * 1e-6, args.grid)
+    clock, stage, camera = open_rig(args.stage, args.camera, capture, args.realtime, args.seed)
+    principal_point = ((capture.width - 1) / 2.0, (capture.height - 1) / 2.0)
+    extractor = build_extractor(EstimatorConfig("", "", {}, dict(capture.features)), len(markers), principal_point)
+    stage.connect()
+    try:
+        result = measure(stage, camera, clock, extractor, poses, markers, principal_point)
+    finally:
+        stage.stop()
+        stage.close()
+    result.save(args.out, {"stage": stage.describe(), "camera": camera.describe()})
+    print(f"calibration: {result.summary()}")
+    if not args.quiet:
+        print(f"written to {args.out}; use it with: rig run PROTOCOL --calibration {args.out}")
+    return EXIT_OK
+
+
+def cmd_sim(args) -> int:
+    if args.device == "pi":
+        from simulators.pi_gcs_sim import main as pi_main
+        return pi_main(args.rest)
+    from simulators.ur_sim import main as ur_main
+    return ur_main(args.rest)
+
+
+STAGE_HELP = ("sim | sim:ur | pi:/dev/ttyUSB0[?baud=115200&mode=wave] | pi:socket://HOST:PORT | ur:HOST "
+              "(default: sim)")
+CAMERA_HELP = "sim[?drop=P&jitter=S&noise=G] | opencv:INDEX | opencv:PATH_OR_URL | pylon[:SERIAL]?... (default: sim)"
+
+
+def add_commands(sub) -> None:
+    """run, calibrate and sim."""
+    run = sub.add_parser("run", help="run a protocol script and log it to MCAP",
+                         description="Run PROTOCOL on the chosen stage and camera (default: the simulated rig), "
+                                     "log everything to MCAP, print expected vs estimated, write a PNG plot.")
+    run.add_argument("protocol", help="protocol script, e.g. protocols/nanocube_translation_x.py")
+    run.add_argument("--stage", default="sim", help=STAGE_HELP)
+    run.add_argument("--camera", default="sim", help=CAMERA_HELP)
+    run.add_argument("-o", "--out", help="MCAP file to write (default: logs/<protocol>_<time>.mcap)")
+    run.add_argument("--plot", help="PNG plot to write (default: next to the log)")
+    run.add_argument("--realtime", action="store_true", help="pace a simulated run in real time")
+    run.add_argument("--quiet", action="store_true", help="no progress line or file notices (for scripts)")
+    run.add_argument("--seed", type=int, default=0, help="random seed of the simulated rig (default 0)")
+    run.add_argument("--calibration", metavar="JSON", help="measured calibration from `rig calibrate` (default: "
+                                                          "the protocol's capture view)")
+    run.set_defaults(func=cmd_run)
+
+    cal = sub.add_parser("calibrate", help="measure the stage -> image calibration on a grid",
+                         description="Step the stage over a grid around the protocol's start (or --center), "
+                                     "track the marks, fit the 2x3 affine stage -> image map, write it as JSON.")
+    cal.add_argument("protocol", help="protocol whose capture settings (size, marks) to use")
+    cal.add_argument("--stage", default="sim", help="as for rig run (default: sim)")
+    cal.add_argument("--camera", default="sim", help="as for rig run (default: sim)")
+    cal.add_argument("--center", "--centre", dest="center", help="X,Y grid centre in um (default: the protocol's "
+                                                                "start)")
+    cal.add_argument("--span", type=float, default=20.0, help="grid width in um (default 20)")
+    cal.add_argument("--grid", type=int, default=3, help="points per side (default 3)")
+    cal.add_argument("-o", "--out", default="calibration.json", help="file to write (default calibration.json)")
+    cal.add_argument("--realtime", action="store_true", help="pace a simulated rig in real time")
+    cal.add_argument("--quiet", action="store_true", help="no file notices (for scripts)")
+    cal.add_argument("--seed", type=int, default=0)
+    cal.set_defaults(func=cmd_calibrate)
+
+    sim = sub.add_parser("sim", help="start a wire-level simulated controller (pi or ur)",
+                         description="rig sim pi [--tcp PORT] | rig sim ur [--host 127.0.0.1]; pass --help after "
+                                     "the device for its options.")
+    sim.add_argument("device", choices=["pi", "ur"])
+    sim.add_argument("rest", nargs=argparse.REMAINDER, help="options of the simulator")
+    sim.set_defaults(func=cmd_sim)

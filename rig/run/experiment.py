@@ -1,0 +1,148 @@
+"""One experiment end to end: derive the settings, open the rig, check, run, log, score.
+
+`run_protocol()` is what `rig run` does, callable from Python: it returns a RunOutcome with the
+log's path and the scores instead of printing them. Nothing moves before the whole profile has
+passed the stage's limits, and whatever ends the run, the stage is stopped and the log closed.
+"""
+from __future__ import annotations
+
+import datetime as dt
+import re
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from rig.core.calibration import Calibration
+from rig.core.estimator_config import EstimatorConfig, derive_settings
+from rig.core.expected import marker_states
+from rig.core.series import MotionSeries
+from rig.log.writer import Recorder
+from rig.run.calibrate import load_calibration
+from rig.run.protocol import LoadedProtocol, ProtocolError, load_protocol, marker_offsets
+from rig.run.runner import RunRecord, Runner
+
+LOG_FOLDER = Path("logs")
+
+
+@dataclass
+class RunOutcome:
+    """What one run produced: where its log is, and expected against estimated."""
+
+    log: Path
+    protocol: str
+    estimator: str
+    model: str
+    frames: int
+    dropped: int
+    series: MotionSeries
+    metrics: dict[str, dict]
+    calibration: Calibration
+
+
+def safe_name(name: str) -> str:
+    """A protocol name as one harmless file-name part (no folders, no leading dots)."""
+    cleaned = re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._")
+    return cleaned or "run"
+
+
+def fresh_log_path(name: str, folder: Path = LOG_FOLDER) -> Path:
+    """folder/<name>_<time>.mcap, never an existing file (two runs in one second get -2, -3, ...)."""
+    stem = folder / f"{safe_name(name)}_{dt.datetime.now():%Y%m%d-%H%M%S}"
+    path, n = stem.with_suffix(".mcap"), 1
+    while path.exists():
+        n += 1
+        path = Path(f"{stem}-{n}.mcap")
+    return path
+
+
+def open_rig(stage_spec: str, camera_spec: str, capture, realtime: bool, seed: int):
+    """Clock, stage and camera from their specs; a virtual clock only when nothing real is attached
+    (real devices keep real time) and real time was not asked for."""
+    from drivers.clock import MonotonicClock, VirtualClock
+    from drivers.registry import SceneView, is_simulated, open_camera, open_stage
+
+    simulated = is_simulated(stage_spec) and is_simulated(camera_spec)
+    clock = VirtualClock() if simulated and not realtime else MonotonicClock()
+    stage = open_stage(stage_spec, clock, seed=seed)
+    scene = capture.calibration()
+    view = SceneView(scene.matrix, scene.principal_point, marker_offsets(capture), capture.width, capture.height,
+                     capture.fps, capture.marker_radius_px)
+    return clock, stage, open_camera(camera_spec, clock, stage, view, seed=seed)
+
+
+def estimator_config(loaded: LoadedProtocol, calibration: Calibration) -> EstimatorConfig:
+    """The protocol's estimator with the settings the rig derives from its motion (logged as is)."""
+    protocol = loaded.protocol
+    capture, spec = protocol.capture, protocol.estimator
+    try:
+        settings = derive_settings(spec.name, spec.model, spec.settings, protocol.trajectory(),
+                                   marker_offsets(capture), calibration, capture.fps)
+    except ValueError as exc:
+        raise ProtocolError(f"{loaded.path}: estimator: {exc}") from None
+    return EstimatorConfig(spec.name, spec.model, settings, dict(capture.features))
+
+
+def run_protocol(protocol: str | Path | LoadedProtocol, *, stage: str = "sim", camera: str = "sim",
+                 out: str | Path | None = None, calibration: str | Path | Calibration | None = None,
+                 realtime: bool = False, seed: int = 0,
+                 progress: Callable[[float, float, str], None] | None = None) -> RunOutcome:
+    """Run a protocol script on the rig the specs name and log it to `out` (default: a fresh name
+    under logs/). Raises ProtocolError or LimitError (bad input, nothing moved), StageError or
+    CameraError (a fault: stage stopped, log closed) and Interrupted (Ctrl-C or SIGTERM)."""
+    loaded = protocol if isinstance(protocol, LoadedProtocol) else load_protocol(protocol)
+    capture = loaded.protocol.capture
+    # the protocol's view is what a simulated camera sees; a measured calibration, if given, is
+    # what the expected values and the feature coordinates use
+    if isinstance(calibration, (str, Path)):
+        calibration = load_calibration(calibration)
+    calibration = calibration or capture.calibration()
+    config = estimator_config(loaded, calibration)
+
+    clock, stage_driver, camera_driver = open_rig(stage, camera, capture, realtime, seed)
+    runner = Runner(loaded, stage_driver, camera_driver, clock, config, calibration, progress=progress)
+    try:
+        runner.check()
+    except BaseException:
+        stage_driver.close()
+        raise
+    path = Path(out) if out else fresh_log_path(loaded.protocol.name)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # log times are wall-clock: the wall time at which the rig clock read runner.origin
+    wall_at_origin = time.time() - (clock.now() - runner.origin)
+    with Recorder(path, time_offset=wall_at_origin) as recorder:
+        try:
+            record = runner.run(recorder)
+        finally:
+            _ignore_interrupts()  # a second Ctrl-C must not cut the log short while it closes
+    _restore_interrupts()
+    series = run_series(loaded, record, calibration)
+    return RunOutcome(path, loaded.protocol.name, config.name, config.model, record.frames, record.dropped, series,
+                      series.metrics(), calibration)
+
+
+def run_series(loaded: LoadedProtocol, record: RunRecord, calibration: Calibration) -> MotionSeries:
+    """A run's estimates against expectations, with where the command put the marks, for scoring."""
+    protocol = loaded.protocol
+    profile, trajectory = protocol.profile, protocol.trajectory()
+    t, expected, estimated = record.arrays()
+    tp = np.clip(t, 0.0, profile.duration)
+    poses, vels = trajectory.position(tp), trajectory.velocity(tp)
+    markers = marker_offsets(protocol.capture)
+    reference = np.asarray([marker_states(p, v, markers, calibration)[0] for p, v in zip(poses, vels)])
+    return MotionSeries(t, record.params, estimated, expected, record.points, profile.segment_bounds(),
+                        protocol.transient, profile.duration, reference)
+
+
+def _ignore_interrupts() -> None:
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _restore_interrupts() -> None:
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
