@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-RIG = [sys.executable, "-m", "rig.cli.main"]
+RIG = [sys.executable, "-m", "rig.cli"]
 LIMIT_MB = 500.0
 
 
