@@ -9,21 +9,26 @@ clock is time.monotonic() divided into 50 us cycles, advanced lazily whenever a 
 Each cycle the setpoint moves toward the MOV target at VEL (or follows the wave generator), the
 actual position follows the setpoint through a first-order lag, and the data recorder samples
 every RTR cycles. Advancing is vectorised over blocks of cycles, so idle time costs almost nothing.
+
+Hostile input costs one refused command: every argument is checked (a finite number, within the
+controller's limits, a wave table's size known before a point is computed) and answered with the
+E-727's error code; the clients are served by `pty_link.StreamServer`, so none can stall another.
 """
 from __future__ import annotations
 
 import argparse
 import math
 import os
-import select
+import re
 import socket
 import sys
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
-from drivers.simulators.pty_link import StopSignals, open_raw_pty, write_all
+from drivers.simulators.pty_link import HIGH_WATER, StopSignals, StreamServer, open_raw_pty
 
 SERVO_TIME = 50e-6  # s, E-727 servo cycle (parameter 0x0E000200)
 SERVO_TIME_PARAM = 0x0E000200
@@ -42,7 +47,8 @@ BLOCK = 256  # cycles per vectorised lag block (beta**-BLOCK stays well inside f
 
 ERR_SYNTAX, ERR_UNKNOWN, ERR_TOO_LONG, ERR_SERVO_OFF, ERR_POS_LIMIT, ERR_VEL_LIMIT = 1, 2, 3, 5, 7, 8
 ERR_STOPPED, ERR_AXIS, ERR_RANGE, ERR_UNKNOWN_PARAM, ERR_WAVE_ACTIVE, ERR_NO_WAVE = 10, 15, 17, 54, 73, 75
-ERR_NOT_ENOUGH_DATA = 77
+ERR_INVALID_REAL, ERR_WAVE_TOO_LARGE, ERR_NOT_ENOUGH_DATA = 25, 67, 77
+INT_MAX = 2**31 - 1  # integer arguments are 32-bit on the controller
 
 GARBAGE = bytes([0x1B, 0x9D, 0xFF, 0x00, 0x15, 0x81, 0x7F, 0x02]) * 2 + b"\n"
 
@@ -379,17 +385,22 @@ class NanoCubeController:
             raise GCSFault(ERR_SYNTAX)
         if any(g.running and g.table == tbl for g in self.generators.values()):
             raise GCSFault(ERR_WAVE_ACTIVE)
-        segment = _segment(shape, params)
         old = self.waves.get(tbl, np.zeros(0))
+        # the table's size is known from the arguments: refuse before computing a single point
+        size = _segment_size(shape, params)
+        total = size if mode == "X" else old.size + size if mode == "&" else max(old.size, size)
+        if total > WAVE_TABLE_POINTS:
+            raise GCSFault(ERR_WAVE_TOO_LARGE)
+        segment = _segment(shape, params)
         if mode == "X":
             new = segment
         elif mode == "&":
             new = np.concatenate([old, segment])
         else:
-            new = np.zeros(max(old.size, segment.size))
+            new = np.zeros(total)
             new[:old.size] += old
             new[:segment.size] += segment
-        if new.size > WAVE_TABLE_POINTS:
+        if not np.isfinite(new).all():  # finite arguments can still overflow (1E308 + 1E308)
             raise GCSFault(ERR_RANGE)
         self.waves[tbl] = new
 
@@ -419,7 +430,7 @@ class NanoCubeController:
 
     def cmd_wgc(self, args):
         for g, cycles in self._gen_pairs(args):
-            if cycles < 0:
+            if not 0 <= cycles <= INT_MAX:
                 raise GCSFault(ERR_RANGE)
             self.generators[g].cycles = int(cycles)
 
@@ -431,7 +442,7 @@ class NanoCubeController:
             raise GCSFault(ERR_SYNTAX)
         gens = self._ids([args[0]], range(0, len(AXES) + 1))
         rate, interp = int(_number(args[1], int)), int(_number(args[2], int))
-        if rate < 1 or interp not in (0, 1):
+        if not 1 <= rate <= INT_MAX or interp not in (0, 1):
             raise GCSFault(ERR_RANGE)
         for g in (gens if gens != [0] else self.generators):
             self.generators[g].rate, self.generators[g].interp = rate, interp
@@ -499,7 +510,7 @@ class NanoCubeController:
         if len(args) != 1:
             raise GCSFault(ERR_SYNTAX)
         rate = int(_number(args[0], int))
-        if rate < 1:
+        if not 1 <= rate <= INT_MAX:
             raise GCSFault(ERR_RANGE)
         self.recorder.rate = rate
 
@@ -536,10 +547,31 @@ class NanoCubeController:
 
 
 def _number(word: str, conv):
+    """One numeric argument; INF and NAN are no numbers to the controller (error 25)."""
     try:
-        return conv(word)
+        value = conv(word)
     except ValueError:
         raise GCSFault(ERR_SYNTAX) from None
+    if isinstance(value, float) and not math.isfinite(value):
+        raise GCSFault(ERR_INVALID_REAL)
+    return value
+
+
+def _segment_size(shape: str, params: list[str]) -> int:
+    """Points a WAV segment would have, checked against the table size before anything is built."""
+    if shape == "PNT":
+        if len(params) < 2:
+            raise GCSFault(ERR_SYNTAX)
+        n = int(_number(params[1], int))
+    elif shape in ("LIN", "SIN_P") and len(params) == 6:
+        n = int(_number(params[0], float))
+    else:
+        raise GCSFault(ERR_SYNTAX)
+    if n < 1:
+        raise GCSFault(ERR_RANGE)
+    if n > WAVE_TABLE_POINTS:
+        raise GCSFault(ERR_WAVE_TOO_LARGE)
+    return n
 
 
 def _segment(shape: str, params: list[str]) -> np.ndarray:
@@ -604,35 +636,82 @@ _COMMANDS = {
 }
 
 _SINGLE_BYTE = frozenset(range(0x00, 0x20)) - {0x0A, 0x0D, 0x09}
+_SPECIAL = re.compile(rb"[\x00-\x08\x0a-\x0c\x0e-\x1f]")  # LF and the single-byte commands
+ERR_INTERNAL = 555  # PI's "unknown controller error": a simulator bug, never the client's fault
 
 
 class Link:
-    """One client connection's byte stream: splits LF-terminated lines and single-byte commands."""
+    """One client's GCS session (a `pty_link.Session`): LF-terminated lines and single-byte commands.
 
-    def __init__(self, controller: NanoCubeController, fault: str | None):
+    Input is scanned for LF and control bytes with one regex per run of text, so a stream costs
+    time linear in its length; a line over MAX_LINE is dropped (error 3) without being stored.
+    """
+
+    def __init__(self, controller: NanoCubeController, fault: str | None,
+                 log: Callable[[str], None] | None = None):
         self.controller = controller
         self.fault = fault
-        self.buffer = bytearray()
+        self.buffer = bytearray()  # the line being received
         self.overflow = False
+        self.inbox = bytearray()  # received, not executed yet
+        self.outbox = bytearray()  # replies not written yet
+        self._log = log or (lambda msg: print(f"pi_gcs_sim: {msg}", file=sys.stderr, flush=True))
+
+    @property
+    def pending(self) -> bool:
+        return bool(self.inbox)
+
+    def receive(self, data: bytes) -> None:
+        self.inbox += data
+
+    def pump(self) -> None:
+        """Execute received input until it is used up or the unsent replies reach HIGH_WATER."""
+        data, pos = self.inbox, 0
+        while pos < len(data) and len(self.outbox) < HIGH_WATER:
+            match = _SPECIAL.search(data, pos)
+            end = match.start() if match else len(data)
+            if end > pos and not self.overflow:
+                if len(self.buffer) + end - pos > MAX_LINE:
+                    self.overflow = True
+                    self.buffer.clear()
+                else:
+                    self.buffer += data[pos:end]
+            pos = end
+            if match:
+                pos += 1
+                self._control(data[end])
+        del data[:pos]
 
     def feed(self, data: bytes) -> bytes:
-        """Bytes in, reply bytes out (in order)."""
+        """Bytes in, every reply out (in order), with no output limit: for tests and tools."""
+        self.receive(data)
         out = bytearray()
-        for byte in data:
-            if byte in _SINGLE_BYTE:
-                out += self._reply(self.controller.single_byte(byte))
-            elif byte == 0x0A:
-                if self.overflow:
-                    self.controller.error = ERR_TOO_LONG
-                else:
-                    out += self._reply(self.controller.handle(self.buffer.decode("cp1252", errors="replace")))
-                self.buffer.clear()
-                self.overflow = False
-            elif len(self.buffer) >= MAX_LINE:
-                self.overflow = True
-            else:
-                self.buffer.append(byte)
+        while self.inbox:
+            self.pump()
+            out += self.outbox
+            self.outbox.clear()
         return bytes(out)
+
+    def _control(self, byte: int) -> None:
+        if byte != 0x0A:
+            self._execute(f"#{byte}", lambda: self.controller.single_byte(byte))
+        elif self.overflow:
+            self.controller.error = ERR_TOO_LONG
+            self.overflow = False
+        else:
+            line = self.buffer.decode("cp1252", errors="replace")
+            self.buffer.clear()
+            self._execute(line, lambda: self.controller.handle(line))
+
+    def _execute(self, what: str, run: Callable[[], str | None]) -> None:
+        """Run one command; a failure of the simulator itself is logged, latched and survived."""
+        try:
+            text = run()
+        except Exception as exc:  # noqa: BLE001 - any bug must cost one command, not the controller
+            self._log(f"internal error on {what[:60]!r}: {type(exc).__name__}: {exc}")
+            self.controller.error = ERR_INTERNAL
+            return
+        self.outbox += self._reply(text)
 
     def _reply(self, text: str | None) -> bytes:
         if text is None or self.fault == "silent":
@@ -665,44 +744,19 @@ def main(argv: list[str] | None = None) -> int:
     args = _parse_args(argv)
     controller = NanoCubeController(lag=args.lag, start_position=args.start)
     master, slave, path = open_raw_pty()
-    os.set_blocking(master, False)
-    links: dict[object, Link] = {master: Link(controller, args.fault)}
     stop = StopSignals()  # first: whoever reads the pty line may signal us right away
-    server = socket.create_server(("127.0.0.1", args.tcp)) if args.tcp is not None else None
+    listener = socket.create_server(("127.0.0.1", args.tcp)) if args.tcp is not None else None
+    server = StreamServer(lambda: Link(controller, args.fault), master, listener,
+                          log=lambda msg: print(f"pi_gcs_sim: {msg}", file=sys.stderr, flush=True))
     print(f"pty: {path}", flush=True)
-    if server:
-        print(f"tcp: 127.0.0.1:{server.getsockname()[1]}", flush=True)
+    if listener:
+        print(f"tcp: 127.0.0.1:{listener.getsockname()[1]}", flush=True)
     try:
-        while stop.running:
-            watched = list(links) + ([server] if server else [])
-            ready, _, _ = select.select(watched, [], [], 0.2)
-            for r in ready:
-                if r is server:
-                    conn, _ = server.accept()
-                    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                    links[conn] = Link(controller, args.fault)
-                elif r is master:
-                    try:
-                        data = os.read(master, 65536)
-                    except BlockingIOError:
-                        continue
-                    write_all(master, links[master].feed(data))
-                else:
-                    try:
-                        data = r.recv(65536)
-                        if data:
-                            r.sendall(links[r].feed(data))
-                            continue
-                    except OSError:
-                        pass
-                    links.pop(r)
-                    r.close()
+        server.serve(lambda: stop.running)
     finally:
-        for conn in links:
-            if isinstance(conn, socket.socket):
-                conn.close()
-        if server:
-            server.close()
+        server.close()
+        if listener:
+            listener.close()
         os.close(master)
         os.close(slave)
     return 0
