@@ -6,10 +6,16 @@ of the control script, step the arm, then stream U packets to every started RTDE
 simulator starved of CPU runs the missed cycles back to back (each still streamed, as a controller
 would), so the controller clock and the arm keep real time; only a stall over 1 s (SIGSTOP)
 pauses the clock.
+
+Hostile clients cost only themselves: running out of file descriptors pauses accepting briefly
+(never for good), at most MAX_CONNECTIONS clients are served, line and program buffers are
+bounded and scanned once, and a connection whose handler fails is logged in one line and closed.
 """
 from __future__ import annotations
 
 import argparse
+import codecs
+import errno
 import math
 import re
 import signal
@@ -34,29 +40,49 @@ SAFETY_STOP_DECEL = 10.0  # m/s^2 (rad/s^2 for joints) when the program stops or
 _OFFSET_INT = re.compile(r"reg_offset_int = # int register offset\n(\d+)")
 _OFFSET_FLOAT = re.compile(r"reg_offset_float = # float register offset\n(\d+)")
 _PROGRAM_START = re.compile(r"(def|sec)\s+(\w+)\s*\(\s*\)\s*:")
+MAX_CONNECTIONS = 64  # clients on all three ports together; more are closed as they arrive
+ACCEPT_BACKOFF = 0.2  # s without accepting after the process ran out of file descriptors
+WARN_EVERY = 10.0  # s: the same problem is logged at most this often
+_EXHAUSTED = frozenset({errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM})
+MAX_SCRIPT_LINE = 1 << 16  # characters in one line sent to port 30003
+MAX_PROGRAM = 1 << 22  # characters in one program (ur_rtde's rtde_control is far smaller)
 
 
 class ProgramReader:
-    """Splits the byte stream on port 30003 into programs (`def name():` ... `end` at column 0)."""
+    """Splits the byte stream on port 30003 into programs (`def name():` ... `end` at column 0).
+
+    Each chunk is split once and an unfinished line is kept as pieces, so a stream costs linear
+    time; a line over MAX_SCRIPT_LINE or a program over MAX_PROGRAM raises ValueError."""
 
     def __init__(self) -> None:
-        self._partial = ""
+        self._partial: list[str] = []
+        self._partial_size = 0
         self._name: str | None = None
         self._lines: list[str] = []
+        self._size = 0
 
     def feed(self, text: str) -> Iterator[tuple[str | None, str]]:
         """Yield (program name, program text) for each complete program; (None, line) for a lone command."""
-        self._partial += text
-        *lines, self._partial = self._partial.split("\n")
+        *lines, rest = text.split("\n")
+        if lines:
+            lines[0] = "".join(self._partial) + lines[0]
+            self._partial, self._partial_size = [], 0
+        self._partial.append(rest)
+        self._partial_size += len(rest)
+        if self._partial_size > MAX_SCRIPT_LINE or any(len(line) > MAX_SCRIPT_LINE for line in lines):
+            raise ValueError(f"a line longer than {MAX_SCRIPT_LINE} characters")
         for line in lines:
             if self._name is None:
                 match = _PROGRAM_START.match(line)
                 if match:
-                    self._name, self._lines = match.group(2), [line]
+                    self._name, self._lines, self._size = match.group(2), [line], len(line)
                 elif line.strip():
                     yield None, line
             else:
                 self._lines.append(line)
+                self._size += len(line) + 1
+                if self._size > MAX_PROGRAM:
+                    raise ValueError(f"program {self._name!r} longer than {MAX_PROGRAM} characters")
                 if line.rstrip() == "end":
                     name, self._name = self._name, None
                     yield name, "\n".join(self._lines) + "\n"
@@ -114,9 +140,21 @@ class Controller:
         self._listeners: list[socket.socket] = []
         self._sockets: set[socket.socket] = set()
         self._elbow_last: np.ndarray | None = None
+        self._getters: dict[str, Callable[[], object]] = {}
+        self._warned: dict[str, float] = {}
         self.stopping = threading.Event()
 
     def log(self, msg: str) -> None:
+        self._log(msg)
+
+    def warn(self, key: str, msg: str) -> None:
+        """Log `msg` unless the same `key` was logged within WARN_EVERY s (an abuser cannot flood the log)."""
+        now = time.monotonic()
+        with self.lock:
+            last = self._warned.get(key)
+            if last is not None and now - last < WARN_EVERY:
+                return
+            self._warned[key] = now
         self._log(msg)
 
     # -- names for the dashboard ---------------------------------------------------------------
@@ -283,7 +321,13 @@ class Controller:
         return values[names.index(mask_name)] if mask_name in names else 0
 
     def output_getter(self, name: str) -> Callable[[], object]:
-        """A zero-argument function giving the current value of one RTDE output variable."""
+        """A zero-argument function giving the current value of one RTDE output variable (made once per name)."""
+        getter = self._getters.get(name)
+        if getter is None:
+            getter = self._getters[name] = self._make_getter(name)
+        return getter
+
+    def _make_getter(self, name: str) -> Callable[[], object]:
         regs, arm = self.regs, self.arm
         if name.startswith("output_int_register_"):
             i = int(name[20:])
@@ -411,10 +455,14 @@ class Controller:
             self.qdd = (self.arm.qd - qd_before) / self.dt
             self.pose = self.arm.pose()
             self.speed = self.arm.speed()
-            packets = [(conn, recipe.pack()) for conn in self.rtde_connections if conn.started
-                       for recipe in conn.outputs if self.ticks % recipe.every == 0]
+            # each variable read once per cycle however many recipes name it; one write per client
+            snapshot = _Snapshot(self._getters)
+            packets = [(conn, b"".join(recipe.pack(snapshot) for recipe in conn.outputs
+                                       if self.ticks % recipe.every == 0))
+                       for conn in self.rtde_connections if conn.started]
         for conn, packet in packets:
-            conn.stream(packet)
+            if packet:
+                conn.stream(packet)
         self.execution_time = (time.perf_counter() - started) * 1e3  # ms, like the real field
 
     def run(self) -> None:
@@ -449,23 +497,49 @@ class Controller:
                              name=f"ur_sim-accept-{port}").start()
 
     def _accept(self, listener: socket.socket, handler: Callable[[socket.socket, str], None]) -> None:
+        """Accept until the controller stops; a failed accept (EMFILE, ...) waits and tries again."""
+        port = listener.getsockname()[1]
         while not self.stopping.is_set():
             try:
                 sock, addr = listener.accept()
-            except OSError:
-                return
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            except OSError as exc:
+                if self.stopping.is_set() or listener.fileno() < 0:
+                    return
+                if exc.errno not in (errno.ECONNABORTED, errno.EINTR):
+                    self.warn(f"accept {port}", f"port {port}: cannot accept clients ({exc.strerror}); "
+                                                f"retrying every {ACCEPT_BACKOFF} s")
+                    self.stopping.wait(ACCEPT_BACKOFF)
+                continue
             with self.lock:
-                self._sockets.add(sock)
-            threading.Thread(target=self._handle, args=(handler, sock, f"{addr[0]}:{addr[1]}"), daemon=True,
-                             name=f"ur_sim-conn-{addr[1]}").start()
+                full = len(self._sockets) >= MAX_CONNECTIONS
+                if not full:
+                    self._sockets.add(sock)
+            if full:
+                self.warn("full", f"{MAX_CONNECTIONS} clients connected; closing new ones until one leaves")
+                sock.close()
+                continue
+            peer = f"{addr[0]}:{addr[1]}"
+            try:
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                threading.Thread(target=self._handle, args=(handler, sock, peer), daemon=True,
+                                 name=f"ur_sim-conn-{addr[1]}").start()
+            except (OSError, RuntimeError) as exc:  # no thread to spare: this client only
+                self.warn("thread", f"port {port}: cannot serve {peer} ({exc}); closed")
+                self._forget(sock)
 
     def _handle(self, handler: Callable[[socket.socket, str], None], sock: socket.socket, peer: str) -> None:
+        """A connection thread: whatever the client sent, one log line at most, never a traceback."""
         try:
             handler(sock, peer)
+        except Exception as exc:  # noqa: BLE001 - a bad client must cost its connection, not print a traceback
+            self.warn(f"fail {peer}", f"{peer}: {type(exc).__name__}: {exc}; connection closed")
         finally:
-            with self.lock:
-                self._sockets.discard(sock)
+            self._forget(sock)
+
+    def _forget(self, sock: socket.socket) -> None:
+        with self.lock:
+            self._sockets.discard(sock)
+        sock.close()
 
     def _serve_rtde(self, sock: socket.socket, peer: str) -> None:
         conn = RtdeConnection(sock, peer, self)
@@ -478,16 +552,20 @@ class Controller:
 
     def _serve_script(self, sock: socket.socket, peer: str) -> None:
         reader = ProgramReader()
+        decoder = codecs.getincrementaldecoder("utf-8")("replace")
         try:
             while True:
                 chunk = sock.recv(65536)
                 if not chunk:
                     break
-                for name, text in reader.feed(chunk.decode("utf-8", "replace")):
+                for name, text in reader.feed(decoder.decode(chunk)):
                     if name is None:
-                        self.log(f"script port: single command {text.strip()!r} is not simulated; ignored")
+                        self.warn(f"script {peer}", f"script port: single command {text.strip()[:80]!r} is not "
+                                                    f"simulated; ignored")
                     else:
                         self.start_program(name, text)
+        except ValueError as exc:
+            self.log(f"script port: {peer} sent {exc}; connection closed")
         except OSError:
             pass
         finally:
@@ -505,6 +583,18 @@ class Controller:
             except OSError:
                 pass
             sock.close()
+
+
+class _Snapshot(dict):
+    """RTDE output values of one controller cycle, each read from its getter on first use."""
+
+    def __init__(self, getters: dict[str, Callable[[], object]]) -> None:
+        super().__init__()
+        self._getters = getters
+
+    def __missing__(self, name: str) -> object:
+        value = self[name] = self._getters[name]()
+        return value
 
 
 def _loopback(host: str) -> str:

@@ -13,6 +13,7 @@ if TYPE_CHECKING:
     from drivers.simulators.ur_sim.controller import Controller
 
 WELCOME = "Connected: Universal Robots Dashboard Server"
+MAX_LINE = 1 << 16  # bytes in one command line
 
 
 def reply(ctl: "Controller", line: str) -> tuple[str, bool]:
@@ -78,7 +79,7 @@ def reply(ctl: "Controller", line: str) -> tuple[str, bool]:
         if low == "close popup":
             return "closing popup", True
         if low.startswith("addtolog"):
-            ctl.log(f"dashboard log: {cmd[len('addToLog'):].strip()}")
+            ctl.log(f"dashboard log: {cmd[len('addToLog'):].strip()[:200]}")  # one readable line
             return "Added log message", True
         if low.startswith("load "):
             return f"File not found: {cmd[5:].strip()}", True
@@ -94,17 +95,29 @@ def reply(ctl: "Controller", line: str) -> tuple[str, bool]:
 
 
 def serve(ctl: "Controller", sock: socket.socket) -> None:
-    """Connection thread: welcome line, then command/reply until the client leaves."""
-    buf = b""
+    """Connection thread: welcome line, then command/reply until the client leaves.
+
+    Bytes are searched for the line end once each, so a long line costs linear time; a client
+    that sends MAX_LINE bytes without one is not a dashboard client and is disconnected."""
+    buf = bytearray()
+    scanned = 0  # bytes of buf known to hold no line feed
     try:
         sock.sendall((WELCOME + "\n").encode())
         while True:
-            while b"\n" not in buf:
-                chunk = sock.recv(4096)
+            end = buf.find(b"\n", scanned)
+            if end < 0:
+                scanned = len(buf)
+                if scanned > MAX_LINE:
+                    ctl.warn("dashboard line", f"dashboard: a line longer than {MAX_LINE} bytes; connection closed")
+                    return
+                chunk = sock.recv(65536)
                 if not chunk:
                     return
                 buf += chunk
-            line, buf = buf.split(b"\n", 1)
+                continue
+            line = bytes(buf[:end])
+            del buf[:end + 1]
+            scanned = 0
             text, keep_open = reply(ctl, line.decode("utf-8", "replace"))
             sock.sendall((text + "\n").encode())
             if not keep_open:

@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import IO
 
 _REPO_ROOT = Path(__file__).resolve().parents[3]
 _used: set[str] = set()
@@ -26,14 +27,16 @@ def unused_loopback() -> str:
 
 
 class URSimulatorProcess:
-    """`python -m drivers.simulators.ur_sim --host H FLAGS...`; `host` is its address once started."""
+    """`python -m drivers.simulators.ur_sim --host H FLAGS...`; `host` is its address once started.
+    `stderr` (a file) receives the simulator's log, for tests that read it; inherited otherwise."""
 
-    def __init__(self, *flags: str, attempts: int = 10, startup_timeout: float = 15.0) -> None:
+    def __init__(self, *flags: str, attempts: int = 10, startup_timeout: float = 15.0,
+                 stderr: IO[str] | None = None) -> None:
         for _ in range(attempts):
             self.host = unused_loopback()
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "drivers.simulators.ur_sim", "--host", self.host, *flags],
-                cwd=_REPO_ROOT, stdout=subprocess.PIPE, text=True)
+                cwd=_REPO_ROOT, stdout=subprocess.PIPE, stderr=stderr, text=True)
             if self._ready_line(startup_timeout) == f"ur: {self.host}":
                 return
             self.stop()  # address taken (another run?): try the next one

@@ -8,14 +8,19 @@ client write the input registers of the recipe they name.
 Variable types are the controller's RTDE types; the ones ur_rtde knows are decoded by the client
 with fixed sizes (6 doubles per vector except actual_tool_accelerometer, payload_cog, elbow_*), and
 the table below matches those sizes.
+
+A client costs the controller cycle at most MAX_OUTPUT_RECIPES recipes of MAX_OUTPUT_FIELDS
+variables in all (setups past that fail like an unknown variable would); a malformed packet is
+logged in one line and ends its connection; replies never block the controller cycle.
 """
 from __future__ import annotations
 
+import select
 import socket
 import struct
 import threading
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Mapping
 
 if TYPE_CHECKING:
     from drivers.simulators.ur_sim.controller import Controller
@@ -35,6 +40,13 @@ FORMATS = {
     "UINT64": "Q", "UINT32": "I", "INT32": "i", "UINT8": "B", "BOOL": "?",
 }
 VECTOR_TYPES = frozenset({"VECTOR3D", "VECTOR6D", "VECTOR6INT32", "VECTOR6UINT32"})
+MAX_OUTPUT_RECIPES = 16  # per connection; ur_rtde asks for one per interface
+MAX_OUTPUT_FIELDS = 1024  # variables over all of a connection's output recipes
+MAX_INPUT_RECIPES = 255  # recipe ids are one byte
+
+
+class Malformed(ValueError):
+    """A packet that cannot be what its type says: the connection is closed after one log line."""
 
 
 def _output_types() -> dict[str, str]:
@@ -103,15 +115,16 @@ class OutputRecipe:
     names: list[str]
     every: int  # send every `every` controller cycles
     packer: struct.Struct
-    getters: list[tuple[Callable[[], object], bool]]  # (getter, is_vector)
+    vectors: list[bool]  # per name: a vector type, packed flat
 
-    def pack(self) -> bytes:
+    def pack(self, values_now: Mapping[str, object]) -> bytes:
+        """One U packet from this cycle's values (a mapping that reads each variable once)."""
         values: list = [self.recipe_id]
-        for getter, is_vector in self.getters:
+        for name, is_vector in zip(self.names, self.vectors):
             if is_vector:
-                values.extend(getter())
+                values.extend(values_now[name])
             else:
-                values.append(getter())
+                values.append(values_now[name])
         body = self.packer.pack(*values)
         return HEADER.pack(len(body) + 3, DATA_PACKAGE) + body
 
@@ -142,10 +155,32 @@ class RtdeConnection:
 
     # -- sending -------------------------------------------------------------------------------
     def reply(self, kind: int, payload: bytes) -> None:
-        """A synchronous reply: blocking write behind anything still pending."""
+        """A reply behind anything still pending. A client that does not read it holds up only this
+        connection's reader thread: the lock the controller cycle streams under is never held waiting."""
         with self.send_lock:
-            self.sock.sendall(self.pending + HEADER.pack(len(payload) + 3, kind) + payload)
-            self.pending = b""
+            if self.closed:
+                return
+            self.pending += HEADER.pack(len(payload) + 3, kind) + payload
+            self._send_pending()
+        while True:
+            with self.send_lock:
+                if self.closed or not self.pending:
+                    return
+            select.select([], [self.sock], [], 1.0)
+            with self.send_lock:
+                if not self.closed:
+                    self._send_pending()
+
+    def _send_pending(self) -> None:
+        """Write what the kernel takes now (send_lock held)."""
+        try:
+            sent = self.sock.send(self.pending, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return
+        except OSError:
+            self.close()
+            return
+        self.pending = self.pending[sent:]
 
     def stream(self, packet: bytes) -> None:
         """A streamed U packet from the controller cycle: never blocks; a stuck client is dropped."""
@@ -190,17 +225,21 @@ class RtdeConnection:
         return b"".join(chunks)
 
     def serve(self) -> None:
-        """Reader thread: handle requests until the client goes away."""
+        """Reader thread: handle requests until the client goes away or sends a malformed packet."""
         try:
-            while True:
+            while not self.closed:
                 header = self._recv_exact(3)
                 if header is None:
                     break
                 size, kind = HEADER.unpack(header)
+                if size < 3:
+                    raise Malformed(f"a packet of size {size} (the 3-byte header included)")
                 payload = self._recv_exact(size - 3) if size > 3 else b""
                 if payload is None:
                     break
                 self._handle(kind, payload)
+        except Malformed as exc:
+            self.controller.log(f"rtde: {self.peer} sent {exc}; connection closed")
         finally:
             self.controller.rtde_closed(self)
             self.close()
@@ -208,11 +247,13 @@ class RtdeConnection:
     def _handle(self, kind: int, payload: bytes) -> None:
         ctl = self.controller
         if kind == V_REQUEST_PROTOCOL_VERSION:
+            _need(payload, 2, "request protocol version")
             (version,) = struct.unpack(">H", payload[:2])
             self.reply(kind, struct.pack(">B", 1 if version in (1, 2) else 0))
         elif kind == V_GET_URCONTROL_VERSION:
             self.reply(kind, struct.pack(">IIII", *ctl.version))
         elif kind == SETUP_OUTPUTS:
+            _need(payload, 8, "setup outputs")
             (frequency,) = struct.unpack(">d", payload[:8])
             names = [n for n in payload[8:].decode("ascii", "replace").split(",") if n]
             self._setup_outputs(frequency, names)
@@ -230,25 +271,32 @@ class RtdeConnection:
         elif kind == TEXT_MESSAGE:
             pass  # a client's log message: the controller shows it, nothing is sent back
         else:
-            ctl.log(f"rtde: {self.peer} sent unknown packet type {kind}; ignored")
+            ctl.warn(f"rtde type {self.peer}", f"rtde: {self.peer} sent unknown packet type {kind}; ignored")
 
     def _setup_outputs(self, frequency: float, names: list[str]) -> None:
         ctl = self.controller
         types = [OUTPUT_TYPES.get(n, "NOT_FOUND") for n in names]
-        if "NOT_FOUND" in types or not names or not 0 < frequency <= ctl.frequency:
+        too_many = len(self.outputs) >= MAX_OUTPUT_RECIPES or \
+            sum(len(r.names) for r in self.outputs) + len(names) > MAX_OUTPUT_FIELDS
+        if too_many:
+            ctl.warn(f"rtde recipes {self.peer}", f"rtde: {self.peer} asked for more than {MAX_OUTPUT_RECIPES} "
+                                                  f"output recipes or {MAX_OUTPUT_FIELDS} variables; refused")
+        if too_many or "NOT_FOUND" in types or not names or not 0 < frequency <= ctl.frequency:
             self.reply(SETUP_OUTPUTS, b"\x00" + ",".join(types).encode())
             return
         recipe_id = len(self.outputs) + 1
         fmt = ">B" + "".join(FORMATS[t] for t in types)
-        getters = [(ctl.output_getter(n), t in VECTOR_TYPES) for n, t in zip(names, types)]
+        for n in names:
+            ctl.output_getter(n)  # the cycle reads it by name from now on
         every = max(1, round(ctl.frequency / frequency))
+        recipe = OutputRecipe(recipe_id, names, every, struct.Struct(fmt), [t in VECTOR_TYPES for t in types])
         with self.send_lock:
-            self.outputs.append(OutputRecipe(recipe_id, names, every, struct.Struct(fmt), getters))
+            self.outputs.append(recipe)
         self.reply(SETUP_OUTPUTS, struct.pack(">B", recipe_id) + ",".join(types).encode())
 
     def _setup_inputs(self, names: list[str]) -> None:
         types = [INPUT_TYPES.get(n, "NOT_FOUND") for n in names]
-        if "NOT_FOUND" in types or not names:
+        if "NOT_FOUND" in types or not names or len(self.inputs) >= MAX_INPUT_RECIPES:
             self.reply(SETUP_INPUTS, b"\x00" + ",".join(types).encode())
             return
         in_use = self.controller.claim_inputs(self, names)
@@ -266,8 +314,8 @@ class RtdeConnection:
             return
         recipe = self.inputs.get(payload[0])
         if recipe is None or len(payload) - 1 != recipe.unpacker.size:
-            self.controller.log(f"rtde: {self.peer} sent a data package for unknown recipe {payload[0]} "
-                                f"or of the wrong size; ignored")
+            self.controller.warn(f"rtde data {self.peer}", f"rtde: {self.peer} sent a data package for unknown "
+                                                           f"recipe {payload[0]} or of the wrong size; ignored")
             return
         flat = recipe.unpacker.unpack(payload[1:])
         values, i = [], 0
@@ -276,3 +324,8 @@ class RtdeConnection:
             values.append(flat[i] if n == 1 else flat[i:i + n])
             i += n
         self.controller.write_inputs(recipe.names, values)
+
+
+def _need(payload: bytes, size: int, what: str) -> None:
+    if len(payload) < size:
+        raise Malformed(f"a {what} packet of {len(payload)} payload bytes (needs {size})")
