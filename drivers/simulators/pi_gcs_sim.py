@@ -736,6 +736,8 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
         p.error(f"--lag must be > 0 s, got {args.lag}")
     if not TRAVEL[0] <= args.start <= TRAVEL[1]:
         p.error(f"--start must be within {TRAVEL[0]}..{TRAVEL[1]} um, got {args.start}")
+    if args.tcp is not None and not 0 <= args.tcp <= 65535:
+        p.error(f"--tcp must be a port 0..65535, got {args.tcp}")
     return args
 
 
@@ -744,8 +746,14 @@ def main(argv: list[str] | None = None) -> int:
     args = _parse_args(argv)
     controller = NanoCubeController(lag=args.lag, start_position=args.start)
     master, slave, path = open_raw_pty()
-    stop = StopSignals()  # first: whoever reads the pty line may signal us right away
-    listener = socket.create_server(("127.0.0.1", args.tcp)) if args.tcp is not None else None
+    try:
+        listener = socket.create_server(("127.0.0.1", args.tcp)) if args.tcp is not None else None
+    except OSError as exc:
+        print(f"pi_gcs_sim: cannot listen on 127.0.0.1:{args.tcp}: {exc.strerror}", file=sys.stderr)
+        os.close(master)
+        os.close(slave)
+        return 1
+    stop = StopSignals()  # before the pty line: whoever reads it may signal us right away
     server = StreamServer(lambda: Link(controller, args.fault), master, listener,
                           log=lambda msg: print(f"pi_gcs_sim: {msg}", file=sys.stderr, flush=True))
     print(f"pty: {path}", flush=True)

@@ -17,6 +17,7 @@ import serial
 
 from drivers.pi_gcs import GCSClient
 from drivers.simulators.pi_gcs_sim import WAVE_TABLE_POINTS, Link, NanoCubeController
+from drivers.simulators.pi_gcs_sim import main as sim_main
 from drivers.simulators.pty_link import MAX_CLIENTS
 
 PROMPT = 1.0  # s, generous bound for one answer while an abuser misbehaves
@@ -245,3 +246,17 @@ def test_an_endless_line_costs_linear_time_and_no_memory(abused):
     assert_answers(abused.pty)
     abuser.close()
     abused.finish()
+
+
+@pytest.mark.parametrize("port", ["99999", "-1"])
+def test_a_port_out_of_range_is_a_usage_error(capsys, port):
+    with pytest.raises(SystemExit) as info:
+        sim_main(["--tcp", port])
+    assert info.value.code == 2 and "--tcp must be a port 0..65535" in capsys.readouterr().err
+
+
+def test_a_port_in_use_is_one_line_and_exit_1(capsys):
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        assert sim_main(["--tcp", str(taken.getsockname()[1])]) == 1
+    err = capsys.readouterr().err
+    assert "cannot listen on 127.0.0.1:" in err and "Traceback" not in err

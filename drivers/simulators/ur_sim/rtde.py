@@ -166,7 +166,12 @@ class RtdeConnection:
             with self.send_lock:
                 if self.closed or not self.pending:
                     return
-            select.select([], [self.sock], [], 1.0)
+            try:
+                poller = select.poll()  # not select(): no limit on descriptor numbers
+                poller.register(self.sock, select.POLLOUT)
+                poller.poll(1000)
+            except (OSError, ValueError):  # closed meanwhile
+                return
             with self.send_lock:
                 if not self.closed:
                     self._send_pending()
