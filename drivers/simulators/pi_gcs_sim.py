@@ -391,15 +391,16 @@ class NanoCubeController:
         total = size if mode == "X" else old.size + size if mode == "&" else max(old.size, size)
         if total > WAVE_TABLE_POINTS:
             raise GCSFault(ERR_WAVE_TOO_LARGE)
-        segment = _segment(shape, params)
-        if mode == "X":
-            new = segment
-        elif mode == "&":
-            new = np.concatenate([old, segment])
-        else:
-            new = np.zeros(total)
-            new[:old.size] += old
-            new[:segment.size] += segment
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below, not warned about
+            segment = _segment(shape, params)
+            if mode == "X":
+                new = segment
+            elif mode == "&":
+                new = np.concatenate([old, segment])
+            else:
+                new = np.zeros(total)
+                new[:old.size] += old
+                new[:segment.size] += segment
         if not np.isfinite(new).all():  # finite arguments can still overflow (1E308 + 1E308)
             raise GCSFault(ERR_RANGE)
         self.waves[tbl] = new

@@ -66,6 +66,21 @@ class Abused:
         host, port = self.sim.tcp.split(":")
         return socket.create_connection((host, int(port)), timeout=5.0)
 
+    def wait_served(self, timeout: float = 5.0) -> None:
+        """Wait until a new TCP client gets *IDN? answered."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.raw_tcp() as sock:
+                sock.settimeout(1.0)
+                try:
+                    sock.sendall(b"*IDN?\n")
+                    if b"E-727" in sock.recv(4096):
+                        return
+                except OSError:
+                    pass
+            time.sleep(0.05)
+        raise AssertionError("no new TCP client was served")
+
     def peak_mb(self) -> float:
         return status_mb(self.pid, "VmHWM")
 
@@ -118,7 +133,7 @@ def test_hostile_arguments_answer_the_controllers_error_before_allocating(abused
     assert gcs.error_code() == 75  # the NaN points never made a table to play
     assert_answers(gcs)
     assert abused.peak_mb() < MEMORY_MB
-    abused.finish()
+    assert abused.finish() == ""  # refused commands are answered, not logged
 
 
 def test_a_nan_point_is_never_played():
@@ -207,7 +222,7 @@ def test_more_connections_than_select_can_watch(abused):
     assert served == MAX_CLIENTS
     for sock in crowd:
         sock.close()
-    time.sleep(0.3)
+    abused.wait_served()  # the server notices the closes in its own time
     assert_answers(abused.tcp_client())
     err = abused.finish()
     assert err.count("TCP clients connected") == 1  # logged once, not per refused client

@@ -145,7 +145,7 @@ def assert_dashboard_answers(host: str) -> float:
     finally:
         d.close()
     took = time.monotonic() - t0
-    assert took < PROMPT
+    assert took < PROMPT, f"dashboard took {took:.2f} s"
     return took
 
 
@@ -164,7 +164,7 @@ class Abused:
     def keeps_time(self, seconds: float = 2.0) -> tuple[float, float]:
         rate, gap = self.watcher.measure(seconds)
         print(f"controller clock {rate:.3f}x real time, longest gap {gap * 1e3:.1f} ms")
-        assert rate > CLOCK_RATE and gap < MAX_GAP
+        assert rate > CLOCK_RATE and gap < MAX_GAP, f"clock {rate:.3f}x, gap {gap * 1e3:.0f} ms"
         return rate, gap
 
     def finish(self) -> str:
@@ -312,7 +312,7 @@ def test_the_dashboard_accepts_again_after_running_out_of_file_descriptors(abuse
 
 
 def _retry_connect(host: str, timeout: float = 5.0) -> bool:
-    """Wait until the freed descriptors let the dashboard accept and welcome a client."""
+    """Wait until the dashboard accepts and welcomes a client again."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         try:
@@ -327,16 +327,16 @@ def test_connections_past_the_cap_are_closed_at_once(abused):
     crowd = [socket.create_connection((abused.host, 29999), timeout=5.0) for _ in range(200)]
     welcomed = 0
     for sock in crowd:
-        sock.settimeout(2.0)
+        sock.settimeout(5.0)
         try:
             welcomed += sock.recv(64).startswith(b"Connected")
         except (ConnectionResetError, TimeoutError):
             pass
-    assert welcomed == MAX_CONNECTIONS - 1  # the watcher holds one
+    assert welcomed == MAX_CONNECTIONS - 1, f"{welcomed} welcomed"  # the watcher holds one
     abused.keeps_time(1.0)
     for sock in crowd:
         sock.close()
-    time.sleep(0.3)
+    _retry_connect(abused.host)  # the server notices the closes in its own time
     assert_dashboard_answers(abused.host)
     err = abused.finish()
-    assert err.count("clients connected") == 1
+    assert err.count("clients connected") == 1, err
