@@ -43,7 +43,6 @@ _PROGRAM_START = re.compile(r"(def|sec)\s+(\w+)\s*\(\s*\)\s*:")
 MAX_CONNECTIONS = 64  # clients on all three ports together; more are closed as they arrive
 ACCEPT_BACKOFF = 0.2  # s without accepting after the process ran out of file descriptors
 WARN_EVERY = 10.0  # s: the same problem is logged at most this often
-_EXHAUSTED = frozenset({errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM})
 MAX_SCRIPT_LINE = 1 << 16  # characters in one line sent to port 30003
 MAX_PROGRAM = 1 << 22  # characters in one program (ur_rtde's rtde_control is far smaller)
 
