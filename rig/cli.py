@@ -110,6 +110,7 @@ def cmd_run(args) -> int:
     from rig.calibrate import load_calibration
     from rig.estimation import EstimatorConfig, derive_settings
     from rig.expected import marker_states
+    from rig.live.cli import run_scene, start_live
     from rig.metrics import score
     from rig.plot import plot_run
     from rig.protocol import load_protocol, marker_offsets
@@ -138,6 +139,7 @@ def cmd_run(args) -> int:
     runner = Runner(loaded, stage, camera, clock, config, calibration, progress=progress)
     try:
         runner.check()
+        live = start_live(args, name=f"rig run {protocol.name}")  # a bad --live: exit 2, nothing moved
     except BaseException:
         stage.close()
         raise
@@ -147,11 +149,16 @@ def cmd_run(args) -> int:
     plot_path = Path(args.plot) if args.plot else out.with_suffix(".png")
     wall_offset = time.time() - runner.origin
     with Recorder(out, time_offset=wall_offset) as recorder:
+        if live is not None:  # the live view sees every message as it is logged
+            live.scene = run_scene(calibration, markers, config.model)
+            recorder.tap = live.offer
         try:
             record = runner.run(recorder)
         finally:
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the log short
             progress.done()
+            if live is not None:
+                live.close()
             print(f"log: {out}", file=sys.stderr)
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
@@ -215,6 +222,8 @@ def cmd_sim(args) -> int:
 # ---- parser --------------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
+    from rig.live.cli import add_live_options, add_play_command
+
     parser = _Parser(prog="rig", description="Run and analyse motion-estimation experiments on a stage + camera rig.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -233,6 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, default=0, help="random seed of the simulated rig (default 0)")
     run.add_argument("--calibration", metavar="JSON", help="measured calibration from `rig calibrate` (default: "
                                                           "the protocol's capture view)")
+    add_live_options(run)
     run.set_defaults(func=cmd_run)
 
     cal = sub.add_parser("calibrate", help="measure the stage -> image calibration on a grid",
@@ -259,6 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
     from rig import offline_cli  # analyze, sweep, compare, info, report
 
     offline_cli.add_commands(sub)
+    add_play_command(sub)
     return parser
 
 

@@ -25,7 +25,7 @@ import threading
 import time
 import types
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import mcap.writer
 import numpy as np
@@ -129,6 +129,9 @@ class Recorder:
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=f"rig/{__version__} {LIBRARY_IDENTIFIER}")
         self._channels: dict[str, int] = {}
+        # called with (topic, log_ns, data, sequence) after each message is logged (the live view's
+        # LivePublisher.offer); it must be cheap and must not raise
+        self.tap: Callable[[str, int, bytes, int], None] | None = None
         self._lock = threading.Lock()
         self._closed = False
         self._failure: BaseException | None = None
@@ -326,6 +329,8 @@ class Recorder:
             if (t - self._last_flush_t >= self._flush_interval
                     or wall - self._last_flush_wall >= self._flush_interval):
                 self._flush(wall, t)
+        if self.tap is not None:
+            self.tap(topic.name, log_ns, data, sequence)
 
     def _flush(self, wall: float, t: float | None) -> None:
         """Close the open chunk and hand everything to the OS (caller holds the lock)."""

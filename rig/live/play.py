@@ -1,0 +1,132 @@
+"""`rig play`: replay a log to the live server, paced as it was recorded (x --speed).
+
+The log is read through rig's LogReader, so a foreign log (ROS 2 or Foxglove images) plays too:
+its frames go out as foxglove.RawImage on /camera/image. Of a rig log every live topic is played,
+re-encoded from the decoded messages, and goes through the same LivePublisher as a live run, so
+the overlay and /rig/quality are computed from the logged messages as the run computed them.
+"""
+from __future__ import annotations
+
+import heapq
+import sys
+import time
+from typing import Iterator
+
+import numpy as np
+from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from google.protobuf.json_format import ParseDict
+from google.protobuf.timestamp_pb2 import Timestamp
+
+from rig import topics
+from rig.calibration import Calibration
+from rig.live.cli import start_live
+from rig.live.overlay import Scene
+from rig.logreader import LogError, LogReader
+from rig.recorder import _json_bytes
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 2, 130
+_PROTO = {topics.EVENTS.name: Log, topics.ANNOTATIONS.name: ImageAnnotations}
+_JSON = (topics.FEATURES, topics.ESTIMATE, topics.EXPECTED, topics.STAGE_COMMAND, topics.STAGE_ACTUAL)
+_CHANNELS = {"mono8": 1, "rgb8": 3}
+
+Item = tuple[float, int, str, bytes, int]  # t, log_ns, topic, data, sequence
+
+
+def offset_ns(reader: LogReader) -> int:
+    """The log's rig clock -> log time offset, exactly as written (0 for foreign logs)."""
+    clock = reader.metadata().get("clock", {})
+    exact = clock.get("time_offset_ns")
+    if isinstance(exact, int):
+        return exact
+    return round(float(reader.summary().get("time_offset") or 0.0) * 1e9)
+
+
+def scene_of(reader: LogReader) -> Scene | None:
+    """The overlay's scene from a rig log's metadata; None for a log without it."""
+    meta = reader.metadata()
+    try:
+        from estimator.models import get_model
+
+        calibration = Calibration.from_dict(meta["calibration"])
+        markers = np.asarray(meta["capture"]["markers_m"], dtype=float).reshape(-1, 2)
+        model = get_model(meta["estimator"]["model"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return Scene(calibration, markers, model)
+
+
+def _images(reader: LogReader, topic: str | None, offset: int) -> Iterator[Item]:
+    for frame in reader.frames(topic):
+        image = frame.image
+        log_ns = round(frame.t * 1e9) + offset
+        channels = _CHANNELS[frame.encoding]
+        stamp = Timestamp(seconds=log_ns // 1_000_000_000, nanos=log_ns % 1_000_000_000)
+        message = RawImage(timestamp=stamp, frame_id="camera", width=image.shape[1], height=image.shape[0],
+                           encoding=frame.encoding, step=image.shape[1] * channels,
+                           data=np.ascontiguousarray(image).tobytes())
+        yield frame.t, log_ns, topics.IMAGE.name, message.SerializeToString(), frame.seq
+
+
+def _messages(reader: LogReader, topic: str, offset: int) -> Iterator[Item]:
+    proto = _PROTO.get(topic)
+    for t, payload in reader.messages(topic):
+        data = ParseDict(payload, proto()).SerializeToString() if proto else _json_bytes(payload)
+        seq = int(payload.get("seq", 0)) if isinstance(payload, dict) and proto is None else 0
+        yield t, round(t * 1e9) + offset, topic, data, seq
+
+
+def streams(reader: LogReader, image_topic: str | None) -> Iterator[Item]:
+    """Every playable message of the log in time order (each topic is in file order already)."""
+    listed = {t["topic"]: t for t in reader.summary()["topics"]}
+    offset = offset_ns(reader)
+    wanted = [t.name for t in _JSON if listed.get(t.name, {}).get("encoding") == "json"]
+    wanted += [name for name, proto in _PROTO.items()
+               if listed.get(name, {}).get("schema") == proto.DESCRIPTOR.full_name]
+    sources = [_images(reader, image_topic, offset)] + [_messages(reader, name, offset) for name in wanted]
+    return heapq.merge(*sources, key=lambda item: item[0])
+
+
+def replay(reader: LogReader, publisher, speed: float, image_topic: str | None = None) -> int:
+    """One pass over the log at speed x real time; returns the messages offered."""
+    start_wall, start_t, count = time.monotonic(), None, 0
+    for t, log_ns, topic, data, seq in streams(reader, image_topic):
+        if start_t is None:
+            start_t = t
+        wait = start_wall + (t - start_t) / speed - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        publisher.offer(topic, log_ns, data, seq)
+        count += 1
+    return count
+
+
+def cmd_play(args) -> int:
+    if not args.speed > 0:
+        print(f"rig: error: --speed must be > 0, got {args.speed}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    with LogReader(args.log) as reader:
+        reader.summary()  # not MCAP, or unreadable: LogError (exit 2) before the server starts
+        publisher = start_live(args, name=f"rig play {reader.path.name}")
+        publisher.scene = scene_of(reader)
+        try:
+            passes = 0
+            while True:
+                count = replay(reader, publisher, args.speed, args.image_topic)
+                passes += 1
+                if not args.loop or count == 0:
+                    break
+                publisher.reset()
+        except KeyboardInterrupt:
+            publisher.close()
+            print("rig: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except LogError:
+            publisher.close()
+            raise
+        publisher.close()
+        for line in reader.losses:
+            print(f"note: {line}", file=sys.stderr)
+    print(f"played {args.log}: {count} messages{f', {passes} passes' if passes > 1 else ''}", file=sys.stderr)
+    return EXIT_OK

@@ -1,0 +1,93 @@
+"""The Foxglove WebSocket server of a live run or replay (foxglove-sdk), with rig's channels.
+
+Every channel is advertised when the server starts, with the log's topic names and schemas (from
+rig.topics) plus /rig/quality, so a client sees the whole set at once and subscribes to what it
+wants. The server runs on its own context, so several servers (tests, benchmarks) can share a
+process. The SDK queues messages per client and drops a slow client's oldest: a stalled client
+costs this side nothing but the messages it misses.
+"""
+from __future__ import annotations
+
+import threading
+
+import foxglove
+from foxglove import Channel, Context, Schema
+
+from rig import topics
+from rig.live.quality import QUALITY
+from rig.topics import Topic
+
+LIVE_TOPICS: tuple[Topic, ...] = (
+    topics.IMAGE, topics.ANNOTATIONS, topics.FEATURES, topics.ESTIMATE, topics.EXPECTED,
+    topics.STAGE_COMMAND, topics.STAGE_ACTUAL, topics.EVENTS, QUALITY,
+)
+BACKLOG = 256  # messages queued per client before its oldest are dropped
+
+
+class _Clients:
+    """Counts the connected clients from the server's subscribe callbacks (its own thread)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._subscriptions: dict[int, set[int]] = {}
+        self.count = 0  # read without the lock: an int, for a quick "anyone there?"
+
+    def on_subscribe(self, client, channel) -> None:
+        with self._lock:
+            self._subscriptions.setdefault(client.id, set()).add(channel.id)
+            self.count = len(self._subscriptions)
+
+    def on_unsubscribe(self, client, channel) -> None:
+        with self._lock:
+            channels = self._subscriptions.get(client.id, set())
+            channels.discard(channel.id)
+            if not channels:
+                self._subscriptions.pop(client.id, None)
+            self.count = len(self._subscriptions)
+
+
+class LiveServer:
+    """A started server; publish(topic, data, log_ns) sends to the clients subscribed to topic."""
+
+    def __init__(self, host: str, port: int, name: str = "rig") -> None:
+        self._clients = _Clients()
+        self._context = Context()
+        try:
+            self._server = foxglove.start_server(name=name, host=host, port=port, context=self._context,
+                                                 server_listener=self._clients, message_backlog_size=BACKLOG)
+        except RuntimeError as error:  # bind failures: port in use, address not on this machine
+            reason = str(error).split("Failed to bind port:", 1)[-1].strip()
+            raise ValueError(f"--live {_join(host, port)}: cannot serve there: {reason}") from None
+        self.host, self.port = host, self._server.port
+        self._channels = {t.name: self._channel(t) for t in LIVE_TOPICS}
+
+    @property
+    def url(self) -> str:
+        return f"ws://{_join(self.host, self.port)}"
+
+    @property
+    def clients(self) -> int:
+        """Clients with at least one subscription."""
+        return self._clients.count
+
+    def subscribed(self, topic: str) -> bool:
+        channel = self._channels.get(topic)
+        return channel is not None and channel.has_sinks()
+
+    def publish(self, topic: str, data: bytes, log_ns: int) -> None:
+        channel = self._channels.get(topic)
+        if channel is not None and channel.has_sinks():
+            channel.log(data, log_time=log_ns)
+
+    def close(self) -> None:
+        for channel in self._channels.values():
+            channel.close()
+        self._server.stop()
+
+    def _channel(self, topic: Topic) -> Channel:
+        schema = Schema(name=topic.schema_name, encoding=topic.schema_encoding, data=topic.schema_data)
+        return Channel(topic.name, schema=schema, message_encoding=topic.message_encoding, context=self._context)
+
+
+def _join(host: str, port: int) -> str:
+    return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
