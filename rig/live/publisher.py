@@ -41,8 +41,9 @@ class LivePublisher:
     def __init__(self, server: LiveServer, scene: overlay.Scene | None = None, *, max_image_rate: float = 30.0):
         self.server = server
         self.scene = scene
-        self._image_interval = 1.0 / max_image_rate if max_image_rate > 0 else 0.0
-        self._last_image = -float("inf")
+        self._rate = float(max_image_rate)
+        self._tokens = 1.0
+        self._last_image = time.monotonic()
         self._messages: deque = deque(maxlen=QUEUE)
         self._images: deque = deque(maxlen=IMAGE_QUEUE)
         self._image_times: deque[int] = deque(maxlen=64)  # log_ns of the frames whose image was offered
@@ -64,11 +65,9 @@ class LivePublisher:
         """Take one logged message. Cheap, never blocks, never raises."""
         try:
             if topic == topics.IMAGE.name:
-                now = time.monotonic()
-                if now - self._last_image < self._image_interval or not self.server.subscribed(topic):
+                if not self._image_due() or not self.server.subscribed(topic):
                     self.thinned += 1
                     return
-                self._last_image = now
                 self._image_times.append(log_ns)
                 if len(self._images) == IMAGE_QUEUE:
                     self.dropped += 1
@@ -81,6 +80,19 @@ class LivePublisher:
             self._messages.append((topic, log_ns, data))
         except Exception:  # the experiment goes on whatever the live view does
             pass
+
+    def _image_due(self) -> bool:
+        """A token bucket at max_image_rate holding up to two images, so frames coming at that
+        very rate with some jitter all go out, and faster ones are thinned to it."""
+        if self._rate <= 0:
+            return True
+        now = time.monotonic()
+        self._tokens = min(2.0, self._tokens + (now - self._last_image) * self._rate)
+        self._last_image = now
+        if self._tokens < 1.0:
+            return False
+        self._tokens -= 1.0
+        return True
 
     def reset(self) -> None:
         """Start the quality figures afresh (a replay's next loop)."""
