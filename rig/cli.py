@@ -40,15 +40,25 @@ def _parse_set(items: list[str]) -> dict[str, str]:
 class Progress:
     """A one-line progress bar with a live readout on a terminal; silent when stderr is not one."""
 
-    def __init__(self, label: str, stream=None, enabled: bool | None = None):
+    def __init__(self, label: str, stream=None, enabled: bool | None = None, plain_every: float | None = None):
         self.label, self.stream = label, stream if stream is not None else sys.stderr
-        self.enabled = self.stream.isatty() if enabled is None else enabled
+        tty = self.stream.isatty()
+        self.enabled = tty if enabled is None else enabled
+        # not a terminal (a log file, CI): a plain line every plain_every s instead of the bar
+        self._plain = plain_every if enabled is None and not tty else None
         self._last = -1.0
-        self._last_write = 0.0
+        self._last_write = -float("inf")
         self._start = time.monotonic()
 
     def __call__(self, fraction: float, t: float | None, live: str = "") -> None:
         now = time.monotonic()
+        if self._plain is not None:
+            if now - self._last_write >= self._plain:
+                self._last_write = now
+                clock = "" if t is None else f"t={t:.2f} s  "
+                self.stream.write(f"{self.label} {100 * fraction:5.1f}%  {clock}{live}\n")
+                self.stream.flush()
+            return
         if not self.enabled or (now - self._last_write < 0.1 and fraction < 1.0):
             return
         self._last, self._last_write = fraction, now
@@ -135,7 +145,7 @@ def cmd_run(args) -> int:
     config = EstimatorConfig(spec.name, spec.model, settings, dict(capture.features))
 
     clock, stage, camera = _open_rig(args, capture)
-    progress = Progress(protocol.name)
+    progress = Progress(protocol.name, enabled=False if args.quiet else None, plain_every=5.0)
     runner = Runner(loaded, stage, camera, clock, config, calibration, progress=progress)
     try:
         runner.check()
@@ -242,6 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, default=0, help="random seed of the simulated rig (default 0)")
     run.add_argument("--calibration", metavar="JSON", help="measured calibration from `rig calibrate` (default: "
                                                           "the protocol's capture view)")
+    run.add_argument("--quiet", action="store_true", help="no progress line")
     add_live_options(run)
     run.set_defaults(func=cmd_run)
 

@@ -220,7 +220,8 @@ class Runner:
 
             record.add(tp, [estimate.params[p] for p in params], expected, points, estimate.flags)
             if self.progress is not None:  # live comparison on the progress line
-                live = "  ".join(f"{p} {estimate.params[p]:+.4g} (exp {expected_d[p]:+.4g})" for p in params)
+                moving_first = sorted(params, key=lambda p: -abs(expected_d[p]))  # what matters fits the width
+                live = "  ".join(f"{p} {estimate.params[p]:+.4g} (exp {expected_d[p]:+.4g})" for p in moving_first)
                 self.progress(min(max(tp / duration, 0.0), 1.0), tp, live)
 
     def _record_commands(self, first: float, until: float) -> float:

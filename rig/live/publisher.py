@@ -25,11 +25,15 @@ from rig.recorder import _json_bytes
 QUEUE = 2048  # messages waiting for the sender thread
 IMAGE_QUEUE = 4  # images waiting (each up to a frame's size)
 QUALITY_PERIOD = 0.5  # s of wall time between /rig/quality messages
-POLL = 0.005  # s the sender sleeps when both queues are empty
+POLL = 0.02  # s the sender waits at most for a frame to finish while a client is there
+IDLE_POLL = 0.1  # s the same with no client: it only keeps the quality figures then
 
 # decoded by the sender for the overlay and the quality figures, wanted even with no client there
 _SCORED = frozenset({topics.FEATURES.name, topics.ESTIMATE.name, topics.EXPECTED.name})
 _COMMAND = topics.STAGE_COMMAND.name
+# the last message of a frame in the runner's order: the sender wakes on it, so it works while the
+# frame loop waits for the next frame instead of taking the interpreter lock from it mid-frame
+_FRAME_DONE = topics.EXPECTED.name
 
 
 class LivePublisher:
@@ -55,6 +59,7 @@ class LivePublisher:
         self._last_ns = 0
         self._reset = False
         self._stop = threading.Event()
+        self._wake = threading.Event()
         self._failed: str | None = None
         self._thread = threading.Thread(target=self._send_loop, name="live-sender", daemon=True)
         self._thread.start()
@@ -78,6 +83,8 @@ class LivePublisher:
             if len(self._messages) == QUEUE:
                 self.dropped += 1
             self._messages.append((topic, log_ns, data))
+            if topic == _FRAME_DONE:
+                self._wake.set()
         except Exception:  # the experiment goes on whatever the live view does
             pass
 
@@ -103,9 +110,11 @@ class LivePublisher:
     def close(self, timeout: float = 2.0) -> None:
         """Send what is queued (for up to timeout s), then stop the thread and the server."""
         deadline = time.monotonic() + timeout
+        self._wake.set()
         while (self._messages or self._images) and time.monotonic() < deadline and self._thread.is_alive():
             time.sleep(POLL)
         self._stop.set()
+        self._wake.set()
         self._thread.join(timeout)
         self.server.close()
         if self._failed:
@@ -117,26 +126,24 @@ class LivePublisher:
         next_quality = time.monotonic()
         try:
             while not self._stop.is_set():
+                self._wake.wait(POLL if self.server.clients else IDLE_POLL)
+                self._wake.clear()
                 if self._reset:
                     self._reset = False
                     self.quality.reset()
                     self._command = self._features = None
-                busy = False
-                if self._images:
-                    topic, log_ns, data = self._images.popleft()
-                    self.server.publish(topic, data, log_ns)
-                    busy = True
-                for _ in range(64):  # a batch, then look at the images again
-                    if not self._messages:
-                        break
-                    self._handle(*self._messages.popleft())
-                    busy = True
+                while self._images or self._messages:
+                    if self._images:
+                        topic, log_ns, data = self._images.popleft()
+                        self.server.publish(topic, data, log_ns)
+                    for _ in range(64):  # a batch, then look at the images again
+                        if not self._messages:
+                            break
+                        self._handle(*self._messages.popleft())
                 now = time.monotonic()
                 if now >= next_quality:
                     next_quality = now + QUALITY_PERIOD
                     self._publish_quality()
-                if not busy:
-                    self._stop.wait(POLL)
         except Exception as error:  # a bug here must not take the run down: say so once, at the end
             self._failed = f"{type(error).__name__}: {error}"
 

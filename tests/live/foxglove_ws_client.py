@@ -73,3 +73,34 @@ class FoxgloveClient:
         elif message.get("op") == "unadvertise":
             for channel_id in message["channelIds"]:
                 self.channels.pop(channel_id, None)
+
+
+def main(argv: list[str]) -> int:
+    """`python foxglove_ws_client.py URL [--stall]`: subscribe to everything, then read it all (or,
+    with --stall, never read again) until the server goes away; for benchmarks, in its own process."""
+    import sys
+
+    url, stall = argv[0], "--stall" in argv[1:]
+    deadline = time.monotonic() + 30.0
+    while True:
+        try:
+            client = FoxgloveClient(url, max_queue=1 if stall else 256)
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                return 1
+            time.sleep(0.05)
+    client.advertised({"/camera/image", "/estimate"})
+    client.subscribe()
+    print("subscribed", flush=True)
+    if stall:
+        time.sleep(3600)  # killed by the benchmark
+    count = sum(1 for _ in client.messages(timeout=60.0))
+    print(f"received {count}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main(sys.argv[1:]))
