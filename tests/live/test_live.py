@@ -175,3 +175,38 @@ def test_parse_address():
     assert parse_address("[::1]:9000") == ("::1", 9000)
     with pytest.raises(ValueError):
         parse_address(":9000")
+
+
+def test_a_foreign_log_plays_as_raw_images(tmp_path, rigs):
+    import cv2
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+    from google.protobuf.timestamp_pb2 import Timestamp
+    from mcap_protobuf.writer import Writer
+
+    log = tmp_path / "foreign.mcap"
+    with open(log, "wb") as f:
+        writer = Writer(f)
+        for i in range(90):  # 3 s at 30 fps, PNG frames of a moving dot
+            image = np.zeros((120, 160), np.uint8)
+            cv2.circle(image, (40 + i, 60), 6, 255, -1)
+            ns = 1_700_000_000_000_000_000 + i * 33_333_333
+            message = CompressedImage(timestamp=Timestamp(seconds=ns // 10**9, nanos=ns % 10**9), format="png",
+                                      data=cv2.imencode(".png", image)[1].tobytes())
+            writer.write_message("/cam/compressed", message, log_time=ns, publish_time=ns)
+        writer.finish()
+    rig = rigs("play", str(log), "--live", "127.0.0.1:0")
+    client = FoxgloveClient(rig.url())
+    images = []
+    try:
+        client.advertised({"/camera/image"})
+        client.subscribe({"/camera/image"})
+        for topic, log_ns, data in client.messages(timeout=20.0):
+            image = RawImage.FromString(data)
+            assert (image.width, image.height, image.encoding) == (160, 120, "mono8")
+            images.append(log_ns)
+            if len(images) >= 10:
+                break
+    finally:
+        client.close()
+    assert rig.finish() == 0, "".join(rig.err)
+    assert len(images) >= 10 and images == sorted(images) and images[0] >= 1_700_000_000_000_000_000
