@@ -6,9 +6,11 @@ import sys
 from pathlib import Path
 
 from rig.cli.common import EXIT_OK, BadInput, Progress
+from rig.cli.live import add_live_options
 
 
 def cmd_run(args) -> int:
+    from rig.cli.live import start_live
     from rig.report.plots import plot_series
     from rig.report.tables import metrics_table
     from rig.run.experiment import fresh_log_path, run_protocol
@@ -16,13 +18,16 @@ def cmd_run(args) -> int:
 
     loaded = load_protocol(args.protocol)
     out = Path(args.out) if args.out else fresh_log_path(loaded.protocol.name)
-    progress = Progress(loaded.protocol.name, enabled=False if args.quiet else None)
+    live = start_live(args, name=f"rig run {loaded.protocol.name}")  # a bad --live: exit 2, nothing moved
+    progress = Progress(loaded.protocol.name, enabled=False if args.quiet else None, plain_every=5.0)
     try:
         outcome = run_protocol(loaded, stage=args.stage, camera=args.camera, out=out,
                                calibration=args.calibration, realtime=args.realtime, seed=args.seed,
-                               progress=progress)
+                               progress=progress, live=live)
     finally:
         progress.done()
+        if live is not None:
+            live.close()
         if out.exists() and not args.quiet:
             print(f"log: {out}", file=sys.stderr)
     print(f"{outcome.protocol}: {outcome.frames} frames ({outcome.dropped} dropped), estimator {outcome.estimator}, "
@@ -95,6 +100,7 @@ def add_commands(sub) -> None:
     run.add_argument("--plot", help="PNG plot to write (default: next to the log)")
     run.add_argument("--realtime", action="store_true", help="pace a simulated run in real time")
     run.add_argument("--quiet", action="store_true", help="no progress line or file notices (for scripts)")
+    add_live_options(run)
     run.add_argument("--seed", type=int, default=0, help="random seed of the simulated rig (default 0)")
     run.add_argument("--calibration", metavar="JSON", help="measured calibration from `rig calibrate` (default: "
                                                           "the protocol's capture view)")

@@ -27,6 +27,11 @@ def jsonable(value: Any) -> Any:
     return value
 
 
+def json_bytes(value: Any) -> bytes:
+    """Compact strict JSON as UTF-8, as log records carry it."""
+    return dumps(value, separators=(",", ":")).encode()
+
+
 def dumps(value: Any, **kwargs: Any) -> str:
     """Strict JSON text of `value` (never NaN); objects JSON does not know are written as str()."""
     return json.dumps(jsonable(value), allow_nan=False, default=str, **kwargs)

@@ -35,7 +35,7 @@ def _proto_topic(name: str, message_class: Any) -> Topic:
                  fds.SerializeToString(), message_class)
 
 
-def _json_topic(name: str, schema_name: str, properties: dict, description: str) -> Topic:
+def json_topic(name: str, schema_name: str, properties: dict, description: str) -> Topic:
     schema = {
         "title": schema_name,
         "description": description,
@@ -46,51 +46,51 @@ def _json_topic(name: str, schema_name: str, properties: dict, description: str)
     return Topic(name, schema_name, "json", "jsonschema", json.dumps(schema).encode())
 
 
-_NUMBER = {"type": ["number", "null"]}
-_POSE = {"type": "array", "items": _NUMBER, "minItems": 4, "maxItems": 4,
+NUMBER = {"type": ["number", "null"]}
+_POSE = {"type": "array", "items": NUMBER, "minItems": 4, "maxItems": 4,
          "description": "[x, y, z] in m, yaw in rad"}
-_T = {"type": "number", "description": "rig clock, s"}
+T_FIELD = {"type": "number", "description": "rig clock, s"}
 _SEQ = {"type": "integer", "description": "frame sequence number"}
-_PARAMS = {"type": "object", "additionalProperties": _NUMBER,
+_PARAMS = {"type": "object", "additionalProperties": NUMBER,
            "description": "parameter name -> value in the model's units (rad/s, px/s)"}
 
 IMAGE = _proto_topic("/camera/image", RawImage)
 ANNOTATIONS = _proto_topic("/camera/annotations", ImageAnnotations)
 EVENTS = _proto_topic("/events", Log)
-STAGE_COMMAND = _json_topic(
+STAGE_COMMAND = json_topic(
     "/stage/command", "rig.StageCommand",
-    {"t": _T,
+    {"t": T_FIELD,
      "position": _POSE,
      "velocity": {**_POSE, "description": "[vx, vy, vz] in m/s, yaw rate in rad/s"},
      "segment": {"type": "string"}},
     "Setpoint streamed to the stage",
 )
-STAGE_ACTUAL = _json_topic(
+STAGE_ACTUAL = json_topic(
     "/stage/actual", "rig.StageActual",
-    {"t": _T,
+    {"t": T_FIELD,
      "position": _POSE,
-     "device_t": {**_NUMBER, "description": "the controller's own timestamp, s (null if none)"}},
+     "device_t": {**NUMBER, "description": "the controller's own timestamp, s (null if none)"}},
     "Actual stage pose read back",
 )
-FEATURES = _json_topic(
+FEATURES = json_topic(
     "/features", "rig.Features",
-    {"t": _T, "seq": _SEQ,
+    {"t": T_FIELD, "seq": _SEQ,
      "points": {"type": "array",
-                "items": {"type": "array", "items": _NUMBER, "minItems": 2, "maxItems": 2},
+                "items": {"type": "array", "items": NUMBER, "minItems": 2, "maxItems": 2},
                 "description": "[x, y] image-plane px (origin at centre, y up); null = lost"}},
     "Feature points tracked on one frame",
 )
-ESTIMATE = _json_topic(
+ESTIMATE = json_topic(
     "/estimate", "rig.Estimate",
-    {"t": _T, "seq": _SEQ,
+    {"t": T_FIELD, "seq": _SEQ,
      "model": {"type": "string"},
      "estimator": {"type": "string"},
      "params": _PARAMS,
      "flags": {"type": "array", "items": {"type": "string"}}},
     "Motion parameters estimated from one frame",
 )
-EXPECTED = _json_topic(
+EXPECTED = json_topic(
     "/expected", "rig.Expected",
-    {"t": _T, "seq": _SEQ, "params": _PARAMS},
+    {"t": T_FIELD, "seq": _SEQ, "params": _PARAMS},
     "Motion parameters implied by the commanded profile and the calibration",
 )

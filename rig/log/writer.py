@@ -24,7 +24,7 @@ import threading
 import time
 import types
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import mcap.writer
 import numpy as np
@@ -41,7 +41,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from drivers.interfaces import Clock, Frame, StageSample
 from rig import __version__
-from rig.core.jsonable import dumps
+from rig.core.jsonable import dumps, json_bytes
 from rig.log import topics
 from rig.log.topics import Topic
 
@@ -70,10 +70,6 @@ _LOG_LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "er
 _IMAGE_CHANNELS = {"mono8": 1, "rgb8": 3}
 _MARKER_COLOR = Color(r=0.1, g=0.9, b=0.2, a=1.0)
 _MARKER_DIAMETER = 12.0  # px
-
-
-def _json_bytes(payload: dict) -> bytes:
-    return dumps(payload, separators=(",", ":")).encode()
 
 
 def _vector(name: str, values: Any, length: int) -> list:
@@ -115,6 +111,9 @@ class Recorder:
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=f"rig/{__version__} {LIBRARY_IDENTIFIER}")
         self._channels: dict[str, int] = {}
+        # called with (topic, log_ns, data, sequence) after each message is logged (the live view's
+        # LivePublisher.offer); it must be cheap and must not raise
+        self.tap: Callable[[str, int, bytes, int], None] | None = None
         self._lock = threading.Lock()
         self._closed = False
         self._failure: BaseException | None = None
@@ -301,7 +300,7 @@ class Recorder:
     def _write_json(self, topic: Topic, t: float, payload: dict, publish_ns: int | None = None,
                     sequence: int = 0) -> None:
         log_ns = self._log_ns(t)
-        self._write(topic, t, log_ns, _json_bytes(payload), publish_ns, sequence)
+        self._write(topic, t, log_ns, json_bytes(payload), publish_ns, sequence)
 
     def _write(self, topic: Topic, t: float, log_ns: int, data: bytes, publish_ns: int | None,
                sequence: int) -> None:
@@ -324,6 +323,8 @@ class Recorder:
             if (t - self._last_flush_t >= self._flush_interval
                     or wall - self._last_flush_wall >= self._flush_interval):
                 self._flush(wall, t)
+        if self.tap is not None:
+            self.tap(topic.name, log_ns, data, sequence)
 
     def _flush(self, wall: float, t: float | None) -> None:
         """Close the open chunk and hand everything to the OS (caller holds the lock)."""

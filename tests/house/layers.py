@@ -1,7 +1,7 @@
 """The import rules of the house, as data: which packages a package may import.
 
-Layers, top to bottom: rig.cli; the pipelines rig.run and rig.offline; rig.report; rig.log and
-rig.core; then drivers and estimator at the ground (simulators: development tools beside them).
+Layers, top to bottom: rig.cli; the pipelines rig.run and rig.offline; the live view rig.live
+they feed; rig.report; rig.log and rig.core; then drivers and estimator at the ground (simulators: development tools beside them).
 A module may import its own package and anything below it, never above or sideways between the
 pipelines; only rig.cli imports rig.cli."""
 from __future__ import annotations
@@ -13,10 +13,11 @@ ROOT = Path(__file__).resolve().parents[2]
 
 # package -> the packages it may import besides itself (the stdlib and third parties always)
 ALLOWED: dict[str, set[str]] = {
-    "rig.cli": {"rig", "rig.run", "rig.offline", "rig.report", "rig.log", "rig.core", "drivers", "estimator",
-                "simulators"},
-    "rig.run": {"rig", "rig.report", "rig.log", "rig.core", "drivers", "estimator"},
-    "rig.offline": {"rig", "rig.report", "rig.log", "rig.core", "drivers", "estimator"},
+    "rig.cli": {"rig", "rig.run", "rig.offline", "rig.live", "rig.report", "rig.log", "rig.core", "drivers",
+                "estimator", "simulators"},
+    "rig.run": {"rig", "rig.live", "rig.report", "rig.log", "rig.core", "drivers", "estimator"},
+    "rig.offline": {"rig", "rig.live", "rig.report", "rig.log", "rig.core", "drivers", "estimator"},
+    "rig.live": {"rig", "rig.report", "rig.log", "rig.core", "drivers", "estimator"},
     "rig.report": {"rig", "rig.core"},
     "rig.log": {"rig", "rig.core", "drivers"},
     "rig.core": {"rig", "drivers", "estimator"},
@@ -31,7 +32,7 @@ FIRST_PARTY = ("rig", "drivers", "estimator", "simulators")
 def package_of(module: str) -> str:
     """The layer a dotted module name belongs to: rig.<sub> for rig's packages, else the top name."""
     parts = module.split(".")
-    if parts[0] == "rig" and len(parts) > 1 and parts[1] in {"cli", "run", "offline", "report", "log", "core"}:
+    if parts[0] == "rig" and len(parts) > 1 and parts[1] in {"cli", "run", "offline", "live", "report", "log", "core"}:
         return ".".join(parts[:2])
     return parts[0]
 
