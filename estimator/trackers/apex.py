@@ -1,0 +1,112 @@
+"""Finding the apex of a dark elongated object (a tip) that may enter from the image border.
+
+Against a smooth background estimate (a quadratic surface fitted robustly to a downsampled frame,
+so gradients and vignetting do not matter and the object itself is left out), the object is the
+largest region darker than the background by `contrast`; if it touches the border, the apex is
+its point farthest from where it enters, else the narrower end of its long axis. Pixel-level:
+the tracker refines the position by template matching.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+SMALL = 96  # px: the downsampled frame's shorter side, plenty for a smooth background
+
+
+@dataclass(frozen=True)
+class Apex:
+    col: float
+    row: float
+    direction: tuple[float, float]  # unit (col, row) from the object's body towards the apex
+    area: float  # object area, px (full resolution)
+    touches_border: bool
+
+
+def background(small: np.ndarray, invert: bool = False, rounds: int = 4) -> np.ndarray:
+    """Quadratic surface fitted to `small`, pixels far on the object's side left out iteratively."""
+    h, w = small.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    x, y = (xx.ravel() / max(w - 1, 1)) * 2 - 1, (yy.ravel() / max(h - 1, 1)) * 2 - 1
+    a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
+    v = small.ravel().astype(float)
+    keep = np.ones(v.size, dtype=bool)
+    fit = np.full(v.size, np.median(v))
+    for _ in range(rounds):
+        if keep.sum() < 12:
+            break
+        coef = np.linalg.lstsq(a[keep], v[keep], rcond=None)[0]
+        fit = a @ coef
+        resid = (fit - v) if not invert else (v - fit)  # > 0 on the object's side
+        spread = 1.4826 * np.median(np.abs(resid[keep] - np.median(resid[keep]))) + 0.5
+        keep = resid < 3.0 * spread
+    return fit.reshape(h, w)
+
+
+def find_apex(gray: np.ndarray, contrast: float = 0.3, invert: bool = False,
+              min_length: float = 12.0) -> Apex | None:
+    """The apex of the largest object `contrast` darker (invert: brighter) than the background."""
+    h, w = gray.shape
+    f = max(1, min(h, w) // SMALL)
+    small = cv2.resize(gray, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
+    bg = background(small, invert)
+    diff = (bg - small) if not invert else (small - bg)
+    mask = (diff > contrast * np.maximum(bg if not invert else 255.0 - bg, 1.0)).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    sh, sw = small.shape
+    best, best_key = None, None
+    for i in range(1, n):
+        x0, y0, bw, bh, area = stats[i]
+        if max(bw, bh) * f < min_length:
+            continue
+        touches = x0 == 0 or y0 == 0 or x0 + bw == sw or y0 + bh == sh
+        key = (touches, area)
+        if best_key is None or key > best_key:
+            best, best_key = i, key
+    if best is None:
+        return None
+    rows, cols = np.nonzero(labels == best)
+    pts = np.stack([cols, rows], axis=1).astype(float)
+    touches = bool(best_key[0])
+    if touches:
+        edge = (cols == 0) | (rows == 0) | (cols == sw - 1) | (rows == sh - 1)
+        entry = pts[edge].mean(axis=0)
+        far = pts[np.argmax(np.hypot(*(pts - entry).T))]
+        direction = far - entry
+    else:
+        centre = pts.mean(axis=0)
+        evals, evecs = np.linalg.eigh(np.cov((pts - centre).T))
+        axis = evecs[:, np.argmax(evals)]
+        proj = (pts - centre) @ axis
+        span = np.ptp(proj)
+        if span * f < min_length:
+            return None
+        lo, hi = proj < proj.min() + 0.15 * span, proj > proj.max() - 0.15 * span
+        axis = axis if hi.sum() <= lo.sum() else -axis  # the apex is the narrower end
+        far = pts[np.argmax((pts - centre) @ axis)]
+        direction = axis
+    norm = float(np.hypot(*direction))
+    if norm == 0:
+        return None
+    d = direction / norm
+    col, row = _refine(gray, (far + 0.5) * f - 0.5, d, float(bg[int(far[1]), int(far[0])]), contrast, invert, f)
+    return Apex(col, row, (float(d[0]), float(d[1])), float(len(pts) * f * f), touches)
+
+
+def _refine(gray: np.ndarray, guess: np.ndarray, d: np.ndarray, bg: float, contrast: float, invert: bool,
+            f: int) -> tuple[float, float]:
+    """At full resolution near guess: the object pixel farthest along d (the downsampled apex is
+    only good to the downsampling factor)."""
+    h, w = gray.shape
+    r = 2 * f + 2
+    c0, r0 = max(int(guess[0]) - r, 0), max(int(guess[1]) - r, 0)
+    c1, r1 = min(int(guess[0]) + r + 1, w), min(int(guess[1]) + r + 1, h)
+    win = gray[r0:r1, c0:c1].astype(float)
+    obj = (win < bg * (1 - contrast)) if not invert else (win > bg + contrast * (255.0 - bg))
+    rows, cols = np.nonzero(obj)
+    if rows.size == 0:
+        return float(guess[0]), float(guess[1])
+    k = np.argmax(cols * d[0] + rows * d[1])
+    return float(c0 + cols[k]), float(r0 + rows[k])

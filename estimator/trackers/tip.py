@@ -1,0 +1,79 @@
+"""`tip`: the apex of a dark elongated object cut by the image border (the thesis's micrometer tip).
+
+Found by estimator.trackers.apex (object against a fitted background, apex = its end away from the
+border), then followed by a template around the apex taken when it was found (no drift: every
+frame is matched against the same template, refreshed only when the match degrades), located to a
+fraction of a pixel (estimator.trackers.template). One point: translation, and rotation about the
+image-plane origin when the apex is away from it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from estimator.trackers.apex import find_apex
+from estimator.trackers.base import Tracker, need
+from estimator.trackers.state import TrackState
+from estimator.trackers.template import Template
+
+
+class TipTracker(Tracker):
+    name = "tip"
+    DEFAULTS = {"template": 16, "search": 12, "min_score": 0.5, "refresh": 0.8, "contrast": 0.3,
+                "invert": False, "min_length": 12.0}
+
+    def _check_settings(self) -> None:
+        s = self.settings
+        need(4 <= s["template"] <= 128, self.name, "template", "in 4..128 px (half-size)", s["template"])
+        need(1 <= s["search"] <= 256, self.name, "search", "in 1..256 px", s["search"])
+        need(0 < s["min_score"] < 1, self.name, "min_score", "in (0, 1)", s["min_score"])
+        need(0 <= s["refresh"] < 1, self.name, "refresh", "in [0, 1) (0: never refresh)", s["refresh"])
+        need(0 < s["contrast"] < 1, self.name, "contrast", "in (0, 1) of the background", s["contrast"])
+        need(0 <= s["min_length"] <= 4096, self.name, "min_length", "in 0..4096 px", s["min_length"])
+
+    def _n_points(self, asked: int | None) -> int:
+        if asked not in (None, 1):
+            raise ValueError(f"tip: tracks one point (the apex), {asked} asked for")
+        return 1
+
+    def capacity(self) -> dict[str, int]:
+        return {"translation": 1, "rotation": 1}
+
+    def _reset(self) -> None:
+        self._tmpl: Template | None = None
+        self._pos: np.ndarray | None = None
+        self._prev: np.ndarray | None = None
+
+    def _lock(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
+        s = self.settings
+        apex = find_apex(gray, s["contrast"], s["invert"], s["min_length"])
+        h, w = gray.shape
+        edge = s["template"] + 2
+        if apex is None or not (edge <= apex.col < w - edge and edge <= apex.row < h - edge):
+            out = np.full((1, 2), np.nan)
+            why = "no dark elongated object" if apex is None else "apex at the image border"
+            return out, self._state(out, reason=why)
+        self._tmpl = Template(gray, apex.col, apex.row, s["template"])
+        self._pos, self._prev = np.array([apex.col, apex.row]), None
+        out = self._pos[None, :].copy()
+        return out, self._state(out, found=1, score=1.0)
+
+    def _track(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
+        if self._tmpl is None:
+            return self._lock(gray)
+        s = self.settings
+        pred = self._pos if self._prev is None else 2 * self._pos - self._prev
+        hit = self._tmpl.match(gray, pred[0], pred[1], s["search"])
+        fine = None
+        if hit is not None and hit[2] >= s["min_score"]:
+            fine = self._tmpl.refine(gray, hit[0], hit[1])
+        if fine is None:
+            why = ("apex at the image border" if hit is None else
+                   f"match {hit[2]:.2f} below min_score" if hit[2] < s["min_score"] else "sub-pixel fit diverged")
+            self._reset()
+            out = np.full((1, 2), np.nan)
+            return out, self._state(out, reason=why, score=np.nan if hit is None else hit[2])
+        self._prev, self._pos = self._pos, np.array(fine[:2])
+        if s["refresh"] > 0 and hit[2] < s["refresh"]:  # appearance changed: re-cut where it is now
+            self._tmpl = Template(gray, fine[0], fine[1], s["template"])
+        out = self._pos[None, :].copy()
+        return out, self._state(out, found=1, score=hit[2])
