@@ -4,6 +4,7 @@ Each frame asks `pose_source(t)` for the stage pose at exposure time t (the simu
 pose, or what a simulated controller reports), maps the marks through a known stage->image calibration,
 and renders them with anti-aliased edges, optical blur, sensor noise and 8-bit quantisation.
 Dropped frames and timestamp jitter can be switched on to exercise the estimator's timing.
+`settings.scene` images a micrometer tip or a textured sample instead (drivers.sim.scenes).
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import cv2
 import numpy as np
 
 from drivers.interfaces import Clock, Frame
+from drivers.sim.scenes import make_scene
 
 
 @dataclass(frozen=True)
@@ -30,6 +32,7 @@ class SimCameraSettings:
     vignetting: float = 0.08  # relative fall-off of brightness towards the corners
     drop_probability: float = 0.0  # chance that a frame is lost (its seq number is skipped)
     timestamp_jitter: float = 0.0  # s, 1 sigma error of the reported timestamps
+    scene: str = "marks"  # what is imaged: "marks" (below), "tip", "texture" (drivers.sim.scenes)
 
 
 class SimCamera:
@@ -49,6 +52,7 @@ class SimCamera:
         self._rng = np.random.default_rng(seed + 7919)
         self._seed = seed
         self._field = self._make_field()
+        self._scene = make_scene(settings.scene, settings, self._matrix, principal_point, self._markers, seed)
         self._seq = -1
         self._t_start: float | None = None
 
@@ -117,6 +121,7 @@ class SimCamera:
             before = self.clock.now()
             pose = np.asarray(self._pose_source(before), dtype=float)
             exposure = 0.5 * (before + self.clock.now())
-            image = self.render(self.marker_pixels(pose))
+            image = (self.render(self.marker_pixels(pose)) if self._scene is None
+                     else self._scene.render(pose, before - self._t_start))
             stamp = exposure + (self._rng.normal(0.0, s.timestamp_jitter) if s.timestamp_jitter > 0 else 0.0)
             return Frame(image=image, t=stamp, seq=self._seq, device_t=t)
