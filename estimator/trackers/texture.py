@@ -1,0 +1,152 @@
+"""`texture`: a textured sample, followed through many corner features and a robust warp.
+
+Corners (cv2.goodFeaturesToTrack) are detected in a keyframe and tracked from the keyframe into
+each frame (cv2.calcOpticalFlowPyrLK, started from the warp predicted at constant velocity),
+checked by tracking back (forward-backward error), and a similarity or affine warp is fitted to
+them with RANSAC, which rejects mismatches and whatever does not move with the sample (static
+dust, background). Tracking from the keyframe rather than frame to frame keeps per-feature errors
+from accumulating; a new keyframe is taken (and features detected afresh) when too few features
+survive or the patches have rotated or scaled too much for translational matching.
+
+The observer needs points of fixed identity, so the output is `points` virtual points fixed in the
+first frame (spread around the principal point) and carried by the accumulated warp. When the
+warp cannot be fitted the points are NaN (lost); the next lock starts a new reference frame
+(reacquired: the virtual points restart where they were defined, so they jump).
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from estimator.trackers import warps
+from estimator.trackers.base import Tracker, need
+from estimator.trackers.state import TrackState
+
+
+class TextureTracker(Tracker):
+    name = "texture"
+    DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "max_features": 150, "quality": 0.01,
+                "min_distance": 10, "block": 7, "window": 15, "levels": 2, "fb_max": 0.5, "ransac": 1.0,
+                "min_features": 12, "rekey_fraction": 0.6, "rekey_deformation": 0.05}
+    CHOICES = {"warp": ("auto",) + warps.KINDS}
+
+    def _check_settings(self) -> None:
+        s, n = self.settings, self.name
+        need(1 <= s["points"] <= 64, n, "points", "in 1..64", s["points"])
+        need(0 < s["spread"] <= 1, n, "spread", "in (0, 1] of the image size", s["spread"])
+        need(8 <= s["max_features"] <= 5000, n, "max_features", "in 8..5000", s["max_features"])
+        need(0 < s["quality"] < 1, n, "quality", "in (0, 1)", s["quality"])
+        need(1 <= s["min_distance"] <= 200, n, "min_distance", "in 1..200 px", s["min_distance"])
+        need(3 <= s["block"] <= 31 and s["block"] % 2 == 1, n, "block", "odd, in 3..31 px", s["block"])
+        need(5 <= s["window"] <= 101 and s["window"] % 2 == 1, n, "window", "odd, in 5..101 px", s["window"])
+        need(0 <= s["levels"] <= 8, n, "levels", "in 0..8", s["levels"])
+        need(0 < s["fb_max"] <= 10, n, "fb_max", "in (0, 10] px", s["fb_max"])
+        need(0 < s["ransac"] <= 20, n, "ransac", "in (0, 20] px", s["ransac"])
+        need(4 <= s["min_features"] <= s["max_features"], n, "min_features", "in 4..max_features", s["min_features"])
+        need(0 < s["rekey_fraction"] < 1, n, "rekey_fraction", "in (0, 1)", s["rekey_fraction"])
+        need(0 < s["rekey_deformation"] <= 0.5, n, "rekey_deformation", "in (0, 0.5]", s["rekey_deformation"])
+
+    def _n_points(self, asked: int | None) -> int:
+        n = int(self.settings["points"])
+        if asked is not None and asked != n:
+            raise ValueError(f"texture: gives `points` virtual points ({n}), {asked} asked for "
+                             f"(set points={asked})")
+        return n
+
+    @property
+    def kind(self) -> str:
+        """The warp fitted: `warp`, or for auto the affine one only for the affine model."""
+        w = self.settings["warp"]
+        if w != "auto":
+            return w
+        return "affine" if self.model is not None and self.model.name == "affine" else "similarity"
+
+    def capacity(self) -> dict[str, int]:
+        n = self.n_points
+        cap = {"translation": n, "rotation": n, "rigid": n}
+        if self.kind == "affine":
+            cap["affine"] = n
+        return cap
+
+    def _reset(self) -> None:
+        self._ref: np.ndarray | None = None  # virtual points, pixel coordinates of the reference frame
+        self._key: np.ndarray | None = None  # the keyframe
+        self._key_pts: np.ndarray | None = None  # (K, 1, 2) float32 features in the keyframe
+        self._key_warp = np.eye(3)  # reference frame -> keyframe
+        self._warp = np.eye(3)  # keyframe -> latest frame
+        self._warp_prev: np.ndarray | None = None
+        self._detected = 0
+
+    # -- pieces ----------------------------------------------------------------------------------
+    def _virtual(self, shape: tuple[int, int]) -> np.ndarray:
+        h, w = shape
+        cx, cy = self.principal_point or ((w - 1) / 2.0, (h - 1) / 2.0)
+        n, s = self.n_points, self.settings["spread"]
+        ang = math.pi / 4 + 2 * math.pi * np.arange(n) / n  # the 4-point default: the corners of a box
+        return np.stack([cx + s * w * math.sqrt(2) * np.cos(ang), cy - s * h * math.sqrt(2) * np.sin(ang)], axis=1)
+
+    def _new_key(self, gray: np.ndarray, warp_to_here: np.ndarray) -> int:
+        s = self.settings
+        pts = cv2.goodFeaturesToTrack(gray, s["max_features"], s["quality"], s["min_distance"],
+                                      blockSize=s["block"])
+        self._key, self._key_warp = gray, warp_to_here
+        self._key_pts = None if pts is None else pts.astype(np.float32)
+        self._warp, self._warp_prev = np.eye(3), None
+        self._detected = 0 if pts is None else len(pts)
+        return self._detected
+
+    def _lock(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
+        found = self._new_key(gray, np.eye(3))
+        out = np.full((self.n_points, 2), np.nan)
+        if found < self.settings["min_features"]:
+            self._reset()
+            return out, self._state(out, found=found, too_few=found > 0,
+                                    reason=f"{found} corner features, {self.settings['min_features']} needed")
+        self._ref = self._virtual(gray.shape)
+        out = self._ref.copy()
+        return out, self._state(out, found=found, inliers=found, score=1.0)
+
+    def _match(self, gray: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """Keyframe features, their positions in this frame, and how many failed the back-check."""
+        s = self.settings
+        w = self._warp if self._warp_prev is None else self._warp @ np.linalg.inv(self._warp_prev) @ self._warp
+        key = self._key_pts
+        guess = warps.apply(w, key.reshape(-1, 2)).astype(np.float32).reshape(-1, 1, 2)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.003)
+        lk = dict(winSize=(s["window"], s["window"]), maxLevel=s["levels"], criteria=crit,
+                  flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        # (images, not prebuilt pyramids: OpenCV 5's Python binding takes no pyramid lists)
+        fwd, ok1, _ = cv2.calcOpticalFlowPyrLK(self._key, gray, key, guess, **lk)
+        back, ok2, _ = cv2.calcOpticalFlowPyrLK(gray, self._key, fwd, key.copy(), **lk)
+        fb = np.hypot(*(back - key).reshape(-1, 2).T)
+        good = (ok1.ravel() == 1) & (ok2.ravel() == 1) & (fb < s["fb_max"])
+        return key.reshape(-1, 2)[good], fwd.reshape(-1, 2)[good], int((~good).sum())
+
+    # -- per frame ---------------------------------------------------------------------------------
+    def _track(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
+        if self._ref is None:
+            return self._lock(gray)
+        s = self.settings
+        src, dst, failed = self._match(gray)
+        fitted = warps.fit(self.kind, src, dst, s["ransac"]) if len(src) >= s["min_features"] else None
+        inliers = 0 if fitted is None else int(fitted[1].sum())
+        if fitted is None or inliers < s["min_features"]:
+            self._reset()
+            out = np.full((self.n_points, 2), np.nan)
+            return out, self._state(out, found=len(src), inliers=inliers, outliers=failed + len(src) - inliers,
+                                    too_few=True, reason=f"{inliers} features agree on a warp, "
+                                                         f"{s['min_features']} needed")
+        warp = fitted[0]
+        self._warp_prev, self._warp = self._warp, warp
+        total = warp @ self._key_warp  # reference frame -> this frame
+        out = warps.apply(total, self._ref)
+        state = self._state(out, found=len(src), inliers=inliers, outliers=failed + len(src) - inliers,
+                            score=inliers / max(self._detected, 1))
+        if inliers < s["rekey_fraction"] * self._detected or warps.deformation(warp) > s["rekey_deformation"]:
+            prev_step = None if self._warp_prev is None else warp @ np.linalg.inv(self._warp_prev)
+            self._new_key(gray, total)
+            if prev_step is not None:  # keep the constant-velocity prediction across the new keyframe
+                self._warp_prev = np.linalg.inv(prev_step)
+        return out, state
