@@ -110,3 +110,67 @@ def _refine(gray: np.ndarray, guess: np.ndarray, d: np.ndarray, bg: float, contr
         return float(guess[0]), float(guess[1])
     k = np.argmax(cols * d[0] + rows * d[1])
     return float(c0 + cols[k]), float(r0 + rows[k])
+
+
+def _bilinear(gray: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Grey levels at fractional (col, row) points (clamped to the frame)."""
+    h, w = gray.shape
+    c = np.clip(cols, 0, w - 1.001)
+    r = np.clip(rows, 0, h - 1.001)
+    c0, r0 = np.floor(c).astype(int), np.floor(r).astype(int)
+    fc, fr = c - c0, r - r0
+    g = gray.astype(float)
+    top = g[r0, c0] * (1 - fc) + g[r0, c0 + 1] * fc
+    bottom = g[r0 + 1, c0] * (1 - fc) + g[r0 + 1, c0 + 1] * fc
+    return top * (1 - fr) + bottom * fr
+
+
+def _crossing(profile: np.ndarray, level: float) -> float | None:
+    """Fractional index where `profile` first rises through `level` (None if it never does)."""
+    above = profile > level
+    idx = np.flatnonzero(above[1:] & ~above[:-1])
+    if idx.size == 0:
+        return None
+    i = int(idx[0])
+    return i + (level - profile[i]) / (profile[i + 1] - profile[i])
+
+
+def subpixel_apex(gray: np.ndarray, apex: Apex, invert: bool = False) -> tuple[float, float]:
+    """The apex to a fraction of a pixel: the object's axis from the midpoints of its two flanks
+    (half-level crossings across it, behind the apex), then the half-level crossing along that
+    axis. Half-level: midway between the background ahead of the apex and the object's body."""
+    g = gray.astype(float) if not invert else 255.0 - gray.astype(float)
+    p = np.array([apex.col, apex.row])
+    d = np.array(apex.direction)  # towards the apex
+    ahead = _bilinear(g, *(p[:, None] + d[:, None] * np.arange(4, 12)))
+    body = _bilinear(g, *(p[:, None] - d[:, None] * np.arange(16, 26)))
+    if np.median(ahead) - np.median(body) < 10:
+        return apex.col, apex.row
+    level = 0.5 * (np.median(ahead) + np.median(body))
+    for _ in range(2):  # the second pass along the refined axis
+        n = np.array([-d[1], d[0]])
+        centres, offsets = [], []
+        for s in np.arange(5.0, 21.0, 1.5):
+            base = p - s * d
+            t = np.arange(-30.0, 30.25, 0.25)
+            prof = _bilinear(g, base[0] + t * n[0], base[1] + t * n[1])
+            mid = len(t) // 2
+            right = _crossing(prof[mid:], level)
+            left = _crossing(prof[mid::-1], level)
+            if right is None or left is None:
+                continue
+            centres.append((right - left) * 0.25 / 2)  # lateral offset of the middle, px
+            offsets.append(s)
+        if len(centres) < 3:
+            return apex.col, apex.row
+        slope, intercept = np.polyfit(offsets, centres, 1)
+        p = p + intercept * n  # onto the axis
+        d = d + slope * -n  # the axis leans by the slope: centres move by slope per px behind
+        d = d / np.hypot(*d)
+        t = np.arange(-12.0, 12.25, 0.25)
+        prof = _bilinear(g, p[0] + t * d[0], p[1] + t * d[1])
+        cross = _crossing(prof, level)
+        if cross is None:
+            return apex.col, apex.row
+        p = p + (t[0] + cross * 0.25) * d
+    return float(p[0]), float(p[1])

@@ -79,10 +79,11 @@ class AutoTracker(Tracker):
         return {k: v for k, v in self.settings.items() if k in cls.DEFAULTS}
 
     def capacity(self) -> dict[str, int]:
-        if self.chosen is not None:
-            return self.chosen.capacity()
+        chosen = getattr(self, "chosen", None)  # (asked for while constructing, before reset)
+        if chosen is not None:
+            return chosen.capacity()
         out: dict[str, int] = {}
-        for name, cls in CANDIDATES.items():
+        for cls in CANDIDATES.values():
             t = self._build(cls, check=False)
             for model, n in t.capacity().items():
                 out[model] = max(out.get(model, 0), n)
@@ -90,7 +91,9 @@ class AutoTracker(Tracker):
 
     def _build(self, cls: type, check: bool = True) -> Tracker:
         n = self._asked if cls is MarksTracker else None
-        return cls(n, self.principal_point, self.model if check else None, **self._settings_for(cls))
+        tracker = cls(n, self.principal_point, self.model if check else None, **self._settings_for(cls))
+        tracker.model = self.model  # unchecked: what it could do for this model (texture's warp)
+        return tracker
 
     def _reset(self) -> None:
         self.chosen: Tracker | None = None

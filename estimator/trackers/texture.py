@@ -3,7 +3,7 @@
 Corners (cv2.goodFeaturesToTrack) are detected in a keyframe and tracked from the keyframe into
 each frame (cv2.calcOpticalFlowPyrLK, started from the warp predicted at constant velocity),
 checked by tracking back (forward-backward error), and a similarity or affine warp is fitted to
-them with RANSAC, which rejects mismatches and whatever does not move with the sample (static
+them (with the model's freedom) with RANSAC, which rejects mismatches and whatever does not move with the sample (static
 dust, background). Tracking from the keyframe rather than frame to frame keeps per-feature errors
 from accumulating; a new keyframe is taken (and features detected afresh) when too few features
 survive or the patches have rotated or scaled too much for translational matching.
@@ -27,8 +27,8 @@ from estimator.trackers.state import TrackState
 
 class TextureTracker(Tracker):
     name = "texture"
-    DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "max_features": 150, "quality": 0.01,
-                "min_distance": 10, "block": 7, "window": 15, "levels": 2, "fb_max": 0.5, "ransac": 1.0,
+    DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "max_features": 150, "quality": 0.01, "min_strength": 3e-4,
+                "min_distance": 10, "block": 7, "window": 21, "levels": 2, "fb_max": 0.5, "ransac": 1.0,
                 "min_features": 12, "rekey_fraction": 0.6, "rekey_deformation": 0.05}
     CHOICES = {"warp": ("auto",) + warps.KINDS}
 
@@ -38,6 +38,7 @@ class TextureTracker(Tracker):
         need(0 < s["spread"] <= 1, n, "spread", "in (0, 1] of the image size", s["spread"])
         need(8 <= s["max_features"] <= 5000, n, "max_features", "in 8..5000", s["max_features"])
         need(0 < s["quality"] < 1, n, "quality", "in (0, 1)", s["quality"])
+        need(0 <= s["min_strength"] < 1, n, "min_strength", "in [0, 1) (cv2.cornerMinEigenVal)", s["min_strength"])
         need(1 <= s["min_distance"] <= 200, n, "min_distance", "in 1..200 px", s["min_distance"])
         need(3 <= s["block"] <= 31 and s["block"] % 2 == 1, n, "block", "odd, in 3..31 px", s["block"])
         need(5 <= s["window"] <= 101 and s["window"] % 2 == 1, n, "window", "odd, in 5..101 px", s["window"])
@@ -57,18 +58,16 @@ class TextureTracker(Tracker):
 
     @property
     def kind(self) -> str:
-        """The warp fitted: `warp`, or for auto the affine one only for the affine model."""
+        """The warp fitted: `warp`, or for auto the one with the model's freedom (similarity
+        without a model)."""
         w = self.settings["warp"]
         if w != "auto":
             return w
-        return "affine" if self.model is not None and self.model.name == "affine" else "similarity"
+        by_model = {"translation": "translation", "rotation": "euclidean", "rigid": "euclidean", "affine": "affine"}
+        return by_model.get(self.model.name, "affine") if self.model is not None else "similarity"
 
     def capacity(self) -> dict[str, int]:
-        n = self.n_points
-        cap = {"translation": n, "rotation": n, "rigid": n}
-        if self.kind == "affine":
-            cap["affine"] = n
-        return cap
+        return {m: self.n_points for m in warps.MODELS[self.kind]}
 
     def _reset(self) -> None:
         self._ref: np.ndarray | None = None  # virtual points, pixel coordinates of the reference frame
@@ -91,6 +90,10 @@ class TextureTracker(Tracker):
         s = self.settings
         pts = cv2.goodFeaturesToTrack(gray, s["max_features"], s["quality"], s["min_distance"],
                                       blockSize=s["block"])
+        if pts is not None:  # the quality level is relative: in a dark or blank view noise is the best corner
+            strength = cv2.cornerMinEigenVal(gray, s["block"], 3)
+            ij = np.clip(np.rint(pts.reshape(-1, 2)).astype(int), 0, [gray.shape[1] - 1, gray.shape[0] - 1])
+            pts = pts[strength[ij[:, 1], ij[:, 0]] >= s["min_strength"]]
         self._key, self._key_warp = gray, warp_to_here
         self._key_pts = None if pts is None else pts.astype(np.float32)
         self._warp, self._warp_prev = np.eye(3), None

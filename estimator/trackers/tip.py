@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimator.trackers.apex import find_apex
+from estimator.trackers.apex import find_apex, subpixel_apex
 from estimator.trackers.base import Tracker, need
 from estimator.trackers.state import TrackState
 from estimator.trackers.template import Template
@@ -52,8 +52,9 @@ class TipTracker(Tracker):
             out = np.full((1, 2), np.nan)
             why = "no dark elongated object" if apex is None else "apex at the image border"
             return out, self._state(out, reason=why)
-        self._tmpl = Template(gray, apex.col, apex.row, s["template"])
-        self._pos, self._prev = np.array([apex.col, apex.row]), None
+        col, row = subpixel_apex(gray, apex, s["invert"])  # the point itself, so rotation sees its radius
+        self._tmpl = Template(gray, col, row, s["template"])
+        self._pos, self._prev = np.array([col, row]), None
         out = self._pos[None, :].copy()
         return out, self._state(out, found=1, score=1.0)
 

@@ -1,8 +1,9 @@
 """Robust frame-to-keyframe warps from matched features (3x3 homogeneous, pixel coordinates).
 
-RANSAC rejects outliers (mismatches, static dust, anything not moving with the sample), then
-OpenCV refines on the inliers (Levenberg-Marquardt). A similarity (rotation, scale, translation)
-serves translation, rotation and rigid motion; an affine warp also serves the affine model.
+RANSAC rejects outliers (mismatches, static dust, anything not moving with the sample), then a
+least-squares fit on the inliers within 3 sigma of their own residual spread. The warp has the
+freedom of the model and no more (translation; euclidean: rotation + translation; similarity adds
+scale; affine), since every extra degree of freedom adds noise to points away from the centre.
 """
 from __future__ import annotations
 
@@ -11,19 +12,54 @@ import math
 import cv2
 import numpy as np
 
-KINDS = ("similarity", "affine")
+KINDS = ("translation", "euclidean", "similarity", "affine")
+MODELS = {"translation": ("translation",), "euclidean": ("translation", "rotation", "rigid"),
+          "similarity": ("translation", "rotation", "rigid"), "affine": ("translation", "rotation", "rigid", "affine")}
 
 
 def fit(kind: str, src: np.ndarray, dst: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray] | None:
     """(3x3 warp mapping src to dst, inlier mask) or None when no warp could be fitted."""
     if len(src) < 3:
         return None
-    est = cv2.estimateAffinePartial2D if kind == "similarity" else cv2.estimateAffine2D
+    est = cv2.estimateAffine2D if kind == "affine" else cv2.estimateAffinePartial2D
     m, inliers = est(src, dst, method=cv2.RANSAC, ransacReprojThreshold=threshold, maxIters=500,
                      confidence=0.995, refineIters=20)
     if m is None or inliers is None:
         return None
-    return np.vstack([m, [0.0, 0.0, 1.0]]), inliers.ravel().astype(bool)
+    keep = inliers.ravel().astype(bool)
+    if keep.sum() < 3:
+        return None
+    warp = least_squares(kind, src[keep], dst[keep])
+    # RANSAC's threshold must allow for the worst honest feature; the spread of the residuals
+    # says how good the good ones are: keep those within 3 sigma of it and solve again
+    resid = np.hypot(*(apply(warp, src) - dst).T)
+    sigma = 1.4826 * float(np.median(resid[keep]))
+    tight = keep & (resid <= max(3.0 * sigma, 0.02))
+    if tight.sum() >= max(3, keep.sum() // 2):
+        warp, keep = least_squares(kind, src[tight], dst[tight]), tight
+    return warp, keep
+
+
+def least_squares(kind: str, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """3x3 warp minimising the squared distances from the mapped src to dst."""
+    if kind in ("translation", "euclidean"):
+        cs, cd = src.mean(axis=0), dst.mean(axis=0)
+        angle = 0.0
+        if kind == "euclidean":  # the rotation best aligning the centred sets (2-D Kabsch)
+            a, b = src - cs, dst - cd
+            angle = math.atan2(float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])), float(np.sum(a * b)))
+        c, s = math.cos(angle), math.sin(angle)
+        r = np.array([[c, -s], [s, c]])
+        return np.vstack([np.hstack([r, (cd - r @ cs)[:, None]]), [0.0, 0.0, 1.0]])
+    x, y = src[:, 0].astype(float), src[:, 1].astype(float)
+    one, zero = np.ones_like(x), np.zeros_like(x)
+    if kind == "similarity":  # [a -b tx; b a ty]
+        rows = np.concatenate([np.stack([x, -y, one, zero], 1), np.stack([y, x, zero, one], 1)])
+        a, b, tx, ty = np.linalg.lstsq(rows, np.concatenate([dst[:, 0], dst[:, 1]]), rcond=None)[0]
+        return np.array([[a, -b, tx], [b, a, ty], [0.0, 0.0, 1.0]])
+    design = np.stack([x, y, one], 1)
+    sol = np.linalg.lstsq(design, dst.astype(float), rcond=None)[0]  # (3, 2)
+    return np.vstack([sol.T, [0.0, 0.0, 1.0]])
 
 
 def apply(warp: np.ndarray, pts: np.ndarray) -> np.ndarray:

@@ -1,0 +1,76 @@
+"""The simulated camera's scenes: default unchanged, tip apex where the pose says, exact warping."""
+import numpy as np
+import pytest
+from known_motion import CALIBRATION
+
+from drivers.interfaces import Frame  # noqa: F401  (the camera's contract)
+from drivers.sim.camera import SimCamera, SimCameraSettings
+from drivers.sim.scenes import TextureScene, TipScene, make_scene
+from drivers.sim.warp import warp_affine_exact
+from estimator.trackers.registry import make_tracker
+
+
+class _Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def now(self):
+        return self.t
+
+    def sleep_until(self, t):
+        self.t = max(self.t, t)
+
+
+def _camera(scene):
+    pose = lambda t: np.array([50e-6 + 6e-6 * t, 50e-6, 0.0, 0.0])  # noqa: E731
+    return SimCamera(_Clock(), pose, CALIBRATION, (159.5, 119.5), np.zeros((1, 2)),
+                     SimCameraSettings(scene=scene), seed=3)
+
+
+def test_default_scene_is_the_marks():
+    assert SimCameraSettings().scene == "marks"
+    assert make_scene("marks", SimCameraSettings(), CALIBRATION, (0, 0), np.zeros((1, 2))) is None
+    a, b = _camera("marks").grab().image, _camera("marks").grab().image
+    np.testing.assert_array_equal(a, b)
+    assert _camera("marks").describe()["scene"] == "marks"
+    with pytest.raises(ValueError, match=r"unknown scene 'moon' \(known: marks, tip, texture\)"):
+        _camera("moon")
+
+
+@pytest.mark.parametrize("scene", ["tip", "texture"])
+def test_scenes_render_frames_deterministically(scene):
+    frames = [_camera(scene).grab() for _ in range(2)]
+    assert frames[0].image.shape == (240, 320) and frames[0].image.dtype == np.uint8
+    np.testing.assert_array_equal(frames[0].image, frames[1].image)
+
+
+def test_tip_apex_tracked_where_the_pose_puts_it():
+    s = SimCameraSettings(scene="tip")
+    scene = TipScene(s, CALIBRATION, (159.5, 119.5), np.array([[4e-6, -3e-6]]), seed=0)  # (seed 1: dust on the apex)
+    tr = make_tracker("tip")
+    for x in np.linspace(45e-6, 55e-6, 6):
+        pose = np.array([x, 52e-6, 0.0, 0.0])
+        got = tr.extract(scene.render(pose, 0.0))[0]
+        col, row = scene.truth_pixels(pose)[0]
+        # the apex of a blurred rounded end reads a few tenths of a pixel into the tip
+        assert np.hypot(got[0] - (col - 159.5), got[1] - (119.5 - row)) < 0.6
+        assert tr.state.status == "locked" and tr.state.score > 0.9
+
+
+def test_exact_warp_moves_by_fractions_of_a_pixel():
+    rng = np.random.default_rng(0)
+    src = rng.uniform(0, 255, (40, 50)).astype(np.float32)
+    shifted = warp_affine_exact(src, np.array([[1.0, 0, 3.0], [0, 1.0, 2.0]]), (50, 40))
+    np.testing.assert_allclose(shifted[2:, 3:], src[:-2, :-3], atol=1e-4)  # whole pixels: exact copy
+    ramp = np.tile(np.arange(60, dtype=np.float32), (30, 1))
+    out = warp_affine_exact(ramp, np.array([[1.0, 0, 0.013], [0, 1.0, 0.0]]), (60, 30))
+    np.testing.assert_allclose(out[:, 1:-1], ramp[:, 1:-1] - 0.013, atol=1e-4)  # no 1/32 px grid
+
+
+def test_texture_scene_follows_the_pose():
+    s = SimCameraSettings(scene="texture")
+    scene = TextureScene(s, CALIBRATION, (159.5, 119.5), np.zeros((1, 2)))
+    pose = np.array([50e-6, 50e-6, 0.0, 0.1])
+    a = scene.sample_to_pixels(pose)
+    assert np.isclose(np.sqrt(abs(np.linalg.det(a[:, :2]))), 1.25)  # TEXTURE_ZOOM camera px per sample px
+    np.testing.assert_allclose(scene.truth_pixels(pose), [[159.5, 119.5]])
