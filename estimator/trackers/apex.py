@@ -37,7 +37,8 @@ def background(small: np.ndarray, invert: bool = False, rounds: int = 4) -> np.n
     for _ in range(rounds):
         if keep.sum() < 12:
             break
-        coef = np.linalg.lstsq(a[keep], v[keep], rcond=None)[0]
+        ak = a[keep]
+        coef = np.linalg.solve(ak.T @ ak + 1e-9 * np.eye(6), ak.T @ v[keep])  # normal equations: well scaled
         fit = a @ coef
         resid = (fit - v) if not invert else (v - fit)  # > 0 on the object's side
         spread = 1.4826 * np.median(np.abs(resid[keep] - np.median(resid[keep]))) + 0.5

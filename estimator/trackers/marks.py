@@ -1,6 +1,7 @@
 """`marks`: dark (or bright) discs, tracked by estimator.features.FeatureExtractor unchanged.
 
-The points are exactly FeatureExtractor's, so logs and accuracy on mark scenes stay as they were;
+The points are exactly FeatureExtractor's (one instance for extract(), one in pixel coordinates
+for auto, which converts them itself), so logs and accuracy on mark scenes stay as they were;
 this adds the state: in particular, asking for more marks than the frame shows is reported as
 too_few_points with how many were found, not left as silent NaN (or the estimator's held zeros).
 """
@@ -11,8 +12,8 @@ from typing import Any
 import numpy as np
 
 from estimator.features import FeatureExtractor
-from estimator.trackers.base import Tracker, need
-from estimator.trackers.state import TrackState
+from estimator.trackers.base import Tracker, as_gray, need
+from estimator.trackers.state import LOCKED, TrackState
 
 _UNSET = -1  # threshold / blur: the method's own default (FeatureExtractor's None)
 
@@ -47,10 +48,25 @@ class MarksTracker(Tracker):
     def _reset(self) -> None:
         kw = {k: (None if v == _UNSET and k in ("threshold", "blur") else v) for k, v in self.settings.items()}
         self._fx = FeatureExtractor(n_markers=self.n_points, principal_point=(0.0, 0.0), **kw)
+        self._direct = FeatureExtractor(n_markers=self.n_points, principal_point=self.principal_point, **kw)
+        self._locked_state: TrackState | None = None
 
-    def _track(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
-        plane = self._fx.extract(gray)  # principal point (0, 0): x = col, y = -row
-        pixels = np.stack([plane[:, 0], -plane[:, 1]], axis=1)
+    def extract(self, image: np.ndarray) -> np.ndarray:
+        """FeatureExtractor's points as they are; the state costs nothing more while locked."""
+        plane = self._direct.extract(image)
+        if self._locked_state is not None and not np.isnan(plane).any():
+            self.state = self._locked_state  # (locked after locked: the status keeper has nothing to learn)
+            return plane
+        pixels, self.state = self._track(as_gray(image), plane)
+        self._locked_state = self.state if self.state.status == LOCKED else None
+        return plane
+
+    def _track(self, gray: np.ndarray, plane: np.ndarray | None = None) -> tuple[np.ndarray, TrackState]:
+        if plane is None:  # (through auto, which converts the pixels itself)
+            plane = self._fx.extract(gray)  # principal point (0, 0): x = col, y = -row
+            pixels = np.stack([plane[:, 0], -plane[:, 1]], axis=1)
+        else:  # (through extract: only the state is wanted, from which rows are missing)
+            pixels = np.where(np.isnan(plane), np.nan, 0.0)
         ok = np.isfinite(pixels).all(axis=1)
         if ok.all():
             return pixels, self._state(pixels, found=self.n_points)
