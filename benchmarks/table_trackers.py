@@ -20,6 +20,16 @@ import numpy as np  # noqa: E402
 
 import known_motion as km  # noqa: E402
 
+from estimator.trackers.state import UnsupportedModel  # noqa: E402
+
+
+def chain(*args, **kw):
+    """run_chain, or the refusal of a model the tracker cannot support (a row of the table too)."""
+    try:
+        return km.run_chain(*args, **kw)
+    except UnsupportedModel as exc:
+        return exc
+
 TEXTURE_CASES = [  # (image, model) at 640x480 raw, then the same motions at 320x240 JPEG
     ("camera", "translation"), ("immunohistochemistry", "rotation"), ("brick", "rigid"), ("gravel_rig", "affine"),
 ]
@@ -42,18 +52,18 @@ def rows(quick: bool):
         frames = km.texture_frames(image, theta, km.Look(width=w, height=h, jpeg=q), t)
         scene = f"{image} {w}x{h}" + (f" JPEG{q}" if q else "")
         for tracker in (["auto"] if quick else ["auto", "texture", "marks"]):
-            yield scene, model, tracker, km.run_chain(frames, tracker, model, theta)
+            yield scene, model, tracker, chain(frames, tracker, model, theta)
     for kind in ("x", "circle"):
         frames, model, theta = km.tip_frames(kind, t)
         exp = None if kind == "x" else np.pi * km.circle_multiple(t)[:, None]
         for tracker in (["auto"] if quick else ["auto", "tip", "marks"]):
-            yield f"tip {kind} 320x240", model, tracker, km.run_chain(frames, tracker, model, theta, exp=exp)
+            yield f"tip {kind} 320x240", model, tracker, chain(frames, tracker, model, theta, exp=exp)
     marks = {"translation": np.array([[20.0, 10.0]]), "rigid": np.array([[30.0, 0.0], [-20.0, 22.0]])}
     for model, pts in marks.items():
         theta = km.MARK_MOTIONS[model]
         frames = km.mark_frames(model, theta, pts, t)
         for tracker in (["auto"] if quick else ["auto", "marks"]):
-            yield f"marks x{len(pts)} 320x240", model, tracker, km.run_chain(frames, tracker, model, theta, n_points=len(pts))
+            yield f"marks x{len(pts)} 320x240", model, tracker, chain(frames, tracker, model, theta, n_points=len(pts))
 
 
 def main() -> int:
@@ -62,6 +72,9 @@ def main() -> int:
     print(f"{'scene':34s} {'model':11s} {'tracker':8s} {'ran':8s} {'worst RMSE %':>12s} {'lag ms':>7s}  lost frames")
     t0 = time.perf_counter()
     for scene, model, tracker, out in rows(quick):
+        if isinstance(out, Exception):
+            print(f"{scene:34s} {model:11s} {tracker:8s} refused: {out}", flush=True)
+            continue
         lost = sum(s not in ("locked", "reacquired") for s in out.statuses)
         lag = "-" if out.lag_s is None else f"{1e3 * out.lag_s:.0f}"
         print(f"{scene:34s} {model:11s} {tracker:8s} {out.tracker:8s} {out.worst:12.3f} {lag:>7s}  {lost}", flush=True)

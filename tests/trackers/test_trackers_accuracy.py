@@ -27,7 +27,7 @@ def _theta(model, width):
     ("camera", "rotation", 320, 85),
     ("gravel_rig", "rigid", 320, 85),
     ("gravel_rig", "affine", 320, 85),
-    # not held to it: brick (a repetitive wall) at 320x240 JPEG, rigid and affine, reach 2.2-2.7 %
+    # not held to it here: brick (a repetitive wall) at 320x240 JPEG under affine motion sits at the 2 % bar
 ])
 def test_textured_images(image, model, width, jpeg):
     theta = _theta(model, width)
