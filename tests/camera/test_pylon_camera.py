@@ -14,8 +14,8 @@ import pytest  # noqa: E402
 from drivers.clock import MonotonicClock, VirtualClock  # noqa: E402
 from drivers.interfaces import Camera, CameraError  # noqa: E402
 from drivers.pylon_camera import PylonCamera, PylonSettingsError, parse_options, unwrap_block_id  # noqa: E402
-from rig.cli import main  # noqa: E402
-from rig.logreader import LogReader  # noqa: E402
+from rig.cli.main import main  # noqa: E402
+from rig.log.reader import LogReader  # noqa: E402
 
 EMULATED = "0815-0000"  # the first emulated camera's serial (named, so a real camera is never used)
 
