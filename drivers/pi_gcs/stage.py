@@ -25,6 +25,8 @@ import serial
 from drivers.interfaces import Clock, LimitError, StageError, StageLimits, StageSample, Trajectory
 from drivers.pi_gcs.gcs import GCSClient, GCSProtocolError, parse_gcs_array
 from drivers.pi_gcs.profile import check_trajectory, rate_divider, sample
+from drivers.spec import SpecError, SpecOptions
+from drivers.stage_support import StageSupport
 
 UM_PER_M = 1e6  # the controller speaks um
 SERVO_TIME_PARAM = "0x0E000200"  # E-727: servo update time in s
@@ -34,6 +36,7 @@ PNT_CHUNK = 100  # wave points per WAV line, keeps lines far below the controlle
 DRR_CHUNK = 1000  # recorder rows per DRR? query
 START_TOLERANCE = 1e-6  # m: how far from the trajectory's start start() accepts the stage
 ERR_CHECK_RATE = 10.0  # Hz: ERR? during streaming (each MOV is not checked on its own)
+BUFFER_SECONDS = 120.0  # s of samples kept when nobody polls
 DEFAULT_MAX_ACCELERATION = 0.5  # m/s^2 per axis: well below a P-611.3's resonance-limited capability
 
 
@@ -70,11 +73,21 @@ class PIStage:
         self._servo_time: float | None = None
         self._thread: threading.Thread | None = None
         self._halt = threading.Event()
-        self._samples: list[StageSample] = []
-        self._samples_lock = threading.Lock()
-        self._fault: StageError | None = None
+        self._support = StageSupport(self._where, max_samples=int(BUFFER_SECONDS * max(self.rate_hz, 1.0)))
         self._wave_active = False
         self._wave_plan: dict | None = None
+
+    @classmethod
+    def from_spec(cls, target: str, options: dict[str, str], clock: Clock, **_) -> "PIStage":
+        """`pi:PORT[?baud=115200&rate=100&mode=stream|wave]`, PORT a serial device, a pty or
+        socket://HOST:PORT; rate: setpoints (stream) or wave/recorder samples (wave) per s."""
+        if not target:
+            raise SpecError("pi stage: give a port, e.g. pi:/dev/ttyUSB0 or pi:socket://127.0.0.1:50000")
+        read = SpecOptions(options, f"pi:{target}")
+        baud, rate = read.integer("baud", 115200), read.positive("rate", 100.0)
+        mode = read.choice("mode", ("stream", "wave"))
+        read.done()
+        return cls(target, clock, mode=mode, rate_hz=rate, baud=baud)
 
     # -- lifecycle -----------------------------------------------------------------------------
     def connect(self) -> None:
@@ -167,9 +180,8 @@ class PIStage:
 
     # -- checks and moves ----------------------------------------------------------------------
     def _require(self) -> GCSClient:
-        if self._client is None:
-            raise StageError(f"{self._where}: not connected")
-        return self._client
+        """The client; a fault of the last run does not block moves (start() clears it)."""
+        return self._support.require(self._client, fault=False)
 
     def _pairs(self, values: Sequence[object]) -> str:
         return " ".join(f"{a} {v}" for a, v in zip(self._axes, values))
@@ -228,9 +240,7 @@ class PIStage:
             raise StageError(f"{self._where}: stage is {off * 1e6:.3f} um from the trajectory's start "
                              f"{list(start[:3])} m; move_to it first")
         self._halt.clear()
-        self._fault = None
-        with self._samples_lock:
-            self._samples = []
+        self._support.reset()
         if self.mode == "stream":
             target = self._stream
         else:
@@ -247,15 +257,14 @@ class PIStage:
         try:
             target(trajectory, t0)
         except StageError as exc:
-            self._fault = exc
+            self._support.fail(exc)
             self.stop()
         except Exception as exc:  # a bug or a broken trajectory must still stop the stage
-            self._fault = StageError(f"{self._where}: driver thread failed: {exc!r}")
+            self._support.fail(StageError(f"{self._where}: driver thread failed: {exc!r}"))
             self.stop()
 
     def _deliver(self, samples: list[StageSample]) -> None:
-        with self._samples_lock:
-            self._samples.extend(samples)
+        self._support.deliver(samples)
 
     def _stream(self, trajectory: Trajectory, t0: float) -> None:
         client = self._require()
@@ -344,12 +353,9 @@ class PIStage:
                 self._wave_active = False
 
     def poll(self) -> list[StageSample]:
-        """Samples since the last call; raises the driver thread's StageError once it faulted."""
-        if self._fault is not None:
-            raise StageError(str(self._fault)) from self._fault
-        with self._samples_lock:
-            out, self._samples = self._samples, []
-        return out
+        """Samples since the last call; once the driver thread faulted, those before the fault,
+        then its StageError."""
+        return self._support.take()
 
     def stop(self) -> None:
         """#24 (stop all, immediate) and WGO gen 0 if a wave was started. Idempotent, any thread."""

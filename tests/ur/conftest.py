@@ -80,4 +80,4 @@ def isolated_stage_factory(clock):
     Tests that cut the link use it: ur_rtde's reconnect after a lost link can crash its process
     (see drivers/isolated.py), and here that is the driver process, not pytest."""
     yield from connected_stages(
-        lambda host, **kw: IsolatedStage(f"ur:{host}", clock, "drivers.ur", "URStage", host, **kw))
+        lambda host, **kw: IsolatedStage(f"ur:{host}", clock, "drivers.ur.stage", "URStage", host, **kw))

@@ -1,10 +1,10 @@
-"""The host-minus-controller clock offset behind every UR sample's host time (drivers.ur)."""
+"""The host-minus-controller clock offset behind every UR sample's host time (drivers.clock_offset)."""
 from __future__ import annotations
 
 import numpy as np
 
 from drivers.clock_offset import OFFSET_SLEW, OffsetTracker
-from drivers.ur import OFFSET_WINDOW
+from drivers.ur.stage import OFFSET_WINDOW
 
 PERIOD = 0.002  # s, 500 Hz RTDE
 

@@ -116,4 +116,4 @@ def test_the_child_stops_and_closes_the_driver_when_the_rig_goes_away(tmp_path):
 
 def test_a_virtual_clock_is_refused_before_any_process_starts():
     with pytest.raises(StageError, match="needs a real clock"):
-        IsolatedStage("ur:127.0.0.1", VirtualClock(), "drivers.ur", "URStage", "127.0.0.1")
+        IsolatedStage("ur:127.0.0.1", VirtualClock(), "drivers.ur.stage", "URStage", "127.0.0.1")

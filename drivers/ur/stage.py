@@ -32,8 +32,8 @@ emergency stop) and the control script's runtime state; the first fault stops th
 link still works and is raised by poll() (and by every later call until close() + connect()).
 stop() only sets a flag (safe from any thread or a signal handler); the driver thread sends
 speedStop (or stopL during a move) at 10 m/s^2 within one cycle. Before the blocking ur_rtde
-constructors (they hold the GIL and can hang on a silent peer) a short socket handshake with
-timeouts checks that a controller answers on 30004 and 29999.
+constructors a short socket handshake with timeouts (drivers.ur.preflight) checks that a
+controller answers.
 
 If this process dies, the arm must not keep going at the last speedL: connect() arms the
 controller's RTDE watchdog (setWatchdog, 2 Hz) and the driver thread writes the command register
@@ -41,32 +41,30 @@ at least every 0.1 s (kickWatchdog when it has nothing to send), so the controll
 program within 0.5 s of the last write. Stages still open at interpreter exit are closed.
 
 Limits. check() refuses positions outside the workspace, |v| above max_speed, yaw rates above
-max_yaw_rate, and acceleration the arm cannot give: it simulates the velocity ramp-limited at
-max_accel (what speedL does) and refuses a lag over 0.5 mm / 5 mrad, so small velocity steps
-pass and a 0.2 rad/s yaw step from rest (20 mrad lag at 1 rad/s^2) needs a ramp. move_to uses
-moveL at max_speed / max_accel.
+max_yaw_rate, and acceleration the arm cannot give (drivers.ur.limits: the lag of a velocity
+ramp-limited at max_accel, so small velocity steps pass and a yaw step from rest needs a ramp).
+move_to uses moveL at max_speed / max_accel.
 """
 from __future__ import annotations
 
 import atexit
 import importlib.metadata
 import math
-import socket
-import struct
 import threading
 import time
 import weakref
-from collections import deque
 from typing import Sequence
 
 import numpy as np
 
 from drivers.clock_offset import OffsetTracker
-from drivers.interfaces import Clock, LimitError, StageError, StageLimits, StageSample, Trajectory
+from drivers.interfaces import Clock, LimitError, Stage, StageError, StageLimits, StageSample, Trajectory
+from drivers.spec import SpecError, SpecOptions
+from drivers.stage_support import StageSupport
+from drivers.ur.limits import check_trajectory
+from drivers.ur.preflight import preflight
+from drivers.ur.rotations import matrix_to_rotvec, rot_z, rotvec_to_matrix, wrap
 
-RTDE_PORT = 30004
-DASHBOARD_PORT = 29999
-PREFLIGHT_TIMEOUT = 2.0  # s per socket operation of the pre-connect handshake
 PROTECTIVE_STOP_BIT = 1 << 2
 EMERGENCY_STOP_BIT = 1 << 7
 RUNTIME_PLAYING = 2
@@ -76,8 +74,6 @@ CORRECTION_LIMIT = 0.01  # m/s
 YAW_CORRECTION_LIMIT = 0.05  # rad/s
 TRACKING_LIMIT = 0.005  # m; further behind than this aborts the run
 YAW_TRACKING_LIMIT = 0.05  # rad
-FOLLOW_TOLERANCE = 5e-4  # m; check(): largest lag the acceleration limit may cause
-YAW_FOLLOW_TOLERANCE = 5e-3  # rad
 START_TOLERANCE = 1e-3  # m; start() needs the arm this close to the trajectory's start
 YAW_START_TOLERANCE = 0.01  # rad
 MOVE_TOLERANCE = 2e-4  # m; move_to() arrives within this
@@ -103,41 +99,6 @@ def _close_open_stages() -> None:
     """A crashed runner must not leave the arm streaming nor abort in ur_rtde's destructors."""
     for stage in list(_OPEN):
         stage.close()
-
-
-def _rotvec_to_matrix(rv: Sequence[float]) -> np.ndarray:
-    rv = np.asarray(rv, dtype=float)
-    angle = float(np.linalg.norm(rv))
-    if angle < 1e-12:
-        return np.eye(3)
-    x, y, z = rv / angle
-    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
-
-
-def _matrix_to_rotvec(r: np.ndarray) -> list[float]:
-    """Angle in [0, pi]; near pi (tool pointing down) the axis comes from the symmetric part."""
-    cos = max(-1.0, min(1.0, (float(np.trace(r)) - 1.0) / 2.0))
-    angle = math.acos(cos)
-    vee = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / 2.0
-    if angle < math.pi / 2:
-        s = float(np.linalg.norm(vee))
-        return (vee * (math.asin(min(1.0, s)) / s)).tolist() if s > 1e-12 else vee.tolist()
-    kk = ((r + r.T) / 2.0 - cos * np.eye(3)) / (1.0 - cos)
-    i = int(np.argmax(np.diag(kk)))
-    axis = kk[:, i] / math.sqrt(max(kk[i, i], 1e-300))
-    if float(axis @ vee) < 0:
-        axis = -axis
-    return (axis * angle).tolist()
-
-
-def _rot_z(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _interpolate(table: np.ndarray, step: float, tau: float) -> list[float]:
@@ -191,14 +152,12 @@ class URStage:
         self._origin = np.zeros(3)
         self._reference = np.eye(3)  # tool orientation at yaw 0
         self._lock = threading.Lock()
-        self._samples: deque[StageSample] = deque(maxlen=int(BUFFER_SECONDS * self.frequency))
+        self._support = StageSupport(self.name, max_samples=int(BUFFER_SECONDS * self.frequency))
         self._last: StageSample | None = None
         self._last_device_t: float | None = None
         self._last_speed = 0.0
         self._offset = OffsetTracker(OFFSET_WINDOW)
         self._yaw_near = 0.0
-        self._fault: StageError | None = None
-        self._fault_seen = False
         self._stop_requested = False
         self._quit = False
         self._thread: threading.Thread | None = None
@@ -213,13 +172,26 @@ class URStage:
         self._last_data_host = 0.0
         self._last_send = 0.0
 
+    @classmethod
+    def from_spec(cls, target: str, options: dict[str, str], clock: Clock, **_) -> Stage:
+        """`ur:HOST[?frequency=500]` (125 for a CB3), run in a child process (drivers.isolated):
+        ur_rtde's reconnect after a lost link can crash its process, and then only the child dies."""
+        from drivers.isolated import IsolatedStage
+
+        if not target:
+            raise SpecError("ur stage: give the robot's address, e.g. ur:192.168.1.10")
+        read = SpecOptions(options, f"ur:{target}")
+        frequency = read.positive("frequency", 500.0)
+        read.done()
+        return IsolatedStage(f"ur:{target}", clock, cls.__module__, cls.__name__, target, frequency=frequency)
+
     # -- connection ----------------------------------------------------------------------------
     def connect(self) -> None:
         if self._control is not None:
             return
         if self.clock.is_virtual:
             raise StageError(f"{self.name}: a UR arm moves in real time; it needs a real clock, not a virtual one")
-        self._identity = self._preflight()
+        self._identity = preflight(self.host, self.name)
         try:
             import rtde_control
             import rtde_receive
@@ -242,9 +214,9 @@ class URStage:
             self._release()
             raise StageError(f"{self.name}: controller refused setWatchdog (control script not running?)")
         self._last_send = time.monotonic()
-        self._fault, self._fault_seen, self._quit, self._stop_requested = None, False, False, False
+        self._quit, self._stop_requested = False, False
         self._mode, self._plan = _IDLE, None
-        self._samples.clear()
+        self._support.reset()
         self._offset = OffsetTracker(OFFSET_WINDOW)
         self._last = self._last_device_t = None
         self._init_reference()
@@ -252,61 +224,6 @@ class URStage:
         self._thread = threading.Thread(target=self._run, name=f"{self.name} driver", daemon=True)
         self._thread.start()
         _OPEN.add(self)
-
-    def _preflight(self) -> dict:
-        """Handshake with plain sockets and timeouts, so a wrong or silent host fails fast and clearly."""
-        def connect(port: int) -> socket.socket:
-            try:
-                return socket.create_connection((self.host, port), timeout=PREFLIGHT_TIMEOUT)
-            except socket.timeout:
-                raise StageError(f"{self.name}: no answer from {self.host}:{port} within {PREFLIGHT_TIMEOUT:g} s "
-                                 f"(wrong address, or the controller is off?)") from None
-            except OSError as exc:
-                raise StageError(f"{self.name}: cannot connect to {self.host}:{port}: "
-                                 f"{exc.strerror or exc}") from None
-
-        def recv_exact(sock: socket.socket, n: int) -> bytes:
-            data = b""
-            while len(data) < n:
-                chunk = sock.recv(n - len(data))
-                if not chunk:
-                    raise ConnectionError("connection closed")
-                data += chunk
-            return data
-
-        def request(sock: socket.socket, kind: int, payload: bytes) -> bytes:
-            sock.sendall(struct.pack(">HB", len(payload) + 3, kind) + payload)
-            while True:
-                size, got = struct.unpack(">HB", recv_exact(sock, 3))
-                body = recv_exact(sock, size - 3)
-                if got == kind:
-                    return body
-
-        try:
-            with connect(RTDE_PORT) as sock:
-                if not request(sock, ord("V"), struct.pack(">H", 2))[:1] == b"\x01":
-                    raise StageError(f"{self.name}: controller refused RTDE protocol version 2")
-                version = struct.unpack(">IIII", request(sock, ord("v"), b"")[:16])
-        except (OSError, ConnectionError, struct.error) as exc:
-            if isinstance(exc, socket.timeout):
-                raise StageError(f"{self.name}: {self.host}:{RTDE_PORT} accepted but did not answer the RTDE "
-                                 f"handshake within {PREFLIGHT_TIMEOUT:g} s") from None
-            raise StageError(f"{self.name}: RTDE handshake with {self.host}:{RTDE_PORT} failed: {exc}") from None
-        identity = {"controller_version": ".".join(str(v) for v in version)}
-        if version[0] >= 10:  # PolyScope X: no dashboard server
-            return identity
-        try:
-            with connect(DASHBOARD_PORT) as sock:
-                reader = sock.makefile("rb")
-                reader.readline()  # welcome
-                for key, command in (("polyscope", "PolyscopeVersion"), ("serial_number", "get serial number"),
-                                     ("robot_model", "get robot model")):
-                    sock.sendall(command.encode() + b"\n")
-                    identity[key] = reader.readline().decode("utf-8", "replace").strip()
-        except (OSError, ConnectionError) as exc:
-            raise StageError(f"{self.name}: dashboard server {self.host}:{DASHBOARD_PORT} did not answer: "
-                             f"{exc}") from None
-        return identity
 
     def _init_reference(self) -> None:
         """Read ~0.1 s of packets: orientation reference, origin and the initial clock offset."""
@@ -322,10 +239,10 @@ class URStage:
         tcp = first[1]
         if self.base_pose is None:
             self._origin = np.zeros(3)
-            self._reference = _rotvec_to_matrix(tcp[3:])
+            self._reference = rotvec_to_matrix(tcp[3:])
         else:
             self._origin = np.array(self.base_pose[:3])
-            self._reference = _rotvec_to_matrix(self.base_pose[3:])
+            self._reference = rotvec_to_matrix(self.base_pose[3:])
         self._yaw_near = 0.0
         device_t, tcp, _ = self._read_latest()
         self._last = self._to_sample(device_t, tcp)
@@ -399,9 +316,9 @@ class URStage:
         return device_t, tcp
 
     def _to_sample(self, device_t: float, tcp: list[float]) -> StageSample:
-        rel = _rotvec_to_matrix(tcp[3:]) @ self._reference.T
+        rel = rotvec_to_matrix(tcp[3:]) @ self._reference.T
         yaw = math.atan2(rel[1, 0], rel[0, 0])
-        yaw = self._yaw_near + _wrap(yaw - self._yaw_near)
+        yaw = self._yaw_near + wrap(yaw - self._yaw_near)
         self._yaw_near = yaw
         p = np.asarray(tcp[:3]) - self._origin
         return StageSample(device_t + self._offset.offset, (float(p[0]), float(p[1]), float(p[2]), yaw), device_t)
@@ -414,85 +331,17 @@ class URStage:
                            max_yaw_acceleration=self.max_accel)
 
     def check(self, trajectory: Trajectory) -> None:
-        """Workspace, speed (|v| and per axis), yaw rate, and acceleration as following lag.
-
-        UR's speedL ramps the arm at max_accel (rotation at the same number in rad/s^2), so a
-        velocity step is not an error by itself; what counts is how far a velocity ramp-limited at
-        max_accel falls behind the trajectory: more than 0.5 mm or 5 mrad is refused.
-        """
-        duration = float(trajectory.duration)
-        if not math.isfinite(duration) or duration <= 0:
-            raise LimitError(f"{self.name}: trajectory duration must be positive and finite, got {duration!r}")
-        t = np.append(np.arange(0.0, duration, self.period), duration)
-        pos = np.asarray(trajectory.position(t), dtype=float)
-        vel = np.asarray(trajectory.velocity(t), dtype=float)
-        if pos.shape != (t.size, 4) or vel.shape != (t.size, 4):
-            raise LimitError(f"{self.name}: trajectory must give (N, 4) position and velocity, "
-                             f"got {pos.shape} and {vel.shape}")
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
-            raise LimitError(f"{self.name}: trajectory has non-finite positions or velocities")
-        lo, hi = self.workspace
-        for axis, name in enumerate("xyz"):
-            for bad, bound, word in ((pos[:, axis] < lo[axis], lo[axis], "below"),
-                                     (pos[:, axis] > hi[axis], hi[axis], "above")):
-                if bad.any():
-                    k = int(np.argmax(bad))
-                    raise LimitError(f"{self.name}: trajectory {name} = {pos[k, axis]:.4f} m at t = {t[k]:.3f} s is "
-                                     f"{word} the workspace limit {bound:.4f} m")
-        speed = np.linalg.norm(vel[:, :3], axis=1)
-        if np.max(speed) > self.max_speed * (1 + 1e-9):
-            k = int(np.argmax(speed))
-            raise LimitError(f"{self.name}: trajectory speed {speed[k]:.4f} m/s at t = {t[k]:.3f} s exceeds "
-                             f"max_speed {self.max_speed:g} m/s")
-        yaw_rate = np.abs(vel[:, 3])
-        if np.max(yaw_rate) > self.max_yaw_rate * (1 + 1e-9):
-            k = int(np.argmax(yaw_rate))
-            raise LimitError(f"{self.name}: trajectory yaw rate {vel[k, 3]:.4f} rad/s at t = {t[k]:.3f} s exceeds "
-                             f"max_yaw_rate {self.max_yaw_rate:g} rad/s")
-        self._check_following(t, vel)
-
-    def _check_following(self, t: np.ndarray, vel: np.ndarray) -> None:
-        step = self.max_accel * self.period
-        # from rest before the start, to rest after the end (the arm decelerates at max_accel)
-        settle = int(math.ceil(self.max_speed / self.max_accel / self.period)) + 1
-        full = np.vstack([np.zeros((1, 4)), vel, np.zeros((settle, 4))])
-        dv = np.diff(full, axis=0)
-        limit = step * (1 + 1e-9)
-        if np.max(np.linalg.norm(dv[:, :3], axis=1)) <= limit and np.max(np.abs(dv[:, 3])) <= limit:
-            return  # the ramp-limited arm matches the trajectory exactly
-        dt = self.period
-        vx = vy = vz = w = 0.0
-        lx = ly = lz = lw = 0.0
-        worst, worst_yaw, first = 0.0, 0.0, None
-        for k, (tx, ty, tz, tw) in enumerate(full[1:].tolist()):
-            dx, dy, dz = tx - vx, ty - vy, tz - vz
-            n = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if n > step:
-                dx, dy, dz = dx * step / n, dy * step / n, dz * step / n
-            vx, vy, vz = vx + dx, vy + dy, vz + dz
-            w += max(-step, min(step, tw - w))
-            lx, ly, lz, lw = lx + (tx - vx) * dt, ly + (ty - vy) * dt, lz + (tz - vz) * dt, lw + (tw - w) * dt
-            lag = math.sqrt(lx * lx + ly * ly + lz * lz)
-            worst, worst_yaw = max(worst, lag), max(worst_yaw, abs(lw))
-            if first is None and (lag > FOLLOW_TOLERANCE or abs(lw) > YAW_FOLLOW_TOLERANCE):
-                first = t[min(k, t.size - 1)]
-        if first is not None:
-            raise LimitError(
-                f"{self.name}: trajectory needs more acceleration than max_accel {self.max_accel:g} m/s^2 "
-                f"(rad/s^2 for yaw): the arm would lag up to {worst * 1e3:.2f} mm / {worst_yaw * 1e3:.1f} mrad "
-                f"behind, first beyond {FOLLOW_TOLERANCE * 1e3:g} mm / {YAW_FOLLOW_TOLERANCE * 1e3:g} mrad at "
-                f"t = {first:.3f} s")
+        """Workspace, speed, yaw rate and acceleration as following lag (drivers.ur.limits)."""
+        check_trajectory(trajectory, self.workspace, self.max_speed, self.max_yaw_rate, self.max_accel, self.period,
+                         self.name)
 
     def _require_connected(self) -> None:
-        if self._control is None:
-            raise StageError(f"{self.name}: not connected")
-        if self._fault is not None:
-            raise StageError(*self._fault.args)
+        self._support.require(self._control)
 
     def _after_pending_stop(self) -> None:
         """A stop() issued before a new command must not cancel it: let the driver thread take it first."""
         deadline = time.monotonic() + 10 * STUCK_THREAD
-        while self._stop_requested and self._fault is None and time.monotonic() < deadline:
+        while self._stop_requested and self._support.fault is None and time.monotonic() < deadline:
             time.sleep(self.period / 2)
 
     def move_to(self, pose: Sequence[float], timeout: float = 30.0) -> None:
@@ -505,7 +354,7 @@ class URStage:
         self._require_connected()
         self._after_pending_stop()
         position = self._origin + [x, y, z]
-        rotation = _matrix_to_rotvec(_rot_z(yaw) @ self._reference)
+        rotation = matrix_to_rotvec(rot_z(yaw) @ self._reference)
         done = threading.Event()
         with self._lock:
             if self._mode != _IDLE:
@@ -520,8 +369,7 @@ class URStage:
             if time.monotonic() > deadline:
                 self.stop()
                 raise StageError(f"{self.name}: move_to {list(pose)} did not arrive within {timeout:g} s")
-        if self._fault is not None:
-            raise StageError(*self._fault.args)
+        self._support.raise_fault()
         if self._move_stopped:
             raise StageError(f"{self.name}: move_to {list(pose)} interrupted by stop()")
 
@@ -548,20 +396,12 @@ class URStage:
             self._mode = _RUNNING
 
     def poll(self) -> list[StageSample]:
-        if self._control is None:
-            raise StageError(f"{self.name}: not connected")
+        self._support.require(self._control, fault=False)
         self._check_stuck()
-        with self._lock:
-            samples = list(self._samples)
-            self._samples.clear()
-        if self._fault is not None and (not samples or self._fault_seen):
-            raise StageError(*self._fault.args)
-        if self._fault is not None:
-            self._fault_seen = True  # hand over what arrived before the fault; raise on the next call
-        return samples
+        return self._support.take()
 
     def _check_stuck(self) -> None:
-        if self._thread is not None and self._thread.is_alive() and self._fault is None:
+        if self._thread is not None and self._thread.is_alive() and self._support.fault is None:
             stuck = time.monotonic() - self._heartbeat
             if stuck > STUCK_THREAD:
                 self._fail(StageError(f"{self.name}: driver blocked in a ur_rtde call for {stuck:.1f} s "
@@ -585,20 +425,18 @@ class URStage:
             "frequency": self.frequency, "max_speed": self.max_speed, "max_accel": self.max_accel,
             "max_yaw_rate": self.max_yaw_rate, "workspace": [list(c) for c in self.workspace],
             "base_pose": self.base_pose, "origin": self._origin.tolist(),
-            "reference_rotation": _matrix_to_rotvec(self._reference),
+            "reference_rotation": matrix_to_rotvec(self._reference),
             "position_gain": POSITION_GAIN, "clock_offset": self._offset.offset if self._offset.known else None,
         }
 
     # -- the driver thread ---------------------------------------------------------------------
     def _fail(self, error: StageError) -> None:
         """Record the first fault and stop the arm if the link still works (bounded wait)."""
+        # only the message is kept (StageSupport.fail): a traceback would pin the ur_rtde objects,
+        # whose destructors hold the GIL, until the cyclic GC frees them at a random moment
+        if not self._support.fail(error):
+            return
         with self._lock:
-            if self._fault is not None:
-                return
-            # keep only the message: a traceback would pin the driver's frames, and with them the ur_rtde
-            # objects, until the cyclic GC frees them at a random moment, holding the GIL ~1 s in their
-            # destructors; poll() and friends raise fresh copies
-            self._fault = StageError(*error.args)
             self._mode, self._plan = _IDLE, None
             done, self._move_done = self._move_done, None
         if done is not None:
@@ -643,9 +481,8 @@ class URStage:
             sample = self._to_sample(*reading)
             speed = receive.getActualTCPSpeed()
             self._last_speed = math.sqrt(speed[0] ** 2 + speed[1] ** 2 + speed[2] ** 2)
-            with self._lock:
-                self._samples.append(sample)
-                self._last = sample
+            self._support.deliver([sample])
+            self._last = sample
         elif time.monotonic() - self._last_data_host > STALE_DATA:
             raise StageError(f"{self.name}: no RTDE data for {STALE_DATA:g} s (controller frozen or link down)")
         bits = receive.getSafetyStatusBits()
@@ -717,13 +554,13 @@ class URStage:
         target, yaw = self._move_target
         here = self._last
         error = math.dist(np.asarray(here.pose[:3]) + self._origin, target[:3])
-        yaw_error = abs(_wrap(here.pose[3] - yaw))
+        yaw_error = abs(wrap(here.pose[3] - yaw))
         if error > MOVE_TOLERANCE or yaw_error > YAW_MOVE_TOLERANCE:
             if not final:
                 return
             raise StageError(f"{self.name}: moveL ended {error * 1e3:.2f} mm / {yaw_error * 1e3:.1f} mrad "
                              f"from its target")
-        self._yaw_near = yaw + _wrap(here.pose[3] - yaw)  # report yaw on the branch that was asked for
+        self._yaw_near = yaw + wrap(here.pose[3] - yaw)  # report yaw on the branch that was asked for
         with self._lock:
             self._last = StageSample(here.t, (*here.pose[:3], self._yaw_near), here.device_t)
             self._mode = _IDLE
