@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from drivers.interfaces import CameraError, Clock, Frame
+from drivers.spec import SpecError, SpecOptions
 
 _JOIN_TIMEOUT = 2.0  # s to wait for the capture thread on close
 
@@ -51,6 +52,16 @@ class OpenCVCamera:
         self._thread: threading.Thread | None = None
         # files with realtime_file: clock time of frame 0
         self._t0: float | None = None
+
+    @classmethod
+    def from_spec(cls, target: str, options: dict[str, str], clock: Clock, *, width: int | None = None,
+                  height: int | None = None, fps: float | None = None, **_) -> "OpenCVCamera":
+        """`opencv:INDEX` (a V4L2 device) or `opencv:PATH_OR_URL`; no options. width/height/fps:
+        the protocol's capture, asked of the device."""
+        if not target:
+            raise SpecError("opencv camera: give a device index, file or URL, e.g. opencv:0")
+        SpecOptions(options, f"opencv:{target}").done()
+        return cls(int(target) if target.isdigit() else target, clock, width=width, height=height, fps=fps)
 
     # -- Camera protocol ----------------------------------------------------------------------
 

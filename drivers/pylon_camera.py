@@ -217,8 +217,10 @@ class PylonCamera:
 
     @classmethod
     def from_spec(cls, target: str, options: dict[str, str], clock: Clock, *, width: int | None = None,
-                  height: int | None = None, fps: float | None = None) -> "PylonCamera":
-        """`pylon[:SERIAL]?OPTIONS`: target is the serial ('' = the first camera found)."""
+                  height: int | None = None, fps: float | None = None, **_) -> "PylonCamera":
+        """`pylon[:SERIAL]?OPTIONS`: target is the serial ('' = the first camera found).
+        width/height/fps: the protocol's capture (the defaults of roi and fps); other keywords of
+        drivers.registry's camera call are for simulated cameras."""
         camera = cls(target or None, clock, parse_options(options, width=width, height=height, fps=fps))
         camera.requested = dict(options)
         return camera

@@ -15,6 +15,8 @@ import cv2
 import numpy as np
 
 from drivers.interfaces import Clock, Frame
+from drivers.sim.reported_pose import pose_source_for
+from drivers.spec import SpecError, SpecOptions
 
 
 @dataclass(frozen=True)
@@ -34,6 +36,23 @@ class SimCameraSettings:
 
 class SimCamera:
     """Implements drivers.interfaces.Camera by rendering the scene at each exposure time."""
+
+    @classmethod
+    def from_spec(cls, target: str, options: dict[str, str], clock: Clock, *, stage, view, seed: int = 0,
+                  **_) -> "SimCamera":
+        """`sim[?drop=P&jitter=S&noise=G]`: the protocol's view (drivers.registry.SceneView) of the
+        marks on `stage`; drop: probability a frame is lost, jitter: stamp error (s, 1 sigma),
+        noise: sensor noise (grey levels)."""
+        if target:
+            raise SpecError(f"sim camera: takes no target, got {target!r}")
+        read = SpecOptions(options, "sim camera")
+        settings = SimCameraSettings(
+            width=view.width, height=view.height, fps=view.fps, marker_radius=view.marker_radius,
+            drop_probability=read.number("drop", 0.0), timestamp_jitter=read.number("jitter", 0.0),
+            noise_sigma=read.number("noise", SimCameraSettings.noise_sigma))
+        read.done()
+        return cls(clock, pose_source_for(stage), view.stage_to_image, view.principal_point, view.markers,
+                   settings, seed=seed)
 
     def __init__(self, clock: Clock, pose_source: Callable[[float], np.ndarray], stage_to_image: np.ndarray,
                  principal_point: tuple[float, float], markers: np.ndarray,

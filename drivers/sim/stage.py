@@ -13,6 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from drivers.interfaces import Clock, StageError, StageLimits, StageSample, Trajectory
+from drivers.spec import SpecError, SpecOptions
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,15 @@ PRESETS: dict[str, SimStageSettings] = {
 
 class SimStage:
     """Implements drivers.interfaces.Stage without hardware."""
+
+    @classmethod
+    def from_spec(cls, target: str, options: dict[str, str], clock: Clock, *, seed: int = 0, **_) -> "SimStage":
+        """`sim[:PRESET]` (PRESETS; default nanocube); no options."""
+        preset = target or "nanocube"
+        if preset not in PRESETS:
+            raise SpecError(f"sim stage: unknown simulated stage {preset!r} (known: {', '.join(PRESETS)})")
+        SpecOptions(options, f"sim:{preset}").done()
+        return cls(clock, PRESETS[preset], seed=seed, model=f"simulated {preset}")
 
     def __init__(self, clock: Clock, settings: SimStageSettings = SimStageSettings(), seed: int = 0,
                  model: str = "simulated NanoCube (P-611.3-like)"):

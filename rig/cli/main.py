@@ -215,6 +215,8 @@ def cmd_sim(args) -> int:
 # ---- parser --------------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
+    from drivers.registry import camera_help, stage_help
+
     parser = _Parser(prog="rig", description="Run and analyse motion-estimation experiments on a stage + camera rig.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -223,10 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Run PROTOCOL on the chosen stage and camera (default: the simulated rig), "
                                      "log everything to MCAP, print expected vs estimated, write a PNG plot.")
     run.add_argument("protocol", help="protocol script, e.g. protocols/nanocube_translation_x.py")
-    run.add_argument("--stage", default="sim", help="sim | sim:ur | pi:/dev/ttyUSB0[?baud=115200&mode=wave] | "
-                                                     "pi:socket://HOST:PORT | ur:HOST (default: sim)")
-    run.add_argument("--camera", default="sim", help="sim[?drop=P&jitter=S&noise=G] | opencv:INDEX | "
-                                                      "opencv:PATH_OR_URL (default: sim)")
+    run.add_argument("--stage", default="sim", help=f"{stage_help()} (default: sim)")
+    run.add_argument("--camera", default="sim", help=f"{camera_help()} (default: sim)")
     run.add_argument("--out", help="MCAP file to write (default: logs/<protocol>_<time>.mcap)")
     run.add_argument("--plot", help="PNG plot to write (default: next to the log)")
     run.add_argument("--realtime", action="store_true", help="pace a simulated run in real time")

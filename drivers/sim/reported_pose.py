@@ -1,0 +1,48 @@
+"""Where a simulated camera sees the stage: the true pose of a simulated stage, else what the
+(possibly simulated) controller reports, so hardware-in-the-loop runs image the real motion."""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from drivers.interfaces import Stage
+
+
+def pose_source_for(stage: Stage) -> Callable[[float], np.ndarray]:
+    """pose(t) at exposure time t for the camera to image."""
+    true_pose = getattr(stage, "true_pose", None)
+    if true_pose is not None:
+        return true_pose
+    return ReportedPose(stage)
+
+
+class ReportedPose:
+    """The controller's latest reported pose, carried forward to the exposure time.
+
+    A report is a few ms old when it arrives (RTDE streams every controller cycle; a POS? reply
+    takes a round trip), and at the image speeds of the protocols a few ms is a visible velocity
+    error. The velocity between the last two reports extrapolates it, for at most
+    MAX_EXTRAPOLATION s.
+    """
+
+    MAX_EXTRAPOLATION = 0.05
+
+    def __init__(self, stage: Stage):
+        self.stage = stage
+        self._previous = None
+        self._latest = None
+
+    def __call__(self, t: float) -> np.ndarray:
+        sample = self.stage.actual()
+        if self._latest is None or sample.t > self._latest.t:
+            self._previous, self._latest = self._latest, sample
+        latest = np.asarray(self._latest.pose, dtype=float)
+        if self._previous is None:
+            return latest
+        span = self._latest.t - self._previous.t
+        ahead = min(max(t - self._latest.t, 0.0), self.MAX_EXTRAPOLATION)
+        if not 0 < span <= 0.1:
+            return latest
+        velocity = (latest - np.asarray(self._previous.pose, dtype=float)) / span
+        return latest + velocity * ahead
