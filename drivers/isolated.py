@@ -11,9 +11,14 @@ The child owns the real driver object and answers one call at a time over a pipe
 use the call pipe: it writes one byte to a pipe of its own, which a thread in the child turns
 into the driver's stop(), so it stays immediate and safe from a signal handler even while another
 call is waiting (a multiprocessing.Event is not: its set() waits for the waiter, forever if the
-child died waiting). The child
-ignores SIGINT (Ctrl-C belongs to the rig, which stops the stage itself) and stops and closes the
-driver if the rig goes away.
+child died waiting).
+
+Signals. The child shares the rig's process group, so a Ctrl-C, a closed terminal (SIGHUP) or
+the quit key (SIGQUIT) reach it too: it ignores them, as they belong to the rig, which stops the stage
+and closes it through the pipe. SIGTERM (multiprocessing's terminate(), a kill of the group)
+stops and closes the driver before the child ends. If the rig goes away without a word (even
+SIGKILL), the pipe ends and the child stops and closes the driver itself; only if the child dies
+too does the controller's own watchdog have to stop the arm.
 """
 from __future__ import annotations
 
@@ -34,7 +39,9 @@ def _serve(conn, stop_requests, module: str, cls: str, args: tuple, kwargs: dict
     """The child: build the driver on the shared monotonic clock and run calls until close."""
     from drivers.clock import MonotonicClock
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for signum in (signal.SIGINT, signal.SIGHUP, signal.SIGQUIT):
+        signal.signal(signum, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
     try:
         stage = getattr(importlib.import_module(module), cls)(*args, MonotonicClock(), **kwargs)
     except Exception as error:
@@ -47,28 +54,45 @@ def _serve(conn, stop_requests, module: str, cls: str, args: tuple, kwargs: dict
             try:
                 stop_requests.recv_bytes()
             except (EOFError, OSError):
-                return  # the rig is gone; the main loop stops the driver
+                gone = True  # the rig is gone: stop now, even while the main loop waits in a call
+            else:
+                gone = False
             try:
                 stage.stop()
             except Exception:
                 pass  # the next call reports the fault
+            if gone:
+                return  # the main loop closes the driver once its call returns
 
     threading.Thread(target=stopper, name="stop requests", daemon=True).start()
-    while True:
-        try:
-            method, call_args = conn.recv()
-        except (EOFError, OSError):  # the rig is gone: leave nothing moving
+    closed = False
+    try:
+        while not closed:
+            try:
+                method, call_args = conn.recv()
+            except (EOFError, OSError):  # the rig is gone: leave nothing moving
+                return
+            try:
+                closed = method == "close"  # answered, then the child ends (a failed close included)
+                if closed:
+                    stage.stop()  # here, not by the stop thread: stop strictly before close
+                reply = ("ok", getattr(stage, method)(*call_args))
+            except Exception as error:
+                reply = ("error", type(error).__name__, str(error))
+            try:
+                conn.send(reply)
+            except OSError:  # the rig died during the call: nobody to answer
+                return
+            except Exception as error:  # a result that cannot be pickled
+                conn.send(("error", type(error).__name__, str(error)))
+    finally:  # the rig gone or a SIGTERM: leave nothing moving
+        if not closed:
             stage.stop()
             stage.close()
-            return
-        try:
-            if method == "close":
-                stage.stop()  # here, not by the stop thread: stop strictly before close
-            conn.send(("ok", getattr(stage, method)(*call_args)))
-        except Exception as error:
-            conn.send(("error", type(error).__name__, str(error)))
-        if method == "close":
-            return
+
+
+def _exit_on_sigterm(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
 
 
 class IsolatedStage:

@@ -280,6 +280,8 @@ class PIStage:
             tau = max(k * period, self.clock.now() - t0) if k < last else trajectory.duration
             command = self._mov(sample(trajectory, np.array([tau]))[0])
             with client.lock:
+                if self._halt.is_set():  # stop() came while we sampled: no setpoint after it
+                    break
                 client.send(command)
                 if k % check_every == 0 or k == last:
                     client.check_error(command)
@@ -323,6 +325,8 @@ class PIStage:
             return
         start = "WGO " + " ".join(f"{g} 1" for g in self._generators)
         with client.lock:
+            if self._halt.is_set():  # stop() came while we waited for t0: never start the wave
+                return
             client.send(start)
             t_start = self.clock.now()
             self._wave_active = True
@@ -358,7 +362,15 @@ class PIStage:
         return self._support.take()
 
     def stop(self) -> None:
-        """#24 (stop all, immediate) and WGO gen 0 if a wave was started. Idempotent, any thread."""
+        """Stop all motion now. Idempotent; safe from any thread and from a signal handler.
+
+        The halt flag ends the driver thread's loop. #24 (stop all: the axes and, on the E-727, the
+        wave generators) goes out at once, without the lock, even between the bytes of another
+        thread's exchange. Then, holding the lock (bounded by the timeout), #24 again, which
+        cancels a setpoint the streaming thread sent between its last halt check and the first
+        #24, and WGO n 0 for every generator if a wave was started, so the generators are off
+        whatever #24 does. Once this holds the lock the thread sees the flag before it sends
+        anything more, so no motion command follows stop()."""
         self._halt.set()
         client = self._client
         if client is None:
@@ -367,14 +379,17 @@ class PIStage:
             client.stop_all()
         except StageError:
             return  # the link is gone; nothing more can reach the controller
-        if self._wave_active and client.lock.acquire(timeout=self.timeout):
-            try:
+        if not (self._running() or self._wave_active) or not client.lock.acquire(timeout=self.timeout):
+            return
+        try:
+            client.stop_all()
+            if self._wave_active:
                 client.send("WGO " + " ".join(f"{g} 0" for g in self._generators))
                 self._wave_active = False
-            except StageError:
-                pass  # #24 already stopped the generators; the link died after it
-            finally:
-                client.lock.release()
+        except StageError:
+            pass  # the link died after the first #24, which already stopped everything
+        finally:
+            client.lock.release()
 
 
 def _pose(values_um: Sequence[float]) -> tuple[float, float, float, float]:
