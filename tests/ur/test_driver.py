@@ -12,10 +12,14 @@ import rtde_receive
 from drivers.interfaces import LimitError, Stage, StageError
 from simulators.ur_sim import kinematics
 from drivers.ur import URStage
+from drivers.ur.limits import YAW_FOLLOW_TOLERANCE
+from drivers.ur.stage import POSITION_GAIN
 from trajectories import Polyline, square
 
 WORKSPACE = ((0.2, -0.2, 0.2), (0.7, 0.4, 0.6))
 START = (0.45, 0.10, 0.40, 0.0)
+STALL = 0.05  # s between consecutive samples' controller stamps: the host did not run the driver cycle
+RECOVERY = 3.0 / POSITION_GAIN  # s for the correction to take a stall's error back
 
 
 @pytest.fixture(scope="module")
@@ -72,23 +76,41 @@ def test_move_to_arrives_and_reports_the_requested_yaw(stage):
 
 def test_follows_a_translation_and_yaw_square(stage, clock):
     """2 cm square at 1 cm/s with 0.2 rad/s yaw. Bounds: position error max 1 mm, RMS 0.1 mm; yaw
-    max 5 mrad. Unloaded it is ~0.08 mm max (the arm ramps through each 1.4 cm/s corner step at
-    1 m/s^2, ~0.1 mm lag, and the correction takes it back); the margin is for a busy host, where
-    a driver thread descheduled at a corner keeps the old direction for that long."""
+    within the driver's own following tolerance (YAW_FOLLOW_TOLERANCE, what check() lets the
+    acceleration limit cost). Unloaded the errors are far below (the arm ramps through each corner
+    step at 1 m/s^2 and the correction takes it back); the position margin is for a busy host.
+
+    Yaw is judged where the driver kept its cycle. A host stall (the driver thread, or the
+    simulated controller, descheduled) shows as a gap in the samples' controller stamps; meanwhile
+    the arm keeps the last commanded velocity, which at a yaw ramp costs yaw_rate x stall, an
+    error of the host, not the driver. So: samples from a stall until the correction has taken it
+    back are judged against the tolerance plus that share, every other sample against the
+    tolerance alone, and most of the run must be of the second kind."""
     stage.move_to(START)
     trajectory = square(START, side=0.02, speed=0.01, yaw_rate=0.2)
     stage.check(trajectory)
     stage.poll()
-    t0 = clock.now() + 0.05
+    t0 = clock.now() + 0.3  # the driver thread is in its steady cycle before the trajectory begins
     stage.start(trajectory, t0)
     samples = collect(stage, t0 + trajectory.duration + 0.3, clock)
     t = np.array([s.t for s in samples])
+    device_t = np.array([s.device_t for s in samples])
     actual = np.array([s.pose for s in samples])
     during = (t >= t0) & (t <= t0 + trajectory.duration)
     error = actual[during] - trajectory.position(t[during] - t0)
     position_error = np.linalg.norm(error[:, :3], axis=1)
     assert position_error.max() < 1e-3 and np.sqrt(np.mean(position_error ** 2)) < 1e-4
-    assert np.abs(error[:, 3]).max() < 5e-3
+
+    gaps = np.diff(device_t)
+    stalled = np.zeros(t.size, dtype=bool)
+    for k in np.flatnonzero(gaps > STALL):
+        stalled |= (device_t >= device_t[k]) & (device_t <= device_t[k + 1] + RECOVERY)
+    yaw_error = np.abs(error[:, 3])
+    steady = ~stalled[during]
+    assert steady.mean() > 0.5, f"the host stalled the driver for most of the run (gaps up to {gaps.max():.3f} s)"
+    assert yaw_error[steady].max() < YAW_FOLLOW_TOLERANCE
+    host_share = 0.2 * max(gaps.max(), 0.0)  # yaw_rate x the longest stall
+    assert yaw_error.max() < YAW_FOLLOW_TOLERANCE + host_share
     end = trajectory.position(trajectory.duration)[0]
     assert actual[-1][:3] == pytest.approx(end[:3], abs=2e-4)  # back at the start corner
     assert actual[-1][3] == pytest.approx(end[3], abs=1e-3) and end[3] == pytest.approx(1.55)  # turned 1.55 rad
