@@ -1,6 +1,7 @@
 """The hardware contract: the few verbs the runner may call on a stage, a camera and a clock.
 
-The runner only ever sees these Protocols, so a new driver touches no other file. Units are SI:
+The runner only ever sees these Protocols, so a new driver is one module plus one row in
+drivers.registry's table (its from_spec parses its own spec). Units are SI:
 positions in m, yaw in rad, times in s on the rig's one clock (see drivers.clock).
 
 A stage pose is a 4-vector ``[x, y, z, yaw]``. Stages without a yaw axis report yaw 0 and refuse
@@ -144,7 +145,23 @@ class Stage(Protocol):
         ...
 
     def stop(self) -> None:
-        """Stop all motion now. Immediate, idempotent, safe from any thread or a signal handler."""
+        """Stop all motion now. Immediate, idempotent, safe from any thread or a signal handler.
+
+        Nothing the driver sends after stop() moves the stage: streaming ends, a wave generator is
+        switched off, a robot gets its speed stop. What is left when the rig cannot call it at all
+        (SIGKILL, a power cut) differs per stage:
+
+        - UR (`ur:HOST`): the driver runs in a child process. SIGKILL of the rig alone: the child
+          sees its pipe end and stops and closes the driver itself. SIGKILL of both (the process
+          group, the OOM killer): the controller's RTDE watchdog, armed at connect, ends the control
+          script once its register goes unwritten for 0.5 s, and the arm stops. Both are tested
+          against the simulated controller (tests/ur/test_sigkill.py).
+        - PI E-727 (`pi:PORT`): the controller has no host watchdog. A trajectory streamed
+          setpoint by setpoint stops at the last setpoint (the stage holds there); a wave-mode run
+          keeps playing its wave table to the end (with WGC's cycle count, once) after the rig is
+          gone. Nothing on the host can stop it after SIGKILL; only a later client's #24 / WGO n 0.
+        - sim: in-process, it dies with the rig.
+        """
         ...
 
     def describe(self) -> dict:
