@@ -25,6 +25,8 @@ import serial
 from drivers.interfaces import Clock, LimitError, StageError, StageLimits, StageSample, Trajectory
 from drivers.pi_gcs.gcs import GCSClient, GCSProtocolError, parse_gcs_array
 from drivers.pi_gcs.profile import check_trajectory, rate_divider, sample
+from drivers.spec import SpecError, SpecOptions
+from drivers.stage_support import StageSupport
 
 UM_PER_M = 1e6  # the controller speaks um
 SERVO_TIME_PARAM = "0x0E000200"  # E-727: servo update time in s
@@ -34,6 +36,7 @@ PNT_CHUNK = 100  # wave points per WAV line, keeps lines far below the controlle
 DRR_CHUNK = 1000  # recorder rows per DRR? query
 START_TOLERANCE = 1e-6  # m: how far from the trajectory's start start() accepts the stage
 ERR_CHECK_RATE = 10.0  # Hz: ERR? during streaming (each MOV is not checked on its own)
+BUFFER_SECONDS = 120.0  # s of samples kept when nobody polls
 DEFAULT_MAX_ACCELERATION = 0.5  # m/s^2 per axis: well below a P-611.3's resonance-limited capability
 
 
@@ -70,11 +73,21 @@ class PIStage:
         self._servo_time: float | None = None
         self._thread: threading.Thread | None = None
         self._halt = threading.Event()
-        self._samples: list[StageSample] = []
-        self._samples_lock = threading.Lock()
-        self._fault: StageError | None = None
+        self._support = StageSupport(self._where, max_samples=int(BUFFER_SECONDS * max(self.rate_hz, 1.0)))
         self._wave_active = False
         self._wave_plan: dict | None = None
+
+    @classmethod
+    def from_spec(cls, target: str, options: dict[str, str], clock: Clock, **_) -> "PIStage":
+        """`pi:PORT[?baud=115200&rate=100&mode=stream|wave]`, PORT a serial device, a pty or
+        socket://HOST:PORT; rate: setpoints (stream) or wave/recorder samples (wave) per s."""
+        if not target:
+            raise SpecError("pi stage: give a port, e.g. pi:/dev/ttyUSB0 or pi:socket://127.0.0.1:50000")
+        read = SpecOptions(options, f"pi:{target}")
+        baud, rate = read.integer("baud", 115200), read.positive("rate", 100.0)
+        mode = read.choice("mode", ("stream", "wave"))
+        read.done()
+        return cls(target, clock, mode=mode, rate_hz=rate, baud=baud)
 
     # -- lifecycle -----------------------------------------------------------------------------
     def connect(self) -> None:
@@ -167,9 +180,8 @@ class PIStage:
 
     # -- checks and moves ----------------------------------------------------------------------
     def _require(self) -> GCSClient:
-        if self._client is None:
-            raise StageError(f"{self._where}: not connected")
-        return self._client
+        """The client; a fault of the last run does not block moves (start() clears it)."""
+        return self._support.require(self._client, fault=False)
 
     def _pairs(self, values: Sequence[object]) -> str:
         return " ".join(f"{a} {v}" for a, v in zip(self._axes, values))
@@ -228,9 +240,7 @@ class PIStage:
             raise StageError(f"{self._where}: stage is {off * 1e6:.3f} um from the trajectory's start "
                              f"{list(start[:3])} m; move_to it first")
         self._halt.clear()
-        self._fault = None
-        with self._samples_lock:
-            self._samples = []
+        self._support.reset()
         if self.mode == "stream":
             target = self._stream
         else:
@@ -247,15 +257,14 @@ class PIStage:
         try:
             target(trajectory, t0)
         except StageError as exc:
-            self._fault = exc
+            self._support.fail(exc)
             self.stop()
         except Exception as exc:  # a bug or a broken trajectory must still stop the stage
-            self._fault = StageError(f"{self._where}: driver thread failed: {exc!r}")
+            self._support.fail(StageError(f"{self._where}: driver thread failed: {exc!r}"))
             self.stop()
 
     def _deliver(self, samples: list[StageSample]) -> None:
-        with self._samples_lock:
-            self._samples.extend(samples)
+        self._support.deliver(samples)
 
     def _stream(self, trajectory: Trajectory, t0: float) -> None:
         client = self._require()
@@ -271,6 +280,8 @@ class PIStage:
             tau = max(k * period, self.clock.now() - t0) if k < last else trajectory.duration
             command = self._mov(sample(trajectory, np.array([tau]))[0])
             with client.lock:
+                if self._halt.is_set():  # stop() came while we sampled: no setpoint after it
+                    break
                 client.send(command)
                 if k % check_every == 0 or k == last:
                     client.check_error(command)
@@ -314,6 +325,8 @@ class PIStage:
             return
         start = "WGO " + " ".join(f"{g} 1" for g in self._generators)
         with client.lock:
+            if self._halt.is_set():  # stop() came while we waited for t0: never start the wave
+                return
             client.send(start)
             t_start = self.clock.now()
             self._wave_active = True
@@ -344,15 +357,20 @@ class PIStage:
                 self._wave_active = False
 
     def poll(self) -> list[StageSample]:
-        """Samples since the last call; raises the driver thread's StageError once it faulted."""
-        if self._fault is not None:
-            raise StageError(str(self._fault)) from self._fault
-        with self._samples_lock:
-            out, self._samples = self._samples, []
-        return out
+        """Samples since the last call; once the driver thread faulted, those before the fault,
+        then its StageError."""
+        return self._support.take()
 
     def stop(self) -> None:
-        """#24 (stop all, immediate) and WGO gen 0 if a wave was started. Idempotent, any thread."""
+        """Stop all motion now. Idempotent; safe from any thread and from a signal handler.
+
+        The halt flag ends the driver thread's loop. #24 (stop all: the axes and, on the E-727, the
+        wave generators) goes out at once, without the lock, even between the bytes of another
+        thread's exchange. Then, holding the lock (bounded by the timeout), #24 again, which
+        cancels a setpoint the streaming thread sent between its last halt check and the first
+        #24, and WGO n 0 for every generator if a wave was started, so the generators are off
+        whatever #24 does. Once this holds the lock the thread sees the flag before it sends
+        anything more, so no motion command follows stop()."""
         self._halt.set()
         client = self._client
         if client is None:
@@ -361,14 +379,17 @@ class PIStage:
             client.stop_all()
         except StageError:
             return  # the link is gone; nothing more can reach the controller
-        if self._wave_active and client.lock.acquire(timeout=self.timeout):
-            try:
+        if not (self._running() or self._wave_active) or not client.lock.acquire(timeout=self.timeout):
+            return
+        try:
+            client.stop_all()
+            if self._wave_active:
                 client.send("WGO " + " ".join(f"{g} 0" for g in self._generators))
                 self._wave_active = False
-            except StageError:
-                pass  # #24 already stopped the generators; the link died after it
-            finally:
-                client.lock.release()
+        except StageError:
+            pass  # the link died after the first #24, which already stopped everything
+        finally:
+            client.lock.release()
 
 
 def _pose(values_um: Sequence[float]) -> tuple[float, float, float, float]:

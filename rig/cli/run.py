@@ -5,6 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from drivers.registry import camera_help, stage_help
 from rig.cli.common import EXIT_OK, BadInput, Progress
 from rig.cli.live import add_live_options
 
@@ -83,9 +84,8 @@ def cmd_sim(args) -> int:
     return ur_main(args.rest)
 
 
-STAGE_HELP = ("sim | sim:ur | pi:/dev/ttyUSB0[?baud=115200&mode=wave] | pi:socket://HOST:PORT | ur:HOST "
-              "(default: sim)")
-CAMERA_HELP = "sim[?drop=P&jitter=S&noise=G] | opencv:INDEX | opencv:PATH_OR_URL | pylon[:SERIAL]?... (default: sim)"
+STAGE_HELP = f"{stage_help()} (default: sim)"
+CAMERA_HELP = f"{camera_help()} (default: sim)"
 
 
 def add_commands(sub) -> None:
