@@ -84,18 +84,14 @@ def cmd_sim(args) -> int:
     return ur_main(args.rest)
 
 
-STAGE_HELP = f"{stage_help()} (default: sim)"
-CAMERA_HELP = f"{camera_help()} (default: sim)"
-
-
 def add_commands(sub) -> None:
     """run, calibrate and sim."""
     run = sub.add_parser("run", help="run a protocol script and log it to MCAP",
                          description="Run PROTOCOL on the chosen stage and camera (default: the simulated rig), "
                                      "log everything to MCAP, print expected vs estimated, write a PNG plot.")
     run.add_argument("protocol", help="protocol script, e.g. protocols/nanocube_translation_x.py")
-    run.add_argument("--stage", default="sim", help=STAGE_HELP)
-    run.add_argument("--camera", default="sim", help=CAMERA_HELP)
+    run.add_argument("--stage", default="sim", help=f"{stage_help()} (default: sim)")  # from the driver tables
+    run.add_argument("--camera", default="sim", help=f"{camera_help()} (default: sim)")
     run.add_argument("-o", "--out", help="MCAP file to write (default: logs/<protocol>_<time>.mcap)")
     run.add_argument("--plot", help="PNG plot to write (default: next to the log)")
     run.add_argument("--realtime", action="store_true", help="pace a simulated run in real time")
