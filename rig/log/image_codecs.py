@@ -6,14 +6,22 @@ always a fresh writable array. Colour stays colour (bgr8 is reordered to rgb8); 
 to grey if they want. mono16 is brought to mono8 by a Mono16Scaler, one per stream, because the
 feature extractor (and the recorder) take 8-bit frames. Supporting another schema is one
 decorated function here; the log reader does not change.
+
+Sizes are claims until checked: every decoder checks width and height against rig.log.limits
+(MAX_IMAGE_SIDE, MAX_IMAGE_BYTES) before it allocates, a compressed image from its PNG or JPEG
+header, a raw one from its fields, whose data length must then match them exactly.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any, Callable
 
+import struct
+
 import cv2
 import numpy as np
+
+from rig.log import limits
 
 ImageDecoder = Callable[[Any], tuple[np.ndarray, str]]
 
@@ -73,6 +81,18 @@ def stamp_ns(msg: Any) -> int | None:
     return ns if ns > 0 else None
 
 
+def check_size(width: int, height: int, bytes_per_pixel: int, what: str) -> None:
+    """ValueError unless a width x height image is not empty and within the caps."""
+    if width <= 0 or height <= 0:
+        raise ValueError(f"{what} is {width}x{height}: empty")
+    if width > limits.MAX_IMAGE_SIDE or height > limits.MAX_IMAGE_SIDE:
+        raise ValueError(f"{what} is {width}x{height}, over the {limits.MAX_IMAGE_SIDE} px cap "
+                         "(rig.log.limits.MAX_IMAGE_SIDE): not decoded")
+    if width * height * bytes_per_pixel > limits.MAX_IMAGE_BYTES:
+        raise ValueError(f"{what} is {width}x{height} of {bytes_per_pixel} bytes per pixel, over the "
+                         f"{limits.MAX_IMAGE_BYTES} byte cap (rig.log.limits.MAX_IMAGE_BYTES): not decoded")
+
+
 def raw_to_array(width: int, height: int, encoding: str, step: int, data: bytes,
                  big_endian: bool = False) -> tuple[np.ndarray, str]:
     """Unpack a row-padded raw buffer (step bytes per row) to mono8, rgb8 or mono16 (native uint16)."""
@@ -83,10 +103,11 @@ def raw_to_array(width: int, height: int, encoding: str, step: int, data: bytes,
     sample = np.dtype(layout.sample)
     if big_endian:
         sample = sample.newbyteorder(">")
+    check_size(width, height, layout.channels * sample.itemsize, f"raw {encoding} image")
     row_bytes = width * layout.channels * sample.itemsize
-    if step < row_bytes or len(data) < step * height:
-        raise ValueError(f"raw {encoding} image {width}x{height}: step {step} and "
-                         f"{len(data)} data bytes are too small")
+    if step < row_bytes or len(data) != step * height:
+        raise ValueError(f"raw {encoding} image {width}x{height}: step {step} and {len(data)} data "
+                         f"bytes do not hold its {row_bytes} bytes per row")
     rows = np.frombuffer(data, np.uint8, count=step * height).reshape(height, step)[:, :row_bytes]
     pixels = rows.view(sample).reshape((height, width) if layout.channels == 1 else (height, width, layout.channels))
     if layout.reverse:
@@ -125,8 +146,54 @@ class Mono16Scaler:
         return bits if bits == 8 else min(16, max(10, bits + bits % 2))
 
 
+_PNG = b"\x89PNG\r\n\x1a\n"
+_PNG_CHANNELS = {0: 1, 2: 3, 3: 4, 4: 4, 6: 4}  # colour type -> channels decoded, at most
+# JPEG start-of-frame markers (every coding process); the others have no frame size
+_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+
+
+def compressed_size(data: bytes, fmt: str = "") -> tuple[int, int, int]:
+    """(width, height, bytes per decoded pixel) from a PNG or JPEG header, without decoding it;
+    UnsupportedImage for another format, ValueError for a header that does not say (damage, if
+    fmt names PNG or JPEG or nothing)."""
+    if data[:8] == _PNG:
+        if len(data) < 26 or data[12:16] != b"IHDR":
+            raise ValueError("PNG without its IHDR header")
+        width, height, bits, colour = struct.unpack(">IIBB", data[16:26])
+        return width, height, _PNG_CHANNELS.get(colour, 4) * (2 if bits == 16 else 1)
+    if data[:2] == b"\xff\xd8":
+        pos = 2
+        while pos + 4 <= len(data):
+            if data[pos] != 0xFF:
+                raise ValueError(f"JPEG marker expected at byte {pos}")
+            marker = data[pos + 1]
+            if marker == 0xFF:  # fill byte
+                pos += 1
+                continue
+            if marker in (0x01, *range(0xD0, 0xD8)):  # no length
+                pos += 2
+                continue
+            (length,) = struct.unpack_from(">H", data, pos + 2)
+            if marker in _SOF:
+                if pos + 10 > len(data):
+                    break
+                bits, height, width, components = struct.unpack_from(">BHHB", data, pos + 4)
+                return width, height, components * (2 if bits > 8 else 1)
+            if marker == 0xDA:  # scan data before any frame header
+                break
+            pos += 2 + length
+        raise ValueError("JPEG without a frame header")
+    what = f"compressed image (format {fmt!r}) starts with {bytes(data[:8])!r}"
+    if not fmt or any(name in fmt.lower() for name in ("png", "jpeg", "jpg")):
+        raise ValueError(f"{what}: not a PNG or JPEG header")
+    raise UnsupportedImage(f"{what}: only PNG and JPEG are read")
+
+
 def compressed_to_array(data: bytes, fmt: str) -> tuple[np.ndarray, str]:
-    """Decode PNG/JPEG bytes (detected from the data; fmt is only quoted in errors)."""
+    """Decode PNG/JPEG bytes (detected from the data; fmt is only quoted in errors), the size in
+    the header checked against the caps first."""
+    width, height, per_pixel = compressed_size(data, fmt)
+    check_size(width, height, per_pixel, f"compressed image (format {fmt!r})")
     image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise ValueError(f"cannot decode compressed image (format {fmt!r}, {len(data)} bytes)")

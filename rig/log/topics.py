@@ -4,11 +4,15 @@ Protobuf topics carry Foxglove schemas (their FileDescriptorSet is the MCAP sche
 carry a jsonschema so Foxglove can browse and plot them. The payload fields are the contract in
 DESIGN.md ("MCAP contract"), extended compatibly: every JSON payload has its t (rig clock, s) and
 the per-frame ones their frame seq. Numbers that are not finite are written as null.
+
+The same descriptions are what the reader checks payloads and metadata values against
+(rig.log.shape), so a malformed field costs its message or value, not the log. METADATA describes
+the records a run writes, key by key: a record may hold keys not listed, and need not hold all.
 """
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
@@ -27,6 +31,11 @@ class Topic:
     schema_encoding: str  # "protobuf" | "jsonschema"
     schema_data: bytes
     proto: Any = None
+    json_schema: dict | None = field(default=None, compare=False, hash=False)  # JSON topics
+
+
+JSON_KEYS = "_json"
+"""Metadata key listing (as a JSON array) the keys whose values were JSON-encoded."""
 
 
 def _proto_topic(name: str, message_class: Any) -> Topic:
@@ -43,14 +52,14 @@ def _json_topic(name: str, schema_name: str, properties: dict, description: str)
         "properties": properties,
         "required": list(properties),
     }
-    return Topic(name, schema_name, "json", "jsonschema", json.dumps(schema).encode())
+    return Topic(name, schema_name, "json", "jsonschema", json.dumps(schema).encode(), json_schema=schema)
 
 
 _NUMBER = {"type": ["number", "null"]}
 _POSE = {"type": "array", "items": _NUMBER, "minItems": 4, "maxItems": 4,
          "description": "[x, y, z] in m, yaw in rad"}
 _T = {"type": "number", "description": "rig clock, s"}
-_SEQ = {"type": "integer", "description": "frame sequence number"}
+_SEQ = {"type": "integer", "minimum": 0, "maximum": (1 << 32) - 1, "description": "frame sequence number"}
 _PARAMS = {"type": "object", "additionalProperties": _NUMBER,
            "description": "parameter name -> value in the model's units (rad/s, px/s)"}
 
@@ -94,3 +103,40 @@ EXPECTED = _json_topic(
     {"t": _T, "seq": _SEQ, "params": _PARAMS},
     "Motion parameters implied by the commanded profile and the calibration",
 )
+
+JSON_TOPICS = (STAGE_COMMAND, STAGE_ACTUAL, FEATURES, ESTIMATE, EXPECTED)
+"""Every JSON topic rig writes, by name in JSON_BY_NAME."""
+JSON_BY_NAME = {topic.name: topic for topic in JSON_TOPICS}
+
+
+def _record(**properties: dict) -> dict:
+    return {"type": "object", "properties": properties}
+
+
+_STRING = {"type": "string"}
+_FINITE = {"type": "number"}
+_PAIR = {"type": "array", "items": _FINITE, "minItems": 2, "maxItems": 2}
+_ANY_OBJECT = {"type": "object"}
+
+METADATA = {
+    "clock": _record(time_offset=_FINITE, time_offset_ns={"type": "integer"}, clock=_STRING,
+                     virtual={"type": "boolean"}),
+    "rig": _record(version=_STRING, git_revision=_STRING, python=_STRING, platform=_STRING),
+    "protocol": _record(name=_STRING, file=_STRING, sha256=_STRING, description=_STRING,
+                        duration_s=_FINITE, transient_s=_FINITE,
+                        start_m={"type": "array", "items": _FINITE, "minItems": 4, "maxItems": 4},
+                        segments={"type": "array", "items": {
+                            "type": "array", "minItems": 3, "maxItems": 3,
+                            "items": {"type": ["string", "number"]}}}),
+    "calibration": _record(matrix={"type": "array", "minItems": 2, "maxItems": 2, "items": {
+                               "type": "array", "items": _FINITE, "minItems": 3, "maxItems": 3}},
+                           principal_point=_PAIR, units=_STRING),
+    "capture": _record(width={"type": "integer", "minimum": 1}, height={"type": "integer", "minimum": 1},
+                       fps=_FINITE, markers_m={"type": "array", "items": _PAIR}),
+    "estimator": _record(name=_STRING, model=_STRING, settings=_ANY_OBJECT, features=_ANY_OBJECT,
+                         effective=_ANY_OBJECT),
+    "hardware": _record(stage=_ANY_OBJECT, camera=_ANY_OBJECT, clock=_STRING),
+    "run": _record(profile_start_s=_FINITE, lead_s=_FINITE, tail_s=_FINITE),
+}
+"""The metadata records of a run: name -> the shape of each of its keys' values (after the
+JSON-encoded ones are decoded)."""

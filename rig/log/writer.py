@@ -43,7 +43,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 from drivers.interfaces import Clock, Frame, StageSample
 from rig import __version__
 from rig.log import topics
-from rig.log.topics import Topic
+from rig.log.topics import JSON_KEYS, Topic
 
 ZSTD_LEVEL = 1
 """On camera-like frames (benchmarks/bench_log.py's) zstd's default level 3 compresses 1 MiB
@@ -63,32 +63,30 @@ def _use_zstd_level(level: int) -> None:
 
 _use_zstd_level(ZSTD_LEVEL)
 
-JSON_KEYS = "_json"
-"""Metadata key listing (as a JSON array) the keys whose values were JSON-encoded."""
-
 _LOG_LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "error": Log.ERROR}
 _IMAGE_CHANNELS = {"mono8": 1, "rgb8": 3}
 _MARKER_COLOR = Color(r=0.1, g=0.9, b=0.2, a=1.0)
 _MARKER_DIAMETER = 12.0  # px
 
 
-def _jsonable(value: Any) -> Any:
-    """value as plain JSON types: numpy arrays/scalars -> lists/numbers, non-finite -> None."""
+def jsonable(value: Any) -> Any:
+    """value as plain JSON types: numpy arrays/scalars -> lists/numbers, non-finite -> None (so
+    json.dumps(..., allow_nan=False) writes strict JSON)."""
     if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
+        return jsonable(value.tolist())
     if isinstance(value, np.generic):
-        return _jsonable(value.item())
+        return jsonable(value.item())
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     return value
 
 
 def _json_bytes(payload: dict) -> bytes:
-    return json.dumps(_jsonable(payload), allow_nan=False, separators=(",", ":")).encode()
+    return json.dumps(jsonable(payload), allow_nan=False, separators=(",", ":")).encode()
 
 
 def _vector(name: str, values: Any, length: int) -> list:
@@ -153,7 +151,7 @@ class Recorder:
             if isinstance(value, str):
                 record[key] = value
             else:
-                record[key] = json.dumps(_jsonable(value), allow_nan=False)
+                record[key] = json.dumps(jsonable(value), allow_nan=False)
                 encoded.append(key)
         if JSON_KEYS in record:
             raise ValueError(f"metadata key {JSON_KEYS!r} is reserved")
