@@ -1,16 +1,19 @@
 """`rig info LOG [--verify]`: what a log holds, from its index; on its own so it loads only the
-log reader (0.2 s), not the analysis."""
+log reader, not the analysis."""
 from __future__ import annotations
 
 import json
 
 from rig.log.reader import LogReader
+from rig.log.text import printable
+from rig.log.writer import jsonable
 
 
 def cmd_info(args) -> int:
     """Topics, counts and metadata from the index. --verify reads every chunk as well, as the
     index cannot show a chunk gone bad: exit 1 if it finds damage (a finding about the log, like a
-    failed check; exit 2 stays for input that is not a readable MCAP log)."""
+    failed check; exit 2 stays for input that is not a readable MCAP log). Names and values from
+    the log are printed escaped (printable), so none can drive the terminal; --json is strict."""
     with LogReader(args.log) as reader:
         summary = reader.summary()
         meta = reader.metadata()
@@ -18,18 +21,19 @@ def cmd_info(args) -> int:
         losses = reader.verify() if args.verify else reader.losses
     code = 1 if args.verify and losses else 0
     if args.json:
-        print(json.dumps({"summary": summary, "metadata": meta, "losses": losses}, default=str))
+        print(json.dumps(jsonable({"summary": summary, "metadata": meta, "losses": losses}),
+                         allow_nan=False, default=str))
         return code
-    print(f"{args.log}")
+    print(printable(args.log))
     print(f"  duration {summary['duration']:.3f} s, {summary['messages']} messages"
           + ("" if summary.get("complete", True) else "  (file not finished cleanly: recovered by scanning)"))
     for topic in summary["topics"]:
-        print(f"  {topic['topic']:<22} {topic['schema']:<28} {topic['count']:>7}")
+        print(f"  {printable(topic['topic']):<22} {printable(topic['schema']):<28} {topic['count']:>7}")
     for name, values in meta.items():
-        text = json.dumps(values, default=str)
-        print(f"  [{name}] {text if len(text) < 160 else text[:157] + '...'}")
+        text = json.dumps(jsonable(values), allow_nan=False, default=str)
+        print(f"  [{printable(name)}] {text if len(text) < 160 else text[:157] + '...'}")
     for loss in losses:
-        print(f"  note: {loss}")
+        print(f"  note: {printable(loss)}")
     if args.verify and not losses:
         print("  verified: every chunk and attachment read back intact")
     return code

@@ -335,7 +335,7 @@ class Container:
         cap = limits.MAX_RECORD_BYTES if big else limits.MAX_INDEX_RECORD_BYTES
         if length > cap and opcode != Opcode.MESSAGE_INDEX:  # a message index is only counted
             raise _Unreadable(f"{_name(opcode)} of {length} bytes, over the {cap} byte cap "
-                              f"(rig.log.limits.{'MAX_RECORD_BYTES' if big else 'MAX_INDEX_RECORD_BYTES'})")
+                              f"(limits.{'MAX_RECORD_BYTES' if big else 'MAX_INDEX_RECORD_BYTES'})")
         if opcode == Opcode.CHUNK and length >= 24:  # its declared size, before reading its data
             file.seek(offset + _RECORD_HEAD.size + 16)
             (size,) = struct.unpack("<Q", file.read(8))
@@ -384,7 +384,7 @@ class Container:
         rest = self._end - stop.pos
         if not stop.cut:
             searched = (f" (no whole chunk in the {limits.MAX_RESYNC_BYTES} bytes searched, "
-                        "rig.log.limits.MAX_RESYNC_BYTES)" if stop.pos in self._gave_up else "")
+                        "limits.MAX_RESYNC_BYTES)" if stop.pos in self._gave_up else "")
             return (f"record header at byte {stop.pos} damaged ({stop}): the remaining {rest} bytes "
                     f"unreadable{searched}, lost")
         cut = f"file cut short (not closed cleanly): the last {rest} bytes"
@@ -515,7 +515,7 @@ class Container:
                 raise _Unreadable("footer damaged")
             if footer_at - footer.summary_start > limits.MAX_SUMMARY_BYTES:
                 raise _Unreadable(f"{footer_at - footer.summary_start} bytes, over the {limits.MAX_SUMMARY_BYTES} "
-                                  "byte cap (rig.log.limits.MAX_SUMMARY_BYTES)")
+                                  "byte cap (limits.MAX_SUMMARY_BYTES)")
             crc_end = footer_at + _FOOTER_SIZE - 4  # the CRC covers the footer's fields before it
             if footer.summary_crc and footer.summary_crc != _crc(self._file, footer.summary_start, crc_end):
                 raise _Unreadable("CRC mismatch")
@@ -625,9 +625,9 @@ class Container:
 
 
 def one_line(error: Exception) -> str:
-    """An error's message as one printable line of at most 120 characters."""
+    """An error's message as one printable line of at most 200 characters."""
     text = printable(" ".join(str(error).split()) or type(error).__name__)
-    return text if len(text) <= 120 else text[:117] + "..."
+    return text if len(text) <= 200 else text[:197] + "..."
 
 
 def _name(opcode: int | None) -> str:
@@ -701,7 +701,7 @@ def _chunk_length(block: bytes, i: int, room: int) -> int | None:
 def _check_declared(size: int) -> None:
     if size > limits.MAX_CHUNK_BYTES:
         raise _Unreadable(f"declares {size} bytes uncompressed, over the {limits.MAX_CHUNK_BYTES} byte cap "
-                          "(rig.log.limits.MAX_CHUNK_BYTES): not decompressed")
+                          "(limits.MAX_CHUNK_BYTES): not decompressed")
 
 
 def _inflate(chunk: Chunk) -> bytes | bytearray:

@@ -87,10 +87,10 @@ def check_size(width: int, height: int, bytes_per_pixel: int, what: str) -> None
         raise ValueError(f"{what} is {width}x{height}: empty")
     if width > limits.MAX_IMAGE_SIDE or height > limits.MAX_IMAGE_SIDE:
         raise ValueError(f"{what} is {width}x{height}, over the {limits.MAX_IMAGE_SIDE} px cap "
-                         "(rig.log.limits.MAX_IMAGE_SIDE): not decoded")
+                         "(limits.MAX_IMAGE_SIDE): not decoded")
     if width * height * bytes_per_pixel > limits.MAX_IMAGE_BYTES:
-        raise ValueError(f"{what} is {width}x{height} of {bytes_per_pixel} bytes per pixel, over the "
-                         f"{limits.MAX_IMAGE_BYTES} byte cap (rig.log.limits.MAX_IMAGE_BYTES): not decoded")
+        raise ValueError(f"{what} is {width}x{height}x{bytes_per_pixel} bytes, over the "
+                         f"{limits.MAX_IMAGE_BYTES} byte cap (limits.MAX_IMAGE_BYTES): not decoded")
 
 
 def raw_to_array(width: int, height: int, encoding: str, step: int, data: bytes,
@@ -193,7 +193,7 @@ def compressed_to_array(data: bytes, fmt: str) -> tuple[np.ndarray, str]:
     """Decode PNG/JPEG bytes (detected from the data; fmt is only quoted in errors), the size in
     the header checked against the caps first."""
     width, height, per_pixel = compressed_size(data, fmt)
-    check_size(width, height, per_pixel, f"compressed image (format {fmt!r})")
+    check_size(width, height, per_pixel, f"{fmt or 'compressed'} image")
     image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise ValueError(f"cannot decode compressed image (format {fmt!r}, {len(data)} bytes)")

@@ -170,7 +170,7 @@ class LogReader:
             if stamp is not None and stamp > limits.MAX_TIME_NS:
                 skipped.add((topic, "stamp"), lambda n, s=stamp: (
                     f"{n} {name} frame(s) stamped at no physical time (first: {s} ns, past "
-                    "rig.log.limits.MAX_TIME_NS): their log time used instead"))
+                    "limits.MAX_TIME_NS): their log time used instead"))
                 stamp = None
             sources.add("header stamp" if stamp is not None else "log time")
             self.frame_time_source = ("header stamp, log time where absent" if len(sources) > 1
@@ -293,7 +293,7 @@ class LogReader:
             where = f"{self.path}: {printable(channel.topic)}: schema {printable(schema.name) if schema else ''!r}"
             if schema is not None and len(schema.data) > limits.MAX_SCHEMA_BYTES:
                 raise LogError(f"{where} is {len(schema.data)} bytes, over the {limits.MAX_SCHEMA_BYTES} byte "
-                               "cap (rig.log.limits.MAX_SCHEMA_BYTES)")
+                               "cap (limits.MAX_SCHEMA_BYTES)")
             bound = None
             for factory in self._factories:
                 try:

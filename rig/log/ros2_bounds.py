@@ -47,14 +47,14 @@ class Ros2Bound:
         if self._root.objects > limits.MAX_DECODED_OBJECTS:
             raise ValueError(f"schema {schema_name!r}: one message decodes to {self._root.objects} objects "
                              f"at least, over the cap of {limits.MAX_DECODED_OBJECTS} "
-                             "(rig.log.limits.MAX_DECODED_OBJECTS)")
+                             "(limits.MAX_DECODED_OBJECTS)")
 
     def check(self, size: int) -> None:
         """ValueError if a message of `size` bytes could decode to more than the cap."""
         bound = self._root.objects + size * self._root.per_byte
         if bound > limits.MAX_DECODED_OBJECTS:
             raise ValueError(f"a message of {size} bytes could decode to {bound:.0f} objects, over the cap "
-                             f"of {limits.MAX_DECODED_OBJECTS} (rig.log.limits.MAX_DECODED_OBJECTS): not decoded")
+                             f"of {limits.MAX_DECODED_OBJECTS} (limits.MAX_DECODED_OBJECTS): not decoded")
 
     def _cost(self, name: str, msgdef, visiting: tuple[str, ...]) -> _Cost:
         if name in self._costs:
