@@ -729,9 +729,12 @@ def _inflate(chunk: Chunk) -> bytes | bytearray:
     return data
 
 
-def _unzstd(data: bytes, size: int) -> bytearray:
-    """zstd data inflated a block at a time up to size + 1 bytes (one more than declared means a
-    bomb), so memory grows with what the data holds, not with what the chunk declares."""
+def _unzstd(data: bytes, size: int) -> bytes | bytearray:
+    """zstd data inflated to at most size + 1 bytes (one more than declared means a bomb). In one
+    call where the frame header states the declared size (zstd then writes no more than that),
+    else a block at a time, so memory grows with what the data holds, not with what it claims."""
+    if zstandard.frame_content_size(data) == size:
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     out = bytearray()
     with zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True) as reader:
         while len(out) <= size:

@@ -6,7 +6,7 @@ is skipped and counted rather than failing whatever reads its fields later.
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 _TYPES = {
     "object": lambda v: isinstance(v, dict),
@@ -19,40 +19,74 @@ _TYPES = {
 }
 
 
+Check = Callable[[Any, str], "str | None"]
+_COMPILED: dict[int, tuple[dict, Check]] = {}
+
+
 def problem(schema: dict, value: Any, where: str = "") -> str | None:
-    """What is wrong with value against schema (the first thing found), or None if it fits."""
+    """What is wrong with value against schema (the first thing found), or None if it fits.
+    The schema is compiled to nested closures once (it is checked against every message)."""
+    compiled = _COMPILED.get(id(schema))
+    if compiled is None or compiled[0] is not schema:
+        compiled = _COMPILED[id(schema)] = (schema, _compile(schema))
+    return compiled[1](value, where)
+
+
+def _compile(schema: dict) -> Check:
     types = schema.get("type")
-    if types is not None:
-        allowed = [types] if isinstance(types, str) else list(types)
-        if not any(_TYPES[t](value) for t in allowed):
+    allowed = None if types is None else ([types] if isinstance(types, str) else list(types))
+    fits = None if allowed is None else [_TYPES[t] for t in allowed]
+    required = tuple(schema.get("required", ()))
+    properties = {k: _compile(v) for k, v in schema.get("properties", {}).items()}
+    extra = schema.get("additionalProperties", True)
+    extra_check = _compile(extra) if isinstance(extra, dict) else None
+    items = _compile(schema["items"]) if isinstance(schema.get("items"), dict) else None
+    low_n, high_n = schema.get("minItems", 0), schema.get("maxItems")
+    low, high = schema.get("minimum"), schema.get("maximum")
+    numbers_only = isinstance(schema.get("items"), dict) and _plain_numbers(schema["items"])
+
+    def check(value: Any, where: str) -> str | None:
+        if fits is not None and not any(fit(value) for fit in fits):
             return f"{where or 'the value'} is {_kind(value)}, not {' or '.join(allowed)}"
-    if isinstance(value, dict):
-        for key in schema.get("required", ()):
-            if key not in value:
-                return f"{_at(where, key)} missing"
-        properties = schema.get("properties", {})
-        extra = schema.get("additionalProperties", True)
-        for key, item in value.items():
-            sub = properties.get(key, extra if isinstance(extra, dict) else None)
-            if sub is None and extra is False:
-                return f"{_at(where, key)} not expected"
-            if sub is not None:
-                found = problem(sub, item, _at(where, key))
+        if isinstance(value, dict):
+            for key in required:
+                if key not in value:
+                    return f"{_at(where, key)} missing"
+            for key, item in value.items():
+                sub = properties.get(key, extra_check)
+                if sub is None:
+                    if extra is False:
+                        return f"{_at(where, key)} not expected"
+                    continue
+                found = sub(item, _at(where, key))
                 if found:
                     return found
-    elif isinstance(value, list):
-        if len(value) < schema.get("minItems", 0) or len(value) > schema.get("maxItems", len(value)):
-            return f"{where or 'the array'} has {len(value)} items"
-        items = schema.get("items")
-        if items is not None:
-            for i, item in enumerate(value):
-                found = problem(items, item, f"{where}[{i}]")
-                if found:
-                    return found
-    elif _TYPES["number"](value):
-        if value < schema.get("minimum", value) or value > schema.get("maximum", value):
-            return f"{where or 'the value'} {value} is out of range"
-    return None
+        elif isinstance(value, list):
+            if len(value) < low_n or (high_n is not None and len(value) > high_n):
+                return f"{where or 'the array'} has {len(value)} items"
+            if numbers_only is not None and all(type(v) in numbers_only for v in value):
+                return None  # the common case, checked without a call per item
+            if items is not None:
+                for i, item in enumerate(value):
+                    found = items(item, f"{where}[{i}]")
+                    if found:
+                        return found
+        elif (low is not None or high is not None) and _TYPES["number"](value):
+            if (low is not None and value < low) or (high is not None and value > high):
+                return f"{where or 'the value'} {value} is out of range"
+        return None
+    return check
+
+
+def _plain_numbers(schema: dict) -> frozenset | None:
+    """The Python types an item of this schema may have, if that is all it checks (numbers, null)."""
+    if set(schema) - {"type", "description"}:
+        return None
+    types = schema.get("type")
+    types = [types] if isinstance(types, str) else list(types or ())
+    if not types or set(types) - {"number", "null"}:
+        return None
+    return frozenset({int, float} | ({type(None)} if "null" in types else set()))
 
 
 def _at(where: str, key: str) -> str:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from typing import Any
 
 from rig.log import limits
@@ -44,18 +45,28 @@ def _finite(text: str) -> float:
     return value
 
 
+# a number that may overflow a float: a 3-digit exponent, or hundreds of digits
+_HUGE = re.compile(r"[eE][+]?\d{3}|\d{300}")
+_HUGE_BYTES = re.compile(_HUGE.pattern.encode())
+
+
 def strict_json(text: str | bytes) -> Any:
     """json.loads, refusing NaN, Infinity, numbers that overflow to inf and nesting deeper than
-    limits.MAX_JSON_DEPTH; JsonError says why."""
+    limits.MAX_JSON_DEPTH; JsonError says why. The checks that cost a call per value run only
+    where a scan of the text (in C) says they could fail."""
+    is_bytes = isinstance(text, (bytes, bytearray))
+    huge = (_HUGE_BYTES if is_bytes else _HUGE).search(text)
     try:
-        value = json.loads(text, parse_constant=_reject_constant, parse_float=_finite)
+        value = json.loads(text, parse_constant=_reject_constant, parse_float=_finite if huge else None)
     except JsonError:
         raise
     except RecursionError:
         raise JsonError("nested too deep") from None
     except (ValueError, TypeError) as error:  # JSONDecodeError, bad UTF-8, int digit limits
         raise JsonError(" ".join(str(error).split())[:100]) from None
-    if depth(value) > limits.MAX_JSON_DEPTH:
+    opens = (b"[", b"{") if is_bytes else ("[", "{")
+    if text.count(opens[0]) + text.count(opens[1]) > limits.MAX_JSON_DEPTH \
+            and depth(value) > limits.MAX_JSON_DEPTH:
         raise JsonError(f"nested deeper than {limits.MAX_JSON_DEPTH} levels")
     return value
 
