@@ -1,7 +1,8 @@
 """MCAP container recovery: a log's records read back whatever happened to the file, each damaged
 part described in `losses`, and every claim the file makes bounded before it is acted on.
 
-This knows MCAP, not rig: chunks, indexes, CRCs, resync. What the topics mean is rig.log.reader's.
+This knows MCAP, not rig: chunks, indexes, CRCs, resync. What the topics mean is rig.log.reader's;
+what is inside one chunk, rig.log.chunks'.
 
 Reading: a complete log is read chunk by chunk through its index, so a chunk that fails its CRC or
 will not decompress costs only its own messages (counted from its message indexes). Index entries
@@ -37,8 +38,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO, Callable, Iterator
 
-import lz4.frame
-import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile
 from mcap.opcode import Opcode
@@ -48,10 +47,10 @@ from mcap.stream_reader import MAGIC_SIZE
 from mcap.summary import Summary
 
 from rig.log import limits
+from rig.log.chunks import RECORD_HEAD as _RECORD_HEAD, Unreadable, check_declared, open_chunk, record_name
 from rig.log.text import printable
 
 _MAGIC = b"\x89MCAP0\r\n"
-_RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
 _FOOTER_SIZE = _RECORD_HEAD.size + 8 + 8 + 4
 _OPCODES = {int(op) for op in Opcode}
 
@@ -80,8 +79,6 @@ _READERS: dict[int, Callable[[ReadDataStream, int], Any]] = {
     Opcode.METADATA_INDEX: lambda s, n: MetadataIndex.read(s),
     Opcode.SUMMARY_OFFSET: lambda s, n: SummaryOffset.read(s), Opcode.DATA_END: lambda s, n: DataEnd.read(s),
 }
-_IN_CHUNKS = {Opcode.SCHEMA: _READERS[Opcode.SCHEMA], Opcode.CHANNEL: _READERS[Opcode.CHANNEL],
-              Opcode.MESSAGE: Message.read}
 _BIG_RECORDS = frozenset({Opcode.CHUNK, Opcode.MESSAGE, Opcode.ATTACHMENT})  # up to MAX_RECORD_BYTES
 _MESSAGE_RECORDS = frozenset({Opcode.CHUNK, Opcode.MESSAGE_INDEX, Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL})
 # a chunk record up to its compression name: opcode, length, message start/end time, uncompressed
@@ -99,10 +96,6 @@ _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCH
 
 class LogError(ValueError):
     """The log cannot be read as asked: missing, not MCAP, unreadable, or no such topic (bad input)."""
-
-
-class _Unreadable(Exception):
-    """A record that cannot be read; str() says why."""
 
 
 class _Stop(Exception):
@@ -127,19 +120,6 @@ class _Bounded:
             raise EndOfFile()
         self._left -= n
         return self._file.read(n)
-
-
-class _Slice:
-    """The same over bytes in memory (a chunk's records)."""
-
-    def __init__(self, data: memoryview, start: int, end: int) -> None:
-        self._data, self._pos, self._end = data, start, end
-
-    def read(self, n: int) -> bytes:
-        if n < 0 or self._pos + n > self._end:
-            raise EndOfFile()
-        self._pos += n
-        return bytes(self._data[self._pos - n:self._pos])
 
 
 @dataclass
@@ -329,22 +309,22 @@ class Container:
         return self._file.read(MAGIC_SIZE)
 
     def _record(self, file: BinaryIO, offset: int, opcode: int, length: int) -> Any:
-        """The record whose body (length bytes) follows its header at offset; _Unreadable if the
+        """The record whose body (length bytes) follows its header at offset; Unreadable if the
         body does not parse as that record, is over its cap, or an attachment fails its CRC."""
         big = opcode in _BIG_RECORDS
         cap = limits.MAX_RECORD_BYTES if big else limits.MAX_INDEX_RECORD_BYTES
         if length > cap and opcode != Opcode.MESSAGE_INDEX:  # a message index is only counted
-            raise _Unreadable(f"{_name(opcode)} of {length} bytes, over the {cap} byte cap "
-                              f"(limits.{'MAX_RECORD_BYTES' if big else 'MAX_INDEX_RECORD_BYTES'})")
+            raise Unreadable(f"{record_name(opcode)} of {length} bytes, over the {cap} byte cap "
+                             f"(limits.{'MAX_RECORD_BYTES' if big else 'MAX_INDEX_RECORD_BYTES'})")
         if opcode == Opcode.CHUNK and length >= 24:  # its declared size, before reading its data
             file.seek(offset + _RECORD_HEAD.size + 16)
             (size,) = struct.unpack("<Q", file.read(8))
-            _check_declared(size)
+            check_declared(size)
         file.seek(offset + _RECORD_HEAD.size)
         try:
             record = _READERS[opcode](ReadDataStream(_Bounded(file, offset + _RECORD_HEAD.size + length)), length)
         except (EndOfFile, struct.error, UnicodeDecodeError, ValueError) as error:
-            raise _Unreadable(f"damaged {_name(opcode)} record ({type(error).__name__})") from None
+            raise Unreadable(f"damaged {record_name(opcode)} record ({type(error).__name__})") from None
         if isinstance(record, Attachment):
             _check_attachment(file, offset, length)
         return record
@@ -354,11 +334,11 @@ class Container:
         file.seek(offset)
         head = file.read(_RECORD_HEAD.size)
         if len(head) < _RECORD_HEAD.size:
-            raise _Unreadable("index points past the end of the file")
+            raise Unreadable("index points past the end of the file")
         found, body = _RECORD_HEAD.unpack(head)
         if found != opcode or (length is not None and _RECORD_HEAD.size + body != length) \
                 or offset + _RECORD_HEAD.size + body > self._end:
-            raise _Unreadable("record header damaged")
+            raise Unreadable("record header damaged")
         return self._record(file, offset, opcode, body)
 
     def _headers(self, file: BinaryIO, start: int, end: int) -> Iterator[tuple[int, int, int]]:
@@ -374,7 +354,7 @@ class Container:
             if opcode not in _OPCODES and opcode < 0x80:  # 0x80 and up: private records, skipped
                 raise _Stop(pos, opcode, f"opcode 0x{opcode:02x}", cut=False)
             if pos + _RECORD_HEAD.size + length > end:
-                raise _Stop(pos, opcode, f"{_name(opcode)} of {length} bytes runs past the end",
+                raise _Stop(pos, opcode, f"{record_name(opcode)} of {length} bytes runs past the end",
                             cut=not self._complete)
             yield pos, opcode, length
             pos += _RECORD_HEAD.size + length
@@ -411,7 +391,7 @@ class Container:
                             continue
                         try:
                             yield offset, self._record(file, offset, opcode, length)
-                        except _Unreadable as error:
+                        except Unreadable as error:
                             if opcode == Opcode.CHUNK:
                                 yield offset, LostChunk(offset, str(error))
                             elif opcode != Opcode.MESSAGE_INDEX:  # only ever read to count a lost chunk
@@ -482,7 +462,7 @@ class Container:
         """True if the chunk at offset reads, decompresses and passes its CRC."""
         try:
             open_chunk(self._record(file, offset, Opcode.CHUNK, length))
-        except _Unreadable:
+        except Unreadable:
             return False
         return True
 
@@ -492,11 +472,11 @@ class Container:
             for entry in indexes:
                 try:
                     yield self._record_at(file, entry.offset, opcode, entry.length)
-                except _Unreadable as error:
+                except Unreadable as error:
                     self._skip_record(entry.offset, opcode, error)
 
-    def _skip_record(self, offset: int, opcode: int, error: _Unreadable) -> None:
-        self._lost[offset] = f"{_name(opcode)} record at byte {offset} unreadable ({error}): skipped"
+    def _skip_record(self, offset: int, opcode: int, error: Unreadable) -> None:
+        self._lost[offset] = f"{record_name(opcode)} record at byte {offset} unreadable ({error}): skipped"
 
     # -- the index ----------------------------------------------------------------------------
 
@@ -512,18 +492,18 @@ class Container:
             if footer.summary_start == 0:
                 return None  # written without one: nothing lost
             if not MAGIC_SIZE <= footer.summary_start <= footer_at:
-                raise _Unreadable("footer damaged")
+                raise Unreadable("footer damaged")
             if footer_at - footer.summary_start > limits.MAX_SUMMARY_BYTES:
-                raise _Unreadable(f"{footer_at - footer.summary_start} bytes, over the {limits.MAX_SUMMARY_BYTES} "
-                                  "byte cap (limits.MAX_SUMMARY_BYTES)")
+                raise Unreadable(f"{footer_at - footer.summary_start} bytes, over the {limits.MAX_SUMMARY_BYTES} "
+                                 "byte cap (limits.MAX_SUMMARY_BYTES)")
             crc_end = footer_at + _FOOTER_SIZE - 4  # the CRC covers the footer's fields before it
             if footer.summary_crc and footer.summary_crc != _crc(self._file, footer.summary_start, crc_end):
-                raise _Unreadable("CRC mismatch")
+                raise Unreadable("CRC mismatch")
             summary = Summary()
             for offset, opcode, length in self._headers(self._file, footer.summary_start, footer_at):
                 if opcode in _READERS:
                     _add_to_summary(summary, self._record(self._file, offset, opcode, length))
-        except (_Unreadable, _Stop) as error:
+        except (Unreadable, _Stop) as error:
             reason = f"record header at byte {error.pos} damaged" if isinstance(error, _Stop) else str(error)
             self._lost["summary"] = f"index (summary section) unreadable ({reason}): the log is read by scanning"
             return None
@@ -553,7 +533,7 @@ class Container:
                 try:
                     chunk = self._record_at(file, offset, Opcode.CHUNK, chunk_index.chunk_length)
                     records, misframed = open_chunk(chunk)
-                except _Unreadable as error:
+                except Unreadable as error:
                     self._lose_chunk(LostChunk(offset, str(error), chunk_index.message_start_time,
                                                chunk_index.message_end_time,
                                                self._indexed_counts(file, chunk_index)), self.index.channels)
@@ -575,7 +555,7 @@ class Container:
         try:
             return {channel: self._record_at(file, offset, Opcode.MESSAGE_INDEX).count
                     for channel, offset in chunk_index.message_index_offsets.items()} or None
-        except _Unreadable:
+        except Unreadable:
             return None
 
     def _scanned_chunks(self) -> Iterator[Any]:
@@ -596,7 +576,7 @@ class Container:
             if isinstance(record, Chunk):
                 try:
                     records, misframed = open_chunk(record)
-                except _Unreadable as error:
+                except Unreadable as error:
                     lost = LostChunk(offset, str(error), record.message_start_time, record.message_end_time)
                     continue
                 if misframed:
@@ -628,13 +608,6 @@ def one_line(error: Exception) -> str:
     """An error's message as one printable line of at most 200 characters."""
     text = printable(" ".join(str(error).split()) or type(error).__name__)
     return text if len(text) <= 200 else text[:197] + "..."
-
-
-def _name(opcode: int | None) -> str:
-    try:
-        return Opcode(opcode).name.lower().replace("_", " ")
-    except ValueError:
-        return f"opcode 0x{opcode:02x} record" if opcode is not None else "record"
 
 
 def _crc(file: BinaryIO, start: int, end: int) -> int:
@@ -671,7 +644,7 @@ def _check_attachment(file: BinaryIO, offset: int, length: int) -> None:
     file.seek(body + length - 4)
     (stored,) = struct.unpack("<I", file.read(4))
     if stored and _crc(file, body, body + length - 4) != stored:
-        raise _Unreadable("CRC mismatch")
+        raise Unreadable("CRC mismatch")
 
 
 def _chunk_times(file: BinaryIO, offset: int) -> tuple[int, int]:
@@ -696,79 +669,6 @@ def _chunk_length(block: bytes, i: int, room: int) -> int | None:
     if data != length - _CHUNK_FIELDS - n or (n == 0 and size != data):
         return None
     return length
-
-
-def _check_declared(size: int) -> None:
-    if size > limits.MAX_CHUNK_BYTES:
-        raise _Unreadable(f"declares {size} bytes uncompressed, over the {limits.MAX_CHUNK_BYTES} byte cap "
-                          "(limits.MAX_CHUNK_BYTES): not decompressed")
-
-
-def _inflate(chunk: Chunk) -> bytes | bytearray:
-    """A chunk's data decompressed into at most the size it declares (and refused if it declares
-    more than the cap), so a decompression bomb costs no more than an honest chunk of that size."""
-    size = chunk.uncompressed_size
-    _check_declared(size)
-    if not chunk.compression:
-        data: bytes | bytearray = chunk.data
-    else:
-        try:
-            if chunk.compression == "zstd":
-                data = _unzstd(chunk.data, size)
-            elif chunk.compression == "lz4":
-                data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=size + 1)
-            else:
-                raise _Unreadable(f"compression {printable(chunk.compression)!r} unknown")
-        except _Unreadable:
-            raise
-        except Exception as error:  # zstd/lz4 errors: damage
-            raise _Unreadable(f"{chunk.compression}: {one_line(error)}") from None
-    if len(data) != size:
-        more = "more than" if len(data) > size else f"{len(data)} bytes, not"
-        raise _Unreadable(f"{chunk.compression or 'uncompressed'}: {more} the {size} bytes it declares")
-    return data
-
-
-def _unzstd(data: bytes, size: int) -> bytes | bytearray:
-    """zstd data inflated to at most size + 1 bytes (one more than declared means a bomb). In one
-    call where the frame header states the declared size (zstd then writes no more than that),
-    else a block at a time, so memory grows with what the data holds, not with what it claims."""
-    if zstandard.frame_content_size(data) == size:
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    out = bytearray()
-    with zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True) as reader:
-        while len(out) <= size:
-            block = reader.read(min(1 << 20, size + 1 - len(out)))
-            if not block:
-                break
-            out += block
-    return out
-
-
-def open_chunk(chunk: Chunk) -> tuple[list[Any], str | None]:
-    """The records inside a chunk, its size and CRC checked (_Unreadable if either fails or it will
-    not decompress), and what ends them early if one is misframed (else None)."""
-    data = _inflate(chunk)
-    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise _Unreadable("CRC mismatch")
-    view = memoryview(data)
-    records: list[Any] = []
-    pos, n = 0, len(data)
-    while pos < n:
-        if pos + _RECORD_HEAD.size > n:
-            return records, f"a record header cut off at byte {pos} of its {n}"
-        opcode, length = _RECORD_HEAD.unpack_from(view, pos)
-        body = pos + _RECORD_HEAD.size
-        if length > n - body:
-            return records, f"a {_name(opcode)} at byte {pos} of its {n} claims {length} bytes"
-        read = _IN_CHUNKS.get(opcode)
-        if read is not None:
-            try:
-                records.append(read(ReadDataStream(_Slice(view, body, body + length)), length))
-            except (EndOfFile, struct.error, UnicodeDecodeError, ValueError) as error:
-                return records, f"a damaged {_name(opcode)} at byte {pos} ({type(error).__name__})"
-        pos = body + length
-    return records, None
 
 
 def _add_to_summary(summary: Summary, record: McapRecord) -> None:
