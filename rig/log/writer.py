@@ -43,7 +43,7 @@ from drivers.interfaces import Clock, Frame, StageSample
 from rig import __version__
 from rig.core.jsonable import dumps, json_bytes
 from rig.log import topics
-from rig.log.topics import Topic
+from rig.log.topics import JSON_KEYS, Topic
 
 ZSTD_LEVEL = 1
 """On camera-like frames (benchmarks/bench_log.py's) zstd's default level 3 compresses 1 MiB
@@ -62,9 +62,6 @@ def _use_zstd_level(level: int) -> None:
 
 
 _use_zstd_level(ZSTD_LEVEL)
-
-JSON_KEYS = "_json"
-"""Metadata key listing (as a JSON array) the keys whose values were JSON-encoded."""
 
 _LOG_LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "error": Log.ERROR}
 _IMAGE_CHANNELS = {"mono8": 1, "rgb8": 3}
