@@ -2,7 +2,7 @@
 
 Velocity = chord (p_k - p_{k-1}) / (t_k - t_{k-1}), fitted with the regressor at the chord
 MIDPOINT, where the chord velocity is second-order accurate (at an endpoint the rotation term
-biases b; estimator-findings.md: 0.21 px/s).
+biases b; docs/findings.md).
 """
 from __future__ import annotations
 

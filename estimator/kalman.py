@@ -1,9 +1,9 @@
 """Extended Kalman filter on the motion model: state = points + params, params a random walk.
 
 The prediction integrates dp/dt = Phi(p) theta exactly enough (RK4, `substeps` per frame) with
-an analytic Jacobian (kernels.ekf_frame), so one frame costs microseconds, not the ~450 us of a
-numeric Jacobian. `q` (param variance growth per second) is the knob trading lag for noise
-(estimator-findings.md: q = 1e-2 / 1e-1 / 1 -> t50 133 / 67 / 33 ms). Frames without points are
+an analytic Jacobian (kernels.ekf_frame), so a frame costs far less than with a numeric
+Jacobian (docs/findings.md). `q` (param variance growth per second) is the knob trading lag for noise
+(larger q: less lag, more noise; docs/findings.md). Frames without points are
 simply not measured: the next one predicts across the gap. Ill-conditioned point geometry (see
 models.solve) holds the output, as for the other estimators, while the filter runs on.
 """

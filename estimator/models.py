@@ -1,6 +1,6 @@
 """Motion models as regressors: the image velocity field is linear in the parameters.
 
-Image plane: x right, y UP, origin at the principal point (DESIGN.md). Thesis eq. (4.11) holds as
+Image plane: x right, y UP, origin at the principal point (docs/architecture.md). Thesis eq. (4.11) holds as
 written: dx/dt = -omega*y + b1, dy/dt = omega*x + b2, so omega > 0 is counter-clockwise on screen.
 (The thesis's (4.12) and (4.21) carry sign errors; they are not followed.)
 

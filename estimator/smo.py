@@ -6,19 +6,18 @@ interpolator -> observer with switching control -> low-pass u_eq (tau_c) -> leas
 u_eq = Phi(x_int) theta (conditioning checked; held when ill-conditioned) -> low-pass (tau_p).
 
 Defaults are the thesis simulation's (tau_c 1 ms, tau_p 10 ms, 200 sub-steps, wn 50, zeta 1,
-bias 0.001; M = 40 as in estimator-findings.md), with two deliberate departures:
+bias 0.001; M = 40), with two deliberate departures:
 - boxcar = True: the output is averaged over the last frame period. Sampled once per frame the
   filtered estimate carries the interpolator's frame-rate ripple at a fixed phase, which shows up
-  as a bias (estimator-findings.md: RMSE 0.091 -> 0.0056 rad/s on rendered frames, for ~dt/2
-  more lag). boxcar = False gives the thesis's plain sampled output.
+  as a bias; averaging removes most of it for about half a frame more lag (docs/findings.md).
+  boxcar = False gives the thesis's plain sampled output.
 - The appendix code overwrites u_prev before its Tustin filter (so u_eq = u); the filter here is
   the intended one.
 The interpolator is driven by the latest frame's points (a step each frame, as in the appendix).
 With dropped frames that step input lets the interpolator catch up during the longer period, so
-the frame-averaged speed swings around every drop (omega RMSE 0.22 rad/s with 10 % drops in the
-tests); ramp = True drives it instead by a ramp from the previous frame's points to the latest
-(the thesis's "linear interpolation block"), which removes both that and the frame-rate ripple
-(0.0014 rad/s) for about the same lag at t50.
+the frame-averaged speed swings around every drop; ramp = True drives it instead by a ramp from
+the previous frame's points to the latest (the thesis's "linear interpolation block"), which
+removes both that and the frame-rate ripple for about the same lag (docs/findings.md).
 M must exceed the fastest tracked point's image speed (px/s) or the observer cannot follow: that
 is detected (|sigma| beyond lost_ratio * M * h for lost_frames frames in a row) and flagged
 SLIDING_LOST. With the combined control (D > 0) the linear term can carry the rest of the speed

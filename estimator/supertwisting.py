@@ -3,8 +3,8 @@
 u = k1 sqrt(L) sqrt|sigma| sgn(sigma) + w, dw/dt = k2 L sgn(sigma) (Levant's gains for a
 disturbance-derivative bound L). u is continuous and converges to the equivalent control itself,
 so no u_eq filter is needed (tau_c = 0). L must bound the interpolated points' acceleration;
-each new frame kicks it by about wn^2 times the inter-frame step (estimator-findings.md), hence
-the large default.
+each new frame kicks it by about wn^2 times the inter-frame step, hence the large default
+(docs/findings.md).
 """
 from __future__ import annotations
 

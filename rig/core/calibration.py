@@ -1,6 +1,6 @@
 """Stage (x, y) in m -> image-plane px, as a 2x3 affine map, plus the principal point in pixels.
 
-Image plane (DESIGN.md): origin at the principal point, x right, y UP (rows flipped), so
+Image plane (docs/architecture.md): origin at the principal point, x right, y UP (rows flipped), so
 omega > 0 is counter-clockwise on screen. Pixel (col, row) = (cx + x, cy - y).
 """
 from __future__ import annotations

@@ -18,7 +18,7 @@ from rig.core.expected import expected_params, max_image_speed
 GAIN_MARGIN = 1.5  # a switching gain must exceed the fastest mark's image speed, with margin
 # Rig defaults where the estimator's own (thesis) default suits a simulation, not a lab camera:
 # feeding the interpolator a ramp between frames keeps a dropped frame from kicking the observer
-# (circle with 10 % drops: omega RMSE 5.2 % -> 0.15 %, for ~16 ms more lag).
+# (docs/findings.md).
 RIG_DEFAULTS = {"ramp": True}
 
 
@@ -47,9 +47,7 @@ def random_walk_intensity(expected: np.ndarray, t: np.ndarray) -> float:
     sum (delta theta)^2 / duration over the frames, the largest over the parameters.
 
     That is the maximum-likelihood intensity of a random walk with the same path, so the filter
-    expects the parameters to change as much as the profile makes them change. On the demo logs
-    it gives q = 46 (x translation: 12 px/s steps; b1 RMSE 0.072 px/s at 67 ms lag, where the
-    fixed q = 0.1 lagged 367 ms with RMSE 1.08) and q = 0.13 (circle; omega 0.0074 rad/s, 67 ms)."""
+    expects the parameters to change as much as the profile makes them change (docs/findings.md)."""
     rows = np.all(np.isfinite(expected), axis=1)
     if rows.sum() < 2:
         return Q_FLOOR

@@ -2,7 +2,7 @@
 
 Protobuf topics carry Foxglove schemas (their FileDescriptorSet is the MCAP schema); JSON topics
 carry a jsonschema so Foxglove can browse and plot them. The payload fields are the contract in
-DESIGN.md ("MCAP contract"), extended compatibly: every JSON payload has its t (rig clock, s) and
+docs/architecture.md ("The MCAP contract"), extended compatibly: every JSON payload has its t (rig clock, s) and
 the per-frame ones their frame seq. Numbers that are not finite are written as null.
 
 The same descriptions are what the reader checks payloads and metadata values against

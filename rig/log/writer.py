@@ -46,9 +46,9 @@ from rig.log import topics
 from rig.log.topics import JSON_KEYS, Topic
 
 ZSTD_LEVEL = 1
-"""On camera-like frames (benchmarks/bench_log.py's) zstd's default level 3 compresses 1 MiB
-chunks at ~110 MB/s to 1.84x, level 1 at ~700 MB/s to 1.80x: level 3 alone would use most of the
-1 ms a 320x240 frame may take. mcap 1.6 calls ``zstandard.compress(chunk)`` with no level option,
+"""On camera-like frames zstd's level 1 compresses almost as well as the default level 3 at
+several times the speed (benchmarks/bench_log.py; docs/findings.md): level 3 alone would use
+most of the time a frame may take. mcap 1.6 calls ``zstandard.compress(chunk)`` with no level option,
 so _use_zstd_level points mcap.writer's module reference at one with this level; every mcap
 writer in the process then uses it (the output is ordinary zstd)."""
 

@@ -104,8 +104,8 @@ def tune_worker(progress_queue: Any = None) -> None:
     - Several workers share the cores: OpenCV's own thread pool would only make them fight, so
       OpenCV runs single-threaded.
     - Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which makes glibc mmap and unmap
-      every frame-sized buffer: `rig analyze` ran 2.5x slower (3.6 s -> 8.9 s for 3658 frames at
-      640x480). Explicit thresholds keep such buffers on the heap (3.1 s). No effect off glibc."""
+      every frame-sized buffer, which slows `rig analyze` several-fold (docs/findings.md).
+      Explicit thresholds keep such buffers on the heap. No effect off glibc."""
     import ctypes
     import ctypes.util
 

@@ -1,7 +1,7 @@
 """Simulated Universal Robots e-series controller for the real ur_rtde client (a separate process).
 
 Serves, on one loopback address, what ur_rtde 1.6.5 needs from a PolyScope 5.11 controller
-(shared/notes/ur-rtde-protocol.md): RTDE on 30004 (every output variable the client may ask for,
+(Universal Robots' RTDE and dashboard server guides): RTDE on 30004 (every output variable the client may ask for,
 with the client's types), the dashboard on 29999, and the script port 30003, where the uploaded
 rtde_control program is emulated through its register protocol. A UR5e arm (joints + TCP) moves
 as commanded at the 500 Hz controller rate. Fault injection: --protective-stop-after,
