@@ -45,3 +45,16 @@ def rig_process():
         if p.proc.poll() is None:
             p.proc.kill()
             p.proc.wait(5)
+
+
+@pytest.fixture(autouse=True)
+def sigint_is_left_as_found():
+    """A command run in this process must hand SIGINT back as it found it, also when it fails: an
+    ignored SIGINT would be inherited by every `rig run` child started afterwards."""
+    import signal
+
+    before = signal.getsignal(signal.SIGINT)
+    yield
+    after = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, before)
+    assert after == before, f"SIGINT left as {after!r}"

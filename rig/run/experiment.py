@@ -115,17 +115,20 @@ def run_protocol(protocol: str | Path | LoadedProtocol, *, stage: str = "sim", c
     path.parent.mkdir(parents=True, exist_ok=True)
     # log times are wall-clock: the wall time at which the rig clock read runner.origin
     wall_at_origin = time.time() - (clock.now() - runner.origin)
-    with Recorder(path, time_offset=wall_at_origin) as recorder:
-        if live is not None:
-            from rig.live.overlay import Scene
+    previous = signal.getsignal(signal.SIGINT)
+    try:
+        with Recorder(path, time_offset=wall_at_origin) as recorder:
+            if live is not None:
+                from rig.live.overlay import Scene
 
-            live.scene = Scene(calibration, marker_offsets(capture), runner.estimator.model)
-            recorder.tap = live.offer
-        try:
-            record = runner.run(recorder)
-        finally:
-            _ignore_interrupts()  # a second Ctrl-C must not cut the log short while it closes
-    _restore_interrupts()
+                live.scene = Scene(calibration, marker_offsets(capture), runner.estimator.model)
+                recorder.tap = live.offer
+            try:
+                record = runner.run(recorder)
+            finally:
+                _ignore_interrupts()  # a second Ctrl-C must not cut the log short while it closes
+    finally:
+        _restore_interrupts(previous)  # also after a fault: an ignored SIGINT would outlive the run
     series = run_series(loaded, record, calibration)
     return RunOutcome(path, loaded.protocol.name, config.name, config.model, record.frames, record.dropped, series,
                       series.metrics(), calibration)
@@ -149,6 +152,6 @@ def _ignore_interrupts() -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _restore_interrupts() -> None:
+def _restore_interrupts(previous) -> None:
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGINT, previous if previous is not None else signal.default_int_handler)

@@ -324,6 +324,7 @@ def _retry_connect(host: str, timeout: float = 5.0) -> bool:
 
 
 def test_connections_past_the_cap_are_closed_at_once(abused):
+    started = time.monotonic()
     crowd = [socket.create_connection((abused.host, 29999), timeout=5.0) for _ in range(200)]
     welcomed = 0
     for sock in crowd:
@@ -339,4 +340,5 @@ def test_connections_past_the_cap_are_closed_at_once(abused):
     _retry_connect(abused.host)  # the server notices the closes in its own time
     assert_dashboard_answers(abused.host)
     err = abused.finish()
-    assert err.count("clients connected") == 1, err
+    periods = 1 + int((time.monotonic() - started) // 10)  # the refusal is logged at most once per 10 s
+    assert 1 <= err.count("clients connected") <= periods, err
