@@ -58,3 +58,17 @@ def sigint_is_left_as_found():
     after = signal.getsignal(signal.SIGINT)
     signal.signal(signal.SIGINT, before)
     assert after == before, f"SIGINT left as {after!r}"
+
+
+# what `python3 dev.py test --quick` leaves out: real-time runs against the wire-level simulators,
+# process pools and Dask clusters, the browser, and the long accuracy grids
+SLOW_FOLDERS = {"hil", "ur", "pi", "live"}
+SLOW_MODULES = {"test_pylon_camera.py", "test_trackers_accuracy.py", "test_offline_batch.py", "test_progress.py",
+                "test_report.py", "test_log_hostile.py", "test_executors.py", "test_sigkill.py"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        path = item.path
+        if path.parent.name in SLOW_FOLDERS or path.name in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
