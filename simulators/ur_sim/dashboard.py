@@ -10,13 +10,13 @@ import socket
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from simulators.ur_sim.controller import Controller
+    from simulators.ur_sim.ports import DashboardHost
 
 WELCOME = "Connected: Universal Robots Dashboard Server"
 MAX_LINE = 1 << 16  # bytes in one command line
 
 
-def reply(ctl: "Controller", line: str) -> tuple[str, bool]:
+def reply(ctl: "DashboardHost", line: str) -> tuple[str, bool]:
     """The reply to one command line and whether the connection stays open."""
     cmd = line.strip()
     low = cmd.lower()
@@ -94,7 +94,7 @@ def reply(ctl: "Controller", line: str) -> tuple[str, bool]:
     return f"could not understand: '{cmd}'", True
 
 
-def serve(ctl: "Controller", sock: socket.socket) -> None:
+def serve(ctl: "DashboardHost", sock: socket.socket) -> None:
     """Connection thread: welcome line, then command/reply until the client leaves.
 
     Bytes are searched for the line end once each, so a long line costs linear time; a client

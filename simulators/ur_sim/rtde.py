@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Mapping
 
 if TYPE_CHECKING:
-    from simulators.ur_sim.controller import Controller
+    from simulators.ur_sim.ports import RtdeHost
 
 HEADER = struct.Struct(">HB")
 V_REQUEST_PROTOCOL_VERSION = 86
@@ -143,7 +143,7 @@ class RtdeConnection:
 
     sock: socket.socket
     peer: str
-    controller: "Controller"
+    controller: "RtdeHost"
     outputs: list[OutputRecipe] = field(default_factory=list)
     inputs: dict[int, InputRecipe] = field(default_factory=dict)
     started: bool = False
