@@ -9,6 +9,8 @@ import sys
 import time
 from typing import Callable
 
+from rig.core.throttle import Throttle
+
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_UNTRUSTED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
@@ -53,23 +55,20 @@ class Progress:
         tty = self.stream.isatty()
         self.enabled = tty if enabled is None else enabled
         # not a terminal (a log file, CI): a plain line every plain_every s instead of the bar
-        self._plain = plain_every if enabled is None and not tty else None
-        self._last = -1.0
-        self._last_write = -float("inf")
+        self._plain = Throttle(plain_every) if plain_every is not None and enabled is None and not tty else None
+        self._repaint = Throttle(0.1)
         self._start = time.monotonic()
 
     def __call__(self, fraction: float, t: float | None, live: str = "") -> None:
-        now = time.monotonic()
         if self._plain is not None:
-            if now - self._last_write >= self._plain:
-                self._last_write = now
+            if self._plain():
                 clock = "" if t is None else f"t={t:.2f} s  "
                 self.stream.write(f"{self.label} {100 * fraction:5.1f}%  {clock}{live}\n")
                 self.stream.flush()
             return
-        if not self.enabled or (now - self._last_write < 0.1 and fraction < 1.0):
+        if not self.enabled or not self._repaint(force=fraction >= 1.0):
             return
-        self._last, self._last_write = fraction, now
+        now = time.monotonic()
         width = 24
         bar = "#" * int(round(fraction * width))
         clock = "" if t is None else f"t={t:6.2f} s  "

@@ -6,13 +6,13 @@ order. It knows nothing of argparse or terminals: progress goes to a BatchObserv
 """
 from __future__ import annotations
 
-import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rig.offline.analysis import AnalysisError, AnalysisOptions, PreparedLog, Result, estimate, prepare
+from rig.core.throttle import Throttle
 from rig.offline.executors import PROGRESS_EVERY, open_executor, report_progress
 
 
@@ -76,12 +76,10 @@ def _run_task(task: _Task, frames_done=None) -> tuple[PreparedLog | None, list[t
 
 def _reporter(key: int):
     """Frames done, sent to the batch's progress from a pool worker, at most once a second."""
-    last = [0.0]
+    due = Throttle(PROGRESS_EVERY)
 
     def frames_done(n: int) -> None:
-        now = time.monotonic()
-        if now - last[0] >= PROGRESS_EVERY:
-            last[0] = now
+        if due():
             report_progress(key, n)
 
     return frames_done
