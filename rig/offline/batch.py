@@ -85,9 +85,12 @@ def _reporter(key: int):
     return frames_done
 
 
+Row = tuple[Path, "PreparedLog | Exception", list[Result]]
+
+
 def run_batch(paths: list[Path], options: AnalysisOptions, variants: list[Variant], *, jobs: int | None = None,
               scheduler: str | None = None, connect_timeout: float = 10.0,
-              progress: BatchObserver | None = None) -> list[tuple[Path, PreparedLog | Exception, list[Result]]]:
+              progress: BatchObserver | None = None) -> list[Row]:
     """Prepare every log once and run every variant on it, spread over the executor's workers.
 
     Work is a queue of tasks: one per log, then, with more workers than logs, the variants in
@@ -96,63 +99,8 @@ def run_batch(paths: list[Path], options: AnalysisOptions, variants: list[Varian
     (its exception), not fatal to the others."""
     progress = progress if progress is not None else BatchObserver()
     executor = open_executor(jobs, scheduler, len(paths) * len(variants), connect_timeout)
-    numbered = tuple(enumerate(variants))
-    split = executor.workers > len(paths) and len(variants) > 1
-    chunks = [numbered[k::executor.workers] for k in range(min(executor.workers, len(numbered)))] if split else []
-    pending = deque(_Task(i, () if split else numbered, str(p), options) for i, p in enumerate(paths))
-    progress.tasks = len(paths) * (1 + len(chunks))
-    prepared: dict[int, PreparedLog | Exception] = {}
-    results: dict[int, list[tuple[int, Result]]] = {i: [] for i in range(len(paths))}
-    ahead = 2 * (executor.workers - 1) if executor.parent_works else len(paths) * (1 + len(chunks))
-    in_flight: dict[Any, _Task] = {}
-
-    def finished(task: _Task, outcome) -> None:
-        """Book a task's outcome; a newly prepared log queues its variant chunks."""
-        if task.path is None:  # a chunk of variants: its errors are the batch's (bad settings)
-            results[task.log].extend(outcome[1])
-            progress.task_done(key=task.log)
-            return
-        if isinstance(outcome, Exception):  # one unreadable log must not sink the batch
-            prepared[task.log] = outcome
-            progress.task_done(log_done=True, key=task.log)
-            return
-        log, found = outcome
-        prepared[task.log] = log
-        results[task.log].extend(found)
-        pending.extend(_Task(task.log, chunk, prepared=log) for chunk in chunks)
-        progress.task_done(len(log.track.t), log_done=True, key=task.log)  # its frames are all read
-
-    def collect(futures) -> None:
-        for future in futures:
-            task = in_flight.pop(future)
-            try:
-                outcome = future.result()
-            except Exception as error:
-                if task.path is None:
-                    raise
-                outcome = error
-            finished(task, outcome)
-
     try:
-        while pending or in_flight:
-            keep = 1 if executor.parent_works else 0  # a task for this process itself
-            while len(pending) > keep and len(in_flight) < ahead:
-                task = pending.popleft()
-                in_flight[executor.submit(_run_task, task)] = task
-            if pending and executor.parent_works:
-                task = pending.popleft()
-                try:
-                    outcome = _run_task(task, lambda n, key=task.log: progress.frames(n, key))
-                except Exception as error:
-                    if task.path is None:
-                        raise
-                    outcome = error
-                finished(task, outcome)
-            elif in_flight:
-                collect(executor.wait(in_flight, timeout=0.25))
-            for key, n in executor.progress():
-                progress.frames(n, key)
-            collect(executor.done(in_flight))
+        rows = _Batch(paths, options, variants, executor, progress).run()
     except BaseException:
         executor.close(abort=True)
         raise
@@ -160,7 +108,82 @@ def run_batch(paths: list[Path], options: AnalysisOptions, variants: list[Varian
         executor.close()
     finally:
         progress.done()
-    return [(path, prepared[i], [r for _, r in sorted(results[i], key=lambda kr: kr[0])])
-            for i, path in enumerate(paths)]
+    return rows
+
+
+class _Batch:
+    """One batch's task queue and bookkeeping (run_batch's state, so each step is a method)."""
+
+    def __init__(self, paths: list[Path], options: AnalysisOptions, variants: list[Variant], executor,
+                 progress: BatchObserver) -> None:
+        self.paths, self.executor, self.progress = paths, executor, progress
+        numbered = tuple(enumerate(variants))
+        split = executor.workers > len(paths) and len(variants) > 1
+        self.chunks = ([numbered[k::executor.workers] for k in range(min(executor.workers, len(numbered)))]
+                       if split else [])
+        self.pending = deque(_Task(i, () if split else numbered, str(p), options) for i, p in enumerate(paths))
+        progress.tasks = len(paths) * (1 + len(self.chunks))
+        self.prepared: dict[int, PreparedLog | Exception] = {}
+        self.results: dict[int, list[tuple[int, Result]]] = {i: [] for i in range(len(paths))}
+        self.ahead = 2 * (executor.workers - 1) if executor.parent_works else progress.tasks
+        self.in_flight: dict[Any, _Task] = {}
+
+    def run(self) -> list[Row]:
+        executor = self.executor
+        while self.pending or self.in_flight:
+            self._submit_ahead()
+            if self.pending and executor.parent_works:
+                self._work_one_here()
+            elif self.in_flight:
+                self._collect(executor.wait(self.in_flight, timeout=0.25))
+            for key, n in executor.progress():
+                self.progress.frames(n, key)
+            self._collect(executor.done(self.in_flight))
+        return [(path, self.prepared[i], [r for _, r in sorted(self.results[i], key=lambda kr: kr[0])])
+                for i, path in enumerate(self.paths)]
+
+    def _submit_ahead(self) -> None:
+        """Keep the workers a few tasks ahead, leaving one task for this process if it works too."""
+        keep = 1 if self.executor.parent_works else 0
+        while len(self.pending) > keep and len(self.in_flight) < self.ahead:
+            task = self.pending.popleft()
+            self.in_flight[self.executor.submit(_run_task, task)] = task
+
+    def _work_one_here(self) -> None:
+        task = self.pending.popleft()
+        try:
+            outcome = _run_task(task, lambda n, key=task.log: self.progress.frames(n, key))
+        except Exception as error:
+            if task.path is None:
+                raise
+            outcome = error
+        self._finished(task, outcome)
+
+    def _collect(self, futures) -> None:
+        for future in futures:
+            task = self.in_flight.pop(future)
+            try:
+                outcome = future.result()
+            except Exception as error:
+                if task.path is None:
+                    raise
+                outcome = error
+            self._finished(task, outcome)
+
+    def _finished(self, task: _Task, outcome) -> None:
+        """Book a task's outcome; a newly prepared log queues its variant chunks."""
+        if task.path is None:  # a chunk of variants: its errors are the batch's (bad settings)
+            self.results[task.log].extend(outcome[1])
+            self.progress.task_done(key=task.log)
+            return
+        if isinstance(outcome, Exception):  # one unreadable log must not sink the batch
+            self.prepared[task.log] = outcome
+            self.progress.task_done(log_done=True, key=task.log)
+            return
+        log, found = outcome
+        self.prepared[task.log] = log
+        self.results[task.log].extend(found)
+        self.pending.extend(_Task(task.log, chunk, prepared=log) for chunk in self.chunks)
+        self.progress.task_done(len(log.track.t), log_done=True, key=task.log)  # its frames are all read
 
 
