@@ -1,0 +1,18 @@
+"""The README's protocol example runs as written: copied into a file, it loads and passes the checks."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from rig.protocol import load_protocol
+
+README = Path(__file__).resolve().parents[2] / "README.md"
+
+
+def test_the_readme_protocol_example_loads_as_copied(tmp_path):
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+    example = next(b for b in blocks if "PROTOCOL = Protocol(" in b)
+    script = tmp_path / "copied.py"
+    script.write_text(example)
+    loaded = load_protocol(script)
+    assert loaded.protocol.profile.duration > 8.0
