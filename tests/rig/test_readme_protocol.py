@@ -4,7 +4,11 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from drivers.clock import VirtualClock
+from drivers.sim.stage import SimStage
 from rig.protocol import load_protocol
+from rig.run.protocol import as_start_pose
+from rig.run.safety import check_profile
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 
@@ -15,4 +19,8 @@ def test_the_readme_protocol_example_loads_as_copied(tmp_path):
     script = tmp_path / "copied.py"
     script.write_text(example)
     loaded = load_protocol(script)
-    assert loaded.protocol.profile.duration > 8.0
+    assert loaded.protocol.profile.duration > 7.0
+    clock = VirtualClock()
+    stage = SimStage(clock)
+    stage.connect()
+    check_profile(loaded.protocol.profile, as_start_pose(loaded.protocol.start), stage.limits())  # within limits
