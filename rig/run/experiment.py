@@ -90,12 +90,15 @@ def estimator_config(loaded: LoadedProtocol, calibration: Calibration) -> Estima
 def run_protocol(protocol: str | Path | LoadedProtocol, *, stage: str = "sim", camera: str = "sim",
                  out: str | Path | None = None, calibration: str | Path | Calibration | None = None,
                  realtime: bool = False, seed: int = 0,
-                 progress: Callable[[float, float, str], None] | None = None, live=None) -> RunOutcome:
+                 progress: Callable[[float, float, str], None] | None = None, live=None,
+                 params: dict | None = None, metadata: dict | None = None) -> RunOutcome:
     """Run a protocol script on the rig the specs name and log it to `out` (default: a fresh name
-    under logs/). `live` (a rig.live LivePublisher) sees every message as it is logged. Raises
+    under logs/). `live` (a rig.live LivePublisher) sees every message as it is logged. `params`
+    replace defaults of the script's PARAMS (logged as the `params` record); `metadata` is the
+    user's KEY -> value (the `user` record, e.g. sample and operator). Raises
     ProtocolError or LimitError (bad input, nothing moved), StageError or CameraError (a fault:
     stage stopped, log closed) and Interrupted (Ctrl-C or a terminating signal)."""
-    loaded = protocol if isinstance(protocol, LoadedProtocol) else load_protocol(protocol)
+    loaded = protocol if isinstance(protocol, LoadedProtocol) else load_protocol(protocol, params)
     capture = loaded.protocol.capture
     # the protocol's view is what a simulated camera sees; a measured calibration, if given, is
     # what the expected values and the feature coordinates use
@@ -116,6 +119,10 @@ def run_protocol(protocol: str | Path | LoadedProtocol, *, stage: str = "sim", c
     # log times are wall-clock: the wall time at which the rig clock read runner.origin
     wall_at_origin = time.time() - (clock.now() - runner.origin)
     with Recorder(path, time_offset=wall_at_origin) as recorder:
+        if loaded.params:
+            recorder.metadata("params", loaded.params)
+        if metadata:
+            recorder.metadata("user", {str(k): str(v) for k, v in metadata.items()})
         if live is not None:
             from rig.live.overlay import Scene
 

@@ -77,14 +77,18 @@ class LoadedProtocol:
     protocol: Protocol
     path: Path
     source: str
+    params: dict = field(default_factory=dict)  # the values of the script's PARAMS this run uses
 
     @property
     def sha256(self) -> str:
         return hashlib.sha256(self.source.encode()).hexdigest()
 
 
-def load_protocol(path: str | Path) -> LoadedProtocol:
-    """Execute a protocol script and validate its PROTOCOL; every failure is a ProtocolError."""
+def load_protocol(path: str | Path, params: dict | None = None) -> LoadedProtocol:
+    """Execute a protocol script and validate its PROTOCOL; every failure is a ProtocolError.
+
+    A script declaring PARAMS and `def protocol(**params)` (rig.run.params) is built from its
+    defaults with `params` in their place; given params without that declaration is an error."""
     path = Path(path)
     if not path.is_file():
         raise ProtocolError(f"{path}: no such protocol file")
@@ -103,13 +107,38 @@ def load_protocol(path: str | Path) -> LoadedProtocol:
         frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename == str(path)]
         where = f"{path}:{frames[-1].lineno}" if frames else str(path)
         raise ProtocolError(f"{where}: {type(exc).__name__}: {exc}") from None
-    protocol = namespace.get("PROTOCOL")
+    protocol, values = _with_params(namespace, path, params)
     if protocol is None:
         raise ProtocolError(f"{path}: defines no PROTOCOL (expected PROTOCOL = Protocol(...))")
     if not isinstance(protocol, Protocol):
         raise ProtocolError(f"{path}: PROTOCOL is a {type(protocol).__name__}, not a rig Protocol")
     validate(protocol, path)
-    return LoadedProtocol(protocol, path, source)
+    return LoadedProtocol(protocol, path, source, values)
+
+
+def _with_params(namespace: dict[str, Any], path: Path, given: dict | None) -> tuple[Any, dict]:
+    """(the PROTOCOL to run, the parameter values it was built with)."""
+    from rig.run.params import ParamError, declared, merge
+
+    try:
+        defaults = declared(namespace)
+        build = namespace.get("protocol")
+        if defaults is None or not callable(build):
+            if given:
+                raise ParamError("declares no PARAMS with a `def protocol(**params)` to build from them")
+            return namespace.get("PROTOCOL"), dict(defaults or {})
+        values = merge(defaults, given)
+    except ParamError as exc:
+        raise ProtocolError(f"{path}: {exc}") from None
+    if not given and namespace.get("PROTOCOL") is not None:
+        return namespace["PROTOCOL"], values
+    try:
+        return build(**values), values
+    except Exception as exc:  # the script's own fault: name its line
+        frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename == str(path)]
+        where = f"{path}:{frames[-1].lineno}" if frames else str(path)
+        raise ProtocolError(f"{where}: protocol({', '.join(f'{k}={v!r}' for k, v in values.items())}): "
+                            f"{type(exc).__name__}: {exc}") from None
 
 
 def validate(protocol: Protocol, where: str | Path = "protocol") -> None:

@@ -13,15 +13,17 @@ ROOT = Path(__file__).resolve().parents[2]
 
 # package -> the packages it may import besides itself (the stdlib and third parties always)
 ALLOWED: dict[str, set[str]] = {
-    "rig.cli": {"rig", "rig.run", "rig.offline", "rig.live", "rig.report", "rig.log", "rig.core", "drivers",
+    "rig.cli": {"rig", "rig.api", "rig.run", "rig.offline", "rig.live", "rig.report", "rig.log", "rig.core", "drivers",
                 "estimator", "simulators"},
+    "rig.api": {"rig", "rig.run", "rig.offline", "rig.live", "rig.report", "rig.log", "rig.core", "drivers",
+                "estimator"},  # the Python API, beside the CLI: library calls without argparse
     "rig.run": {"rig", "rig.live", "rig.report", "rig.log", "rig.core", "drivers", "estimator"},
     "rig.offline": {"rig", "rig.live", "rig.report", "rig.log", "rig.core", "drivers", "estimator"},
     "rig.live": {"rig", "rig.report", "rig.log", "rig.core", "drivers", "estimator"},
     "rig.report": {"rig", "rig.core"},
     "rig.log": {"rig", "rig.core", "drivers"},
     "rig.core": {"rig", "drivers", "estimator"},
-    "rig": {"rig", "rig.run", "rig.core"},  # the facades protocol scripts import
+    "rig": {"rig", "rig.run", "rig.core", "rig.api"},  # the facades protocol scripts import; the lazy API
     "drivers": {"drivers"},
     "estimator": {"estimator"},
     "simulators": {"simulators"},
@@ -32,7 +34,7 @@ FIRST_PARTY = ("rig", "drivers", "estimator", "simulators")
 def package_of(module: str) -> str:
     """The layer a dotted module name belongs to: rig.<sub> for rig's packages, else the top name."""
     parts = module.split(".")
-    if parts[0] == "rig" and len(parts) > 1 and parts[1] in {"cli", "run", "offline", "live", "report", "log", "core"}:
+    if parts[0] == "rig" and len(parts) > 1 and parts[1] in {"cli", "api", "run", "offline", "live", "report", "log", "core"}:
         return ".".join(parts[:2])
     return parts[0]
 

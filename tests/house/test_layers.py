@@ -41,6 +41,7 @@ def test_the_import_graph_has_no_cycles_between_packages():
         edges[node].discard(node)
     edges["rig"].discard("rig.run")  # the facades re-export; rig.run's use of `rig` is __version__ only
     edges["rig"].discard("rig.core")
+    edges["rig"].discard("rig.api")  # rig.open & co., imported on first use (module __getattr__)
     seen, stack = set(), []
 
     def visit(node: str) -> None:

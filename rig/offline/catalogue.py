@@ -1,0 +1,319 @@
+"""The runs under a folder, listed, filtered and sorted: a catalogue kept in SQLite beside them.
+
+The logs are the truth; the index (FOLDER/.rig-index.sqlite) only remembers what reading each
+one gave, keyed by its path with its size and mtime. Any log whose size or mtime changed, or that
+is new, is read again on the next listing; a vanished one is dropped; a missing, damaged or older
+index is rebuilt. So a listing costs a stat per log plus reading the new ones. Reading a log takes
+its metadata (from the index of a complete log), its summary and its /estimate and /expected
+messages, whose RMSE per parameter is stored (scored as the run scored itself). A log that cannot
+be read lists with status "unreadable", a damaged one "damaged": neither stops the listing.
+"""
+from __future__ import annotations
+
+import datetime as dt
+import json
+import math
+import os
+import sqlite3
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+from rig.core.assignments import AssignmentError, parse_assignments
+from rig.core.series import MotionSeries
+from rig.log import tables
+from rig.log.reader import LogReader
+
+INDEX_NAME = ".rig-index.sqlite"
+SCHEMA_VERSION = 1  # bump when Entry changes: an index of another version is rebuilt
+
+
+@dataclass
+class Entry:
+    """What the catalogue knows of one log (all of it from the log)."""
+
+    path: str  # relative to the catalogue's folder, '/'-separated
+    status: str  # "ok", "damaged" (readable, something lost or not closed) or "unreadable"
+    note: str = ""  # the first loss, or why it is unreadable
+    started_ns: int | None = None  # Unix ns of the profile start (foreign logs: first frame)
+    protocol: str | None = None
+    estimator: str | None = None
+    model: str | None = None
+    frames: int = 0
+    duration_s: float = 0.0
+    params: dict = field(default_factory=dict)
+    varied: list = field(default_factory=list)  # the parameters its campaign varied
+    user: dict = field(default_factory=dict)
+    campaign: dict = field(default_factory=dict)
+    outcome: str | None = None
+    verdict: str | None = None
+    rmse: dict = field(default_factory=dict)  # param -> RMSE in the parameter's unit
+
+    @property
+    def started(self) -> dt.datetime | None:
+        """Local wall-clock time of the profile start."""
+        return None if self.started_ns is None else dt.datetime.fromtimestamp(self.started_ns / 1e9)
+
+    def shown_params(self) -> dict:
+        """The varied parameters where a campaign says which, else all of them."""
+        return {k: self.params[k] for k in self.varied if k in self.params} if self.varied else dict(self.params)
+
+    def get(self, key: str) -> Any:
+        """A field by name for --where and --sort: an Entry field, `name` (file name), `date`, a
+        parameter, a user key, or dotted (`params.speed_um_s`, `user.sample`, `rmse.b1`)."""
+        if "." in key:
+            head, _, rest = key.partition(".")
+            value = getattr(self, head, None) if head in self.__dataclass_fields__ else None
+            return value.get(rest) if isinstance(value, dict) else None
+        if key == "name":
+            return Path(self.path).name
+        if key == "date":
+            return self.started_ns
+        if key in self.__dataclass_fields__:
+            return getattr(self, key)
+        for where in (self.params, self.user, self.campaign):
+            if key in where:
+                return where[key]
+        return None
+
+
+# ---- reading one log -------------------------------------------------------------------------
+
+def _word(value: Any) -> str | None:
+    """An outcome or verdict record's value as one word (a dict gives its status-like key)."""
+    if value is None or isinstance(value, str):
+        return value
+    if isinstance(value, dict):
+        for key in ("verdict", "status", "outcome", "result", "state"):
+            if isinstance(value.get(key), str):
+                return value[key]
+        return None
+    return str(value)
+
+
+def _rmse(reader: LogReader, meta: dict, base: tables.TimeBase) -> dict[str, float]:
+    """RMSE per parameter of the logged estimates against the logged expectations, scored as the
+    run scored itself (its segments' transients and the tail left out)."""
+    rows = tables.per_frame(reader)
+    if not len(rows.t) or not rows.params or not np.isfinite(rows.expected).any():
+        return {}
+    protocol = meta.get("protocol", {})
+    series = MotionSeries(base.t_s(rows.t), rows.params, rows.estimated, rows.expected,
+                          np.empty((len(rows.t), 0, 2)), [tuple(s) for s in protocol.get("segments", [])],
+                          float(protocol.get("transient_s", 0.5)), protocol.get("duration_s"))
+    return {p: m["rmse"] for p, m in series.metrics().items()}
+
+
+def describe(path: Path, relative: str) -> Entry:
+    """Read one log into an Entry; whatever goes wrong is the entry's status, never an exception."""
+    try:
+        with LogReader(path) as reader:
+            meta = reader.metadata()
+            summary = reader.summary()
+            base = tables.time_base(reader, meta)
+            rmse = _rmse(reader, meta, base) if "rig" in meta else {}
+            losses = list(reader.losses)
+            complete = reader.complete
+    except Exception as error:  # noqa: BLE001 - an unreadable log is a row, not a failure
+        return Entry(relative, "unreadable", f"{type(error).__name__}: {error}".splitlines()[0][:300])
+    image = [t["count"] for t in summary["topics"] if "Image" in t["schema"]]
+    outcome = meta.get("outcome")
+    verdict = _word((outcome or {}).get("verdict")) if isinstance(outcome, dict) else None
+    verdict = verdict or _word(meta.get("verdict"))
+    campaign = meta.get("campaign", {})
+    status = "ok" if complete and not losses else "damaged"
+    note = losses[0] if losses else ("" if complete else "not closed cleanly (cut short)")
+    return Entry(relative, status, note[:300], base.start_ns, meta.get("protocol", {}).get("name"),
+                 meta.get("estimator", {}).get("name"), meta.get("estimator", {}).get("model"),
+                 max(image, default=0), float(summary["duration"] or 0.0), dict(meta.get("params", {})),
+                 list(campaign.get("varied", [])), dict(meta.get("user", {})), dict(campaign), _word(outcome),
+                 verdict, {k: v for k, v in rmse.items() if v is not None and math.isfinite(v)})
+
+
+# ---- the index ---------------------------------------------------------------------------------
+
+@dataclass
+class Refresh:
+    """What a refresh did: logs read (new or changed), reused from the index, dropped, and seconds."""
+
+    read: int = 0
+    reused: int = 0
+    dropped: int = 0
+    seconds: float = 0.0
+
+
+def log_files(folder: Path) -> list[Path]:
+    """Every *.mcap below folder, sorted (the index file and hidden folders aside)."""
+    found = []
+    for root, dirs, files in os.walk(folder):
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        found += [Path(root) / f for f in files if f.endswith(".mcap") and not f.startswith(".")]
+    return sorted(found)
+
+
+class Catalogue:
+    """The catalogue of one folder. Parameters: folder (an existing directory)."""
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+        if not self.folder.is_dir():
+            raise FileNotFoundError(f"{self.folder}: no such folder")
+        self.index_path = self.folder / INDEX_NAME
+        self._db = self._open()
+
+    def _open(self) -> sqlite3.Connection:
+        """The index, made anew if missing, damaged or of another schema; in memory if the folder
+        cannot be written (the listing still works, it is only slower next time)."""
+        for attempt in range(2):
+            try:
+                db = sqlite3.connect(self.index_path, timeout=10.0)
+                version = db.execute("PRAGMA user_version").fetchone()[0]
+                if version != SCHEMA_VERSION:
+                    db.execute("DROP TABLE IF EXISTS logs")
+                    db.execute("CREATE TABLE logs (path TEXT PRIMARY KEY, size INTEGER, mtime_ns INTEGER, "
+                               "entry TEXT)")
+                    db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                    db.commit()
+                db.execute("SELECT count(*) FROM logs").fetchone()
+                return db
+            except sqlite3.DatabaseError:
+                if attempt == 0:
+                    try:
+                        self.index_path.unlink()
+                        continue
+                    except OSError:
+                        pass
+                break
+        db = sqlite3.connect(":memory:")
+        db.execute("CREATE TABLE logs (path TEXT PRIMARY KEY, size INTEGER, mtime_ns INTEGER, entry TEXT)")
+        return db
+
+    def close(self) -> None:
+        self._db.close()
+
+    def __enter__(self) -> "Catalogue":
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def refresh(self, progress: Callable[[int, int], None] | None = None) -> Refresh:
+        """Bring the index up to date with the logs (read the new and changed, drop the vanished).
+
+        Parameters: progress (called with (done, to read) while reading logs). Returns a Refresh."""
+        start = time.perf_counter()
+        known = {p: (s, m) for p, s, m in self._db.execute("SELECT path, size, mtime_ns FROM logs")}
+        stale: list[tuple[Path, str, int, int]] = []
+        present = set()
+        for path in log_files(self.folder):
+            relative = path.relative_to(self.folder).as_posix()
+            present.add(relative)
+            try:
+                st = path.stat()
+            except OSError:
+                continue
+            if known.get(relative) != (st.st_size, st.st_mtime_ns):
+                stale.append((path, relative, st.st_size, st.st_mtime_ns))
+        gone = [p for p in known if p not in present]
+        stats = Refresh(dropped=len(gone), reused=len(present) - len(stale))
+        try:
+            self._db.executemany("DELETE FROM logs WHERE path = ?", [(p,) for p in gone])
+            for n, (path, relative, size, mtime) in enumerate(stale):
+                entry = describe(path, relative)
+                self._db.execute("INSERT OR REPLACE INTO logs VALUES (?, ?, ?, ?)",
+                                 (relative, size, mtime, json.dumps(asdict(entry), allow_nan=False)))
+                stats.read += 1
+                if progress is not None:
+                    progress(n + 1, len(stale))
+                if n % 50 == 49:
+                    self._db.commit()
+            self._db.commit()
+        except sqlite3.OperationalError:  # read-only folder or a locked index: list without keeping
+            self._db.rollback()
+            raise
+        stats.seconds = time.perf_counter() - start
+        return stats
+
+    def entries(self) -> list[Entry]:
+        """Every indexed log (call refresh() first for the folder as it is now), by path."""
+        rows = self._db.execute("SELECT entry FROM logs ORDER BY path").fetchall()
+        return [Entry(**json.loads(text)) for (text,) in rows]
+
+
+# ---- selection ---------------------------------------------------------------------------------
+
+def _matches(value: Any, wanted: str) -> bool:
+    """One --where value against a field: equal as text, or as numbers (4 matches 4.0); a list of
+    alternatives separated by '|'."""
+    if value is None:
+        return False
+    for option in wanted.split("|"):
+        if str(value) == option:
+            return True
+        try:
+            if float(value) == float(option):
+                return True
+        except (TypeError, ValueError):
+            pass
+    return False
+
+
+def parse_since(text: str | None, option: str = "--since") -> dt.datetime | None:
+    """`2026-12-01` or `2026-12-01T14:00` (local time) -> datetime; a bad one names the form."""
+    if text is None:
+        return None
+    try:
+        return dt.datetime.fromisoformat(text)
+    except ValueError:
+        raise AssignmentError(f"{option} {text!r}: expected a date or time like 2026-12-01 or 2026-12-01T14:00") from None
+
+
+def select(entries: Iterable[Entry], where: list[str] | None = None, since: str | None = None,
+           until: str | None = None, sort: str | None = None) -> list[Entry]:
+    """Entries matching every --where KEY=VALUE, started in [since, until), sorted by `sort` (a
+    key as Entry.get takes, '-' in front for descending; default date). Missing values sort last."""
+    wanted = parse_assignments(where, option="--where")
+    lower, upper = parse_since(since), parse_since(until, "--until")
+    out = []
+    for e in entries:
+        if not all(_matches(e.get(k), v) for k, v in wanted.items()):
+            continue
+        started = e.started
+        if lower is not None and (started is None or started < lower):
+            continue
+        if upper is not None and (started is None or started >= upper):
+            continue
+        out.append(e)
+    key = (sort or "date").lstrip("-")
+    descending = (sort or "").startswith("-")
+    present = [e for e in out if e.get(key) is not None]
+    missing = [e for e in out if e.get(key) is None]
+
+    def order(e: Entry):
+        v = e.get(key)
+        return (0, float(v), "") if isinstance(v, (int, float)) and not isinstance(v, bool) else (1, 0.0, str(v))
+
+    present.sort(key=lambda e: (order(e), e.path), reverse=descending)
+    return present + missing
+
+
+def select_logs(items: list[str], where: list[str] | None, since: str | None = None,
+                until: str | None = None) -> list[Path]:
+    """The logs of folders (through their catalogues) and files matching the filters, readable
+    ones only, in date order; what `rig analyze DIR --where k=v` analyses."""
+    paths: list[Path] = []
+    for item in items:
+        path = Path(item)
+        if path.is_dir():
+            with Catalogue(path) as catalogue:
+                catalogue.refresh()
+                found = catalogue.entries()
+            base = path
+        else:
+            found, base = [describe(path, path.name)], path.parent
+        chosen = select([e for e in found if e.status != "unreadable"], where, since, until)
+        paths += [base / e.path for e in chosen]
+    return paths
