@@ -134,10 +134,23 @@ def _batch(logs: list[Path], options: AnalysisOptions, variants: list, args, lab
                      progress=progress)
 
 
+def chosen_logs(args, items: list[str]) -> list[Path]:
+    """The logs named, or with --where/--since/--until those of them (and of their folders, through
+    the catalogue) that match."""
+    if not (getattr(args, "where", None) or getattr(args, "since", None) or getattr(args, "until", None)):
+        return expand_logs(items)
+    from rig.offline.catalogue import select_logs
+
+    logs = select_logs(items, args.where, args.since, args.until)
+    if not logs:
+        raise AnalysisError(f"no readable log in {', '.join(items)} matches the --where/--since/--until filters")
+    return logs
+
+
 def cmd_analyze(args) -> int:
     options = analysis_options(args)
     overrides = parse_assignments(args.set)
-    logs = expand_logs(args.log)
+    logs = chosen_logs(args, args.log)
     if len(logs) > 1:
         extra = [flag for flag, value in (("--plot", args.plot), ("--out", args.out)) if value]
         if extra:
@@ -151,7 +164,8 @@ def cmd_analyze(args) -> int:
     if args.out:
         _write_analysis_log(path, args, prepared, result)
     if args.csv:
-        write_csv(sys.stdout if args.csv == "-" else args.csv, track.t, result.params, result.estimated)
+        write_csv(sys.stdout if args.csv == "-" else args.csv, track.t, result.params, result.estimated,
+                  prepared.expected, result.flags)
     if args.plot:
         from rig.report.plots import plot_series
 
@@ -208,7 +222,7 @@ def cmd_sweep(args) -> int:
     grid = parse_grid(args.set)
     if not args.set:
         raise BadInput("rig sweep needs at least one --set KEY=V1,V2,...")
-    logs = expand_logs(args.log)
+    logs = chosen_logs(args, args.log)
     rows = _batch(logs, analysis_options(args), [(None, point) for point in grid], args, "sweep")
     return _print_summary(rows, list(grid[0]), args)
 
@@ -227,7 +241,7 @@ def cmd_compare(args) -> int:
             for value in values:
                 variants.append((name, {**settings, knob: value} if knob else dict(settings)))
                 sweep_of.append((n, value))
-    logs = expand_logs([args.log])
+    logs = chosen_logs(args, [args.log])
     if len(logs) != 1:
         raise AnalysisError(f"rig compare takes one log; {args.log} holds {len(logs)} (compare each, or use "
                             "rig sweep / rig analyze for several)")

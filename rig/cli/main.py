@@ -10,7 +10,7 @@ import sys
 import traceback
 
 from rig import __version__
-from rig.cli import live, offline, run
+from rig.cli import catalogue, live, offline, run
 from rig.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, Parser, error_code
 
 
@@ -22,6 +22,7 @@ def build_parser() -> Parser:
     run.add_commands(sub)  # run, calibrate, sim
     offline.add_commands(sub)  # analyze, sweep, compare, info, report
     live.add_play_command(sub)  # play
+    catalogue.add_commands(sub)  # runs, export
     for command in sub.choices.values():  # --debug also after the command's name
         command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors")
     return parser

@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from estimator.registry import ESTIMATORS, default_lineup
+from rig.cli.catalogue import add_filter_options
 from rig.cli.common import deferred
 
 
@@ -62,6 +63,7 @@ def add_commands(sub) -> None:
         else:
             p.add_argument("log", help=ONE_LOG)
         _reading_options(p)
+        add_filter_options(p)  # over folders: the catalogue's --where/--since/--until
         p.add_argument("--jobs", type=int, help="worker processes (default: every core this process may use)")
         p.add_argument("--scheduler", metavar="tcp://HOST:PORT", type=scheduler_address,
                        help="run on this Dask distributed scheduler")
@@ -77,8 +79,8 @@ def add_commands(sub) -> None:
     common(a, many=True)
     a.add_argument("--estimator", help=ESTIMATOR)
     a.add_argument("--set", action="append", metavar="KEY=VALUE", help=OVERRIDE)
-    a.add_argument("--csv", metavar="PATH", help="one log: t,<param>,... per frame ('-' for stdout); "
-                                                 "several: the summary table")
+    a.add_argument("--csv", metavar="PATH", help="one log: t,<param>,...,<param>_expected,...,<param>_error,...,"
+                                                 "flags per frame ('-' for stdout); several: the summary table")
     a.add_argument("--out", metavar="NEW.mcap", help="write a new log with the new features and estimates")
     a.add_argument("--plot", metavar="PNG", help="write expected vs estimated plot")
     a.set_defaults(func=deferred("rig.cli.analyze", "cmd_analyze", start_pool_early))

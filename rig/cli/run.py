@@ -6,25 +6,29 @@ import sys
 from pathlib import Path
 
 from drivers.registry import camera_help, stage_help
+from rig.cli.campaign import add_campaign_options, cmd_campaign, run_params, user_metadata, wants_campaign
 from rig.cli.common import EXIT_OK, BadInput, Progress
 from rig.cli.live import add_live_options
 
 
 def cmd_run(args) -> int:
+    if wants_campaign(args):
+        return cmd_campaign(args)
     from rig.cli.live import start_live
     from rig.report.plots import plot_series
     from rig.report.tables import metrics_table
     from rig.run.experiment import fresh_log_path, run_protocol
     from rig.run.protocol import load_protocol
 
-    loaded = load_protocol(args.protocol)
+    loaded = load_protocol(args.protocol, run_params(args))
+    metadata = user_metadata(args)
     out = Path(args.out) if args.out else fresh_log_path(loaded.protocol.name)
     live = start_live(args, name=f"rig run {loaded.protocol.name}")  # a bad --live: exit 2, nothing moved
     progress = Progress(loaded.protocol.name, enabled=False if args.quiet else None, plain_every=5.0)
     try:
         outcome = run_protocol(loaded, stage=args.stage, camera=args.camera, out=out,
                                calibration=args.calibration, realtime=args.realtime, seed=args.seed,
-                               progress=progress, live=live)
+                               progress=progress, live=live, metadata=metadata)
     finally:
         progress.done()
         if live is not None:
@@ -100,6 +104,7 @@ def add_commands(sub) -> None:
     run.add_argument("--seed", type=int, default=0, help="random seed of the simulated rig (default 0)")
     run.add_argument("--calibration", metavar="JSON", help="measured calibration from `rig calibrate` (default: "
                                                           "the protocol's capture view)")
+    add_campaign_options(run)
     run.set_defaults(func=cmd_run)
 
     cal = sub.add_parser("calibrate", help="measure the stage -> image calibration on a grid",

@@ -61,16 +61,26 @@ def metric_cells(m: dict) -> list[str]:
     return [fmt(m.get("rmse")), fmt(m.get("rmse_pct"), 3), fmt(m.get("bias")), fmt(lag, 3)]
 
 
-def write_csv(path: Path | str | IO, t: np.ndarray, params: tuple[str, ...], values: np.ndarray) -> None:
-    """CSV contract: header `t,<param>,...`, t in s from the first frame, one row per frame."""
+def write_csv(path: Path | str | IO, t: np.ndarray, params: tuple[str, ...], values: np.ndarray,
+              expected: np.ndarray | None = None, flags: list | None = None) -> None:
+    """CSV contract: header `t,<param>,...,<param>_expected,...,<param>_error,...,flags`, t in s
+    from the first frame, one row per frame; a missing number is an empty cell (all expected and
+    error cells without expectations), flags are ';'-joined."""
     own = isinstance(path, (str, Path))
     f = open(path, "w", newline="") if own else path
+    values = np.asarray(values, dtype=float).reshape(len(t), len(params))
+    expected = np.full_like(values, np.nan) if expected is None else np.asarray(expected, dtype=float)
+
+    def cell(v: float) -> str:
+        return repr(float(v)) if math.isfinite(v) else ""
+
     try:
         w = csv.writer(f)
-        w.writerow(["t", *params])
+        w.writerow(["t", *params, *(f"{p}_expected" for p in params), *(f"{p}_error" for p in params), "flags"])
         t0 = float(t[0]) if len(t) else 0.0
-        for ti, row in zip(t, values):
-            w.writerow([f"{ti - t0:.9f}", *(repr(float(v)) if math.isfinite(v) else "" for v in row)])
+        for i, (ti, row) in enumerate(zip(t, values)):
+            w.writerow([f"{ti - t0:.9f}", *map(cell, row), *map(cell, expected[i]), *map(cell, row - expected[i]),
+                        ";".join(flags[i]) if flags is not None else ""])
     finally:
         if own:
             f.close()

@@ -91,11 +91,13 @@ def run_protocol(protocol: str | Path | LoadedProtocol, *, stage: str = "sim", c
                  out: str | Path | None = None, calibration: str | Path | Calibration | None = None,
                  realtime: bool = False, seed: int = 0,
                  progress: Callable[[float, float, str], None] | None = None, live=None,
-                 params: dict | None = None, metadata: dict | None = None) -> RunOutcome:
+                 params: dict | None = None, metadata: dict | None = None,
+                 records: dict[str, dict] | None = None) -> RunOutcome:
     """Run a protocol script on the rig the specs name and log it to `out` (default: a fresh name
     under logs/). `live` (a rig.live LivePublisher) sees every message as it is logged. `params`
     replace defaults of the script's PARAMS (logged as the `params` record); `metadata` is the
-    user's KEY -> value (the `user` record, e.g. sample and operator). Raises
+    user's KEY -> value (the `user` record, e.g. sample and operator); `records` are further
+    metadata records, name -> values (a campaign's `campaign` record). Raises
     ProtocolError or LimitError (bad input, nothing moved), StageError or CameraError (a fault:
     stage stopped, log closed) and Interrupted (Ctrl-C or a terminating signal)."""
     loaded = protocol if isinstance(protocol, LoadedProtocol) else load_protocol(protocol, params)
@@ -123,6 +125,8 @@ def run_protocol(protocol: str | Path | LoadedProtocol, *, stage: str = "sim", c
             recorder.metadata("params", loaded.params)
         if metadata:
             recorder.metadata("user", {str(k): str(v) for k, v in metadata.items()})
+        for name, values in (records or {}).items():
+            recorder.metadata(name, values)
         if live is not None:
             from rig.live.overlay import Scene
 

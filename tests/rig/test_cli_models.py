@@ -73,7 +73,8 @@ def test_analyze_a_foreign_log(tmp_path, capsys):
     assert out["metrics"] == {} and out["frames"] == 100
     csv = tmp_path / "f.csv"
     assert main(["analyze", str(log), "--model", "translation", "--csv", str(csv)]) == 0
-    rows = np.array([[float(x) if x else np.nan for x in line.split(",")] for line in csv.read_text().splitlines()[1:]])
+    rows = np.array([[float(x) if x else np.nan for x in line.split(",")[:3]]  # t,b1,b2 first
+                     for line in csv.read_text().splitlines()[1:]])
     assert rows[0, 0] == 0.0 and rows[-1, 0] == pytest.approx(99 / 25.0)
     late = rows[rows[:, 0] > 1.5]
     assert np.nanmean(late[:, 1]) == pytest.approx(20.0, rel=0.03)

@@ -97,8 +97,9 @@ def test_analyze_with_default_settings_reproduces_the_run_exactly(translation_lo
     capsys.readouterr()
     assert main(["analyze", str(translation_log), "--csv", "-"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    header = lines[0].split(",")
+    header = lines[0].split(",")[:3]  # t,<param> first; expected, error and flags follow
     assert header == ["t", "b1", "b2"]
+    assert lines[0].split(",")[3:] == ["b1_expected", "b2_expected", "b1_error", "b2_error", "flags"]
     rows = [line.split(",") for line in lines[1:]]
     _, est = _series(translation_log, "/estimate")
     assert len(rows) == len(est)
@@ -211,7 +212,7 @@ def test_analyze_writes_csv_plot_and_new_log(translation_log, tmp_path, capsys):
     csv_path, png, new = tmp_path / "a.csv", tmp_path / "a.png", tmp_path / "a.mcap"
     assert main(["analyze", str(translation_log), "--estimator", "kalman", "--csv", str(csv_path),
                  "--plot", str(png), "--out", str(new)]) == 0
-    assert csv_path.read_text().splitlines()[0] == "t,b1,b2"
+    assert csv_path.read_text().splitlines()[0].startswith("t,b1,b2,")
     assert png.stat().st_size > 10_000
     with LogReader(new) as r:
         counts = {t["topic"]: t["count"] for t in r.summary()["topics"]}

@@ -1,0 +1,103 @@
+"""`rig run ... --vary/--repeat/--out-dir/--resume`: campaigns, and `--md`/`--param` on any run.
+
+The parser's options live here so rig/cli/run.py only hands over; the work is rig.run.campaign.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from rig.cli.common import EXIT_OK, BadInput, Progress
+
+
+def add_campaign_options(run) -> None:
+    """The options of `rig run` for user metadata, parameters and campaigns."""
+    run.add_argument("--md", action="append", metavar="KEY=VALUE",
+                     help="user metadata logged with the run (the `user` record), e.g. --md sample=tip-3 (repeatable)")
+    run.add_argument("--param", action="append", metavar="KEY=VALUE",
+                     help="a value for one of the protocol's PARAMS (repeatable)")
+    run.add_argument("--vary", action="append", metavar="KEY=V1,V2",
+                     help="campaign: run the protocol at each value of one of its PARAMS (repeatable: the grid)")
+    run.add_argument("--repeat", type=int, metavar="N", help="campaign: run the whole grid N times (default 1)")
+    run.add_argument("--shuffle", action="store_true", help="campaign: run the grid in a random order (by --seed)")
+    run.add_argument("--out-dir", metavar="DIR", help="campaign: folder of its logs and campaign.json")
+    run.add_argument("--resume", action="store_true", help="campaign: continue the one in --out-dir where it stopped")
+
+
+def wants_campaign(args) -> bool:
+    return bool(args.vary or args.repeat is not None or args.shuffle or args.out_dir or args.resume)
+
+
+def user_metadata(args) -> dict[str, str]:
+    from rig.core.assignments import parse_assignments
+
+    return parse_assignments(args.md, option="--md")
+
+
+def run_params(args) -> dict[str, str]:
+    from rig.core.assignments import parse_assignments
+
+    return parse_assignments(args.param, option="--param")
+
+
+def _vary(args) -> dict[str, list[str]]:
+    from rig.core.assignments import parse_assignments, parse_grid
+
+    grid = parse_grid(args.vary, option="--vary")
+    axes: dict[str, list[str]] = {k: [] for k in parse_assignments(args.vary, option="--vary")}
+    for point in grid:
+        for k, v in point.items():
+            if v not in axes[k]:
+                axes[k].append(v)
+    return axes if args.vary else {}
+
+
+def cmd_campaign(args) -> int:
+    from rig.run import campaign as campaigns
+
+    if not args.out_dir:
+        raise BadInput("--vary, --repeat, --shuffle and --resume need --out-dir DIR (the campaign's folder)")
+    if args.out or args.plot or args.live is not None or args.param:
+        raise BadInput("a campaign names its own logs in --out-dir: drop --out/--plot/--live/--param "
+                       "(vary a parameter with --vary KEY=V)")
+    folder = Path(args.out_dir)
+    existing = campaigns.load(folder)
+    if args.resume:
+        if existing is None:
+            raise BadInput(f"--resume: {folder} holds no {campaigns.MANIFEST}: nothing to resume")
+        if args.vary or args.repeat is not None or args.shuffle or args.md:
+            raise BadInput("--resume continues the campaign as planned: drop --vary/--repeat/--shuffle/--md")
+        campaigns.check_resumable(existing, args.protocol)
+        plan = existing
+    else:
+        if existing is not None:
+            raise BadInput(f"{folder} holds a campaign already ({campaigns.MANIFEST}): --resume to continue it, "
+                           "or choose another --out-dir")
+        plan = campaigns.plan(args.protocol, _vary(args), 1 if args.repeat is None else args.repeat,
+                              args.shuffle, args.seed, user_metadata(args))
+    pending = plan.pending(folder)
+    done = len(plan.runs) - len(pending)
+    if not args.quiet:
+        print(f"campaign {plan.id}: {len(plan.runs)} runs, {done} done, {len(pending)} to run; checking every "
+              "run against the stage limits", file=sys.stderr)
+
+    def progress_for(run):
+        return Progress(f"run {run.index + 1}/{len(plan.runs)}", enabled=False if args.quiet else None,
+                        plain_every=5.0)
+
+    def on_done(run, outcome) -> None:
+        rmse = "  ".join(f"{p} RMSE {m['rmse']:.4g}" for p, m in outcome.metrics.items())
+        params = " ".join(f"{k}={v}" for k, v in run.params.items())
+        print(f"run {run.index + 1}/{len(plan.runs)} {params} repeat {run.repeat}: {outcome.frames} frames  {rmse}  "
+              f"-> {folder / run.log}", flush=True)
+
+    try:
+        campaigns.execute(plan, folder, stage=args.stage, camera=args.camera, realtime=args.realtime,
+                          seed=args.seed, calibration=args.calibration, progress_for=progress_for, on_done=on_done)
+    except BaseException:
+        left = len(plan.pending(folder))
+        print(f"campaign stopped: {len(plan.runs) - left} of {len(plan.runs)} runs done; continue with: rig run "
+              f"{args.protocol} --out-dir {folder} --resume", file=sys.stderr)
+        raise
+    print(f"campaign {plan.id}: {len(plan.runs)} runs done in {folder}")
+    return EXIT_OK

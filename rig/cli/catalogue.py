@@ -1,0 +1,112 @@
+"""`rig runs DIR` (the catalogue) and `rig export LOG...` (tables to CSV or Parquet)."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from rig.cli.common import EXIT_OK, deferred
+
+WHERE_HELP = ("only runs whose field, parameter or user metadata KEY is VALUE (repeatable, all must hold; "
+              "V1|V2 for either; e.g. --where sample=tip-3 --where speed_um_s=4)")
+SINCE_HELP = "only runs started at or after this local date or time (2026-12-01, 2026-12-01T14:00)"
+
+
+def add_filter_options(p) -> None:
+    """--where/--since/--until, for `rig runs` and the offline commands over folders."""
+    p.add_argument("--where", action="append", metavar="KEY=VALUE", help=WHERE_HELP)
+    p.add_argument("--since", metavar="DATE", help=SINCE_HELP)
+    p.add_argument("--until", metavar="DATE", help="only runs started before this local date or time")
+
+
+def _cell(value) -> str:
+    if value is None:
+        return "-"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def entry_json(entry, folder: Path) -> dict:
+    """One catalogue entry for --json: its fields, the path joined to the folder, the date as ISO."""
+    from dataclasses import asdict
+
+    return {**asdict(entry), "path": str(folder / entry.path),
+            "date": entry.started.isoformat(timespec="seconds") if entry.started else None}
+
+
+def cmd_runs(args) -> int:
+    from rig.core.jsonable import dumps
+    from rig.offline.catalogue import Catalogue, select
+    from rig.report.tables import format_table
+
+    folder = Path(args.folder)
+    with Catalogue(folder) as catalogue:
+        stats = catalogue.refresh()
+        chosen = select(catalogue.entries(), args.where, args.since, args.until, args.sort)
+    if args.json:
+        print(dumps({"folder": str(folder), "runs": [entry_json(e, folder) for e in chosen]}))
+        return EXIT_OK
+    table = [["date", "log", "protocol", "params", "user", "outcome", "verdict", "RMSE", "status"]]
+    for e in chosen:
+        table.append([e.started.strftime("%Y-%m-%d %H:%M:%S") if e.started else "-", e.path, e.protocol or "-",
+                      " ".join(f"{k}={_cell(v)}" for k, v in e.shown_params().items()) or "-",
+                      " ".join(f"{k}={v}" for k, v in e.user.items()) or "-", e.outcome or "-", e.verdict or "-",
+                      " ".join(f"{p} {v:.4g}" for p, v in e.rmse.items()) or "-", e.status])
+    print(format_table(table, left=len(table[0])))
+    for e in chosen:
+        if e.status != "ok" and e.note:
+            print(f"{e.path}: {e.status}: {e.note}")
+    if not args.quiet:
+        print(f"{len(chosen)} run(s) listed; index: {stats.read} read, {stats.reused} unchanged, "
+              f"{stats.dropped} dropped", file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_export(args) -> int:
+    from rig.api.export import export_run
+    from rig.api.run import Run
+    from rig.offline.batch import expand_logs
+
+    logs = expand_logs(args.log)
+    out = Path(args.out)
+    stems = [p.stem for p in logs]
+    if len(set(stems)) != len(stems):  # two logs of one name from different folders
+        stems = [f"{p.parent.name}_{p.stem}" for p in logs]
+    for path, stem in zip(logs, stems):
+        run = Run(path)
+        folder = out if len(logs) == 1 and not args.per_log else out / stem
+        written = export_run(run, folder, args.format)
+        if not args.quiet:
+            print(f"{path}: {len(written) - 1} tables -> {folder}", file=sys.stderr)
+        for note in run.notes:
+            print(f"{path.name}: note: {note}", file=sys.stderr)
+    return EXIT_OK
+
+
+def add_commands(sub) -> None:
+    """runs and export."""
+    r = sub.add_parser("runs", help="list the runs under a folder (an index beside them, kept up to date)",
+                       description="The runs under FOLDER with their date, protocol, parameters, user metadata, "
+                                   "outcome, verdict and RMSE per parameter. An index (FOLDER/.rig-index.sqlite) "
+                                   "remembers what each log said; new or changed logs are read again, so the logs "
+                                   "stay the truth. A damaged or unreadable log is listed as such.")
+    r.add_argument("folder", help="folder of MCAP logs (searched recursively)")
+    add_filter_options(r)
+    r.add_argument("--sort", metavar="KEY", help="sort by a field or parameter (date, protocol, speed_um_s, "
+                                                 "rmse.b1, ...); --sort=-KEY for descending (default date)")
+    r.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    r.add_argument("--quiet", action="store_true", help="no index summary on stderr")
+    r.set_defaults(func=deferred("rig.cli.catalogue", "cmd_runs"))
+
+    e = sub.add_parser("export", help="write a log's tables as CSV or Parquet",
+                       description="One table per topic family (estimates with expected, error and flags; "
+                                   "expected; features; commands; actual; events), units in the column names, "
+                                   "t_s from the profile start and wall_time_ns (Unix) in every table, and "
+                                   "run.json with the metadata and the time base.")
+    e.add_argument("log", nargs="+", help="MCAP logs or folders of them")
+    e.add_argument("--format", choices=("csv", "parquet"), default="csv", help="file format (default csv; "
+                                                                              "parquet needs pyarrow)")
+    e.add_argument("-o", "--out", required=True, metavar="DIR",
+                   help="folder to write (one log: its tables; several: a subfolder per log)")
+    e.add_argument("--per-log", action="store_true", help="a subfolder per log even for one log")
+    e.add_argument("--quiet", action="store_true", help="no file notices")
+    e.set_defaults(func=deferred("rig.cli.catalogue", "cmd_export"))
+
