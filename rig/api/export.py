@@ -2,8 +2,8 @@
 
 Column names carry units and the time base is in the columns (`t_s`: s from the profile start;
 `wall_time_ns`: Unix ns), stated again in run.json with the run's metadata. CSV floats are
-written shortest-exact, so pandas reads them back to the same values
-(`pd.read_csv(f, float_precision="round_trip")`; empty flags read back as NaN).
+written shortest-exact, so pandas reads them back to the same values (pandas 3's default parser
+does; pandas 2 needs float_precision="round_trip"); empty text cells (no flags) read back as NaN.
 """
 from __future__ import annotations
 

@@ -1,0 +1,39 @@
+"""rig.analyze and rig.compare: result objects with the metrics, the run's own numbers repeated."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import rig
+
+
+def test_analyze_repeats_the_run_exactly(speed_run):
+    path, outcome = speed_run
+    run = rig.open(path)
+    result = rig.analyze(run)
+    assert result.estimator == "smo" and result.params == ("b1", "b2")
+    assert np.array_equal(result.estimated, run.estimates.to_numpy("b1_px_s", "b2_px_s"))
+    assert result.metrics["b1"]["rmse"] == pytest.approx(outcome.metrics["b1"]["rmse"], rel=1e-12)
+    df = result.to_pandas()
+    assert list(df.columns) == [c for c in run.to_pandas().columns if c != "wall_time_ns"]
+    assert list(result.metrics_frame()["param"]) == ["b1", "b2"]
+
+
+def test_settings_and_estimators_reuse_the_prepared_log(speed_run, tmp_path):
+    run = rig.open(speed_run[0])
+    smooth = rig.analyze(run, tau_p=0.3)
+    assert smooth.overrides == {"tau_p": 0.3} and smooth.settings["tau_p"] == 0.3
+    comparison = rig.compare(run, ["smo", "kalman"])
+    assert len(run._prepared) == 1  # the frames were read once, for the analysis and the comparison
+    assert list(comparison.results) == ["smo", "kalman"]
+    table = comparison.to_pandas()
+    assert set(table["estimator"]) == {"smo", "kalman"} and (table["rmse"] > 0).all()
+    assert comparison.metrics["kalman"]["b1"]["rmse"] == comparison.results["kalman"].metrics["b1"]["rmse"]
+    png = smooth.plot(tmp_path / "plot.png")
+    assert png.stat().st_size > 10_000
+
+
+def test_analyze_takes_a_path_and_rejects_an_unknown_estimator(speed_run):
+    assert rig.analyze(speed_run[0], estimator="fdls").estimator == "fdls"
+    with pytest.raises(ValueError):
+        rig.analyze(speed_run[0], estimator="nope")
