@@ -25,16 +25,19 @@ def add_campaign_options(run) -> None:
 
 
 def wants_campaign(args) -> bool:
+    """Whether `rig run` was asked for a campaign rather than one run."""
     return bool(args.vary or args.repeat is not None or args.shuffle or args.out_dir or args.resume)
 
 
 def user_metadata(args) -> dict[str, str]:
+    """--md KEY=VALUE items as a dict (the log's `user` record)."""
     from rig.core.assignments import parse_assignments
 
     return parse_assignments(args.md, option="--md")
 
 
 def run_params(args) -> dict[str, str]:
+    """--param KEY=VALUE items as a dict (values for the protocol's PARAMS)."""
     from rig.core.assignments import parse_assignments
 
     return parse_assignments(args.param, option="--param")
@@ -53,6 +56,7 @@ def _vary(args) -> dict[str, list[str]]:
 
 
 def cmd_campaign(args) -> int:
+    """Plan (or reload) the campaign, check every run against the limits, run what is pending."""
     from rig.run import campaign as campaigns
 
     if not args.out_dir:
@@ -82,10 +86,12 @@ def cmd_campaign(args) -> int:
               "run against the stage limits", file=sys.stderr)
 
     def progress_for(run):
+        """A progress line per run, labelled with its place in the campaign."""
         return Progress(f"run {run.index + 1}/{len(plan.runs)}", enabled=False if args.quiet else None,
                         plain_every=5.0)
 
     def on_done(run, outcome) -> None:
+        """One line per finished run: its parameters, frames, RMSE and log."""
         rmse = "  ".join(f"{p} RMSE {m['rmse']:.4g}" for p, m in outcome.metrics.items())
         params = " ".join(f"{k}={v}" for k, v in run.params.items())
         print(f"run {run.index + 1}/{len(plan.runs)} {params} repeat {run.repeat}: {outcome.frames} frames  {rmse}  "

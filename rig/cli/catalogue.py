@@ -33,6 +33,7 @@ def entry_json(entry, folder: Path) -> dict:
 
 
 def cmd_runs(args) -> int:
+    """Refresh the folder's index, filter, sort, print a table (or JSON)."""
     from rig.core.jsonable import dumps
     from rig.offline.catalogue import Catalogue, select
     from rig.report.tables import format_table
@@ -61,6 +62,7 @@ def cmd_runs(args) -> int:
 
 
 def cmd_export(args) -> int:
+    """Every log's tables into -o (a subfolder per log when there are several)."""
     from rig.api.export import export_run
     from rig.api.run import Run
     from rig.offline.batch import expand_logs

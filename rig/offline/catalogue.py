@@ -192,6 +192,7 @@ class Catalogue:
         return db
 
     def close(self) -> None:
+        """Close the index (the folder's logs are never held open)."""
         self._db.close()
 
     def __enter__(self) -> "Catalogue":
@@ -293,6 +294,7 @@ def select(entries: Iterable[Entry], where: list[str] | None = None, since: str 
     missing = [e for e in out if e.get(key) is None]
 
     def order(e: Entry):
+        """Numbers before text, so 10 sorts after 9."""
         v = e.get(key)
         return (0, float(v), "") if isinstance(v, (int, float)) and not isinstance(v, bool) else (1, 0.0, str(v))
 

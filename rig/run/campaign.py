@@ -61,6 +61,7 @@ class Campaign:
 
     @property
     def varied(self) -> list[str]:
+        """The names of the varied parameters, in --vary order."""
         return list(self.vary)
 
     def pending(self, folder: Path) -> list[PlannedRun]:

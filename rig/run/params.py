@@ -75,5 +75,6 @@ def convert(name: str, value: Any, default: Any) -> Any:
 def label(params: Mapping[str, Any]) -> str:
     """`speed_um_s=4_radius_um=10`: parameters as one file-name part (%g for numbers)."""
     def text(v: Any) -> str:
+        """%g for floats: 4.0 -> 4."""
         return f"{v:g}" if isinstance(v, float) else str(v)
     return "_".join(f"{k}={text(v)}" for k, v in params.items())
