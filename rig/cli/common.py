@@ -33,6 +33,16 @@ def error_code(exc: BaseException) -> int:
     return EXIT_FAILURE
 
 
+def verdict_code(verdicts, stream=None) -> int:
+    """EXIT_UNTRUSTED when any verdict is not trustworthy, with the first reason on one stderr
+    line (the log and the outputs stay); else EXIT_OK."""
+    for verdict in verdicts:
+        if verdict is not None and not verdict.trustworthy:
+            print(f"rig: not trustworthy: {verdict.reasons[0].text}", file=stream or sys.stderr)
+            return EXIT_UNTRUSTED
+    return EXIT_OK
+
+
 def deferred(module: str, name: str, before: Callable | None = None) -> Callable:
     """A command function that imports its module when it runs, not when the parser is built, so
     `rig --help` and light commands start at once. `before(args)` runs first (e.g. to start a pool)."""

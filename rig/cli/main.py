@@ -33,7 +33,7 @@ TERMINATING = (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 
 
 def _terminate(signum, frame) -> None:
-    raise KeyboardInterrupt
+    raise KeyboardInterrupt(signal.Signals(signum).name)  # the run's outcome names the signal
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         from rig.run.runner import Interrupted
 
         if isinstance(exc, Interrupted):
-            print("rig: interrupted: stage stopped, log closed", file=sys.stderr)
+            print(f"rig: interrupted ({exc.signal}): stage stopped, log closed", file=sys.stderr)
             return EXIT_INTERRUPTED
         if args.debug:
             traceback.print_exc()

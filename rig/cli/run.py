@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from drivers.registry import camera_help, stage_help
-from rig.cli.common import EXIT_OK, BadInput, Progress
+from rig.cli.common import EXIT_OK, BadInput, Progress, verdict_code
 from rig.cli.live import add_live_options
 
 
@@ -34,11 +34,14 @@ def cmd_run(args) -> int:
     print(f"{outcome.protocol}: {outcome.frames} frames ({outcome.dropped} dropped), estimator {outcome.estimator}, "
           f"model {outcome.model}")
     print(metrics_table(outcome.metrics, um_per_px=1e6 / outcome.calibration.scale))
+    if outcome.outcome is not None and outcome.outcome.status != "complete":
+        print(f"outcome: {outcome.outcome.line()}")
+    print(f"verdict: {outcome.verdict.line()}")
     plot_path = args.plot or outcome.log.with_suffix(".png")
     plot_series(plot_path, f"{outcome.protocol}: {outcome.estimator} / {outcome.model}", outcome.series)
     if not args.quiet:
         print(f"plot: {plot_path}")
-    return EXIT_OK
+    return verdict_code([outcome.verdict])
 
 
 def cmd_calibrate(args) -> int:

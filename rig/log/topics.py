@@ -120,7 +120,8 @@ _ANY_OBJECT = {"type": "object"}
 
 METADATA = {
     "clock": _record(time_offset=_FINITE, time_offset_ns={"type": "integer"}, clock=_STRING,
-                     virtual={"type": "boolean"}),
+                     virtual={"type": "boolean"}, origin_s=_FINITE, wall_at_origin=_FINITE, mapping=_STRING,
+                     epoch=_STRING),
     "rig": _record(version=_STRING, git_revision=_STRING, python=_STRING, platform=_STRING),
     "protocol": _record(name=_STRING, file=_STRING, sha256=_STRING, description=_STRING,
                         duration_s=_FINITE, transient_s=_FINITE,
@@ -137,6 +138,10 @@ METADATA = {
                          effective=_ANY_OBJECT),
     "hardware": _record(stage=_ANY_OBJECT, camera=_ANY_OBJECT, clock=_STRING),
     "run": _record(profile_start_s=_FINITE, lead_s=_FINITE, tail_s=_FINITE),
+    "outcome": _record(status=_STRING, reason=_STRING, signal=_STRING, t_s=_FINITE,
+                       profile_t_s=_FINITE, frames={"type": "integer"}, dropped={"type": "integer"}),
+    "verdict": _record(trustworthy={"type": "boolean"}, reasons={"type": "array", "items": _ANY_OBJECT},
+                       stats=_ANY_OBJECT),
 }
 """The metadata records of a run: name -> the shape of each of its keys' values (after the
 JSON-encoded ones are decoded)."""

@@ -3,8 +3,11 @@
 Times: every message's log_time is ``round(t * 1e9) + time_offset_ns`` where t is the rig clock
 in s and time_offset_ns = round(time_offset * 1e9) (the runner picks time_offset so log times are
 Unix wall time; the reader subtracts it again, exactly). The offset is stored in the `clock`
-metadata record. publish_time is the device's own timestamp (raw, in ns) where the device gives
-one, otherwise equal to log_time as MCAP requires. seq arguments go to the MCAP message
+metadata record, with the clock-to-wall mapping the runner used. publish_time and every message's
+own stamp (RawImage/Log `timestamp`) equal log_time: all are the wall time of the event (a frame's
+exposure, a reading, a setpoint), so a viewer's timeline and other recordings line up whichever
+time they go by. A device's own raw timestamp, which runs on the device's clock, stays in the
+payload where the topic has a field for it (/stage/actual `device_t`). seq arguments go to the MCAP message
 `sequence` field. Every JSON payload carries its t (rig clock, s); the per-frame ones (/features,
 /estimate, /expected) also carry seq, so they can be joined by frame from the JSON alone.
 
@@ -167,7 +170,8 @@ class Recorder:
     # -- messages -----------------------------------------------------------------------------
 
     def image(self, frame: Frame) -> None:
-        """A camera frame as foxglove.RawImage (mono8 or rgb8); timestamp = log time of frame.t."""
+        """A camera frame as foxglove.RawImage (mono8 or rgb8); timestamp and publish_time = log time
+        of frame.t (the exposure on the rig clock, as wall time)."""
         image = frame.image
         channels = _IMAGE_CHANNELS.get(frame.encoding)
         if channels is None:
@@ -178,11 +182,11 @@ class Recorder:
             raise ValueError(f"{frame.encoding} frame must be a uint8 array of "
                              f"{'HxW' if channels == 1 else 'HxWx3'}, got {image.dtype} {image.shape}")
         height, width = image.shape[:2]
+        self._device_ns(frame.device_t)  # checked as before, though the raw device stamp is not logged
         log_ns = self._log_ns(frame.t)
         message = RawImage(timestamp=_stamp(log_ns), frame_id="camera", width=width, height=height,
                            encoding=frame.encoding, step=width * channels, data=image.tobytes())
-        self._write(topics.IMAGE, frame.t, log_ns, message.SerializeToString(),
-                    self._device_ns(frame.device_t), frame.seq)
+        self._write(topics.IMAGE, frame.t, log_ns, message.SerializeToString(), None, frame.seq)
 
     def annotations(self, t: float, seq: int, pixel_points: Any) -> None:
         """Tracked points drawn over the frame of time t: a circle and a dot per point.
@@ -213,10 +217,11 @@ class Recorder:
         self._write_json(topics.STAGE_COMMAND, t, payload)
 
     def actual(self, sample: StageSample) -> None:
-        """An actual-pose reading; publish_time = the controller's timestamp where it has one."""
+        """An actual-pose reading; the controller's own timestamp (its clock, s) is in device_t."""
+        self._device_ns(sample.device_t)  # checked: a device stamp must be a time >= 0
         payload = {"t": sample.t, "position": _vector("position", sample.pose, 4),
                    "device_t": sample.device_t}
-        self._write_json(topics.STAGE_ACTUAL, sample.t, payload, self._device_ns(sample.device_t))
+        self._write_json(topics.STAGE_ACTUAL, sample.t, payload)
 
     def features(self, t: float, seq: int, points: Any) -> None:
         """Feature points of frame seq: (N, 2) image-plane px (y up); NaN rows = lost points."""

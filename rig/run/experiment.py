@@ -21,10 +21,13 @@ from rig.core.calibration import Calibration
 from rig.core.estimator_config import EstimatorConfig, derive_settings
 from rig.core.expected import marker_states
 from rig.core.series import MotionSeries
+from rig.core.verdict import Verdict
+from rig.log.outcome import Outcome
 from rig.log.writer import Recorder
 from rig.run.calibrate import load_calibration
 from rig.run.protocol import LoadedProtocol, ProtocolError, load_protocol, marker_offsets
 from rig.run.runner import RunRecord, Runner
+from rig.run.verdict import log_verdict, run_verdict
 
 LOG_FOLDER = Path("logs")
 
@@ -42,6 +45,8 @@ class RunOutcome:
     series: MotionSeries
     metrics: dict[str, dict]
     calibration: Calibration
+    outcome: Outcome | None = None  # complete, or aborted when the camera stream ended early
+    verdict: Verdict | None = None  # the data-quality verdict (rig.core.verdict)
 
 
 def safe_name(name: str) -> str:
@@ -125,10 +130,12 @@ def run_protocol(protocol: str | Path | LoadedProtocol, *, stage: str = "sim", c
             record = runner.run(recorder)
         finally:
             _ignore_interrupts()  # a second Ctrl-C must not cut the log short while it closes
+        verdict = run_verdict(loaded, record, runner.outcome, config.model, runner.estimator.settings)
+        log_verdict(recorder, runner.run_time(clock.now()), verdict)
     _restore_interrupts()
     series = run_series(loaded, record, calibration)
     return RunOutcome(path, loaded.protocol.name, config.name, config.model, record.frames, record.dropped, series,
-                      series.metrics(), calibration)
+                      series.metrics(), calibration, runner.outcome, verdict)
 
 
 def run_series(loaded: LoadedProtocol, record: RunRecord, calibration: Calibration) -> MotionSeries:

@@ -22,6 +22,9 @@ from drivers.interfaces import Camera, Clock, Stage
 from rig.core.calibration import Calibration
 from rig.core.estimator_config import EstimatorConfig, build_estimator, build_extractor
 from rig.core.expected import expected_params
+from rig.core.verdict import flag_bits, flags_of_bits
+from rig.log import outcome as outcomes
+from rig.log.outcome import Outcome
 from rig.run.protocol import LoadedProtocol, as_start_pose, marker_offsets
 from rig.run.safety import check_profile
 
@@ -31,7 +34,11 @@ TAIL = 0.2  # s of frames after the profile ends
 
 
 class Interrupted(Exception):
-    """Ctrl-C or SIGTERM during a run."""
+    """Ctrl-C or SIGTERM during a run; args[0] names the signal."""
+
+    @property
+    def signal(self) -> str:
+        return str(self.args[0]) if self.args else "SIGINT"
 
 
 class Columns:
@@ -62,7 +69,7 @@ class RunRecord:
         self.params = params
         self.n_markers = n_markers
         k = len(params)
-        self._rows = Columns(1 + 2 * k + 2 * n_markers)  # t, estimated, expected, points
+        self._rows = Columns(1 + 2 * k + 2 * n_markers + 2)  # t, estimated, expected, points, seq, flag bits
         self.flagged = 0  # frames with any estimator flag
         self.dropped = 0
 
@@ -70,8 +77,8 @@ class RunRecord:
     def frames(self) -> int:
         return len(self._rows)
 
-    def add(self, t: float, estimated, expected, points: np.ndarray, flags) -> None:
-        self._rows.append(np.concatenate([[t], estimated, expected, np.ravel(points)]))
+    def add(self, t: float, estimated, expected, points: np.ndarray, flags, seq: int = 0) -> None:
+        self._rows.append(np.concatenate([[t], estimated, expected, np.ravel(points), [seq, flag_bits(flags)]]))
         self.flagged += bool(flags)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -83,7 +90,16 @@ class RunRecord:
     def points(self) -> np.ndarray:
         """Tracked image-plane points (N, M, 2)."""
         k = len(self.params)
-        return self._rows.array()[:, 1 + 2 * k:].reshape(-1, self.n_markers, 2)
+        return self._rows.array()[:, 1 + 2 * k:-2].reshape(-1, self.n_markers, 2)
+
+    @property
+    def seqs(self) -> np.ndarray:
+        return self._rows.array()[:, -2].astype(np.int64)
+
+    @property
+    def flags(self) -> list[tuple[str, ...]]:
+        """Each frame's estimator flags among those the verdict counts (rig.core.verdict.FLAGS)."""
+        return [flags_of_bits(int(b)) for b in self._rows.array()[:, -1]]
 
 
 def software_metadata() -> dict:
@@ -113,6 +129,9 @@ class Runner:
         self.extractor = build_extractor(config, len(self.markers), calibration.principal_point)
         self.origin = clock.now()
         self.t0 = math.nan  # profile start, run time
+        self.tp = math.nan  # profile time of the latest frame
+        self.stream_ended = False  # the camera ran out of frames before the profile did
+        self.outcome: Outcome | None = None
 
     def run_time(self, clock_t: float) -> float:
         """Clock time -> run time (s since the run began), quantised to the log's nanoseconds so a
@@ -133,7 +152,11 @@ class Runner:
 
     def write_metadata(self) -> None:
         rec, p = self.recorder, self.protocol
-        rec.record_clock(self.clock)
+        # one clock-to-wall mapping per run: wall (s) = clock reading - origin_s + time_offset
+        rec.record_clock(self.clock, origin_s=self.origin, wall_at_origin=rec.time_offset,
+                         mapping="wall = clock - origin_s + time_offset; run time = clock - origin_s",
+                         epoch="the wall clock when the run started" if self.clock.is_virtual
+                         else "the wall clock read against the monotonic clock at the start")
         rec.metadata("rig", software_metadata())
         rec.metadata("protocol", {"name": p.name, "file": str(self.loaded.path), "sha256": self.loaded.sha256,
                                   "description": p.description, "duration_s": p.profile.duration,
@@ -164,13 +187,18 @@ class Runner:
             self._event("info", "profile started")
             self._loop(record)
             self._event("info", f"profile finished: {record.frames} frames, {record.dropped} dropped")
-        except KeyboardInterrupt:
+            self._end(record, Outcome(outcomes.ABORTED, "the camera stream ended before the profile did")
+                      if self.stream_ended else Outcome(outcomes.COMPLETE))
+        except KeyboardInterrupt as exc:
             self._safe_stop()
-            self._event("error", "interrupted by the user: stage stopped")
-            raise Interrupted("interrupted") from None
+            name = str(exc.args[0]) if exc.args else "SIGINT"
+            self._event("error", f"interrupted by {name}: stage stopped")
+            self._end(record, Outcome(outcomes.INTERRUPTED, "stage stopped", name))
+            raise Interrupted(name) from None
         except BaseException as exc:
             self._safe_stop()
             self._event("error", f"run aborted: {type(exc).__name__}: {exc}")
+            self._end(record, Outcome(outcomes.ABORTED, f"{type(exc).__name__}: {exc}"))
             raise
         finally:
             self._safe_stop()
@@ -187,9 +215,11 @@ class Runner:
             frame = self.camera.grab()
             if frame is None:
                 self._event("warning", "camera stream ended before the profile did")
+                self.stream_ended = True
                 break
             t = self.run_time(frame.t)
             tp = t - self.t0
+            self.tp = tp
             if tp > duration + TAIL:
                 break
             frame.t = t
@@ -216,7 +246,7 @@ class Runner:
             rec.frame_results(t, frame.seq, self.calibration.to_pixels(points), points, model.name,
                               self.estimator.name, estimate.params, estimate.flags, expected_d)
 
-            record.add(tp, [estimate.params[p] for p in params], expected, points, estimate.flags)
+            record.add(tp, [estimate.params[p] for p in params], expected, points, estimate.flags, frame.seq)
             if self.progress is not None:  # live comparison on the progress line
                 moving_first = sorted(params, key=lambda p: -abs(expected_d[p]))  # what matters fits the width
                 live = "  ".join(f"{p} {estimate.params[p]:+.4g} (exp {expected_d[p]:+.4g})" for p in moving_first)
@@ -234,6 +264,20 @@ class Runner:
         return float(np.round(first + n / COMMAND_RATE, 9))
 
     # -- cleanup ---------------------------------------------------------------------------
+    def _end(self, record: RunRecord, outcome: Outcome) -> None:
+        """Write how the run ended (an `outcome` record and an event), last thing before the close."""
+        t = self.run_time(self.clock.now())
+        tp = self.tp if math.isfinite(self.tp) else None
+        self.outcome = Outcome(outcome.status, outcome.reason, outcome.signal, t, tp)
+        if self.recorder is None:
+            return
+        try:
+            self.recorder.metadata("outcome", outcomes.record(self.outcome, record.frames, record.dropped))
+        except Exception:  # a recorder that failed cannot take it; the log then reads as cut short
+            return
+        level = "info" if outcome.status == outcomes.COMPLETE else "error"
+        self._event(level, f"outcome: {self.outcome.line()}")
+
     def _event(self, level: str, message: str) -> None:
         if self.recorder is None:
             return

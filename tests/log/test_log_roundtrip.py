@@ -52,7 +52,7 @@ def test_every_topic_round_trips(tmp_path, make_frame):
             assert back.encoding == "mono8" and back.image.dtype == np.uint8
             np.testing.assert_array_equal(back.image, original.image)
             assert back.t == pytest.approx(original.t, abs=1e-9)
-            assert back.device_t == original.device_t
+            assert back.device_t is None  # publish_time is the event's wall time, as log_time
         assert read[0].image.flags.writeable
 
         def payloads(topic):
@@ -103,7 +103,7 @@ def test_log_times_are_rig_time_plus_offset(tmp_path, make_frame):
     with open(path, "rb") as f:
         [(_, _, message)] = list(make_reader(f).iter_messages())
     assert message.log_time == round(2.5e9) + round(OFFSET * 1e9)
-    assert message.publish_time == 750_000_000
+    assert message.publish_time == message.log_time  # the exposure's wall time, not the raw device stamp
     assert message.sequence == 0
 
 

@@ -1,0 +1,296 @@
+"""Whether a result can be trusted: a data-quality verdict from the frames and the estimator.
+
+An RMSE says how far the estimate was from the expectation, not whether the data could carry an
+estimate at all: a gain below the marks' speed, marks out of view, lost or stalled frames, an
+estimate gone to infinity or a run cut short all still give a number. judge() looks at what every
+frame says (times, frame numbers, estimator flags, estimates, expected values) and lists each
+reason, with its numbers, why the result should not be trusted; none means trustworthy. Pure: the
+same verdict online (rig.run) and offline (rig.offline), from the same frames.
+
+Thresholds are VerdictSettings, named and defaulted for a lab (README "Verdict").
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+
+from drivers.frame_timing import find_stalls
+
+NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST = "no_features", "too_few_points", "tracking_lost"
+SLIDING_LOST, ILL_CONDITIONED = "sliding_lost", "ill_conditioned"
+LOCK_FLAGS = (NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST)
+"""Estimator (and tracker) flags of a frame without lock: too few of the marks were found."""
+FLAGS = (*LOCK_FLAGS, SLIDING_LOST, ILL_CONDITIONED)
+"""The flags the verdict counts, in the order of flag_bits."""
+
+
+@dataclass(frozen=True)
+class VerdictSettings:
+    """The thresholds, each a named setting. Percentages are of the frames they name."""
+
+    max_dropped_pct: float = 1.0  # frames missing from the counter, % of the frames it numbered
+    stall_factor: float = 1.5  # a frame interval over this many nominal intervals is a stall
+    max_stall_pct: float = 1.0  # stalls the counter does not show (no number missing), % of the frames
+    max_gap_s: float = 0.2  # any one frame interval longer than this (s), numbers missing or not
+    max_lost_pct: float = 2.0  # moving frames without lock (no_features, too_few_points, tracking_lost)
+    max_sliding_lost_pct: float = 2.0  # moving frames flagged sliding_lost
+    max_ill_conditioned_pct: float = 2.0  # moving frames flagged ill_conditioned
+    divergence_factor: float = 100.0  # an estimate over this many times the peak expected has diverged
+    moving_fraction: float = 0.01  # a frame is moving when an expected value is over this part of its peak
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+
+@dataclass(frozen=True)
+class Reason:
+    """code: a short stable name (dropped_frames, stalls, ...); text: one line with the numbers."""
+
+    code: str
+    text: str
+
+
+@dataclass(frozen=True)
+class Verdict:
+    reasons: tuple[Reason, ...] = ()
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def trustworthy(self) -> bool:
+        return not self.reasons
+
+    def line(self) -> str:
+        """'trustworthy', or 'NOT trustworthy: <first reason>; <second>; ...'."""
+        if self.trustworthy:
+            return "trustworthy"
+        return "NOT trustworthy: " + "; ".join(r.text for r in self.reasons)
+
+    def as_dict(self) -> dict:
+        return {"trustworthy": self.trustworthy, "reasons": [asdict(r) for r in self.reasons],
+                "stats": self.stats}
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "Verdict":
+        reasons = tuple(Reason(str(r.get("code", "")), str(r.get("text", "")))
+                        for r in values.get("reasons", []) if isinstance(r, dict))
+        stats = values.get("stats")
+        return cls(reasons, stats if isinstance(stats, dict) else {})
+
+
+@dataclass
+class FrameData:
+    """What the verdict reads, one row per frame in time order.
+
+    t: frame times (s); seq: the camera's frame numbers; flags: per frame, the estimator's flags;
+    estimated / expected: (N, k) over params (expected None without expectations); profile_t:
+    time from the profile start (None: unknown, every frame counts as moving); fps: nominal rate
+    (None: the median interval); size: image width, height in px; marks: how many marks the log
+    tracks and min_points how many the model needs; settings: the estimator's (for the gain hint);
+    outcome_reason: why the run did not finish ('' = it did)."""
+
+    t: np.ndarray
+    seq: np.ndarray
+    flags: list
+    params: tuple[str, ...]
+    estimated: np.ndarray
+    expected: np.ndarray | None = None
+    profile_t: np.ndarray | None = None
+    duration: float | None = None
+    fps: float | None = None
+    size: tuple[int, int] | None = None
+    model: str = ""
+    marks: int | None = None
+    min_points: int | None = None
+    settings: dict = field(default_factory=dict)
+    points: np.ndarray | None = None  # (N, M, 2) image-plane px, for the marks' speed in the gain hint
+    outcome: tuple[str, str] | None = None  # (code, text) of a run that did not finish
+
+
+def flag_bits(flags) -> int:
+    """A frame's flags of FLAGS as one integer (bit i: FLAGS[i]), to store a run's flags compactly."""
+    return sum(1 << i for i, name in enumerate(FLAGS) if name in flags)
+
+
+def flags_of_bits(bits: int) -> tuple[str, ...]:
+    return tuple(name for i, name in enumerate(FLAGS) if int(bits) >> i & 1)
+
+
+def _pct(n: int, of: int) -> float:
+    return 100.0 * n / of if of else 0.0
+
+
+def _unit_group(param: str) -> str:
+    return param.rstrip("0123456789")
+
+
+def moving_mask(data: FrameData, settings: VerdictSettings) -> np.ndarray:
+    """Frames where the marks should move: an expected value over moving_fraction of its peak;
+    without expectations, the frames within the profile; without a profile, every frame."""
+    n = len(data.t)
+    if data.expected is not None and data.expected.size:
+        magnitude = np.abs(np.nan_to_num(data.expected, nan=0.0))
+        peak = magnitude.max(axis=0)
+        if np.any(peak > 0):
+            return np.any(magnitude > settings.moving_fraction * np.where(peak > 0, peak, np.inf), axis=1)
+    if data.profile_t is not None and data.duration is not None:
+        return (data.profile_t >= 0) & (data.profile_t <= data.duration)
+    return np.ones(n, dtype=bool)
+
+
+def _physical_bound(param: str, fps: float, size: tuple[int, int] | None) -> float:
+    """The fastest a parameter can honestly be seen: a whole image, half a turn or a doubling per frame."""
+    group = _unit_group(param)
+    if group == "b":
+        return (max(size) if size else 1e4) * fps
+    if group == "omega":
+        return math.pi * fps
+    return fps  # affine a1..a4 (1/s)
+
+
+def _nominal_interval(data: FrameData) -> float | None:
+    if data.fps and data.fps > 0:
+        return 1.0 / data.fps
+    dt = np.diff(data.t)
+    dt = dt[dt > 0]
+    return float(np.median(dt)) if dt.size else None
+
+
+def _timing(data: FrameData, s: VerdictSettings, stats: dict) -> list[Reason]:
+    reasons = []
+    seq = np.asarray(data.seq, dtype=np.int64)
+    gaps = np.diff(seq) - 1 if len(seq) > 1 else np.zeros(0, dtype=np.int64)
+    dropped = int(np.sum(gaps[gaps > 0]))
+    numbered = len(seq) + dropped
+    stats.update(frames=len(seq), dropped=dropped)
+    if _pct(dropped, numbered) > s.max_dropped_pct:
+        reasons.append(Reason("dropped_frames", f"{dropped} of {numbered} frames dropped "
+                                                f"({_pct(dropped, numbered):.1f} %, limit {s.max_dropped_pct:g} %)"))
+    interval = _nominal_interval(data)
+    if interval is None:
+        stats.update(stalls=0, hidden_stalls=0, longest_interval_s=0.0)
+        return reasons
+    stalls = find_stalls(data.t, seq, interval, s.stall_factor)
+    hidden = [x for x in stalls if x.missing == 0]
+    dt = np.diff(data.t)
+    longest = float(dt.max()) if dt.size else 0.0
+    stats.update(stalls=len(stalls), hidden_stalls=len(hidden), longest_interval_s=longest,
+                 nominal_interval_s=interval)
+    if _pct(len(hidden), len(seq)) > s.max_stall_pct:
+        worst = max(hidden, key=lambda x: x.interval)
+        reasons.append(Reason("stalls", f"{len(hidden)} frame-interval stalls over {s.stall_factor:g}x the nominal "
+                                        f"{1e3 * interval:.0f} ms with no frame number missing "
+                                        f"({_pct(len(hidden), len(seq)):.1f} % of frames, limit {s.max_stall_pct:g} %), "
+                                        f"longest {1e3 * worst.interval:.0f} ms"))
+    if longest > s.max_gap_s:
+        k = int(np.argmax(dt))
+        missing = int(max(seq[k + 1] - seq[k] - 1, 0))
+        reasons.append(Reason("stall", f"frames stalled for {1e3 * longest:.0f} ms at t={data.t[k + 1]:.2f} s "
+                                       f"({missing} frame numbers missing in it; limit {1e3 * s.max_gap_s:.0f} ms)"))
+    return reasons
+
+
+def _flag_counts(data: FrameData, moving: np.ndarray) -> dict[str, int]:
+    counts = {name: 0 for name in (*FLAGS, "no_lock")}
+    for flags, m in zip(data.flags, moving):
+        if not m:
+            continue
+        for name in FLAGS:
+            if name in flags:
+                counts[name] += 1
+        counts["no_lock"] += any(name in flags for name in LOCK_FLAGS)
+    return counts
+
+
+def _marks_speed(data: FrameData) -> float | None:
+    """The 99th percentile of the tracked marks' image speed (px/s)."""
+    if data.points is None or len(data.t) < 3:
+        return None
+    dt = np.diff(data.t)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        speed = np.linalg.norm(np.diff(data.points, axis=0), axis=2) / dt[:, None]
+    speed = speed[np.isfinite(speed)]
+    return float(np.percentile(speed, 99)) if speed.size else None
+
+
+def _flags(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict) -> list[Reason]:
+    reasons = []
+    n = int(moving.sum())
+    counts = _flag_counts(data, moving)
+    stats.update(moving_frames=n, no_lock=counts["no_lock"], sliding_lost=counts[SLIDING_LOST],
+                 ill_conditioned=counts[ILL_CONDITIONED])
+    if _pct(counts["no_lock"], n) > s.max_lost_pct:
+        which = ", ".join(f"{name} {counts[name]}" for name in LOCK_FLAGS if counts[name])
+        reasons.append(Reason("no_lock", f"no lock on {counts['no_lock']} of {n} moving frames "
+                                         f"({_pct(counts['no_lock'], n):.0f} %, limit {s.max_lost_pct:g} %): {which}"))
+    if _pct(counts[SLIDING_LOST], n) > s.max_sliding_lost_pct:
+        hint = ""
+        gain = data.settings.get("M")
+        speed = _marks_speed(data)
+        if isinstance(gain, (int, float)) and speed is not None:
+            hint = f": gain M={gain:g} against the marks' speed of up to {speed:.3g} px/s"
+        reasons.append(Reason("sliding_lost", f"sliding lost on {counts[SLIDING_LOST]} of {n} moving frames "
+                                              f"({_pct(counts[SLIDING_LOST], n):.0f} %){hint}"))
+    if _pct(counts[ILL_CONDITIONED], n) > s.max_ill_conditioned_pct:
+        reasons.append(Reason("ill_conditioned", f"ill-conditioned on {counts[ILL_CONDITIONED]} of {n} moving frames "
+                                                 f"({_pct(counts[ILL_CONDITIONED], n):.0f} %): the marks' geometry "
+                                                 f"cannot pin the {data.model or 'model'} down"))
+    return reasons
+
+
+def _divergence(data: FrameData, s: VerdictSettings, stats: dict) -> list[Reason]:
+    est = np.asarray(data.estimated, dtype=float).reshape(len(data.t), -1)
+    if not est.size:
+        return []
+    fps = data.fps or (1.0 / (_nominal_interval(data) or 1.0))
+    peaks: dict[str, float] = {}
+    if data.expected is not None and data.expected.size:
+        for j, p in enumerate(data.params):
+            col = np.abs(data.expected[:, j])
+            col = col[np.isfinite(col)]
+            if col.size:
+                peaks[_unit_group(p)] = max(peaks.get(_unit_group(p), 0.0), float(col.max()))
+    worst = None
+    bad_frames = np.zeros(len(est), dtype=bool)
+    for j, p in enumerate(data.params):
+        bound = _physical_bound(p, fps, data.size)
+        peak = peaks.get(_unit_group(p), 0.0)
+        if peak > 0:
+            bound = min(bound, s.divergence_factor * peak)
+        col = est[:, j]
+        bad = ~np.isfinite(col) | (np.abs(np.nan_to_num(col, nan=np.inf)) > bound)
+        bad_frames |= bad
+        if bad.any():
+            finite = np.abs(col[np.isfinite(col)])
+            top = float(finite.max()) if finite.size else math.inf
+            if worst is None or top / bound > worst[1] / worst[2]:
+                worst = (p, top, bound, int((~np.isfinite(col)).sum()))
+    stats["diverged_frames"] = int(bad_frames.sum())
+    if worst is None:
+        return []
+    p, top, bound, nonfinite = worst
+    extra = f", not finite on {nonfinite}" if nonfinite else ""
+    return [Reason("diverged", f"estimate diverged: {p} reached {top:.3g} (bound {bound:.3g}) on "
+                               f"{int(bad_frames.sum())} of {len(est)} frames{extra}")]
+
+
+def judge(data: FrameData, settings: VerdictSettings = VerdictSettings()) -> Verdict:
+    """Every reason not to trust the result, in the order a lab would look: how the run ended, the
+    model against the marks, frame timing, lock, the estimator's flags, divergence."""
+    reasons: list[Reason] = []
+    stats: dict = {}
+    if data.outcome is not None:
+        reasons.append(Reason(*data.outcome))
+    if data.marks is not None and data.min_points is not None and data.marks < data.min_points:
+        reasons.append(Reason("model_unsupported", f"model {data.model} needs {data.min_points} marks; "
+                                                   f"the log tracks {data.marks}"))
+    if len(data.t) == 0:
+        reasons.append(Reason("no_frames", "no frames"))
+        return Verdict(tuple(reasons), {"frames": 0})
+    reasons += _timing(data, settings, stats)
+    moving = moving_mask(data, settings)
+    reasons += _flags(data, settings, moving, stats)
+    reasons += _divergence(data, settings, stats)
+    return Verdict(tuple(reasons), stats)

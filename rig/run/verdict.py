@@ -1,0 +1,33 @@
+"""The verdict of a run from what it recorded, written into its log beside the outcome.
+
+The run's own frames (times, frame numbers, flags, estimates, expectations) go through
+rig.core.verdict, the same judge rig analyze uses on the log, so a run and its re-analysis with
+the run's settings agree.
+"""
+from __future__ import annotations
+
+from estimator.models import get_model
+from rig.core.verdict import FrameData, Verdict, VerdictSettings, judge
+from rig.log.outcome import Outcome
+from rig.run.protocol import LoadedProtocol, marker_offsets
+from rig.run.runner import RunRecord
+
+
+def run_verdict(loaded: LoadedProtocol, record: RunRecord, outcome: Outcome | None, model: str,
+                settings: dict, verdict_settings: VerdictSettings = VerdictSettings()) -> Verdict:
+    """The verdict on one run's record (profile time as the run's t, so seconds read as in its plot)."""
+    protocol = loaded.protocol
+    capture = protocol.capture
+    t, expected, estimated = record.arrays()
+    data = FrameData(t=t, seq=record.seqs, flags=record.flags, params=record.params, estimated=estimated,
+                     expected=expected, profile_t=t, duration=protocol.profile.duration, fps=capture.fps,
+                     size=(capture.width, capture.height), model=model, marks=len(marker_offsets(capture)),
+                     min_points=get_model(model).min_points, settings=dict(settings), points=record.points,
+                     outcome=outcome.verdict_reason() if outcome is not None else None)
+    return judge(data, verdict_settings)
+
+
+def log_verdict(recorder, t: float, verdict: Verdict) -> None:
+    """The `verdict` metadata record and an /events line (warning when not trustworthy)."""
+    recorder.metadata("verdict", verdict.as_dict())
+    recorder.event(t, "info" if verdict.trustworthy else "warning", f"verdict: {verdict.line()}")
