@@ -12,7 +12,7 @@ from typing import Any
 
 from estimator.registry import knob as knob_of
 from estimator.registry import list_settings
-from rig.cli.common import BadInput, Progress, error_code
+from rig.cli.common import EXIT_OK, BadInput, Progress, error_code, verdict_code
 from rig.core.assignments import parse_assignments, parse_grid, parse_lineup
 from rig.core.jsonable import dumps
 from rig.log.reader import LogReader
@@ -71,26 +71,66 @@ def _failure_code(rows) -> int:
     return max(codes, default=0)
 
 
-def _summary_rows(rows, keys: list[str]) -> list[list[str]]:
-    """One line per (log, run, parameter) for the text and CSV tables."""
-    table = [["log", "estimator", "model", *keys, "frames", "param", *METRIC_COLUMNS]]
+def _summary_rows(rows, keys: list[str], full: bool = False) -> list[list[str]]:
+    """One line per (log, run, parameter) for the text and CSV tables; the verdict column holds
+    'trustworthy' or the reasons' codes (full: their whole text, for the CSV)."""
+    table = [["log", "estimator", "model", *keys, "frames", "param", *METRIC_COLUMNS, "verdict"]]
     for path, prepared, results in rows:
         if isinstance(prepared, Exception):
-            table.append([path.name, "-", "-", *["-"] * len(keys), "-", "-", "failed", "", "", ""])
+            table.append([path.name, "-", "-", *["-"] * len(keys), "-", "-", "failed", "", "", "", "-"])
             continue
         for r in results:
             head = [path.name, r.estimator, r.model, *(str(r.overrides.get(k, "")) for k in keys), str(r.frames)]
+            judged = verdict_cell(r, full)
             if not r.metrics:
-                table.append([*head, "-", "no expected values", "", "", ""])
+                table.append([*head, "-", "no expected values", "", "", "", judged])
             for param, m in r.metrics.items():
-                table.append([*head, param, *metric_cells(m)])
+                table.append([*head, param, *metric_cells(m), judged])
     return table
+
+
+def verdict_cell(r: Result, full: bool = False) -> str:
+    v = r.verdict
+    if v is None or v.trustworthy:
+        return "trustworthy"
+    return v.line() if full else ",".join(reason.code for reason in v.reasons)
+
+
+def _verdict_json(r: Result, prepared: PreparedLog) -> dict:
+    """The verdict and the logged run's outcome, for --json."""
+    return {"verdict": r.verdict.as_dict() if r.verdict is not None else None,
+            "outcome": prepared.outcome.as_dict() if prepared.outcome is not None else None}
+
+
+def _exit_code(rows) -> int:
+    """A failed log's code first (2 bad input, 1 other), then 3 for a result not to be trusted."""
+    failed = _failure_code(rows)
+    if failed:
+        return failed
+    untrusted = [r for _, p, results in rows if not isinstance(p, Exception) for r in results
+                 if r.verdict is not None and not r.verdict.trustworthy]
+    if not untrusted:
+        return EXIT_OK
+    return verdict_code([untrusted[0].verdict], _Prefixed(Path(untrusted[0].path).name))
+
+
+class _Prefixed:
+    """stderr with the log's name before the line, so a batch says which log was not trusted."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def write(self, text: str) -> None:
+        sys.stderr.write(text.replace("rig: not trustworthy: ", f"rig: {self.name}: not trustworthy: ", 1))
+
+    def flush(self) -> None:
+        sys.stderr.flush()
 
 
 def _result_json(r: Result, prepared: PreparedLog) -> dict:
     return {"path": r.path, "estimator": r.estimator, "model": r.model, "params": list(r.params),
             "frames": r.frames, "overrides": r.overrides, "settings": r.settings, "metrics": r.metrics,
-            "notes": prepared.notes}
+            "notes": prepared.notes, **_verdict_json(r, prepared)}
 
 
 def _print_summary(rows, keys: list[str], args) -> int:
@@ -109,14 +149,19 @@ def _print_summary(rows, keys: list[str], args) -> int:
                 print(f"{path}: failed: {prepared}")
             for note in prepared.notes if isinstance(prepared, PreparedLog) else []:
                 print(f"{path.name}: {note}")
+        for path, prepared, results in rows:
+            for r in results if isinstance(prepared, PreparedLog) else []:
+                if r.verdict is not None and not r.verdict.trustworthy:
+                    label = " ".join(f"{k}={v}" for k, v in r.overrides.items())
+                    print(f"{path.name}{' ' + label if label else ''}: verdict: {r.verdict.line()}")
     if getattr(args, "csv", None):
         import csv
 
         with open(args.csv, "w", newline="") as f:
-            csv.writer(f).writerows(_summary_rows(rows, keys))
+            csv.writer(f).writerows(_summary_rows(rows, keys, full=True))
         if not args.quiet:
             print(f"csv: {args.csv}", file=sys.stderr)
-    return _failure_code(rows)
+    return _exit_code(rows)
 
 
 # ---- commands ------------------------------------------------------------------------------
@@ -152,6 +197,8 @@ def cmd_analyze(args) -> int:
         _write_analysis_log(path, args, prepared, result)
     if args.csv:
         write_csv(sys.stdout if args.csv == "-" else args.csv, track.t, result.params, result.estimated)
+        if args.csv != "-":
+            write_verdict_sidecar(args.csv, path, result, prepared)
     if args.plot:
         from rig.report.plots import plot_series
 
@@ -159,19 +206,34 @@ def cmd_analyze(args) -> int:
                     series_of(prepared, result.params, result.estimated))
     if args.json:
         print(summary_json(result.model, result.estimator, result.params, result.frames, result.metrics,
-                           settings=result.settings, notes=prepared.notes))
-        return 0
+                           settings=result.settings, notes=prepared.notes, **_verdict_json(result, prepared)))
+        return verdict_code([result.verdict])
     human = sys.stderr if args.csv == "-" else sys.stdout  # keep stdout pure CSV when piping
     print(f"{path}: {result.frames} frames, estimator {result.estimator}, model {result.model}", file=human)
     print(metrics_table(result.metrics) if result.metrics else "no expected values in this log: estimates only",
           file=human)
     for note in prepared.notes:
         print(f"note: {note}", file=human)
+    if prepared.outcome is not None and not prepared.outcome.finished:
+        print(f"outcome: {prepared.outcome.line()}", file=human)
+    print(f"verdict: {result.verdict.line()}", file=human)
     if not args.quiet:
         for label, out in (("csv", args.csv), ("plot", args.plot), ("log", args.out)):
             if out and out != "-":
                 print(f"{label}: {out}", file=human)
-    return 0
+        if args.csv and args.csv != "-":
+            print(f"verdict: {sidecar_path(args.csv)}", file=human)
+    return verdict_code([result.verdict])
+
+
+def sidecar_path(csv_path) -> Path:
+    """Where --csv PATH puts the verdict: PATH.verdict.json beside it (the CSV stays plain t,params)."""
+    return Path(f"{csv_path}.verdict.json")
+
+
+def write_verdict_sidecar(csv_path, log: Path, result: Result, prepared: PreparedLog) -> None:
+    sidecar_path(csv_path).write_text(dumps({"log": str(log), "csv": str(csv_path), "estimator": result.estimator,
+                                             "model": result.model, **_verdict_json(result, prepared)}) + "\n")
 
 
 def _write_analysis_log(path: Path, args, prepared: PreparedLog, result: Result) -> None:
@@ -185,8 +247,10 @@ def _write_analysis_log(path: Path, args, prepared: PreparedLog, result: Result)
         meta = reader.metadata()
         with Recorder(args.out, time_offset=float(meta.get("clock", {}).get("time_offset", 0.0))) as rec:
             for name, values in meta.items():
-                if name != "estimator":
+                if name not in ("estimator", "verdict"):  # the new analysis's own verdict below
                     rec.metadata(name, values)
+            if result.verdict is not None:
+                rec.metadata("verdict", {**result.verdict.as_dict(), "source_log": str(path)})
             rec.metadata("estimator", {**EstimatorConfig(result.estimator, result.model, result.settings,
                                                          context.config.features).as_dict(),
                                        "effective": result.settings, "source_log": str(path)})

@@ -3,9 +3,21 @@ log reader, not the analysis."""
 from __future__ import annotations
 
 
+from rig.core.jsonable import dumps
+from rig.core.verdict import Reason, Verdict
+from rig.log import outcome as outcomes
 from rig.log.reader import LogReader
 from rig.log.text import printable
-from rig.core.jsonable import dumps
+
+
+def logged_verdict(meta: dict, outcome: outcomes.Outcome) -> Verdict | None:
+    """The run's own verdict from its `verdict` record; a run that did not finish has none, and
+    its outcome is the reason. None: the log does not say (rig analyze judges it)."""
+    reason = outcome.verdict_reason()
+    if reason is not None:
+        return Verdict((Reason(*reason),))
+    values = meta.get("verdict")
+    return Verdict.from_dict(values) if isinstance(values, dict) else None
 
 
 def cmd_info(args) -> int:
@@ -19,10 +31,13 @@ def cmd_info(args) -> int:
         # without --verify, what reading the summary and metadata found damaged
         losses = reader.verify() if args.verify else reader.losses
     code = 1 if args.verify and losses else 0
+    outcome = outcomes.read(meta, bool(summary.get("complete", True)))
+    verdict = logged_verdict(meta, outcome)
     if getattr(args, "quiet", False):
         return code
     if args.json:
-        print(dumps({"summary": summary, "metadata": meta, "losses": losses}))
+        print(dumps({"summary": summary, "metadata": meta, "losses": losses, "outcome": outcome.as_dict(),
+                     "verdict": verdict.as_dict() if verdict is not None else None}))
         return code
     print(printable(args.log))
     print(f"  duration {summary['duration']:.3f} s, {summary['messages']} messages"
@@ -34,6 +49,8 @@ def cmd_info(args) -> int:
         print(f"  [{printable(name)}] {text if len(text) < 160 else text[:157] + '...'}")
     for loss in losses:
         print(f"  note: {printable(loss)}")
+    print(f"  outcome: {printable(outcome.line())}")
+    print(f"  verdict: {printable(verdict.line()) if verdict is not None else 'not recorded (rig analyze gives one)'}")
     if args.verify and not losses:
         print("  verified: every chunk and attachment read back intact")
     return code

@@ -26,7 +26,10 @@ from rig.core.estimator_config import (EstimatorConfig, build_estimator, build_e
                                        fill_gain, rig_defaults)
 from rig.core.expected import expected_params
 from rig.log.reader import LogReader
+from rig.offline.verdict import analysis_verdict, read_outcome
 from rig.core.series import MotionSeries
+from rig.core.verdict import Verdict
+from rig.log.outcome import Outcome
 
 
 class AnalysisError(ValueError):
@@ -83,6 +86,8 @@ class PreparedLog:
     track: Track
     expected: np.ndarray | None  # (N, k) for context.config.model, None without expectations
     notes: list[str] = field(default_factory=list)  # what was lost or repaired on the way
+    outcome: Outcome | None = None  # how the logged run ended (rig.log.outcome)
+    fps: float | None = None  # the capture's nominal frame rate, where the log says it
 
 
 @dataclass
@@ -99,6 +104,7 @@ class Result:
     estimated: np.ndarray
     flags: list[tuple[str, ...]]
     metrics: dict
+    verdict: Verdict | None = None  # the data-quality verdict (rig.offline.verdict)
 
 
 # ---- context -------------------------------------------------------------------------------
@@ -248,7 +254,10 @@ def prepare(path: str | Path, options: AnalysisOptions, progress: Progress | Non
             context.config = _gain_from_track(context.config, track)
         expected = expected_for(reader, context, context.config.model, track)
         notes[:0] = list(getattr(reader, "losses", []))
-    return PreparedLog(str(path), context, track, expected, notes)
+        outcome = read_outcome(reader)
+        fps = reader.metadata().get("capture", {}).get("fps")
+    return PreparedLog(str(path), context, track, expected, notes, outcome,
+                       float(fps) if isinstance(fps, (int, float)) and fps > 0 else None)
 
 
 def _gain_from_track(config: EstimatorConfig, track: Track) -> EstimatorConfig:
@@ -308,5 +317,6 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
     overrides = dict(overrides or {})
     est, values, flags = estimate_track(prepared.track, config, overrides)
     params = tuple(est.model.params)
+    verdict = analysis_verdict(prepared, params, values, flags, est.model.name, est.settings)
     return Result(prepared.path, est.name, est.model.name, params, dict(est.settings), overrides,
-                  len(prepared.track.t), values, flags, series_of(prepared, params, values).metrics())
+                  len(prepared.track.t), values, flags, series_of(prepared, params, values).metrics(), verdict)

@@ -166,6 +166,10 @@ td.mono, code, pre { font-family: ui-monospace, Menlo, Consolas, monospace; font
 td.mono { word-break: break-all; max-width: 820px; }
 pre { white-space: pre-wrap; word-break: break-all; margin: 4px 0; background: #f7f7f7; padding: 6px; }
 img { display: block; max-width: 100%; height: auto; border: 1px solid #eee; margin: 6px 0; }
+.verdict { border: 2px solid; padding: 8px 14px; margin: 12px 0; display: inline-block; }
+.verdict.ok { color: #0f5f26; background: #eaf7ee; border-color: #4caf6a; }
+.verdict.bad { color: #8a1010; background: #fdeeee; border-color: #d9534f; }
+.verdict ul { margin: 4px 0 0; }
 .missing { color: #8a4b00; background: #fff5e6; border: 1px solid #f0c890; padding: 8px 12px; display: inline-block; }
 .caption { color: #555; font-size: 12.5px; margin: 2px 0 10px; }
 .override { font-weight: 700; color: #0b5cad; }
@@ -276,9 +280,36 @@ def settings_section(result: Result) -> str:
     return intro + _table(["setting", "value"], rows, "settings")
 
 
-def notes_section(notes: list[str]) -> str:
+def verdict_section(result: Result, prepared: PreparedLog) -> str:
+    """The verdict in a box at the top: trustworthy, or every reason with its numbers."""
+    v = result.verdict
+    outcome = prepared.outcome
+    run = f"<p>run outcome: {esc(outcome.line())}</p>" if outcome is not None else ""
+    if v is None:
+        return run
+    if v.trustworthy:
+        return f'<div class="verdict ok" id="verdict-box"><strong>verdict: trustworthy</strong>{run}</div>'
+    items = "".join(f'<li><code>{esc(r.code)}</code>: {esc(r.text)}</li>' for r in v.reasons)
+    return (f'<div class="verdict bad" id="verdict-box"><strong>verdict: NOT trustworthy</strong>'
+            f"<ul>{items}</ul>{run}</div>")
+
+
+def timing_notes(result: Result) -> list[str]:
+    """What the frames' numbers and times say (drops, stalls), from the verdict's counts."""
+    stats = result.verdict.stats if result.verdict is not None else {}
+    notes = []
+    if stats.get("dropped"):
+        notes.append(f"{stats['dropped']} frame(s) dropped (gaps in the frame numbers)")
+    if stats.get("stalls"):
+        notes.append(f"{stats['stalls']} frame-interval stall(s) over 1.5x nominal ({stats.get('hidden_stalls', 0)} "
+                     f"with no frame number missing), longest interval {1e3 * stats['longest_interval_s']:.0f} ms")
+    return notes
+
+
+def notes_section(notes: list[str], result: Result | None = None) -> str:
+    notes = [*notes, *(timing_notes(result) if result is not None else [])]
     if not notes:
-        return "<p>none: no frames lost, dropped or reordered</p>"
+        return "<p>none: no frames lost, dropped, stalled or reordered</p>"
     return '<ul class="notes">' + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul>"
 
 
@@ -299,6 +330,7 @@ def render(prepared: PreparedLog, result: Result, meta: dict, figs: Figures, opt
         f"<title>{esc(title)}</title>", f"<style>{CSS}</style>", "</head>", "<body>",
         f"<h1>{esc(title)}</h1>",
         '<table class="head">' + "".join(f"<tr><td>{esc(k)}</td><td>{esc(v)}</td></tr>" for k, v in head) + "</table>",
+        verdict_section(result, prepared),
         '<h2 id="estimates">Expected vs estimated</h2>',
         _img(figs.timeline, "expected and estimated parameters over time, and the tracked points"),
     ]
@@ -317,7 +349,7 @@ def render(prepared: PreparedLog, result: Result, meta: dict, figs: Figures, opt
         parts.append('<p class="caption">estimated - expected over the samples the metrics count.</p>')
     else:
         parts.append('<p class="missing">no expected values in this log: no error histogram</p>')
-    parts += ['<h2 id="notes">Notes</h2>', notes_section(prepared.notes),
+    parts += ['<h2 id="notes">Notes</h2>', notes_section(prepared.notes, result),
               '<h2 id="settings">Estimator settings</h2>', settings_section(result),
               '<h2 id="calibration">Calibration</h2>', calibration_section(prepared, meta, options),
               '<h2 id="metadata">Log metadata</h2>', metadata_section(meta),
