@@ -35,6 +35,8 @@ class SimCameraSettings:
     drop_probability: float = 0.0  # chance that a frame is lost (its seq number is skipped)
     timestamp_jitter: float = 0.0  # s, 1 sigma error of the reported timestamps
     scene: str = "marks"  # what is imaged: "marks" (below), "tip", "texture" (drivers.sim.scenes)
+    stall: float = 0.0  # s: once, the camera pauses this long and goes on numbering (a stall the counter hides)
+    stall_at: float = 1.0  # s after open() when that stall starts
 
 
 class SimCamera:
@@ -43,16 +45,20 @@ class SimCamera:
     @classmethod
     def from_spec(cls, target: str, options: dict[str, str], clock: Clock, *, stage, view, seed: int = 0,
                   **_) -> "SimCamera":
-        """`sim[?drop=P&jitter=S&noise=G]`: the protocol's view (drivers.registry.SceneView) of the
-        marks on `stage`; drop: probability a frame is lost, jitter: stamp error (s, 1 sigma),
-        noise: sensor noise (grey levels)."""
+        """`sim[?drop=P&jitter=S&noise=G&stall=S&stall_at=T]`: the protocol's view
+        (drivers.registry.SceneView) of the marks on `stage`; drop: probability a frame is lost,
+        jitter: stamp error (s, 1 sigma), noise: sensor noise (grey levels), stall: one pause of S s
+        starting T s after the camera opens (frame numbers go on without a gap)."""
         if target:
             raise SpecError(f"sim camera: takes no target, got {target!r}")
         read = SpecOptions(options, "sim camera")
         settings = SimCameraSettings(
             width=view.width, height=view.height, fps=view.fps, marker_radius=view.marker_radius,
             drop_probability=read.number("drop", 0.0), timestamp_jitter=read.number("jitter", 0.0),
-            noise_sigma=read.number("noise", SimCameraSettings.noise_sigma))
+            noise_sigma=read.number("noise", SimCameraSettings.noise_sigma),
+            stall=read.number("stall", 0.0), stall_at=read.number("stall_at", SimCameraSettings.stall_at))
+        if settings.stall < 0 or settings.stall_at < 0:
+            raise SpecError(f"sim camera: stall and stall_at must be >= 0 s, got {settings.stall}, {settings.stall_at}")
         read.done()
         return cls(clock, pose_source_for(stage), view.stage_to_image, view.principal_point, view.markers,
                    settings, seed=seed)
@@ -74,6 +80,7 @@ class SimCamera:
         self._scene = make_scene(settings.scene, settings, self._matrix, principal_point, self._markers, seed)
         self._seq = -1
         self._t_start: float | None = None
+        self._shift = 0.0  # s the frame schedule moved by the stall, once it happened
 
     def _make_field(self) -> np.ndarray:
         s = self.settings
@@ -84,6 +91,7 @@ class SimCamera:
     def open(self) -> None:
         self._t_start = self.clock.now()
         self._seq = -1
+        self._shift = 0.0
         cv2.setRNGSeed(self._seed)
 
     def close(self) -> None:
@@ -131,7 +139,10 @@ class SimCamera:
         s = self.settings
         while True:
             self._seq += 1
-            t = self._t_start + self._seq / s.fps
+            t = self._t_start + self._shift + self._seq / s.fps
+            if s.stall > 0 and self._shift == 0.0 and t - self._t_start >= s.stall_at:
+                self._shift = s.stall
+                t += s.stall
             self.clock.sleep_until(t)
             if s.drop_probability > 0 and self._rng.random() < s.drop_probability:
                 continue  # lost frame: the sequence number shows the gap

@@ -149,6 +149,20 @@ class Runner:
         self.stage.check(self.trajectory)
         self.camera.open()  # a camera that cannot open fails here, before anything moves
         self.camera.close()
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """A throwaway extractor and estimator over a few synthetic frames: loading and compiling
+        their kernels on the first real frame would hold the frame loop up (in real time, a stall
+        in the data that the verdict rightly counts)."""
+        capture = self.protocol.capture
+        extractor = build_extractor(self.config, len(self.markers), self.calibration.principal_point)
+        estimator = build_estimator(self.config)
+        image = np.full((capture.height, capture.width), 200, np.uint8)
+        ring = np.stack([np.cos(np.arange(len(self.markers))), np.sin(np.arange(len(self.markers)))], axis=1)
+        for k in range(4):
+            extractor.extract(image)
+            estimator.update(k / capture.fps, 20.0 * ring + 0.1 * k, k)
 
     def write_metadata(self) -> None:
         rec, p = self.recorder, self.protocol
