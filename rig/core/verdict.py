@@ -38,6 +38,7 @@ class VerdictSettings:
     max_sliding_lost_pct: float = 2.0  # moving frames flagged sliding_lost
     max_ill_conditioned_pct: float = 2.0  # moving frames flagged ill_conditioned
     divergence_factor: float = 100.0  # an estimate over this many times the peak expected has diverged
+    divergence_floor: float = 0.01  # ... where that bound is at least this part of the physical one
     moving_fraction: float = 0.01  # a frame is moving when an expected value is over this part of its peak
 
     @classmethod
@@ -141,7 +142,8 @@ def moving_mask(data: FrameData, settings: VerdictSettings) -> np.ndarray:
 
 
 def _physical_bound(param: str, fps: float, size: tuple[int, int] | None) -> float:
-    """The fastest a parameter can honestly be seen: a whole image, half a turn or a doubling per frame."""
+    """The fastest a parameter can honestly be seen: a whole image, half a turn or a doubling per
+    frame (px/s, rad/s, 1/s)."""
     group = _unit_group(param)
     if group == "b":
         return (max(size) if size else 1e4) * fps
@@ -257,8 +259,8 @@ def _divergence(data: FrameData, s: VerdictSettings, stats: dict) -> list[Reason
     for j, p in enumerate(data.params):
         bound = _physical_bound(p, fps, data.size)
         peak = peaks.get(_unit_group(p), 0.0)
-        if peak > 0:
-            bound = min(bound, s.divergence_factor * peak)
+        if peak > 0:  # floored: a parameter expected at (numerically) zero still has estimation noise
+            bound = min(bound, max(s.divergence_factor * peak, s.divergence_floor * bound))
         col = est[:, j]
         bad = ~np.isfinite(col) | (np.abs(np.nan_to_num(col, nan=np.inf)) > bound)
         bad_frames |= bad
