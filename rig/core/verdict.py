@@ -108,6 +108,7 @@ class FrameData:
     settings: dict = field(default_factory=dict)
     points: np.ndarray | None = None  # (N, M, 2) image-plane px, for the marks' speed in the gain hint
     outcome: tuple[str, str] | None = None  # (code, text) of a run that did not finish
+    removed: int = 0  # frames the reading itself left out (repeated stamps): their numbers are not drops
 
 
 def flag_bits(flags) -> int:
@@ -163,8 +164,8 @@ def _nominal_interval(data: FrameData) -> float | None:
 def _timing(data: FrameData, s: VerdictSettings, stats: dict) -> list[Reason]:
     reasons = []
     seq = np.asarray(data.seq, dtype=np.int64)
-    gaps = np.diff(seq) - 1 if len(seq) > 1 else np.zeros(0, dtype=np.int64)
-    dropped = int(np.sum(gaps[gaps > 0]))
+    numbers = np.unique(seq)  # frames put back in time order keep their numbers: count by value
+    dropped = max(int(numbers[-1] - numbers[0] + 1 - numbers.size) - data.removed, 0) if numbers.size else 0
     numbered = len(seq) + dropped
     stats.update(frames=len(seq), dropped=dropped)
     if _pct(dropped, numbered) > s.max_dropped_pct:

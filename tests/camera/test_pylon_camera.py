@@ -273,7 +273,9 @@ def test_rig_run_logs_the_pylon_frames_their_counter_and_the_camera(protocol, ma
     assert len(frames) == pytest.approx(duration * 20, abs=3)
     seqs = [f.seq for f in frames]
     assert seqs == sorted(set(seqs))
-    assert all(f.device_t is not None for f in frames)
+    # publish_time is the exposure's wall time, as log_time: the camera's stamp is in f.t (mapped by
+    # the driver's clock offset), the raw ticks are no longer logged
+    assert all(f.device_t is None for f in frames)
     assert all(f.image.shape == (72, 96) for f in frames)
     assert not any("dropped before seq" in e for e in events), events
 

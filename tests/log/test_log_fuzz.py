@@ -1,5 +1,5 @@
 """Fuzz: a real rig log cut at random bytes and with random single bytes flipped. `rig analyze` and
-`rig info` (also with --verify) always end with 0, 1 or 2 and no traceback; a damaged chunk costs its
+`rig info` (also with --verify) always end with 0, 1 or 2 (analyze also 3: not trustworthy) and no traceback; a damaged chunk costs its
 frames, not the run, and a damaged record header in a scanned log costs the bytes up to the next chunk."""
 import random
 
@@ -55,10 +55,13 @@ def check(capsys, path, label: str) -> tuple[int, str]:
     when not 0 (but for --verify's 1: damage found, noted on stdout)."""
     for command in (["analyze"], ["info"], ["info", "--verify"]):
         code, out, err = run(capsys, *command, str(path))
-        assert code in (0, 1, 2), f"{label}: rig {command} exited {code}"
+        # 3: analysed, but not trustworthy (a log cut short, frames lost with a chunk: the verdict says so)
+        assert code in ((0, 1, 2, 3) if command == ["analyze"] else (0, 1, 2)), f"{label}: rig {command} exited {code}"
         assert "Traceback" not in out + err, f"{label}: rig {command}: {err}"
         if command[-1] == "--verify" and code == 1:
             assert not err and "  note: " in out, f"{label}: {out}{err}"
+        elif code == 3:
+            assert len(err.splitlines()) == 1 and err.startswith("rig: not trustworthy: "), f"{label}: {err}"
         elif code:
             assert len(err.splitlines()) == 1 and err.startswith("rig: error: "), f"{label}: {err}"
         if command == ["analyze"]:
@@ -78,7 +81,7 @@ def test_random_cuts(rig_log, tmp_path, capsys):
         path.write_bytes(data[:size])
         code, out = check(capsys, path, f"cut at {size}")
         if size > third:  # several chunks of frames left: analysed, and the cut reported
-            assert code == 0, f"cut at {size}"
+            assert code in (0, 3), f"cut at {size}"  # analysed (3: the verdict sees the loss)
             assert "file cut short" in out and " lost" in out, f"cut at {size}: {out}"
 
 
@@ -100,7 +103,7 @@ def test_random_byte_flips(rig_log, tmp_path, capsys, cut):
         # frames remain: a scan also needs the channel records, in the first chunks of images
         if in_chunk_data(chunks, offset) and offset >= chunks[2 if cut else 0].chunk_start_offset:
             damaged_chunks += 1
-            assert code == 0 and "unreadable (" in out and " lost" in out, f"flip at {offset}: {out}"
+            assert code in (0, 3) and "unreadable (" in out and " lost" in out, f"flip at {offset}: {out}"
     assert damaged_chunks >= 5  # most of a rig log is chunks of frames
 
 
@@ -117,5 +120,5 @@ def test_damaged_chunk_headers_in_a_scanned_log(rig_log, tmp_path, capsys, byte)
         damaged[chunk.chunk_start_offset + byte] ^= 0x40 if byte == 0 else 0xFF
         path.write_bytes(bytes(damaged))
         code, out = check(capsys, path, f"header of the chunk at {chunk.chunk_start_offset}")
-        assert code == 0 and f"record header at byte {chunk.chunk_start_offset} damaged" in out \
+        assert code in (0, 3) and f"record header at byte {chunk.chunk_start_offset} damaged" in out \
             and "scanning resumed at the next chunk" in out, out

@@ -11,9 +11,9 @@ from rig.cli.main import main
 from rig.core.assignments import parse_grid, parse_variant
 
 
-def _json(capsys, argv: list[str]) -> dict:
+def _json(capsys, argv: list[str], code: int = 0) -> dict:
     capsys.readouterr()
-    assert main(argv) == 0
+    assert main(argv) == code
     return json.loads(capsys.readouterr().out)
 
 
@@ -66,12 +66,14 @@ def test_sweep_runs_the_whole_grid_and_matches_analyze(run_logs, capsys):
 def test_the_issues_sweep_line_runs_as_written(run_logs, capsys):
     """`rig sweep LOG... --set tau_p=0.01,0.03,0.1 --set gain=20,40`: gain is the SMO's M, in a pool."""
     log = str(run_logs / "nanocube_circle.mcap")
+    # gains of 20 and 40 px/s are below the circle's 63 px/s: every run's verdict says so, exit 3
     runs = _json(capsys, ["sweep", log, "--set", "tau_p=0.01,0.03,0.1", "--set", "gain=20,40", "--json",
-                          "--jobs", "2"])["runs"]
+                          "--jobs", "2"], code=3)["runs"]
+    assert all(r["verdict"]["reasons"][0]["code"] == "sliding_lost" for r in runs)
     assert [(r["overrides"]["tau_p"], r["overrides"]["gain"]) for r in runs] == [
         (tp, g) for tp in ("0.01", "0.03", "0.1") for g in ("20", "40")]
     assert [r["settings"]["M"] for r in runs] == [20.0, 40.0] * 3
-    same = _json(capsys, ["analyze", log, "--set", "tau_p=0.03", "--set", "M=40", "--json"])
+    same = _json(capsys, ["analyze", log, "--set", "tau_p=0.03", "--set", "M=40", "--json"], code=3)
     assert runs[3]["metrics"] == same["metrics"]
 
 
