@@ -202,3 +202,33 @@ def test_an_interrupted_run_says_so_everywhere(tmp_path, rig_process, capsys):
     assert "outcome: interrupted (SIGINT)" in captured.out and "run interrupted" in captured.err
     assert main(["report", str(out), "-o", str(tmp_path / "i.html"), "--quiet"]) == 0
     assert "run interrupted (SIGINT)" in (tmp_path / "i.html").read_text()
+
+
+def test_a_driver_fault_is_recorded_as_aborted(tmp_path, capsys, monkeypatch):
+    """A stage that faults mid-run: exit 1, the log says aborted with the fault."""
+    import drivers.registry
+    from drivers.interfaces import StageError
+
+    real = drivers.registry.open_stage
+
+    def faulty(*a, **k):
+        stage = real(*a, **k)
+        polls = iter(range(10**9))
+        poll = stage.poll
+
+        def failing_poll():
+            if next(polls) == 60:
+                raise StageError("controller error 5 (motion error)")
+            return poll()
+
+        stage.poll = failing_poll
+        return stage
+
+    monkeypatch.setattr(drivers.registry, "open_stage", faulty)
+    out = tmp_path / "fault.mcap"
+    assert main(["run", str(CIRCLE), "--out", str(out), "--quiet"]) == 1
+    with LogReader(out) as r:
+        outcome = outcomes.read(r.metadata(), r.summary().get("complete", True))
+    assert outcome.status == "aborted" and "StageError: controller error 5" in outcome.reason
+    assert main(["info", str(out)]) == 0
+    assert "outcome: aborted at profile t=" in capsys.readouterr().out
