@@ -96,7 +96,9 @@ def test_python_runs_and_select(folder):
 
 def test_analyze_a_folder_through_the_filters(folder, capsys):
     capsys.readouterr()
-    assert main(["analyze", str(folder), "--where", "sample=tip-4", "--json", "--quiet", "--jobs", "1"]) == 0
+    # the synthetic logs' two blank frames hold nothing to track: analysed, and judged untrustworthy (3)
+    assert main(["analyze", str(folder), "--where", "sample=tip-4", "--json", "--quiet", "--jobs", "1"]) == 3
     runs = json.loads(capsys.readouterr().out)["runs"]
+    assert all(r["verdict"]["reasons"][0]["code"] == "no_lock" for r in runs)
     assert sorted(os.path.basename(r["path"]) for r in runs) == ["run2.mcap", "run3.mcap"]
     assert main(["analyze", str(folder), "--where", "sample=nobody", "--quiet"]) == 2
