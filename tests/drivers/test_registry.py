@@ -85,7 +85,7 @@ VIEW = SceneView(np.array([[2e6, 0, 0], [0, 2e6, 0]]), (0.0, 0.0), np.zeros((1, 
 
 
 @pytest.mark.parametrize("spec, message", [
-    ("sim?drop=0.1&blur=2", r"sim camera: unknown option\(s\) blur \(known: drop, jitter, noise\)"),
+    ("sim?drop=0.1&blur=2", r"sim camera: unknown option\(s\) blur \(known: drop, jitter, noise, stall, stall_at\)"),
     ("sim:left", r"takes no target"),
     ("opencv:0?fps=30", r"opencv:0: unknown option\(s\) fps"),
     ("opencv", r"give a device index"),
