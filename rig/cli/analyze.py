@@ -197,17 +197,28 @@ def cmd_analyze(args) -> int:
     overrides = parse_assignments(args.set)
     logs = chosen_logs(args, args.log)
     if len(logs) > 1:
-        extra = [flag for flag, value in (("--plot", args.plot), ("--out", args.out)) if value]
+        extra = [flag for flag, value in (("--plot", args.plot), ("--out", args.out),
+                                          ("--live", getattr(args, "live", None))) if value is not None]
         if extra:
             raise AnalysisError(f"{' and '.join(extra)} take one log; {len(logs)} logs were given")
         return _print_summary(_batch(logs, options, [(None, overrides)], args, "analyze"), [], args)
-    (path, prepared, results), = _batch(logs, options, [(None, overrides)], args, "analyze")
+    from rig.cli.live import start_live
+
+    live = start_live(args, name=f"rig analyze {logs[0].name}")  # a bad --live: exit 2 before any work
+    try:
+        (path, prepared, results), = _batch(logs, options, [(None, overrides)], args, "analyze")
+    except BaseException:
+        if live is not None:
+            live.close()
+        raise
     if isinstance(prepared, Exception):
+        if live is not None:
+            live.close()
         raise prepared
     result = results[0]
     track = prepared.track
-    if args.out:
-        _write_analysis_log(path, args, prepared, result)
+    if args.out or live is not None:
+        _show_or_write(path, args, prepared, result, live)
     if args.csv:
         write_csv(sys.stdout if args.csv == "-" else args.csv, track.t, result.params, result.estimated,
                   prepared.expected, result.flags)
@@ -250,8 +261,50 @@ def write_verdict_sidecar(csv_path, log: Path, result: Result, prepared: Prepare
                                              "model": result.model, **_verdict_json(result, prepared)}) + "\n")
 
 
-def _write_analysis_log(path: Path, args, prepared: PreparedLog, result: Result) -> None:
-    """A new MCAP with the frames, the new features and estimates, and the old metadata + new settings."""
+class _Pace:
+    """Sleeps so that successive log times go by as they did when logged."""
+
+    def __init__(self) -> None:
+        self._start: tuple[float, float] | None = None
+
+    def __call__(self, t: float) -> None:
+        import time
+
+        if self._start is None:
+            self._start = (time.monotonic(), t)
+        wait = self._start[0] + (t - self._start[1]) - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+
+
+def _show_or_write(path: Path, args, prepared: PreparedLog, result: Result, live) -> None:
+    """Write the re-analysed log (--out), streaming it to the live view (--live) as it is written;
+    with --live alone it goes to a scratch file that is removed afterwards."""
+    import tempfile
+
+    from rig.live.overlay import Scene
+
+    if live is not None:
+        context = prepared.context
+        if context.calibration is not None and context.markers is not None:
+            from estimator.models import get_model
+
+            live.scene = Scene(context.calibration, context.markers, get_model(result.model))
+    try:
+        if args.out:
+            _write_analysis_log(path, args, prepared, result, live=live)
+            return
+        with tempfile.TemporaryDirectory(prefix="rig-live-") as scratch:
+            _write_analysis_log(path, args, prepared, result, Path(scratch) / "analysis.mcap", live)
+    finally:
+        if live is not None:
+            live.close()
+
+
+def _write_analysis_log(path: Path, args, prepared: PreparedLog, result: Result, out: Path | str | None = None,
+                        live=None) -> None:
+    """A new MCAP with the frames, the new features and estimates, and the old metadata + new
+    settings; `live` (a LivePublisher) sees every message as it is written."""
     from rig.core.estimator_config import EstimatorConfig
     from rig.log.writer import Recorder
 
@@ -259,7 +312,9 @@ def _write_analysis_log(path: Path, args, prepared: PreparedLog, result: Result)
     row_of = {int(f): k for k, f in enumerate(track.file_index)}
     with LogReader(path) as reader:
         meta = reader.metadata()
-        with Recorder(args.out, time_offset=float(meta.get("clock", {}).get("time_offset", 0.0))) as rec:
+        with Recorder(out or args.out, time_offset=float(meta.get("clock", {}).get("time_offset", 0.0))) as rec:
+            if live is not None:
+                rec.tap = live.offer
             for name, values in meta.items():
                 if name not in ("estimator", "verdict"):  # the new analysis's own verdict below
                     rec.metadata(name, values)
@@ -268,10 +323,13 @@ def _write_analysis_log(path: Path, args, prepared: PreparedLog, result: Result)
             rec.metadata("estimator", {**EstimatorConfig(result.estimator, result.model, result.settings,
                                                          context.config.features).as_dict(),
                                        "effective": result.settings, "source_log": str(path)})
+            pace = _Pace() if live is not None else None  # a live viewer watches it at the log's own rate
             for i, frame in enumerate(reader.frames(args.image_topic)):
                 k = row_of.get(i)
                 if k is None:  # a frame dropped for a repeated stamp
                     continue
+                if pace is not None:
+                    pace(frame.t)
                 rec.image(frame)
                 pts = track.points[k]
                 pixels = context.calibration.to_pixels(pts) if context.calibration is not None else None

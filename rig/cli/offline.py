@@ -9,6 +9,7 @@ from pathlib import Path
 from estimator.registry import ESTIMATORS, default_lineup
 from rig.cli.catalogue import add_filter_options
 from rig.cli.common import deferred
+from rig.cli.live import add_live_options
 
 
 def scheduler_address(text: str) -> str:
@@ -82,6 +83,7 @@ def add_commands(sub) -> None:
     a.add_argument("--csv", metavar="PATH", help="one log: t,<param>,...,<param>_expected,...,<param>_error,...,"
                                                  "flags per frame ('-' for stdout); several: the summary table")
     a.add_argument("--out", metavar="NEW.mcap", help="write a new log with the new features and estimates")
+    add_live_options(a)  # the re-analysis streamed to a Foxglove WebSocket view as it is written
     a.add_argument("--plot", metavar="PNG", help="write expected vs estimated plot")
     a.set_defaults(func=deferred("rig.cli.analyze", "cmd_analyze", start_pool_early))
 

@@ -210,3 +210,12 @@ def test_a_foreign_log_plays_as_raw_images(tmp_path, rigs):
         client.close()
     assert rig.finish() == 0, "".join(rig.err)
     assert len(images) >= 10 and images == sorted(images) and images[0] >= 1_700_000_000_000_000_000
+
+
+def test_a_client_watches_a_reanalysis_with_its_new_estimates(tmp_path, rigs):
+    log = tmp_path / "to_analyse.mcap"
+    assert main(["run", str(write_protocol(tmp_path, cruise=3.0)), "--out", str(log)]) == 0
+    rig = rigs("analyze", str(log), "--set", "tau_p=0.05", "--live", "127.0.0.1:0", "--quiet")
+    seen = _watch(rig, 320, 240)
+    assert rig.finish() in (0, 3), "".join(rig.err)  # a short log may be judged untrustworthy: still shown
+    assert seen["/camera/image"] and seen["/estimate"]
