@@ -13,9 +13,12 @@ from typing import Any
 from estimator.registry import knob as knob_of
 from estimator.registry import list_settings
 from rig.cli.common import BadInput, Progress, error_code
+from rig.cli.outputs import STDOUT, Output, check_outputs
 from rig.core.assignments import parse_assignments, parse_grid, parse_lineup
+from rig.core.files import replacing
 from rig.core.jsonable import dumps
 from rig.log.reader import LogReader
+from rig.log.text import printable
 from rig.offline.analysis import AnalysisError, AnalysisOptions, PreparedLog, Result, frame_count, series_of
 from rig.offline.batch import BatchObserver, Variant, expand_logs, run_batch
 from rig.report.tables import (METRIC_COLUMNS, fmt, format_table, matched_lag_table, metric_cells, metrics_table,
@@ -94,6 +97,8 @@ def _result_json(r: Result, prepared: PreparedLog) -> dict:
 
 
 def _print_summary(rows, keys: list[str], args) -> int:
+    to_stdout = getattr(args, "csv", None) == STDOUT
+    human = sys.stderr if to_stdout else sys.stdout  # keep stdout pure CSV when piping
     if args.json:
         out = []
         for path, prepared, results in rows:
@@ -103,19 +108,22 @@ def _print_summary(rows, keys: list[str], args) -> int:
         print(dumps({"runs": out}))
     else:
         table = _summary_rows(rows, keys)
-        print(format_table(table, left=3 + len(keys)))
+        print(format_table([[printable(c) for c in row] for row in table], left=3 + len(keys)), file=human)
         for path, prepared, _ in rows:
             if isinstance(prepared, Exception):
-                print(f"{path}: failed: {prepared}")
+                print(f"{printable(path)}: failed: {printable(prepared)}", file=human)
             for note in prepared.notes if isinstance(prepared, PreparedLog) else []:
-                print(f"{path.name}: {note}")
+                print(f"{printable(path.name)}: {printable(note)}", file=human)
     if getattr(args, "csv", None):
         import csv
 
-        with open(args.csv, "w", newline="") as f:
-            csv.writer(f).writerows(_summary_rows(rows, keys))
-        if not args.quiet:
-            print(f"csv: {args.csv}", file=sys.stderr)
+        if to_stdout:
+            csv.writer(sys.stdout).writerows(_summary_rows(rows, keys))
+        else:
+            with replacing(args.csv, args.overwrite) as tmp, open(tmp, "w", newline="") as f:
+                csv.writer(f).writerows(_summary_rows(rows, keys))
+            if not args.quiet:
+                print(f"csv: {args.csv}", file=sys.stderr)
     return _failure_code(rows)
 
 
@@ -142,6 +150,11 @@ def cmd_analyze(args) -> int:
         extra = [flag for flag, value in (("--plot", args.plot), ("--out", args.out)) if value]
         if extra:
             raise AnalysisError(f"{' and '.join(extra)} take one log; {len(logs)} logs were given")
+    check_outputs([Output("--out", args.out, (".mcap",)), Output("--csv", args.csv, stdout_ok=True),
+                   Output("--plot", args.plot, (".png",))], [("log", p) for p in logs], args.overwrite)
+    if args.json and args.csv == STDOUT:
+        raise BadInput("--json and --csv - both write to stdout; give --csv a file")
+    if len(logs) > 1:
         return _print_summary(_batch(logs, options, [(None, overrides)], args, "analyze"), [], args)
     (path, prepared, results), = _batch(logs, options, [(None, overrides)], args, "analyze")
     if isinstance(prepared, Exception):
@@ -149,24 +162,29 @@ def cmd_analyze(args) -> int:
     result = results[0]
     track = prepared.track
     if args.out:
-        _write_analysis_log(path, args, prepared, result)
-    if args.csv:
-        write_csv(sys.stdout if args.csv == "-" else args.csv, track.t, result.params, result.estimated)
+        with replacing(args.out, args.overwrite) as tmp:
+            _write_analysis_log(path, tmp, args, prepared, result)
+    if args.csv == STDOUT:
+        write_csv(sys.stdout, track.t, result.params, result.estimated)
+    elif args.csv:
+        with replacing(args.csv, args.overwrite) as tmp:
+            write_csv(tmp, track.t, result.params, result.estimated)
     if args.plot:
         from rig.report.plots import plot_series
 
-        plot_series(args.plot, f"{path.name}: {result.estimator} / {result.model}",
-                    series_of(prepared, result.params, result.estimated))
+        with replacing(args.plot, args.overwrite) as tmp:
+            plot_series(tmp, f"{printable(path.name)}: {result.estimator} / {result.model}",
+                        series_of(prepared, result.params, result.estimated))
     if args.json:
         print(summary_json(result.model, result.estimator, result.params, result.frames, result.metrics,
                            settings=result.settings, notes=prepared.notes))
         return 0
     human = sys.stderr if args.csv == "-" else sys.stdout  # keep stdout pure CSV when piping
-    print(f"{path}: {result.frames} frames, estimator {result.estimator}, model {result.model}", file=human)
+    print(f"{printable(path)}: {result.frames} frames, estimator {result.estimator}, model {result.model}", file=human)
     print(metrics_table(result.metrics) if result.metrics else "no expected values in this log: estimates only",
           file=human)
     for note in prepared.notes:
-        print(f"note: {note}", file=human)
+        print(f"note: {printable(note)}", file=human)
     if not args.quiet:
         for label, out in (("csv", args.csv), ("plot", args.plot), ("log", args.out)):
             if out and out != "-":
@@ -174,7 +192,7 @@ def cmd_analyze(args) -> int:
     return 0
 
 
-def _write_analysis_log(path: Path, args, prepared: PreparedLog, result: Result) -> None:
+def _write_analysis_log(path: Path, out: Path, args, prepared: PreparedLog, result: Result) -> None:
     """A new MCAP with the frames, the new features and estimates, and the old metadata + new settings."""
     from rig.core.estimator_config import EstimatorConfig
     from rig.log.writer import Recorder
@@ -183,7 +201,7 @@ def _write_analysis_log(path: Path, args, prepared: PreparedLog, result: Result)
     row_of = {int(f): k for k, f in enumerate(track.file_index)}
     with LogReader(path) as reader:
         meta = reader.metadata()
-        with Recorder(args.out, time_offset=float(meta.get("clock", {}).get("time_offset", 0.0))) as rec:
+        with Recorder(out, time_offset=float(meta.get("clock", {}).get("time_offset", 0.0))) as rec:
             for name, values in meta.items():
                 if name != "estimator":
                     rec.metadata(name, values)
@@ -209,6 +227,9 @@ def cmd_sweep(args) -> int:
     if not args.set:
         raise BadInput("rig sweep needs at least one --set KEY=V1,V2,...")
     logs = expand_logs(args.log)
+    check_outputs([Output("--csv", args.csv, stdout_ok=True)], [("log", p) for p in logs], args.overwrite)
+    if args.json and args.csv == STDOUT:
+        raise BadInput("--json and --csv - both write to stdout; give --csv a file")
     rows = _batch(logs, analysis_options(args), [(None, point) for point in grid], args, "sweep")
     return _print_summary(rows, list(grid[0]), args)
 
@@ -231,6 +252,9 @@ def cmd_compare(args) -> int:
     if len(logs) != 1:
         raise AnalysisError(f"rig compare takes one log; {args.log} holds {len(logs)} (compare each, or use "
                             "rig sweep / rig analyze for several)")
+    from rig.cli.outputs import PLOT_FORMATS
+
+    check_outputs([Output("--plot", args.plot, PLOT_FORMATS)], [("log", logs[0])], args.overwrite)
     (path, prepared, results), = _batch(logs, analysis_options(args), variants, args, "compare")
     if isinstance(prepared, Exception):
         raise prepared
@@ -245,7 +269,8 @@ def cmd_compare(args) -> int:
         for (n, value), r in zip(sweep_of, results[len(lineup):]):
             knob = (knob_of(lineup[n][0]) or (None,))[0]
             sweeps.setdefault(labels[n], (knob, []))[1].append((value, r.metrics))
-        plot_tradeoff(args.plot, f"{Path(args.log).name}: RMSE against lag ({model})", sweeps)
+        with replacing(args.plot, args.overwrite) as tmp:
+            plot_tradeoff(tmp, f"{printable(Path(args.log).name)}: RMSE against lag ({model})", sweeps)
         matched = matched_lag_table(sweeps, results[0].params)
     if args.json:
         print(dumps({"model": model, "frames": frames, "estimators": rows,
@@ -257,13 +282,13 @@ def cmd_compare(args) -> int:
             table.append([label, param, *metric_cells(m), fmt(m.get("rmse_aligned"))])
         if not metrics:
             table.append([label, "-", "no expected values", "", "", "", ""])
-    print(f"{path}: {frames} frames, model {model}")
+    print(f"{printable(path)}: {frames} frames, model {model}")
     print(format_table(table, left=2))
     if args.plot:
         print("\nbest RMSE within a lag budget (knob value), over the --plot sweep:")
         print(matched)
     for note in prepared.notes:
-        print(f"note: {note}")
+        print(f"note: {printable(note)}")
     if args.plot and not args.quiet:
         print(f"plot: {args.plot}")
     return 0

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from estimator.registry import ESTIMATORS, default_lineup
 from rig.cli.common import deferred
+from rig.cli.outputs import add_overwrite_option
 
 
 def scheduler_address(text: str) -> str:
@@ -69,6 +70,7 @@ def add_commands(sub) -> None:
                        help="give up reaching the scheduler after S seconds (default 10)")
         p.add_argument("--quiet", action="store_true", help="no progress bar or file notices (for scripts)")
         p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+        add_overwrite_option(p)
 
     a = sub.add_parser("analyze", help="re-extract features and re-estimate from logs",
                        description="Stream the logged frames through feature extraction and an estimator "
@@ -118,4 +120,5 @@ def add_commands(sub) -> None:
     r.add_argument("--estimator", help=ESTIMATOR)
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help=OVERRIDE)
     r.add_argument("--quiet", action="store_true", help="no progress bar or file notice (for scripts)")
+    add_overwrite_option(r)
     r.set_defaults(func=deferred("rig.cli.report", "cmd_report"))

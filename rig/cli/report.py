@@ -4,8 +4,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from rig.cli.analyze import analysis_options
-from rig.cli.common import BadInput, Progress
+from rig.cli.common import Progress
+from rig.cli.outputs import Output, check_outputs
 from rig.core.assignments import parse_assignments
+from rig.core.files import replacing
 from rig.offline.analysis import frame_count
 from rig.offline.report_page import build
 
@@ -13,12 +15,8 @@ from rig.offline.report_page import build
 def cmd_report(args) -> int:
     log = Path(args.log)
     out = Path(args.out) if args.out else log.with_suffix(".html")
-    if out.resolve() == log.resolve():
-        raise BadInput(f"-o {out}: that is the log itself; give another file")
-    if out.suffix.lower() not in (".html", ".htm"):
-        raise BadInput(f"-o {out}: expected an .html file")
-    if not out.parent.is_dir():
-        raise BadInput(f"-o {out}: no such folder {out.parent}")
+    check_outputs([Output("-o" if args.out else "-o (beside the log)", out, (".html", ".htm"))], [("log", log)],
+                  args.overwrite)
     options = analysis_options(args)
     overrides = parse_assignments(args.set)
     bar = Progress("report", enabled=False if args.quiet else None)
@@ -28,9 +26,8 @@ def cmd_report(args) -> int:
         page = build(log, options, overrides, progress)
     finally:
         bar.done()
-    tmp = out.with_name(out.name + ".part")
-    tmp.write_text(page, encoding="utf-8")
-    tmp.replace(out)
+    with replacing(out, args.overwrite) as tmp:
+        tmp.write_text(page, encoding="utf-8")
     if not args.quiet:
         print(f"report: {out}")
     return 0

@@ -2,40 +2,61 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
 from drivers.registry import camera_help, stage_help
 from rig.cli.common import EXIT_OK, BadInput, Progress
 from rig.cli.live import add_live_options
+from rig.cli.outputs import Output, add_overwrite_option, check_outputs
 
 
 def cmd_run(args) -> int:
     from rig.cli.live import start_live
     from rig.report.plots import plot_series
     from rig.report.tables import metrics_table
-    from rig.run.experiment import fresh_log_path, run_protocol
+    from rig.core.files import LogFile, replacing
+    from rig.log.text import printable
+    from rig.run.calibrate import load_calibration
+    from rig.run.experiment import fresh_log, run_protocol
     from rig.run.protocol import load_protocol
 
+    inputs = [("protocol", args.protocol)] + ([("calibration", args.calibration)] if args.calibration else [])
+    outputs = [Output("--out", args.out, make_folder=True), Output("--plot", args.plot, (".png",))]
+    check_outputs(outputs, inputs, args.overwrite)  # before the protocol runs a line
+    calibration = load_calibration(args.calibration) if args.calibration else None
     loaded = load_protocol(args.protocol)
-    out = Path(args.out) if args.out else fresh_log_path(loaded.protocol.name)
-    live = start_live(args, name=f"rig run {loaded.protocol.name}")  # a bad --live: exit 2, nothing moved
-    progress = Progress(loaded.protocol.name, enabled=False if args.quiet else None, plain_every=5.0)
+    name = printable(loaded.protocol.name)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    log = LogFile(args.out, args.overwrite) if args.out else fresh_log(loaded.protocol.name)
+    plot_path = Path(args.plot) if args.plot else log.path.with_suffix(".png")
     try:
-        outcome = run_protocol(loaded, stage=args.stage, camera=args.camera, out=out,
-                               calibration=args.calibration, realtime=args.realtime, seed=args.seed,
+        if not args.plot:  # the plot beside the log is an output as well
+            check_outputs([Output("--plot (beside the log)", plot_path, (".png",))],
+                          [*inputs, ("log", log.path)], args.overwrite)
+        live = start_live(args, name=f"rig run {name}")  # a bad --live: exit 2, nothing moved
+    except BaseException:
+        log.abandon()
+        raise
+    progress = Progress(name, enabled=False if args.quiet else None, plain_every=5.0)
+    try:
+        outcome = run_protocol(loaded, stage=args.stage, camera=args.camera, out=log,
+                               calibration=calibration, realtime=args.realtime, seed=args.seed,
                                progress=progress, live=live)
     finally:
         progress.done()
+        log.abandon()  # released; removed if the run was refused before recording began
         if live is not None:
             live.close()
-        if out.exists() and not args.quiet:
-            print(f"log: {out}", file=sys.stderr)
-    print(f"{outcome.protocol}: {outcome.frames} frames ({outcome.dropped} dropped), estimator {outcome.estimator}, "
+        if log.path.exists() and not args.quiet:
+            print(f"log: {log.path}", file=sys.stderr)
+    print(f"{name}: {outcome.frames} frames ({outcome.dropped} dropped), estimator {outcome.estimator}, "
           f"model {outcome.model}")
     print(metrics_table(outcome.metrics, um_per_px=1e6 / outcome.calibration.scale))
-    plot_path = args.plot or outcome.log.with_suffix(".png")
-    plot_series(plot_path, f"{outcome.protocol}: {outcome.estimator} / {outcome.model}", outcome.series)
+    with replacing(plot_path, args.overwrite) as tmp:
+        plot_series(tmp, f"{outcome.protocol}: {outcome.estimator} / {outcome.model}", outcome.series)
     if not args.quiet:
         print(f"plot: {plot_path}")
     return EXIT_OK
@@ -47,6 +68,9 @@ def cmd_calibrate(args) -> int:
     from rig.run.experiment import open_rig
     from rig.run.protocol import as_start_pose, load_protocol, marker_offsets
 
+    from rig.core.files import replacing
+
+    check_outputs([Output("--out", args.out, (".json",))], [("protocol", args.protocol)], args.overwrite)
     protocol = load_protocol(args.protocol).protocol
     capture = protocol.capture
     markers = marker_offsets(capture)
@@ -54,11 +78,13 @@ def cmd_calibrate(args) -> int:
     if args.center:
         try:
             x, y = (float(v) * 1e-6 for v in args.center.split(","))
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise ValueError
         except ValueError:
             raise BadInput(f"--center {args.center!r}: expected X,Y in um, e.g. --center 50,50") from None
         centre[:2] = x, y
-    if not (args.span > 0 and 1 <= args.grid <= 15):
-        raise BadInput(f"--span must be > 0 um and --grid 1..15, got {args.span}, {args.grid}")
+    if not (0 < args.span <= 1e6 and 1 <= args.grid <= 15):
+        raise BadInput(f"--span must be in (0, 1e6] um and --grid 1..15, got {args.span}, {args.grid}")
     poses = grid(centre, args.span * 1e-6, args.grid)
     clock, stage, camera = open_rig(args.stage, args.camera, capture, args.realtime, args.seed)
     principal_point = ((capture.width - 1) / 2.0, (capture.height - 1) / 2.0)
@@ -69,7 +95,8 @@ def cmd_calibrate(args) -> int:
     finally:
         stage.stop()
         stage.close()
-    result.save(args.out, {"stage": stage.describe(), "camera": camera.describe()})
+    with replacing(args.out, args.overwrite) as tmp:
+        result.save(tmp, {"stage": stage.describe(), "camera": camera.describe()})
     print(f"calibration: {result.summary()}")
     if not args.quiet:
         print(f"written to {args.out}; use it with: rig run PROTOCOL --calibration {args.out}")
@@ -96,6 +123,7 @@ def add_commands(sub) -> None:
     run.add_argument("--plot", help="PNG plot to write (default: next to the log)")
     run.add_argument("--realtime", action="store_true", help="pace a simulated run in real time")
     run.add_argument("--quiet", action="store_true", help="no progress line or file notices (for scripts)")
+    add_overwrite_option(run)
     add_live_options(run)
     run.add_argument("--seed", type=int, default=0, help="random seed of the simulated rig (default 0)")
     run.add_argument("--calibration", metavar="JSON", help="measured calibration from `rig calibrate` (default: "
@@ -115,6 +143,7 @@ def add_commands(sub) -> None:
     cal.add_argument("-o", "--out", default="calibration.json", help="file to write (default calibration.json)")
     cal.add_argument("--realtime", action="store_true", help="pace a simulated rig in real time")
     cal.add_argument("--quiet", action="store_true", help="no file notices (for scripts)")
+    add_overwrite_option(cal)
     cal.add_argument("--seed", type=int, default=0)
     cal.set_defaults(func=cmd_calibrate)
 

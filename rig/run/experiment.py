@@ -7,7 +7,6 @@ passed the stage's limits, and whatever ends the run, the stage is stopped and t
 from __future__ import annotations
 
 import datetime as dt
-import re
 import signal
 import threading
 import time
@@ -20,7 +19,9 @@ import numpy as np
 from rig.core.calibration import Calibration
 from rig.core.estimator_config import EstimatorConfig, derive_settings
 from rig.core.expected import marker_states
+from rig.core.files import LogFile, safe_name
 from rig.core.series import MotionSeries
+from rig.core.settings_check import check_config
 from rig.log.writer import Recorder
 from rig.run.calibrate import load_calibration
 from rig.run.protocol import LoadedProtocol, ProtocolError, load_protocol, marker_offsets
@@ -44,20 +45,20 @@ class RunOutcome:
     calibration: Calibration
 
 
-def safe_name(name: str) -> str:
-    """A protocol name as one harmless file-name part (no folders, no leading dots)."""
-    cleaned = re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._")
-    return cleaned or "run"
-
-
 def fresh_log_path(name: str, folder: Path = LOG_FOLDER) -> Path:
-    """folder/<name>_<time>.mcap, never an existing file (two runs in one second get -2, -3, ...)."""
-    stem = folder / f"{safe_name(name)}_{dt.datetime.now():%Y%m%d-%H%M%S}"
-    path, n = stem.with_suffix(".mcap"), 1
+    """folder/<name>_<time>.mcap, not an existing file (two runs in one second get -2, -3, ...);
+    only a name: fresh_log() claims one, also against a concurrent run."""
+    stem = f"{safe_name(name)}_{dt.datetime.now():%Y%m%d-%H%M%S}"
+    path, n = folder / f"{stem}.mcap", 1
     while path.exists():
         n += 1
-        path = Path(f"{stem}-{n}.mcap")
+        path = folder / f"{stem}-{n}.mcap"
     return path
+
+
+def fresh_log(name: str, folder: Path = LOG_FOLDER) -> LogFile:
+    """A new log folder/<name>_<time>[-n].mcap, created exclusively (its plot name free as well)."""
+    return LogFile.fresh(folder, name, f"{dt.datetime.now():%Y%m%d-%H%M%S}")
 
 
 def open_rig(stage_spec: str, camera_spec: str, capture, realtime: bool, seed: int):
@@ -84,15 +85,22 @@ def estimator_config(loaded: LoadedProtocol, calibration: Calibration) -> Estima
                                    marker_offsets(capture), calibration, capture.fps)
     except ValueError as exc:
         raise ProtocolError(f"{loaded.path}: estimator: {exc}") from None
-    return EstimatorConfig(spec.name, spec.model, settings, dict(capture.features))
+    config = EstimatorConfig(spec.name, spec.model, settings, dict(capture.features))
+    try:
+        check_config(config, len(marker_offsets(capture)))  # the features, by the rules offline uses
+    except ValueError as exc:
+        raise ProtocolError(f"{loaded.path}: capture: {exc}") from None
+    return config
 
 
 def run_protocol(protocol: str | Path | LoadedProtocol, *, stage: str = "sim", camera: str = "sim",
-                 out: str | Path | None = None, calibration: str | Path | Calibration | None = None,
-                 realtime: bool = False, seed: int = 0,
+                 out: str | Path | LogFile | None = None, calibration: str | Path | Calibration | None = None,
+                 realtime: bool = False, seed: int = 0, overwrite: bool = False,
                  progress: Callable[[float, float, str], None] | None = None, live=None) -> RunOutcome:
     """Run a protocol script on the rig the specs name and log it to `out` (default: a fresh name
-    under logs/). `live` (a rig.live LivePublisher) sees every message as it is logged. Raises
+    under logs/; an existing file only with overwrite). The log is claimed before anything opens
+    and written in place (rig.core.files.LogFile), so a crashed run leaves it readable and a second
+    run aiming at it is refused. `live` (a rig.live LivePublisher) sees every message as it is logged. Raises
     ProtocolError or LimitError (bad input, nothing moved), StageError or CameraError (a fault:
     stage stopped, log closed) and Interrupted (Ctrl-C or a terminating signal)."""
     loaded = protocol if isinstance(protocol, LoadedProtocol) else load_protocol(protocol)
@@ -104,15 +112,33 @@ def run_protocol(protocol: str | Path | LoadedProtocol, *, stage: str = "sim", c
     calibration = calibration or capture.calibration()
     config = estimator_config(loaded, calibration)
 
-    clock, stage_driver, camera_driver = open_rig(stage, camera, capture, realtime, seed)
-    runner = Runner(loaded, stage_driver, camera_driver, clock, config, calibration, progress=progress)
+    if out is not None and not isinstance(out, LogFile):
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+    log = out if isinstance(out, LogFile) else LogFile(out, overwrite) if out else fresh_log(loaded.protocol.name)
     try:
+        return _run_logged(loaded, log, config, calibration, stage, camera, realtime, seed, progress, live)
+    finally:
+        if log is not out:
+            log.abandon()  # released; removed if nothing was recorded
+
+
+def _run_logged(loaded: LoadedProtocol, log: LogFile, config: EstimatorConfig, calibration: Calibration,
+                stage: str, camera: str, realtime: bool, seed: int, progress, live) -> RunOutcome:
+    """run_protocol once its log is claimed: a run refused before the start leaves no log."""
+    capture = loaded.protocol.capture
+    try:
+        clock, stage_driver, camera_driver = open_rig(stage, camera, capture, realtime, seed)
+    except BaseException:
+        log.abandon()
+        raise
+    try:
+        runner = Runner(loaded, stage_driver, camera_driver, clock, config, calibration, progress=progress)
         runner.check()
+        path = log.begin()
     except BaseException:
         stage_driver.close()
+        log.abandon()
         raise
-    path = Path(out) if out else fresh_log_path(loaded.protocol.name)
-    path.parent.mkdir(parents=True, exist_ok=True)
     # log times are wall-clock: the wall time at which the rig clock read runner.origin
     wall_at_origin = time.time() - (clock.now() - runner.origin)
     with Recorder(path, time_offset=wall_at_origin) as recorder:
