@@ -39,6 +39,7 @@ class EstimatorConfig:
         return cls(d["name"], d["model"], dict(d.get("settings", {})), dict(d.get("features", {})))
 
 
+MAX_DERIVED_FRAMES = 100_000  # frames sampled to derive settings from a profile (a long one: fewer)
 Q_FLOOR = 1e-4  # smallest derived Kalman random-walk intensity: a motionless profile still adapts
 
 
@@ -88,7 +89,8 @@ def derive_settings(name: str, model: str, settings: dict, trajectory, markers: 
     if "gain" in derived.values():
         out = fill_gain(name, out, max_image_speed(trajectory, markers, calibration))
     if "random_walk" in derived.values():
-        frames = np.arange(0.0, trajectory.duration, 1.0 / fps)
+        # the frames of the run, or for a long profile an even subset (the work stays bounded)
+        frames = np.arange(0.0, trajectory.duration, max(1.0 / fps, trajectory.duration / MAX_DERIVED_FRAMES))
         out = fill_from_expected(name, out, expected_params(motion_model, trajectory, frames, markers, calibration),
                                  frames)
     make_estimator(name, model, **out)  # unknown or malformed setting -> ValueError, before any motion

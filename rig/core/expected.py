@@ -38,10 +38,14 @@ def expected_params(model, trajectory, t: np.ndarray, markers: np.ndarray,
 
 def max_image_speed(trajectory, markers: np.ndarray, calibration: Calibration, dt: float = 0.01) -> float:
     """Largest image-plane speed (px/s) of any mark over the trajectory (sets the SMO gain M)."""
-    t = np.arange(0.0, trajectory.duration + dt, dt)
-    poses, vels = trajectory.position(t), trajectory.velocity(t)
+    t_all = np.arange(0.0, trajectory.duration + dt, dt)
+    markers = np.asarray(markers, dtype=float).reshape(-1, 2)
     best = 0.0
-    for pose, vel in zip(poses, vels):
-        _, v = marker_states(pose, vel, markers, calibration)
-        best = max(best, float(np.max(np.abs(v))))
+    for first in range(0, t_all.size, 50_000):  # vectorised in bounded pieces: a long profile stays cheap
+        t = t_all[first:first + 50_000]
+        poses, vels = trajectory.position(t), trajectory.velocity(t)
+        c, s = np.cos(poses[:, 3])[:, None], np.sin(poses[:, 3])[:, None]
+        rx, ry = markers[:, 0] * c - markers[:, 1] * s, markers[:, 0] * s + markers[:, 1] * c  # R(yaw) m
+        world_v = np.stack([vels[:, :1] - vels[:, 3:4] * ry, vels[:, 1:2] + vels[:, 3:4] * rx], axis=-1)
+        best = max(best, float(np.max(np.abs(calibration.velocity_to_image(world_v)))))
     return best

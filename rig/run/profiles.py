@@ -15,6 +15,12 @@ import numpy as np
 
 Vec4 = tuple[float, float, float, float]
 
+# bounds on what a profile may ask for, checked as it is built, before anything is sampled: a
+# day of motion, and a number of segments whose per-segment work (offsets, checks) stays small
+MAX_DURATION = 24 * 3600.0  # s
+MAX_SEGMENTS = 10_000
+MAX_SAMPLES = 200_001  # points of the dense sampling the limit check adds to each segment's extremes
+
 
 def _vec4(v: Sequence[float] | float, name: str) -> np.ndarray:
     """Accept (vx, vy), (vx, vy, vz) or (vx, vy, vz, yaw_rate); pad with zeros."""
@@ -30,7 +36,52 @@ def _check_duration(duration: float, name: str) -> float:
     duration = float(duration)
     if not math.isfinite(duration) or duration <= 0:
         raise ValueError(f"{name}: duration must be a positive number of seconds, got {duration!r}")
+    if duration > MAX_DURATION:
+        raise ValueError(f"{name}: duration {duration:g} s is longer than the {MAX_DURATION:g} s a profile may last")
     return duration
+
+
+def _finite(name: str, **values: float) -> None:
+    """Refuse NaN or infinite scalar parameters, naming them."""
+    for key, value in values.items():
+        try:
+            ok = math.isfinite(float(value))
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ValueError(f"{name}: {key} must be a finite number, got {value!r}")
+
+
+def _crossings(c0: float, c1: float, c2: float, duration: float) -> list[float]:
+    """Local times in (0, duration) where c0 + c1 tau + c2 tau^2 = 0."""
+    if abs(c2) < 1e-300:
+        roots = [] if c1 == 0 else [-c0 / c1]
+    else:
+        disc = c1 * c1 - 4 * c2 * c0
+        if disc < 0:
+            return []
+        sq = math.sqrt(disc)
+        roots = [(-c1 - sq) / (2 * c2), (-c1 + sq) / (2 * c2)]
+    return [r for r in roots if 0 < r < duration]
+
+
+def _angle_hits(a0: float, swept_rate: float, swept_acc: float, duration: float, step: float,
+                offset: float) -> list[float]:
+    """Local times at which the angle a0 + swept_rate tau + swept_acc tau^2 / 2 passes offset + k step,
+    within its first turn after the start and its last turn before the end (after a whole turn the
+    angles repeat: a turn holds every extreme a circle or sine reaches)."""
+    end = a0 + swept_rate * duration + 0.5 * swept_acc * duration ** 2
+    lo, hi = min(a0, end), max(a0, end)
+    targets: list[float] = []
+    for start in (lo, max(lo, hi - 2 * math.pi)):
+        k = math.ceil((start - offset) / step)
+        while offset + k * step <= min(hi, start + 2 * math.pi) and len(targets) < 64:
+            targets.append(offset + k * step)
+            k += 1
+    out: list[float] = []
+    for target in targets:
+        out += _crossings(a0 - target, swept_rate, 0.5 * swept_acc, duration)
+    return out
 
 
 class Segment:
@@ -52,6 +103,11 @@ class Segment:
         """Per-component peak |acceleration| (4,), exact where closed form allows."""
         tau = np.linspace(0.0, self.duration, 2001)
         return np.max(np.abs(self.acceleration(tau)), axis=0)
+
+    def critical_times(self) -> list[float]:
+        """Local times inside the segment where a component of position or velocity may peak
+        (the ends always count), so a sparse sampling of a long segment still finds its extremes."""
+        return []
 
     def __add__(self, other: "Segment | Profile") -> "Profile":
         return Profile([self]) + other
@@ -87,6 +143,12 @@ class Ramp(Segment):
 
     def max_acceleration(self):
         return np.abs((self.v_to - self.v_from) / self.duration)
+
+    def critical_times(self):  # the displacement turns where a velocity component crosses zero
+        out: list[float] = []
+        for a, b in zip(self.v_from, self.v_to):
+            out += _crossings(float(a), float(b - a) / self.duration, 0.0, self.duration)
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,6 +207,11 @@ class Arc(Segment):
         peak = self.radius * math.hypot(acc, max(self.rate_from, self.rate_to) ** 2)
         return np.array([peak, peak, 0.0, 0.0])
 
+    def critical_times(self):  # position and (at a steady rate) velocity peak at multiples of pi/2
+        acc = (self.rate_to - self.rate_from) / self.duration
+        d = self.direction
+        return _angle_hits(self.phase, d * self.rate_from, d * acc, self.duration, math.pi / 2, 0.0)
+
 
 @dataclass(frozen=True, eq=False)
 class Sine(Segment):
@@ -170,33 +237,47 @@ class Sine(Segment):
     def max_acceleration(self):
         return np.abs(self.amplitude) * 2 * math.pi * self.frequency
 
+    def critical_times(self):  # displacement peaks at phase k pi, velocity at pi/2 + k pi
+        w = 2 * math.pi * self.frequency
+        return _angle_hits(self.phase, w, 0.0, self.duration, math.pi / 2, 0.0)
+
 
 class Profile:
     """A sequence of segments; exact pose offset and velocity at any t, vectorised."""
 
-    def __init__(self, segments: Sequence[Segment]):
+    def __init__(self, segments: Sequence[Segment], _ends: np.ndarray | None = None):
         if not segments:
             raise ValueError("a profile needs at least one segment")
+        if len(segments) > MAX_SEGMENTS:
+            raise ValueError(f"a profile may have at most {MAX_SEGMENTS} segments, this one has {len(segments)}")
         self.segments: tuple[Segment, ...] = tuple(segments)
+        # each segment's displacement over its whole length (given when joining checked profiles)
+        self._ends = np.array([_checked_end(s) for s in self.segments]) if _ends is None else _ends
         durations = np.array([s.duration for s in self.segments])
         self._starts = np.concatenate([[0.0], np.cumsum(durations)])
-        offsets = [np.zeros(4)]
-        for seg in self.segments:
-            offsets.append(offsets[-1] + seg.displacement(np.array([seg.duration]))[0])
-        self._offsets = np.array(offsets)
+        if self._starts[-1] > MAX_DURATION:
+            raise ValueError(f"the profile lasts {self._starts[-1]:g} s, longer than the {MAX_DURATION:g} s a "
+                             "profile may last")
+        self._offsets = np.concatenate([np.zeros((1, 4)), np.cumsum(self._ends, axis=0)])
 
     @property
     def duration(self) -> float:
         return float(self._starts[-1])
 
     def __add__(self, other: "Profile | Segment") -> "Profile":
-        other_segments = other.segments if isinstance(other, Profile) else (other,)
-        return Profile(self.segments + tuple(other_segments))
+        other = other if isinstance(other, Profile) else Profile([other])
+        if len(self.segments) + len(other.segments) > MAX_SEGMENTS:
+            raise ValueError(f"a profile may have at most {MAX_SEGMENTS} segments")
+        return Profile(self.segments + other.segments, np.concatenate([self._ends, other._ends]))
 
     def __mul__(self, n: int) -> "Profile":
-        if not isinstance(n, int) or n < 1:
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise ValueError(f"a profile can be repeated a positive whole number of times, not {n!r}")
-        return Profile(self.segments * n)
+        if n * len(self.segments) > MAX_SEGMENTS or n * self.duration > MAX_DURATION:
+            raise ValueError(f"repeating {n} times gives {n * len(self.segments)} segments over "
+                             f"{n * self.duration:g} s; a profile may have at most {MAX_SEGMENTS} segments "
+                             f"and last {MAX_DURATION:g} s")
+        return Profile(self.segments * n, np.tile(self._ends, (n, 1)))
 
     def as_profile(self) -> "Profile":
         return self
@@ -214,12 +295,16 @@ class Profile:
             seg = int(idx[0])
             out = getattr(self.segments[seg], what)(tau)
             return out + self._offsets[seg] if what == "displacement" else out
+        # grouped by segment (one pass, not a mask per segment: long profiles have many)
+        order = np.argsort(idx, kind="stable")
+        grouped = idx[order]
+        cuts = np.flatnonzero(np.diff(grouped)) + 1
         out = np.zeros((tau.size, 4))
-        for i in np.unique(idx):
-            mask = idx == i
-            out[mask] = getattr(self.segments[i], what)(tau[mask])
+        for a, b in zip(np.r_[0, cuts], np.r_[cuts, idx.size]):
+            rows, i = order[a:b], int(grouped[a])
+            out[rows] = getattr(self.segments[i], what)(tau[rows])
             if what == "displacement":
-                out[mask] += self._offsets[i]
+                out[rows] += self._offsets[i]
         return out
 
     def displacement(self, t) -> np.ndarray:
@@ -275,12 +360,31 @@ class Profile:
         return pose.min(axis=0), pose.max(axis=0)
 
     def _dense_times(self) -> np.ndarray:
-        # 1 ms sampling: a circle's extreme is missed by at most r*(1-cos(omega*0.5 ms)), < 1e-5 r at pi rad/s
-        n = max(2, int(math.ceil(self.duration / 1e-3)) + 1)
-        return np.unique(np.concatenate([np.linspace(0.0, self.duration, n), self._starts]))
+        # 1 ms sampling: a circle's extreme is missed by at most r*(1-cos(omega*0.5 ms)), < 1e-5 r at pi
+        # rad/s; a long profile is sampled more sparsely (MAX_SAMPLES), its segments' extremes added exactly
+        n = min(max(2, int(math.ceil(self.duration / 1e-3)) + 1), MAX_SAMPLES)
+        critical = [start + tau for seg, start in zip(self.segments, self._starts) for tau in seg.critical_times()]
+        return np.unique(np.concatenate([np.linspace(0.0, self.duration, n), self._starts, critical]))
+
+    def sample_times(self) -> np.ndarray:
+        """Times (bounded in number) at which every extreme of position and velocity is sampled."""
+        return self._dense_times()
 
     def from_start(self, start: Sequence[float]) -> "BoundTrajectory":
         return BoundTrajectory(self, _vec4(start, "start"))
+
+
+def _checked_end(segment: Segment) -> np.ndarray:
+    """A segment's displacement over its length, after checking it is a finite, bounded segment."""
+    if not isinstance(segment, Segment):
+        raise ValueError(f"a profile is made of segments, not {type(segment).__name__}")
+    name = getattr(segment, "name", type(segment).__name__)
+    _check_duration(segment.duration, name)
+    ends = np.array([0.0, segment.duration])
+    values = np.concatenate([segment.displacement(ends), segment.velocity(ends)])
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"{name}: position or velocity is not finite (a NaN or infinite parameter?)")
+    return values[1]
 
 
 @dataclass(frozen=True)
@@ -324,6 +428,7 @@ def ramp(v_from: Sequence[float], v_to: Sequence[float], *, accel: float | None 
     if (accel is None) == (duration is None):
         raise ValueError(f"{name}: give exactly one of accel= or duration=")
     if accel is not None:
+        _finite(name, accel=accel)
         if not accel > 0:
             raise ValueError(f"{name}: accel must be positive, got {accel!r}")
         duration = float(np.max(np.abs(b - a))) / accel
@@ -350,6 +455,8 @@ def circle(radius: float, omega: float, *, revolutions: float | None = None, dur
     before and after the full-rate part, so reports can leave their transients out.
     """
     spin_down = spin_up if spin_down is None else spin_down
+    _finite(name, radius=radius, omega=omega, phase=phase, spin_up=spin_up, spin_down=spin_down,
+            **({} if revolutions is None else {"revolutions": revolutions}))
     if not radius > 0 or not omega > 0:
         raise ValueError(f"{name}: radius and omega must be positive, got radius={radius!r}, omega={omega!r}")
     d = {"ccw": 1, "cw": -1, 1: 1, -1: -1}.get(direction)
@@ -376,6 +483,7 @@ def circle(radius: float, omega: float, *, revolutions: float | None = None, dur
 def sine(amplitude: Sequence[float], frequency: float, *, cycles: float | None = None,
          duration: float | None = None, phase: float = 0.0, name: str = "sine") -> Sine:
     """Sinusoidal velocity of peak `amplitude` [m/s per axis] at `frequency` Hz."""
+    _finite(name, frequency=frequency, phase=phase, **({} if cycles is None else {"cycles": cycles}))
     if not frequency > 0:
         raise ValueError(f"{name}: frequency must be positive, got {frequency!r}")
     if (cycles is None) == (duration is None):

@@ -17,6 +17,8 @@ import numpy as np
 
 from rig.core.calibration import Calibration
 from rig.run.profiles import Profile, Segment
+from rig.run.bounds import check_bounds
+from rig.run.script import ScriptExit, run_script
 
 
 class ProtocolError(ValueError):
@@ -98,11 +100,12 @@ def load_protocol(path: str | Path) -> LoadedProtocol:
         raise ProtocolError(f"{path}:{exc.lineno}: syntax error: {exc.msg}") from None
     namespace: dict[str, Any] = {"__file__": str(path), "__name__": "rig_protocol"}
     try:
-        exec(code, namespace)
+        run_script(code, namespace)  # sys.exit() or KeyboardInterrupt of its own: ScriptExit
     except Exception as exc:  # the script's own fault: name its line
         frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename == str(path)]
         where = f"{path}:{frames[-1].lineno}" if frames else str(path)
-        raise ProtocolError(f"{where}: {type(exc).__name__}: {exc}") from None
+        what = "" if isinstance(exc, ScriptExit) else f"{type(exc).__name__}: "
+        raise ProtocolError(f"{where}: {what}{exc}") from None
     protocol = namespace.get("PROTOCOL")
     if protocol is None:
         raise ProtocolError(f"{path}: defines no PROTOCOL (expected PROTOCOL = Protocol(...))")
@@ -121,6 +124,7 @@ def validate(protocol: Protocol, where: str | Path = "protocol") -> None:
         object.__setattr__(protocol, "profile", protocol.profile.as_profile())
     if not isinstance(protocol.profile, Profile):
         raise bad("profile", type(protocol.profile).__name__, "must be built from rig.run.profiles")
+    check_bounds(protocol, bad)
     start = np.asarray(protocol.start, dtype=float)
     if start.ndim != 1 or not 2 <= start.size <= 4 or not np.all(np.isfinite(start)):
         raise bad("start", protocol.start, "must be 2 to 4 finite numbers [x, y, z, yaw] in m/rad")

@@ -52,7 +52,7 @@ def check_profile(profile: Profile, start: np.ndarray, limits: StageLimits, *, w
 
 
 def _first_time(profile: Profile, start: np.ndarray, axis: int, lo: float, hi: float) -> float:
-    t = np.linspace(0.0, profile.duration, max(2, int(profile.duration / 1e-3) + 1))
+    t = profile.sample_times()  # bounded in number, every extreme included
     x = start[axis] + profile.displacement(t)[:, axis]
     bad = np.nonzero((x < lo - _TOLERANCE) | (x > hi + _TOLERANCE))[0]
     return float(t[bad[0]]) if bad.size else 0.0
