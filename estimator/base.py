@@ -49,6 +49,7 @@ class Estimator(Protocol):
         ...
 
 
+MAX_MAGNITUDE = 1e9  # no numeric setting of any estimator or tracker is sane beyond this
 _TRUE = {"1", "true", "yes", "on"}
 _FALSE = {"0", "false", "no", "off"}
 
@@ -68,8 +69,10 @@ def _coerce(estimator: str, key: str, value: Any, default: Any) -> Any:
         number = float(value.strip()) if isinstance(value, str) else float(value)
     except (TypeError, ValueError):
         raise bad from None
-    if np.isnan(number) or (kind is int and not np.isfinite(number)):
-        raise bad
+    if not np.isfinite(number):
+        raise ValueError(f"bad value {value!r} for setting '{key}' of {estimator}: expected a finite {kind.__name__}")
+    if abs(number) >= MAX_MAGNITUDE:
+        raise ValueError(f"setting '{key}' of {estimator} must be below {MAX_MAGNITUDE:g} in size, got {value!r}")
     if kind is int:
         if number != int(number):
             raise bad
@@ -110,6 +113,13 @@ def require(ok: bool, estimator: str, key: str, rule: str, value: Any) -> None:
         raise ValueError(f"setting '{key}' of {estimator} must be {rule}, got {value!r}")
 
 
+def check_ranges(estimator: str, settings: dict[str, Any], ranges: dict[str, tuple[float, float]]) -> None:
+    """Every setting named in ranges within its closed [low, high] (the caps that bound work)."""
+    for key, (low, high) in ranges.items():
+        if key in settings:
+            require(low <= settings[key] <= high, estimator, key, f"in {low:g}..{high:g}", settings[key])
+
+
 class BaseEstimator(ABC):
     """Input handling shared by all estimators; subclasses implement `_start` and `_step`.
 
@@ -122,6 +132,7 @@ class BaseEstimator(ABC):
     name: str = ""
     DEFAULTS: dict[str, Any] = {}
     ALIASES: dict[str, str] = {}  # other names a setting answers to (`--set gain=20` for smo's M)
+    RANGES: dict[str, tuple[float, float]] = {}  # caps on settings: work per frame stays bounded
     KNOB: tuple[str, tuple] | None = None  # the setting trading noise against lag, and values to sweep
     DERIVED: dict[str, str] = {}  # settings the rig derives from the motion: {setting: "gain" | "random_walk"}
     restart_after_gap = True
@@ -129,6 +140,7 @@ class BaseEstimator(ABC):
     def __init__(self, model: str | MotionModel, **settings: Any):
         self.model = get_model(model)
         self.settings = resolve_settings(self.name, self.DEFAULTS, settings, self.ALIASES)
+        check_ranges(self.name, self.settings, self.RANGES)
         self._check_settings()
         self.reset()
 

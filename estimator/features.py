@@ -36,6 +36,21 @@ _DEFAULT_THRESHOLD = {"roi_centroid": 128, "thesis": 200}
 _DEFAULT_BLUR = {"roi_centroid": 0, "thesis": 31}
 
 
+MAX_MARKERS = 64  # marks tracked at once: each costs work every frame
+MAX_BLUR = 255  # px, Gaussian kernel size: bounded work per frame
+
+
+def _whole(key: str, value, low: int, high: int) -> int:
+    """A whole-number feature setting within [low, high] (a string from a log or the CLI too)."""
+    try:
+        number = float(value.strip()) if isinstance(value, str) else float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    if isinstance(value, bool) or not math.isfinite(number) or number != int(number) or not low <= number <= high:
+        raise ValueError(f"feature setting '{key}' must be a whole number in {low}..{high}, got {value!r}")
+    return int(number)
+
+
 def to_pixels(points: np.ndarray, principal_point: tuple[float, float]) -> np.ndarray:
     """Image-plane points (N, 2) -> pixel (col, row) for drawing overlays; NaN rows stay NaN."""
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
@@ -50,25 +65,21 @@ class FeatureExtractor:
                  principal_point: tuple[float, float] | None = None, threshold: int | None = None,
                  blur: int | None = None, roi_radius: int = 15, invert: bool = False, min_area: int = 4,
                  margin: int = 10):
-        if method not in METHODS:
-            raise ValueError(f"unknown feature method '{method}' (known: {', '.join(METHODS)})")
+        if not isinstance(method, str) or method not in METHODS:
+            raise ValueError(f"unknown feature method {method!r} (known: {', '.join(METHODS)})")
         self.method = method
-        self.n_markers = int(n_markers)
+        self.n_markers = _whole("n_markers", n_markers, 1, MAX_MARKERS)
         self.principal_point = None if principal_point is None else (float(principal_point[0]), float(principal_point[1]))
-        self.threshold = int(_DEFAULT_THRESHOLD[method] if threshold is None else threshold)
-        self.blur = int(_DEFAULT_BLUR[method] if blur is None else blur)
-        self.roi_radius = int(roi_radius)
+        self.threshold = _whole("threshold", _DEFAULT_THRESHOLD[method] if threshold is None else threshold, 1, 254)
+        self.blur = _whole("blur", _DEFAULT_BLUR[method] if blur is None else blur, 0, MAX_BLUR)
+        self.roi_radius = _whole("roi_radius", roi_radius, 1, 256)
+        if not isinstance(invert, (bool, np.bool_, int)):
+            raise ValueError(f"feature setting 'invert' must be true or false, got {invert!r}")
         self.invert = bool(invert)
-        self.min_area = int(min_area)
-        self.margin = int(margin)
-        for key, value, ok in (("n_markers", self.n_markers, self.n_markers >= 1),
-                               ("threshold", self.threshold, 0 < self.threshold < 255),
-                               ("blur", self.blur, self.blur == 0 or (self.blur > 0 and self.blur % 2 == 1)),
-                               ("roi_radius", self.roi_radius, self.roi_radius >= 1),
-                               ("min_area", self.min_area, self.min_area >= 1),
-                               ("margin", self.margin, 0 <= self.margin < 255)):
-            if not ok:
-                raise ValueError(f"FeatureExtractor: bad {key} {value!r}")
+        self.min_area = _whole("min_area", min_area, 1, 1 << 20)
+        self.margin = _whole("margin", margin, 0, 254)
+        if self.blur and self.blur % 2 == 0:
+            raise ValueError(f"feature setting 'blur' must be 0 or an odd number of px, got {self.blur}")
         self.reset()
 
     def reset(self) -> None:

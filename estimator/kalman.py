@@ -29,6 +29,7 @@ class MotionKalman(BaseEstimator):
         "cond_max": DEFAULT_COND_MAX,  # regressor condition number above which the output is held
     }
     restart_after_gap = False
+    RANGES = {"substeps": (1, 10_000)}  # RK4 steps a frame in compiled code: capped, so a frame stays short
 
     def _check_settings(self) -> None:
         s = self.settings

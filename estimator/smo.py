@@ -58,6 +58,8 @@ class SlidingModeObserver(BaseEstimator):
 
     NON_NEGATIVE = ("tau_c", "tau_p", "bias", "D")
     POSITIVE = ("M", "wn", "zeta", "cond_max", "lost_ratio")
+    # the compiled frame loop runs substeps steps: capped, so one frame (and Ctrl-C's wait) stays short
+    RANGES = {"substeps": (1, 10_000), "tau_c": (0.0, 10.0), "tau_p": (0.0, 10.0), "lost_frames": (1, 100_000)}
 
     def _check_settings(self) -> None:
         s = self.settings

@@ -18,6 +18,9 @@ from estimator.models import MODELS, MotionModel, get_model
 from estimator.trackers.state import StatusKeeper, TrackState, UnsupportedModel
 
 
+MAX_POINTS = 64  # points a tracker gives a frame (each costs work every frame)
+
+
 def as_gray(image: np.ndarray) -> np.ndarray:
     """uint8 HxW (as is) or HxWx3 RGB (converted) -> uint8 HxW; anything else is refused."""
     img = np.asarray(image)
@@ -86,8 +89,8 @@ class Tracker(ABC):
 
     def _n_points(self, asked: int | None) -> int:
         """Rows the tracker outputs (marks: as many as asked; others: their own number)."""
-        if asked is not None and (int(asked) != asked or asked < 1):
-            raise ValueError(f"{self.name}: n_points must be a whole number >= 1, got {asked!r}")
+        if asked is not None and (int(asked) != asked or not 1 <= asked <= MAX_POINTS):
+            raise ValueError(f"{self.name}: n_points must be a whole number in 1..{MAX_POINTS}, got {asked!r}")
         return 1 if asked is None else int(asked)
 
     @abstractmethod

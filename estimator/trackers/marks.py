@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from estimator.features import FeatureExtractor
+from estimator.features import MAX_BLUR, FeatureExtractor
 from estimator.trackers.base import Tracker, as_gray, need
 from estimator.trackers.state import LOCKED, TrackState
 
@@ -35,8 +35,8 @@ class MarksTracker(Tracker):
         s = self.settings
         need(s["threshold"] == _UNSET or 0 < s["threshold"] < 255, self.name, "threshold",
              "in 1..254 (or -1: the method's default)", s["threshold"])
-        need(s["blur"] == _UNSET or (s["blur"] >= 0 and (s["blur"] == 0 or s["blur"] % 2 == 1)), self.name,
-             "blur", "0 or an odd number of px (or -1: the method's default)", s["blur"])
+        need(s["blur"] == _UNSET or (0 <= s["blur"] <= MAX_BLUR and (s["blur"] == 0 or s["blur"] % 2 == 1)),
+             self.name, "blur", f"0 or an odd number of px up to {MAX_BLUR} (or -1: the method's default)", s["blur"])
         need(1 <= s["roi_radius"] <= 256, self.name, "roi_radius", "in 1..256 px", s["roi_radius"])
         need(1 <= s["min_area"] <= 1 << 20, self.name, "min_area", "in 1..2^20 px", s["min_area"])
         need(0 <= s["margin"] < 255, self.name, "margin", "in 0..254 grey levels", s["margin"])

@@ -25,8 +25,13 @@ from rig.core.calibration import Calibration
 from rig.core.estimator_config import (EstimatorConfig, build_estimator, build_extractor, fill_from_expected,
                                        fill_gain, rig_defaults)
 from rig.core.expected import expected_params
+from rig.core.settings_check import check_config
 from rig.log.reader import LogReader
 from rig.core.series import MotionSeries
+
+
+MIN_SCALE, MAX_SCALE = 1e-3, 1e12  # px per m a foreign log's --scale may give
+MAX_PIXELS = 1e6  # |--center| in px
 
 
 class AnalysisError(ValueError):
@@ -141,11 +146,14 @@ def _foreign_calibration(options: AnalysisOptions, calibration: Calibration | No
         raise AnalysisError("--scale needs --center X,Y (pixel column, row of the image-plane origin)")
     try:
         cx, cy = (float(v) for v in str(options.center).split(","))
+        if not (abs(cx) < MAX_PIXELS and abs(cy) < MAX_PIXELS):  # NaN and inf fail too
+            raise ValueError
     except ValueError:
-        raise AnalysisError(f"--center {options.center!r}: expected X,Y in pixels, e.g. --center 160,120") from None
+        raise AnalysisError(f"--center {options.center!r}: expected X,Y in pixels (finite, under {MAX_PIXELS:g}), "
+                            "e.g. --center 160,120") from None
     scale = options.scale if options.scale is not None else (calibration.scale if calibration else 1.0)
-    if not scale > 0:
-        raise AnalysisError(f"--scale {scale!r}: must be positive px per m")
+    if not MIN_SCALE <= scale <= MAX_SCALE:  # NaN fails too
+        raise AnalysisError(f"--scale {scale!r}: must be px per m in {MIN_SCALE:g}..{MAX_SCALE:g}")
     return Calibration(np.array([[scale, 0.0, 0.0], [0.0, scale, 0.0]]), (cx, cy))
 
 
@@ -243,6 +251,10 @@ def prepare(path: str | Path, options: AnalysisOptions, progress: Progress | Non
     notes: list[str] = []
     with LogReader(path) as reader:
         context = read_context(reader, options)
+        try:  # the log's own settings obey the command line's rules, checked before any frame
+            check_config(context.config, context.n_markers)
+        except ValueError as exc:
+            raise AnalysisError(f"{path}: {exc}") from None
         track = extract_track(reader, context, options.image_topic, progress, notes)
         if context.logged_model is None:
             context.config = _gain_from_track(context.config, track)
