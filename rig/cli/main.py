@@ -12,6 +12,8 @@ import traceback
 from rig import __version__
 from rig.cli import live, offline, run
 from rig.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, Parser, error_code
+from rig.cli.hygiene import quiet_warnings
+from rig.log.text import printable
 
 
 def build_parser() -> Parser:
@@ -44,23 +46,25 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     for signum in TERMINATING:
         signal.signal(signum, _terminate)
+    if not args.debug:
+        quiet_warnings()
     try:
         return args.func(args)
     except BrokenPipeError:  # `rig ... | head`: the reader left; not an error of ours
         sys.stdout = open(os.devnull, "w")
         return EXIT_OK
-    except KeyboardInterrupt:
-        print("rig: interrupted: stage stopped, log closed", file=sys.stderr)
+    except KeyboardInterrupt:  # outside a run's motion (loading, checking, analysing): nothing to stop
+        print("rig: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as exc:
         from rig.run.runner import Interrupted
 
-        if isinstance(exc, Interrupted):
+        if isinstance(exc, Interrupted):  # raised by a run whose stage was under way
             print("rig: interrupted: stage stopped, log closed", file=sys.stderr)
             return EXIT_INTERRUPTED
         if args.debug:
             traceback.print_exc()
-        print(f"rig: error: {exc}", file=sys.stderr)
+        print(f"rig: error: {printable(exc)}", file=sys.stderr)
         return error_code(exc)
 
 
