@@ -15,7 +15,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from drivers.interfaces import Clock, Frame
+from drivers.interfaces import CameraError, Clock, Frame
 from drivers.sim.reported_pose import pose_source_for
 from drivers.spec import SpecError, SpecOptions
 from drivers.sim.scenes import make_scene
@@ -37,6 +37,9 @@ class SimCameraSettings:
     scene: str = "marks"  # what is imaged: "marks" (below), "tip", "texture" (drivers.sim.scenes)
 
 
+MAX_JITTER = 0.25  # of the frame interval: the stamp error a sim camera may be given (1 sigma)
+
+
 class SimCamera:
     """Implements drivers.interfaces.Camera by rendering the scene at each exposure time."""
 
@@ -49,11 +52,20 @@ class SimCamera:
         if target:
             raise SpecError(f"sim camera: takes no target, got {target!r}")
         read = SpecOptions(options, "sim camera")
+        drop, jitter = read.number("drop", 0.0), read.number("jitter", 0.0)
+        noise = read.number("noise", SimCameraSettings.noise_sigma)
+        read.done()
+        if not 0 <= drop < 1:  # drop=1 would never deliver a frame
+            raise SpecError(f"sim camera: option drop={drop:g} must be a probability in [0, 1)")
+        most = MAX_JITTER * (1.0 / view.fps)
+        if not 0 <= jitter <= most:  # more would reorder frames: a camera's stamps never go back
+            raise SpecError(f"sim camera: option jitter={jitter:g} s must be in 0..{most:.4g} s "
+                            f"({MAX_JITTER:g} of the frame interval)")
+        if not 0 <= noise <= 255:
+            raise SpecError(f"sim camera: option noise={noise:g} must be in 0..255 grey levels")
         settings = SimCameraSettings(
             width=view.width, height=view.height, fps=view.fps, marker_radius=view.marker_radius,
-            drop_probability=read.number("drop", 0.0), timestamp_jitter=read.number("jitter", 0.0),
-            noise_sigma=read.number("noise", SimCameraSettings.noise_sigma))
-        read.done()
+            drop_probability=drop, timestamp_jitter=jitter, noise_sigma=noise)
         return cls(clock, pose_source_for(stage), view.stage_to_image, view.principal_point, view.markers,
                    settings, seed=seed)
 
@@ -74,6 +86,7 @@ class SimCamera:
         self._scene = make_scene(settings.scene, settings, self._matrix, principal_point, self._markers, seed)
         self._seq = -1
         self._t_start: float | None = None
+        self._last_stamp = -math.inf
 
     def _make_field(self) -> np.ndarray:
         s = self.settings
@@ -84,6 +97,7 @@ class SimCamera:
     def open(self) -> None:
         self._t_start = self.clock.now()
         self._seq = -1
+        self._last_stamp = -math.inf
         cv2.setRNGSeed(self._seed)
 
     def close(self) -> None:
@@ -129,11 +143,14 @@ class SimCamera:
         if self._t_start is None:
             self.open()
         s = self.settings
+        since = self.clock.now()
         while True:
             self._seq += 1
             t = self._t_start + self._seq / s.fps
             self.clock.sleep_until(t)
             if s.drop_probability > 0 and self._rng.random() < s.drop_probability:
+                if self.clock.now() - since > timeout:  # as a real camera would: no frame, an error
+                    raise CameraError(f"{self.name}: no frame within {timeout:g} s (every one dropped)")
                 continue  # lost frame: the sequence number shows the gap
             # the exposure is when the pose was read: with a real-time clock and a controller behind
             # a serial line that is later than scheduled, and stamping it so keeps the data honest
@@ -143,4 +160,7 @@ class SimCamera:
             image = (self.render(self.marker_pixels(pose)) if self._scene is None
                      else self._scene.render(pose, before - self._t_start))
             stamp = exposure + (self._rng.normal(0.0, s.timestamp_jitter) if s.timestamp_jitter > 0 else 0.0)
+            # a rare jitter tail past the frame before would reorder frames: stamps only go forward
+            stamp = max(stamp, self._last_stamp + 1e-6)
+            self._last_stamp = stamp
             return Frame(image=image, t=stamp, seq=self._seq, device_t=t)

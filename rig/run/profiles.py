@@ -245,7 +245,8 @@ class Sine(Segment):
 class Profile:
     """A sequence of segments; exact pose offset and velocity at any t, vectorised."""
 
-    def __init__(self, segments: Sequence[Segment], _ends: np.ndarray | None = None):
+    def __init__(self, segments: Sequence[Segment], _ends: np.ndarray | None = None,
+                 _durations: np.ndarray | None = None):
         if not segments:
             raise ValueError("a profile needs at least one segment")
         if len(segments) > MAX_SEGMENTS:
@@ -253,7 +254,8 @@ class Profile:
         self.segments: tuple[Segment, ...] = tuple(segments)
         # each segment's displacement over its whole length (given when joining checked profiles)
         self._ends = np.array([_checked_end(s) for s in self.segments]) if _ends is None else _ends
-        durations = np.array([s.duration for s in self.segments])
+        durations = np.array([s.duration for s in self.segments]) if _durations is None else _durations
+        self._durations = durations
         self._starts = np.concatenate([[0.0], np.cumsum(durations)])
         if self._starts[-1] > MAX_DURATION:
             raise ValueError(f"the profile lasts {self._starts[-1]:g} s, longer than the {MAX_DURATION:g} s a "
@@ -268,7 +270,8 @@ class Profile:
         other = other if isinstance(other, Profile) else Profile([other])
         if len(self.segments) + len(other.segments) > MAX_SEGMENTS:
             raise ValueError(f"a profile may have at most {MAX_SEGMENTS} segments")
-        return Profile(self.segments + other.segments, np.concatenate([self._ends, other._ends]))
+        return Profile(self.segments + other.segments, np.concatenate([self._ends, other._ends]),
+                       np.concatenate([self._durations, other._durations]))
 
     def __mul__(self, n: int) -> "Profile":
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
@@ -277,7 +280,7 @@ class Profile:
             raise ValueError(f"repeating {n} times gives {n * len(self.segments)} segments over "
                              f"{n * self.duration:g} s; a profile may have at most {MAX_SEGMENTS} segments "
                              f"and last {MAX_DURATION:g} s")
-        return Profile(self.segments * n, np.tile(self._ends, (n, 1)))
+        return Profile(self.segments * n, np.tile(self._ends, (n, 1)), np.tile(self._durations, n))
 
     def as_profile(self) -> "Profile":
         return self

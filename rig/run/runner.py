@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 
 import rig
-from drivers.interfaces import Camera, Clock, Stage
+from drivers.interfaces import Camera, CameraError, Clock, Stage
 from rig.core.calibration import Calibration
 from rig.core.estimator_config import EstimatorConfig, build_estimator, build_extractor
 from rig.core.expected import expected_params
@@ -28,6 +28,8 @@ from rig.run.safety import check_profile
 COMMAND_RATE = 100.0  # Hz, /stage/command samples (the profile is exact; this is for plotting)
 LEAD = 0.2  # s of frames before the profile starts, so the estimator starts at rest
 TAIL = 0.2  # s of frames after the profile ends
+FRAME_TIMEOUT = 2.0  # s without a frame before the camera (and so the run) gives up
+STAMP_LAG = 10.0  # s the frames' stamps may lag the clock past the profile's end before the run gives up
 
 
 class Interrupted(Exception):
@@ -183,8 +185,12 @@ class Runner:
         next_command = self.t0
         last_seq: int | None = None
         segment = None
+        give_up = self.t0 + duration + TAIL + STAMP_LAG  # by then a frame must have ended the loop
         while True:
-            frame = self.camera.grab()
+            frame = self.camera.grab(FRAME_TIMEOUT)
+            if self.run_time(self.clock.now()) > give_up:
+                raise CameraError(f"{self.camera.name}: frames stopped arriving in time (the stamps stand still "
+                                  f"or lag by more than {STAMP_LAG:g} s)")
             if frame is None:
                 self._event("warning", "camera stream ended before the profile did")
                 break
