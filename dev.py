@@ -55,7 +55,7 @@ def run(*cmd: str) -> int:
 def demo() -> int:
     rig = str(VENV / "bin" / "rig")
     for name in ("nanocube_translation_x", "nanocube_circle"):
-        rc = run(rig, "run", f"protocols/{name}.py", "--out", f"logs/demo_{name}.mcap")
+        rc = run(rig, "run", f"protocols/{name}.py", "--out", f"logs/demo_{name}.mcap", "--overwrite")
         if rc:
             return rc
     print("\nlogs and plots: logs/demo_*.mcap, logs/demo_*.png\n"

@@ -12,7 +12,7 @@ import traceback
 from rig import __version__
 from rig.cli import live, offline, run
 from rig.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, Parser, error_code
-from rig.cli.hygiene import quiet_warnings
+from rig.cli.hygiene import filter_native_stderr, quiet_warnings
 from rig.log.text import printable
 
 
@@ -48,6 +48,8 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signum, _terminate)
     if not args.debug:
         quiet_warnings()
+        if argv is None:  # the command line's own process: C libraries' notices filtered too
+            filter_native_stderr()
     try:
         return args.func(args)
     except BrokenPipeError:  # `rig ... | head`: the reader left; not an error of ours

@@ -337,3 +337,34 @@ def test_measured_bounds():
     """The time and memory each hostile case took (printed with -s)."""
     for case, (seconds, mb) in sorted(MEASURED.items()):
         print(f"{case:<40} {seconds:6.2f} s {mb:6.0f} MB")
+
+
+PNG_PROBE = r"""
+import os, struct, sys, zlib
+import cv2, numpy as np
+from rig.cli import main as entry
+ok, buf = cv2.imencode(".png", np.zeros((8, 8), np.uint8))
+data = bytes(buf)
+part = lambda kind, body: struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+bad = data[:33] + part(b"iCCP", b"x\x00\x00" + zlib.compress(b"garbage")) + data[33:]
+def decode(args):
+    cv2.imdecode(np.frombuffer(bad, np.uint8), cv2.IMREAD_UNCHANGED)  # libpng warns on fd 2
+    os.write(2, b"a native line of substance\n")
+    print("rig's own line", file=sys.stderr)
+    return 0
+build = entry.build_parser
+def patched():
+    parser = build()
+    parser._subparsers._group_actions[0].choices["info"].set_defaults(func=decode)
+    return parser
+entry.build_parser = patched
+sys.argv = ["rig", "info", "x.mcap"]
+sys.exit(entry.main())
+"""
+
+
+def test_libpng_warnings_are_filtered_from_stderr_the_rest_kept():
+    run = subprocess.run([sys.executable, "-c", PNG_PROBE], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    assert "libpng" not in run.stderr
+    assert sorted(run.stderr.splitlines()) == ["a native line of substance", "rig's own line"]
