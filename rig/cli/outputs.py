@@ -53,8 +53,9 @@ def check_outputs(outputs: list[Output], inputs: list[tuple[str, str | Path]], o
             if same_file(path, other):
                 raise BadInput(f"{where}: the same file as {flag} {other}; give each output its own file")
         if out.suffixes and path.suffix.lower() not in out.suffixes:
-            kinds = "/".join(s.lstrip(".") for s in out.suffixes)
-            raise BadInput(f"{where}: expected {'an' if kinds[0] in 'aehilmnorsx' else 'a'} .{kinds} file")
+            first, others = out.suffixes[0], ", ".join(out.suffixes[1:])
+            article = "an" if first[1] in "aefhilmnorsx" else "a"
+            raise BadInput(f"{where}: expected {article} {first} file" + (f" (or {others})" if others else ""))
         _check_place(path, where, overwrite, out.make_folder)
         planned.append((out.flag, path))
 

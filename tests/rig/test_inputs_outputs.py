@@ -111,7 +111,7 @@ def test_offline_outputs_never_overwrite_their_log(log, tmp_path, capsys):
     _refused(capsys, ["analyze", str(log), "--plot", str(tmp_path / "a.csv")], "expected a .png file")
     _refused(capsys, ["analyze", str(log), "--out", str(tmp_path / "a.mcap"), "--csv", str(tmp_path / "a.mcap")],
              "the same file as --out")
-    _refused(capsys, ["compare", str(log), "--plot", str(tmp_path / "t.nosuchformat")], "expected a .png/pdf/svg")
+    _refused(capsys, ["compare", str(log), "--plot", str(tmp_path / "t.nosuchformat")], "expected a .png file (or .pdf, .svg")
     assert digest(log) == before
     csv = tmp_path / "t.csv"
     assert main(["analyze", str(log), "--csv", str(csv), "--quiet"]) == 0
