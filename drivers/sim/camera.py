@@ -15,7 +15,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from drivers.interfaces import Clock, Frame
+from drivers.interfaces import CameraError, Clock, Frame
 from drivers.sim.reported_pose import pose_source_for
 from drivers.spec import SpecError, SpecOptions
 from drivers.sim.scenes import make_scene
@@ -39,6 +39,9 @@ class SimCameraSettings:
     stall_at: float = 1.0  # s after open() when that stall starts
 
 
+MAX_JITTER = 0.25  # of the frame interval: the stamp error a sim camera may be given (1 sigma)
+
+
 class SimCamera:
     """Implements drivers.interfaces.Camera by rendering the scene at each exposure time."""
 
@@ -52,14 +55,23 @@ class SimCamera:
         if target:
             raise SpecError(f"sim camera: takes no target, got {target!r}")
         read = SpecOptions(options, "sim camera")
+        drop, jitter = read.number("drop", 0.0), read.number("jitter", 0.0)
+        noise = read.number("noise", SimCameraSettings.noise_sigma)
+        stall, stall_at = read.number("stall", 0.0), read.number("stall_at", SimCameraSettings.stall_at)
+        read.done()
+        if stall < 0 or stall_at < 0:
+            raise SpecError(f"sim camera: stall and stall_at must be >= 0 s, got {stall}, {stall_at}")
+        if not 0 <= drop < 1:  # drop=1 would never deliver a frame
+            raise SpecError(f"sim camera: option drop={drop:g} must be a probability in [0, 1)")
+        most = MAX_JITTER * (1.0 / view.fps)
+        if not 0 <= jitter <= most:  # more would reorder frames: a camera's stamps never go back
+            raise SpecError(f"sim camera: option jitter={jitter:g} s must be in 0..{most:.4g} s "
+                            f"({MAX_JITTER:g} of the frame interval)")
+        if not 0 <= noise <= 255:
+            raise SpecError(f"sim camera: option noise={noise:g} must be in 0..255 grey levels")
         settings = SimCameraSettings(
             width=view.width, height=view.height, fps=view.fps, marker_radius=view.marker_radius,
-            drop_probability=read.number("drop", 0.0), timestamp_jitter=read.number("jitter", 0.0),
-            noise_sigma=read.number("noise", SimCameraSettings.noise_sigma),
-            stall=read.number("stall", 0.0), stall_at=read.number("stall_at", SimCameraSettings.stall_at))
-        if settings.stall < 0 or settings.stall_at < 0:
-            raise SpecError(f"sim camera: stall and stall_at must be >= 0 s, got {settings.stall}, {settings.stall_at}")
-        read.done()
+            drop_probability=drop, timestamp_jitter=jitter, noise_sigma=noise, stall=stall, stall_at=stall_at)
         return cls(clock, pose_source_for(stage), view.stage_to_image, view.principal_point, view.markers,
                    settings, seed=seed)
 
@@ -81,6 +93,7 @@ class SimCamera:
         self._seq = -1
         self._t_start: float | None = None
         self._shift = 0.0  # s the frame schedule moved by the stall, once it happened
+        self._last_stamp = -math.inf
 
     def _make_field(self) -> np.ndarray:
         s = self.settings
@@ -92,6 +105,7 @@ class SimCamera:
         self._t_start = self.clock.now()
         self._seq = -1
         self._shift = 0.0
+        self._last_stamp = -math.inf
         cv2.setRNGSeed(self._seed)
 
     def close(self) -> None:
@@ -137,6 +151,7 @@ class SimCamera:
         if self._t_start is None:
             self.open()
         s = self.settings
+        since = self.clock.now()
         while True:
             self._seq += 1
             t = self._t_start + self._shift + self._seq / s.fps
@@ -145,6 +160,8 @@ class SimCamera:
                 t += s.stall
             self.clock.sleep_until(t)
             if s.drop_probability > 0 and self._rng.random() < s.drop_probability:
+                if self.clock.now() - since > timeout:  # as a real camera would: no frame, an error
+                    raise CameraError(f"{self.name}: no frame within {timeout:g} s (every one dropped)")
                 continue  # lost frame: the sequence number shows the gap
             # the exposure is when the pose was read: with a real-time clock and a controller behind
             # a serial line that is later than scheduled, and stamping it so keeps the data honest
@@ -154,4 +171,7 @@ class SimCamera:
             image = (self.render(self.marker_pixels(pose)) if self._scene is None
                      else self._scene.render(pose, before - self._t_start))
             stamp = exposure + (self._rng.normal(0.0, s.timestamp_jitter) if s.timestamp_jitter > 0 else 0.0)
+            # a rare jitter tail past the frame before would reorder frames: stamps only go forward
+            stamp = max(stamp, self._last_stamp + 1e-6)
+            self._last_stamp = stamp
             return Frame(image=image, t=stamp, seq=self._seq, device_t=t)
