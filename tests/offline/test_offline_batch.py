@@ -201,8 +201,10 @@ def test_sigterm_during_a_pooled_batch_stops_the_workers_and_exits_130(run_logs,
         os.link(run_logs / "nanocube_circle.mcap", batch / f"run{i}.mcap")
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "sweep", str(batch), "--set", "tau_p=0.01,0.1",
                              "--jobs", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(2.0)  # the pool is up and working
-    children = descendants(proc.pid)  # the fork server and its workers
+    deadline = time.monotonic() + 20.0  # the pool is up and working (slow to start on a busy machine)
+    while len(children := descendants(proc.pid)) < 3 and time.monotonic() < deadline:  # fork server + workers
+        time.sleep(0.2)
+    time.sleep(0.5)
     assert len(children) >= 3, children
     assert proc.poll() is None, "the batch ended before it could be interrupted"
     start = time.monotonic()

@@ -58,6 +58,7 @@ def test_stop_from_a_signal_handler_leaves_the_stage_still(observer, stage_facto
         signal.signal(signal.SIGUSR1, previous)
     assert handled.is_set()
     stage.stop()  # idempotent
+    time.sleep(0.2)  # #24 goes out on the pty; this observer asks over TCP, which may be served first
     stopped = positions(watch)
     for _ in range(10):  # a second of POS?: nothing moves any more
         time.sleep(0.1)
