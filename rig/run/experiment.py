@@ -26,7 +26,8 @@ from rig.core.verdict import Verdict
 from rig.log.outcome import Outcome
 from rig.log.writer import Recorder
 from rig.run.calibrate import load_calibration
-from rig.run.protocol import LoadedProtocol, ProtocolError, load_protocol, marker_offsets
+from rig.run.field_of_view import FieldOfViewError, check_field_of_view
+from rig.run.protocol import LoadedProtocol, ProtocolError, as_start_pose, load_protocol, marker_offsets
 from rig.run.runner import RunRecord, Runner
 from rig.run.verdict import log_verdict, run_verdict
 
@@ -123,6 +124,12 @@ def run_protocol(protocol: str | Path | LoadedProtocol, *, stage: str = "sim", c
         calibration = load_calibration(calibration)
     calibration = calibration or capture.calibration()
     config = estimator_config(loaded, calibration)
+    try:  # every mark in view all the way, through the calibration the run will use: nothing has moved
+        check_field_of_view(loaded.protocol.profile, as_start_pose(loaded.protocol.start), marker_offsets(capture),
+                            calibration, capture.width, capture.height, capture.marker_radius_px,
+                            where=str(loaded.path))
+    except FieldOfViewError as exc:
+        raise ProtocolError(str(exc)) from None
 
     if out is not None and not isinstance(out, LogFile):
         Path(out).parent.mkdir(parents=True, exist_ok=True)
