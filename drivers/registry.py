@@ -68,6 +68,7 @@ class SceneView:
     height: int
     fps: float
     marker_radius: float = 6.0
+    scene: str = "marks"  # what a simulated camera images (drivers.sim.scenes)
 
 
 def _split(spec: str, kind: str, table: dict[str, Driver]) -> tuple[Driver, str, dict[str, str]]:

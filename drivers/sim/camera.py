@@ -44,7 +44,7 @@ class SimCamera:
     def from_spec(cls, target: str, options: dict[str, str], clock: Clock, *, stage, view, seed: int = 0,
                   **_) -> "SimCamera":
         """`sim[?drop=P&jitter=S&noise=G]`: the protocol's view (drivers.registry.SceneView) of the
-        marks on `stage`; drop: probability a frame is lost, jitter: stamp error (s, 1 sigma),
+        marks on `stage`, imaging its scene; drop: probability a frame is lost, jitter: stamp error (s, 1 sigma),
         noise: sensor noise (grey levels)."""
         if target:
             raise SpecError(f"sim camera: takes no target, got {target!r}")
@@ -52,7 +52,7 @@ class SimCamera:
         settings = SimCameraSettings(
             width=view.width, height=view.height, fps=view.fps, marker_radius=view.marker_radius,
             drop_probability=read.number("drop", 0.0), timestamp_jitter=read.number("jitter", 0.0),
-            noise_sigma=read.number("noise", SimCameraSettings.noise_sigma))
+            noise_sigma=read.number("noise", SimCameraSettings.noise_sigma), scene=getattr(view, "scene", "marks"))
         read.done()
         return cls(clock, pose_source_for(stage), view.stage_to_image, view.principal_point, view.markers,
                    settings, seed=seed)

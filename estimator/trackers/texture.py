@@ -86,6 +86,14 @@ class TextureTracker(Tracker):
         ang = math.pi / 4 + 2 * math.pi * np.arange(n) / n  # the 4-point default: the corners of a box
         return np.stack([cx + s * w * math.sqrt(2) * np.cos(ang), cy - s * h * math.sqrt(2) * np.sin(ang)], axis=1)
 
+    def virtual_points(self, shape: tuple[int, int]) -> np.ndarray:
+        """The virtual points in image-plane px (y up, about the principal point) as defined on a
+        first frame of `shape` (what the estimator gets before any motion)."""
+        h, w = shape
+        cx, cy = self.principal_point or ((w - 1) / 2.0, (h - 1) / 2.0)
+        px = self._virtual(shape)
+        return np.stack([px[:, 0] - cx, cy - px[:, 1]], axis=1)
+
     def _new_key(self, gray: np.ndarray, warp_to_here: np.ndarray) -> int:
         s = self.settings
         pts = cv2.goodFeaturesToTrack(gray, s["max_features"], s["quality"], s["min_distance"],

@@ -126,6 +126,39 @@ def analysis_options(args) -> AnalysisOptions:
     return AnalysisOptions(**{name: getattr(args, name, None) for name in AnalysisOptions.__dataclass_fields__})
 
 
+def options_and_overrides(args) -> tuple[AnalysisOptions, dict]:
+    """The reading options and the estimator's overrides: `--set` keys a tracker knows go to the
+    tracker (read once per log), the others to the estimator."""
+    from dataclasses import replace
+
+    from rig.core.tracking import split_settings
+
+    tracker, estimator = split_settings(parse_assignments(getattr(args, "set", None)))
+    options = analysis_options(args)
+    return (replace(options, feature_settings=tracker) if tracker else options), estimator
+
+
+def _sweep_grid(args) -> tuple[AnalysisOptions, list[dict]]:
+    """A sweep's grid of estimator settings; tracker settings take one value (frames are tracked
+    once per log)."""
+    from dataclasses import replace
+
+    from rig.core.tracking import tracker_keys
+
+    grid = parse_grid(args.set)
+    keys = tracker_keys()
+    tracker: dict = {}
+    for key in [k for k in grid[0] if k in keys]:
+        values = list(dict.fromkeys(point[key] for point in grid))
+        if len(values) > 1:
+            raise BadInput(f"--set {key}: a tracker setting takes one value in a sweep (frames are tracked once "
+                           f"per log), got {','.join(values)}")
+        tracker[key] = values[0]
+    points = list({tuple((k, v) for k, v in p.items() if k not in keys): None for p in grid})
+    options = analysis_options(args)
+    return (replace(options, feature_settings=tracker) if tracker else options), [dict(p) for p in points]
+
+
 def _batch(logs: list[Path], options: AnalysisOptions, variants: list, args, label: str):
     """run_batch with the command's --jobs, --scheduler and a progress bar (unless --quiet)."""
     progress = BatchProgress(label, logs, options.image_topic, getattr(args, "quiet", False))
@@ -135,8 +168,7 @@ def _batch(logs: list[Path], options: AnalysisOptions, variants: list, args, lab
 
 
 def cmd_analyze(args) -> int:
-    options = analysis_options(args)
-    overrides = parse_assignments(args.set)
+    options, overrides = options_and_overrides(args)
     logs = expand_logs(args.log)
     if len(logs) > 1:
         extra = [flag for flag, value in (("--plot", args.plot), ("--out", args.out)) if value]
@@ -189,7 +221,9 @@ def _write_analysis_log(path: Path, args, prepared: PreparedLog, result: Result)
                     rec.metadata(name, values)
             rec.metadata("estimator", {**EstimatorConfig(result.estimator, result.model, result.settings,
                                                          context.config.features).as_dict(),
-                                       "effective": result.settings, "source_log": str(path)})
+                                       "effective": result.settings, "source_log": str(path),
+                                       **({"features_chosen": {"tracker": track.chosen[0], "why": track.chosen[1]}}
+                                          if track.chosen else {})})
             for i, frame in enumerate(reader.frames(args.image_topic)):
                 k = row_of.get(i)
                 if k is None:  # a frame dropped for a repeated stamp
@@ -201,15 +235,15 @@ def _write_analysis_log(path: Path, args, prepared: PreparedLog, result: Result)
                             else dict(zip(result.params, map(float, prepared.expected[k]))))
                 rec.frame_results(frame.t, frame.seq, pixels, pts, result.model, result.estimator,
                                   dict(zip(result.params, map(float, result.estimated[k]))), result.flags[k],
-                                  expected)
+                                  expected, track.states[k].as_dict() if track.states else None)
 
 
 def cmd_sweep(args) -> int:
-    grid = parse_grid(args.set)
     if not args.set:
         raise BadInput("rig sweep needs at least one --set KEY=V1,V2,...")
+    options, grid = _sweep_grid(args)
     logs = expand_logs(args.log)
-    rows = _batch(logs, analysis_options(args), [(None, point) for point in grid], args, "sweep")
+    rows = _batch(logs, options, [(None, point) for point in grid], args, "sweep")
     return _print_summary(rows, list(grid[0]), args)
 
 

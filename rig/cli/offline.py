@@ -42,7 +42,7 @@ def may_pool(args) -> bool:
 
 ONE_LOG = "MCAP log (a rig run, or a foreign log with images)"
 ESTIMATOR = f"{', '.join(ESTIMATORS)} (default: the log's)"
-OVERRIDE = "override an estimator setting (repeatable)"
+OVERRIDE = "override an estimator or tracker setting (repeatable)"
 
 
 def _reading_options(p) -> None:
@@ -52,6 +52,9 @@ def _reading_options(p) -> None:
     p.add_argument("--scale", type=float, help="foreign logs: px per m of the image plane")
     p.add_argument("--center", help="foreign logs: X,Y pixel column,row of the image-plane origin")
     p.add_argument("--markers", type=int, help="number of marks to track (default: the log's)")
+    p.add_argument("--features", metavar="TRACKER",
+                   help="tracker: auto, marks, tip, texture (default: the log's; a foreign log's: auto); "
+                        "--set reaches its settings too")
 
 
 def add_commands(sub) -> None:

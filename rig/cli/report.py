@@ -3,9 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rig.cli.analyze import analysis_options
+from rig.cli.analyze import options_and_overrides
 from rig.cli.common import BadInput, Progress
-from rig.core.assignments import parse_assignments
 from rig.offline.analysis import frame_count
 from rig.offline.report_page import build
 
@@ -19,8 +18,7 @@ def cmd_report(args) -> int:
         raise BadInput(f"-o {out}: expected an .html file")
     if not out.parent.is_dir():
         raise BadInput(f"-o {out}: no such folder {out.parent}")
-    options = analysis_options(args)
-    overrides = parse_assignments(args.set)
+    options, overrides = options_and_overrides(args)
     bar = Progress("report", enabled=False if args.quiet else None)
     total = frame_count(log, options.image_topic) if bar.enabled else 0
     progress = (lambda n: bar(min(n / total, 1.0), None, f"{n} frames")) if total else None

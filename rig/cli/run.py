@@ -34,6 +34,8 @@ def cmd_run(args) -> int:
     print(f"{outcome.protocol}: {outcome.frames} frames ({outcome.dropped} dropped), estimator {outcome.estimator}, "
           f"model {outcome.model}")
     print(metrics_table(outcome.metrics, um_per_px=1e6 / outcome.calibration.scale))
+    for note in outcome.notes:
+        print(f"note: {note}")
     plot_path = args.plot or outcome.log.with_suffix(".png")
     plot_series(plot_path, f"{outcome.protocol}: {outcome.estimator} / {outcome.model}", outcome.series)
     if not args.quiet:

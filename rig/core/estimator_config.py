@@ -9,11 +9,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimator.features import FeatureExtractor
 from estimator.models import get_model
 from estimator.registry import canonical_settings, derived_settings, list_settings, make_estimator
 from rig.core.calibration import Calibration
 from rig.core.expected import expected_params, max_image_speed
+from rig.core.tracking import build_tracker
 
 GAIN_MARGIN = 1.5  # a switching gain must exceed the fastest mark's image speed, with margin
 # Rig defaults where the estimator's own (thesis) default suits a simulation, not a lab camera:
@@ -75,10 +75,11 @@ def fill_gain(name: str, settings: dict, speed: float) -> dict:
 
 
 def derive_settings(name: str, model: str, settings: dict, trajectory, markers: np.ndarray,
-                    calibration: Calibration, fps: float = 30.0) -> dict:
+                    calibration: Calibration, fps: float = 30.0, tracked: np.ndarray | None = None) -> dict:
     """Validate the protocol's settings and fill the ones that depend on the motion (the SMO gain M,
     the Kalman filter's q) and the rig's defaults; the result is logged, so `rig analyze` repeats
-    it exactly."""
+    it exactly. `tracked`: plate offsets (m) of points the tracker gives beyond the marks
+    (texture's virtual points), whose speed the gain must cover too."""
     motion_model = get_model(model)  # unknown model -> ValueError naming the known ones
     if len(markers) < motion_model.min_points:
         raise ValueError(f"model {model!r} needs at least {motion_model.min_points} marks, the capture has "
@@ -86,7 +87,8 @@ def derive_settings(name: str, model: str, settings: dict, trajectory, markers: 
     derived = derived_settings(name)  # unknown estimator -> ValueError
     out = {**rig_defaults(name), **canonical_settings(name, settings)}  # `gain` -> M
     if "gain" in derived.values():
-        out = fill_gain(name, out, max_image_speed(trajectory, markers, calibration))
+        points = markers if tracked is None or not len(tracked) else np.vstack([markers, tracked])
+        out = fill_gain(name, out, max_image_speed(trajectory, points, calibration))
     if "random_walk" in derived.values():
         frames = np.arange(0.0, trajectory.duration, 1.0 / fps)
         out = fill_from_expected(name, out, expected_params(motion_model, trajectory, frames, markers, calibration),
@@ -107,5 +109,8 @@ def build_estimator(config: EstimatorConfig, overrides: dict | None = None):
     return make_estimator(config.name, config.model, **settings)
 
 
-def build_extractor(config: EstimatorConfig, n_markers: int, principal_point: tuple[float, float]) -> FeatureExtractor:
-    return FeatureExtractor(n_markers=n_markers, principal_point=principal_point, **config.features)
+def build_extractor(config: EstimatorConfig, n_markers: int, principal_point: tuple[float, float]):
+    """The tracker config.features names (estimator.trackers; none named: marks, as old logs
+    mean), checked against the model: a model the tracker cannot support is an UnsupportedModel
+    (a ValueError) here, or for `auto` when it has chosen."""
+    return build_tracker(config.features, n_markers, principal_point, config.model)

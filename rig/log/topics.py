@@ -86,7 +86,10 @@ FEATURES = json_topic(
     {"t": T_FIELD, "seq": _SEQ,
      "points": {"type": "array",
                 "items": {"type": "array", "items": NUMBER, "minItems": 2, "maxItems": 2},
-                "description": "[x, y] image-plane px (origin at centre, y up); null = lost"}},
+                "description": "[x, y] image-plane px (origin at centre, y up); null = lost"},
+     "tracking": {"type": "object",
+                  "description": "the tracker's state: tracker, status (locked, reacquired, lost, "
+                                 "too_few_points), points, wanted, found, inliers, outliers, score, reason"}},
     "Feature points tracked on one frame",
 )
 ESTIMATE = json_topic(
@@ -134,7 +137,7 @@ METADATA = {
     "capture": _record(width={"type": "integer", "minimum": 1}, height={"type": "integer", "minimum": 1},
                        fps=_FINITE, markers_m={"type": "array", "items": _PAIR}),
     "estimator": _record(name=_STRING, model=_STRING, settings=_ANY_OBJECT, features=_ANY_OBJECT,
-                         effective=_ANY_OBJECT),
+                         effective=_ANY_OBJECT, features_chosen=_ANY_OBJECT),
     "hardware": _record(stage=_ANY_OBJECT, camera=_ANY_OBJECT, clock=_STRING),
     "run": _record(profile_start_s=_FINITE, lead_s=_FINITE, tail_s=_FINITE),
 }

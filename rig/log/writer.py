@@ -218,9 +218,12 @@ class Recorder:
                    "device_t": sample.device_t}
         self._write_json(topics.STAGE_ACTUAL, sample.t, payload, self._device_ns(sample.device_t))
 
-    def features(self, t: float, seq: int, points: Any) -> None:
-        """Feature points of frame seq: (N, 2) image-plane px (y up); NaN rows = lost points."""
+    def features(self, t: float, seq: int, points: Any, tracking: dict | None = None) -> None:
+        """Feature points of frame seq: (N, 2) image-plane px (y up); NaN rows = lost points;
+        tracking: the tracker's state of the frame (estimator.trackers.state.TrackState.as_dict)."""
         payload = {"t": t, "seq": int(seq), "points": _points("points", points)}
+        if tracking is not None:
+            payload["tracking"] = dict(tracking)
         self._write_json(topics.FEATURES, t, payload, sequence=seq)
 
     def estimate(self, t: float, seq: int, model: str, estimator: str, params: dict,
@@ -237,13 +240,13 @@ class Recorder:
         self._write_json(topics.EXPECTED, t, payload, sequence=seq)
 
     def frame_results(self, t: float, seq: int, pixel_points: Any, points: Any, model: str, estimator: str,
-                      params: dict, flags: tuple, expected: dict | None) -> None:
+                      params: dict, flags: tuple, expected: dict | None, tracking: dict | None = None) -> None:
         """Everything a frame gave after its image: annotations (when the pixel positions are
         known), features, the estimate and, where there are expectations, the expected values. The
         one writer of these records, for runs and for re-analyses written as new logs."""
         if pixel_points is not None:
             self.annotations(t, seq, pixel_points)
-        self.features(t, seq, points)
+        self.features(t, seq, points, tracking)
         self.estimate(t, seq, model, estimator, params, flags)
         if expected is not None:
             self.expected(t, seq, expected)

@@ -25,6 +25,10 @@ from rig.core.calibration import Calibration
 from rig.core.estimator_config import (EstimatorConfig, build_estimator, build_extractor, fill_from_expected,
                                        fill_gain, rig_defaults)
 from rig.core.expected import expected_params
+from rig.core.tracking import chosen, for_new_run, merged_flags, tracker_name, with_tracker
+from estimator.trackers.registry import list_settings as tracker_settings
+from rig.offline.speeds import robust_speed
+from estimator.trackers.state import TRACKING_LOST, UnsupportedModel
 from rig.log.reader import LogReader
 from rig.core.series import MotionSeries
 
@@ -43,6 +47,8 @@ class AnalysisOptions:
     scale: float | None = None  # foreign logs: px per m
     center: str | None = None  # foreign logs: "X,Y" pixel column, row of the image-plane origin
     markers: int | None = None
+    features: str | None = None  # the tracker (default: the log's; a foreign log's: auto)
+    feature_settings: dict | None = None  # the tracker's settings from --set, over the log's
 
     @classmethod
     def from_args(cls, args) -> "AnalysisOptions":
@@ -72,6 +78,8 @@ class Track:
     points: np.ndarray  # (N, M, 2) image-plane px, NaN where not found
     size: tuple[int, int]  # width, height
     file_index: np.ndarray  # position of each kept frame among the topic's frames in file order
+    states: list = field(default_factory=list)  # the tracker's TrackState of each frame
+    chosen: tuple[str, str] | None = None  # (tracker, why) when auto chose one
 
 
 @dataclass
@@ -107,7 +115,7 @@ def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
     meta = reader.metadata()
     logged = meta.get("estimator")
     config = EstimatorConfig.from_dict(logged) if logged else EstimatorConfig("smo", "translation",
-                                                                              rig_defaults("smo"), {})
+                                                                              rig_defaults("smo"), for_new_run({}))
     logged_model = config.model if logged else None
     logged_estimator = config.name if logged else None
     if options.estimator and options.estimator != config.name:
@@ -115,6 +123,9 @@ def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
     if options.model:
         get_model(options.model)
         config = EstimatorConfig(config.name, options.model, config.settings, config.features)
+    if options.features or options.feature_settings:
+        config = EstimatorConfig(config.name, config.model, config.settings,
+                                 with_tracker(config.features, options.features, options.feature_settings))
     calibration = Calibration.from_dict(meta["calibration"]) if "calibration" in meta else None
     if options.scale is not None or options.center is not None:
         calibration = _foreign_calibration(options, calibration)
@@ -162,24 +173,44 @@ def extract_track(reader: LogReader, context: LogContext, image_topic: str | Non
     order: the track is put in time order and a repeated stamp keeps its first frame (notes say
     how many of each)."""
     extractor = None
-    t, seq, points = [], [], []
+    t, seq, points, states = [], [], [], []
     size = (0, 0)
+    choice = None
     for frame in reader.frames(image_topic):
         if extractor is None:
             size = (frame.image.shape[1], frame.image.shape[0])
             pp = context.calibration.principal_point if context.calibration else ((size[0] - 1) / 2, (size[1] - 1) / 2)
-            extractor = build_extractor(context.config, context.n_markers, pp)
+            try:
+                extractor = build_extractor(context.config, context.n_markers, pp)
+            except ValueError as exc:  # unknown tracker or setting, a model it cannot support
+                raise AnalysisError(f"{reader.path}: features: {exc}") from None
         t.append(frame.t)
         seq.append(frame.seq)
-        points.append(extractor.extract(frame.image))
+        try:
+            points.append(extractor.extract(frame.image))
+        except UnsupportedModel as exc:  # auto chose a tracker that cannot support the model
+            raise AnalysisError(f"{reader.path}: frame {len(t) - 1}: {exc}") from None
+        states.append(extractor.state)
+        if choice is None:
+            choice = chosen(extractor)
         if progress is not None and len(t) % 30 == 0:
             progress(len(t))
     if progress is not None:
         progress(len(t))
     if not t:
         raise AnalysisError(f"{reader.path}: the image topic has no frames")
-    track = Track(np.asarray(t), np.asarray(seq), np.asarray(points, dtype=float), size, np.arange(len(t)))
+    track = Track(np.asarray(t), np.asarray(seq), _same_width(points), size, np.arange(len(t)), states, choice)
     return _in_time_order(track, notes if notes is not None else [])
+
+
+def _same_width(points: list[np.ndarray]) -> np.ndarray:
+    """(N, M, 2) from per-frame rows: frames before `auto` chose a tracker with more points are all
+    NaN, and padded with NaN rows (the estimator sees no points either way)."""
+    width = max(len(p) for p in points)
+    out = np.full((len(points), width, 2), np.nan)
+    for i, p in enumerate(points):
+        out[i, :len(p)] = p
+    return out
 
 
 def _in_time_order(track: Track, notes: list[str]) -> Track:
@@ -195,7 +226,9 @@ def _in_time_order(track: Track, notes: list[str]) -> Track:
     if not back and keep.all():
         return track
     rows = order[keep]
-    return Track(track.t[rows], track.seq[rows], track.points[rows], track.size, track.file_index[rows])
+    states = [track.states[i] for i in rows] if track.states else []
+    return Track(track.t[rows], track.seq[rows], track.points[rows], track.size, track.file_index[rows], states,
+                 track.chosen)
 
 
 class _SampledTrajectory:
@@ -244,6 +277,7 @@ def prepare(path: str | Path, options: AnalysisOptions, progress: Progress | Non
     with LogReader(path) as reader:
         context = read_context(reader, options)
         track = extract_track(reader, context, options.image_topic, progress, notes)
+        notes.extend(tracking_notes(track))
         if context.logged_model is None:
             context.config = _gain_from_track(context.config, track)
         expected = expected_for(reader, context, context.config.model, track)
@@ -251,14 +285,26 @@ def prepare(path: str | Path, options: AnalysisOptions, progress: Progress | Non
     return PreparedLog(str(path), context, track, expected, notes)
 
 
+def tracking_notes(track: Track) -> list[str]:
+    """What the tracker says a reader of the table must know: the tracker auto chose, and frames
+    on which tracking was lost (their estimates are held values, not measurements)."""
+    out = []
+    if track.chosen is not None:
+        out.append(f"tracker auto chose {track.chosen[0]}: {track.chosen[1]}")
+    lost = [s for s in track.states if TRACKING_LOST in s.flags]
+    if lost:
+        reasons = sorted({s.reason for s in lost if s.reason})
+        out.append(f"tracking lost on {len(lost)} of {len(track.states)} frames "
+                   f"({100 * len(lost) / len(track.states):.1f} %)" + (f": {'; '.join(reasons[:3])}" if reasons else ""))
+    return out
+
+
 def _gain_from_track(config: EstimatorConfig, track: Track) -> EstimatorConfig:
     """A foreign log has no profile to size a switching gain from (derive_settings), but its track
-    shows how fast the marks move: fill_gain at the 99th-percentile image speed, unless set."""
+    shows how fast the points move: fill_gain at the fastest outlier-rejected speed, unless set."""
     if "gain" not in derived_settings(config.name).values() or len(track.t) < 3:
         return config
-    speed = np.linalg.norm(np.diff(track.points, axis=0), axis=2) / np.diff(track.t)[:, None]
-    speed = speed[np.isfinite(speed)]
-    fastest = float(np.percentile(speed, 99)) if speed.size else 0.0
+    fastest = robust_speed(track.t, track.points, [s.status for s in track.states])
     return EstimatorConfig(config.name, config.model, fill_gain(config.name, config.settings, fastest),
                            config.features)
 
@@ -292,10 +338,11 @@ def estimate_track(track: Track, config: EstimatorConfig, overrides: dict) -> tu
     """Run one estimator over a track, frame by frame as online: (estimator, values (N,k), flags)."""
     est = build_estimator(config, overrides)
     values, flags = [], []
-    for t, seq, pts in zip(track.t, track.seq, track.points):
+    states = track.states or [None] * len(track.t)
+    for t, seq, pts, state in zip(track.t, track.seq, track.points, states):
         e = est.update(float(t), pts, int(seq))
         values.append([e.params[p] for p in est.model.params])
-        flags.append(tuple(e.flags))
+        flags.append(merged_flags(e.flags, state))
     return est, np.asarray(values, dtype=float).reshape(len(track.t), -1), flags
 
 
@@ -306,7 +353,13 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
         settings = fill_from_expected(config.name, config.settings, prepared.expected, prepared.track.t)
         config = EstimatorConfig(config.name, config.model, settings, config.features)
     overrides = dict(overrides or {})
-    est, values, flags = estimate_track(prepared.track, config, overrides)
+    try:
+        est, values, flags = estimate_track(prepared.track, config, overrides)
+    except ValueError as exc:  # an unknown key: say what the tracker knows too (--set reaches both)
+        if not str(exc).startswith("unknown setting"):
+            raise
+        tracker = tracker_name(config.features)
+        raise ValueError(f"{exc}; or of the tracker {tracker}: {', '.join(tracker_settings(tracker))}") from None
     params = tuple(est.model.params)
     return Result(prepared.path, est.name, est.model.name, params, dict(est.settings), overrides,
                   len(prepared.track.t), values, flags, series_of(prepared, params, values).metrics())

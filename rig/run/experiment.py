@@ -11,7 +11,7 @@ import re
 import signal
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -23,7 +23,8 @@ from rig.core.expected import marker_states
 from rig.core.series import MotionSeries
 from rig.log.writer import Recorder
 from rig.run.calibrate import load_calibration
-from rig.run.protocol import LoadedProtocol, ProtocolError, load_protocol, marker_offsets
+from rig.core.tracking import build_tracker, chosen, for_new_run, gain_points
+from rig.run.protocol import LoadedProtocol, ProtocolError, as_start_pose, load_protocol, marker_offsets
 from rig.run.runner import RunRecord, Runner
 
 LOG_FOLDER = Path("logs")
@@ -42,6 +43,7 @@ class RunOutcome:
     series: MotionSeries
     metrics: dict[str, dict]
     calibration: Calibration
+    notes: list[str] = field(default_factory=list)  # what the tracker says (choice, lost frames)
 
 
 def safe_name(name: str) -> str:
@@ -71,7 +73,7 @@ def open_rig(stage_spec: str, camera_spec: str, capture, realtime: bool, seed: i
     stage = open_stage(stage_spec, clock, seed=seed)
     scene = capture.calibration()
     view = SceneView(scene.matrix, scene.principal_point, marker_offsets(capture), capture.width, capture.height,
-                     capture.fps, capture.marker_radius_px)
+                     capture.fps, capture.marker_radius_px, capture.scene)
     return clock, stage, open_camera(camera_spec, clock, stage, view, seed=seed)
 
 
@@ -79,12 +81,30 @@ def estimator_config(loaded: LoadedProtocol, calibration: Calibration) -> Estima
     """The protocol's estimator with the settings the rig derives from its motion (logged as is)."""
     protocol = loaded.protocol
     capture, spec = protocol.capture, protocol.estimator
+    features = for_new_run({**capture.features, **spec.features})
+    markers = marker_offsets(capture)
+    try:  # the tracker's settings and whether it can support the model, before anything moves
+        build_tracker(features, len(markers), calibration.principal_point, spec.model)
+    except ValueError as exc:
+        raise ProtocolError(f"{loaded.path}: features: {exc}") from None
+    tracked = plate_offsets(gain_points(features, markers, capture.width, capture.height), protocol.start,
+                            calibration)
     try:
         settings = derive_settings(spec.name, spec.model, spec.settings, protocol.trajectory(),
-                                   marker_offsets(capture), calibration, capture.fps)
+                                   markers, calibration, capture.fps, tracked)
     except ValueError as exc:
         raise ProtocolError(f"{loaded.path}: estimator: {exc}") from None
-    return EstimatorConfig(spec.name, spec.model, settings, dict(capture.features))
+    return EstimatorConfig(spec.name, spec.model, settings, features)
+
+
+def plate_offsets(points: np.ndarray, start, calibration: Calibration) -> np.ndarray:
+    """Image-plane points (px) at the start pose -> offsets on the plate (m), as Capture.markers."""
+    if not len(points):
+        return np.zeros((0, 2))
+    pose = as_start_pose(start)
+    world = (np.asarray(points, dtype=float) - calibration.matrix[:, 2]) @ np.linalg.inv(calibration.linear).T
+    c, s = np.cos(pose[3]), np.sin(pose[3])
+    return (world - pose[:2]) @ np.array([[c, -s], [s, c]])  # R(yaw)^T (world - p), as rows
 
 
 def run_protocol(protocol: str | Path | LoadedProtocol, *, stage: str = "sim", camera: str = "sim",
@@ -128,7 +148,19 @@ def run_protocol(protocol: str | Path | LoadedProtocol, *, stage: str = "sim", c
     _restore_interrupts()
     series = run_series(loaded, record, calibration)
     return RunOutcome(path, loaded.protocol.name, config.name, config.model, record.frames, record.dropped, series,
-                      series.metrics(), calibration)
+                      series.metrics(), calibration, run_notes(runner, record))
+
+
+def run_notes(runner: Runner, record: RunRecord) -> list[str]:
+    """The tracker auto chose, and frames on which tracking was lost (held values, not estimates)."""
+    out = []
+    choice = chosen(runner.extractor)
+    if choice is not None:
+        out.append(f"tracker auto chose {choice[0]}: {choice[1]}")
+    if record.lost:
+        out.append(f"tracking lost on {record.lost} of {record.frames} frames "
+                   f"({100 * record.lost / max(record.frames, 1):.1f} %)")
+    return out
 
 
 def run_series(loaded: LoadedProtocol, record: RunRecord, calibration: Calibration) -> MotionSeries:

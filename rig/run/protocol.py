@@ -31,6 +31,9 @@ class Capture:
     point, in m (the simulated camera draws them; the feature extractor tracks that many).
     scale / look_at / rotation: the view, i.e. the calibration (px per m; the stage point imaged at
     the principal point). marker_radius_px: the marks' size on screen.
+    features: the tracker and its settings, {"tracker": "auto" | "marks" | "tip" | "texture", ...}
+    (estimator.trackers; no tracker named: auto). scene: what the simulated camera images
+    (drivers.sim.scenes: "marks", "tip" with its apex at the first mark, "texture").
     """
 
     width: int = 320
@@ -41,7 +44,8 @@ class Capture:
     look_at: tuple[float, float] = (50e-6, 50e-6)
     rotation: float = 0.0
     marker_radius_px: float = 6.0
-    features: dict = field(default_factory=dict)  # FeatureExtractor settings (method, threshold, ...)
+    features: dict = field(default_factory=dict)  # {"tracker": NAME, **its settings}
+    scene: str = "marks"
 
     def calibration(self) -> Calibration:
         return Calibration.from_view(self.scale, self.look_at, rotation=self.rotation,
@@ -50,11 +54,13 @@ class Capture:
 
 @dataclass(frozen=True)
 class EstimatorSpec:
-    """Which estimator and motion model, with settings (unset ones take the estimator's defaults)."""
+    """Which estimator and motion model, with settings (unset ones take the estimator's defaults);
+    features: the tracker, as Capture.features (either place; here wins)."""
 
     name: str = "smo"
     model: str = "translation"
     settings: dict = field(default_factory=dict)
+    features: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -134,6 +140,13 @@ def validate(protocol: Protocol, where: str | Path = "protocol") -> None:
         raise bad("capture.markers", cap.markers, "must be one or more (x, y) offsets in m")
     if not cap.scale > 0:
         raise bad("capture.scale", cap.scale, "must be positive px per m")
+    from drivers.sim.scenes import SCENES  # (the names only; rendering is the simulated camera's)
+
+    if cap.scene not in SCENES:
+        raise bad("capture.scene", cap.scene, f"unknown scene (known: {', '.join(SCENES)})")
+    for where_, features in (("capture.features", cap.features), ("estimator.features", protocol.estimator.features)):
+        if not isinstance(features, dict):
+            raise bad(where_, features, 'must be a dict, e.g. {"tracker": "tip"}')
     if protocol.settle < 0 or protocol.transient < 0:
         raise bad("settle/transient", (protocol.settle, protocol.transient), "must be >= 0 s")
 

@@ -22,6 +22,8 @@ from drivers.interfaces import Camera, Clock, Stage
 from rig.core.calibration import Calibration
 from rig.core.estimator_config import EstimatorConfig, build_estimator, build_extractor
 from rig.core.expected import expected_params
+from rig.core.tracking import chosen, may_refuse, merged_flags
+from estimator.trackers.state import TRACKING_LOST
 from rig.run.protocol import LoadedProtocol, as_start_pose, marker_offsets
 from rig.run.safety import check_profile
 
@@ -64,6 +66,7 @@ class RunRecord:
         k = len(params)
         self._rows = Columns(1 + 2 * k + 2 * n_markers)  # t, estimated, expected, points
         self.flagged = 0  # frames with any estimator flag
+        self.lost = 0  # frames whose tracker lost its target or found too few points
         self.dropped = 0
 
     @property
@@ -71,8 +74,21 @@ class RunRecord:
         return len(self._rows)
 
     def add(self, t: float, estimated, expected, points: np.ndarray, flags) -> None:
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        if len(points) > self.n_markers:  # auto chose a tracker with more points: earlier rows were NaN
+            self._widen(len(points))
+        elif len(points) < self.n_markers:
+            points = np.vstack([points, np.full((self.n_markers - len(points), 2), np.nan)])
         self._rows.append(np.concatenate([[t], estimated, expected, np.ravel(points)]))
         self.flagged += bool(flags)
+        self.lost += TRACKING_LOST in flags
+
+    def _widen(self, n: int) -> None:
+        old, k = self._rows.array(), len(self.params)
+        self._rows = Columns(1 + 2 * k + 2 * n)
+        for row in old:
+            self._rows.append(np.concatenate([row, np.full(2 * (n - self.n_markers), np.nan)]))
+        self.n_markers = n
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(t, expected (N, k), estimated (N, k))."""
@@ -129,7 +145,23 @@ class Runner:
         check_profile(self.protocol.profile, start, self.stage.limits(), where=str(self.loaded.path))
         self.stage.check(self.trajectory)
         self.camera.open()  # a camera that cannot open fails here, before anything moves
-        self.camera.close()
+        try:
+            if may_refuse(self.config.features, len(self.markers), self.config.model):
+                self._probe()
+        finally:
+            self.camera.close()
+
+    def _probe(self) -> None:
+        """Let a fresh `auto` tracker choose from the camera's first frames: a choice that cannot
+        support the model raises UnsupportedModel here, before anything moves."""
+        tracker = build_extractor(self.config, len(self.markers), self.calibration.principal_point)
+        for _ in range(int(tracker.settings.get("frames", 1))):
+            frame = self.camera.grab()
+            if frame is None:
+                return
+            tracker.extract(frame.image)
+            if chosen(tracker) is not None:
+                return
 
     def write_metadata(self) -> None:
         rec, p = self.recorder, self.protocol
@@ -183,6 +215,7 @@ class Runner:
         next_command = self.t0
         last_seq: int | None = None
         segment = None
+        choice: tuple[str, str] | None = None
         while True:
             frame = self.camera.grab()
             if frame is None:
@@ -209,18 +242,27 @@ class Runner:
 
             rec.image(frame)  # first: a frame once captured is in the log, whatever fails next
             points = self.extractor.extract(frame.image)
+            state = self.extractor.state
+            if choice is None and (choice := chosen(self.extractor)) is not None:
+                self._record_choice(t, *choice)
             estimate = self.estimator.update(t, points, frame.seq)
+            flags = merged_flags(estimate.flags, state)
             expected = expected_params(model, traj, np.array([tp]), self.markers, self.calibration)[0]
             params = model.params
             expected_d = dict(zip(params, map(float, expected)))
             rec.frame_results(t, frame.seq, self.calibration.to_pixels(points), points, model.name,
-                              self.estimator.name, estimate.params, estimate.flags, expected_d)
+                              self.estimator.name, estimate.params, flags, expected_d, state.as_dict())
 
-            record.add(tp, [estimate.params[p] for p in params], expected, points, estimate.flags)
+            record.add(tp, [estimate.params[p] for p in params], expected, points, flags)
             if self.progress is not None:  # live comparison on the progress line
                 moving_first = sorted(params, key=lambda p: -abs(expected_d[p]))  # what matters fits the width
                 live = "  ".join(f"{p} {estimate.params[p]:+.4g} (exp {expected_d[p]:+.4g})" for p in moving_first)
                 self.progress(min(max(tp / duration, 0.0), 1.0), tp, live)
+
+    def _record_choice(self, t: float, name: str, why: str) -> None:
+        """The tracker `auto` chose, and why: an event, and `features_chosen` in the estimator record."""
+        self.recorder.event(t, "info", f"tracker auto chose {name}: {why}")
+        self.recorder.metadata("estimator", {"features_chosen": {"tracker": name, "why": why}})
 
     def _record_commands(self, first: float, until: float) -> float:
         """Log the commanded samples due from run time `first` up to `until`; returns the next due time."""
