@@ -25,7 +25,7 @@ PROTOCOL = Protocol(
         + ramp(-V, (0, 0, 0), accel=ACCEL, name="decelerate back")
         + dwell(1.0, name="hold end")
     ),
-    capture=Capture(width=320, height=240, fps=30.0, scale=2.0e6, look_at=um(32, 50),
-                    scene="tip", features={"tracker": "auto"}),
+    capture=Capture(width=320, height=240, fps=30.0, scene="tip", features={"tracker": "auto"},
+                    scale=2.0e6, look_at=um(32, 50)),
     estimator=EstimatorSpec("smo", model="translation", settings={"tau_p": 0.1}),
 )

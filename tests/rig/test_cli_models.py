@@ -21,6 +21,7 @@ def _variant(tmp_path: Path, model: str, markers: str) -> Path:
     text = (ROOT / "protocols" / "nanocube_circle.py").read_text()
     text = text.replace('model="rotation"', f'model="{model}"')
     text = text.replace("look_at=CENTRE[:2])", f"look_at=CENTRE[:2], markers={markers})")
+    text = text.replace('scene="tip"', 'scene="marks"')  # several marks: the marks scene
     path = tmp_path / f"circle_{model}.py"
     path.write_text(text)
     return path
@@ -145,6 +146,7 @@ def test_calibrate_recovers_the_simulated_view(tmp_path, capsys):
     and a run with the measured calibration scores like one with the true view."""
     text = (ROOT / "protocols" / "nanocube_translation_x.py").read_text()
     text = text.replace("look_at=um(32, 50))", "look_at=um(32, 50), rotation=0.3)")
+    text = text.replace('scene="tip"', 'scene="marks"')  # a view is measured on a mark (the tip's outline biases its apex)
     protocol = tmp_path / "rotated.py"
     protocol.write_text(text)
     cal = tmp_path / "cal.json"
