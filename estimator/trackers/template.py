@@ -25,7 +25,14 @@ class Template:
         gy = 0.5 * (ext[2:, 1:-1] - ext[:-2, 1:-1])
         self.image = np.ascontiguousarray(core)
         self.u8 = cv2.convertScaleAbs(core)
-        jac = np.stack([core.ravel(), np.ones(core.size, np.float32), -gx.ravel(), -gy.ravel()], axis=1)
+        ramp = np.linspace(-1.0, 1.0, 2 * self.half + 1, dtype=np.float32)
+        xx, yy = np.meshgrid(ramp, ramp)
+        t = core.ravel()
+        # gain, offset, the two image shifts, then the illumination's gradient across the patch
+        # (light times transmission: the object's contrast scales with it)
+        jac = np.stack([t, np.ones(core.size, np.float32), -gx.ravel(), -gy.ravel(),
+                        xx.ravel() * t, yy.ravel() * t], axis=1)
+        self._jac = jac
         self._solve = np.linalg.pinv(jac.astype(float)).astype(np.float32)  # (4, n)
         self.contrast = float(core.std())
 
@@ -43,14 +50,22 @@ class Template:
         return float(c0 + dc + self.half), float(r0 + dr + self.half), float(score)
 
     def refine(self, gray: np.ndarray, col: float, row: float, iterations: int = 8,
-               tol: float = 1e-3) -> tuple[float, float, float] | None:
+               tol: float = 1e-3, robust: bool = False) -> tuple[float, float, float] | None:
         """Sub-pixel (col, row, gain) from a start within about half a pixel; None if it wanders off."""
         size = 2 * self.half + 1
         c, r = float(col), float(row)
         gain = 1.0
+        weights = None
         for _ in range(iterations):
-            patch = cv2.getRectSubPix(gray, (size, size), (c, r), patchType=cv2.CV_32F)
-            gain, _, u, v = self._solve @ patch.ravel()
+            patch = cv2.getRectSubPix(gray, (size, size), (c, r), patchType=cv2.CV_32F).ravel()
+            if weights is None:
+                x = self._solve @ patch
+            else:
+                jw = self._jac * weights[:, None]
+                x = np.linalg.solve((jw.T @ self._jac).astype(float), (jw.T @ patch).astype(float))
+            gain, _, u, v = x[:4]
+            if robust:
+                weights = _tukey(patch - self._jac @ x.astype(np.float32))
             if not gain > 0.2:
                 return None
             dc, dr = u / gain, v / gain
@@ -60,3 +75,11 @@ class Template:
             if dc * dc + dr * dr < tol * tol:
                 break
         return c, r, float(gain)
+
+
+def _tukey(resid: np.ndarray, c: float = 4.685) -> np.ndarray:
+    """Tukey biweights of residuals scaled by their robust spread: pixels that do not move with
+    the template (static dust, a changing background) stop pulling the fit."""
+    sigma = 1.4826 * float(np.median(np.abs(resid))) + 1e-3
+    z = resid / (c * sigma)
+    return np.where(np.abs(z) < 1, (1 - z * z) ** 2, 0.0).astype(np.float32)

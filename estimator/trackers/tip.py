@@ -19,7 +19,7 @@ from estimator.trackers.template import Template
 class TipTracker(Tracker):
     name = "tip"
     DEFAULTS = {"template": 16, "search": 12, "min_score": 0.5, "refresh": 0.8, "contrast": 0.3,
-                "invert": False, "min_length": 12.0}
+                "invert": False, "min_length": 12.0, "robust": True}
 
     def _check_settings(self) -> None:
         s = self.settings
@@ -66,7 +66,7 @@ class TipTracker(Tracker):
         hit = self._tmpl.match(gray, pred[0], pred[1], s["search"])
         fine = None
         if hit is not None and hit[2] >= s["min_score"]:
-            fine = self._tmpl.refine(gray, hit[0], hit[1])
+            fine = self._tmpl.refine(gray, hit[0], hit[1], robust=bool(s["robust"]))
         if fine is None:
             why = ("apex at the image border" if hit is None else
                    f"match {hit[2]:.2f} below min_score" if hit[2] < s["min_score"] else "sub-pixel fit diverged")
