@@ -27,7 +27,7 @@ from estimator.trackers.state import TrackState
 
 class TextureTracker(Tracker):
     name = "texture"
-    DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "max_features": 150, "quality": 0.01, "min_strength": 3e-4,
+    DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "max_features": 80, "quality": 0.01, "min_strength": 3e-4,
                 "min_distance": 10, "block": 7, "window": 21, "levels": 2, "fb_max": 0.5, "ransac": 1.0,
                 "min_features": 12, "rekey_fraction": 0.6, "rekey_deformation": 0.05}
     CHOICES = {"warp": ("auto",) + warps.KINDS}

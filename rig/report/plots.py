@@ -61,6 +61,8 @@ def plot_run(path: Path | str | BinaryIO, title: str, t: np.ndarray, params: tup
     axes[0].set_title(title, loc="left", fontsize=10)
     ax = fig.add_subplot(grid[:, 2])
     if points is not None and points.size:
+        if reference_points is not None and reference_points.shape[1] != points.shape[1]:
+            reference_points = None  # points of the tracker's own (texture's virtual points), not the marks
         if reference_points is not None:
             reference_points = match_markers(points, reference_points)
         for m in range(points.shape[1]):

@@ -1,0 +1,134 @@
+"""`rig analyze` at 640x480 on one core, per tracker, against bare read + decode in the same run.
+
+    .venv/bin/python benchmarks/bench_analyze_trackers.py [--seconds 10]
+
+Makes one simulated run per scene at 640x480, 30 fps (the thesis's x translation, lengthened):
+marks (the camera's dark disc, tracker marks), tip (the micrometer tip, tracker tip) and texture
+(the gravel sample, tracker texture), plus the marks run analysed with `--features auto`. Each is
+analysed in this process pinned to one core (`--jobs 1`, best of 3 after a warm-up), and the
+same log is read and decoded with nothing else done (the floor). Targets: texture >= 200 frames/s,
+tip >= 600; marks is compared with today's FeatureExtractor on the same decoded frames (the work
+`rig analyze` did per frame before trackers), which it must not fall behind.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import cv2  # noqa: E402
+
+from estimator.features import FeatureExtractor  # noqa: E402
+from estimator.trackers.registry import make_tracker  # noqa: E402
+from rig.cli.main import main as rig_main  # noqa: E402
+from rig.log.reader import LogReader  # noqa: E402
+
+TARGETS = {"texture": 200.0, "tip": 600.0}
+
+PROTOCOL = '''
+from rig.profiles import constant, dwell, ramp
+from rig.protocol import Capture, EstimatorSpec, Protocol
+from rig.units import um, um_s
+
+V = um_s(6, 0, 0)
+PROTOCOL = Protocol(
+    name="bench_{scene}", start=um({x0}, 50, 50),
+    profile=dwell(0.5) + ramp((0, 0, 0), V, accel=1e-3) + constant(V, {cruise}) + ramp(V, (0, 0, 0), accel=1e-3)
+            + dwell(0.5),
+    capture=Capture(width=640, height=480, fps=30.0, scene="{scene}", features={{"tracker": "{scene}"}},
+                    scale=2.0e6, look_at=um({look}, 50)),
+    estimator=EstimatorSpec("smo", model="translation", settings={{"tau_p": 0.1}}),
+)
+'''
+
+
+def quiet(argv: list[str]) -> tuple[int, str]:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        code = rig_main(argv)
+    return code, out.getvalue()
+
+
+def analyze_seconds(log: Path, *extra: str) -> float:
+    quiet(["analyze", str(log), "--jobs", "1", "--quiet", "--json", *extra])  # warm-up
+    best = float("inf")
+    for _ in range(3):
+        start = time.perf_counter()
+        code, _ = quiet(["analyze", str(log), "--jobs", "1", "--quiet", "--json", *extra])
+        best = min(best, time.perf_counter() - start)
+        if code != 0:
+            raise SystemExit(f"rig analyze {log} exited {code}")
+    return best
+
+
+def decoded(log: Path) -> tuple[list, float]:
+    """The log's frames and the best read + decode rate of 3 passes."""
+    best, frames = float("inf"), []
+    for _ in range(3):
+        start = time.perf_counter()
+        with LogReader(log) as reader:
+            frames = [f.image for f in reader.frames()]
+        best = min(best, time.perf_counter() - start)
+    return frames, len(frames) / best
+
+
+def extract_rate(make, frames: list) -> float:
+    best = float("inf")
+    for _ in range(3):
+        extract = make().extract
+        start = time.perf_counter()
+        for image in frames:
+            extract(image)
+        best = min(best, time.perf_counter() - start)
+    return len(frames) / best
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=10.0, help="s of motion in each run")
+    args = ap.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    cv2.setNumThreads(1)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        logs = {}
+        for scene in ("marks", "tip", "texture"):
+            # the mark / tip starts left of the centre and crosses it; 6 um/s at 2 px/um
+            text = PROTOCOL.format(scene=scene, x0=50 - 3 * args.seconds, look=50, cruise=args.seconds)
+            path = tmp / f"{scene}.py"
+            path.write_text(text)
+            logs[scene] = tmp / f"{scene}.mcap"
+            code, _ = quiet(["run", str(path), "--out", str(logs[scene]), "--quiet"])
+            if code != 0:
+                raise SystemExit(f"rig run {path} exited {code}")
+        for scene, extra in (("marks", ()), ("marks", ("--features", "auto")), ("tip", ()), ("texture", ())):
+            frames, floor = decoded(logs[scene])
+            seconds = analyze_seconds(logs[scene], *extra)
+            rows.append((scene, extra[1] if extra else scene, len(frames) / seconds, floor, frames))
+    print(f"rig analyze, 640x480, one core (best of 3); baseline: read + decode the same log alone")
+    print(f"{'scene':8s} {'tracker':8s} {'analyze fps':>11s} {'read+decode fps':>15s} {'ratio':>6s}  target")
+    for scene, tracker, fps, floor, frames in rows:
+        target = TARGETS.get(tracker)
+        verdict = "" if target is None else f">= {target:.0f}: {'ok' if fps >= target else 'MISSED'}"
+        if tracker == "marks":
+            before = extract_rate(lambda: FeatureExtractor(), frames)
+            now = extract_rate(lambda: make_tracker("marks"), frames)
+            verdict = (f"extraction alone: marks tracker {now:.0f} fps, FeatureExtractor (before) {before:.0f} fps "
+                       f"({now / before:.2f}x)")
+        print(f"{scene:8s} {tracker:8s} {fps:11.0f} {floor:15.0f} {fps / floor:6.2f}  {verdict}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
