@@ -52,7 +52,8 @@ def test_offline_kalman_gets_the_logs_q_and_follows_the_steps(run_logs):
     assert derived.settings["q"] == random_walk_intensity(prepared.expected, prepared.track.t)
     fixed = estimate(prepared, "kalman", {"q": 0.1})  # the estimator's own default
     assert derived.metrics["b1"]["lag_s"] < 0.1 < fixed.metrics["b1"]["lag_s"]
-    assert derived.metrics["b1"]["rmse_pct"] < 1.0 < fixed.metrics["b1"]["rmse_pct"]
+    # (the demo images the tip: the tip's bar, 2 %, not the discs' 1 %)
+    assert derived.metrics["b1"]["rmse_pct"] < 2.0 < fixed.metrics["b1"]["rmse_pct"]
 
 
 def test_a_logged_kalman_run_is_reanalysed_with_its_own_settings(run_logs, tmp_path, capsys):
