@@ -13,6 +13,9 @@ import cv2
 import numpy as np
 
 
+REWEIGHT = 3  # robust fit: iterations that recompute the weights
+
+
 class Template:
     """A (2*half+1)^2 template cut from a frame at a (possibly fractional) pixel position."""
 
@@ -55,17 +58,14 @@ class Template:
         size = 2 * self.half + 1
         c, r = float(col), float(row)
         gain = 1.0
-        weights = None
-        for _ in range(iterations):
+        solve = self._solve
+        for i in range(iterations):
             patch = cv2.getRectSubPix(gray, (size, size), (c, r), patchType=cv2.CV_32F).ravel()
-            if weights is None:
-                x = self._solve @ patch
-            else:
-                jw = self._jac * weights[:, None]
-                x = np.linalg.solve((jw.T @ self._jac).astype(float), (jw.T @ patch).astype(float))
+            x = solve @ patch
             gain, _, u, v = x[:4]
-            if robust:
-                weights = _tukey(patch - self._jac @ x.astype(np.float32))
+            if robust and i < REWEIGHT:  # reweight while the fit settles, then Gauss-Newton as is
+                jw = self._jac * _tukey(patch - self._jac @ x)[:, None]
+                solve = np.linalg.inv((jw.T @ self._jac).astype(float)).astype(np.float32) @ jw.T
             if not gain > 0.2:
                 return None
             dc, dr = u / gain, v / gain
@@ -80,6 +80,6 @@ class Template:
 def _tukey(resid: np.ndarray, c: float = 4.685) -> np.ndarray:
     """Tukey biweights of residuals scaled by their robust spread: pixels that do not move with
     the template (static dust, a changing background) stop pulling the fit."""
-    sigma = 1.4826 * float(np.median(np.abs(resid))) + 1e-3
+    sigma = 1.4826 * float(np.median(np.abs(resid[::3]))) + 1e-3  # (a third of the pixels: plenty for a spread)
     z = resid / (c * sigma)
     return np.where(np.abs(z) < 1, (1 - z * z) ** 2, 0.0).astype(np.float32)
