@@ -49,9 +49,9 @@ class SimCamera:
     def from_spec(cls, target: str, options: dict[str, str], clock: Clock, *, stage, view, seed: int = 0,
                   **_) -> "SimCamera":
         """`sim[?drop=P&jitter=S&noise=G&stall=S&stall_at=T]`: the protocol's view
-        (drivers.registry.SceneView) of the marks on `stage`; drop: probability a frame is lost,
-        jitter: stamp error (s, 1 sigma), noise: sensor noise (grey levels), stall: one pause of S s
-        starting T s after the camera opens (frame numbers go on without a gap)."""
+        (drivers.registry.SceneView) of the marks on `stage`, imaging its scene; drop: probability a
+        frame is lost, jitter: stamp error (s, 1 sigma), noise: sensor noise (grey levels), stall:
+        one pause of S s starting T s after the camera opens (frame numbers go on without a gap)."""
         if target:
             raise SpecError(f"sim camera: takes no target, got {target!r}")
         read = SpecOptions(options, "sim camera")
@@ -71,7 +71,8 @@ class SimCamera:
             raise SpecError(f"sim camera: option noise={noise:g} must be in 0..255 grey levels")
         settings = SimCameraSettings(
             width=view.width, height=view.height, fps=view.fps, marker_radius=view.marker_radius,
-            drop_probability=drop, timestamp_jitter=jitter, noise_sigma=noise, stall=stall, stall_at=stall_at)
+            drop_probability=drop, timestamp_jitter=jitter, noise_sigma=noise, stall=stall, stall_at=stall_at,
+            scene=getattr(view, "scene", "marks"))
         return cls(clock, pose_source_for(stage), view.stage_to_image, view.principal_point, view.markers,
                    settings, seed=seed)
 

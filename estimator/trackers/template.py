@@ -13,6 +13,9 @@ import cv2
 import numpy as np
 
 
+REWEIGHT = 3  # robust fit: iterations that recompute the weights
+
+
 class Template:
     """A (2*half+1)^2 template cut from a frame at a (possibly fractional) pixel position."""
 
@@ -25,7 +28,14 @@ class Template:
         gy = 0.5 * (ext[2:, 1:-1] - ext[:-2, 1:-1])
         self.image = np.ascontiguousarray(core)
         self.u8 = cv2.convertScaleAbs(core)
-        jac = np.stack([core.ravel(), np.ones(core.size, np.float32), -gx.ravel(), -gy.ravel()], axis=1)
+        ramp = np.linspace(-1.0, 1.0, 2 * self.half + 1, dtype=np.float32)
+        xx, yy = np.meshgrid(ramp, ramp)
+        t = core.ravel()
+        # gain, offset, the two image shifts, then the illumination's gradient across the patch
+        # (light times transmission: the object's contrast scales with it)
+        jac = np.stack([t, np.ones(core.size, np.float32), -gx.ravel(), -gy.ravel(),
+                        xx.ravel() * t, yy.ravel() * t], axis=1)
+        self._jac = jac
         self._solve = np.linalg.pinv(jac.astype(float)).astype(np.float32)  # (4, n)
         self.contrast = float(core.std())
 
@@ -43,14 +53,19 @@ class Template:
         return float(c0 + dc + self.half), float(r0 + dr + self.half), float(score)
 
     def refine(self, gray: np.ndarray, col: float, row: float, iterations: int = 8,
-               tol: float = 1e-3) -> tuple[float, float, float] | None:
+               tol: float = 1e-3, robust: bool = False) -> tuple[float, float, float] | None:
         """Sub-pixel (col, row, gain) from a start within about half a pixel; None if it wanders off."""
         size = 2 * self.half + 1
         c, r = float(col), float(row)
         gain = 1.0
-        for _ in range(iterations):
-            patch = cv2.getRectSubPix(gray, (size, size), (c, r), patchType=cv2.CV_32F)
-            gain, _, u, v = self._solve @ patch.ravel()
+        solve = self._solve
+        for i in range(iterations):
+            patch = cv2.getRectSubPix(gray, (size, size), (c, r), patchType=cv2.CV_32F).ravel()
+            x = solve @ patch
+            gain, _, u, v = x[:4]
+            if robust and i < REWEIGHT:  # reweight while the fit settles, then Gauss-Newton as is
+                jw = self._jac * _tukey(patch - self._jac @ x)[:, None]
+                solve = np.linalg.inv((jw.T @ self._jac).astype(float)).astype(np.float32) @ jw.T
             if not gain > 0.2:
                 return None
             dc, dr = u / gain, v / gain
@@ -60,3 +75,11 @@ class Template:
             if dc * dc + dr * dr < tol * tol:
                 break
         return c, r, float(gain)
+
+
+def _tukey(resid: np.ndarray, c: float = 4.685) -> np.ndarray:
+    """Tukey biweights of residuals scaled by their robust spread: pixels that do not move with
+    the template (static dust, a changing background) stop pulling the fit."""
+    sigma = 1.4826 * float(np.median(np.abs(resid[::3]))) + 1e-3  # (a third of the pixels: plenty for a spread)
+    z = resid / (c * sigma)
+    return np.where(np.abs(z) < 1, (1 - z * z) ** 2, 0.0).astype(np.float32)

@@ -27,7 +27,7 @@ from estimator.trackers.state import TrackState
 
 class TextureTracker(Tracker):
     name = "texture"
-    DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "max_features": 150, "quality": 0.01, "min_strength": 3e-4,
+    DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "max_features": 80, "quality": 0.01, "min_strength": 3e-4,
                 "min_distance": 10, "block": 7, "window": 21, "levels": 2, "fb_max": 0.5, "ransac": 1.0,
                 "min_features": 12, "rekey_fraction": 0.6, "rekey_deformation": 0.05}
     CHOICES = {"warp": ("auto",) + warps.KINDS}
@@ -85,6 +85,14 @@ class TextureTracker(Tracker):
         n, s = self.n_points, self.settings["spread"]
         ang = math.pi / 4 + 2 * math.pi * np.arange(n) / n  # the 4-point default: the corners of a box
         return np.stack([cx + s * w * math.sqrt(2) * np.cos(ang), cy - s * h * math.sqrt(2) * np.sin(ang)], axis=1)
+
+    def virtual_points(self, shape: tuple[int, int]) -> np.ndarray:
+        """The virtual points in image-plane px (y up, about the principal point) as defined on a
+        first frame of `shape` (what the estimator gets before any motion)."""
+        h, w = shape
+        cx, cy = self.principal_point or ((w - 1) / 2.0, (h - 1) / 2.0)
+        px = self._virtual(shape)
+        return np.stack([px[:, 0] - cx, cy - px[:, 1]], axis=1)
 
     def _new_key(self, gray: np.ndarray, warp_to_here: np.ndarray) -> int:
         s = self.settings

@@ -3,10 +3,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rig.cli.analyze import analysis_options
+from rig.cli.analyze import options_and_overrides
 from rig.cli.common import Progress
 from rig.cli.outputs import Output, check_outputs
-from rig.core.assignments import parse_assignments
 from rig.core.files import replacing
 from rig.offline.analysis import frame_count
 from rig.offline.report_page import build
@@ -17,8 +16,7 @@ def cmd_report(args) -> int:
     out = Path(args.out) if args.out else log.with_suffix(".html")
     check_outputs([Output("-o" if args.out else "-o (beside the log)", out, (".html", ".htm"))], [("log", log)],
                   args.overwrite)
-    options = analysis_options(args)
-    overrides = parse_assignments(args.set)
+    options, overrides = options_and_overrides(args)
     bar = Progress("report", enabled=False if args.quiet else None)
     total = frame_count(log, options.image_topic) if bar.enabled else 0
     progress = (lambda n: bar(min(n / total, 1.0), None, f"{n} frames")) if total else None

@@ -58,6 +58,8 @@ def cmd_run(args) -> int:
     print(f"{name}: {outcome.frames} frames ({outcome.dropped} dropped), estimator {outcome.estimator}, "
           f"model {outcome.model}")
     print(metrics_table(outcome.metrics, um_per_px=1e6 / outcome.calibration.scale))
+    for note in outcome.notes:
+        print(f"note: {note}")
     if outcome.outcome is not None and outcome.outcome.status != "complete":
         print(f"outcome: {outcome.outcome.line()}")
     print(f"verdict: {outcome.verdict.line()}")

@@ -44,13 +44,15 @@ def _proto_topic(name: str, message_class: Any) -> Topic:
                  fds.SerializeToString(), message_class)
 
 
-def json_topic(name: str, schema_name: str, properties: dict, description: str) -> Topic:
+def json_topic(name: str, schema_name: str, properties: dict, description: str,
+               optional: tuple[str, ...] = ()) -> Topic:
+    """A JSON topic whose payloads carry every property but the `optional` ones."""
     schema = {
         "title": schema_name,
         "description": description,
         "type": "object",
         "properties": properties,
-        "required": list(properties),
+        "required": [k for k in properties if k not in optional],
     }
     return Topic(name, schema_name, "json", "jsonschema", json.dumps(schema).encode(), json_schema=schema)
 
@@ -86,8 +88,12 @@ FEATURES = json_topic(
     {"t": T_FIELD, "seq": _SEQ,
      "points": {"type": "array",
                 "items": {"type": "array", "items": NUMBER, "minItems": 2, "maxItems": 2},
-                "description": "[x, y] image-plane px (origin at centre, y up); null = lost"}},
+                "description": "[x, y] image-plane px (origin at centre, y up); null = lost"},
+     "tracking": {"type": "object",
+                  "description": "the tracker's state: tracker, status (locked, reacquired, lost, "
+                                 "too_few_points), points, wanted, found, inliers, outliers, score, reason"}},
     "Feature points tracked on one frame",
+    optional=("tracking",),  # logs from before the trackers, and foreign tools, have none
 )
 ESTIMATE = json_topic(
     "/estimate", "rig.Estimate",
@@ -135,7 +141,7 @@ METADATA = {
     "capture": _record(width={"type": "integer", "minimum": 1}, height={"type": "integer", "minimum": 1},
                        fps=_FINITE, markers_m={"type": "array", "items": _PAIR}),
     "estimator": _record(name=_STRING, model=_STRING, settings=_ANY_OBJECT, features=_ANY_OBJECT,
-                         effective=_ANY_OBJECT),
+                         effective=_ANY_OBJECT, features_chosen=_ANY_OBJECT),
     "hardware": _record(stage=_ANY_OBJECT, camera=_ANY_OBJECT, clock=_STRING),
     "run": _record(profile_start_s=_FINITE, lead_s=_FINITE, tail_s=_FINITE),
     "outcome": _record(status=_STRING, reason=_STRING, signal=_STRING, t_s=_FINITE,

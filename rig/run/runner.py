@@ -22,6 +22,8 @@ from drivers.interfaces import Camera, CameraError, Clock, Stage
 from rig.core.calibration import Calibration
 from rig.core.estimator_config import EstimatorConfig, build_estimator, build_extractor
 from rig.core.expected import expected_params
+from rig.core.tracking import chosen, may_refuse, merged_flags
+from estimator.trackers.state import TRACKING_LOST
 from rig.core.verdict import flag_bits, flags_of_bits
 from rig.log import outcome as outcomes
 from rig.log.outcome import Outcome
@@ -71,8 +73,9 @@ class RunRecord:
         self.params = params
         self.n_markers = n_markers
         k = len(params)
-        self._rows = Columns(1 + 2 * k + 2 * n_markers + 2)  # t, estimated, expected, points, seq, flag bits
+        self._rows = Columns(3 + 2 * k + 2 * n_markers)  # t, seq, flag bits, estimated, expected, points
         self.flagged = 0  # frames with any estimator flag
+        self.lost = 0  # frames whose tracker lost its target or found too few points
         self.dropped = 0
 
     @property
@@ -80,28 +83,41 @@ class RunRecord:
         return len(self._rows)
 
     def add(self, t: float, estimated, expected, points: np.ndarray, flags, seq: int = 0) -> None:
-        self._rows.append(np.concatenate([[t], estimated, expected, np.ravel(points), [seq, flag_bits(flags)]]))
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        if len(points) > self.n_markers:  # auto chose a tracker with more points: earlier rows were NaN
+            self._widen(len(points))
+        elif len(points) < self.n_markers:
+            points = np.vstack([points, np.full((self.n_markers - len(points), 2), np.nan)])
+        self._rows.append(np.concatenate([[t, seq, flag_bits(flags)], estimated, expected, np.ravel(points)]))
         self.flagged += bool(flags)
+        self.lost += TRACKING_LOST in flags
+
+    def _widen(self, n: int) -> None:
+        old, k = self._rows.array(), len(self.params)
+        self._rows = Columns(3 + 2 * k + 2 * n)
+        for row in old:
+            self._rows.append(np.concatenate([row, np.full(2 * (n - self.n_markers), np.nan)]))
+        self.n_markers = n
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(t, expected (N, k), estimated (N, k))."""
         a, k = self._rows.array(), len(self.params)
-        return a[:, 0], a[:, 1 + k:1 + 2 * k], a[:, 1:1 + k]
+        return a[:, 0], a[:, 3 + k:3 + 2 * k], a[:, 3:3 + k]
 
     @property
     def points(self) -> np.ndarray:
         """Tracked image-plane points (N, M, 2)."""
         k = len(self.params)
-        return self._rows.array()[:, 1 + 2 * k:-2].reshape(-1, self.n_markers, 2)
+        return self._rows.array()[:, 3 + 2 * k:].reshape(-1, self.n_markers, 2)
 
     @property
     def seqs(self) -> np.ndarray:
-        return self._rows.array()[:, -2].astype(np.int64)
+        return self._rows.array()[:, 1].astype(np.int64)
 
     @property
     def flags(self) -> list[tuple[str, ...]]:
         """Each frame's estimator flags among those the verdict counts (rig.core.verdict.FLAGS)."""
-        return [flags_of_bits(int(b)) for b in self._rows.array()[:, -1]]
+        return [flags_of_bits(int(b)) for b in self._rows.array()[:, 2]]
 
 
 def software_metadata() -> dict:
@@ -150,8 +166,24 @@ class Runner:
         check_profile(self.protocol.profile, start, self.stage.limits(), where=str(self.loaded.path))
         self.stage.check(self.trajectory)
         self.camera.open()  # a camera that cannot open fails here, before anything moves
-        self.camera.close()
+        try:
+            if may_refuse(self.config.features, len(self.markers), self.config.model):
+                self._probe()
+        finally:
+            self.camera.close()
         self._warm_up()
+
+    def _probe(self) -> None:
+        """Let a fresh `auto` tracker choose from the camera's first frames: a choice that cannot
+        support the model raises UnsupportedModel here, before anything moves."""
+        tracker = build_extractor(self.config, len(self.markers), self.calibration.principal_point)
+        for _ in range(int(tracker.settings.get("frames", 1))):
+            frame = self.camera.grab()
+            if frame is None:
+                return
+            tracker.extract(frame.image)
+            if chosen(tracker) is not None:
+                return
 
     def _warm_up(self) -> None:
         """A throwaway extractor and estimator over a few synthetic frames: loading and compiling
@@ -163,7 +195,10 @@ class Runner:
         image = np.full((capture.height, capture.width), 200, np.uint8)
         ring = np.stack([np.cos(np.arange(len(self.markers))), np.sin(np.arange(len(self.markers)))], axis=1)
         for k in range(4):
-            extractor.extract(image)
+            try:
+                extractor.extract(image)  # a blank frame: `auto` may find nothing it supports, that is fine
+            except ValueError:
+                pass
             estimator.update(k / capture.fps, 20.0 * ring + 0.1 * k, k)
 
     def write_metadata(self) -> None:
@@ -228,6 +263,7 @@ class Runner:
         last_seq: int | None = None
         segment = None
         give_up = self.t0 + duration + TAIL + STAMP_LAG  # by then a frame must have ended the loop
+        choice: tuple[str, str] | None = None
         while True:
             frame = self.camera.grab(FRAME_TIMEOUT)
             if self.run_time(self.clock.now()) > give_up:
@@ -259,18 +295,27 @@ class Runner:
 
             rec.image(frame)  # first: a frame once captured is in the log, whatever fails next
             points = self.extractor.extract(frame.image)
+            state = self.extractor.state
+            if choice is None and (choice := chosen(self.extractor)) is not None:
+                self._record_choice(t, *choice)
             estimate = self.estimator.update(t, points, frame.seq)
+            flags = merged_flags(estimate.flags, state)
             expected = expected_params(model, traj, np.array([tp]), self.markers, self.calibration)[0]
             params = model.params
             expected_d = dict(zip(params, map(float, expected)))
             rec.frame_results(t, frame.seq, self.calibration.to_pixels(points), points, model.name,
-                              self.estimator.name, estimate.params, estimate.flags, expected_d)
+                              self.estimator.name, estimate.params, flags, expected_d, state.as_dict())
 
-            record.add(tp, [estimate.params[p] for p in params], expected, points, estimate.flags, frame.seq)
+            record.add(tp, [estimate.params[p] for p in params], expected, points, flags, frame.seq)
             if self.progress is not None:  # live comparison on the progress line
                 moving_first = sorted(params, key=lambda p: -abs(expected_d[p]))  # what matters fits the width
                 live = "  ".join(f"{p} {estimate.params[p]:+.4g} (exp {expected_d[p]:+.4g})" for p in moving_first)
                 self.progress(min(max(tp / duration, 0.0), 1.0), tp, live)
+
+    def _record_choice(self, t: float, name: str, why: str) -> None:
+        """The tracker `auto` chose, and why: an event, and `features_chosen` in the estimator record."""
+        self.recorder.event(t, "info", f"tracker auto chose {name}: {why}")
+        self.recorder.metadata("estimator", {"features_chosen": {"tracker": name, "why": why}})
 
     def _record_commands(self, first: float, until: float) -> float:
         """Log the commanded samples due from run time `first` up to `until`; returns the next due time."""

@@ -196,7 +196,7 @@ def test_hostile_settings_from_the_command_line(log, capsys, setting, needle):
                                     ["--center", "nan,nan"], ["--center", "inf,0"], ["--markers", "100000"]])
 def test_hostile_reading_options(log, capsys, option):
     _refused(capsys, ["analyze", str(log), *option, "--quiet"], "--scale" if "--scale" in option else
-             "--center" if "--center" in option else "n_markers")
+             "--center" if "--center" in option else "1..64")  # marks or points: at most 64
 
 
 def _with_metadata(source: Path, out: Path, change) -> Path:
@@ -216,7 +216,7 @@ def _with_metadata(source: Path, out: Path, change) -> Path:
     ("substeps 1e8", lambda m: m["estimator"]["settings"].update(substeps=100_000_000), "substeps"),
     ("blur 1e9", lambda m: m["estimator"]["features"].update(blur=1_000_000_001), "blur"),
     ("blur 99999", lambda m: m["estimator"]["features"].update(blur=99999), "blur"),
-    ("100000 marks", lambda m: m["capture"].update(markers_m=[[0.0, 0.0]] * 100_000), "n_markers"),
+    ("100000 marks", lambda m: m["capture"].update(markers_m=[[0.0, 0.0]] * 100_000), "1..64"),
     ("unknown feature", lambda m: m["estimator"]["features"].update(bogus=1), "bogus"),
 ])
 def test_hostile_settings_in_a_log_are_refused_at_once(log, tmp_path, case, change, needle):
