@@ -50,7 +50,7 @@ STAGES: dict[str, Driver] = {
 }
 
 CAMERAS: dict[str, Driver] = {
-    "sim": Driver("drivers.sim.camera", "SimCamera", "sim[?drop=P&jitter=S&noise=G]", simulated=True),
+    "sim": Driver("drivers.sim.camera", "SimCamera", "sim[?drop=P&jitter=S&noise=G&trigger=off|stage]", simulated=True),
     "opencv": Driver("drivers.opencv_camera", "OpenCVCamera", "opencv:INDEX | opencv:PATH_OR_URL"),
     "pylon": Driver("drivers.pylon_camera", "PylonCamera",
                     "pylon[:SERIAL][?exposure_us=..&gain=..&roi=X,Y,W,H&fps=..&pixel=..&trigger=..&buffer=S]"),

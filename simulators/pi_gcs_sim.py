@@ -9,6 +9,8 @@ clock is time.monotonic() divided into 50 us cycles, advanced lazily whenever a 
 Each cycle the setpoint moves toward the MOV target at VEL (or follows the wave generator), the
 actual position follows the setpoint through a first-order lag, and the data recorder samples
 every RTR cycles. Advancing is vectorised over blocks of cycles, so idle time costs almost nothing.
+The trigger outputs (CTO, TRO, TWS, TWC; simulators.pi_trigger) emit their edges in the same
+cycles; `--trigger-log PATH` writes each one down.
 
 Hostile input costs one refused command: every argument is checked (a finite number, within the
 controller's limits, a wave table's size known before a point is computed) and answered with the
@@ -28,6 +30,7 @@ from typing import Callable
 
 import numpy as np
 
+from simulators.pi_trigger import Refused, TriggerOutputs
 from simulators.pty_link import HIGH_WATER, StopSignals, StreamServer, open_raw_pty
 
 SERVO_TIME = 50e-6  # s, E-727 servo cycle (parameter 0x0E000200)
@@ -103,6 +106,7 @@ class NanoCubeController:
     def __init__(self, *, lag: float = 1e-3, clock=time.monotonic, start_position: float = 0.0):
         self._clock = clock
         self._boot = clock()
+        self.boot_time = self._boot  # the clock's reading at cycle 0
         self._beta = math.exp(-SERVO_TIME / lag)
         self.cycle = 0
         n = len(AXES)
@@ -116,6 +120,7 @@ class NanoCubeController:
         self.waves: dict[int, np.ndarray] = {}
         self.generators = {g: Generator() for g in range(1, n + 1)}
         self.recorder = Recorder()
+        self.triggers = TriggerOutputs(SERVO_TIME, AXES)  # on_edge(line, cycle) sees every edge
 
     # -- servo model ---------------------------------------------------------------------------
     def now_cycle(self) -> int:
@@ -124,6 +129,7 @@ class NanoCubeController:
     def advance(self) -> None:
         """Run the servo loop from the last simulated cycle up to now."""
         end = self.now_cycle()
+        self.triggers.advance(self.cycle + 1, end, self.generators, self.waves)
         while self.cycle < end:
             if self._steady():
                 self._advance_steady(end)
@@ -546,6 +552,44 @@ class NanoCubeController:
         header += [f"# NAME{j} = {names[rec.sources[t][1]]} {rec.sources[t][0]}" for j, t in enumerate(tbls)]
         return header + ["# END_HEADER"] + [" ".join(f"{v:.6f}" for v in row) for row in cols]
 
+    # trigger outputs (simulators.pi_trigger)
+    def _triples(self, args: list[str]) -> list[tuple[int, int, str]]:
+        if not args or len(args) % 3:
+            raise GCSFault(ERR_SYNTAX)
+        return [(int(_number(args[i], int)), int(_number(args[i + 1], int)), args[i + 2])
+                for i in range(0, len(args), 3)]
+
+    def _trigger_call(self, fn, *args):
+        try:
+            return fn(*args)
+        except Refused as refused:
+            raise GCSFault(refused.code) from None
+
+    def cmd_cto(self, args):
+        self._trigger_call(self.triggers.configure, self._triples(args), self.cycle)
+
+    def cmd_cto_q(self, args):
+        if len(args) % 2:
+            raise GCSFault(ERR_SYNTAX)
+        pairs = [(int(_number(args[i], int)), int(_number(args[i + 1], int))) for i in range(0, len(args), 2)]
+        return self._trigger_call(self.triggers.query, pairs)
+
+    def cmd_tro(self, args):
+        pairs = [(int(line), int(state)) for line, state in self._pairs(args, int)]
+        self._trigger_call(self.triggers.enable, pairs, self.cycle)
+
+    def cmd_tro_q(self, args):
+        return self._trigger_call(self.triggers.enabled, [int(_number(a, int)) for a in args])
+
+    def cmd_tws(self, args):
+        triples = [(n, point, int(_number(switch, int))) for n, point, switch in self._triples(args)]
+        self._trigger_call(self.triggers.set_levels, triples)
+
+    def cmd_twc(self, args):
+        if args:
+            raise GCSFault(ERR_SYNTAX)
+        self.triggers.clear_levels()
+
 
 def _number(word: str, conv):
     """One numeric argument; INF and NAN are no numbers to the controller (error 25)."""
@@ -634,6 +678,9 @@ _COMMANDS = {
     "DRT": NanoCubeController.cmd_drt, "DRT?": NanoCubeController.cmd_drt_q,
     "RTR": NanoCubeController.cmd_rtr, "RTR?": NanoCubeController.cmd_rtr_q,
     "DRL?": NanoCubeController.cmd_drl_q, "DRR?": NanoCubeController.cmd_drr_q, "HDR?": NanoCubeController.cmd_hdr_q,
+    "CTO": NanoCubeController.cmd_cto, "CTO?": NanoCubeController.cmd_cto_q,
+    "TRO": NanoCubeController.cmd_tro, "TRO?": NanoCubeController.cmd_tro_q,
+    "TWS": NanoCubeController.cmd_tws, "TWC": NanoCubeController.cmd_twc,
 }
 
 _SINGLE_BYTE = frozenset(range(0x00, 0x20)) - {0x0A, 0x0D, 0x09}
@@ -727,6 +774,8 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--tcp", type=int, metavar="PORT", help="also serve GCS on 127.0.0.1:PORT (0 = any free port)")
     p.add_argument("--lag", type=float, default=1e-3, metavar="S", help="closed-loop time constant (default 1 ms)")
     p.add_argument("--start", type=float, default=0.0, metavar="UM", help="initial position of every axis in um")
+    p.add_argument("--trigger-log", metavar="PATH",
+                   help="write every trigger edge as a line 'LINE CONTROLLER_S MONOTONIC_S' (for tests and tools)")
     faults = p.add_mutually_exclusive_group()
     faults.add_argument("--garbage", action="store_const", const="garbage", dest="fault",
                         help="fault injection: answer every query with junk bytes")
@@ -745,7 +794,12 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     """Serve the simulated controller until SIGTERM/SIGINT; returns the exit code."""
     args = _parse_args(argv)
+    edges = open(args.trigger_log, "w", buffering=1) if args.trigger_log else None
     controller = NanoCubeController(lag=args.lag, start_position=args.start)
+    if edges is not None:
+        boot = controller.boot_time
+        controller.triggers.on_edge = lambda line, cycle: edges.write(
+            f"{line} {cycle * SERVO_TIME:.9f} {boot + cycle * SERVO_TIME:.9f}\n")
     master, slave, path = open_raw_pty()
     try:
         listener = socket.create_server(("127.0.0.1", args.tcp)) if args.tcp is not None else None
@@ -768,6 +822,8 @@ def main(argv: list[str] | None = None) -> int:
             listener.close()
         os.close(master)
         os.close(slave)
+        if edges is not None:
+            edges.close()
     return 0
 
 

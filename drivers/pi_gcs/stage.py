@@ -11,6 +11,11 @@ Two ways to run a trajectory:
   PNT wave table per axis, uploaded in start(); the thread starts the generators (WGO) at t0 and
   reads the data recorder (actual positions every servo time x RTR, triggered by WGO) back with
   DRR? while the wave plays, mapping recorder sample i to host time t_WGO + i x sample time.
+
+Stage-triggered frames (arm_trigger, drivers.pi_gcs.trigger): trigger line OUT1 fires the camera
+periodically from the trajectory start, and the exposure schedule (drivers.trigger) maps the
+controller's edges to host time the same way: edge k at t_start + k x period, t_start the host
+time the generator start (wave) or the trigger enable (stream) went out.
 """
 from __future__ import annotations
 
@@ -23,10 +28,13 @@ import numpy as np
 import serial
 
 from drivers.interfaces import Clock, LimitError, StageError, StageLimits, StageSample, Trajectory
-from drivers.pi_gcs.gcs import GCSClient, GCSProtocolError, parse_gcs_array
+from drivers.pi_gcs.gcs import GCSClient, GCSError, GCSProtocolError, parse_gcs_array
 from drivers.pi_gcs.profile import check_trajectory, rate_divider, sample
+from drivers.pi_gcs.trigger import (TRIGGER_LINE, TRIGGER_TAIL, generator_trigger_command, time_trigger_command,
+                                    time_trigger_cycles, trigger_points, tws_commands, wave_trigger_plan)
 from drivers.spec import SpecError, SpecOptions
 from drivers.stage_support import StageSupport
+from drivers.trigger import TriggerSchedule
 
 UM_PER_M = 1e6  # the controller speaks um
 SERVO_TIME_PARAM = "0x0E000200"  # E-727: servo update time in s
@@ -76,6 +84,9 @@ class PIStage:
         self._support = StageSupport(self._where, max_samples=int(BUFFER_SECONDS * max(self.rate_hz, 1.0)))
         self._wave_active = False
         self._wave_plan: dict | None = None
+        self._trigger: TriggerSchedule | None = None
+        self._trigger_period: float | None = None  # s, the frame period the controller keeps
+        self._trigger_on = False
 
     @classmethod
     def from_spec(cls, target: str, options: dict[str, str], clock: Clock, **_) -> "PIStage":
@@ -132,8 +143,10 @@ class PIStage:
         if self._max_velocity_setting is not None:
             client.set("VEL " + self._pairs([f"{self._max_velocity_setting * UM_PER_M:.6f}"] * 3))
         vel = client.query_floats("VEL?", axes)
-        if self.mode == "wave":
+        if self.mode == "wave" or self._trigger is not None:
             self._servo_time = self._query_servo_time(client)
+        if self._trigger is not None:
+            self._configure_trigger(client)
         self._limits = StageLimits(
             travel_min=tuple(tmn[a] / UM_PER_M for a in axes), travel_max=tuple(tmx[a] / UM_PER_M for a in axes),
             max_velocity=tuple(vel[a] / UM_PER_M for a in axes), max_acceleration=(self._max_acceleration,) * 3)
@@ -148,6 +161,42 @@ class PIStage:
         if not 0 < value < 0.01:
             raise GCSProtocolError(f"{self._where}: implausible servo time {value} s from {command!r}")
         return value
+
+    # -- trigger output ------------------------------------------------------------------------
+    def arm_trigger(self, fps: float) -> TriggerSchedule:
+        """Fire a camera from trigger line OUT1 at about fps from each trajectory's start; the
+        schedule begins when the trigger runs. Configured (and refused, if the controller cannot)
+        at connect, before anything moves."""
+        self._trigger = TriggerSchedule(fps)
+        if self._client is not None:
+            self._servo_time = self._servo_time or self._query_servo_time(self._client)
+            self._configure_trigger(self._client)
+        return self._trigger
+
+    def _configure_trigger(self, client: GCSClient) -> None:
+        assert self._trigger is not None and self._servo_time is not None
+        client.set(f"TRO {TRIGGER_LINE} 0")
+        if self.mode == "wave":
+            client.set(generator_trigger_command(self._axes[0]))
+            return
+        period = time_trigger_cycles(self._trigger.requested_fps, self._servo_time) * self._servo_time
+        command = time_trigger_command(self._axes[0], period)
+        try:
+            client.set(command)
+        except GCSError as exc:
+            raise StageError(f"{self._where}: the controller refuses a time-interval trigger ({exc}); "
+                             "stage-triggered frames need mode=wave on it") from exc
+        lines = client.query(f"CTO? {TRIGGER_LINE} 1")
+        try:
+            self._trigger_period = float(lines[0].rpartition("=")[2])
+        except (IndexError, ValueError):
+            raise GCSProtocolError(f"{self._where}: unexpected reply to 'CTO? {TRIGGER_LINE} 1': {lines!r}") from None
+
+    def _trigger_started(self, t_start: float, count: int | None) -> None:
+        """The trigger runs from host time t_start (the caller holds the lock)."""
+        assert self._trigger is not None and self._trigger_period is not None
+        self._trigger_on = True
+        self._trigger.begin(t_start, self._trigger_period, count)
 
     def close(self) -> None:
         """Stop, wait for the driver's thread, release the port. Idempotent."""
@@ -176,6 +225,7 @@ class PIStage:
             "max_velocity_m_s": list(lim.max_velocity) if lim else self._max_velocity_setting,
             "max_acceleration_m_s2": self._max_acceleration,
             "last_wave": self._wave_plan,
+            "trigger": ({"line": TRIGGER_LINE, **self._trigger.describe()} if self._trigger is not None else None),
         }
 
     # -- checks and moves ----------------------------------------------------------------------
@@ -244,6 +294,8 @@ class PIStage:
         if self.mode == "stream":
             target = self._stream
         else:
+            if self._trigger is not None:
+                trajectory = _Held(trajectory, TRIGGER_TAIL)  # frames go on after the motion
             plan = self._upload_wave(client, trajectory)
             if self.clock.now() > t0:
                 raise StageError(f"{self._where}: wave upload finished {self.clock.now() - t0:.3f} s after t0; "
@@ -282,6 +334,10 @@ class PIStage:
             with client.lock:
                 if self._halt.is_set():  # stop() came while we sampled: no setpoint after it
                     break
+                if k == 0 and self._trigger is not None:
+                    client.send(f"TRO {TRIGGER_LINE} 1")
+                    self._trigger_started(self.clock.now(), None)
+                    client.check_error(f"TRO {TRIGGER_LINE} 1")
                 client.send(command)
                 if k % check_every == 0 or k == last:
                     client.check_error(command)
@@ -294,7 +350,11 @@ class PIStage:
         servo = self._servo_time
         assert servo is not None
         duration = trajectory.duration
-        wtr, n_points = rate_divider(duration, servo, self.rate_hz, WAVE_TABLE_POINTS)
+        if self._trigger is not None:
+            wtr, n_points, per_frame = wave_trigger_plan(duration, servo, self.rate_hz, self._trigger.requested_fps,
+                                                         WAVE_TABLE_POINTS)
+        else:
+            wtr, n_points = rate_divider(duration, servo, self.rate_hz, WAVE_TABLE_POINTS)
         table = sample(trajectory, np.arange(n_points) * servo * wtr)[:, :3] * UM_PER_M
         rtr, n_records = rate_divider(duration, servo, self.rate_hz, RECORDER_POINTS // 3)
         with client.lock:
@@ -315,7 +375,17 @@ class PIStage:
                 client.set(f"DRC {j + 1} {axis} 2")
             client.set(f"RTR {rtr}")
             client.set("DRT 0 9 0")
+            if self._trigger is not None:
+                points = trigger_points(n_points, per_frame)
+                client.set("TWC")
+                for command in tws_commands(points):
+                    client.send(command)
+                client.check_error(f"TWS (trigger at {len(points)} wave points)")
+                client.set(f"TRO {TRIGGER_LINE} 1")  # edges from the first point WGO outputs
+                self._trigger_period = per_frame * wtr * servo
         self._wave_plan = {"wtr": wtr, "points": n_points, "rtr": rtr, "records": n_records, "dt": servo * rtr}
+        if self._trigger is not None:
+            self._wave_plan.update(trigger_points=len(points), points_per_frame=per_frame)
         return self._wave_plan
 
     def _play_wave(self, trajectory: Trajectory, t0: float, *, plan: dict) -> None:
@@ -330,6 +400,8 @@ class PIStage:
             client.send(start)
             t_start = self.clock.now()
             self._wave_active = True
+            if self._trigger is not None:
+                self._trigger_started(t_start, plan["trigger_points"])
             client.check_error(start)
         dt, needed = plan["dt"], plan["records"]
         tables = " ".join(str(j + 1) for j in range(3))
@@ -372,6 +444,8 @@ class PIStage:
         whatever #24 does. Once this holds the lock the thread sees the flag before it sends
         anything more, so no motion command follows stop()."""
         self._halt.set()
+        if self._trigger_on and self._trigger is not None:
+            self._trigger.end(self.clock.now())  # frames after the stop are no exposures of the run
         client = self._client
         if client is None:
             return
@@ -379,13 +453,17 @@ class PIStage:
             client.stop_all()
         except StageError:
             return  # the link is gone; nothing more can reach the controller
-        if not (self._running() or self._wave_active) or not client.lock.acquire(timeout=self.timeout):
+        busy = self._running() or self._wave_active or self._trigger_on
+        if not busy or not client.lock.acquire(timeout=self.timeout):
             return
         try:
             client.stop_all()
             if self._wave_active:
                 client.send("WGO " + " ".join(f"{g} 0" for g in self._generators))
                 self._wave_active = False
+            if self._trigger_on:
+                client.send(f"TRO {TRIGGER_LINE} 0")
+                self._trigger_on = False
         except StageError:
             pass  # the link died after the first #24, which already stopped everything
         finally:
@@ -396,3 +474,18 @@ def _pose(values_um: Sequence[float]) -> tuple[float, float, float, float]:
     """Controller um (x, y, z) -> pose [x, y, z, yaw=0] in m."""
     x, y, z = (float(v) / UM_PER_M for v in values_um)
     return (x, y, z, 0.0)
+
+
+class _Held:
+    """A trajectory followed by `tail` s holding its end pose (a triggered wave's frames after it)."""
+
+    def __init__(self, trajectory: Trajectory, tail: float):
+        self._inner, self.duration = trajectory, trajectory.duration + tail
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        return self._inner.position(np.minimum(t, self._inner.duration))
+
+    def velocity(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        held = t > self._inner.duration
+        return np.where(held[:, None], 0.0, self._inner.velocity(np.minimum(t, self._inner.duration)))

@@ -5,6 +5,8 @@ pose, or what a simulated controller reports), maps the marks through a known st
 and renders them with anti-aliased edges, optical blur, sensor noise and 8-bit quantisation.
 Dropped frames and timestamp jitter can be switched on to exercise the estimator's timing.
 `settings.scene` images a micrometer tip or a textured sample instead (drivers.sim.scenes).
+With trigger=stage the camera exposes at the edges of the stage's trigger output instead of its
+own clock (drivers.trigger): each frame renders the pose at its edge time and carries that time.
 """
 from __future__ import annotations
 
@@ -15,10 +17,11 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from drivers.interfaces import Clock, Frame
-from drivers.sim.reported_pose import pose_source_for
+from drivers.interfaces import CameraError, Clock, Frame
+from drivers.sim.reported_pose import ReportedPose, pose_source_for
 from drivers.spec import SpecError, SpecOptions
 from drivers.sim.scenes import make_scene
+from drivers.trigger import TriggerSchedule
 
 
 @dataclass(frozen=True)
@@ -43,9 +46,10 @@ class SimCamera:
     @classmethod
     def from_spec(cls, target: str, options: dict[str, str], clock: Clock, *, stage, view, seed: int = 0,
                   **_) -> "SimCamera":
-        """`sim[?drop=P&jitter=S&noise=G]`: the protocol's view (drivers.registry.SceneView) of the
-        marks on `stage`; drop: probability a frame is lost, jitter: stamp error (s, 1 sigma),
-        noise: sensor noise (grey levels)."""
+        """`sim[?drop=P&jitter=S&noise=G&trigger=off|stage]`: the protocol's view
+        (drivers.registry.SceneView) of the marks on `stage`; drop: probability a frame is lost,
+        jitter: stamp error (s, 1 sigma), noise: sensor noise (grey levels); trigger=stage: expose
+        on the stage's trigger output (a stage with arm_trigger, e.g. pi:...)."""
         if target:
             raise SpecError(f"sim camera: takes no target, got {target!r}")
         read = SpecOptions(options, "sim camera")
@@ -53,14 +57,26 @@ class SimCamera:
             width=view.width, height=view.height, fps=view.fps, marker_radius=view.marker_radius,
             drop_probability=read.number("drop", 0.0), timestamp_jitter=read.number("jitter", 0.0),
             noise_sigma=read.number("noise", SimCameraSettings.noise_sigma))
+        triggered = read.choice("trigger", ("off", "stage")) == "stage"
         read.done()
-        return cls(clock, pose_source_for(stage), view.stage_to_image, view.principal_point, view.markers,
-                   settings, seed=seed)
+        trigger, pose_source = None, pose_source_for(stage)
+        if triggered:
+            arm = getattr(stage, "arm_trigger", None)
+            if arm is None:
+                raise SpecError(f"sim camera: trigger=stage needs a stage with a trigger output (pi:...), "
+                                f"not {getattr(stage, 'name', stage)!r}")
+            trigger = arm(view.fps)
+            if getattr(stage, "true_pose", None) is None:  # the report comes after the edge: carry it back
+                pose_source = ReportedPose(stage, backward=True)
+        return cls(clock, pose_source, view.stage_to_image, view.principal_point, view.markers,
+                   settings, seed=seed, trigger=trigger)
 
     def __init__(self, clock: Clock, pose_source: Callable[[float], np.ndarray], stage_to_image: np.ndarray,
                  principal_point: tuple[float, float], markers: np.ndarray,
-                 settings: SimCameraSettings = SimCameraSettings(), seed: int = 0):
+                 settings: SimCameraSettings = SimCameraSettings(), seed: int = 0,
+                 trigger: TriggerSchedule | None = None):
         self.name = "sim"
+        self.trigger = trigger
         self.clock = clock
         self.settings = settings
         self.width, self.height, self.fps = settings.width, settings.height, settings.fps
@@ -90,7 +106,8 @@ class SimCamera:
         self._t_start = None
 
     def describe(self) -> dict:
-        return {"driver": "sim", "markers_m": self._markers.tolist(), **asdict(self.settings)}
+        return {"driver": "sim", "markers_m": self._markers.tolist(), **asdict(self.settings),
+                "trigger": "stage" if self.trigger is not None else "off"}
 
     def marker_pixels(self, pose: np.ndarray) -> np.ndarray:
         """Pixel (col, row) of every mark for a stage pose [x, y, z, yaw]."""
@@ -125,9 +142,11 @@ class SimCamera:
         np.maximum(img, 0.0, out=img)
         return cv2.convertScaleAbs(img)  # rounds and saturates to 0..255
 
-    def grab(self, timeout: float = 2.0) -> Frame:
+    def grab(self, timeout: float = 2.0) -> Frame | None:
         if self._t_start is None:
             self.open()
+        if self.trigger is not None:
+            return self._grab_triggered(timeout)
         s = self.settings
         while True:
             self._seq += 1
@@ -144,3 +163,21 @@ class SimCamera:
                      else self._scene.render(pose, before - self._t_start))
             stamp = exposure + (self._rng.normal(0.0, s.timestamp_jitter) if s.timestamp_jitter > 0 else 0.0)
             return Frame(image=image, t=stamp, seq=self._seq, device_t=t)
+
+    def _grab_triggered(self, timeout: float) -> Frame | None:
+        """The frame of the next trigger edge; None once the trigger has stopped."""
+        if not self.trigger.wait(timeout):
+            raise CameraError(f"sim camera: no trigger from the stage within {timeout:g} s")
+        while True:
+            self._seq += 1
+            edge = self.trigger.edge(self._seq)
+            if edge is None:
+                return None
+            t, device_t = edge
+            self.clock.sleep_until(t)
+            if self.settings.drop_probability > 0 and self._rng.random() < self.settings.drop_probability:
+                continue
+            pose = np.asarray(self._pose_source(t), dtype=float)
+            image = (self.render(self.marker_pixels(pose)) if self._scene is None
+                     else self._scene.render(pose, t - self._t_start))
+            return Frame(image=image, t=t, seq=self._seq, device_t=device_t)

@@ -23,13 +23,15 @@ class ReportedPose:
     A report is a few ms old when it arrives (RTDE streams every controller cycle; a POS? reply
     takes a round trip), and at the image speeds of the protocols a few ms is a visible velocity
     error. The velocity between the last two reports extrapolates it, for at most
-    MAX_EXTRAPOLATION s.
+    MAX_EXTRAPOLATION s. backward: also carry it back to a t before the report (a triggered
+    exposure whose pose is asked for after the edge).
     """
 
     MAX_EXTRAPOLATION = 0.05
 
-    def __init__(self, stage: Stage):
+    def __init__(self, stage: Stage, backward: bool = False):
         self.stage = stage
+        self._earliest = -self.MAX_EXTRAPOLATION if backward else 0.0
         self._previous = None
         self._latest = None
 
@@ -41,7 +43,7 @@ class ReportedPose:
         if self._previous is None:
             return latest
         span = self._latest.t - self._previous.t
-        ahead = min(max(t - self._latest.t, 0.0), self.MAX_EXTRAPOLATION)
+        ahead = min(max(t - self._latest.t, self._earliest), self.MAX_EXTRAPOLATION)
         if not 0 < span <= 0.1:
             return latest
         velocity = (latest - np.asarray(self._previous.pose, dtype=float)) / span

@@ -14,6 +14,7 @@ import numpy as np
 
 from drivers.interfaces import Clock, StageError, StageLimits, StageSample, Trajectory
 from drivers.spec import SpecError, SpecOptions
+from drivers.trigger import TriggerSchedule
 
 
 @dataclass(frozen=True)
@@ -74,6 +75,7 @@ class SimStage:
         self._next_feedback = self._t
         self._samples: list[StageSample] = []
         self.commands: list[str] = []  # every motion verb received, so tests can prove nothing moved
+        self._trigger: TriggerSchedule | None = None
 
     # -- lifecycle -------------------------------------------------------------------------
     def connect(self) -> None:
@@ -134,15 +136,24 @@ class SimStage:
             self._trajectory = None
             self._hold = target
 
+    def arm_trigger(self, fps: float) -> TriggerSchedule:
+        """A trigger output firing exactly every 1/fps s from each trajectory's t0 until stop()."""
+        self._trigger = TriggerSchedule(fps)
+        return self._trigger
+
     def start(self, trajectory: Trajectory, t0: float) -> None:
         self._require_connected()
         self.commands.append("start")
         with self._lock:
             self._advance()
             self._trajectory, self._t0 = trajectory, t0
+        if self._trigger is not None:
+            self._trigger.begin(t0, 1.0 / self._trigger.requested_fps)
 
     def stop(self) -> None:
         """Freeze the setpoint where the stage is now (callable from a signal handler)."""
+        if self._trigger is not None and self._trigger.start is not None:
+            self._trigger.end(self.clock.now())
         with self._lock:
             if self._connected:
                 self._advance()

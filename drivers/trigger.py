@@ -1,0 +1,65 @@
+"""Frames fired by the stage: the exposure schedule a stage's trigger output sets, shared with the
+camera it fires.
+
+A camera told to expose on the stage's trigger (`--camera sim?trigger=stage`) asks the stage for a
+TriggerSchedule (`stage.arm_trigger(fps)`); the stage configures its controller's trigger output and,
+once the trigger runs, calls begin() with the first edge's host time and the period the controller
+keeps. Edge k is then at host time start + k * period: the controller's own time base mapped to the
+host clock once, so every exposure time is known on the stage's clock and none carries the host's
+grab jitter. device_t of edge k is its controller time since the first edge.
+"""
+from __future__ import annotations
+
+import math
+import threading
+
+
+class TriggerSchedule:
+    """Edge k at host time `start + k * period`, `count` edges (None: until end()). Thread-safe."""
+
+    def __init__(self, fps: float):
+        if not (math.isfinite(fps) and fps > 0):
+            raise ValueError(f"trigger rate must be > 0 Hz, got {fps!r}")
+        self.requested_fps = float(fps)
+        self.start: float | None = None
+        self.period: float | None = None
+        self.count: int | None = None
+        self._end = math.inf
+        self._ready = threading.Event()
+        self._lock = threading.Lock()
+
+    def begin(self, start: float, period: float, count: int | None = None) -> None:
+        """The trigger runs: first edge at host time `start`, then every `period` s."""
+        if not period > 0:
+            raise ValueError(f"trigger period must be > 0 s, got {period!r}")
+        with self._lock:
+            self.start, self.period, self.count, self._end = float(start), float(period), count, math.inf
+        self._ready.set()
+
+    def end(self, t: float) -> None:
+        """The trigger stopped at host time t: no edge after it (one that never began has none)."""
+        with self._lock:
+            self._end = min(self._end, float(t))
+            if self.start is None:
+                self.count = 0
+                self.start, self.period = float(t), 1.0
+        self._ready.set()
+
+    def wait(self, timeout: float) -> bool:
+        """True once the trigger has begun (or ended); False after timeout s of real time."""
+        return self._ready.wait(timeout)
+
+    def edge(self, k: int) -> tuple[float, float] | None:
+        """(host time, controller time since the first edge) of edge k, None past the last one."""
+        with self._lock:
+            if self.start is None or self.period is None:
+                raise RuntimeError("trigger schedule asked for an edge before the trigger began")
+            device_t = k * self.period
+            host_t = self.start + device_t
+            if (self.count is not None and k >= self.count) or host_t > self._end:
+                return None
+            return host_t, device_t
+
+    def describe(self) -> dict:
+        return {"requested_fps": self.requested_fps, "period_s": self.period,
+                "fps": 1.0 / self.period if self.period else None, "edges": self.count}
