@@ -22,6 +22,7 @@ from drivers.interfaces import Camera, Clock, Stage
 from rig.core.calibration import Calibration
 from rig.core.estimator_config import EstimatorConfig, build_estimator, build_extractor
 from rig.core.expected import expected_params
+from rig.run.capture import capture_path
 from rig.run.protocol import LoadedProtocol, as_start_pose, marker_offsets
 from rig.run.safety import check_profile
 
@@ -113,6 +114,7 @@ class Runner:
         self.extractor = build_extractor(config, len(self.markers), calibration.principal_point)
         self.origin = clock.now()
         self.t0 = math.nan  # profile start, run time
+        self.capture = None  # rig.run.capture.CaptureCounters once the frame loop has run
 
     def run_time(self, clock_t: float) -> float:
         """Clock time -> run time (s since the run began), quantised to the log's nanoseconds so a
@@ -162,7 +164,8 @@ class Runner:
             self.stage.start(self.trajectory, t0_clock)
             recorder.metadata("run", {"profile_start_s": self.t0, "lead_s": LEAD, "tail_s": TAIL})
             self._event("info", "profile started")
-            self._loop(record)
+            with capture_path(self):  # real time: grab and log off the frame loop (rig.run.capture)
+                self._loop(record)
             self._event("info", f"profile finished: {record.frames} frames, {record.dropped} dropped")
         except KeyboardInterrupt:
             self._safe_stop()

@@ -1,0 +1,150 @@
+"""The real-time capture path under load: the simulated camera at 640x480, recorded and estimated.
+
+    .venv/bin/python benchmarks/bench_capture.py [--seconds 60] [--fps 300,600] [--one-core]
+
+For each frame rate, in one process and one after the other:
+- bare: the camera loop alone (the simulated stage runs the circle; grab, nothing else), for
+  `--seconds`: latency from exposure (Frame.t) to grab() returning;
+- run: the whole runner (rig.run.runner on the real-time clock with rig.run.capture: grab thread,
+  the frame loop estimating every frame, the MCAP log with zstd written by the writer thread) on the
+  circle protocol at that size and rate for about `--seconds` of profile: latency from exposure
+  to the estimate of that frame.
+Printed: frames, frames the camera could not deliver in time (fewer than duration x fps), dropped
+(sequence gaps, including the capture buffer's overflow), stalls (intervals over 1.5x nominal),
+latency p50/p99 and the ratios run/bare. The log goes to a temporary folder and is deleted.
+--one-core pins the whole process (camera, frame loop, writer) to one core.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from rig.log.writer import Recorder  # noqa: E402
+from rig.run.experiment import estimator_config, open_rig  # noqa: E402
+from rig.run.protocol import load_protocol  # noqa: E402
+from rig.run.runner import Runner  # noqa: E402
+
+SOURCE = ROOT / "protocols" / "nanocube_circle.py"
+REVOLUTION_S = 2.0  # the circle at pi rad/s
+
+
+def write_protocol(folder: Path, fps: float, seconds: float) -> Path:
+    """The circle protocol at 640x480 and `fps`, with enough revolutions for `seconds`."""
+    text = SOURCE.read_text()
+    revolutions = max(1, round(seconds / REVOLUTION_S))
+    text = text.replace("revolutions=4", f"revolutions={revolutions}")
+    text = text.replace("Capture(width=320, height=240, fps=30.0", f"Capture(width=640, height=480, fps={fps}")
+    if f"fps={fps}" not in text or f"revolutions={revolutions}" not in text:
+        raise SystemExit(f"{SOURCE}: its capture or profile line changed; update bench_capture.py")
+    path = folder / f"circle_640x480_{fps:g}.py"
+    path.write_text(text)
+    return path
+
+
+def percentiles(values: list[float]) -> tuple[float, float]:
+    a = np.asarray(values)
+    return (float(np.percentile(a, 50)), float(np.percentile(a, 99))) if a.size else (float("nan"),) * 2
+
+
+def bare_loop(protocol: Path, seconds: float) -> dict:
+    loaded = load_protocol(protocol)
+    p = loaded.protocol
+    clock, stage, camera = open_rig("sim", "sim", p.capture, True, 0)
+    stage.connect()
+    stage.move_to(p.trajectory().position(np.zeros(1))[0])
+    camera.open()
+    stage.start(p.trajectory(), clock.now())
+    latency, seqs, times = [], [], []
+    end = clock.now() + seconds
+    while clock.now() < end:
+        frame = camera.grab()
+        latency.append(clock.now() - frame.t)
+        seqs.append(frame.seq)
+        times.append(frame.t)
+        stage.poll()
+    camera.close()
+    stage.close()
+    return summary(latency, seqs, times, p.capture.fps, seconds)
+
+
+def full_run(protocol: Path, log: Path) -> dict:
+    loaded = load_protocol(protocol)
+    p = loaded.protocol
+    calibration = p.capture.calibration()
+    clock, stage, camera = open_rig("sim", "sim", p.capture, True, 0)
+    runner = Runner(loaded, stage, camera, clock, estimator_config(loaded, calibration), calibration)
+    runner.check()
+    latency, seqs, times = [], [], []
+    update = runner.estimator.update
+
+    def timed(t, points, seq):
+        out = update(t, points, seq)
+        latency.append(runner.run_time(clock.now()) - t)
+        seqs.append(seq)
+        times.append(t)
+        return out
+
+    runner.estimator.update = timed
+    with Recorder(log, time_offset=time.time() - (clock.now() - runner.origin)) as recorder:
+        record = runner.run(recorder)
+    seconds = times[-1] - times[0] if times else 0.0
+    out = summary(latency, seqs, times, p.capture.fps, seconds)
+    out["capture"] = runner.capture.as_dict()
+    out["dropped_by_runner"] = record.dropped
+    out["log_mb"] = log.stat().st_size / 1e6
+    return out
+
+
+def summary(latency: list[float], seqs: list[int], times: list[float], fps: float, seconds: float) -> dict:
+    p50, p99 = percentiles(latency)
+    gaps = int(np.sum(np.maximum(np.diff(seqs) - 1, 0))) if len(seqs) > 1 else 0
+    intervals = np.diff(times) if len(times) > 1 else np.zeros(0)
+    return {"frames": len(seqs), "expected": int(seconds * fps), "gaps": gaps,
+            "stalls": int(np.sum(intervals > 1.5 / fps)), "p50": p50, "p99": p99,
+            "delivered_fps": (len(seqs) - 1) / (times[-1] - times[0]) if len(times) > 1 else float("nan")}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--fps", default="300,600", help="frame rates to try, comma separated")
+    parser.add_argument("--one-core", action="store_true", help="pin the process to one core")
+    args = parser.parse_args(argv)
+    if args.one_core and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    print(f"simulated camera 640x480, {args.seconds:g} s per loop, {cores} core(s)")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        warm = write_protocol(folder, 30.0, 2.0)
+        full_run(warm, folder / "warm.mcap")  # numba, imports, caches
+        for fps in (float(f) for f in args.fps.split(",")):
+            protocol = write_protocol(folder, fps, args.seconds)
+            bare = bare_loop(protocol, args.seconds)
+            run = full_run(protocol, folder / "run.mcap")
+            (folder / "run.mcap").unlink()
+            cap = run["capture"]
+            print(f"\n{fps:g} fps")
+            for name, r in (("bare camera loop", bare), ("run (record + estimate)", run)):
+                print(f"  {name:24s} frames {r['frames']:6d} of {r['expected']:6d}  delivered {r['delivered_fps']:7.1f} "
+                      f"fps  seq gaps {r['gaps']:5d}  stalls {r['stalls']:5d}  latency p50 {r['p50'] * 1e3:7.2f} ms  "
+                      f"p99 {r['p99'] * 1e3:7.2f} ms")
+            print(f"  ratio run/bare           latency p50 {run['p50'] / bare['p50']:.2f}  p99 {run['p99'] / bare['p99']:.2f}")
+            print(f"  capture path: dropped {cap['dropped']} (buffer {cap['buffer_frames']} frames, deepest "
+                  f"{cap['max_buffered']}), stalls {cap['stalls']} (longest {cap['longest_stall_s'] * 1e3:.1f} ms), "
+                  f"writer waits {cap['write_waits']}; runner counted {run['dropped_by_runner']} dropped; "
+                  f"log {run['log_mb']:.0f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,240 @@
+"""The capture path of a real-time run: grabbing and logging off the frame loop, so a slow write, a
+compression spike or a slow estimate costs no frame.
+
+- A grab thread takes every frame from the camera into a bounded buffer of `buffer_s` seconds of
+  frames; the runner's frame loop takes them oldest first and estimates on every one. When the
+  buffer is full the oldest frame goes: counted, and logged as an /events warning with its time.
+  Its sequence number is missing downstream, so the runner's own drop count includes it.
+- Everything the frame loop logs goes through a bounded queue to a writer thread that calls the
+  Recorder; MCAP's zstd compression runs in the Recorder's chunk flush, on that thread. A full
+  queue makes the frame loop wait (the grab buffer keeps filling meanwhile), so no message is lost.
+- Frame intervals over 1.5x nominal (drivers.frame_timing) are counted and logged as stalls, even
+  when no frame number is missing.
+
+The counters (CaptureCounters) are what a verdict reads. A run on a virtual clock keeps the direct
+path: there is no real time to keep up with, and its log and estimates stay bit for bit the same.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+from collections import deque
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+from drivers.frame_timing import StallDetector
+from drivers.interfaces import Camera, CameraError, Frame
+
+BUFFER_SECONDS = 2.0  # s of frames between the grab thread and the frame loop
+QUEUE_SECONDS = 2.0  # s of frame loop output (a few messages a frame) before the loop waits
+MESSAGES_PER_FRAME = 8  # image, annotations, features, estimate, expected, stage samples
+JOIN_TIMEOUT = 5.0  # s to wait for the grab thread (a camera's own grab timeout is shorter)
+
+
+@dataclass
+class CaptureCounters:
+    """What the capture path saw; `decoupled` False: the direct path of a virtual-clock run."""
+
+    decoupled: bool = False
+    buffer_frames: int = 0  # capacity of the grab buffer
+    frames: int = 0  # frames the camera delivered
+    dropped: int = 0  # frames the full buffer lost
+    stalls: int = 0  # frame intervals over 1.5x nominal
+    stalls_without_missing: int = 0  # of those, with every frame number present
+    longest_stall_s: float = 0.0
+    max_buffered: int = 0  # deepest the grab buffer got
+    write_waits: int = 0  # times the frame loop waited for the writer's queue
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class BufferedCamera:
+    """A Camera whose frames a grab thread has already taken; grab() hands them on oldest first."""
+
+    def __init__(self, camera: Camera, counters: CaptureCounters, buffer_s: float,
+                 warn: Callable[[float, str], None]):
+        """warn(t, message): a warning at camera time t (s, the rig clock)."""
+        self.camera = camera
+        self.name, self.width, self.height, self.fps = camera.name, camera.width, camera.height, camera.fps
+        nominal = 1.0 / camera.fps if camera.fps and camera.fps > 0 else None
+        self._counters = counters
+        counters.buffer_frames = max(2, int(round(buffer_s * (camera.fps or 30.0))))
+        self._frames: deque[Frame] = deque()
+        self._ready = threading.Condition()
+        self._stalls = StallDetector(nominal) if nominal else None
+        self._warn = warn
+        self._done = False  # end of stream, or a camera error in _failure
+        self._failure: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._grab_loop, daemon=True, name=f"grab {camera.name}")
+
+    def __getattr__(self, name: str) -> Any:  # describe(), trigger, ... of the camera itself
+        return getattr(self.camera, name)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _grab_loop(self) -> None:
+        counters = self._counters
+        try:
+            while not self._stop.is_set():
+                frame = self.camera.grab()
+                if frame is None:
+                    break
+                counters.frames += 1
+                self._check_interval(frame)
+                with self._ready:
+                    if len(self._frames) >= counters.buffer_frames:
+                        lost = self._frames.popleft()
+                        counters.dropped += 1
+                        self._warn(lost.t, f"capture buffer full ({counters.buffer_frames} frames): "
+                                           f"frame seq {lost.seq} dropped")
+                    self._frames.append(frame)
+                    counters.max_buffered = max(counters.max_buffered, len(self._frames))
+                    self._ready.notify()
+        except BaseException as exc:  # a camera fault reaches the frame loop after the frames before it
+            self._failure = exc
+        finally:
+            with self._ready:
+                self._done = True
+                self._ready.notify_all()
+
+    def _check_interval(self, frame: Frame) -> None:
+        if self._stalls is None:
+            return
+        stall = self._stalls.update(frame.t, frame.seq)
+        if stall is None:
+            return
+        counters = self._counters
+        counters.stalls += 1
+        counters.stalls_without_missing += stall.missing == 0
+        counters.longest_stall_s = max(counters.longest_stall_s, stall.interval)
+        self._warn(frame.t, f"frame interval {stall.interval * 1e3:.1f} ms before seq {frame.seq} "
+                            f"({stall.missing} frame number(s) missing)")
+
+    def grab(self, timeout: float = 2.0) -> Frame | None:
+        """The oldest buffered frame; None at the end of the stream; the camera's error after the
+        frames it delivered before it; CameraError if none comes within timeout."""
+        with self._ready:
+            if not self._ready.wait_for(lambda: self._frames or self._done, timeout):
+                raise CameraError(f"{self.name}: no frame within {timeout:g} s")
+            if self._frames:
+                return self._frames.popleft()
+        if self._failure is not None:
+            raise self._failure
+        return None
+
+    def open(self) -> None:
+        """Opened by the runner before the capture path starts."""
+
+    def close(self) -> None:
+        """End the grab thread (the runner closes the camera itself)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(JOIN_TIMEOUT)
+
+
+class QueuedRecorder:
+    """The Recorder's message methods, queued for a writer thread; errors surface on the next call.
+
+    Small arguments (arrays of points, dicts of parameters) are copied when queued, so a caller may
+    reuse its buffers; frame images are passed as they are (every camera hands out a new array)."""
+
+    def __init__(self, recorder, counters: CaptureCounters, maxsize: int):
+        self._recorder = recorder
+        self._counters = counters
+        self._queue: queue.Queue = queue.Queue(maxsize=maxsize)
+        self._failure: BaseException | None = None
+        self._thread = threading.Thread(target=self._write_loop, daemon=True, name="log writer")
+        self._thread.start()
+
+    def __getattr__(self, name: str) -> Callable[..., None]:
+        target = getattr(self._recorder, name)
+        if not callable(target):
+            return target
+
+        def queued(*args: Any, **kwargs: Any) -> None:
+            self._put((name, tuple(map(_owned, args)), {k: _owned(v) for k, v in kwargs.items()}))
+        return queued
+
+    def _put(self, item) -> None:
+        if self._failure is not None:
+            raise RuntimeError(f"log writer failed: {self._failure}") from self._failure
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self._counters.write_waits += 1
+            self._queue.put(item)
+
+    def _write_loop(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self._failure is not None:
+                continue  # drain: the frame loop learns of the failure on its next call
+            name, args, kwargs = item
+            try:
+                getattr(self._recorder, name)(*args, **kwargs)
+            except BaseException as exc:
+                self._failure = exc
+
+    @property
+    def failure(self) -> BaseException | None:
+        return self._failure
+
+    def close(self) -> None:
+        """Write everything queued, then end the writer thread."""
+        self._queue.put(None)
+        self._thread.join()
+
+
+def _owned(value: Any) -> Any:
+    if isinstance(value, np.ndarray) and value.nbytes <= 1 << 16:
+        return value.copy()
+    if isinstance(value, dict):
+        return dict(value)
+    return value
+
+
+@contextmanager
+def capture_path(runner, buffer_s: float = BUFFER_SECONDS) -> Iterator[CaptureCounters]:
+    """Around the runner's frame loop: on a real-time clock, runner.camera and runner.recorder are
+    the buffered camera and the queued recorder while it runs. runner.capture holds the counters
+    (also written as the `capture_path` metadata record of a decoupled run)."""
+    counters = runner.capture = CaptureCounters()
+    if runner.clock.is_virtual:
+        yield counters
+        return
+    counters.decoupled = True
+    camera, recorder = runner.camera, runner.recorder
+    fps = camera.fps if camera.fps and camera.fps > 0 else 30.0
+    writer = QueuedRecorder(recorder, counters, max(64, int(QUEUE_SECONDS * fps * MESSAGES_PER_FRAME)))
+    buffered = BufferedCamera(camera, counters, buffer_s,
+                              lambda t, message: writer.event(runner.run_time(t), "warning", message))
+    runner.camera, runner.recorder = buffered, writer
+    buffered.start()
+    failed = False
+    try:
+        yield counters
+    except BaseException:
+        failed = True
+        try:
+            runner.stage.stop()  # first, before the threads are waited for
+        except Exception:
+            pass  # the runner stops it again and logs why that failed
+        raise
+    finally:
+        buffered.close()
+        runner.camera, runner.recorder = camera, recorder
+        writer.close()
+        if writer.failure is not None and not failed:
+            raise RuntimeError(f"log writer failed: {writer.failure}") from writer.failure
+        try:
+            recorder.metadata("capture_path", counters.as_dict())
+        except Exception:
+            pass  # a closed or failed log: the runner reports that

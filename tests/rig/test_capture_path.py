@@ -1,0 +1,104 @@
+"""rig.run.capture: the grab buffer hands frames on in order, counts and reports what it drops and
+every stall, passes a camera's error on after the frames before it; the queued recorder writes in
+call order and surfaces a write failure on the frame loop's next call."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drivers.interfaces import CameraError, Frame
+from rig.run.capture import BufferedCamera, CaptureCounters, QueuedRecorder
+
+
+class ListCamera:
+    """Frames at the given times (30 fps nominal), then None or an error."""
+
+    name, width, height, fps = "list", 4, 3, 30.0
+
+    def __init__(self, times, error: Exception | None = None):
+        self._times = list(times)
+        self._error = error
+        self.grabs = 0
+
+    def grab(self, timeout: float = 2.0):
+        if self.grabs < len(self._times):
+            self.grabs += 1
+            return Frame(np.zeros((3, 4), np.uint8), self._times[self.grabs - 1], self.grabs - 1)
+        if self._error is not None:
+            raise self._error
+        return None
+
+    def describe(self) -> dict:
+        return {"driver": "list"}
+
+
+def drained(camera, buffer_s: float):
+    counters, warnings = CaptureCounters(), []
+    buffered = BufferedCamera(camera, counters, buffer_s, lambda t, message: warnings.append((t, message)))
+    buffered.start()
+    buffered._thread.join(5.0)  # every frame is in (or past) the buffer before the loop takes one
+    return buffered, counters, warnings
+
+
+def test_overflow_drops_the_oldest_frames_and_says_when():
+    camera = ListCamera(np.arange(100) / 30.0)
+    buffered, counters, warnings = drained(camera, buffer_s=1.0)  # 30 frames
+    seqs = []
+    while (frame := buffered.grab(timeout=1.0)) is not None:
+        seqs.append(frame.seq)
+    assert seqs == list(range(70, 100))
+    assert counters.frames == 100 and counters.dropped == 70 and counters.buffer_frames == 30
+    assert [t for t, _ in warnings] == pytest.approx(np.arange(70) / 30.0)
+    assert "seq 0 dropped" in warnings[0][1] and buffered.describe() == {"driver": "list"}
+
+
+def test_stalls_are_counted_with_and_without_missing_numbers():
+    times = [0.0, 1 / 30, 2 / 30, 0.2, 0.2 + 1 / 30]
+    buffered, counters, warnings = drained(ListCamera(times), buffer_s=2.0)
+    assert counters.stalls == 1 and counters.stalls_without_missing == 1
+    assert counters.longest_stall_s == pytest.approx(0.2 - 2 / 30)
+    assert "before seq 3" in warnings[0][1]
+
+
+def test_a_camera_error_comes_after_the_frames_delivered_before_it():
+    buffered, _, _ = drained(ListCamera([0.0, 1 / 30], CameraError("unplugged")), buffer_s=1.0)
+    assert buffered.grab(1.0).seq == 0 and buffered.grab(1.0).seq == 1
+    with pytest.raises(CameraError, match="unplugged"):
+        buffered.grab(1.0)
+
+
+class ListRecorder:
+    def __init__(self, fail_on: str | None = None):
+        self.calls = []
+        self.fail_on = fail_on
+
+    def event(self, t, level, message):
+        if message == self.fail_on:
+            raise OSError("disk full")
+        self.calls.append(("event", t, message))
+
+    def features(self, t, seq, points):
+        self.calls.append(("features", t, seq, points))
+
+
+def test_queued_writes_keep_their_order_and_own_their_arguments():
+    recorder = ListRecorder()
+    writer = QueuedRecorder(recorder, CaptureCounters(), maxsize=4)
+    points = np.zeros((2, 2))
+    for k in range(50):
+        points[:] = k  # the caller reuses its buffer
+        writer.features(k / 30.0, k, points)
+        writer.event(k / 30.0, "info", f"frame {k}")
+    writer.close()
+    assert [c[2] for c in recorder.calls if c[0] == "features"] == list(range(50))
+    assert all(np.all(c[3] == c[2]) for c in recorder.calls if c[0] == "features")
+    assert recorder.calls[1] == ("event", 0.0, "frame 0")
+
+
+def test_a_failed_write_surfaces_on_the_next_call():
+    writer = QueuedRecorder(ListRecorder(fail_on="boom"), CaptureCounters(), maxsize=4)
+    writer.event(0.0, "info", "boom")
+    writer.close()
+    assert isinstance(writer.failure, OSError)
+    with pytest.raises(RuntimeError, match="disk full"):
+        writer.event(1.0, "info", "after")
