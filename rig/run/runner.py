@@ -27,6 +27,7 @@ from estimator.trackers.state import TRACKING_LOST
 from rig.core.verdict import flag_bits, flags_of_bits
 from rig.log import outcome as outcomes
 from rig.log.outcome import Outcome
+from rig.run.capture import capture_path
 from rig.run.protocol import LoadedProtocol, as_start_pose, marker_offsets
 from rig.run.safety import check_profile
 
@@ -150,6 +151,7 @@ class Runner:
         self.tp = math.nan  # profile time of the latest frame
         self.stream_ended = False  # the camera ran out of frames before the profile did
         self.outcome: Outcome | None = None
+        self.capture = None  # rig.run.capture.CaptureCounters once the frame loop has run
 
     def run_time(self, clock_t: float) -> float:
         """Clock time -> run time (s since the run began), quantised to the log's nanoseconds so a
@@ -236,7 +238,8 @@ class Runner:
             self.stage.start(self.trajectory, t0_clock)
             recorder.metadata("run", {"profile_start_s": self.t0, "lead_s": LEAD, "tail_s": TAIL})
             self._event("info", "profile started")
-            self._loop(record)
+            with capture_path(self):  # real time: grab and log off the frame loop (rig.run.capture)
+                self._loop(record)
             self._event("info", f"profile finished: {record.frames} frames, {record.dropped} dropped")
             self._end(record, Outcome(outcomes.ABORTED, "the camera stream ended before the profile did")
                       if self.stream_ended else Outcome(outcomes.COMPLETE))
