@@ -441,16 +441,20 @@ def cmd_compare(args) -> int:
         with replacing(args.plot, args.overwrite) as tmp:
             plot_tradeoff(tmp, f"{printable(Path(args.log).name)}: RMSE against lag ({model})", sweeps)
         matched = matched_lag_table(sweeps, results[0].params)
+    shown = results[:len(lineup)]  # the line-up itself; the --plot sweep's variants are not rows
     if args.json:
         print(dumps({"model": model, "frames": frames, "estimators": rows,
-                     "settings": {label: r.settings for label, r in zip(labels, results)}}))
-        return 0
-    table = [["estimator", "param", *METRIC_COLUMNS, "RMSE lag-aligned"]]
-    for label, metrics in rows.items():
+                     "settings": {label: r.settings for label, r in zip(labels, results)},
+                     "verdicts": {label: r.verdict.as_dict() if r.verdict else None
+                                  for label, r in zip(labels, shown)}}))
+        return verdict_code([r.verdict for r in shown])
+    table = [["estimator", "param", *METRIC_COLUMNS, "RMSE lag-aligned", "verdict"]]
+    for (label, metrics), r in zip(rows.items(), shown):
+        verdict = "" if r.verdict is None else "trustworthy" if r.verdict.trustworthy else r.verdict.reasons[0].code
         for param, m in metrics.items():
-            table.append([label, param, *metric_cells(m), fmt(m.get("rmse_aligned"))])
+            table.append([label, param, *metric_cells(m), fmt(m.get("rmse_aligned")), verdict])
         if not metrics:
-            table.append([label, "-", "no expected values", "", "", "", ""])
+            table.append([label, "-", "no expected values", "", "", "", "", verdict])
     print(f"{printable(path)}: {frames} frames, model {model}")
     print(format_table(table, left=2))
     if args.plot:
@@ -458,9 +462,12 @@ def cmd_compare(args) -> int:
         print(matched)
     for note in prepared.notes:
         print(f"note: {printable(note)}")
+    for label, r in zip(labels, shown):
+        if r.verdict is not None and not r.verdict.trustworthy:
+            print(f"{label}: verdict: {r.verdict.line()}")
     if args.plot and not args.quiet:
         print(f"plot: {args.plot}")
-    return 0
+    return verdict_code([r.verdict for r in shown])
 
 
 

@@ -235,3 +235,12 @@ def test_compare_of_a_folder_of_several_logs_says_it_takes_one(run_logs, capsys)
 def test_a_malformed_line_up_is_bad_input(run_logs, capsys, lineup, words):
     assert main(["compare", str(run_logs / "nanocube_circle.mcap"), "--estimators", lineup]) == 2
     assert words in capsys.readouterr().err
+
+
+def test_compare_gives_each_estimator_its_verdict(run_logs, capsys):
+    capsys.readouterr()
+    assert main(["compare", str(run_logs / "nanocube_circle.mcap"), "--estimators", "smo,smo:M=30",
+                 "--jobs", "1"]) == 3  # the gain below the marks' speed: that variant is not trustworthy
+    out = capsys.readouterr().out
+    rows = {line.split()[0]: line.split()[-1] for line in out.splitlines() if line.startswith("smo")}
+    assert rows["smo"] == "trustworthy" and rows["smo:M=30"] == "sliding_lost", out
