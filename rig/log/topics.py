@@ -89,11 +89,12 @@ FEATURES = json_topic(
      "points": {"type": "array",
                 "items": {"type": "array", "items": NUMBER, "minItems": 2, "maxItems": 2},
                 "description": "[x, y] image-plane px (origin at centre, y up); null = lost"},
+     "device_t": {**NUMBER, "description": "the camera's own stamp of the exposure (its clock, s), where it has one"},
      "tracking": {"type": "object",
                   "description": "the tracker's state: tracker, status (locked, reacquired, lost, "
                                  "too_few_points), points, wanted, found, inliers, outliers, score, reason"}},
     "Feature points tracked on one frame",
-    optional=("tracking",),  # logs from before the trackers, and foreign tools, have none
+    optional=("tracking", "device_t"),  # logs from before the trackers, and foreign tools, have none
 )
 ESTIMATE = json_topic(
     "/estimate", "rig.Estimate",

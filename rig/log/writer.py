@@ -223,12 +223,16 @@ class Recorder:
                    "device_t": sample.device_t}
         self._write_json(topics.STAGE_ACTUAL, sample.t, payload)
 
-    def features(self, t: float, seq: int, points: Any, tracking: dict | None = None) -> None:
+    def features(self, t: float, seq: int, points: Any, tracking: dict | None = None,
+                 device_t: float | None = None) -> None:
         """Feature points of frame seq: (N, 2) image-plane px (y up); NaN rows = lost points;
         tracking: the tracker's state of the frame (estimator.trackers.state.TrackState.as_dict)."""
         payload = {"t": t, "seq": int(seq), "points": _points("points", points)}
         if tracking is not None:
             payload["tracking"] = dict(tracking)
+        if device_t is not None:  # the camera's own stamp of the exposure (its clock, s)
+            self._device_ns(device_t)
+            payload["device_t"] = float(device_t)
         self._write_json(topics.FEATURES, t, payload, sequence=seq)
 
     def estimate(self, t: float, seq: int, model: str, estimator: str, params: dict,
@@ -245,13 +249,14 @@ class Recorder:
         self._write_json(topics.EXPECTED, t, payload, sequence=seq)
 
     def frame_results(self, t: float, seq: int, pixel_points: Any, points: Any, model: str, estimator: str,
-                      params: dict, flags: tuple, expected: dict | None, tracking: dict | None = None) -> None:
+                      params: dict, flags: tuple, expected: dict | None, tracking: dict | None = None,
+                      device_t: float | None = None) -> None:
         """Everything a frame gave after its image: annotations (when the pixel positions are
         known), features, the estimate and, where there are expectations, the expected values. The
         one writer of these records, for runs and for re-analyses written as new logs."""
         if pixel_points is not None:
             self.annotations(t, seq, pixel_points)
-        self.features(t, seq, points, tracking)
+        self.features(t, seq, points, tracking, device_t)
         self.estimate(t, seq, model, estimator, params, flags)
         if expected is not None:
             self.expected(t, seq, expected)

@@ -307,7 +307,8 @@ class Runner:
             params = model.params
             expected_d = dict(zip(params, map(float, expected)))
             rec.frame_results(t, frame.seq, self.calibration.to_pixels(points), points, model.name,
-                              self.estimator.name, estimate.params, flags, expected_d, state.as_dict())
+                              self.estimator.name, estimate.params, flags, expected_d, state.as_dict(),
+                              frame.device_t)
 
             record.add(tp, [estimate.params[p] for p in params], expected, points, flags, frame.seq)
             if self.progress is not None:  # live comparison on the progress line

@@ -266,6 +266,7 @@ def test_rig_run_logs_the_pylon_frames_their_counter_and_the_camera(protocol, ma
         frames = list(reader.frames())
         camera = reader.metadata()["hardware"]["camera"]
         events = [m["message"] for _, m in reader.messages("/events")]
+        device_t = [m.get("device_t") for _, m in reader.messages("/features")]
     assert camera["driver"] == "pylon" and camera["model"] == "Emulation"
     assert camera["roi"][2:] == [96, 72] and camera["fps"] == 20.0 and camera["exposure_s"] == 1e-3
     assert "clock_offset" in camera and camera["timestamps"]["tick_hz"] == 1e9
@@ -273,9 +274,10 @@ def test_rig_run_logs_the_pylon_frames_their_counter_and_the_camera(protocol, ma
     assert len(frames) == pytest.approx(duration * 20, abs=3)
     seqs = [f.seq for f in frames]
     assert seqs == sorted(set(seqs))
-    # publish_time is the exposure's wall time, as log_time: the camera's stamp is in f.t (mapped by
-    # the driver's clock offset), the raw ticks are no longer logged
+    # publish_time is the exposure's wall time, as log_time (f.t, mapped by the driver's clock
+    # offset); the camera's own stamp of each exposure is in its /features record
     assert all(f.device_t is None for f in frames)
+    assert len(device_t) == len(frames) and all(d is not None for d in device_t) and np.all(np.diff(device_t) > 0)
     assert all(f.image.shape == (72, 96) for f in frames)
     assert not any("dropped before seq" in e for e in events), events
 

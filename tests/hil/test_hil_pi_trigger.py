@@ -33,7 +33,8 @@ def test_triggered_exposures_are_the_controllers_edges(tmp_path, mode):
     controller_t = edges[:, 1]
     with LogReader(out) as r:
         start = r.metadata()["run"]["profile_start_s"]
-        frames = [(f.t, f.device_t, f.seq) for f in r.frames()]
+        device_of = {m["seq"]: m.get("device_t") for _, m in r.messages("/features")}  # the edge's own time
+        frames = [(f.t, device_of[f.seq], f.seq) for f in r.frames()]
         est = [(t - start, m["params"]) for t, m in r.messages("/estimate")]
         exp = [(t - start, m["params"]) for t, m in r.messages("/expected")]
     t, device_t, seq = (np.array(c) for c in zip(*frames))

@@ -4,9 +4,10 @@ each probe is measured alone)."""
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
+
+from child_measure import measure
 
 ROOT = Path(__file__).resolve().parents[2]
 SECONDS, MEGABYTES = 10.0, 400.0  # generous bounds: a bounded read takes a fraction of these
@@ -44,14 +45,6 @@ result["info_out"] = out.getvalue()
 print(json.dumps(result))
 """
 
-MEASURE = """
-import json, resource, subprocess, sys, time
-start = time.monotonic()
-child = subprocess.run(sys.argv[1:], capture_output=True, text=True, timeout=120)
-usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-print(json.dumps({"rc": child.returncode, "out": child.stdout, "err": child.stderr,
-                  "seconds": time.monotonic() - start, "mb": usage.ru_maxrss / 1024}))
-"""
 
 MEASURED: dict[str, tuple[float, float]] = {}  # case -> (s, MB), printed at the end of the session
 
@@ -60,10 +53,7 @@ def probe(path: Path, case: str) -> dict:
     """The probe's result for the log at path, after checking it ended cleanly (no traceback,
     exit 0, one line on stderr at most for `rig info`'s error) within the bounds."""
     script = PROBE.format(root=str(ROOT))
-    run = subprocess.run([sys.executable, "-c", MEASURE, sys.executable, "-c", script, str(path)],
-                         capture_output=True, text=True, timeout=180)
-    assert run.returncode == 0, run.stderr
-    measured = json.loads(run.stdout)
+    measured = measure([sys.executable, "-c", script, str(path)])
     MEASURED[case] = (measured["seconds"], measured["mb"])
     assert "Traceback" not in measured["err"], measured["err"]
     assert measured["rc"] == 0, measured["err"]

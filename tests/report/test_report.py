@@ -182,7 +182,9 @@ def test_report_is_self_contained_html_with_every_section(translation_report, tr
     # calibration and settings
     assert "from the log" in plain and "159.5, 119.5" in plain and "0.5 um per px" in plain
     assert "tau_p 0.1" in plain and "substeps 200" in plain
-    assert "none: no frames lost" in plain
+    notes = plain[plain.index("Notes"):plain.index("Estimator settings")]
+    assert "tracker auto chose tip" in notes  # the demo protocol images the tip; nothing was lost
+    assert not any(word in notes for word in ("dropped", "stall", "lost on", "reordered")), notes
 
 
 def test_report_metrics_are_those_of_analyze_json(translation_report, translation_log, capsys):

@@ -3,7 +3,6 @@ file (without --overwrite), a run's log is claimed exclusively, and hostile sett
 camera options are refused in one line (exit 2) before anything moves, within bounded time and
 memory (the hostile cases run in a child process, measured)."""
 import hashlib
-import json
 import os
 import subprocess
 import sys
@@ -13,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from child_measure import measure
 from rig.cli.main import main
 from rig.core.files import LogFile, OutputError, replacing, safe_name
 from rig.log.reader import LogReader
@@ -23,22 +23,12 @@ PROTOCOLS = ROOT / "protocols"
 TRANSLATION = PROTOCOLS / "nanocube_translation_x.py"
 SECONDS, MEGABYTES = 30.0, 600.0  # generous: a refusal takes a fraction of these (rig's imports included)
 
-MEASURE = """
-import json, resource, subprocess, sys, time
-start = time.monotonic()
-child = subprocess.run(sys.argv[1:], capture_output=True, text=True, timeout=120)
-usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-print(json.dumps({"rc": child.returncode, "out": child.stdout, "err": child.stderr,
-                  "seconds": time.monotonic() - start, "mb": usage.ru_maxrss / 1024}))
-"""
 MEASURED: dict[str, tuple[float, float]] = {}
 
 
 def measured(case: str, *args: str, cwd: Path = ROOT) -> dict:
     """`rig ARGS` in a child process: exit code, output, wall time and peak RSS, within the bounds."""
-    run = subprocess.run([sys.executable, "-c", MEASURE, sys.executable, "-m", "rig.cli", *args],
-                         capture_output=True, text=True, timeout=180, cwd=cwd)
-    result = json.loads(run.stdout)
+    result = measure([sys.executable, "-m", "rig.cli", *args], cwd=cwd)
     MEASURED[case] = (result["seconds"], result["mb"])
     print(f"{case}: {result['seconds']:.2f} s, {result['mb']:.0f} MB: {result['err'].strip()}")
     assert "Traceback" not in result["err"], result["err"]
