@@ -24,6 +24,8 @@ LIVE_TOPICS: tuple[Topic, ...] = (
 BACKLOG = 256  # messages queued per client before its oldest are dropped
 
 
+STOP_WAIT = 1.0  # s a closing server waits for its clients to say goodbye
+
 class _Clients:
     """Counts the connected clients from the server's subscribe callbacks (its own thread)."""
 
@@ -80,9 +82,13 @@ class LiveServer:
             channel.log(data, log_time=log_ns)
 
     def close(self) -> None:
+        """Stop serving. The SDK's stop() waits for each client's close handshake, which a stalled
+        client never sends: it gets STOP_WAIT s on a thread of its own, then the command goes on."""
         for channel in self._channels.values():
             channel.close()
-        self._server.stop()
+        stopping = threading.Thread(target=self._server.stop, name="live-stop", daemon=True)
+        stopping.start()
+        stopping.join(STOP_WAIT)
 
     def _channel(self, topic: Topic) -> Channel:
         schema = Schema(name=topic.schema_name, encoding=topic.schema_encoding, data=topic.schema_data)

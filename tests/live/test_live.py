@@ -4,6 +4,7 @@ they run; a client that never reads costs the log nothing; bad --live input exit
 from __future__ import annotations
 
 import json
+import time
 import socket
 
 import numpy as np
@@ -119,7 +120,10 @@ def test_a_client_that_never_reads_costs_the_log_nothing(tmp_path, rigs):
     try:
         client.advertised(TOPICS)
         client.subscribe()  # ... and never reads again: ~9 MB/s of images pile up against it
+        subscribed = time.monotonic()
         assert rig.finish() == 0, "".join(rig.err)
+        # a ~3.5 s run: nor does the stalled client hold rig at the end (the SDK's stop() waited for it ~45 s)
+        assert time.monotonic() - subscribed < 30.0
     finally:
         client.close()
     images, seqs, estimates = _frames(out)
