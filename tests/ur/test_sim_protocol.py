@@ -12,7 +12,7 @@ import pytest
 import rtde_control
 import rtde_receive
 
-from ur_helpers import wait_for
+from ur_helpers import RawRTDE, wait_for
 from simulators.ur_sim import kinematics
 
 # What ur_rtde 1.6.5's RTDEReceiveInterface asks a 5.11 controller for by default (58 names)
@@ -30,34 +30,6 @@ DEFAULT_RECEIVE = (
 
 def rotation(pose) -> np.ndarray:
     return kinematics.rotvec_to_matrix(pose[3:])
-
-
-class RawRTDE:
-    """A minimal RTDE client on a plain socket, to look at the controller's exact replies."""
-
-    def __init__(self, host: str) -> None:
-        self.sock = socket.create_connection((host, 30004), timeout=2.0)
-
-    def request(self, kind: str, payload: bytes = b"") -> bytes:
-        self.sock.sendall(struct.pack(">HB", len(payload) + 3, ord(kind)) + payload)
-        return self.receive(kind)
-
-    def receive(self, kind: str) -> bytes:
-        size, got = struct.unpack(">HB", self._exact(3))
-        body = self._exact(size - 3)
-        assert chr(got) == kind
-        return body
-
-    def _exact(self, n: int) -> bytes:
-        data = b""
-        while len(data) < n:
-            chunk = self.sock.recv(n - len(data))
-            assert chunk, "controller closed the connection"
-            data += chunk
-        return data
-
-    def close(self) -> None:
-        self.sock.close()
 
 
 @pytest.fixture

@@ -20,6 +20,7 @@ from simulators.ur_sim.controller import MAX_CONNECTIONS
 from simulators.ur_sim.dashboard import MAX_LINE
 from simulators.ur_sim.process import URSimulatorProcess
 from simulators.ur_sim.rtde import MAX_OUTPUT_FIELDS, MAX_OUTPUT_RECIPES, OUTPUT_TYPES
+from ur_helpers import RawRTDE, packet
 
 PROMPT = 1.0  # s, generous bound for one dashboard answer while an abuser misbehaves
 MEMORY_MB = 200  # peak resident memory allowed to the simulator process
@@ -35,10 +36,6 @@ def status_mb(pid: int, field: str) -> float:
     raise KeyError(field)
 
 
-def packet(kind: str, payload: bytes = b"") -> bytes:
-    return struct.pack(">HB", len(payload) + 3, ord(kind)) + payload
-
-
 def closed_by_peer(sock: socket.socket, timeout: float = 3.0) -> bool:
     """True if the simulator closes the connection (reading and discarding whatever comes first)."""
     sock.settimeout(timeout)
@@ -52,43 +49,12 @@ def closed_by_peer(sock: socket.socket, timeout: float = 3.0) -> bool:
         return True
 
 
-class Rtde:
-    """A raw RTDE client on a plain socket (exact bytes, no ur_rtde)."""
-
-    def __init__(self, host: str) -> None:
-        self.sock = socket.create_connection((host, 30004), timeout=5.0)
-
-    def request(self, kind: str, payload: bytes = b"") -> bytes:
-        self.sock.sendall(packet(kind, payload))
-        return self.receive(kind)
-
-    def receive(self, kind: str | None = None) -> bytes:
-        size, got = struct.unpack(">HB", self._exact(3))
-        body = self._exact(size - 3)
-        assert kind is None or chr(got) == kind
-        return body
-
-    def setup_outputs(self, names: list[str], frequency: float = 500.0) -> int:
-        return self.request("O", struct.pack(">d", frequency) + ",".join(names).encode())[0]
-
-    def _exact(self, n: int) -> bytes:
-        data = b""
-        while len(data) < n:
-            chunk = self.sock.recv(n - len(data))
-            assert chunk, "controller closed the connection"
-            data += chunk
-        return data
-
-    def close(self) -> None:
-        self.sock.close()
-
-
 class Watcher(threading.Thread):
     """Streams `timestamp` at 500 Hz: the controller clock rate and the longest gap between packets."""
 
     def __init__(self, host: str) -> None:
         super().__init__(daemon=True)
-        self.rtde = Rtde(host)
+        self.rtde = RawRTDE(host, timeout=5.0)
         self.rtde.request("V", struct.pack(">H", 2))
         assert self.rtde.setup_outputs(["timestamp"]) == 1
         self.rtde.request("S")
@@ -189,7 +155,7 @@ def abused(tmp_path):
 
 def test_output_recipes_are_capped_and_the_clock_keeps_real_time(abused):
     names = list(OUTPUT_TYPES)
-    abuser = Rtde(abused.host)
+    abuser = RawRTDE(abused.host, timeout=5.0)
     abuser.request("V", struct.pack(">H", 2))
     per_recipe = MAX_OUTPUT_FIELDS // MAX_OUTPUT_RECIPES
     ids = [abuser.setup_outputs([names[(i * per_recipe + j) % len(names)] for j in range(per_recipe)])
@@ -242,7 +208,7 @@ def test_a_short_packet_closes_its_connection_with_one_log_line(abused, what):
 
 
 def test_odd_packets_that_keep_framing_are_ignored(abused):
-    rtde = Rtde(abused.host)
+    rtde = RawRTDE(abused.host, timeout=5.0)
     rtde.sock.sendall(packet("U", b"\x07" + b"\x00" * 3) * 100 + packet("Z", b"junk") * 100 + packet("U"))
     assert rtde.request("V", struct.pack(">H", 2)) == b"\x01"  # still served, in order
     abused.keeps_time(1.0)
