@@ -64,7 +64,8 @@ def sigint_is_left_as_found():
 # process pools and Dask clusters, the browser, and the long accuracy grids
 SLOW_FOLDERS = {"hil", "ur", "pi", "live"}
 SLOW_MODULES = {"test_pylon_camera.py", "test_trackers_accuracy.py", "test_offline_batch.py", "test_progress.py",
-                "test_report.py", "test_log_hostile.py", "test_executors.py", "test_sigkill.py"}
+                "test_report.py", "test_log_hostile.py", "test_executors.py", "test_sigkill.py",
+                "test_inputs_outputs.py", "test_foreign_real_scenes.py", "test_verdict.py"}
 
 
 def pytest_collection_modifyitems(config, items):
