@@ -60,3 +60,33 @@ def test_ur_controller_killed_mid_run_exits_1_with_a_readable_log(ur_sim, tmp_pa
         frames = sum(1 for _ in r.frames())
         events = [m.get("message", "") for _, m in r.messages("/events")]
     assert frames > 10 and any("aborted" in e for e in events)
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("signame", ["SIGHUP", "SIGQUIT", "SIGTERM"])
+def test_a_terminating_signal_during_a_ur_run_stops_the_arm(ur_sim, tmp_path, rig_process, signame):
+    """A closed terminal (SIGHUP), Ctrl-\\ (SIGQUIT) or kill (SIGTERM) mid-run: exit 130, the log
+    closed with its footer, and the controller reports the arm still a second later."""
+    import signal
+    import time
+
+    import rtde_receive
+
+    out = tmp_path / f"{signame}.mcap"
+    run = _run(rig_process, ur_sim.host, out)
+    run.wait_for_log(out, 1_000_000)
+    watch = rtde_receive.RTDEReceiveInterface(ur_sim.host, 500.0, ["actual_TCP_pose", "actual_TCP_speed"])
+    try:
+        run.proc.send_signal(getattr(signal, signame))
+        code, stderr = run.finish()
+        assert code == 130, stderr
+        first = np.array(watch.getActualTCPPose())
+        time.sleep(1.0)
+        again = np.array(watch.getActualTCPPose())
+        assert np.allclose(watch.getActualTCPSpeed(), 0.0, atol=1e-6)
+        assert np.max(np.abs(again[:3] - first[:3])) < 1e-5  # m: standing still
+    finally:
+        watch.disconnect()
+    with LogReader(out) as r:
+        assert r.complete and sum(1 for _ in r.frames()) > 10
+        assert r.metadata()["outcome"]["status"] == "interrupted"
