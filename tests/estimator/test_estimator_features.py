@@ -100,7 +100,7 @@ def test_rendered_counter_clockwise_rotation_gives_positive_omega():
 
 
 def test_rendered_rigid_motion_end_to_end():
-    """estimator-findings.md's second scenario: two r = 4 px marks at ~30 px, omega 2, b (1.5, -0.9),
+    """The thesis-simulation findings' second scenario (docs/findings.md): two r = 4 px marks at ~30 px, omega 2, b (1.5, -0.9),
     30 fps, frames rendered with noise, features by roi_centroid; RMSE of omega after 1 s.
 
     Measured (findings in brackets): smo M = 100 boxcar 0.0029 (0.0056), the thesis output 0.095

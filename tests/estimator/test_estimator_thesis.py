@@ -74,7 +74,7 @@ def test_thesis_case_rmse(data, case, estimator, thesis_output):
 
 
 def test_noisy_rotation_tradeoff():
-    """estimator-findings.md scenario: 30 fps, noise 0.05 px, omega 2, b (0.5, -0.3), 5 seeds.
+    """The thesis-simulation scenario (docs/findings.md): 30 fps, noise 0.05 px, omega 2, b (0.5, -0.3), 5 seeds.
 
     Measured mean RMSE of omega (findings in brackets): smo thesis output 0.122 (0.121), smo
     default (boxcar) 0.056, smo tau_p = 0.1 0.022 (0.023), fdls 0.176 (0.178), kalman q = 0.01
