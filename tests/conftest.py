@@ -73,3 +73,19 @@ def pytest_collection_modifyitems(config, items):
         path = item.path
         if path.parent.name in SLOW_FOLDERS or path.name in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)
+
+
+@pytest.fixture
+def opened_stages(monkeypatch) -> list:
+    """Every stage drivers.registry.open_stage makes during the test, to check nothing moved them."""
+    import drivers.registry
+
+    made: list = []
+    real = drivers.registry.open_stage
+
+    def spy(*args, **kwargs):
+        made.append(real(*args, **kwargs))
+        return made[-1]
+
+    monkeypatch.setattr(drivers.registry, "open_stage", spy)
+    return made

@@ -12,7 +12,6 @@ import pytest
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
-import drivers.registry
 from foxglove_ws_client import FoxgloveClient
 from live_rig import Rig, write_protocol
 from rig.cli.main import main
@@ -141,15 +140,8 @@ def _one_line_error(capsys, argv, needle):
     assert len(err) == 1 and needle in err[0], err
 
 
-def test_bad_live_addresses_exit_2_before_anything_moves(tmp_path, capsys, monkeypatch):
-    made = []
-    real = drivers.registry.open_stage
-
-    def spy(*a, **k):
-        made.append(real(*a, **k))
-        return made[-1]
-
-    monkeypatch.setattr(drivers.registry, "open_stage", spy)
+def test_bad_live_addresses_exit_2_before_anything_moves(tmp_path, capsys, opened_stages):
+    made = opened_stages
     protocol = str(write_protocol(tmp_path))
     out = tmp_path / "x.mcap"
     taken = socket.socket()

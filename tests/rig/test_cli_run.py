@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import drivers.registry
 from rig.cli.main import main
 from rig.log.reader import LogReader
 
@@ -126,15 +125,8 @@ def _one_line_error(capsys, code, argv, needle):
     return err[0]
 
 
-def test_bad_input_exits_2_and_moves_nothing(tmp_path, capsys, monkeypatch):
-    made = []
-    real = drivers.registry.open_stage
-
-    def spy(*a, **k):
-        made.append(real(*a, **k))
-        return made[-1]
-
-    monkeypatch.setattr(drivers.registry, "open_stage", spy)
+def test_bad_input_exits_2_and_moves_nothing(tmp_path, capsys, opened_stages):
+    made = opened_stages
     out = tmp_path / "x.mcap"
     _one_line_error(capsys, 2, ["run", str(tmp_path / "missing.py"), "--out", str(out)], "no such protocol file")
     broken = tmp_path / "broken.py"
