@@ -65,10 +65,22 @@ def demo() -> int:
 
 
 def test() -> int:
+    """The suite in two lanes: what may share the machine on every core (pytest-xdist), then, alone, the
+    tests whose timing assumes an idle machine (marked serial in tests/conftest.py). Given test paths,
+    -k or -m, or on one core, one plain pytest run."""
     args = sys.argv[2:]
-    if "--quick" in args:  # the tests not marked slow (real-time runs, simulators, pools, browsers)
-        args = [a for a in args if a != "--quick"] + ["-m", "not slow"]
-    return run(str(PY), "-m", "pytest", *args)
+    quick = "--quick" in args
+    args = [a for a in args if a != "--quick"]
+    pytest = [str(PY), "-m", "pytest"]
+    cores = len(os.sched_getaffinity(0))
+    if cores < 2 or any(not a.startswith("-") or a in ("-k", "-m") for a in args):
+        return run(*pytest, *args, *(["-m", "not slow"] if quick else []))
+    only = "not slow and " if quick else ""
+    shared = run(*pytest, "-n", str(cores), "--dist", "loadfile", "-m", f"{only}not serial", *args)
+    alone = run(*pytest, "-m", f"{only}serial", *args)
+    no_tests = 5  # pytest's exit code when a lane selects nothing
+    codes = [c for c in (shared, alone) if c not in (0, no_tests)]
+    return codes[0] if codes else 0
 
 
 def bench() -> int:

@@ -68,11 +68,21 @@ SLOW_MODULES = {"test_pylon_camera.py", "test_trackers_accuracy.py", "test_offli
                 "test_inputs_outputs.py", "test_foreign_real_scenes.py", "test_verdict.py"}
 
 
+# what `python3 dev.py test` runs alone, after the rest has run on every core: real time against the
+# simulators, signals, process pools and cameras, whose timing bounds assume an otherwise idle machine
+SERIAL_FOLDERS = {"hil", "ur", "pi", "live", "camera"}
+SERIAL_MODULES = {"test_cli_run.py", "test_verdict.py", "test_inputs_outputs.py", "test_cli_models.py",
+                  "test_capture_path.py", "test_log_crash.py", "test_offline_batch.py", "test_progress.py",
+                  "test_executors.py", "test_campaign.py", "test_sim_rig.py"}
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         path = item.path
         if path.parent.name in SLOW_FOLDERS or path.name in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)
+        if path.parent.name in SERIAL_FOLDERS or path.name in SERIAL_MODULES:
+            item.add_marker(pytest.mark.serial)
 
 
 @pytest.fixture
