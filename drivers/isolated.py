@@ -13,6 +13,11 @@ into the driver's stop(), so it stays immediate and safe from a signal handler e
 call is waiting (a multiprocessing.Event is not: its set() waits for the waiter, forever if the
 child died waiting).
 
+Stage-triggered frames. arm_trigger() arms the driver's trigger in the child, whose schedule
+(drivers.trigger) is observed edge by edge; a thread there sends each edge as it comes over a
+third pipe, and a thread here adds it to the schedule the camera holds, so an edge reaches the
+camera without waiting for the next call. The pipe's end (the child gone) ends the schedule.
+
 Signals. The child shares the rig's process group, so a Ctrl-C, a closed terminal (SIGHUP) or
 the quit key (SIGQUIT) reach it too: it ignores them, as they belong to the rig, which stops the stage
 and closes it through the pipe. SIGTERM (multiprocessing's terminate(), a kill of the group)
@@ -29,13 +34,28 @@ import threading
 from typing import Any, Sequence
 
 from drivers.interfaces import Clock, LimitError, StageError, StageLimits, StageSample, Trajectory
+from drivers.trigger import TriggerSchedule
 
 CALL_TIMEOUT = 10.0  # s, for calls that only talk to the driver (poll, actual, limits, ...)
 CONNECT_TIMEOUT = 60.0  # s, connect includes the driver's own connection timeouts
 _ERRORS = {"LimitError": LimitError, "StageError": StageError}
 
 
-def _serve(conn, stop_requests, module: str, cls: str, args: tuple, kwargs: dict) -> None:
+def _forward_edges(schedule: TriggerSchedule, edges) -> None:
+    """The child's half of a trigger: its begin, every edge, then its end, over the edges pipe."""
+    try:
+        schedule.wait(None)
+        edges.send(("begin", schedule.period))
+        k = 0
+        while (edge := schedule.edge(k)) is not None:
+            edges.send(("edge", *edge))
+            k += 1
+        edges.send(("end",))
+    except OSError:
+        pass  # the rig is gone
+
+
+def _serve(conn, stop_requests, edges, module: str, cls: str, args: tuple, kwargs: dict) -> None:
     """The child: build the driver on the shared monotonic clock and run calls until close."""
     from drivers.clock import MonotonicClock
 
@@ -76,7 +96,12 @@ def _serve(conn, stop_requests, module: str, cls: str, args: tuple, kwargs: dict
                 closed = method == "close"  # answered, then the child ends (a failed close included)
                 if closed:
                     stage.stop()  # here, not by the stop thread: stop strictly before close
-                reply = ("ok", getattr(stage, method)(*call_args))
+                result = getattr(stage, method)(*call_args)
+                if method == "arm_trigger":  # the schedule stays here; its edges go over their own pipe
+                    threading.Thread(target=_forward_edges, args=(result, edges), name="trigger edges",
+                                     daemon=True).start()
+                    result = None
+                reply = ("ok", result)
             except Exception as error:
                 reply = ("error", type(error).__name__, str(error))
             try:
@@ -103,16 +128,20 @@ class IsolatedStage:
         if clock.is_virtual:
             raise StageError(f"{label}: this driver runs in real time; it needs a real clock, not a virtual one")
         self.name = label
+        self._clock = clock
         context = multiprocessing.get_context("spawn")
         self._conn, child_conn = context.Pipe()
         stop_reader, self._stop_writer = context.Pipe(duplex=False)
+        self._edges, edges_writer = context.Pipe(duplex=False)
+        self._edges_thread: threading.Thread | None = None
         self._process = context.Process(target=_serve, name=f"{label} driver", daemon=True,
-                                        args=(child_conn, stop_reader, module, cls, args, kwargs))
+                                        args=(child_conn, stop_reader, edges_writer, module, cls, args, kwargs))
         self._lock = threading.Lock()
         self._closed = False
         self._process.start()
         child_conn.close()
         stop_reader.close()
+        edges_writer.close()
         self.name = self._reply("start", CONNECT_TIMEOUT)
 
     # -- the Stage interface ---------------------------------------------------------------------
@@ -140,6 +169,29 @@ class IsolatedStage:
     def describe(self) -> dict:
         return self._call("describe")
 
+    def arm_trigger(self, fps: float) -> TriggerSchedule:
+        """The driver's trigger output, armed in the child; its edges arrive here as they happen."""
+        self._call("arm_trigger", fps)
+        schedule = TriggerSchedule(fps)
+        self._edges_thread = threading.Thread(target=self._receive_edges, args=(schedule,), daemon=True,
+                                              name=f"{self.name} trigger edges")
+        self._edges_thread.start()
+        return schedule
+
+    def _receive_edges(self, schedule: TriggerSchedule) -> None:
+        try:
+            while True:
+                kind, *values = self._edges.recv()
+                if kind == "begin":
+                    schedule.begin_observed(values[0])
+                elif kind == "edge":
+                    schedule.add(*values)
+                else:  # every edge of the run is here by now
+                    schedule.end(self._clock.now())
+                    return
+        except (EOFError, OSError):  # the child is gone: no edge will come
+            schedule.end(self._clock.now())
+
     def stop(self) -> None:
         """Immediate and signal-safe: no I/O on the call pipe (see the module docstring)."""
         if not self._closed:
@@ -165,6 +217,9 @@ class IsolatedStage:
                 self._process.join(timeout=5.0)
             self._conn.close()
             self._stop_writer.close()
+            if self._edges_thread is not None:
+                self._edges_thread.join(timeout=1.0)
+            self._edges.close()
 
     # -- the pipe --------------------------------------------------------------------------------
     def _call(self, method: str, *args: Any, timeout: float | None = None) -> Any:

@@ -7,6 +7,10 @@ once the trigger runs, calls begin() with the first edge's host time and the per
 keeps. Edge k is then at host time start + k * period: the controller's own time base mapped to the
 host clock once, so every exposure time is known on the stage's clock and none carries the host's
 grab jitter. device_t of edge k is its controller time since the first edge.
+
+A stage whose edges are not on a fixed grid (drivers.ur: outputs set from the host that land on
+controller cycles) calls begin_observed() instead and add()s each edge once it has seen it; edge(k)
+then waits for edge k to be added.
 """
 from __future__ import annotations
 
@@ -26,7 +30,8 @@ class TriggerSchedule:
         self.count: int | None = None
         self._end = math.inf
         self._ready = threading.Event()
-        self._lock = threading.Lock()
+        self._lock = threading.Condition()
+        self._seen: list[tuple[float, float]] | None = None  # observed edges (begin_observed)
 
     def begin(self, start: float, period: float, count: int | None = None) -> None:
         """The trigger runs: first edge at host time `start`, then every `period` s."""
@@ -34,13 +39,36 @@ class TriggerSchedule:
             raise ValueError(f"trigger period must be > 0 s, got {period!r}")
         with self._lock:
             self.start, self.period, self.count, self._end = float(start), float(period), count, math.inf
+            self._seen = None
         self._ready.set()
+
+    def begin_observed(self, period: float) -> None:
+        """The trigger runs with edges about every `period` s, each to be add()ed once seen."""
+        if not period > 0:
+            raise ValueError(f"trigger period must be > 0 s, got {period!r}")
+        with self._lock:
+            self.start, self.period, self.count, self._end, self._seen = None, float(period), None, math.inf, []
+            self._lock.notify_all()
+        self._ready.set()
+
+    def add(self, host_t: float, device_t: float) -> None:
+        """An observed edge at host time host_t, device_t its controller time since the first edge."""
+        with self._lock:
+            if self._seen is None or self.count is not None or host_t > self._end:
+                return
+            self._seen.append((float(host_t), float(device_t)))
+            if self.start is None:
+                self.start = float(host_t)
+            self._lock.notify_all()
 
     def end(self, t: float) -> None:
         """The trigger stopped at host time t: no edge after it (one that never began has none)."""
         with self._lock:
             self._end = min(self._end, float(t))
-            if self.start is None:
+            if self._seen is not None:
+                self.count = len(self._seen)
+                self._lock.notify_all()
+            elif self.start is None:
                 self.count = 0
                 self.start, self.period = float(t), 1.0
         self._ready.set()
@@ -49,9 +77,15 @@ class TriggerSchedule:
         """True once the trigger has begun (or ended); False after timeout s of real time."""
         return self._ready.wait(timeout)
 
-    def edge(self, k: int) -> tuple[float, float] | None:
-        """(host time, controller time since the first edge) of edge k, None past the last one."""
+    def edge(self, k: int, timeout: float | None = None) -> tuple[float, float] | None:
+        """(host time, controller time since the first edge) of edge k, None past the last one.
+        Observed edges: waits for edge k up to timeout s (None: until the trigger ends), then
+        TimeoutError."""
         with self._lock:
+            if self._seen is not None:
+                if not self._lock.wait_for(lambda: len(self._seen) > k or self.count is not None, timeout):
+                    raise TimeoutError(f"trigger edge {k} not seen within {timeout:g} s")
+                return self._seen[k] if k < len(self._seen) else None
             if self.start is None or self.period is None:
                 raise RuntimeError("trigger schedule asked for an edge before the trigger began")
             device_t = k * self.period
@@ -62,4 +96,6 @@ class TriggerSchedule:
 
     def describe(self) -> dict:
         return {"requested_fps": self.requested_fps, "period_s": self.period,
-                "fps": 1.0 / self.period if self.period else None, "edges": self.count}
+                "fps": 1.0 / self.period if self.period else None,
+                "edges": self.count if self._seen is None else len(self._seen),
+                "edge_times": "observed" if self._seen is not None else "periodic"}

@@ -55,7 +55,7 @@ class SimCamera:
         (drivers.registry.SceneView) of the marks on `stage`, imaging its scene; drop: probability a
         frame is lost, jitter: stamp error (s, 1 sigma), noise: sensor noise (grey levels), stall:
         one pause of S s starting T s after the camera opens (frame numbers go on without a gap);
-        trigger=stage: expose on the stage's trigger output (a stage with arm_trigger, e.g. pi:...)."""
+        trigger=stage: expose on the stage's trigger output (a stage with arm_trigger: pi:..., ur:...)."""
         if target:
             raise SpecError(f"sim camera: takes no target, got {target!r}")
         read = SpecOptions(options, "sim camera")
@@ -82,7 +82,7 @@ class SimCamera:
         if triggered:
             arm = getattr(stage, "arm_trigger", None)
             if arm is None:
-                raise SpecError(f"sim camera: trigger=stage needs a stage with a trigger output (pi:...), "
+                raise SpecError(f"sim camera: trigger=stage needs a stage with a trigger output (pi:..., ur:...), "
                                 f"not {getattr(stage, 'name', stage)!r}")
             trigger = arm(view.fps)
             if getattr(stage, "true_pose", None) is None:  # the report comes after the edge: carry it back
@@ -202,7 +202,10 @@ class SimCamera:
             raise CameraError(f"sim camera: no trigger from the stage within {timeout:g} s")
         while True:
             self._seq += 1
-            edge = self.trigger.edge(self._seq)
+            try:
+                edge = self.trigger.edge(self._seq, timeout)  # observed edges (ur:...) come after the fact
+            except TimeoutError:
+                raise CameraError(f"sim camera: trigger edge {self._seq} not seen within {timeout:g} s") from None
             if edge is None:
                 return None
             t, device_t = edge

@@ -40,6 +40,14 @@ controller's RTDE watchdog (setWatchdog, 2 Hz) and the driver thread writes the 
 at least every 0.1 s (kickWatchdog when it has nothing to send), so the controller stops the
 program within 0.5 s of the last write. Stages still open at interpreter exit are closed.
 
+Stage-triggered frames (arm_trigger, drivers.ur.trigger): standard digital output `trigger_out`
+is set high over RTDE inputs (ur_rtde's RTDEIOInterface) once a frame is due, every whole number
+of controller cycles from the trajectory's t0, and low half a frame later, until stop(). Each
+edge's time is the controller timestamp of the first packet that reports the output high
+(actual_digital_output_bits), read in order from every cycle's packet (drivers.ur.output_stream)
+and mapped to host time with an offset tracker of that stream's own: the schedule
+(drivers.trigger) is observed edge by edge, not a fixed grid.
+
 Limits. check() refuses positions outside the workspace, |v| above max_speed, yaw rates above
 max_yaw_rate, and acceleration the arm cannot give (drivers.ur.limits: the lag of a velocity
 ramp-limited at max_accel, so small velocity steps pass and a yaw step from rest needs a ramp).
@@ -61,9 +69,12 @@ from drivers.clock_offset import OffsetTracker
 from drivers.interfaces import Clock, LimitError, Stage, StageError, StageLimits, StageSample, Trajectory
 from drivers.spec import SpecError, SpecOptions
 from drivers.stage_support import StageSupport
+from drivers.trigger import TriggerSchedule
 from drivers.ur.limits import check_trajectory
+from drivers.ur.output_stream import OutputStream
 from drivers.ur.preflight import preflight
 from drivers.ur.rotations import matrix_to_rotvec, rot_z, rotvec_to_matrix, wrap
+from drivers.ur.trigger import OUTPUTS, OutputTrigger
 
 PROTECTIVE_STOP_BIT = 1 << 2
 EMERGENCY_STOP_BIT = 1 << 7
@@ -123,7 +134,11 @@ class URStage:
     def __init__(self, host: str, clock: Clock, *, frequency: float = 500.0, max_speed: float = 0.25,
                  max_accel: float = 1.0, max_yaw_rate: float = 1.0,
                  workspace: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
-                 base_pose: Sequence[float] | None = None) -> None:
+                 base_pose: Sequence[float] | None = None, trigger_out: int = 0) -> None:
+        """trigger_out: the standard digital output (0..7) arm_trigger fires the camera with."""
+        if trigger_out not in OUTPUTS:
+            raise ValueError(f"URStage: trigger_out must be a standard digital output 0..7, got {trigger_out!r}")
+        self.trigger_out = trigger_out
         self.host = host
         self.clock = clock
         self.frequency = _positive("frequency", frequency)
@@ -148,6 +163,15 @@ class URStage:
 
         self._receive = None
         self._control = None
+        self._io = None  # RTDEIOInterface, only for a trigger output
+        self._trigger: TriggerSchedule | None = None
+        self._pulses: OutputTrigger | None = None
+        self._trigger_on = False  # pulses run (from start() until stop())
+        self._stop_at = math.inf  # host time of the last stop(): no edge after it belongs to the run
+        self._outputs: OutputStream | None = None  # every cycle's output bits, for the edges
+        self._output_offset = OffsetTracker(OFFSET_WINDOW)  # host - controller clock, from that stream
+        self._trigger_lock = threading.Lock()  # pulses: the stream's thread vs start/stop
+        self._trigger_failure: str | None = None
         self._identity: dict = {}
         self._origin = np.zeros(3)
         self._reference = np.eye(3)  # tool orientation at yaw 0
@@ -174,16 +198,21 @@ class URStage:
 
     @classmethod
     def from_spec(cls, target: str, options: dict[str, str], clock: Clock, **_) -> Stage:
-        """`ur:HOST[?frequency=500]` (125 for a CB3), run in a child process (drivers.isolated):
-        ur_rtde's reconnect after a lost link can crash its process, and then only the child dies."""
+        """`ur:HOST[?frequency=500&trigger_out=0]` (frequency 125 for a CB3; trigger_out the standard
+        digital output arm_trigger fires), run in a child process (drivers.isolated): ur_rtde's
+        reconnect after a lost link can crash its process, and then only the child dies."""
         from drivers.isolated import IsolatedStage
 
         if not target:
             raise SpecError("ur stage: give the robot's address, e.g. ur:192.168.1.10")
         read = SpecOptions(options, f"ur:{target}")
         frequency = read.positive("frequency", 500.0)
+        trigger_out = read.integer("trigger_out", 0)
         read.done()
-        return IsolatedStage(f"ur:{target}", clock, cls.__module__, cls.__name__, target, frequency=frequency)
+        if trigger_out not in OUTPUTS:
+            raise SpecError(f"ur:{target}: trigger_out={trigger_out} is not a standard digital output (0..7)")
+        return IsolatedStage(f"ur:{target}", clock, cls.__module__, cls.__name__, target, frequency=frequency,
+                             trigger_out=trigger_out)
 
     # -- connection ----------------------------------------------------------------------------
     def connect(self) -> None:
@@ -213,6 +242,8 @@ class URStage:
         if not self._control.setWatchdog(WATCHDOG_FREQUENCY):
             self._release()
             raise StageError(f"{self.name}: controller refused setWatchdog (control script not running?)")
+        if self._trigger is not None:
+            self._connect_io()
         self._last_send = time.monotonic()
         self._quit, self._stop_requested = False, False
         self._mode, self._plan = _IDLE, None
@@ -224,6 +255,50 @@ class URStage:
         self._thread = threading.Thread(target=self._run, name=f"{self.name} driver", daemon=True)
         self._thread.start()
         _OPEN.add(self)
+
+    def _connect_io(self) -> None:
+        """The RTDE input connection the trigger output is set through; the output starts low."""
+        try:
+            import rtde_io
+
+            self._io = rtde_io.RTDEIOInterface(self.host)
+        except Exception as exc:
+            self._io = None
+            self._release()
+            raise StageError(f"{self.name}: RTDE IO interface (trigger output) failed: {exc}") from None
+        self._io.setStandardDigitalOut(self.trigger_out, False)
+        self._output_offset = OffsetTracker(OFFSET_WINDOW)
+        try:
+            self._outputs = OutputStream(self.host, self.frequency, self._on_outputs, now=self.clock.now)
+        except StageError:
+            self._release()
+            raise
+
+    def _on_outputs(self, device_t: float, bits: int, host_t: float) -> None:
+        """Every controller cycle (the output stream's thread): the edges seen, the level to set."""
+        self._output_offset.add(device_t, host_t)
+        with self._trigger_lock:
+            if not self._trigger_on:
+                return
+            edge = self._pulses.observe(device_t, bits, self._output_offset.offset)
+            if edge is not None:
+                self._trigger.add(*edge)
+            level = self._pulses.command(self.clock.now())
+            if level is not None:
+                try:
+                    self._io.setStandardDigitalOut(self.trigger_out, level)
+                except Exception as exc:  # the link is gone: the driver thread reports it
+                    self._trigger_failure = f"setting digital output {self.trigger_out} failed: {exc}"
+
+    def arm_trigger(self, fps: float) -> TriggerSchedule:
+        """Fire standard digital output `trigger_out` about every 1/fps s (whole controller cycles)
+        from each trajectory's t0 until stop(); the schedule gets each edge once the controller
+        reports it."""
+        self._trigger = TriggerSchedule(fps)
+        self._pulses = OutputTrigger(self.trigger_out, self.period, fps)
+        if self._control is not None and self._io is None:
+            self._connect_io()
+        return self._trigger
 
     def _init_reference(self) -> None:
         """Read ~0.1 s of packets: orientation reference, origin and the initial clock offset."""
@@ -260,8 +335,12 @@ class URStage:
         control, link_ok = self._control, self._link_ok()
         done = threading.Event()
 
+        io = self._io
+
         def teardown() -> None:
             try:
+                if io is not None and link_ok:
+                    io.setStandardDigitalOut(self.trigger_out, False)
                 if control is not None and link_ok:
                     control.speedStop(STOP_DECELERATION)
                     control.stopScript()
@@ -280,13 +359,16 @@ class URStage:
             except Exception:
                 pass  # the link is gone either way
 
+        if self._outputs is not None:
+            self._outputs.close()
+            self._outputs = None
         threads = [threading.Thread(target=disconnect, args=(iface,), name=f"{self.name} disconnect", daemon=True)
-                   for iface in (self._control, self._receive) if iface is not None]
+                   for iface in (self._control, self._receive, self._io) if iface is not None]
         for thread in threads:
             thread.start()
         for thread in threads:
             thread.join(timeout=5.0)
-        self._control = self._receive = None
+        self._control = self._receive = self._io = None
 
     def _link_ok(self) -> bool:
         try:
@@ -394,6 +476,12 @@ class URStage:
                 raise StageError(f"{self.name}: cannot start a trajectory while {self._mode}")
             self._plan = (positions, velocities, float(t[1]), float(t0), duration)
             self._mode = _RUNNING
+        if self._trigger is not None:
+            with self._trigger_lock:
+                self._pulses.reset(float(t0))
+                self._trigger.begin_observed(self._pulses.period)
+                self._stop_at = math.inf
+                self._trigger_on = True
 
     def poll(self) -> list[StageSample]:
         self._support.require(self._control, fault=False)
@@ -413,6 +501,8 @@ class URStage:
 
     def stop(self) -> None:
         """Request an immediate stop; the driver thread sends it within one cycle. No locks taken."""
+        if self._trigger_on:
+            self._stop_at = self.clock.now()
         self._stop_requested = True
 
     def describe(self) -> dict:
@@ -427,6 +517,8 @@ class URStage:
             "base_pose": self.base_pose, "origin": self._origin.tolist(),
             "reference_rotation": matrix_to_rotvec(self._reference),
             "position_gain": POSITION_GAIN, "clock_offset": self._offset.offset if self._offset.known else None,
+            "trigger": ({**self._pulses.describe(), **self._trigger.describe()} if self._trigger is not None
+                        else None),
         }
 
     # -- the driver thread ---------------------------------------------------------------------
@@ -436,6 +528,7 @@ class URStage:
         # whose destructors hold the GIL, until the cyclic GC frees them at a random moment
         if not self._support.fail(error):
             return
+        self._end_trigger(self.clock.now())
         with self._lock:
             self._mode, self._plan = _IDLE, None
             done, self._move_done = self._move_done, None
@@ -498,6 +591,8 @@ class URStage:
 
         if self._stop_requested:
             self._stop_requested = False
+            if self._trigger_on:
+                self._end_trigger(self._stop_at)
             with self._lock:
                 mode, self._mode, self._plan = self._mode, _IDLE, None
                 done, self._move_done = self._move_done, None
@@ -510,6 +605,10 @@ class URStage:
                 done.set()
             return
 
+        if self._trigger_on and self._outputs is not None and self._outputs.failure is not None:
+            raise StageError(f"{self.name}: the RTDE output stream of the trigger ended: {self._outputs.failure}")
+        if self._trigger_on and self._trigger_failure is not None:
+            raise StageError(f"{self.name}: trigger output: {self._trigger_failure}")
         mode = self._mode
         if mode == _RUNNING:
             self._follow(control)
@@ -532,6 +631,19 @@ class URStage:
         if time.monotonic() - self._last_send > KICK_INTERVAL:
             control.kickWatchdog()
             self._last_send = time.monotonic()
+
+    def _end_trigger(self, t: float) -> None:
+        """No more pulses, nor edges after host time t; the output goes low (best effort)."""
+        with self._trigger_lock:
+            if not self._trigger_on:
+                return
+            self._trigger_on = False
+            self._trigger.end(t)
+            try:
+                if self._io is not None and self._io.isConnected():
+                    self._io.setStandardDigitalOut(self.trigger_out, False)
+            except Exception:
+                pass  # the link is gone: the output is the controller's to reset
 
     def _refusal(self, control) -> str:
         """Why the control script refused a command. The control interface saw the reason first;

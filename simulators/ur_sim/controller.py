@@ -7,6 +7,14 @@ simulator starved of CPU runs the missed cycles back to back (each still streame
 would), so the controller clock and the arm keep real time; only a stall over 1 s (SIGSTOP)
 pauses the clock.
 
+Digital outputs an RTDE client sets (standard_digital_output and its mask) change in the cycle after
+the packet arrives, as on the controller, where RTDE inputs are applied once per cycle; that cycle's
+packets report them in actual_digital_output_bits. Every rising edge of a standard output goes to
+`on_output_edge(output, controller timestamp, host monotonic time the cycle was due)`
+(`--trigger-log PATH` writes them down, like `rig sim pi --trigger-log`): the due time is the
+controller clock on the host's, as a real-time controller keeps it; a starved simulator runs
+the cycle later.
+
 Hostile clients cost only themselves: running out of file descriptors pauses accepting briefly
 (never for good), at most MAX_CONNECTIONS clients are served, line and program buffers are
 bounded and scanned once, and a connection whose handler fails is logged in one line and closed.
@@ -130,6 +138,8 @@ class Controller:
         self.speed = self.arm.speed()
         self.in_int_written = [0.0] * 48  # controller time of each input int register's last write
         self.digital_out = 0
+        self._digital_out_last = 0  # as the previous cycle output it
+        self.on_output_edge: Callable[[int, float, float], None] | None = None
         self.analog_out = [0.0, 0.0]
         self.speed_fraction = 1.0
         self.external_wrench = (0.0,) * 6
@@ -432,11 +442,14 @@ class Controller:
             self.emergency_stop_after = None
             self.emergency_stop("injected fault (--emergency-stop-after)")
 
-    def tick(self) -> None:
+    def tick(self, due: float | None = None) -> None:
+        """One cycle; due: the host monotonic time it was due (None: now)."""
         started = time.perf_counter()
+        due = time.monotonic() if due is None else due
         with self.lock:
             self.ticks += 1
             self.timestamp = self.ticks * self.dt
+            self._output_edges(due)
             self._inject_faults()
             if self.script is not None and self.runtime_state == self.PLAYING:
                 if not self.script.cycle():
@@ -464,6 +477,15 @@ class Controller:
                 conn.stream(packet)
         self.execution_time = (time.perf_counter() - started) * 1e3  # ms, like the real field
 
+    def _output_edges(self, now: float) -> None:
+        """Rising edges of the standard digital outputs in this cycle (set since the last one)."""
+        rising = self.digital_out & ~self._digital_out_last & 0xFF
+        self._digital_out_last = self.digital_out
+        if rising and self.on_output_edge is not None:
+            for output in range(8):
+                if rising >> output & 1:
+                    self.on_output_edge(output, self.timestamp, now)
+
     def run(self) -> None:
         """The cycle on an absolute schedule until `stopping` is set."""
         next_t = time.monotonic()
@@ -471,7 +493,7 @@ class Controller:
             behind = time.monotonic() - next_t
             if behind > 1.0:  # stalled (e.g. SIGSTOP): resume from now, the controller clock paused
                 next_t = time.monotonic()
-            self.tick()
+            self.tick(next_t)
             next_t += self.dt
             delay = next_t - time.monotonic()
             if delay > 0:
@@ -628,6 +650,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-remote-control", action="store_true",
                         help="answer 'is in remote control' with false (ur_rtde then refuses to connect "
                              "unless the host is 127.0.0.1/localhost)")
+    parser.add_argument("--trigger-log", metavar="PATH",
+                        help="write every rising edge of a standard digital output as a line "
+                             "'OUTPUT CONTROLLER_S MONOTONIC_S', MONOTONIC_S the host time the cycle was due "
+                             "(for tests and tools)")
     args = parser.parse_args(argv)
 
     ctl = Controller(args.host, remote_control=not args.no_remote_control,
@@ -638,6 +664,9 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"ur_sim: cannot listen on {args.host}: {exc}", file=sys.stderr)
         return 1
+    edges = open(args.trigger_log, "w", buffering=1) if args.trigger_log else None
+    if edges is not None:
+        ctl.on_output_edge = lambda output, stamp, now: edges.write(f"{output} {stamp:.6f} {now:.9f}\n")
 
     def on_signal(signum, frame):
         ctl.stopping.set()
@@ -648,6 +677,8 @@ def main(argv: list[str] | None = None) -> int:
         ctl.run()
     finally:
         ctl.close()
+        if edges is not None:
+            edges.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return 0
