@@ -50,7 +50,7 @@ def _forward_edges(schedule: TriggerSchedule, edges) -> None:
         while (edge := schedule.edge(k)) is not None:
             edges.send(("edge", *edge))
             k += 1
-        edges.send(("end",))
+        edges.send(("end", schedule.failure))
     except OSError:
         pass  # the rig is gone
 
@@ -187,10 +187,10 @@ class IsolatedStage:
                 elif kind == "edge":
                     schedule.add(*values)
                 else:  # every edge of the run is here by now
-                    schedule.end(self._clock.now())
+                    schedule.end(self._clock.now(), values[0])
                     return
         except (EOFError, OSError):  # the child is gone: no edge will come
-            schedule.end(self._clock.now())
+            schedule.end(self._clock.now(), f"{self.name}: driver process ended")
 
     def stop(self) -> None:
         """Immediate and signal-safe: no I/O on the call pipe (see the module docstring)."""

@@ -1,7 +1,7 @@
 """A Basler camera through pypylon: exposure, gain, ROI, frame rate, pixel format and trigger from
 the spec, frames stamped by the device's clock and numbered by its counter.
 
-`--camera pylon[:SERIAL]?exposure_us=..&gain=..&roi=X,Y,W,H&fps=..&pixel=Mono8|Mono12&trigger=off|software|line1`
+`--camera pylon[:SERIAL]?exposure_us=..&gain=..&roi=X,Y,W,H&fps=..&pixel=Mono8|Mono12&trigger=off|software|line1|stage&line=1`
 (parsed here, by PylonCamera.from_spec). Unknown options, malformed values and values the device
 refuses are PylonSettingsError, a ValueError (bad input: it is raised by from_spec or open(),
 before anything moves). A device not found, or one that stops delivering, is CameraError.
@@ -24,6 +24,16 @@ feature extractor take 8-bit frames).
 trigger=software: a thread fires a software trigger every 1/fps s on the rig clock (a trigger
 the camera is not ready for is counted in `missed_triggers`); trigger=lineN: the camera exposes
 on the line's rising edge, and fps is only the nominal rate.
+
+trigger=stage: the stage fires the camera (its arm_trigger schedule, drivers.trigger), its output
+wired to camera line `line` (1..4): the camera exposes on the line's rising edges and each frame
+is matched to its edge in order, so Frame.t is the edge's host time from the stage's schedule
+(the exposure time on the stage's clock) and Frame.seq the edge's number, so a frame lost on the
+way (a gap in BlockID) or an edge the camera did not expose on are gaps in seq. The block counter
+gives the next frame's edge; the camera's own stamps check it: a frame whose device time, mapped
+to the host, is past the next edge belongs to a later one (a trigger the camera missed, counted
+in `missed_triggers`). pylon's camera emulation has no physical line: there a thread stands in for
+the wire and fires a software trigger at each edge's host time.
 """
 from __future__ import annotations
 
@@ -42,6 +52,7 @@ except ImportError as exc:  # an optional extra: say which
 
 from drivers.clock_offset import OffsetTracker
 from drivers.interfaces import CameraError, Clock, Frame
+from drivers.trigger import TriggerSchedule
 
 OFFSET_WINDOW = 2.0  # s of frames for the clock-offset minimum
 BUFFER_SECONDS = 2.0  # default queue between the grab thread and grab()
@@ -51,10 +62,13 @@ PYLON_BUFFERS = 16  # pylon's own buffers (the grab thread empties them at once)
 RETRIEVE_MS = 100  # the grab thread's wait per result, so close() is prompt
 JOIN_TIMEOUT = 2.0  # s to wait for a thread on close
 MONO_BITS = {"Mono8": 8, "Mono10": 10, "Mono12": 12, "Mono16": 16}
-TRIGGERS = ("off", "software", "line1", "line2", "line3", "line4")
+TRIGGERS = ("off", "software", "line1", "line2", "line3", "line4", "stage")
+LINES = (1, 2, 3, 4)
+EMULATION = "BaslerCamEmu"  # pylon's camera emulation: no physical line to wire a stage to
+EDGE_WAIT = 0.5  # s a frame fired by the stage waits for its edge to be known (observed edges come late)
 GIGE_BLOCK_IDS = 65535  # a 16-bit GigE block counter runs 1..65535 (0 is never used)
 NS = 1e9  # ticks per s of SFNC 2 cameras (USB3, the emulation): ns
-OPTIONS = ("exposure_us", "gain", "roi", "fps", "pixel", "trigger", "buffer", "image_file")
+OPTIONS = ("exposure_us", "gain", "roi", "fps", "pixel", "trigger", "line", "buffer", "image_file")
 
 
 class PylonSettingsError(ValueError):
@@ -66,7 +80,8 @@ class PylonSettings:
     """What to ask of the camera; None leaves the device's own setting.
 
     size: the ROI's (width, height) centred on the sensor when no roi is given (the protocol's
-    capture size). fps: the acquisition rate (off), the trigger rate (software) or nominal (line).
+    capture size). fps: the acquisition rate (off), the trigger rate (software, stage) or nominal
+    (line). line: the camera line a stage's trigger output is wired to (trigger=stage).
     image_file: a PNG/TIFF file or folder that pylon's camera emulation plays instead of its test
     pattern (emulation only).
     """
@@ -78,6 +93,7 @@ class PylonSettings:
     fps: float | None = None
     pixel: str | None = None
     trigger: str = "off"
+    line: int = 1
     buffer_s: float = BUFFER_SECONDS
     image_file: str | None = None
 
@@ -122,11 +138,15 @@ def parse_options(options: dict[str, str], *, width: int | None = None, height: 
     if trigger not in TRIGGERS:
         raise PylonSettingsError(f"pylon: trigger={options['trigger']!r}: expected one of {', '.join(TRIGGERS)}")
     rate = rate if rate is not None else fps
-    if trigger == "software" and not rate:
-        raise PylonSettingsError("pylon: trigger=software needs fps (the trigger rate)")
+    if trigger in ("software", "stage") and not rate:
+        raise PylonSettingsError(f"pylon: trigger={trigger} needs fps (the trigger rate)")
+    line = number("line")
+    if line is not None and (line not in LINES or trigger != "stage"):
+        raise PylonSettingsError(f"pylon: line={options['line']!r}: the camera line (1..4) a stage's output is "
+                                 "wired to, with trigger=stage")
     size = (int(width), int(height)) if width and height and roi is None else None
     return PylonSettings(exposure_s=exposure, gain_db=number("gain"), roi=roi, size=size, fps=rate,
-                         pixel=pixel, trigger=trigger,
+                         pixel=pixel, trigger=trigger, line=int(line) if line is not None else 1,
                          buffer_s=buffer_s if buffer_s is not None else BUFFER_SECONDS,
                          image_file=options.get("image_file"))
 
@@ -184,10 +204,42 @@ class _ExposureEndEvents(pylon.CameraEventHandler):
             return self.stamps.pop(key, None)
 
 
+class EdgeMatcher:
+    """Frames fired by the stage -> their edges, in order: the block counter says which edge comes
+    next, the camera's stamp (mapped to the host clock) moves a frame on past edges it did not
+    expose on. Edges are known before their frames; a later one is looked up without waiting."""
+
+    def __init__(self, schedule: TriggerSchedule) -> None:
+        self.schedule = schedule
+        self.missed = 0
+        self._k: int | None = None
+        self._raw_seq: int | None = None
+
+    def match(self, raw_seq: int, mapped_t: float | None) -> tuple[int, float] | None:
+        """(edge number, its host time) of the frame with block-counter number raw_seq and mapped
+        device time mapped_t (None: no device stamp), None when the trigger has no edge for it."""
+        k = 0 if self._k is None else self._k + max(1, raw_seq - self._raw_seq)
+        edge = self.schedule.edge(k, EDGE_WAIT)
+        while edge is not None and mapped_t is not None:
+            try:
+                later = self.schedule.edge(k + 1, 0.0)
+            except TimeoutError:
+                break
+            if later is None or later[0] > mapped_t:  # the exposure ended before the next edge
+                break
+            k, edge = k + 1, later
+            self.missed += 1
+        if edge is None:
+            return None
+        self._k, self._raw_seq = k, raw_seq
+        return k, edge[0]
+
+
 class PylonCamera:
     """Implements drivers.interfaces.Camera on a pypylon InstantCamera."""
 
-    def __init__(self, serial: str | None, clock: Clock, settings: PylonSettings = PylonSettings()) -> None:
+    def __init__(self, serial: str | None, clock: Clock, settings: PylonSettings = PylonSettings(),
+                 trigger: TriggerSchedule | None = None) -> None:
         if clock.is_virtual:
             raise PylonSettingsError("pylon: a camera runs in real time; it cannot share a virtual clock")
         self.serial = serial or None
@@ -197,6 +249,10 @@ class PylonCamera:
         self.width = settings.roi[2] if settings.roi else settings.size[0] if settings.size else 0
         self.height = settings.roi[3] if settings.roi else settings.size[1] if settings.size else 0
         self.fps = settings.fps or 0.0
+        self.trigger = trigger  # the stage's schedule (trigger=stage)
+        self._matcher: EdgeMatcher | None = None
+        self._emulated = False
+        self.unmatched = 0  # frames fired by the stage after its trigger had ended
         self.requested: dict = {}
         self._camera: pylon.InstantCamera | None = None
         self._reported: dict = {}
@@ -217,11 +273,20 @@ class PylonCamera:
 
     @classmethod
     def from_spec(cls, target: str, options: dict[str, str], clock: Clock, *, width: int | None = None,
-                  height: int | None = None, fps: float | None = None, **_) -> "PylonCamera":
+                  height: int | None = None, fps: float | None = None, stage=None, **_) -> "PylonCamera":
         """`pylon[:SERIAL]?OPTIONS`: target is the serial ('' = the first camera found).
-        width/height/fps: the protocol's capture (the defaults of roi and fps); other keywords of
-        drivers.registry's camera call are for simulated cameras."""
-        camera = cls(target or None, clock, parse_options(options, width=width, height=height, fps=fps))
+        width/height/fps: the protocol's capture (the defaults of roi and fps); stage: the one
+        that fires the camera with trigger=stage; other keywords of drivers.registry's camera
+        call are for simulated cameras."""
+        settings = parse_options(options, width=width, height=height, fps=fps)
+        trigger = None
+        if settings.trigger == "stage":
+            arm = getattr(stage, "arm_trigger", None)
+            if arm is None:
+                raise PylonSettingsError(f"pylon: trigger=stage needs a stage with a trigger output (pi:..., ur:...), "
+                                         f"not {getattr(stage, 'name', stage)!r}")
+            trigger = arm(settings.fps)
+        camera = cls(target or None, clock, settings, trigger)
         camera.requested = dict(options)
         return camera
 
@@ -281,7 +346,14 @@ class PylonCamera:
                 "clock_offset": self._offset.state(), "frames": self.frames, "dropped": self.dropped,
                 "failed_buffers": self.failed, "last_failure": self.last_failure,
                 "triggers": self.triggers, "missed_triggers": self.missed_triggers,
-                "buffer_frames": self._queue.maxlen}
+                "buffer_frames": self._queue.maxlen, "stage_trigger": self._stage_trigger()}
+
+    def _stage_trigger(self) -> dict | None:
+        if self.trigger is None:
+            return None
+        wire = ("software trigger at each edge's host time (the emulation has no line)" if self._emulated
+                else f"Line{self.settings.line}")
+        return {"wire": wire, "unmatched_frames": self.unmatched, **self.trigger.describe()}
 
     @property
     def device(self) -> pylon.InstantCamera | None:
@@ -306,6 +378,7 @@ class PylonCamera:
     def _configure(self, camera: pylon.InstantCamera) -> None:
         """Apply the settings in an order the device accepts, then read back what it does."""
         s, nodes = self.settings, camera.GetNodeMap()
+        self._emulated = camera.GetDeviceInfo().GetDeviceClass() == EMULATION
         if s.pixel is not None:
             self._set(nodes, "pixel", s.pixel, ("PixelFormat",), s.pixel)
         if s.roi is not None or s.size is not None:
@@ -367,7 +440,10 @@ class PylonCamera:
         # triggered: the camera exposes on each trigger, no rate limit of its own in between
         self._set(nodes, "trigger", s.trigger, ("AcquisitionFrameRateEnable",), False, required=False)
         self._set(nodes, "trigger", s.trigger, ("TriggerMode",), "On")
-        source = "Software" if s.trigger == "software" else s.trigger.capitalize()
+        if s.trigger == "stage":  # the stage's output on a line; the emulation has none: software
+            source = "Software" if self._emulated else f"Line{s.line}"
+        else:
+            source = "Software" if s.trigger == "software" else s.trigger.capitalize()
         self._set(nodes, "trigger", s.trigger, ("TriggerSource",), source)
         self._set(nodes, "trigger", s.trigger, ("TriggerActivation",), "RisingEdge", required=False)
 
@@ -446,7 +522,8 @@ class PylonCamera:
         self._offset = OffsetTracker(OFFSET_WINDOW)
         self._last_raw = self._last_seq = None
         self._stamp_source = "none yet"
-        self.frames = self.dropped = self.failed = self.triggers = self.missed_triggers = 0
+        self.frames = self.dropped = self.failed = self.triggers = self.missed_triggers = self.unmatched = 0
+        self._matcher = EdgeMatcher(self.trigger) if self.trigger is not None else None
         camera.StartGrabbing(pylon.GrabStrategy_OneByOne)
         self._stop = stop = threading.Event()  # its own per open: a stuck old thread stays stopped
         self._threads = [threading.Thread(target=self._grab_loop, args=(camera, stop), daemon=True,
@@ -454,6 +531,9 @@ class PylonCamera:
         if self.settings.trigger == "software":
             self._threads.append(threading.Thread(target=self._trigger_loop, args=(camera, stop),
                                                   daemon=True, name=f"trigger:{self.name}"))
+        elif self.trigger is not None and self._emulated:
+            self._threads.append(threading.Thread(target=self._wire_loop, args=(camera, stop),
+                                                  daemon=True, name=f"wire:{self.name}"))
         for thread in self._threads:
             thread.start()
 
@@ -493,7 +573,8 @@ class PylonCamera:
                     frame = self._frame(result, host_t)
                 finally:
                     result.Release()
-                self._push(frame, stop)
+                if frame is not None:
+                    self._push(frame, stop)
         except Exception as exc:  # a removed USB camera raises from RetrieveResult
             ended = f"failed: {_short(exc)}"
         finally:
@@ -502,7 +583,7 @@ class PylonCamera:
                     self._ended = ended
                 self._cond.notify_all()
 
-    def _frame(self, result, host_t: float) -> Frame:
+    def _frame(self, result, host_t: float) -> Frame | None:
         raw = int(result.BlockID)
         seq = unwrap_block_id(self._last_raw, self._last_seq, raw)
         self._last_raw, self._last_seq = raw, seq
@@ -516,6 +597,13 @@ class PylonCamera:
         else:
             device_t, t, source = None, host_t, "host arrival"
         self._stamp_source = source
+        if self._matcher is not None:  # fired by the stage: the edge's number and time
+            matched = self._matcher.match(seq, t if device_t is not None else None)
+            self.missed_triggers = self._matcher.missed
+            if matched is None:
+                self.unmatched += 1
+                return None
+            seq, t = matched
         image = to_mono8(result.GetArray(), self._bits)
         self.frames += 1
         return Frame(image=image, t=t, seq=seq, device_t=device_t, encoding="mono8")
@@ -538,10 +626,44 @@ class PylonCamera:
                 self.clock.sleep_until(due)
                 if stop.is_set():
                     break
-                if camera.WaitForFrameTriggerReady(0, pylon.TimeoutHandling_Return):
-                    camera.ExecuteSoftwareTrigger()
-                    self.triggers += 1
-                else:
-                    self.missed_triggers += 1
+                self._fire(camera)
         except Exception:  # the camera went away: the grab thread reports it
             pass
+
+    def _fire(self, camera: pylon.InstantCamera) -> None:
+        """One software trigger, if the camera is ready for it (else counted as missed)."""
+        if camera.WaitForFrameTriggerReady(0, pylon.TimeoutHandling_Return):
+            camera.ExecuteSoftwareTrigger()
+            self.triggers += 1
+        else:
+            self.missed_triggers += 1
+
+    def _wire_loop(self, camera: pylon.InstantCamera, stop: threading.Event) -> None:
+        """The emulation of the wire from the stage's output to a camera line: a software trigger
+        at each edge's host time (pylon's emulation has no physical line)."""
+        schedule, k = self.trigger, 0
+        try:
+            while not stop.is_set() and not schedule.wait(RETRIEVE_MS / 1000):
+                pass
+            while not stop.is_set():
+                try:
+                    edge = schedule.edge(k, RETRIEVE_MS / 1000)
+                except TimeoutError:
+                    continue
+                if edge is None:
+                    return
+                self.clock.sleep_until(edge[0])
+                if stop.is_set():
+                    return
+                self._wire_edge(camera)
+                k += 1
+        except Exception:  # the camera went away: the grab thread reports it
+            pass
+
+    def _wire_edge(self, camera: pylon.InstantCamera) -> None:
+        """One edge on the emulated wire: a camera not ready for it ignores it, as on a line."""
+        try:
+            camera.ExecuteSoftwareTrigger()
+            self.triggers += 1
+        except genicam.GenericException:
+            pass  # the matcher sees the edge without a frame

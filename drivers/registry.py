@@ -53,7 +53,7 @@ CAMERAS: dict[str, Driver] = {
     "sim": Driver("drivers.sim.camera", "SimCamera", "sim[?drop=P&jitter=S&noise=G&trigger=off|stage]", simulated=True),
     "opencv": Driver("drivers.opencv_camera", "OpenCVCamera", "opencv:INDEX | opencv:PATH_OR_URL"),
     "pylon": Driver("drivers.pylon_camera", "PylonCamera",
-                    "pylon[:SERIAL][?exposure_us=..&gain=..&roi=X,Y,W,H&fps=..&pixel=..&trigger=..&buffer=S]"),
+                    "pylon[:SERIAL][?exposure_us=..&gain=..&roi=X,Y,W,H&fps=..&pixel=..&trigger=..&line=N&buffer=S]"),
 }
 
 

@@ -32,6 +32,7 @@ class TriggerSchedule:
         self._ready = threading.Event()
         self._lock = threading.Condition()
         self._seen: list[tuple[float, float]] | None = None  # observed edges (begin_observed)
+        self.failure: str | None = None  # why the trigger stopped, if a fault stopped it
 
     def begin(self, start: float, period: float, count: int | None = None) -> None:
         """The trigger runs: first edge at host time `start`, then every `period` s."""
@@ -61,10 +62,12 @@ class TriggerSchedule:
                 self.start = float(host_t)
             self._lock.notify_all()
 
-    def end(self, t: float) -> None:
-        """The trigger stopped at host time t: no edge after it (one that never began has none)."""
+    def end(self, t: float, failure: str | None = None) -> None:
+        """The trigger stopped at host time t: no edge after it (one that never began has none);
+        failure: why, if a fault of the stage stopped it (the camera reports it)."""
         with self._lock:
             self._end = min(self._end, float(t))
+            self.failure = self.failure or failure
             if self._seen is not None:
                 self.count = len(self._seen)
                 self._lock.notify_all()

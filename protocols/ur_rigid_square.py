@@ -3,7 +3,10 @@
 Each side turns the plate at 0.2 rad/s (alternating sense), so the camera above sees true rigid
 planar motion: the rigid model should find omega = +/-0.2 rad/s and b from the translation.
 Run it against the simulated controller: `rig sim ur` in one terminal, then
-`rig run protocols/ur_rigid_square.py --stage ur:127.0.0.1 --realtime`.
+`rig run protocols/ur_rigid_square.py --stage ur:127.0.0.1 --realtime`; add
+`--camera sim?trigger=stage` for frames fired by the controller's digital output. It names its
+tracker (marks): `auto` would look at the camera's first frames before anything moves, and a
+camera fired by the stage has none until the stage runs.
 """
 from rig.profiles import Profile, constant, dwell, ramp
 from rig.protocol import Capture, EstimatorSpec, Protocol
@@ -30,6 +33,7 @@ PROTOCOL = Protocol(
     profile=(dwell(0.5, name="hold") + side((1, 0), YAW_RATE, "+x") + side((0, 1), -YAW_RATE, "+y")
              + side((-1, 0), YAW_RATE, "-x") + side((0, -1), -YAW_RATE, "-y") + dwell(0.5, name="hold end")),
     capture=Capture(width=320, height=240, fps=30.0, markers=((-0.015, 0.0), (0.015, 0.0)),
-                    scale=2000.0, look_at=(0.425, -0.075), marker_radius_px=5.0),
+                    scale=2000.0, look_at=(0.425, -0.075), marker_radius_px=5.0,
+                    features={"tracker": "marks"}),
     estimator=EstimatorSpec("smo", model="rigid", settings={"tau_p": 0.1}),
 )

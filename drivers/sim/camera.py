@@ -207,6 +207,8 @@ class SimCamera:
             except TimeoutError:
                 raise CameraError(f"sim camera: trigger edge {self._seq} not seen within {timeout:g} s") from None
             if edge is None:
+                if self.trigger.failure:
+                    raise CameraError(f"sim camera: the stage's trigger stopped: {self.trigger.failure}")
                 return None
             t, device_t = edge
             self.clock.sleep_until(t)

@@ -528,7 +528,7 @@ class URStage:
         # whose destructors hold the GIL, until the cyclic GC frees them at a random moment
         if not self._support.fail(error):
             return
-        self._end_trigger(self.clock.now())
+        self._end_trigger(self.clock.now(), str(error))
         with self._lock:
             self._mode, self._plan = _IDLE, None
             done, self._move_done = self._move_done, None
@@ -632,13 +632,14 @@ class URStage:
             control.kickWatchdog()
             self._last_send = time.monotonic()
 
-    def _end_trigger(self, t: float) -> None:
-        """No more pulses, nor edges after host time t; the output goes low (best effort)."""
+    def _end_trigger(self, t: float, failure: str | None = None) -> None:
+        """No more pulses, nor edges after host time t (failure: why, if a fault ended them); the
+        output goes low (best effort)."""
         with self._trigger_lock:
             if not self._trigger_on:
                 return
             self._trigger_on = False
-            self._trigger.end(t)
+            self._trigger.end(t, failure)
             try:
                 if self._io is not None and self._io.isConnected():
                     self._io.setStandardDigitalOut(self.trigger_out, False)

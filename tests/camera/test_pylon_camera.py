@@ -312,3 +312,49 @@ def test_rig_run_with_the_camera_pulled_exits_1_with_a_finished_log(protocol, ma
         events = [m["message"] for _, m in reader.messages("/events")]
     assert 3 <= len(frames) < 25
     assert any("run aborted: CameraError" in e and "stopped grabbing" in e for e in events), events
+
+
+def test_rig_run_fired_by_the_pi_stage_logs_each_frame_at_its_edge(protocol, marks_png, tmp_path, monkeypatch):
+    """`--camera pylon?trigger=stage` over `rig sim pi`: the emulation's stand-in for the wire
+    fires a software trigger at each edge of OUT1, and each frame's logged time is its edge's. Two
+    failed buffers (gaps in BlockID) and one edge the camera never saw (a wire glitch, injected)
+    are missing edge numbers: three frames dropped, every other one still at its own edge."""
+    from simulators.pty_link import SimulatorProcess
+
+    opens, wired = [], []
+    real_open, real_edge = PylonCamera.open, PylonCamera._wire_edge
+
+    def open_then_fail_buffers(self):
+        real_open(self)
+        opens.append(self)
+        if len(opens) == 2:  # the run's open (the first is the check before anything moves)
+            def fail_two():
+                self.device.ForceFailedBufferCount.Value = 2
+                self.device.ForceFailedBuffer.Execute()
+            threading.Timer(0.9, fail_two).start()
+
+    def glitch_once(self, camera):
+        wired.append(len(wired))
+        if len(wired) != 6 or len(opens) != 2:
+            real_edge(self, camera)
+
+    monkeypatch.setattr(PylonCamera, "open", open_then_fail_buffers)
+    monkeypatch.setattr(PylonCamera, "_wire_edge", glitch_once)
+    edges_file, out = tmp_path / "edges.txt", tmp_path / "fired.mcap"
+    with SimulatorProcess("simulators.pi_gcs_sim", ["--trigger-log", str(edges_file)]) as sim:
+        code = main(["run", str(protocol), "--stage", f"pi:{sim.pty}", "--realtime", "--out", str(out),
+                     "--camera", f"pylon:{EMULATED}?image_file={marks_png}&exposure_us=1000&trigger=stage",
+                     "--plot", str(out.with_suffix(".png"))])
+    assert code in (0, 3)  # 3: the verdict counts the three drops
+    edges = np.loadtxt(edges_file, ndmin=2)[:, 1]  # controller s of each rising edge of OUT1
+    with LogReader(out) as reader:
+        frames = list(reader.frames())
+        camera = reader.metadata()["hardware"]["camera"]
+        events = [m["message"] for _, m in reader.messages("/events")]
+    assert camera["stage_trigger"]["wire"].startswith("software trigger") and camera["trigger"]["source"] == "Software"
+    t, seq = np.array([f.t for f in frames]), np.array([f.seq for f in frames])
+    assert len(frames) > 15 and np.all(np.diff(seq) > 0)
+    assert gaps(list(seq)) == 3, seq  # two lost buffers, one edge without an exposure
+    assert len([e for e in events if "dropped before seq" in e]) == 2, events  # the glitch, then the buffers
+    fired = edges[seq] - edges[seq[0]]
+    assert np.max(np.abs((t - t[0]) - fired)) < 10e-6

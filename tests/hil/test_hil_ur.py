@@ -1,6 +1,8 @@
 """Hardware in the loop, UR: `rig run` drives the simulated e-series controller through the real
 ur_rtde client, the simulated camera images the two marks where RTDE says the TCP is, and the
-rigid model sees the translation and the yaw. A controller killed mid-run ends it with exit 1."""
+rigid model sees the translation and the yaw. The rigid square's frames are triggered by the
+controller's digital output, and their logged times are its edges. A controller killed mid-run
+ends it with exit 1."""
 from pathlib import Path
 
 import numpy as np
@@ -18,18 +20,28 @@ def ur_sim():
         yield sim
 
 
-def _run(rig_process, host: str, out: Path):
-    return rig_process("run", "protocols/ur_rigid_square.py", "--stage", f"ur:{host}", "--realtime", "--out", str(out))
+CYCLE = 0.002  # s, the e-Series controller cycle
+
+
+def _run(rig_process, host: str, out: Path, *extra: str):
+    return rig_process("run", "protocols/ur_rigid_square.py", "--stage", f"ur:{host}", "--realtime", "--out", str(out),
+                       *extra)
 
 
 @pytest.mark.timeout(150)
-def test_rigid_square_over_the_ur_controller(ur_sim, tmp_path, rig_process):
-    out = tmp_path / "ur.mcap"
-    code, stderr = _run(rig_process, ur_sim.host, out).finish(timeout=120)
+def test_rigid_square_over_the_ur_controller_with_frames_triggered_by_its_output(tmp_path, rig_process):
+    out, edges_file = tmp_path / "ur.mcap", tmp_path / "edges.txt"
+    with URSimulatorProcess("--trigger-log", str(edges_file)) as sim:
+        code, stderr = _run(rig_process, sim.host, out, "--stage", f"ur:{sim.host}?trigger_out=2",
+                            "--camera", "sim?trigger=stage").finish(timeout=120)
     assert code == 0, stderr
     with LogReader(out) as r:
         start = r.metadata()["run"]["profile_start_s"]
-        assert r.metadata()["hardware"]["stage"]["driver"] == "ur"
+        origin = r.metadata()["clock"]["origin_s"]
+        stage = r.metadata()["hardware"]["stage"]
+        assert stage["driver"] == "ur" and stage["trigger"]["output"] == 2
+        device_of = {m["seq"]: m.get("device_t") for _, m in r.messages("/features")}
+        frames = [(f.t, device_of[f.seq], f.seq) for f in r.frames()]
         est = [(t - start, m["params"]) for t, m in r.messages("/estimate")]
         exp = [m["params"] for _, m in r.messages("/expected")]
         actual = [m for _, m in r.messages("/stage/actual")]
@@ -45,6 +57,19 @@ def test_rigid_square_over_the_ur_controller(ur_sim, tmp_path, rig_process):
     assert len(actual) > 5000 and all(a["device_t"] is not None for a in actual[:10])
     yaw = np.array([a["position"][3] for a in actual])
     assert yaw.max() == pytest.approx(1.0, abs=0.02)  # +0.2 rad/s for 5 s per side
+    # one frame per rising edge of DO2, in order, at the edge's time: the controller cycle it went
+    # high in (device_t: since the first edge, exact) and that cycle's time on the host clock
+    edges = np.loadtxt(edges_file, ndmin=2)
+    assert set(edges[:, 0]) == {2.0}
+    t, device_t, seq = (np.array(c, dtype=float) for c in zip(*frames))
+    assert np.array_equal(seq, np.arange(len(seq)))
+    assert len(edges) >= len(t) > 600
+    fired, due = edges[: len(t), 1] - edges[0, 1], edges[: len(t), 2] - origin
+    assert np.max(np.abs(device_t - fired)) < 1e-6
+    assert np.all(np.round(np.diff(fired) / CYCLE) >= 2)  # whole cycles, a low one between edges
+    assert np.median(np.diff(fired)) == pytest.approx(17 * CYCLE)  # 30 fps asked: 17 cycles
+    assert np.max(np.abs(t - due)) < CYCLE, np.max(np.abs(t - due))
+    assert abs(t[0] - start) < 0.05  # the trigger starts with the trajectory
 
 
 @pytest.mark.timeout(120)
