@@ -30,9 +30,9 @@ wired to camera line `line` (1..4): the camera exposes on the line's rising edge
 is matched to its edge in order, so Frame.t is the edge's host time from the stage's schedule
 (the exposure time on the stage's clock) and Frame.seq the edge's number, so a frame lost on the
 way (a gap in BlockID) or an edge the camera did not expose on are gaps in seq. The block counter
-gives the next frame's edge; the camera's own stamps check it: a frame whose device time, mapped
-to the host, is past the next edge belongs to a later one (a trigger the camera missed, counted
-in `missed_triggers`). pylon's camera emulation has no physical line: there a thread stands in for
+gives the next frame's edge; the camera's own clock checks it: a frame whose device time since the
+previous frame is nearer a later edge's time since that frame's edge belongs to the later one (a
+trigger the camera missed, counted in `missed_triggers`). pylon's camera emulation has no physical line: there a thread stands in for
 the wire and fires a software trigger at each edge's host time.
 """
 from __future__ import annotations
@@ -206,32 +206,37 @@ class _ExposureEndEvents(pylon.CameraEventHandler):
 
 class EdgeMatcher:
     """Frames fired by the stage -> their edges, in order: the block counter says which edge comes
-    next, the camera's stamp (mapped to the host clock) moves a frame on past edges it did not
-    expose on. Edges are known before their frames; a later one is looked up without waiting."""
+    next, the camera's clock moves a frame on past edges it did not expose on (intervals on two
+    clocks agree to their drift, ppm, whatever the offset between them). Edges are known before
+    their frames; a later one is looked up without waiting."""
 
     def __init__(self, schedule: TriggerSchedule) -> None:
         self.schedule = schedule
         self.missed = 0
         self._k: int | None = None
         self._raw_seq: int | None = None
+        self._device_t: float | None = None  # the previous frame's camera time
+        self._edge_t = 0.0  # the previous frame's edge, host time
 
-    def match(self, raw_seq: int, mapped_t: float | None) -> tuple[int, float] | None:
-        """(edge number, its host time) of the frame with block-counter number raw_seq and mapped
-        device time mapped_t (None: no device stamp), None when the trigger has no edge for it."""
+    def match(self, raw_seq: int, device_t: float | None) -> tuple[int, float] | None:
+        """(edge number, its host time) of the frame with block-counter number raw_seq and camera
+        time device_t (s; None: no device stamp), None when the trigger has no edge for it."""
         k = 0 if self._k is None else self._k + max(1, raw_seq - self._raw_seq)
         edge = self.schedule.edge(k, EDGE_WAIT)
-        while edge is not None and mapped_t is not None:
-            try:
-                later = self.schedule.edge(k + 1, 0.0)
-            except TimeoutError:
-                break
-            if later is None or later[0] > mapped_t:  # the exposure ended before the next edge
-                break
-            k, edge = k + 1, later
-            self.missed += 1
+        if edge is not None and device_t is not None and self._device_t is not None:
+            elapsed = device_t - self._device_t
+            while True:
+                try:
+                    later = self.schedule.edge(k + 1, 0.0)
+                except TimeoutError:
+                    break
+                if later is None or abs(later[0] - self._edge_t - elapsed) >= abs(edge[0] - self._edge_t - elapsed):
+                    break
+                k, edge = k + 1, later
+                self.missed += 1
         if edge is None:
             return None
-        self._k, self._raw_seq = k, raw_seq
+        self._k, self._raw_seq, self._device_t, self._edge_t = k, raw_seq, device_t, edge[0]
         return k, edge[0]
 
 
@@ -598,7 +603,7 @@ class PylonCamera:
             device_t, t, source = None, host_t, "host arrival"
         self._stamp_source = source
         if self._matcher is not None:  # fired by the stage: the edge's number and time
-            matched = self._matcher.match(seq, t if device_t is not None else None)
+            matched = self._matcher.match(seq, device_t)
             self.missed_triggers = self._matcher.missed
             if matched is None:
                 self.unmatched += 1
