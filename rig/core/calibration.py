@@ -11,6 +11,10 @@ from typing import Sequence
 
 import numpy as np
 
+CORNER_ORIGIN = 0.5
+"""Pixel (col, row) here has pixel centres at integers (OpenCV); viewers (Foxglove's annotations,
+its camera model) put (0, 0) at the top-left corner of the top-left pixel: add this to go there."""
+
 
 @dataclass(frozen=True)
 class Calibration:

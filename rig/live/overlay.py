@@ -20,7 +20,7 @@ from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
 from foxglove_schemas_protobuf.TextAnnotation_pb2 import TextAnnotation
 from google.protobuf.timestamp_pb2 import Timestamp
 
-from rig.core.calibration import Calibration
+from rig.core.calibration import CORNER_ORIGIN, Calibration
 from rig.core.expected import marker_states
 
 ARROW_S = 1.0  # s of motion an arrow shows
@@ -67,7 +67,7 @@ def _arrows(starts: np.ndarray, deltas: np.ndarray) -> list[Point2]:
 
 
 def _to_screen(calibration: Calibration, image_plane: np.ndarray) -> np.ndarray:
-    return calibration.to_pixels(image_plane) + 0.5
+    return calibration.to_pixels(image_plane) + CORNER_ORIGIN
 
 
 def _velocity_to_screen(velocity: np.ndarray) -> np.ndarray:

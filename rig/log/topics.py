@@ -15,6 +15,8 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
@@ -65,9 +67,19 @@ _SEQ = {"type": "integer", "minimum": 0, "maximum": (1 << 32) - 1, "description"
 _PARAMS = {"type": "object", "additionalProperties": NUMBER,
            "description": "parameter name -> value in the model's units (rad/s, px/s)"}
 
+CAMERA_FRAME = "camera"
+"""frame_id of the images and of the camera calibration: the camera's optical frame."""
+STAGE_FRAME = "stage"
+"""The stage's fixed coordinate frame (m), the one the calibration maps from; the parent in /tf."""
+
 IMAGE = _proto_topic("/camera/image", RawImage)
 ANNOTATIONS = _proto_topic("/camera/annotations", ImageAnnotations)
 EVENTS = _proto_topic("/events", Log)
+CAMERA_CALIBRATION = _proto_topic("/camera/calibration", CameraCalibration)
+"""The calibration as a pinhole camera exact on the sample plane (rig.core.pinhole), written at the
+start and whenever the calibration changes."""
+TF = _proto_topic("/tf", FrameTransforms)
+"""stage -> camera: where that pinhole camera sits, written with each /camera/calibration."""
 STAGE_COMMAND = json_topic(
     "/stage/command", "rig.StageCommand",
     {"t": T_FIELD,
@@ -140,7 +152,7 @@ METADATA = {
                                "type": "array", "items": _FINITE, "minItems": 3, "maxItems": 3}},
                            principal_point=_PAIR, units=_STRING),
     "capture": _record(width={"type": "integer", "minimum": 1}, height={"type": "integer", "minimum": 1},
-                       fps=_FINITE, markers_m={"type": "array", "items": _PAIR}),
+                       fps=_FINITE, markers_m={"type": "array", "items": _PAIR}, working_distance_m=_FINITE),
     "estimator": _record(name=_STRING, model=_STRING, settings=_ANY_OBJECT, features=_ANY_OBJECT,
                          effective=_ANY_OBJECT, features_chosen=_ANY_OBJECT),
     "hardware": _record(stage=_ANY_OBJECT, camera=_ANY_OBJECT, clock=_STRING),

@@ -32,19 +32,26 @@ from typing import Any, Callable
 import mcap.writer
 import numpy as np
 import zstandard
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CircleAnnotation_pb2 import CircleAnnotation
 from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.Point2_pb2 import Point2
 from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
+from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.timestamp_pb2 import Timestamp
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from drivers.interfaces import Clock, Frame, StageSample
 from rig import __version__
+from rig.core.calibration import CORNER_ORIGIN
 from rig.core.jsonable import dumps, json_bytes
+from rig.core.pinhole import PinholeView, quaternion
 from rig.log import topics
 from rig.log.topics import JSON_KEYS, Topic
 
@@ -184,7 +191,7 @@ class Recorder:
         height, width = image.shape[:2]
         self._device_ns(frame.device_t)  # checked as before, though the raw device stamp is not logged
         log_ns = self._log_ns(frame.t)
-        message = RawImage(timestamp=_stamp(log_ns), frame_id="camera", width=width, height=height,
+        message = RawImage(timestamp=_stamp(log_ns), frame_id=topics.CAMERA_FRAME, width=width, height=height,
                            encoding=frame.encoding, step=width * channels, data=image.tobytes())
         self._write(topics.IMAGE, frame.t, log_ns, message.SerializeToString(), None, frame.seq)
 
@@ -198,7 +205,7 @@ class Recorder:
         log_ns = self._log_ns(t)
         stamp = _stamp(log_ns)
         # Foxglove puts (0, 0) at the top-left corner of the top-left pixel, OpenCV at its centre
-        positions = [Point2(x=col + 0.5, y=row + 0.5)
+        positions = [Point2(x=col + CORNER_ORIGIN, y=row + CORNER_ORIGIN)
                      for col, row in points[np.isfinite(points).all(axis=1)].tolist()]
         message = ImageAnnotations(
             circles=[CircleAnnotation(timestamp=stamp, position=p, diameter=_MARKER_DIAMETER,
@@ -209,6 +216,30 @@ class Recorder:
             if positions else [],
         )
         self._write(topics.ANNOTATIONS, t, log_ns, message.SerializeToString(), None, seq)
+
+    def camera(self, t: float, view: PinholeView, width: int, height: int) -> None:
+        """The camera as viewers model cameras, stamped at the log time of t: /camera/calibration
+        (foxglove.CameraCalibration of `view`: plumb_bob with zero distortion, R = I, P = [K | 0],
+        frame_id that of the images) and /tf (foxglove.FrameTransforms: the camera's pose in the
+        stage frame). Written at the start of a log and again whenever the calibration changes."""
+        if not (isinstance(width, (int, np.integer)) and isinstance(height, (int, np.integer))
+                and width >= 1 and height >= 1):
+            raise ValueError(f"camera width and height must be whole pixels >= 1, got {width}x{height}")
+        k = _vector("K", view.K, 9)
+        rotation, position = view.camera_pose()
+        qx, qy, qz, qw = quaternion(rotation)
+        x, y, z = _vector("camera position", position, 3)
+        log_ns = self._log_ns(t)
+        stamp = _stamp(log_ns)
+        calibration = CameraCalibration(
+            timestamp=stamp, frame_id=topics.CAMERA_FRAME, width=int(width), height=int(height),
+            distortion_model="plumb_bob", D=[0.0] * 5, K=k, R=np.eye(3).ravel().tolist(),
+            P=np.hstack([np.reshape(k, (3, 3)), np.zeros((3, 1))]).ravel().tolist())
+        transform = FrameTransforms(transforms=[FrameTransform(
+            timestamp=stamp, parent_frame_id=topics.STAGE_FRAME, child_frame_id=topics.CAMERA_FRAME,
+            translation=Vector3(x=x, y=y, z=z), rotation=Quaternion(x=qx, y=qy, z=qz, w=qw))])
+        self._write(topics.CAMERA_CALIBRATION, t, log_ns, calibration.SerializeToString(), None, 0)
+        self._write(topics.TF, t, log_ns, transform.SerializeToString(), None, 0)
 
     def command(self, t: float, position: Any, velocity: Any, segment: str) -> None:
         """A setpoint sent to the stage: pose [x, y, z, yaw] (m, rad), velocity (m/s, rad/s)."""

@@ -9,6 +9,7 @@ MAX_MARKERS = 64  # marks a capture may track (each costs work every frame, onli
 MAX_NAME = 200  # characters of a protocol name
 MAX_WAIT = 3600.0  # s of settle or transient
 MAX_SCALE = 1e10  # px per m (0.1 nm a pixel)
+MAX_DISTANCE = 100.0  # m from the camera to the sample plane
 
 
 def _finite(*values: Any) -> bool:
@@ -42,6 +43,8 @@ def check_bounds(protocol: Any, bad: Callable[[str, object, str], Exception]) ->
         raise bad("capture.look_at", cap.look_at, "must be two finite numbers (x, y) in m")
     if not _finite(cap.rotation):
         raise bad("capture.rotation", cap.rotation, "must be a finite angle in rad")
+    if not (_finite(cap.working_distance) and 0 < cap.working_distance <= MAX_DISTANCE):
+        raise bad("capture.working_distance", cap.working_distance, f"must be in (0, {MAX_DISTANCE:g}] m")
     if not (_finite(cap.marker_radius_px) and 0 < cap.marker_radius_px <= 1000):
         raise bad("capture.marker_radius_px", cap.marker_radius_px, "must be in (0, 1000] px")
     if not isinstance(cap.features, dict):

@@ -16,6 +16,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from rig.core.calibration import Calibration
+from rig.core.pinhole import WORKING_DISTANCE
 from rig.run.profiles import Profile, Segment
 from rig.run.bounds import check_bounds
 from rig.run.script import ScriptExit, run_script
@@ -32,7 +33,9 @@ class Capture:
     markers: positions of the tracked marks on the moving plate relative to the stage's reference
     point, in m (the simulated camera draws them; the feature extractor tracks that many).
     scale / look_at / rotation: the view, i.e. the calibration (px per m; the stage point imaged at
-    the principal point). marker_radius_px: the marks' size on screen.
+    the principal point). working_distance: m from the camera to the sample plane, the nominal
+    distance at which the logs' pinhole camera reproduces the view (rig.core.pinhole); it moves
+    the camera drawn in 3D, never the image. marker_radius_px: the marks' size on screen.
     features: the tracker and its settings, {"tracker": "auto" | "marks" | "tip" | "texture", ...}
     (estimator.trackers; no tracker named: auto). scene: what the simulated camera images
     (drivers.sim.scenes: "marks", "tip" with its apex at the first mark, "texture").
@@ -45,6 +48,7 @@ class Capture:
     scale: float = 2.0e6
     look_at: tuple[float, float] = (50e-6, 50e-6)
     rotation: float = 0.0
+    working_distance: float = WORKING_DISTANCE
     marker_radius_px: float = 6.0
     features: dict = field(default_factory=dict)  # {"tracker": NAME, **its settings}
     scene: str = "marks"

@@ -20,6 +20,7 @@ import numpy as np
 import rig
 from drivers.interfaces import Camera, CameraError, Clock, Stage
 from rig.core.calibration import Calibration
+from rig.core.pinhole import pinhole_view
 from rig.core.estimator_config import EstimatorConfig, build_estimator, build_extractor
 from rig.core.expected import expected_params
 from rig.core.tracking import chosen, may_refuse, merged_flags
@@ -217,7 +218,11 @@ class Runner:
                                   "segments": p.profile.segment_bounds()})
         rec.metadata("calibration", self.calibration.as_dict())
         rec.metadata("capture", {"width": p.capture.width, "height": p.capture.height, "fps": p.capture.fps,
-                                 "markers_m": self.markers.tolist()})
+                                 "markers_m": self.markers.tolist(), "working_distance_m": p.capture.working_distance})
+        # the calibration as viewers' pinhole camera, before the first frame (a run keeps one calibration);
+        # the size is the camera's own, known once check() opened it
+        rec.camera(self.run_time(self.clock.now()), pinhole_view(self.calibration, p.capture.working_distance),
+                   int(self.camera.width or p.capture.width), int(self.camera.height or p.capture.height))
         rec.metadata("estimator", {**self.config.as_dict(), "effective": self.estimator.settings})
         rec.metadata("hardware", {"stage": self.stage.describe(), "camera": self.camera.describe(),
                                   "clock": "virtual" if self.clock.is_virtual else "monotonic"})
