@@ -355,6 +355,7 @@ def _write_analysis_log(path: Path, out: Path, args, prepared: PreparedLog, resu
     """A new MCAP with the frames, the new features and estimates, and the old metadata + new
     settings; `live` (a LivePublisher) sees every message as it is written."""
     from rig.core.estimator_config import EstimatorConfig
+    from rig.core.pinhole import logged_view
     from rig.log.writer import Recorder
 
     track, context = prepared.track, prepared.context
@@ -375,12 +376,16 @@ def _write_analysis_log(path: Path, out: Path, args, prepared: PreparedLog, resu
                                        **({"features_chosen": {"tracker": track.chosen[0], "why": track.chosen[1]}}
                                           if track.chosen else {})})
             pace = _Pace() if live is not None else None  # a live viewer watches it at the log's own rate
+            view = logged_view(meta)  # the source's calibration as a pinhole camera, before the first frame
             for i, frame in enumerate(reader.frames(args.image_topic)):
                 k = row_of.get(i)
                 if k is None:  # a frame dropped for a repeated stamp
                     continue
                 if pace is not None:
                     pace(frame.t)
+                if view is not None:
+                    rec.camera(frame.t, view, frame.image.shape[1], frame.image.shape[0])
+                    view = None
                 rec.image(frame)
                 pts = track.points[k]
                 pixels = context.calibration.to_pixels(pts) if context.calibration is not None else None

@@ -106,3 +106,14 @@ def quaternion(rotation: np.ndarray) -> tuple[float, float, float, float]:
     sign = -1.0 if w < 0 else 1.0
     norm = math.sqrt(x * x + y * y + z * z + w * w)
     return (sign * x / norm, sign * y / norm, sign * z / norm, sign * w / norm)
+
+
+def logged_view(metadata: dict) -> PinholeView | None:
+    """The pinhole view of a rig log from its metadata records (`calibration`, and `capture`'s
+    working_distance_m where the log has one, else WORKING_DISTANCE); None without a usable calibration."""
+    try:
+        calibration = Calibration.from_dict(metadata["calibration"])
+        distance = float(metadata.get("capture", {}).get("working_distance_m", WORKING_DISTANCE))
+        return pinhole_view(calibration, distance)
+    except (KeyError, TypeError, ValueError, IndexError, np.linalg.LinAlgError):
+        return None

@@ -19,7 +19,7 @@ from collections import deque
 from rig.log import topics
 from rig.live import overlay
 from rig.live.quality import QUALITY, Quality
-from rig.live.server import LiveServer
+from rig.live.server import LATCHED, LiveServer
 from rig.core.jsonable import json_bytes
 
 QUEUE = 2048  # messages waiting for the sender thread
@@ -31,6 +31,8 @@ IDLE_POLL = 0.1  # s the same with no client: it only keeps the quality figures 
 # decoded by the sender for the overlay and the quality figures, wanted even with no client there
 _SCORED = frozenset({topics.FEATURES.name, topics.ESTIMATE.name, topics.EXPECTED.name})
 _COMMAND = topics.STAGE_COMMAND.name
+# wanted with no client there too: the command for the overlay, the camera (sent once) for later clients
+_KEPT = frozenset({_COMMAND}) | LATCHED
 # the last message of a frame in the runner's order: the sender wakes on it, so it works while the
 # frame loop waits for the next frame instead of taking the interpreter lock from it mid-frame
 _FRAME_DONE = topics.EXPECTED.name
@@ -78,7 +80,7 @@ class LivePublisher:
                     self.dropped += 1
                 self._images.append((topic, log_ns, data))
                 return
-            if topic not in _SCORED and topic != _COMMAND and not self.server.clients:
+            if topic not in _SCORED and topic not in _KEPT and not self.server.clients:
                 return
             if len(self._messages) == QUEUE:
                 self.dropped += 1
@@ -132,6 +134,7 @@ class LivePublisher:
                     self._reset = False
                     self.quality.reset()
                     self._command = self._features = None
+                self.server.publish_latched()
                 while self._images or self._messages:
                     if self._images:
                         topic, log_ns, data = self._images.popleft()

@@ -18,9 +18,12 @@ from rig.live.quality import QUALITY
 from rig.log.topics import Topic
 
 LIVE_TOPICS: tuple[Topic, ...] = (
-    topics.IMAGE, topics.ANNOTATIONS, topics.FEATURES, topics.ESTIMATE, topics.EXPECTED,
-    topics.STAGE_COMMAND, topics.STAGE_ACTUAL, topics.EVENTS, QUALITY,
+    topics.IMAGE, topics.CAMERA_CALIBRATION, topics.TF, topics.ANNOTATIONS, topics.FEATURES, topics.ESTIMATE,
+    topics.EXPECTED, topics.STAGE_COMMAND, topics.STAGE_ACTUAL, topics.EVENTS, QUALITY,
 )
+LATCHED = frozenset({topics.CAMERA_CALIBRATION.name, topics.TF.name})
+"""Topics a run writes once, at its start: their last message is kept and sent again when a client
+subscribes, so a viewer that joins mid-run has the camera too."""
 BACKLOG = 256  # messages queued per client before its oldest are dropped
 
 
@@ -33,11 +36,23 @@ class _Clients:
         self._lock = threading.Lock()
         self._subscriptions: dict[int, set[int]] = {}
         self.count = 0  # read without the lock: an int, for a quick "anyone there?"
+        self.owed: set[str] = set()  # latched topics a client subscribed to since they were last sent
 
     def on_subscribe(self, client, channel) -> None:
         with self._lock:
             self._subscriptions.setdefault(client.id, set()).add(channel.id)
             self.count = len(self._subscriptions)
+            if channel.topic in LATCHED:
+                self.owed.add(channel.topic)
+
+    def owe(self, topic: str) -> None:
+        with self._lock:
+            self.owed.add(topic)
+
+    def take_owed(self) -> set[str]:
+        with self._lock:
+            owed, self.owed = self.owed, set()
+            return owed
 
     def on_unsubscribe(self, client, channel) -> None:
         with self._lock:
@@ -62,6 +77,7 @@ class LiveServer:
             raise ValueError(f"--live {_join(host, port)}: cannot serve there: {reason}") from None
         self.host, self.port = host, self._server.port
         self._channels = {t.name: self._channel(t) for t in LIVE_TOPICS}
+        self._latched: dict[str, tuple[bytes, int]] = {}  # LATCHED topic -> its last (data, log_ns)
 
     @property
     def url(self) -> str:
@@ -77,9 +93,26 @@ class LiveServer:
         return channel is not None and channel.has_sinks()
 
     def publish(self, topic: str, data: bytes, log_ns: int) -> None:
+        """Send to the subscribers of topic; a LATCHED topic's message is also kept for later ones."""
         channel = self._channels.get(topic)
+        if topic in LATCHED:
+            self._latched[topic] = (data, log_ns)
         if channel is not None and channel.has_sinks():
             channel.log(data, log_time=log_ns)
+
+    def publish_latched(self) -> None:
+        """Send the kept message of each LATCHED topic a client subscribed to since the last call
+        (the subscribe callback runs on the server's thread; this on the caller's). Called often by
+        the sender; a topic subscribed before anything was kept goes out when it is published."""
+        for topic in self._clients.take_owed():
+            kept = self._latched.get(topic)
+            if kept is None:
+                continue
+            channel = self._channels[topic]
+            if channel.has_sinks():
+                channel.log(kept[0], log_time=kept[1])
+            else:  # the callback may come before the subscription takes effect: try again next time
+                self._clients.owe(topic)
 
     def close(self) -> None:
         """Stop serving. The SDK's stop() waits for each client's close handshake, which a stalled

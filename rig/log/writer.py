@@ -103,6 +103,28 @@ def _stamp(ns: int) -> Timestamp:
     return Timestamp(seconds=ns // 1_000_000_000, nanos=ns % 1_000_000_000)
 
 
+def camera_messages(view: PinholeView, width: int, height: int, log_ns: int) -> tuple[bytes, bytes]:
+    """/camera/calibration and /tf payloads of `view`, stamped log_ns: foxglove.CameraCalibration
+    (plumb_bob with zero distortion, R = I, P = [K | 0], the images' frame_id) and
+    foxglove.FrameTransforms (the camera's pose in the stage frame, stage -> camera)."""
+    if not (isinstance(width, (int, np.integer)) and isinstance(height, (int, np.integer))
+            and width >= 1 and height >= 1):
+        raise ValueError(f"camera width and height must be whole pixels >= 1, got {width}x{height}")
+    k = _vector("K", view.K, 9)
+    rotation, position = view.camera_pose()
+    qx, qy, qz, qw = quaternion(rotation)
+    x, y, z = _vector("camera position", position, 3)
+    stamp = _stamp(log_ns)
+    calibration = CameraCalibration(
+        timestamp=stamp, frame_id=topics.CAMERA_FRAME, width=int(width), height=int(height),
+        distortion_model="plumb_bob", D=[0.0] * 5, K=k, R=np.eye(3).ravel().tolist(),
+        P=np.hstack([np.reshape(k, (3, 3)), np.zeros((3, 1))]).ravel().tolist())
+    transforms = FrameTransforms(transforms=[FrameTransform(
+        timestamp=stamp, parent_frame_id=topics.STAGE_FRAME, child_frame_id=topics.CAMERA_FRAME,
+        translation=Vector3(x=x, y=y, z=z), rotation=Quaternion(x=qx, y=qy, z=qz, w=qw))])
+    return calibration.SerializeToString(), transforms.SerializeToString()
+
+
 class Recorder:
     """Streams one run to ``path``; use as a context manager or call close() in a finally block."""
 
@@ -218,28 +240,12 @@ class Recorder:
         self._write(topics.ANNOTATIONS, t, log_ns, message.SerializeToString(), None, seq)
 
     def camera(self, t: float, view: PinholeView, width: int, height: int) -> None:
-        """The camera as viewers model cameras, stamped at the log time of t: /camera/calibration
-        (foxglove.CameraCalibration of `view`: plumb_bob with zero distortion, R = I, P = [K | 0],
-        frame_id that of the images) and /tf (foxglove.FrameTransforms: the camera's pose in the
-        stage frame). Written at the start of a log and again whenever the calibration changes."""
-        if not (isinstance(width, (int, np.integer)) and isinstance(height, (int, np.integer))
-                and width >= 1 and height >= 1):
-            raise ValueError(f"camera width and height must be whole pixels >= 1, got {width}x{height}")
-        k = _vector("K", view.K, 9)
-        rotation, position = view.camera_pose()
-        qx, qy, qz, qw = quaternion(rotation)
-        x, y, z = _vector("camera position", position, 3)
+        """The camera as viewers model cameras (camera_messages), stamped at the log time of t:
+        written at the start of a log and again whenever the calibration changes."""
         log_ns = self._log_ns(t)
-        stamp = _stamp(log_ns)
-        calibration = CameraCalibration(
-            timestamp=stamp, frame_id=topics.CAMERA_FRAME, width=int(width), height=int(height),
-            distortion_model="plumb_bob", D=[0.0] * 5, K=k, R=np.eye(3).ravel().tolist(),
-            P=np.hstack([np.reshape(k, (3, 3)), np.zeros((3, 1))]).ravel().tolist())
-        transform = FrameTransforms(transforms=[FrameTransform(
-            timestamp=stamp, parent_frame_id=topics.STAGE_FRAME, child_frame_id=topics.CAMERA_FRAME,
-            translation=Vector3(x=x, y=y, z=z), rotation=Quaternion(x=qx, y=qy, z=qz, w=qw))])
-        self._write(topics.CAMERA_CALIBRATION, t, log_ns, calibration.SerializeToString(), None, 0)
-        self._write(topics.TF, t, log_ns, transform.SerializeToString(), None, 0)
+        calibration, transforms = camera_messages(view, width, height, log_ns)
+        self._write(topics.CAMERA_CALIBRATION, t, log_ns, calibration, None, 0)
+        self._write(topics.TF, t, log_ns, transforms, None, 0)
 
     def command(self, t: float, position: Any, velocity: Any, segment: str) -> None:
         """A setpoint sent to the stage: pose [x, y, z, yaw] (m, rad), velocity (m/s, rad/s)."""

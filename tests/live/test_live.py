@@ -9,6 +9,8 @@ import socket
 
 import numpy as np
 import pytest
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
@@ -17,8 +19,8 @@ from live_rig import Rig, write_protocol
 from rig.cli.main import main
 from rig.log.reader import LogReader
 
-TOPICS = {"/camera/image", "/camera/annotations", "/features", "/estimate", "/expected", "/stage/command",
-          "/stage/actual", "/events", "/rig/quality"}
+TOPICS = {"/camera/image", "/camera/calibration", "/tf", "/camera/annotations", "/features", "/estimate", "/expected",
+          "/stage/command", "/stage/actual", "/events", "/rig/quality"}
 
 
 @pytest.fixture
@@ -51,13 +53,19 @@ def _watch(rig: Rig, width: int, height: int) -> dict[str, list]:
                 assert (image.width, image.height, image.encoding) == (width, height, "mono8")
                 pixels = np.frombuffer(image.data, np.uint8).reshape(image.height, image.step)
                 assert pixels.max() > pixels.min()  # the marks are there
+                assert image.frame_id == "camera"
                 seen[topic].append(image.timestamp.ToNanoseconds())
+            elif topic == "/camera/calibration":
+                seen[topic].append(CameraCalibration.FromString(data))
+            elif topic == "/tf":
+                seen[topic].append(FrameTransforms.FromString(data))
             elif topic == "/camera/annotations":
                 seen[topic].append(ImageAnnotations.FromString(data))
             elif topic != "/events":
                 seen[topic].append(json.loads(data))
             if len(seen["/camera/image"]) >= 5 and len(seen["/estimate"]) >= 20 and seen["/rig/quality"] \
-                    and seen["/camera/annotations"] and seen["/stage/command"]:
+                    and seen["/camera/annotations"] and seen["/stage/command"] and seen["/camera/calibration"] \
+                    and seen["/tf"]:
                 break
     finally:
         client.close()
@@ -76,6 +84,13 @@ def _check_seen(seen: dict[str, list]) -> None:
     assert len(overlay.circles) >= 2  # the tracked mark and where the command says it is
     stamp = overlay.circles[0].timestamp.ToNanoseconds()
     assert stamp in seen["/camera/image"] or stamp > seen["/camera/image"][0]  # paired with a frame by time
+    # the camera, sent at the start, reaches a client that subscribed later (the server keeps it)
+    calibration, [transform] = seen["/camera/calibration"][-1], seen["/tf"][-1].transforms
+    assert (calibration.frame_id, calibration.width, calibration.height) == ("camera", 320, 240)
+    assert calibration.distortion_model == "plumb_bob" and list(calibration.D) == [0.0] * 5
+    assert calibration.K[0] == calibration.K[4] == 2.0e6 * 0.02  # the live protocol's scale x working distance
+    assert (transform.parent_frame_id, transform.child_frame_id) == ("stage", "camera")
+    assert calibration.timestamp.ToNanoseconds() <= min(seen["/camera/image"])
 
 
 def test_a_client_watches_a_run_as_it_goes(tmp_path, rigs):
