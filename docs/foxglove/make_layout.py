@@ -3,7 +3,8 @@ foxglove-sdk's layout builder (so the file follows the app's own schema):
 
     .venv/bin/python docs/foxglove/make_layout.py
 
-Left: the camera image with the live overlay. Right, in tabs: one plot per parameter of estimated
+Left: the camera image with the live overlay, seen through the log's camera (/camera/calibration,
+a pinhole exact on the sample plane: stage-frame 3D content lands where the calibration puts it). Right, in tabs: one plot per parameter of estimated
 against expected (translation, rotation and rigid models; the affine a1..a4 on their own tab),
 commanded against actual stage position, and the quality topic beside the events log.
 """
@@ -41,7 +42,7 @@ def stage_plot(axis: int, name: str) -> fl.PlotPanel:
 def layout() -> fl.Layout:
     image = fl.ImagePanel(title="camera: tracked (green), expected (orange), estimated velocity (blue)",
                           config=fl.ImageConfig(image_mode=fl.ImageModeConfig(
-                              image_topic="/camera/image",
+                              image_topic="/camera/image", calibration_topic="/camera/calibration",
                               annotations={"/camera/annotations": fl.ImageAnnotationSettings(visible=True)})))
     parameters = stack([parameter_plot("b1", "px/s"), parameter_plot("b2", "px/s"),
                         parameter_plot("omega", "rad/s")])

@@ -13,6 +13,6 @@ def test_layout_is_current_and_covers_the_topics():
     written = json.loads((DOCS / "rig-layout.json").read_text())
     assert written == json.loads(module.layout().to_json())
     text = json.dumps(written)
-    for topic in ["/camera/image", "/camera/annotations", "/estimate.params.b1", "/expected.params.omega",
+    for topic in ["/camera/image", "/camera/calibration", "/camera/annotations", "/estimate.params.b1", "/expected.params.omega",
                   "/stage/command.position[0]", "/stage/actual.position[1]", "/events", "/rig/quality"]:
         assert topic in text, topic

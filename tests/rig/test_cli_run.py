@@ -90,6 +90,31 @@ def test_log_holds_the_whole_contract(translation_log):
         assert name in meta, name
     assert meta["estimator"]["settings"]["M"] > V_PX  # gain derived from the profile
     assert attachments and attachments[0][0] == "nanocube_translation_x.py"
+    _check_camera(translation_log)
+
+
+def _check_camera(log) -> None:
+    """One /camera/calibration and one /tf, decoded from the file's own schemas by the mcap library,
+    before the first frame and in the images' frame (the projection itself: tests/log/test_log_camera.py)."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(log, "rb") as f:
+        found: dict[str, list] = {}
+        for schema, channel, message, proto in make_reader(
+                f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=["/camera/calibration", "/tf", "/camera/image"]):
+            found.setdefault(channel.topic, []).append((schema.name, message, proto))
+    [(calibration_schema, c_message, camera)] = found["/camera/calibration"]
+    [(tf_schema, t_message, transforms)] = found["/tf"]
+    _, first_image, image = found["/camera/image"][0]
+    assert (calibration_schema, tf_schema) == ("foxglove.CameraCalibration", "foxglove.FrameTransforms")
+    assert (camera.frame_id, camera.width, camera.height) == (image.frame_id, image.width, image.height)
+    assert camera.K[0] == camera.K[4] == PX_PER_UM * 1e6 * 0.02  # scale x the default working distance
+    [transform] = transforms.transforms
+    assert (transform.parent_frame_id, transform.child_frame_id) == ("stage", image.frame_id)
+    assert c_message.log_time == c_message.publish_time == camera.timestamp.ToNanoseconds() == t_message.log_time
+    assert c_message.log_time <= first_image.log_time
 
 
 def test_analyze_with_default_settings_reproduces_the_run_exactly(translation_log, capsys):
@@ -209,4 +234,10 @@ def test_analyze_writes_csv_plot_and_new_log(translation_log, tmp_path, capsys):
     with LogReader(new) as r:
         counts = {t["topic"]: t["count"] for t in r.summary()["topics"]}
         assert r.metadata()["estimator"]["name"] == "kalman"
+        [(_, camera)] = r.messages("/camera/calibration")
     assert counts["/camera/image"] == counts["/estimate"] > 300
+    with LogReader(translation_log) as r:
+        [(_, logged)] = r.messages("/camera/calibration")
+    camera.pop("timestamp"), logged.pop("timestamp")
+    assert camera == logged  # the re-analysis carries the run's camera (stamped at its first frame)
+    _check_camera(new)
