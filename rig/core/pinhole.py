@@ -13,7 +13,7 @@ the linear part). Off the plane the pinhole's perspective (scale Z / depth) is a
 real view is orthographic. Z itself is a convention (Capture.working_distance): it sets where the
 camera is drawn in 3D and scales fx, fy and skew with it, never the image of the plane.
 
-Conventions, checked numerically in tests/core/test_pinhole.py:
+Conventions, checked numerically against plain pinhole math in tests/log/test_log_camera.py:
 - pixels are the viewer's: x right, y down, (0, 0) the top-left corner of the top-left pixel, so
   a pixel centre (OpenCV's integer col, row) is at (col + CORNER_ORIGIN, row + CORNER_ORIGIN);
   rig's image plane has y up, so the map from stage to these pixels is diag(1, -1) A.
@@ -21,7 +21,10 @@ Conventions, checked numerically in tests/core/test_pinhole.py:
   When the stage-to-pixel map keeps handedness (det > 0) the camera's z is the stage's z (the
   camera sits at stage z = -Z); when it flips it (rig's usual case: stage y up on screen, image
   rows down) the camera is turned by pi about its x axis as well, which flips y and z: it sits at
-  stage z = +Z looking down -z.
+  stage z = +Z looking down -z. (A mirrored view is then the one from below, as an inverted
+  microscope sees the sample.)
+- K's skew is zero unless the calibration has shear; Foxglove's camera model reads fx, fy, cx, cy
+  only, so there a sheared calibration is off by skew * (v - cy) / fy px.
 """
 from __future__ import annotations
 
