@@ -43,6 +43,9 @@ def test_circle_protocol_is_thesis_circle():
     ("from rig.run.profiles import dwell\nfrom rig.run.protocol import Protocol, Capture\n"
      "PROTOCOL = Protocol(name='x', profile=dwell(1.0), start=(1e-5, 1e-5), capture=Capture(fps=-1))\n",
      "capture.fps=-1: must be in"),
+    ("from rig.run.profiles import dwell\nfrom rig.run.protocol import Protocol, Capture\n"
+     "PROTOCOL = Protocol(name='x', profile=dwell(1.0), start=(1e-5, 1e-5), capture=Capture(working_distance=0))\n",
+     "capture.working_distance=0: must be in (0, 100] m"),
 ])
 def test_broken_protocols_name_file_line_and_cause(tmp_path, text, needle):
     path = tmp_path / "broken.py"
