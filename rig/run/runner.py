@@ -219,14 +219,15 @@ class Runner:
         rec.metadata("calibration", self.calibration.as_dict())
         rec.metadata("capture", {"width": p.capture.width, "height": p.capture.height, "fps": p.capture.fps,
                                  "markers_m": self.markers.tolist(), "working_distance_m": p.capture.working_distance})
-        # the calibration as viewers' pinhole camera, before the first frame (a run keeps one calibration);
-        # the size is the camera's own, known once check() opened it
-        rec.camera(self.run_time(self.clock.now()), pinhole_view(self.calibration, p.capture.working_distance),
-                   int(self.camera.width or p.capture.width), int(self.camera.height or p.capture.height))
         rec.metadata("estimator", {**self.config.as_dict(), "effective": self.estimator.settings})
         rec.metadata("hardware", {"stage": self.stage.describe(), "camera": self.camera.describe(),
                                   "clock": "virtual" if self.clock.is_virtual else "monotonic"})
         rec.attach(self.loaded.path.name, self.loaded.source.encode(), "text/x-python", 0.0)
+        # the calibration as viewers' pinhole camera, before the first frame (a run keeps one calibration);
+        # the size is the camera's own, known once check() opened it. After the records, which each
+        # close the open chunk: these two messages share the first chunk with the first events
+        rec.camera(self.run_time(self.clock.now()), pinhole_view(self.calibration, p.capture.working_distance),
+                   int(self.camera.width or p.capture.width), int(self.camera.height or p.capture.height))
 
     def run(self, recorder) -> RunRecord:
         """Run the checked protocol, logging to `recorder` (which the caller closes)."""
