@@ -49,11 +49,6 @@ class PinholeView:
     translation: np.ndarray  # (3,) m
     distance: float  # m, the working distance Z: depth of the sample plane in the camera frame
 
-    @property
-    def skew(self) -> float:
-        """K[0, 1]: zero for a calibration without shear (e.g. Calibration.from_view)."""
-        return float(self.K[0, 1])
-
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The camera's pose in the stage frame (rotation, position): X_stage = rot @ X_cam + pos,
         which is what a parent -> child frame transform (stage -> camera) carries."""

@@ -4,8 +4,9 @@ Every channel is advertised when the server starts, with the log's topic names a
 rig.topics) plus /rig/quality, so a client sees the whole set at once and subscribes to what it
 wants. The camera (/camera/calibration, /tf), which a run sends once at its start, is kept and
 sent again to each client that subscribes later (LATCHED). The server runs on its own context,
-so several servers (tests, benchmarks) can share a process. The SDK queues messages per client and drops a slow client's oldest: a stalled client
-costs this side nothing but the messages it misses.
+so several servers (tests, benchmarks) can share a process. The SDK queues messages per client
+and drops a slow client's oldest: a stalled client costs this side nothing but the messages it
+misses.
 """
 from __future__ import annotations
 
