@@ -73,7 +73,7 @@ def test() -> int:
     args = [a for a in args if a != "--quick"]
     pytest = [str(PY), "-m", "pytest"]
     cores = len(os.sched_getaffinity(0))
-    if cores < 2 or any(not a.startswith("-") or a in ("-k", "-m") for a in args):
+    if cores < 2 or any(a in ("-k", "-m") or (ROOT / a.split("::")[0]).exists() for a in args):
         return run(*pytest, *args, *(["-m", "not slow"] if quick else []))
     only = "not slow and " if quick else ""
     shared = run(*pytest, "-n", str(cores), "--dist", "loadfile", "-m", f"{only}not serial", *args)
