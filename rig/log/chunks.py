@@ -22,6 +22,8 @@ from rig.log import limits
 from rig.log.text import printable
 
 RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # a message's channel id, sequence, log time, publish time
+_MESSAGE, _CHANNEL = int(Opcode.MESSAGE), int(Opcode.CHANNEL)
 
 
 class Unreadable(Exception):
@@ -100,9 +102,13 @@ def _unzstd(data: bytes, size: int) -> bytes | bytearray:
     return out
 
 
-def open_chunk(chunk: Chunk) -> tuple[list[Any], str | None]:
+def open_chunk(chunk: Chunk, skip: set[int] | frozenset[int] = frozenset()) -> tuple[list[Any], str | None]:
     """The records inside a chunk, its size and CRC checked (Unreadable if either fails or it will
-    not decompress), and what ends them early if one is misframed (else None)."""
+    not decompress), and what ends them early if one is misframed (else None).
+
+    Messages on the channels in `skip` are passed over unparsed (a reader of some topics does not
+    pay for the others); only well-formed ones, so damage is found as before, and a channel record
+    inside the chunk takes its id off the list (the channel may be redefined here)."""
     data = _inflate(chunk)
     if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
         raise Unreadable("CRC mismatch")
@@ -116,11 +122,20 @@ def open_chunk(chunk: Chunk) -> tuple[list[Any], str | None]:
         body = pos + RECORD_HEAD.size
         if length > n - body:
             return records, f"a {record_name(opcode)} at byte {pos} of its {n} claims {length} bytes"
+        if opcode == _MESSAGE and length >= _MESSAGE_HEAD.size:  # (a shorter one is damage: read below)
+            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(view, body)
+            if channel_id not in skip:
+                records.append(Message(channel_id=channel_id, log_time=log_time, publish_time=publish_time,
+                                       sequence=sequence, data=bytes(view[body + _MESSAGE_HEAD.size:body + length])))
+            pos = body + length
+            continue
         read = _IN_CHUNKS.get(opcode)
         if read is not None:
             try:
                 records.append(read(ReadDataStream(_Slice(view, body, body + length)), length))
             except (EndOfFile, struct.error, UnicodeDecodeError, ValueError) as error:
                 return records, f"a damaged {record_name(opcode)} at byte {pos} ({type(error).__name__})"
+            if opcode == _CHANNEL and records[-1].id in skip:
+                skip = set(skip) - {records[-1].id}
         pos = body + length
     return records, None

@@ -36,7 +36,7 @@ import struct
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Callable, Iterator
+from typing import Any, BinaryIO, Callable, Collection, Iterator
 
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile
@@ -244,23 +244,27 @@ class Container:
 
     # -- streams ----------------------------------------------------------------------------
 
-    def messages(self, topic: str | None) -> Iterator[tuple[Schema | None, Channel, Message]]:
-        """Every message (of topic, if given) with its schema and channel, in file order. Messages
-        whose channel or schema record was lost are skipped and counted."""
+    def messages(self, topic: str | Collection[str] | None) -> Iterator[tuple[Schema | None, Channel, Message]]:
+        """Every message (of topic, or of these topics, if given) with its schema and channel, in
+        file order, in one read of the file. Messages whose channel or schema record was lost are
+        skipped and counted."""
         index = self.index
         schemas: dict[int, Schema] = dict(index.schemas) if index else {}
         channels: dict[int, Channel] = dict(index.channels) if index else {}
-        # chunks are skipped when their index says they hold none of the topic's channels
-        wanted = {c.id for c in channels.values() if c.topic == topic} if topic is not None else None
+        topics = None if topic is None else {topic} if isinstance(topic, str) else set(topic)
+        # chunks are skipped when their index says they hold none of the topics' channels, and the
+        # messages of other channels are not parsed (a channel learnt later joins the list)
+        wanted = {c.id for c in channels.values() if c.topic in topics} if topics is not None else None
+        others = {c.id for c in channels.values() if c.topic not in topics} if topics is not None else set()
         skipped = self.skips()
-        for record in self._chunks(wanted):
+        for record in self._chunks(wanted, others):
             if isinstance(record, Message):
                 channel = channels.get(record.channel_id)
                 if channel is None:
                     skipped.add(("channel", record.channel_id), lambda n, c=record.channel_id: (
                         f"{n} message(s) on channel {c}, whose channel record was lost: skipped, lost"))
                     continue
-                if topic is not None and channel.topic != topic:
+                if topics is not None and channel.topic not in topics:
                     continue
                 schema = schemas.get(channel.schema_id)
                 if channel.schema_id != 0 and schema is None:
@@ -270,6 +274,8 @@ class Container:
                 yield schema, channel, record
             elif isinstance(record, Channel):
                 channels[record.id] = record
+                if topics is not None:
+                    (others.discard if record.topic in topics else others.add)(record.id)
             elif isinstance(record, Schema):
                 schemas[record.id] = record
 
@@ -511,12 +517,14 @@ class Container:
 
     # -- chunks ---------------------------------------------------------------------------------
 
-    def _chunks(self, channel_ids: set[int] | None) -> Iterator[Any]:
-        """The records of every chunk (of one of these channels) in file order: through the index
-        where there is one, else by a scan. A chunk that cannot be read is noted in losses; an
-        index entry repeating a chunk, or pointing into one already read, is skipped and noted."""
+    def _chunks(self, channel_ids: set[int] | None, skip: set[int]) -> Iterator[Any]:
+        """The records of every chunk (of one of these channels) in file order, messages on the
+        channels in skip left out (open_chunk; the caller may change skip as it goes): through
+        the index where there is one, else by a scan. A chunk that cannot be read is noted in
+        losses; an index entry repeating a chunk, or pointing into one already read, is skipped
+        and noted."""
         if self.index is None:
-            yield from self._scanned_chunks()
+            yield from self._scanned_chunks(skip)
             return
         chunk_indexes = sorted(self.index.chunk_indexes, key=lambda c: c.chunk_start_offset)
         read_to = 0  # the end of the last chunk read
@@ -532,7 +540,7 @@ class Container:
                     continue
                 try:
                     chunk = self._record_at(file, offset, Opcode.CHUNK, chunk_index.chunk_length)
-                    records, misframed = open_chunk(chunk)
+                    records, misframed = open_chunk(chunk, skip)
                 except Unreadable as error:
                     self._lose_chunk(LostChunk(offset, str(error), chunk_index.message_start_time,
                                                chunk_index.message_end_time,
@@ -558,7 +566,7 @@ class Container:
         except Unreadable:
             return None
 
-    def _scanned_chunks(self) -> Iterator[Any]:
+    def _scanned_chunks(self, skip: set[int]) -> Iterator[Any]:
         """Scan mode: the records of each chunk, and any records outside chunks. A chunk that
         cannot be read is noted once the message indexes after it have said what it held."""
         channels: dict[int, Channel] = {}
@@ -575,7 +583,7 @@ class Container:
                 continue
             if isinstance(record, Chunk):
                 try:
-                    records, misframed = open_chunk(record)
+                    records, misframed = open_chunk(record, skip)
                 except Unreadable as error:
                     lost = LostChunk(offset, str(error), record.message_start_time, record.message_end_time)
                     continue

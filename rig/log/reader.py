@@ -127,24 +127,33 @@ class LogReader:
 
     # -- message streams ------------------------------------------------------------------
 
-    def frames(self, topic: str | None = None) -> Iterator[Frame]:
+    def frames(self, topic: str | None = None, also: dict[str, list] | None = None) -> Iterator[Frame]:
         """Decoded frames of an image topic (default: /camera/image, or the log's only image
         topic), streamed in file order. Frame.seq is the message's sequence number where it
         increases (rig logs), else the frame's count (foreign logs often leave it 0). mono16 frames
         come as mono8 (image_codecs.Mono16Scaler, one map for the whole stream).
+
+        `also` maps other topics to lists that get each (t, payload) of theirs met on the way, as
+        messages() gives them: the file is read once for both (its chunks hold every topic).
 
         A frame that will not decode is skipped and counted in losses, as is one whose size
         differs from the stream's first frame (the stream keeps one size); a stamp that is not a
         physical time is replaced by the log time, and counted. An unsupported encoding on the
         first frame, or no readable frame where the log had some, raises LogError."""
         topic = self._image_topic(topic)
+        side = {name: self._payloads(name) for name in also or {}}
         to_8bit = image_codecs.Mono16Scaler()
         skipped = self._log.skips()
         last_seq = -1
         sources: set[str] = set()
         size: tuple[int, int] | None = None
         name = printable(topic)
-        for schema, channel, message in self._log.messages(topic):
+        for schema, channel, message in self._log.messages({topic, *side} if side else topic):
+            if channel.topic != topic:
+                item = side[channel.topic](schema, channel, message)
+                if item is not None:
+                    also[channel.topic].append(item)
+                continue
             to_message, to_image = self._decoder(schema, channel), self._image_decoder(schema, topic)
             try:
                 decoded = to_message(message.data)
@@ -189,11 +198,20 @@ class LogReader:
         parsed strictly (no NaN or Infinity), and on rig's own topics checked against their
         description in rig.log.topics. A message that will not decode, or does not fit, is
         skipped and counted in losses."""
+        read = self._payloads(topic)
+        for schema, channel, message in self._log.messages(topic):
+            item = read(schema, channel, message)
+            if item is not None:
+                yield item
+
+    def _payloads(self, topic: str) -> Callable[[Schema | None, Channel, Any], tuple[float, dict] | None]:
+        """messages()' reading of one message of topic: (t, payload), or None when skipped (counted)."""
         self._require_topic(topic)
         decoders: dict[int, Callable[[bytes], Any]] = {}
         skipped = self._log.skips()
         described = topics.JSON_BY_NAME.get(topic)
-        for schema, channel, message in self._log.messages(topic):
+
+        def read(schema: Schema | None, channel: Channel, message: Any) -> tuple[float, dict] | None:
             decode = decoders.get(channel.id)
             if decode is None:
                 decode = decoders[channel.id] = self._payload_decoder(schema, channel)
@@ -201,14 +219,15 @@ class LogReader:
                 payload = decode(message.data)
             except Exception as error:  # a damaged payload: JSON or protobuf errors
                 skipped.undecodable(topic, self._t(message.log_time), error)
-                continue
+                return None
             if described is not None and channel.message_encoding == "json":
                 wrong = shape.problem(described.json_schema, payload)
                 if wrong:
                     skipped.add((topic, "malformed"), lambda n, t=self._t(message.log_time), why=printable(wrong): (
                         f"{n} {printable(topic)} message(s) malformed (first at t {t:.2f} s: {why}): skipped"))
-                    continue
-            yield self._t(message.log_time), payload
+                    return None
+            return self._t(message.log_time), payload
+        return read
 
     # -- lifecycle ------------------------------------------------------------------------
 

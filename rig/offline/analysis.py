@@ -180,8 +180,10 @@ Progress = Callable[[int], None]  # called with the number of frames done so far
 
 
 def extract_track(reader: LogReader, context: LogContext, image_topic: str | None,
-                  progress: Progress | None = None, notes: list[str] | None = None) -> Track:
-    """Stream every frame through the feature extractor; keep only the points.
+                  progress: Progress | None = None, notes: list[str] | None = None,
+                  also: dict[str, list] | None = None) -> Track:
+    """Stream every frame through the feature extractor; keep only the points. `also`: other
+    topics gathered in the same read (LogReader.frames).
 
     Frames are stamped by the message's own time where it has one, which need not be the file
     order: the track is put in time order and a repeated stamp keeps its first frame (notes say
@@ -190,7 +192,7 @@ def extract_track(reader: LogReader, context: LogContext, image_topic: str | Non
     t, seq, points, states = [], [], [], []
     size = (0, 0)
     choice = None
-    for frame in reader.frames(image_topic):
+    for frame in reader.frames(image_topic, also):
         if extractor is None:
             size = (frame.image.shape[1], frame.image.shape[0])
             pp = context.calibration.principal_point if context.calibration else ((size[0] - 1) / 2, (size[1] - 1) / 2)
@@ -262,18 +264,36 @@ class _SampledTrajectory:
         return self._interp(self.v, np.atleast_1d(t))
 
 
-def expected_for(reader: LogReader, context: LogContext, model_name: str, track: Track) -> np.ndarray | None:
+def expected_topics(reader: LogReader, context: LogContext, model_name: str) -> list[str]:
+    """The topics expected_for() reads for this model, in the order it tries them (so prepare
+    can gather them in the same read of the log as the frames)."""
+    names = {t["topic"] for t in reader.summary()["topics"]}
+    out = []
+    if context.logged_model == get_model(model_name).name and "/expected" in names:
+        out.append("/expected")
+    if context.calibration is not None and context.markers is not None and "/stage/command" in names:
+        out.append("/stage/command")
+    return out
+
+
+def expected_for(reader: LogReader, context: LogContext, model_name: str, track: Track,
+                 read: dict[str, list] | None = None) -> np.ndarray | None:
     """Expected parameters at each frame: as logged when the model is the logged one, else recomputed
-    from the logged commands; None for foreign logs."""
+    from the logged commands; None for foreign logs. `read`: topics already read, (t, payload) each."""
     model = get_model(model_name)
-    topics = {t["topic"] for t in reader.summary()["topics"]}
-    if context.logged_model == model.name and "/expected" in topics:
-        by_seq = {m["seq"]: m["params"] for _, m in reader.messages("/expected")}
+    read = read or {}
+    wanted = expected_topics(reader, context, model_name)
+
+    def messages(topic: str) -> list:
+        return read[topic] if topic in read else list(reader.messages(topic))
+
+    if "/expected" in wanted:
+        by_seq = {m["seq"]: m["params"] for _, m in messages("/expected")}
         if by_seq:
             return np.asarray([[_num(by_seq.get(int(s), {}).get(p)) for p in model.params] for s in track.seq])
-    if context.calibration is None or context.markers is None or "/stage/command" not in topics:
+    if "/stage/command" not in wanted:
         return None
-    cmds = list(reader.messages("/stage/command"))
+    cmds = messages("/stage/command")
     if not cmds:
         return None
     traj = _SampledTrajectory(np.array([m["t"] for _, m in cmds]), np.array([m["position"] for _, m in cmds]),
@@ -294,11 +314,14 @@ def prepare(path: str | Path, options: AnalysisOptions, progress: Progress | Non
             check_config(context.config, context.n_markers)
         except ValueError as exc:
             raise AnalysisError(f"{path}: {exc}") from None
-        track = extract_track(reader, context, options.image_topic, progress, notes)
+        # the topic the expected values come from is read with the frames (the model stays put;
+        # a fallback, an /expected with no message, reads /stage/command afterwards)
+        side: dict[str, list] = {topic: [] for topic in expected_topics(reader, context, context.config.model)[:1]}
+        track = extract_track(reader, context, options.image_topic, progress, notes, side)
         notes.extend(tracking_notes(track))
         if context.logged_model is None:
             context.config = _gain_from_track(context.config, track)
-        expected = expected_for(reader, context, context.config.model, track)
+        expected = expected_for(reader, context, context.config.model, track, side)
         notes[:0] = list(getattr(reader, "losses", []))
         outcome = read_outcome(reader)
         fps = reader.metadata().get("capture", {}).get("fps")
