@@ -9,6 +9,11 @@ analysed in this process pinned to one core (`--jobs 1`, best of 3 after a warm-
 same log is read and decoded with nothing else done (the floor). Targets: texture >= 200 frames/s,
 tip >= 600; marks is compared with today's FeatureExtractor on the same decoded frames (the work
 `rig analyze` did per frame before trackers), which it must not fall behind.
+
+Each rate is given twice: by wall time, and by the process's CPU time (frames per second of the
+one core's time actually spent on them). On a machine shared with other work the wall rate
+measures the share of the core this process got; the CPU rate is the work's own cost, and is
+what the targets are judged by (the wall verdict is printed beside it, with the load average).
 """
 from __future__ import annotations
 
@@ -58,43 +63,56 @@ def quiet(argv: list[str]) -> tuple[int, str]:
     return code, out.getvalue()
 
 
-def analyze_seconds(log: Path, *extra: str) -> float:
+class Best:
+    """The shortest wall and the shortest CPU time of the passes timed with it."""
+
+    def __init__(self) -> None:
+        self.wall = self.cpu = float("inf")
+
+    @contextlib.contextmanager
+    def timed(self):
+        wall, cpu = time.perf_counter(), time.process_time()
+        yield
+        self.cpu = min(self.cpu, time.process_time() - cpu)
+        self.wall = min(self.wall, time.perf_counter() - wall)
+
+
+def analyze_seconds(log: Path, *extra: str, passes: int = 3) -> Best:
     quiet(["analyze", str(log), "--jobs", "1", "--quiet", "--json", *extra])  # warm-up
-    best = float("inf")
-    for _ in range(3):
-        start = time.perf_counter()
-        code, _ = quiet(["analyze", str(log), "--jobs", "1", "--quiet", "--json", *extra])
-        best = min(best, time.perf_counter() - start)
+    best = Best()
+    for _ in range(passes):
+        with best.timed():
+            code, _ = quiet(["analyze", str(log), "--jobs", "1", "--quiet", "--json", *extra])
         if code != 0:
             raise SystemExit(f"rig analyze {log} exited {code}")
     return best
 
 
-def decoded(log: Path) -> tuple[list, float]:
-    """The log's frames and the best read + decode rate of 3 passes."""
-    best, frames = float("inf"), []
-    for _ in range(3):
-        start = time.perf_counter()
-        with LogReader(log) as reader:
-            frames = [f.image for f in reader.frames()]
-        best = min(best, time.perf_counter() - start)
-    return frames, len(frames) / best
+def decoded(log: Path, passes: int = 3) -> tuple[list, Best]:
+    """The log's frames and the best read + decode times of the passes."""
+    best, frames = Best(), []
+    for _ in range(passes):
+        with best.timed():
+            with LogReader(log) as reader:
+                frames = [f.image for f in reader.frames()]
+    return frames, best
 
 
 def extract_rate(make, frames: list) -> float:
-    best = float("inf")
+    """Frames per CPU second of a fresh extractor's passes over the frames (the best of 3)."""
+    best = Best()
     for _ in range(3):
         extract = make().extract
-        start = time.perf_counter()
-        for image in frames:
-            extract(image)
-        best = min(best, time.perf_counter() - start)
-    return len(frames) / best
+        with best.timed():
+            for image in frames:
+                extract(image)
+    return len(frames) / best.cpu
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="s of motion in each run")
+    ap.add_argument("--passes", type=int, default=3, help="timed passes of each (the best counts)")
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
@@ -113,20 +131,27 @@ def main() -> int:
             if code != 0:
                 raise SystemExit(f"rig run {path} exited {code}")
         for scene, extra in (("marks", ()), ("marks", ("--features", "auto")), ("tip", ()), ("texture", ())):
-            frames, floor = decoded(logs[scene])
-            seconds = analyze_seconds(logs[scene], *extra)
-            rows.append((scene, extra[1] if extra else scene, len(frames) / seconds, floor, frames))
-    print(f"rig analyze, 640x480, one core (best of 3); baseline: read + decode the same log alone")
-    print(f"{'scene':8s} {'tracker':8s} {'analyze fps':>11s} {'read+decode fps':>15s} {'ratio':>6s}  target")
-    for scene, tracker, fps, floor, frames in rows:
+            frames, floor = decoded(logs[scene], args.passes)
+            best = analyze_seconds(logs[scene], *extra, passes=args.passes)
+            rows.append((scene, extra[1] if extra else scene, len(frames), best, floor, frames))
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"rig analyze, 640x480, one core (best of {args.passes}); baseline: read + decode the same log alone; "
+          f"load average {load:.1f}")
+    print(f"{'scene':8s} {'tracker':8s} {'fps cpu':>8s} {'fps wall':>8s} {'floor cpu':>9s} {'floor wall':>10s} "
+          f"{'ratio':>6s}  target (cpu; wall)")
+    for scene, tracker, n, best, floor, frames in rows:
+        cpu, wall = n / best.cpu, n / best.wall
         target = TARGETS.get(tracker)
-        verdict = "" if target is None else f">= {target:.0f}: {'ok' if fps >= target else 'MISSED'}"
+        verdict = "" if target is None else (
+            f">= {target:.0f}: {'ok' if cpu >= target else 'MISSED'} ({cpu / target:.2f}x); "
+            f"wall {'ok' if wall >= target else 'MISSED'} ({wall / target:.2f}x)")
         if tracker == "marks":
             before = extract_rate(lambda: FeatureExtractor(), frames)
             now = extract_rate(lambda: make_tracker("marks"), frames)
-            verdict = (f"extraction alone: marks tracker {now:.0f} fps, FeatureExtractor (before) {before:.0f} fps "
-                       f"({now / before:.2f}x)")
-        print(f"{scene:8s} {tracker:8s} {fps:11.0f} {floor:15.0f} {fps / floor:6.2f}  {verdict}")
+            verdict = (f"extraction alone (cpu): marks tracker {now:.0f} fps, FeatureExtractor (before) "
+                       f"{before:.0f} fps ({now / before:.2f}x): {'ok' if now >= before else 'MISSED'}")
+        print(f"{scene:8s} {tracker:8s} {cpu:8.0f} {wall:8.0f} {n / floor.cpu:9.0f} {n / floor.wall:10.0f} "
+              f"{floor.cpu / best.cpu:6.2f}  {verdict}")
     return 0
 
 
