@@ -24,6 +24,8 @@ from estimator.trackers import warps
 from estimator.trackers.base import Tracker, need
 from estimator.trackers.state import TrackState
 
+_CHECK_EVERY = 8  # of the features the fine level tracked alone, one in this many is tracked with the pyramid too
+
 
 class TextureTracker(Tracker):
     name = "texture"
@@ -120,20 +122,46 @@ class TextureTracker(Tracker):
         return out, self._state(out, found=found, inliers=found, score=1.0)
 
     def _match(self, gray: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-        """Keyframe features, their positions in this frame, and how many failed the back-check."""
+        """Keyframe features, their positions in this frame, and how many failed the back-check.
+
+        Tracked first on the full-resolution image alone, from the constant-velocity prediction:
+        when the prediction is good (the common case) the pyramid's coarse levels only repeat what
+        the prediction says, at most of the cost. The pyramid (`levels`) then tracks the features
+        the fine level cannot vouch for (failed the back-check, or moved far from the prediction),
+        and a sample of the rest as a check: if it disagrees with the fine level (the motion jumped
+        past what the fine level can see), every feature is tracked with the pyramid."""
         s = self.settings
         w = self._warp if self._warp_prev is None else self._warp @ np.linalg.inv(self._warp_prev) @ self._warp
         key = self._key_pts
         guess = warps.apply(w, key.reshape(-1, 2)).astype(np.float32).reshape(-1, 1, 2)
+        levels = int(s["levels"])
+        fwd, good = self._lk(gray, key, guess, 0)
+        if levels > 0:
+            redo = ~good | (np.hypot(*(fwd - guess).reshape(-1, 2).T) > s["window"] / 4)
+            check = np.zeros(len(key), bool)
+            check[::_CHECK_EVERY] = True
+            check &= ~redo
+            again = redo | check
+            fwd_p, good_p = self._lk(gray, key[again], guess[again], levels)
+            checked = check[again]
+            if not good_p[checked].all() or np.any(np.hypot(*(fwd_p[checked] - fwd[check]).reshape(-1, 2).T)
+                                                   > s["fb_max"]):
+                fwd, good = self._lk(gray, key, guess, levels)  # the fine level was fooled: the pyramid for all
+            else:
+                fwd[redo], good[redo] = fwd_p[~checked], good_p[~checked]
+        return key.reshape(-1, 2)[good], fwd.reshape(-1, 2)[good], int((~good).sum())
+
+    def _lk(self, gray: np.ndarray, key: np.ndarray, guess: np.ndarray, levels: int) -> tuple[np.ndarray, np.ndarray]:
+        """Features tracked keyframe -> frame from guess, then back: (positions, passed the back-check)."""
+        s = self.settings
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.003)
-        lk = dict(winSize=(s["window"], s["window"]), maxLevel=s["levels"], criteria=crit,
+        lk = dict(winSize=(s["window"], s["window"]), maxLevel=levels, criteria=crit,
                   flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
         # (images, not prebuilt pyramids: OpenCV 5's Python binding takes no pyramid lists)
-        fwd, ok1, _ = cv2.calcOpticalFlowPyrLK(self._key, gray, key, guess, **lk)
+        fwd, ok1, _ = cv2.calcOpticalFlowPyrLK(self._key, gray, key, guess.copy(), **lk)
         back, ok2, _ = cv2.calcOpticalFlowPyrLK(gray, self._key, fwd, key.copy(), **lk)
         fb = np.hypot(*(back - key).reshape(-1, 2).T)
-        good = (ok1.ravel() == 1) & (ok2.ravel() == 1) & (fb < s["fb_max"])
-        return key.reshape(-1, 2)[good], fwd.reshape(-1, 2)[good], int((~good).sum())
+        return fwd, (ok1.ravel() == 1) & (ok2.ravel() == 1) & (fb < s["fb_max"])
 
     # -- per frame ---------------------------------------------------------------------------------
     def _track(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
