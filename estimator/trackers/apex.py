@@ -3,8 +3,9 @@
 Against a smooth background estimate (a quadratic surface fitted robustly to a downsampled frame,
 so gradients and vignetting do not matter and the object itself is left out), the object is the
 largest region darker than the background by `contrast`; if it touches the border, the apex is
-its point farthest from where it enters, else the narrower end of its long axis. Pixel-level:
-the tracker refines the position by template matching.
+its point farthest from where it enters, else the narrower end of its long axis. find_apex is
+pixel-level; subpixel_apex takes it to a fraction of a pixel (half-level crossings, then a model of
+the blurred tip), and the tracker follows that point by template matching.
 """
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from estimator.trackers.tip_model import fit_apex
 
 SMALL = 96  # px: the downsampled frame's shorter side, plenty for a smooth background
 
@@ -137,20 +140,34 @@ def _crossing(profile: np.ndarray, level: float) -> float | None:
 
 
 def subpixel_apex(gray: np.ndarray, apex: Apex, invert: bool = False) -> tuple[float, float]:
-    """The apex to a fraction of a pixel: the object's axis from the midpoints of its two flanks
-    (half-level crossings across it, behind the apex), then the half-level crossing along that
-    axis. Half-level: midway between the background ahead of the apex and the object's body."""
+    """The apex to a fraction of a pixel: the outline's own apex from a model of the blurred tip
+    (estimator.trackers.tip_model), which the blur does not pull inwards, started from the
+    half-level estimate (half_level_apex) or, where that finds no clear flanks (dust on them),
+    from the pixel-level apex; where the fit fails, the best of those two."""
     g = gray.astype(float) if not invert else 255.0 - gray.astype(float)
+    half = half_level_apex(g, apex)
+    p, d, half_angle = half if half is not None else (np.array([apex.col, apex.row]), np.array(apex.direction), 0.2)
+    fit = fit_apex(g, p[0], p[1], (d[0], d[1]), half_angle=half_angle)
+    return (float(p[0]), float(p[1])) if fit is None else fit
+
+
+def half_level_apex(g: np.ndarray, apex: Apex) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """Point, axis (unit, towards the apex) and half-angle of a dark object in `g` from half-level
+    crossings: the axis from the midpoints of its two flanks (across it, behind the apex), the
+    half-angle from their spread, the point where the profile along that axis crosses the level.
+    Half-level: midway between the background ahead of the apex and the object's body. Blur
+    pulls this point inside a rounded apex. None where the object has no clear flanks or end."""
     p = np.array([apex.col, apex.row])
     d = np.array(apex.direction)  # towards the apex
     ahead = _bilinear(g, *(p[:, None] + d[:, None] * np.arange(4, 12)))
     body = _bilinear(g, *(p[:, None] - d[:, None] * np.arange(16, 26)))
     if np.median(ahead) - np.median(body) < 10:
-        return apex.col, apex.row
+        return None
     level = 0.5 * (np.median(ahead) + np.median(body))
+    slope_w = 0.0
     for _ in range(2):  # the second pass along the refined axis
         n = np.array([-d[1], d[0]])
-        centres, offsets = [], []
+        centres, widths, offsets = [], [], []
         for s in np.arange(5.0, 21.0, 1.5):
             base = p - s * d
             t = np.arange(-30.0, 30.25, 0.25)
@@ -161,10 +178,12 @@ def subpixel_apex(gray: np.ndarray, apex: Apex, invert: bool = False) -> tuple[f
             if right is None or left is None:
                 continue
             centres.append((right - left) * 0.25 / 2)  # lateral offset of the middle, px
+            widths.append((right + left) * 0.25)
             offsets.append(s)
         if len(centres) < 3:
-            return apex.col, apex.row
+            return None
         slope, intercept = np.polyfit(offsets, centres, 1)
+        slope_w = float(np.polyfit(offsets, widths, 1)[0])
         p = p + intercept * n  # onto the axis
         d = d + slope * -n  # the axis leans by the slope: centres move by slope per px behind
         d = d / np.hypot(*d)
@@ -172,6 +191,6 @@ def subpixel_apex(gray: np.ndarray, apex: Apex, invert: bool = False) -> tuple[f
         prof = _bilinear(g, p[0] + t * d[0], p[1] + t * d[1])
         cross = _crossing(prof, level)
         if cross is None:
-            return apex.col, apex.row
+            return None
         p = p + (t[0] + cross * 0.25) * d
-    return float(p[0]), float(p[1])
+    return p, d, float(np.clip(np.arctan(max(slope_w, 0.0) / 2), 0.05, 1.2))

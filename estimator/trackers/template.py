@@ -64,7 +64,7 @@ class Template:
             x = solve @ patch
             gain, _, u, v = x[:4]
             if robust and i < REWEIGHT:  # reweight while the fit settles, then Gauss-Newton as is
-                jw = self._jac * _tukey(patch - self._jac @ x)[:, None]
+                jw = self._jac * tukey_weights(patch - self._jac @ x)[:, None]
                 solve = np.linalg.inv((jw.T @ self._jac).astype(float)).astype(np.float32) @ jw.T
             if not gain > 0.2:
                 return None
@@ -77,7 +77,7 @@ class Template:
         return c, r, float(gain)
 
 
-def _tukey(resid: np.ndarray, c: float = 4.685) -> np.ndarray:
+def tukey_weights(resid: np.ndarray, c: float = 4.685) -> np.ndarray:
     """Tukey biweights of residuals scaled by their robust spread: pixels that do not move with
     the template (static dust, a changing background) stop pulling the fit."""
     sigma = 1.4826 * float(np.median(np.abs(resid[::3]))) + 1e-3  # (a third of the pixels: plenty for a spread)

@@ -48,13 +48,32 @@ def test_tip_apex_tracked_where_the_pose_puts_it():
     s = SimCameraSettings(scene="tip")
     scene = TipScene(s, CALIBRATION, (159.5, 119.5), np.array([[4e-6, -3e-6]]), seed=0)  # (seed 1: dust on the apex)
     tr = make_tracker("tip")
+    errors = []
     for x in np.linspace(45e-6, 55e-6, 6):
         pose = np.array([x, 52e-6, 0.0, 0.0])
         got = tr.extract(scene.render(pose, 0.0))[0]
         col, row = scene.truth_pixels(pose)[0]
-        # the apex of a blurred rounded end reads a few tenths of a pixel into the tip
-        assert np.hypot(got[0] - (col - 159.5), got[1] - (119.5 - row)) < 0.6
+        errors.append(got - [col - 159.5, 119.5 - row])
         assert tr.state.status == "locked" and tr.state.score > 0.9
+    # the outline's apex itself, not the half-level crossing a blurred rounded end puts ~0.4 px inside
+    assert np.abs(np.mean(errors, axis=0)).max() < 0.06 and np.hypot(*np.transpose(errors)).max() < 0.12
+
+
+@pytest.mark.parametrize("blur,radius,yaw", [(0.6, 2.5, 0.0), (2.0, 2.5, 1.0), (1.2, 1.0, 2.5), (1.2, 6.0, -0.7)])
+def test_tip_apex_is_found_on_the_outline_whatever_the_blur(monkeypatch, blur, radius, yaw):
+    from drivers.sim import scenes
+    from estimator.trackers.apex import find_apex, half_level_apex, subpixel_apex
+
+    monkeypatch.setattr(scenes, "TIP_APEX_RADIUS", radius)
+    scene = TipScene(SimCameraSettings(scene="tip", blur_sigma=blur), CALIBRATION, (159.5, 119.5),
+                     np.zeros((1, 2)), seed=2)
+    pose = np.array([50e-6, 50e-6, 0.0, yaw])
+    img = scene.render(pose, 0.0)
+    truth = scene.truth_pixels(pose)[0]
+    apex = find_apex(img)
+    half, _, _ = half_level_apex(img.astype(float), apex)
+    assert np.hypot(*(half - truth)) > 0.1  # the blur pulls the half-level crossing inside
+    assert np.hypot(*(np.array(subpixel_apex(img, apex)) - truth)) < 0.1
 
 
 def test_exact_warp_moves_by_fractions_of_a_pixel():
