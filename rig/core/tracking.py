@@ -90,18 +90,3 @@ def gain_points(features: dict, markers: np.ndarray, width: int, height: int) ->
     settings = {k: v for k, v in features.items() if k in cls.DEFAULTS}
     return cls(None, None, None, **settings).virtual_points((height, width))
 
-
-def may_refuse(features: dict, n_markers: int, model: str) -> bool:
-    """Whether `auto` could choose a tracker that cannot support `model` (then a run looks at the
-    camera's first frames before anything moves): tip for rigid or affine, say."""
-    if tracker_name(features) != "auto":
-        return False
-    from estimator.trackers.auto import CANDIDATES
-
-    for name in CANDIDATES:
-        try:
-            build_tracker(with_tracker({k: v for k, v in features.items() if k in CANDIDATES[name].DEFAULTS},
-                                       name, None), n_markers, None, model)
-        except ValueError:
-            return True
-    return False

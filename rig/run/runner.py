@@ -1,8 +1,11 @@
 """The RunEngine: executes a protocol on a Stage and a Camera, safely, and records everything.
 
-Order of work: check the whole trajectory against the stage limits (nothing moves before that),
-log metadata, move to the start, settle, start the trajectory, then per frame: drain actual
-positions, log the commanded samples, extract features, estimate, log expected vs estimated.
+Order of work: check the whole trajectory against the stage limits and look at the camera with
+the run's tracker (nothing moves before that), log metadata, move to the start, settle, look at
+the camera again, start the trajectory, then per frame: drain actual positions, log the commanded
+samples, extract features, estimate, log expected vs estimated. A tracker whose choice cannot
+support the model, or that finds nothing to track at the start pose, stops the run before the
+trajectory starts (a ValueError: bad input).
 Whatever happens (Ctrl-C, a driver fault, an exception), the stage is stopped first and the
 caller's recorder is closed, so every captured frame stays readable.
 """
@@ -22,8 +25,8 @@ from drivers.interfaces import Camera, CameraError, Clock, Stage
 from rig.core.calibration import Calibration
 from rig.core.estimator_config import EstimatorConfig, build_estimator, build_extractor
 from rig.core.expected import expected_params
-from rig.core.tracking import chosen, may_refuse, merged_flags
-from estimator.trackers.state import TRACKING_LOST
+from rig.core.tracking import chosen, merged_flags
+from estimator.trackers.state import LOCKED, REACQUIRED, TRACKING_LOST, TrackState
 from rig.core.verdict import flag_bits, flags_of_bits
 from rig.log import outcome as outcomes
 from rig.log.outcome import Outcome
@@ -36,6 +39,22 @@ LEAD = 0.2  # s of frames before the profile starts, so the estimator starts at 
 TAIL = 0.2  # s of frames after the profile ends
 FRAME_TIMEOUT = 2.0  # s without a frame before the camera (and so the run) gives up
 STAMP_LAG = 10.0  # s the frames' stamps may lag the clock past the profile's end before the run gives up
+LOOK_FRAMES = 10  # frames a look at the camera gives its tracker to lock (auto: its own `frames` and one more)
+AT_START_PX = 0.5  # the stage stands at the start pose when it would move the view by less than this
+
+
+class NothingToTrack(ValueError):
+    """At the start pose the run's tracker finds nothing to track: the view, the scene or the
+    features are wrong, found before the trajectory starts."""
+
+
+def frames_before_motion(camera: Camera) -> bool:
+    """Whether the camera gives frames while the stage stands still: not one fired by the stage's
+    trigger output or by a hardware line (its frames come with the trajectory, so it cannot be
+    looked at before)."""
+    if getattr(camera, "trigger", None) is not None:  # the simulated camera, trigger=stage
+        return False
+    return not str(getattr(getattr(camera, "settings", None), "trigger", "off")).startswith("line")
 
 
 class Interrupted(Exception):
@@ -152,6 +171,7 @@ class Runner:
         self.stream_ended = False  # the camera ran out of frames before the profile did
         self.outcome: Outcome | None = None
         self.capture = None  # rig.run.capture.CaptureCounters once the frame loop has run
+        self.seen_start = False  # the camera was looked at with the stage at the start pose (check)
 
     def run_time(self, clock_t: float) -> float:
         """Clock time -> run time (s since the run began), quantised to the log's nanoseconds so a
@@ -168,24 +188,57 @@ class Runner:
         check_profile(self.protocol.profile, start, self.stage.limits(), where=str(self.loaded.path))
         self.stage.check(self.trajectory)
         self.camera.open()  # a camera that cannot open fails here, before anything moves
+        self.seen_start = False
         try:
-            if may_refuse(self.config.features, len(self.markers), self.config.model):
-                self._probe()
+            if frames_before_motion(self.camera):
+                state = self._look()  # where the stage stands: a choice the model cannot use is refused now
+                if self._at_start():  # and what the run starts from: nothing to track is refused too
+                    self.seen_start = True
+                    self._judge_start(state)
         finally:
             self.camera.close()
         self._warm_up()
 
-    def _probe(self) -> None:
-        """Let a fresh `auto` tracker choose from the camera's first frames: a choice that cannot
-        support the model raises UnsupportedModel here, before anything moves."""
+    def _at_start(self) -> bool:
+        """Whether the stage already stands at the start pose (the view within AT_START_PX of it)."""
+        pose = np.zeros(4)
+        actual = np.asarray(self.stage.actual().pose, dtype=float)[:4]
+        pose[:len(actual)] = actual
+        start = as_start_pose(self.protocol.start)
+        shift = np.abs(self.calibration.linear @ (pose[:2] - start[:2])).max()
+        turn = abs(pose[3] - start[3]) * 0.5 * math.hypot(self.protocol.capture.width, self.protocol.capture.height)
+        return bool(shift + turn < AT_START_PX)
+
+    def _look(self) -> TrackState | None:
+        """A fresh tracker over the camera's next frames until it locks: a choice of `auto` that
+        cannot support the model raises UnsupportedModel. The last frame's state (None: no frame)."""
         tracker = build_extractor(self.config, len(self.markers), self.calibration.principal_point)
-        for _ in range(int(tracker.settings.get("frames", 1))):
+        state = None
+        for _ in range(max(LOOK_FRAMES, int(tracker.settings.get("frames", 0)) + 1)):
             frame = self.camera.grab()
             if frame is None:
-                return
+                break
             tracker.extract(frame.image)
-            if chosen(tracker) is not None:
-                return
+            state = tracker.state
+            if state.status in (LOCKED, REACQUIRED):
+                break
+        return state
+
+    def _look_at_start(self) -> None:
+        """At the start pose, before the trajectory: what the run's tracker will see first, whatever
+        the stage's pose showed before the move (the target may have been out of view there)."""
+        self.camera.open()
+        try:
+            self._judge_start(self._look())
+        finally:
+            self.camera.close()  # the run's frames start afresh
+
+    def _judge_start(self, state: TrackState | None) -> None:
+        """NothingToTrack unless the tracker locked on the view of the start pose (no frame: no judgement)."""
+        if state is not None and state.status not in (LOCKED, REACQUIRED):
+            raise NothingToTrack(f"{self.loaded.path}: at the start pose the {state.tracker} tracker finds nothing "
+                                 f"to track ({state.reason or state.status}): check the view (capture.look_at), "
+                                 f"the scene and the features")
 
     def _warm_up(self) -> None:
         """A throwaway extractor and estimator over a few synthetic frames: loading and compiling
@@ -232,6 +285,8 @@ class Runner:
             self._event("info", f"protocol {self.protocol.name}: moving to start")
             self.stage.move_to(as_start_pose(self.protocol.start))
             self.clock.sleep_until(self.clock.now() + self.protocol.settle)
+            if frames_before_motion(self.camera) and not self.seen_start:
+                self._look_at_start()
             self.camera.open()
             t0_clock = self.clock.now() + LEAD
             self.t0 = self.run_time(t0_clock)
