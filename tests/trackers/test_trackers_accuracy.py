@@ -46,7 +46,8 @@ def test_micrometer_tip(kind):
     assert out.tracker == "tip", out.why
     assert "entering from the border" in out.why
     assert set(out.statuses) == {"locked"}
-    assert out.worst <= 2.0, out.rmse_pct
+    # the circle sees where the apex is taken (one point 20 px from the centre): on the outline, not inside
+    assert out.worst <= (2.0 if kind == "x" else 0.6), out.rmse_pct
 
 
 @pytest.mark.parametrize("model,marks", [("translation", [[20.0, 10.0]]),
