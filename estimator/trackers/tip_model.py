@@ -129,7 +129,7 @@ def _levenberg_marquardt(win: _Window, p: np.ndarray, lo: np.ndarray, hi: np.nda
             c2 = float(r2 @ r2)
             if c2 < cost:
                 p, res, improved = q, r2, True
-                done = cost - c2 < 1e-9 * cost or np.max(np.abs(delta[:2])) < 1e-4
+                done = cost - c2 < 1e-9 * cost or np.max(np.abs(delta[:2])) < 2e-3
                 cost, lam = c2, max(lam / 3, 1e-7)
                 break
             lam *= 10
