@@ -11,6 +11,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def pytest_configure(config):
+    """A suite started where SIGINT is ignored (a background job of a non-interactive shell) would
+    hand that to every `rig run` child, which then could not be interrupted: the signal tests need
+    children that get SIGINT as a terminal delivers it."""
+    import signal
+
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 class RigProcess:
     """`python -m rig.cli ARGS...` from the repo root, output captured."""
 

@@ -1,6 +1,7 @@
 """PylonCamera against pylon's own camera emulation (PYLON_CAMEMU, shipped with pypylon): settings
 applied and read back, device stamps mapped to the host clock, drops counted from the block
 counter, a camera pulled mid-run, and whole `rig run`s with `--camera pylon?...`."""
+import inspect
 import os
 import threading
 import time
@@ -299,8 +300,9 @@ def test_rig_run_with_the_camera_pulled_exits_1_with_a_finished_log(protocol, ma
 
     def open_then_pull(self):
         real_open(self)
-        opens.append(self)
-        if len(opens) == 2:  # the run's open (the first is the check before anything moves)
+        callers = [frame.function for frame in inspect.stack()[1:8]]
+        if "run" in callers and "_look_at_start" not in callers:  # the run's open, not a look before motion
+            opens.append(self)
             threading.Timer(0.5, self.device.DestroyDevice).start()
 
     monkeypatch.setattr(PylonCamera, "open", open_then_pull)
