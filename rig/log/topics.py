@@ -1,9 +1,10 @@
 """The topics of a rig log: one description (name, schema, encoding) shared by recorder and reader.
 
 Protobuf topics carry Foxglove schemas (their FileDescriptorSet is the MCAP schema); JSON topics
-carry a jsonschema so Foxglove can browse and plot them. The payload fields are the contract in
-docs/architecture.md ("The MCAP contract"), extended compatibly: every JSON payload has its t (rig clock, s) and
-the per-frame ones their frame seq. Numbers that are not finite are written as null.
+carry a jsonschema so Foxglove can browse and plot them (in the form the apps read: for_viewers).
+The payload fields are the contract in docs/architecture.md ("The MCAP contract"), extended
+compatibly: every JSON payload has its t (rig clock, s) and the per-frame ones their frame seq.
+Numbers that are not finite are written as null.
 
 The same descriptions are what the reader checks payloads and metadata values against
 (rig.log.shape), so a malformed field costs its message or value, not the log. METADATA describes
@@ -54,7 +55,43 @@ def json_topic(name: str, schema_name: str, properties: dict, description: str,
         "properties": properties,
         "required": [k for k in properties if k not in optional],
     }
-    return Topic(name, schema_name, "json", "jsonschema", json.dumps(schema).encode(), json_schema=schema)
+    return Topic(name, schema_name, "json", "jsonschema", json.dumps(for_viewers(schema)).encode(),
+                 json_schema=schema)
+
+
+def for_viewers(schema: dict) -> dict:
+    """The schema as written to the log and the live channel: what Foxglove-compatible apps read.
+
+    Their JSON Schema reader (Lichtblick's, from the open Foxglove Studio) takes one type per field
+    and no arrays of arrays, and drops the whole channel at the first field it cannot type. So a
+    nullable type is written as its non-null type (the description says null stands for a number
+    that was not finite), and a field of nested arrays is left undescribed: it is in every payload
+    all the same, and message paths into it still resolve. The full schema (json_schema) is what
+    rig's own reader checks payloads against."""
+    out = {k: v for k, v in schema.items() if k not in ("properties", "required", "items", "type")}
+    types = schema.get("type")
+    if isinstance(types, list):
+        kinds = [t for t in types if t != "null"]
+        out["type"] = kinds[0] if len(kinds) == 1 else types
+        if len(kinds) == 1 and "null" not in schema.get("description", ""):
+            out["description"] = " ".join(filter(None, [schema.get("description"), "(null: not finite)"]))
+    elif types is not None:
+        out["type"] = types
+    if isinstance(schema.get("items"), dict):
+        out["items"] = for_viewers(schema["items"])
+    if "properties" in schema:
+        kept = {k: v for k, v in schema["properties"].items() if not _nested_array(v)}
+        out["properties"] = {k: for_viewers(v) for k, v in kept.items()}
+        if "required" in schema:
+            out["required"] = [k for k in schema["required"] if k in kept]
+    if isinstance(schema.get("additionalProperties"), dict):
+        out["additionalProperties"] = for_viewers(schema["additionalProperties"])
+    return out
+
+
+def _nested_array(schema: dict) -> bool:
+    items = schema.get("items")
+    return schema.get("type") == "array" and isinstance(items, dict) and items.get("type") == "array"
 
 
 NUMBER = {"type": ["number", "null"]}
