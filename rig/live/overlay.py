@@ -30,6 +30,8 @@ ESTIMATED = Color(r=0.2, g=0.8, b=1.0, a=1.0)
 _WHITE = Color(r=1.0, g=1.0, b=1.0, a=1.0)
 _SHADE = Color(r=0.0, g=0.0, b=0.0, a=0.6)
 _HEAD = 0.25  # arrow head length, fraction of the arrow
+LEGEND = ("green: tracked  orange: expected", f"blue: estimated  arrows: {ARROW_S:g} s")
+"""The legend, two short lines: one line of it ran past the right edge of a 320 px wide image."""
 
 
 @dataclass(frozen=True)
@@ -109,7 +111,7 @@ def build(scene: Scene, log_ns: int, t: float, features: dict, estimate: dict | 
         if segments:
             lines.append(PointsAnnotation(timestamp=stamp, type=PointsAnnotation.LINE_LIST, points=segments,
                                           outline_color=ESTIMATED, thickness=2.0))
-    legend = TextAnnotation(timestamp=stamp, position=Point2(x=4.0, y=14.0), font_size=11.0, text_color=_WHITE,
-                            background_color=_SHADE,
-                            text=f"green: tracked  orange: expected  blue: estimated  arrows: {ARROW_S:g} s")
-    return ImageAnnotations(circles=circles, points=lines, texts=[legend]).SerializeToString()
+    legend = [TextAnnotation(timestamp=stamp, position=Point2(x=4.0, y=14.0 * (1 + row)), font_size=11.0,
+                             text_color=_WHITE, background_color=_SHADE, text=text)
+              for row, text in enumerate(LEGEND)]
+    return ImageAnnotations(circles=circles, points=lines, texts=legend).SerializeToString()
