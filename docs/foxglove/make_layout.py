@@ -37,8 +37,8 @@ def stack(panels: list) -> fl.SplitContainer:
     return fl.SplitContainer(direction="column", items=[fl.SplitItem(content=p) for p in panels])
 
 
-def stage_plot(axis: int, name: str) -> fl.PlotPanel:
-    return plot(f"stage {name} (m): commanded vs actual",
+def stage_plot(axis: int, name: str, unit: str) -> fl.PlotPanel:
+    return plot(f"stage {name} ({unit}): commanded vs actual",
                 series(f"/stage/command.position[{axis}]", f"{name} commanded", EXPECTED),
                 series(f"/stage/actual.position[{axis}]", f"{name} actual", ESTIMATED))
 
@@ -51,7 +51,7 @@ def layout() -> fl.Layout:
     parameters = stack([parameter_plot("b1", "px/s"), parameter_plot("b2", "px/s"),
                         parameter_plot("omega", "rad/s")])
     affine = stack([parameter_plot(f"a{i}", "1/s") for i in range(1, 5)])
-    stage = stack([stage_plot(0, "x"), stage_plot(1, "y"), stage_plot(3, "yaw")])
+    stage = stack([stage_plot(0, "x", "m"), stage_plot(1, "y", "m"), stage_plot(3, "yaw", "rad")])
     quality = fl.SplitContainer(direction="column", items=[
         fl.SplitItem(proportion=3, content=fl.RawMessagesPanel(
             title="quality: frame rate, drops, running RMSE, tracking",

@@ -38,7 +38,7 @@ def start_live(args, name: str = "rig"):
 
     server = LiveServer(host, port, name=name)
     print(f"live: {server.url} (Foxglove: open connection, Foxglove WebSocket; layout "
-          "docs/foxglove/rig-layout.json)", file=sys.stderr, flush=True)
+          "docs/foxglove/rig-layout.json, in Lichtblick rig-layout-lichtblick.json)", file=sys.stderr, flush=True)
     return LivePublisher(server, max_image_rate=args.live_fps)
 
 
