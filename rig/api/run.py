@@ -91,6 +91,14 @@ class Run:
         return self.metadata.get("outcome")
 
     @property
+    def capture(self) -> dict | None:
+        """A real-time run's capture counters (the `capture_path` record: frames delivered, dropped
+        by the camera and by the capture buffer, stalls, longest interval; rig.run.capture), None
+        for a run on a virtual clock (its frames were never buffered) or a foreign log."""
+        values = self.metadata.get("capture_path")
+        return dict(values) if isinstance(values, dict) else None
+
+    @property
     def verdict(self) -> Any:
         """The logged data-quality verdict, None where none was logged."""
         outcome = self.outcome or {}

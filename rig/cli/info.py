@@ -8,6 +8,7 @@ from rig.core.verdict import Reason, Verdict
 from rig.log import outcome as outcomes
 from rig.log.reader import LogReader
 from rig.log.text import printable
+from rig.run.capture import CaptureCounters
 
 
 def logged_verdict(meta: dict, outcome: outcomes.Outcome) -> Verdict | None:
@@ -33,10 +34,13 @@ def cmd_info(args) -> int:
     code = 1 if args.verify and losses else 0
     outcome = outcomes.read(meta, bool(summary.get("complete", True)))
     verdict = logged_verdict(meta, outcome)
+    capture = meta.get("capture_path")  # a real-time run's capture counters (rig.run.capture)
+    capture = CaptureCounters.from_dict(capture) if isinstance(capture, dict) else None
     if getattr(args, "quiet", False):
         return code
     if args.json:
         print(dumps({"summary": summary, "metadata": meta, "losses": losses, "outcome": outcome.as_dict(),
+                     "capture": capture.as_dict() if capture is not None else None,
                      "verdict": verdict.as_dict() if verdict is not None else None}))
         return code
     print(printable(args.log))
@@ -50,6 +54,8 @@ def cmd_info(args) -> int:
     for loss in losses:
         print(f"  note: {printable(loss)}")
     print(f"  outcome: {printable(outcome.line())}")
+    if capture is not None:
+        print(f"  capture: {capture.line()}")
     print(f"  verdict: {printable(verdict.line()) if verdict is not None else 'not recorded (rig analyze gives one)'}")
     if args.verify and not losses:
         print("  verified: every chunk and attachment read back intact")

@@ -62,6 +62,8 @@ def cmd_run(args) -> int:
         print(f"note: {note}")
     if outcome.outcome is not None and outcome.outcome.status != "complete":
         print(f"outcome: {outcome.outcome.line()}")
+    if outcome.capture is not None:
+        print(f"capture: {outcome.capture.line()}")
     print(f"verdict: {outcome.verdict.line()}")
     with replacing(plot_path, args.overwrite) as tmp:
         plot_series(tmp, f"{outcome.protocol}: {outcome.estimator} / {outcome.model}", outcome.series)

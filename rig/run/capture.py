@@ -11,8 +11,11 @@ compression spike or a slow estimate costs no frame.
 - Frame intervals over 1.5x nominal (drivers.frame_timing) are counted and logged as stalls, even
   when no frame number is missing.
 
-The counters (CaptureCounters) are what a verdict reads. A run on a virtual clock keeps the direct
-path: there is no real time to keep up with, and its log and estimates stay bit for bit the same.
+The counters (CaptureCounters) are what a verdict reads, and what the run's outcome and summary
+show: frames the camera delivered, numbers missing in them (the camera's own drops), frames the
+buffer dropped, stalls and the longest interval. A run on a virtual clock keeps the direct path:
+there is no real time to keep up with, and its log and estimates stay bit for bit the same; its
+frames are counted as they pass (no warnings, no record), so its outcome says the same things.
 """
 from __future__ import annotations
 
@@ -20,12 +23,12 @@ import queue
 import threading
 from collections import deque
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from drivers.frame_timing import StallDetector
+from drivers.frame_timing import Stall, StallDetector
 from drivers.interfaces import Camera, CameraError, Frame
 
 BUFFER_SECONDS = 2.0  # s of frames between the grab thread and the frame loop
@@ -41,15 +44,73 @@ class CaptureCounters:
     decoupled: bool = False
     buffer_frames: int = 0  # capacity of the grab buffer
     frames: int = 0  # frames the camera delivered
+    camera_dropped: int = 0  # frame numbers missing in what the camera delivered (its own drops)
     dropped: int = 0  # frames the full buffer lost
     stalls: int = 0  # frame intervals over 1.5x nominal
     stalls_without_missing: int = 0  # of those, with every frame number present
     longest_stall_s: float = 0.0
+    longest_interval_s: float = 0.0  # between two frames the camera delivered
     max_buffered: int = 0  # deepest the grab buffer got
     write_waits: int = 0  # times the frame loop waited for the writer's queue
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "CaptureCounters":
+        """From a logged `capture_path` record (keys a record lacks keep their defaults)."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in values.items() if k in names and isinstance(v, (int, float))})
+
+    def line(self) -> str:
+        """'N frames delivered, dropped A by the camera (frame numbers missing), B by the buffer; S stalls, ...'."""
+        buffer = f"{self.dropped} by the capture buffer" if self.decoupled else "none buffered (virtual clock)"
+        hidden = f" ({self.stalls_without_missing} with no number missing)" if self.stalls else ""
+        return (f"{self.frames} frames delivered, dropped {self.camera_dropped} by the camera (frame numbers "
+                f"missing), {buffer}; {self.stalls} stalls{hidden}, longest interval "
+                f"{1e3 * self.longest_interval_s:.1f} ms")
+
+
+class _Tally:
+    """Counts each frame the camera delivers into the counters: numbers missing, intervals, stalls."""
+
+    def __init__(self, counters: CaptureCounters, fps: float | None):
+        self._counters = counters
+        self._stalls = StallDetector(1.0 / fps) if fps and fps > 0 else None
+        self._last: tuple[float, int] | None = None
+
+    def count(self, frame: Frame) -> Stall | None:
+        """The stall this frame ends, if any."""
+        counters = self._counters
+        counters.frames += 1
+        if self._last is not None:
+            counters.camera_dropped += max(frame.seq - self._last[1] - 1, 0)
+            counters.longest_interval_s = max(counters.longest_interval_s, frame.t - self._last[0])
+        self._last = (frame.t, frame.seq)
+        stall = self._stalls.update(frame.t, frame.seq) if self._stalls is not None else None
+        if stall is not None:
+            counters.stalls += 1
+            counters.stalls_without_missing += stall.missing == 0
+            counters.longest_stall_s = max(counters.longest_stall_s, stall.interval)
+        return stall
+
+
+class CountedCamera:
+    """The direct path's camera: grab() as the camera's, each frame counted as it passes."""
+
+    def __init__(self, camera: Camera, counters: CaptureCounters):
+        self.camera = camera
+        self.name, self.width, self.height, self.fps = camera.name, camera.width, camera.height, camera.fps
+        self._tally = _Tally(counters, camera.fps)
+
+    def __getattr__(self, name: str) -> Any:  # open(), close(), describe(), trigger, ... of the camera
+        return getattr(self.camera, name)
+
+    def grab(self, timeout: float = 2.0) -> Frame | None:
+        frame = self.camera.grab(timeout)
+        if frame is not None:
+            self._tally.count(frame)
+        return frame
 
 
 class BufferedCamera:
@@ -60,12 +121,11 @@ class BufferedCamera:
         """warn(t, message): a warning at camera time t (s, the rig clock)."""
         self.camera = camera
         self.name, self.width, self.height, self.fps = camera.name, camera.width, camera.height, camera.fps
-        nominal = 1.0 / camera.fps if camera.fps and camera.fps > 0 else None
         self._counters = counters
         counters.buffer_frames = max(2, int(round(buffer_s * (camera.fps or 30.0))))
         self._frames: deque[Frame] = deque()
         self._ready = threading.Condition()
-        self._stalls = StallDetector(nominal) if nominal else None
+        self._tally = _Tally(counters, camera.fps)
         self._warn = warn
         self._done = False  # end of stream, or a camera error in _failure
         self._failure: BaseException | None = None
@@ -85,8 +145,10 @@ class BufferedCamera:
                 frame = self.camera.grab()
                 if frame is None:
                     break
-                counters.frames += 1
-                self._check_interval(frame)
+                stall = self._tally.count(frame)
+                if stall is not None:
+                    self._warn(frame.t, f"frame interval {stall.interval * 1e3:.1f} ms before seq {frame.seq} "
+                                        f"({stall.missing} frame number(s) missing)")
                 with self._ready:
                     if len(self._frames) >= counters.buffer_frames:
                         lost = self._frames.popleft()
@@ -102,19 +164,6 @@ class BufferedCamera:
             with self._ready:
                 self._done = True
                 self._ready.notify_all()
-
-    def _check_interval(self, frame: Frame) -> None:
-        if self._stalls is None:
-            return
-        stall = self._stalls.update(frame.t, frame.seq)
-        if stall is None:
-            return
-        counters = self._counters
-        counters.stalls += 1
-        counters.stalls_without_missing += stall.missing == 0
-        counters.longest_stall_s = max(counters.longest_stall_s, stall.interval)
-        self._warn(frame.t, f"frame interval {stall.interval * 1e3:.1f} ms before seq {frame.seq} "
-                            f"({stall.missing} frame number(s) missing)")
 
     def grab(self, timeout: float = 2.0) -> Frame | None:
         """The oldest buffered frame; None at the end of the stream; the camera's error after the
@@ -208,7 +257,12 @@ def capture_path(runner, buffer_s: float = BUFFER_SECONDS) -> Iterator[CaptureCo
     (also written as the `capture_path` metadata record of a decoupled run)."""
     counters = runner.capture = CaptureCounters()
     if runner.clock.is_virtual:
-        yield counters
+        camera = runner.camera
+        runner.camera = CountedCamera(camera, counters)
+        try:
+            yield counters
+        finally:
+            runner.camera = camera
         return
     counters.decoupled = True
     camera, recorder = runner.camera, runner.recorder

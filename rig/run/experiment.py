@@ -26,6 +26,7 @@ from rig.core.verdict import Verdict
 from rig.log.outcome import Outcome
 from rig.log.writer import Recorder
 from rig.run.calibrate import load_calibration
+from rig.run.capture import CaptureCounters
 from rig.run.field_of_view import FieldOfViewError, check_field_of_view
 from rig.core.tracking import build_tracker, chosen, for_new_run, gain_points
 from rig.run.protocol import LoadedProtocol, ProtocolError, as_start_pose, load_protocol, marker_offsets
@@ -51,6 +52,7 @@ class RunOutcome:
     outcome: Outcome | None = None  # complete, or aborted when the camera stream ended early
     verdict: Verdict | None = None  # the data-quality verdict (rig.core.verdict)
     notes: list[str] = field(default_factory=list)  # what the tracker says (choice, lost frames)
+    capture: CaptureCounters | None = None  # what the camera delivered and the capture path lost (rig.run.capture)
 
 
 
@@ -206,7 +208,7 @@ def _run_logged(loaded: LoadedProtocol, log: LogFile, config: EstimatorConfig, c
         _restore_interrupts(previous)  # also after a fault: an ignored SIGINT would outlive the run
     series = run_series(loaded, record, calibration)
     return RunOutcome(path, loaded.protocol.name, config.name, config.model, record.frames, record.dropped, series,
-                      series.metrics(), calibration, runner.outcome, verdict, run_notes(runner, record))
+                      series.metrics(), calibration, runner.outcome, verdict, run_notes(runner, record), runner.capture)
 
 
 def run_notes(runner: Runner, record: RunRecord) -> list[str]:

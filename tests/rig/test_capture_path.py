@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from drivers.interfaces import CameraError, Frame
-from rig.run.capture import BufferedCamera, CaptureCounters, QueuedRecorder
+from rig.run.capture import BufferedCamera, CaptureCounters, CountedCamera, QueuedRecorder
 
 
 class ListCamera:
@@ -58,6 +58,32 @@ def test_stalls_are_counted_with_and_without_missing_numbers():
     assert counters.stalls == 1 and counters.stalls_without_missing == 1
     assert counters.longest_stall_s == pytest.approx(0.2 - 2 / 30)
     assert "before seq 3" in warnings[0][1]
+
+
+def test_the_camera_s_own_drops_and_the_longest_interval_are_counted_on_either_path():
+    times = [0.0, 1 / 30, 4 / 30, 5 / 30, 0.5]  # numbers 2, 3 never delivered; then a pause, numbered on
+    seqs = [0, 1, 4, 5, 6]
+
+    class Numbered(ListCamera):
+        def grab(self, timeout: float = 2.0):
+            frame = super().grab(timeout)
+            if frame is not None:
+                frame.seq = seqs[frame.seq]
+            return frame
+
+    buffered, counters, _ = drained(Numbered(times), buffer_s=2.0)
+    direct = CaptureCounters()
+    counted = CountedCamera(Numbered(times), direct)
+    assert [counted.grab().seq for _ in times] == seqs and counted.grab() is None
+    for c in (counters, direct):
+        assert (c.frames, c.camera_dropped, c.dropped, c.stalls, c.stalls_without_missing) == (5, 2, 0, 2, 1)
+        assert c.longest_interval_s == pytest.approx(0.5 - 5 / 30)
+    assert counters.decoupled is False and CaptureCounters.from_dict(direct.as_dict()) == direct
+    assert direct.line() == ("5 frames delivered, dropped 2 by the camera (frame numbers missing), none buffered "
+                             "(virtual clock); 2 stalls (1 with no number missing), longest interval 333.3 ms")
+    counters.decoupled = True
+    assert "dropped 2 by the camera (frame numbers missing), 0 by the capture buffer;" in counters.line()
+    assert CaptureCounters.from_dict({"frames": 3, "note": "x"}).frames == 3  # an older record's keys
 
 
 def test_a_camera_error_comes_after_the_frames_delivered_before_it():

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+import rig
 from drivers.interfaces import Frame
 from rig.cli.main import main
 from rig.core.verdict import FrameData, VerdictSettings, judge
@@ -88,13 +89,21 @@ def test_an_outcome_is_read_back_even_from_a_log_cut_short():
 
 # ---- the wall clock ---------------------------------------------------------------------------
 
-def test_a_realtime_run_is_stamped_on_the_wall_clock(tmp_path, circle_log):
+def test_a_realtime_run_is_stamped_on_the_wall_clock(tmp_path, circle_log, capsys):
     """(circle_log first: this process has imported and compiled everything, so the run starts at once.)"""
     protocol, out = tmp_path / "short.py", tmp_path / "short.mcap"
     protocol.write_text(SHORT)
     started = time.time()
     assert main(["run", str(protocol), "--realtime", "--out", str(out), "--quiet"]) in (0, 3)  # verdict: not here
     ended = time.time()
+    printed = capsys.readouterr().out
+    capture = rig.open(out).capture  # the capture counters, in the summary and in the log
+    assert capture["decoupled"] and capture["frames"] >= 50 and capture["longest_interval_s"] > 0
+    line = (f"capture: {capture['frames']} frames delivered, dropped {capture['camera_dropped']} by the camera "
+            f"(frame numbers missing), {capture['dropped']} by the capture buffer; {capture['stalls']} stalls")
+    assert line in printed, printed
+    assert main(["info", str(out), "--json"]) == 0
+    assert _json(capsys)["capture"] == capture
     with open(out, "rb") as f:
         messages = list(make_reader(f).iter_messages())
     first = min(m.log_time for _, _, m in messages) / 1e9
@@ -161,6 +170,10 @@ def test_dropped_frames(tmp_path, capsys):
     assert main(["run", str(CIRCLE), "--camera", "sim?drop=0.1", "--out", str(out), "--quiet"]) == 3
     captured = capsys.readouterr()
     assert "verdict: NOT trustworthy:" in captured.out and "frames dropped" in captured.out
+    dropped = int(captured.out.split(" dropped)")[0].rpartition("(")[2])  # "circle: N frames (D dropped), ..."
+    assert dropped > 0 and (f"dropped {dropped} by the camera (frame numbers missing), none buffered (virtual "
+                            "clock); ") in captured.out  # the gaps are stalls as well, each with numbers missing
+    assert "(0 with no number missing)" in captured.out
     assert "rig: not trustworthy:" in captured.err and out.exists()
     assert main(["report", str(out), "-o", str(tmp_path / "drop.html"), "--quiet"]) == 0
     page = (tmp_path / "drop.html").read_text()
