@@ -11,6 +11,11 @@ grab jitter. device_t of edge k is its controller time since the first edge.
 A stage whose edges are not on a fixed grid (drivers.ur: outputs set from the host that land on
 controller cycles) calls begin_observed() instead and add()s each edge once it has seen it; edge(k)
 then waits for edge k to be added.
+
+`lead_frames` (set by whoever runs the trajectory, before start) asks a stage with periodic edges
+for that many edges before each trajectory's start, so a triggered run has frames at rest before
+the motion as an untriggered one does: the stage fires them from t0 - lead_frames x period, its
+own edge lead_frames at t0.
 """
 from __future__ import annotations
 
@@ -28,6 +33,7 @@ class TriggerSchedule:
         self.start: float | None = None
         self.period: float | None = None
         self.count: int | None = None
+        self.lead_frames = 0  # edges wanted before each trajectory's start (a run's lead-in)
         self._end = math.inf
         self._ready = threading.Event()
         self._lock = threading.Condition()
@@ -101,4 +107,5 @@ class TriggerSchedule:
         return {"requested_fps": self.requested_fps, "period_s": self.period,
                 "fps": 1.0 / self.period if self.period else None,
                 "edges": self.count if self._seen is None else len(self._seen),
-                "edge_times": "observed" if self._seen is not None else "periodic"}
+                "edge_times": "observed" if self._seen is not None else "periodic",
+                "lead_frames": self.lead_frames}

@@ -13,9 +13,10 @@ Two ways to run a trajectory:
   DRR? while the wave plays, mapping recorder sample i to host time t_WGO + i x sample time.
 
 Stage-triggered frames (arm_trigger, drivers.pi_gcs.trigger): trigger line OUT1 fires the camera
-periodically from the trajectory start, and the exposure schedule (drivers.trigger) maps the
-controller's edges to host time the same way: edge k at t_start + k x period, t_start the host
-time the generator start (wave) or the trigger enable (stream) went out.
+periodically from the schedule's lead_frames frames before the trajectory start, and the exposure
+schedule (drivers.trigger) maps the controller's edges to host time the same way: edge k at
+t_start + k x period, t_start the host time the generator start (wave, its table led by points
+holding the start pose) or the trigger enable (stream) went out.
 """
 from __future__ import annotations
 
@@ -294,12 +295,16 @@ class PIStage:
         if self.mode == "stream":
             target = self._stream
         else:
-            if self._trigger is not None:
-                trajectory = _Held(trajectory, TRIGGER_TAIL)  # frames go on after the motion
-            plan = self._upload_wave(client, trajectory)
+            trigger_plan = None
+            if self._trigger is not None:  # frames at rest before the motion and after it
+                trigger_plan = self._wave_trigger_plan(trajectory.duration + TRIGGER_TAIL)
+                wtr, _, per_frame = trigger_plan
+                lead = self._trigger.lead_frames * per_frame * wtr * self._servo_time
+                trajectory, t0 = _Held(trajectory, TRIGGER_TAIL, lead), t0 - lead  # the wave starts at t0
+            plan = self._upload_wave(client, trajectory, trigger_plan)
             if self.clock.now() > t0:
-                raise StageError(f"{self._where}: wave upload finished {self.clock.now() - t0:.3f} s after t0; "
-                                 "start with a later t0")
+                raise StageError(f"{self._where}: wave upload finished {self.clock.now() - t0:.3f} s after the wave "
+                                 "was due to start; start with a later t0")
             target = functools.partial(self._play_wave, plan=plan)
         self._thread = threading.Thread(target=self._run, args=(target, trajectory, t0), daemon=True,
                                         name=f"pi_gcs {self.mode}")
@@ -323,6 +328,15 @@ class PIStage:
         period = 1.0 / self.rate_hz
         last = int(math.ceil(trajectory.duration * self.rate_hz - 1e-9))
         check_every = max(1, round(self.rate_hz / ERR_CHECK_RATE))
+        if self._trigger is not None:  # the trigger runs lead_frames periods before the first setpoint
+            assert self._trigger_period is not None
+            self.clock.sleep_until(t0 - self._trigger.lead_frames * self._trigger_period)
+            with client.lock:
+                if self._halt.is_set():
+                    return
+                client.send(f"TRO {TRIGGER_LINE} 1")
+                self._trigger_started(self.clock.now(), None)
+                client.check_error(f"TRO {TRIGGER_LINE} 1")
         k = 0
         while k <= last and not self._halt.is_set():
             self.clock.sleep_until(t0 + k * period)
@@ -334,10 +348,6 @@ class PIStage:
             with client.lock:
                 if self._halt.is_set():  # stop() came while we sampled: no setpoint after it
                     break
-                if k == 0 and self._trigger is not None:
-                    client.send(f"TRO {TRIGGER_LINE} 1")
-                    self._trigger_started(self.clock.now(), None)
-                    client.check_error(f"TRO {TRIGGER_LINE} 1")
                 client.send(command)
                 if k % check_every == 0 or k == last:
                     client.check_error(command)
@@ -346,13 +356,20 @@ class PIStage:
             # late (a slow link, a stalled host): skip setpoints whose time has already passed
             k = max(k + 1, min(last, int((self.clock.now() - t0) * self.rate_hz)))
 
-    def _upload_wave(self, client: GCSClient, trajectory: Trajectory) -> dict:
+    def _wave_trigger_plan(self, duration: float) -> tuple[int, int, int]:
+        """(WTR, points, points per frame) of a triggered wave: the schedule's lead-in, then duration."""
+        assert self._trigger is not None and self._servo_time is not None
+        return wave_trigger_plan(duration, self._servo_time, self.rate_hz, self._trigger.requested_fps,
+                                 WAVE_TABLE_POINTS, self._trigger.lead_frames)
+
+    def _upload_wave(self, client: GCSClient, trajectory: Trajectory,
+                     trigger_plan: tuple[int, int, int] | None = None) -> dict:
+        """The trajectory as wave tables (triggered: trigger_plan's points, its head the lead-in)."""
         servo = self._servo_time
         assert servo is not None
         duration = trajectory.duration
-        if self._trigger is not None:
-            wtr, n_points, per_frame = wave_trigger_plan(duration, servo, self.rate_hz, self._trigger.requested_fps,
-                                                         WAVE_TABLE_POINTS)
+        if trigger_plan is not None:
+            wtr, n_points, per_frame = trigger_plan
         else:
             wtr, n_points = rate_divider(duration, servo, self.rate_hz, WAVE_TABLE_POINTS)
         table = sample(trajectory, np.arange(n_points) * servo * wtr)[:, :3] * UM_PER_M
@@ -375,7 +392,7 @@ class PIStage:
                 client.set(f"DRC {j + 1} {axis} 2")
             client.set(f"RTR {rtr}")
             client.set("DRT 0 9 0")
-            if self._trigger is not None:
+            if trigger_plan is not None:
                 points = trigger_points(n_points, per_frame)
                 client.set("TWC")
                 for command in tws_commands(points):
@@ -384,8 +401,9 @@ class PIStage:
                 client.set(f"TRO {TRIGGER_LINE} 1")  # edges from the first point WGO outputs
                 self._trigger_period = per_frame * wtr * servo
         self._wave_plan = {"wtr": wtr, "points": n_points, "rtr": rtr, "records": n_records, "dt": servo * rtr}
-        if self._trigger is not None:
-            self._wave_plan.update(trigger_points=len(points), points_per_frame=per_frame)
+        if trigger_plan is not None:
+            self._wave_plan.update(trigger_points=len(points), points_per_frame=per_frame,
+                                   lead_points=self._trigger.lead_frames * per_frame)
         return self._wave_plan
 
     def _play_wave(self, trajectory: Trajectory, t0: float, *, plan: dict) -> None:
@@ -477,15 +495,20 @@ def _pose(values_um: Sequence[float]) -> tuple[float, float, float, float]:
 
 
 class _Held:
-    """A trajectory followed by `tail` s holding its end pose (a triggered wave's frames after it)."""
+    """A trajectory led by `lead` s holding its start pose and followed by `tail` s holding its end
+    pose (a triggered wave's frames before and after the motion)."""
 
-    def __init__(self, trajectory: Trajectory, tail: float):
-        self._inner, self.duration = trajectory, trajectory.duration + tail
+    def __init__(self, trajectory: Trajectory, tail: float, lead: float = 0.0):
+        self._inner, self._lead = trajectory, lead
+        self.duration = lead + trajectory.duration + tail
+
+    def _inner_t(self, t: np.ndarray) -> np.ndarray:
+        return np.clip(np.asarray(t, dtype=float) - self._lead, 0.0, self._inner.duration)
 
     def position(self, t: np.ndarray) -> np.ndarray:
-        return self._inner.position(np.minimum(t, self._inner.duration))
+        return self._inner.position(self._inner_t(t))
 
     def velocity(self, t: np.ndarray) -> np.ndarray:
-        t = np.asarray(t, dtype=float)
-        held = t > self._inner.duration
-        return np.where(held[:, None], 0.0, self._inner.velocity(np.minimum(t, self._inner.duration)))
+        t = np.asarray(t, dtype=float) - self._lead
+        held = (t < 0) | (t > self._inner.duration)
+        return np.where(held[:, None], 0.0, self._inner.velocity(np.clip(t, 0.0, self._inner.duration)))

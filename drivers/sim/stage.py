@@ -137,7 +137,8 @@ class SimStage:
             self._hold = target
 
     def arm_trigger(self, fps: float) -> TriggerSchedule:
-        """A trigger output firing exactly every 1/fps s from each trajectory's t0 until stop()."""
+        """A trigger output firing exactly every 1/fps s from each trajectory's t0 (lead_frames
+        edges before it) until stop()."""
         self._trigger = TriggerSchedule(fps)
         return self._trigger
 
@@ -148,7 +149,8 @@ class SimStage:
             self._advance()
             self._trajectory, self._t0 = trajectory, t0
         if self._trigger is not None:
-            self._trigger.begin(t0, 1.0 / self._trigger.requested_fps)
+            period = 1.0 / self._trigger.requested_fps
+            self._trigger.begin(t0 - self._trigger.lead_frames * period, period)
 
     def stop(self) -> None:
         """Freeze the setpoint where the stage is now (callable from a signal handler)."""

@@ -22,6 +22,7 @@ import numpy as np
 
 import rig
 from drivers.interfaces import Camera, CameraError, Clock, Stage
+from drivers.trigger import TriggerSchedule
 from rig.core.calibration import Calibration
 from rig.core.pinhole import pinhole_view
 from rig.core.estimator_config import EstimatorConfig, build_estimator, build_extractor
@@ -36,7 +37,7 @@ from rig.run.protocol import LoadedProtocol, as_start_pose, marker_offsets
 from rig.run.safety import check_profile
 
 COMMAND_RATE = 100.0  # Hz, /stage/command samples (the profile is exact; this is for plotting)
-LEAD = 0.2  # s of frames before the profile starts, so the estimator starts at rest
+LEAD = 0.2  # s of frames before the profile starts, so the estimator starts at rest (stage-triggered too)
 TAIL = 0.2  # s of frames after the profile ends
 FRAME_TIMEOUT = 2.0  # s without a frame before the camera (and so the run) gives up
 STAMP_LAG = 10.0  # s the frames' stamps may lag the clock past the profile's end before the run gives up
@@ -173,6 +174,11 @@ class Runner:
         self.outcome: Outcome | None = None
         self.capture = None  # rig.run.capture.CaptureCounters once the frame loop has run
         self.seen_start = False  # the camera was looked at with the stage at the start pose (check)
+        self.trigger = getattr(camera, "trigger", None)  # frames exposed at the stage's trigger edges
+        if isinstance(self.trigger, TriggerSchedule):  # its lead-in: edges from LEAD before the motion
+            self.trigger.lead_frames = math.ceil(LEAD * self.trigger.requested_fps - 1e-9)
+        else:
+            self.trigger = None
 
     def run_time(self, clock_t: float) -> float:
         """Clock time -> run time (s since the run began), quantised to the log's nanoseconds so a
@@ -294,10 +300,13 @@ class Runner:
             if frames_before_motion(self.camera) and not self.seen_start:
                 self._look_at_start()
             self.camera.open()
-            t0_clock = self.clock.now() + LEAD
+            setup, lead = 0.0, LEAD  # untriggered: frames from now on, the motion LEAD later
+            if self.trigger is not None:  # the stage's edges from LEAD on (its time to set up), motion lead_frames later
+                setup, lead = LEAD, self.trigger.lead_frames / self.trigger.requested_fps
+            t0_clock = self.clock.now() + setup + lead
             self.t0 = self.run_time(t0_clock)
             self.stage.start(self.trajectory, t0_clock)
-            recorder.metadata("run", {"profile_start_s": self.t0, "lead_s": LEAD, "tail_s": TAIL})
+            recorder.metadata("run", {"profile_start_s": self.t0, "lead_s": lead, "tail_s": TAIL})
             self._event("info", "profile started")
             with capture_path(self):  # real time: grab and log off the frame loop (rig.run.capture)
                 self._loop(record)

@@ -32,7 +32,8 @@ def test_triggered_exposures_are_the_controllers_edges(tmp_path, mode):
     assert set(edges[:, 0]) == {1.0}
     controller_t = edges[:, 1]
     with LogReader(out) as r:
-        start = r.metadata()["run"]["profile_start_s"]
+        run = r.metadata()["run"]
+        start, lead = run["profile_start_s"], run["lead_s"]
         device_of = {m["seq"]: m.get("device_t") for _, m in r.messages("/features")}  # the edge's own time
         frames = [(f.t, device_of[f.seq], f.seq) for f in r.frames()]
         est = [(t - start, m["params"]) for t, m in r.messages("/estimate")]
@@ -43,7 +44,9 @@ def test_triggered_exposures_are_the_controllers_edges(tmp_path, mode):
     fired = controller_t[: len(t)] - controller_t[0]
     assert np.max(np.abs(device_t - fired)) < MATCH
     assert np.max(np.abs((t - t[0]) - fired)) < MATCH
-    assert abs(t[0] - start) < 0.05  # the trigger starts with the trajectory
+    # the lead-in: the trigger starts lead_s (6 frames) before the trajectory, as untriggered frames do
+    assert lead == pytest.approx(0.2) and abs(t[0] - (start - lead)) < 0.01
+    assert np.sum(t < start - 0.01) == 6 and abs(t[6] - start) < 0.01  # the motion starts on edge 6
     # the estimate over the cruise segments, scored against the expectation at the exposure times
     te = np.array([x[0] for x in est])
     b1 = np.array([x[1]["b1"] for x in est])
