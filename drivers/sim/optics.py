@@ -52,8 +52,13 @@ def expose(light: np.ndarray, blur_sigma: float, read_noise: float, electrons_pe
         noise = np.empty_like(img)
         cv2.randn(noise, 0.0, 1.0)
         var = np.float32(read_noise ** 2)
-        if electrons_per_level > 0:
-            var = var + np.maximum(img, 0.0) / np.float32(electrons_per_level)
-        img += noise * np.sqrt(var)
+        if electrons_per_level > 0:  # sigma = sqrt(var + max(img, 0) / e), in place: no frame-sized temporaries
+            sigma = np.maximum(img, 0.0)
+            sigma /= np.float32(electrons_per_level)
+            sigma += var
+            noise *= np.sqrt(sigma, out=sigma)
+        else:
+            noise *= np.sqrt(var)
+        img += noise
     np.maximum(img, 0.0, out=img)
     return cv2.convertScaleAbs(img)

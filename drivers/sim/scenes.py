@@ -34,6 +34,7 @@ TIP_HALF_ANGLE = 0.18  # rad, of the taper
 TIP_SHANK = 0.16  # shank half-width as a fraction of the image height
 TIP_TRANSMISSION = 0.12  # the tip's core lets this much light through (its rim a little more)
 TIP_BODY_ANGLE = math.pi + 0.3  # rad: direction from the apex into the shank, on the plate (y up)
+NEAR_TIP = 2.0  # px around the outline within which the tip is worked out (its anti-aliased edge reaches 0.5 px)
 GRADIENT = 0.25  # relative peak-to-peak illumination gradient across the field
 UNEVENNESS = 0.05  # relative amplitude of broad illumination bumps
 DUST_SPECKS = 14
@@ -91,33 +92,78 @@ class TipScene(_Lit):
         super().__init__(settings, seed)
         self._m, self._pp = np.asarray(stage_to_image, dtype=float), principal_point
         self._apex = np.asarray(markers, dtype=float).reshape(-1, 2)[0]
-        self._yy, self._xx = np.mgrid[0:settings.height, 0:settings.width].astype(np.float32)
+        self._rows = np.arange(settings.height, dtype=float)
 
     def truth_pixels(self, pose: np.ndarray) -> np.ndarray:
         return _apply(plate_to_pixels(pose, self._m, self._pp), self._apex)
 
-    def transmission(self, pose: np.ndarray) -> np.ndarray:
-        """Light let through at each pixel: 1 off the tip, anti-aliased at its outline."""
+    def _outline(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The centre of the rounded end (col, row) and the unit (col, row) from the apex into the shank."""
         a = plate_to_pixels(pose, self._m, self._pp)
         apex = _apply(a, self._apex)[0]
         body = a[:, :2] @ np.array([math.cos(TIP_BODY_ANGLE), math.sin(TIP_BODY_ANGLE)])
-        d = body / np.hypot(*body)  # unit (col, row) from the apex into the shank
-        r0, tan_a, cos_a = TIP_APEX_RADIUS, math.tan(TIP_HALF_ANGLE), math.cos(TIP_HALF_ANGLE)
-        centre = apex + r0 * d  # of the rounded end
-        dx, dy = self._xx - np.float32(centre[0]), self._yy - np.float32(centre[1])
-        along = dx * np.float32(d[0]) + dy * np.float32(d[1])
-        across = np.abs(dx * np.float32(-d[1]) + dy * np.float32(d[0]))
-        half = np.minimum(np.float32(r0) + np.maximum(along, 0) * np.float32(tan_a), np.float32(TIP_SHANK * self.height))
-        flank = (across - half) * np.float32(cos_a)
-        cap = np.sqrt(dx * dx + dy * dy) - np.float32(r0)
-        dist = np.where(along >= 0, flank, np.maximum(cap, flank))
-        cover = np.clip(0.5 - dist, 0.0, 1.0)
-        rim = np.clip(across / np.maximum(half, 1e-3), 0.0, 1.0) ** 4  # a little more light at the edges
-        inside = np.float32(TIP_TRANSMISSION) + np.float32(0.1) * rim
-        return 1.0 - cover * (1.0 - inside)
+        d = body / np.hypot(*body)
+        return apex + TIP_APEX_RADIUS * d, d
+
+    def transmission(self, pose: np.ndarray) -> np.ndarray:
+        """Light let through at each pixel: 1 off the tip, anti-aliased at its outline. Worked out
+        only on the pixels near the tip (tip_transmission is exactly 1 everywhere else), so a
+        frame costs what the tip covers, not the whole image."""
+        centre, d = self._outline(pose)
+        index = self._near_tip(centre, d)
+        out = np.ones(self.height * self.width, np.float32)
+        if index.size:
+            dx = (index % self.width).astype(np.float32) - np.float32(centre[0])
+            dy = (index // self.width).astype(np.float32) - np.float32(centre[1])
+            out[index] = tip_transmission(dx, dy, d, self.height)
+        return out.reshape(self.height, self.width)
+
+    def _near_tip(self, centre: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Flat indices of the pixels in a convex superset of the tip (NEAR_TIP px around it): per
+        row, the columns a few half-planes in (dx, dy) from the centre allow, p * dx <= q(dy)."""
+        r, tan_a = TIP_APEX_RADIUS + NEAR_TIP, math.tan(TIP_HALF_ANGLE)
+        shank = TIP_SHANK * self.height + NEAR_TIP
+        d0, d1 = float(d[0]), float(d[1])
+        dy = self._rows - centre[1]
+        lo = np.full(dy.shape, -np.inf)
+        hi = np.full(dy.shape, np.inf)
+        empty = np.zeros(dy.shape, bool)
+        for p, q in ((-d0, r + d1 * dy),  # behind the rounded end: along >= -r
+                     (-d1, shank - d0 * dy), (d1, shank + d0 * dy),  # |across| <= the shank
+                     # |across| <= the taper from r behind the apex, (r0 + NEAR_TIP) + tan_a (along + r)
+                     (-d1 - tan_a * d0, r + tan_a * r - (d0 - tan_a * d1) * dy),
+                     (d1 - tan_a * d0, r + tan_a * r + (d0 + tan_a * d1) * dy)):
+            if p > 1e-12:
+                hi = np.minimum(hi, q / p)
+            elif p < -1e-12:
+                lo = np.maximum(lo, q / p)
+            else:
+                empty |= q < 0
+        w = self.width
+        first = np.ceil(np.clip(centre[0] + lo, -1.0, w)).astype(np.int64).clip(0, w)
+        last = np.floor(np.clip(centre[0] + hi, -1.0, w)).astype(np.int64).clip(-1, w - 1)
+        counts = np.where(empty, 0, np.maximum(last - first + 1, 0))
+        starts = np.arange(self.height) * w + first
+        return np.arange(counts.sum()) + np.repeat(starts - np.cumsum(counts) + counts, counts)
 
     def render(self, pose: np.ndarray, t: float) -> np.ndarray:
         return self.expose(self.transmission(pose), t)
+
+
+def tip_transmission(dx: np.ndarray, dy: np.ndarray, d: np.ndarray, height: int) -> np.ndarray:
+    """float32 transmission of the tip at pixel offsets (dx, dy) from the centre of its rounded
+    end, d the unit (col, row) into the shank: 1 off the tip, anti-aliased at its outline."""
+    r0, tan_a, cos_a = TIP_APEX_RADIUS, math.tan(TIP_HALF_ANGLE), math.cos(TIP_HALF_ANGLE)
+    along = dx * np.float32(d[0]) + dy * np.float32(d[1])
+    across = np.abs(dx * np.float32(-d[1]) + dy * np.float32(d[0]))
+    half = np.minimum(np.float32(r0) + np.maximum(along, 0) * np.float32(tan_a), np.float32(TIP_SHANK * height))
+    flank = (across - half) * np.float32(cos_a)
+    cap = np.sqrt(dx * dx + dy * dy) - np.float32(r0)
+    dist = np.where(along >= 0, flank, np.maximum(cap, flank))
+    cover = np.clip(0.5 - dist, 0.0, 1.0)
+    rim = np.clip(across / np.maximum(half, 1e-3), 0.0, 1.0) ** 4  # a little more light at the edges
+    inside = np.float32(TIP_TRANSMISSION) + np.float32(0.1) * rim
+    return 1.0 - cover * (1.0 - inside)
 
 
 class TextureScene(_Lit):

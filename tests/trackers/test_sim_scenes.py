@@ -5,7 +5,7 @@ from known_motion import CALIBRATION
 
 from drivers.interfaces import Frame  # noqa: F401  (the camera's contract)
 from drivers.sim.camera import SimCamera, SimCameraSettings
-from drivers.sim.scenes import TextureScene, TipScene, make_scene
+from drivers.sim.scenes import TextureScene, TipScene, make_scene, tip_transmission
 from drivers.sim.warp import warp_affine_exact
 from estimator.trackers.registry import make_tracker
 
@@ -74,6 +74,21 @@ def test_tip_apex_is_found_on_the_outline_whatever_the_blur(monkeypatch, blur, r
     half, _, _ = half_level_apex(img.astype(float), apex)
     assert np.hypot(*(half - truth)) > 0.1  # the blur pulls the half-level crossing inside
     assert np.hypot(*(np.array(subpixel_apex(img, apex)) - truth)) < 0.1
+
+
+def test_the_tip_worked_out_near_it_only_is_the_tip_worked_out_everywhere():
+    """Bit for bit, whatever the pose: in view, turned, half out of the image, gone from it."""
+    rng = np.random.default_rng(2)
+    for width, height in ((320, 240), (97, 61)):
+        scene = TipScene(SimCameraSettings(width=width, height=height, scene="tip"), CALIBRATION,
+                         ((width - 1) / 2, (height - 1) / 2), np.zeros((1, 2)))
+        yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
+        for k in range(40):
+            span = np.array([width, height]) / CALIBRATION[0, 0] * 0.7
+            pose = np.array([*(50e-6 + rng.uniform(-span, span)), 0.0, rng.uniform(-np.pi, np.pi) if k % 2 else 0.0])
+            centre, d = scene._outline(pose)
+            everywhere = tip_transmission(xx - np.float32(centre[0]), yy - np.float32(centre[1]), d, height)
+            np.testing.assert_array_equal(scene.transmission(pose), everywhere)
 
 
 def test_exact_warp_moves_by_fractions_of_a_pixel():
