@@ -10,6 +10,9 @@ compression spike or a slow estimate costs no frame.
   queue makes the frame loop wait (the grab buffer keeps filling meanwhile), so no message is lost.
 - Frame intervals over 1.5x nominal (drivers.frame_timing) are counted and logged as stalls, even
   when no frame number is missing.
+- While the threads run, a thread waiting for the GIL gets it within SWITCH_INTERVAL: with
+  Python's default (5 ms, more than a frame at 200 fps and up) the grab thread, back from a
+  GIL-free render step or sleep, could wait a whole frame behind the frame loop's Python.
 
 The counters (CaptureCounters) are what a verdict reads, and what the run's outcome and summary
 show: frames the camera delivered, numbers missing in them (the camera's own drops), frames the
@@ -20,6 +23,7 @@ frames are counted as they pass (no warnings, no record), so its outcome says th
 from __future__ import annotations
 
 import queue
+import sys
 import threading
 from collections import deque
 from contextlib import contextmanager
@@ -35,6 +39,7 @@ BUFFER_SECONDS = 2.0  # s of frames between the grab thread and the frame loop
 QUEUE_SECONDS = 2.0  # s of frame loop output (a few messages a frame) before the loop waits
 MESSAGES_PER_FRAME = 8  # image, annotations, features, estimate, expected, stage samples
 JOIN_TIMEOUT = 5.0  # s to wait for the grab thread (a camera's own grab timeout is shorter)
+SWITCH_INTERVAL = 0.0005  # s a thread may keep the GIL while another waits for it (sys.setswitchinterval)
 
 
 @dataclass
@@ -271,6 +276,8 @@ def capture_path(runner, buffer_s: float = BUFFER_SECONDS) -> Iterator[CaptureCo
     buffered = BufferedCamera(camera, counters, buffer_s,
                               lambda t, message: writer.event(runner.run_time(t), "warning", message))
     runner.camera, runner.recorder = buffered, writer
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(min(switch, SWITCH_INTERVAL))
     buffered.start()
     failed = False
     try:
@@ -286,6 +293,7 @@ def capture_path(runner, buffer_s: float = BUFFER_SECONDS) -> Iterator[CaptureCo
         buffered.close()
         runner.camera, runner.recorder = camera, recorder
         writer.close()
+        sys.setswitchinterval(switch)
         if writer.failure is not None and not failed:
             raise RuntimeError(f"log writer failed: {writer.failure}") from writer.failure
         try:

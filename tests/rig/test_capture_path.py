@@ -128,3 +128,25 @@ def test_a_failed_write_surfaces_on_the_next_call():
     assert isinstance(writer.failure, OSError)
     with pytest.raises(RuntimeError, match="disk full"):
         writer.event(1.0, "info", "after")
+
+
+def test_the_gil_changes_hands_within_the_switch_interval_while_the_threads_run():
+    """Python's 5 ms default would let the frame loop's Python keep the grab thread waiting a frame."""
+    import sys
+    from types import SimpleNamespace
+
+    from rig.run.capture import SWITCH_INTERVAL, capture_path
+
+    class Recorder(ListRecorder):
+        def metadata(self, name, values):
+            self.calls.append(("metadata", name, values))
+
+    recorder = Recorder()
+    runner = SimpleNamespace(clock=SimpleNamespace(is_virtual=False), camera=ListCamera([0.0, 1 / 30]),
+                             recorder=recorder, stage=None, run_time=lambda t: t)
+    before = sys.getswitchinterval()
+    with capture_path(runner) as counters:
+        assert sys.getswitchinterval() == min(before, SWITCH_INTERVAL) <= 0.001
+        assert [runner.camera.grab(1.0).seq for _ in range(2)] == [0, 1]
+    assert sys.getswitchinterval() == before and counters.decoupled and counters.frames == 2
+    assert recorder.calls[-1][:2] == ("metadata", "capture_path")
