@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from drivers.interfaces import CameraError, Clock, Frame
+from drivers.sim.optics import NoisePool
 from drivers.sim.reported_pose import ReportedPose, pose_source_for
 from drivers.spec import SpecError, SpecOptions
 from drivers.sim.scenes import make_scene
@@ -106,7 +107,12 @@ class SimCamera:
         self._rng = np.random.default_rng(seed + 7919)
         self._seed = seed
         self._field = self._make_field()
-        self._scene = make_scene(settings.scene, settings, self._matrix, principal_point, self._markers, seed)
+        # real time: noise from a pool drawn once (its frames are never reproduced; a frame's worth of
+        # fresh normals is a large part of a 640x480 frame's cost); virtual: fresh and seeded
+        real_time = getattr(clock, "is_virtual", True) is False  # (a test's bare clock: seeded)
+        self._noise = NoisePool(settings.width, settings.height, seed) if real_time else None
+        self._scene = make_scene(settings.scene, settings, self._matrix, principal_point, self._markers, seed,
+                                 noise=self._noise)
         self._seq = -1
         self._t_start: float | None = None
         self._shift = 0.0  # s the frame schedule moved by the stall, once it happened
@@ -158,10 +164,12 @@ class SimCamera:
         if s.blur_sigma > 0:
             img = cv2.GaussianBlur(img, (0, 0), s.blur_sigma)
         if s.noise_sigma > 0:
-            # OpenCV's generator is ~6x faster than numpy's here; it is seeded in open()
-            noise = np.empty_like(img)
-            cv2.randn(noise, 0.0, s.noise_sigma)
-            img += noise
+            if self._noise is None:  # OpenCV's generator is ~6x faster than numpy's here; it is seeded in open()
+                noise = np.empty_like(img)
+                cv2.randn(noise, 0.0, s.noise_sigma)
+                img += noise
+            else:
+                img += self._noise.window() * np.float32(s.noise_sigma)
         np.maximum(img, 0.0, out=img)
         return cv2.convertScaleAbs(img)  # rounds and saturates to 0..255
 

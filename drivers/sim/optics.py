@@ -43,22 +43,53 @@ def dust(width: int, height: int, count: int, rng: np.random.Generator) -> np.nd
     return t
 
 
-def expose(light: np.ndarray, blur_sigma: float, read_noise: float, electrons_per_level: float) -> np.ndarray:
-    """uint8 frame from float light (grey levels): defocus blur, shot noise (Poisson, as a Gaussian
-    of variance level / electrons_per_level), read noise, rounding and saturation. Uses OpenCV's
+class NoisePool:
+    """Unit Gaussian noise drawn once, POOL_FRAMES frames of it; each frame takes a window at a
+    random offset. Within a frame the values are independent; from frame to frame they are the
+    same draws shifted by a random offset, which no tracker or estimator can tell from fresh ones.
+    For real-time runs, whose frames are never reproduced: a frame then costs an offset instead of
+    a frame of normals. A virtual-clock run draws every frame from the seeded generator."""
+
+    POOL_FRAMES = 4
+
+    def __init__(self, width: int, height: int, seed: int = 0):
+        self._rng = np.random.default_rng(seed + 52711)
+        self._size, self._shape = width * height, (height, width)
+        self._pool = self._rng.standard_normal(self._size * self.POOL_FRAMES + 1, dtype=np.float32)
+        self._pool.flags.writeable = False
+
+    def window(self) -> np.ndarray:
+        """float32 (height, width) unit normals, read-only (a view into the pool)."""
+        start = int(self._rng.integers(0, self._pool.size - self._size + 1))
+        return self._pool[start:start + self._size].reshape(self._shape)
+
+
+def unit_noise(shape: tuple[int, int], pool: NoisePool | None) -> np.ndarray:
+    """float32 unit normals for one frame: a pool's window (read-only), else fresh from OpenCV's
     generator (seeded with cv2.setRNGSeed by the camera)."""
+    if pool is not None:
+        return pool.window()
+    noise = np.empty(shape, np.float32)
+    cv2.randn(noise, 0.0, 1.0)
+    return noise
+
+
+def expose(light: np.ndarray, blur_sigma: float, read_noise: float, electrons_per_level: float,
+           pool: NoisePool | None = None) -> np.ndarray:
+    """uint8 frame from float light (grey levels): defocus blur, shot noise (Poisson, as a Gaussian
+    of variance level / electrons_per_level), read noise, rounding and saturation. The unit noise
+    is unit_noise's (pool: a real-time camera's NoisePool)."""
     img = cv2.GaussianBlur(light, (0, 0), blur_sigma) if blur_sigma > 0 else light.copy()
     if read_noise > 0 or electrons_per_level > 0:
-        noise = np.empty_like(img)
-        cv2.randn(noise, 0.0, 1.0)
+        noise = unit_noise(img.shape, pool)
         var = np.float32(read_noise ** 2)
         if electrons_per_level > 0:  # sigma = sqrt(var + max(img, 0) / e), in place: no frame-sized temporaries
             sigma = np.maximum(img, 0.0)
             sigma /= np.float32(electrons_per_level)
             sigma += var
-            noise *= np.sqrt(sigma, out=sigma)
+            np.sqrt(sigma, out=sigma)
+            img += np.multiply(noise, sigma, out=sigma)
         else:
-            noise *= np.sqrt(var)
-        img += noise
+            img += noise * np.sqrt(var)
     np.maximum(img, 0.0, out=img)
     return cv2.convertScaleAbs(img)

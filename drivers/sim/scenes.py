@@ -23,7 +23,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from drivers.sim.optics import dust, expose, illumination
+from drivers.sim.optics import NoisePool, dust, expose, illumination
 from drivers.sim.warp import warp_affine_exact
 
 SCENES = ("marks", "tip", "texture")
@@ -70,8 +70,10 @@ def _apply(a: np.ndarray, pts: np.ndarray) -> np.ndarray:
 class _Lit:
     """Static illumination, dust and drift shared by the realistic scenes."""
 
-    def __init__(self, settings, seed: int):
+    def __init__(self, settings, seed: int, noise: NoisePool | None = None):
+        """noise: a real-time camera's NoisePool (None: fresh noise every frame, seeded)."""
         s = settings
+        self.noise = noise
         rng = np.random.default_rng(seed + 104729)
         self.width, self.height = s.width, s.height
         self.field = illumination(s.width, s.height, s.background, s.vignetting, GRADIENT, UNEVENNESS, rng)
@@ -84,12 +86,14 @@ class _Lit:
 
     def expose(self, transmission: np.ndarray, t: float) -> np.ndarray:
         s = self.settings
-        return expose(self.field * (self.gain(t) * transmission), s.blur_sigma, s.noise_sigma, ELECTRONS_PER_LEVEL)
+        return expose(self.field * (self.gain(t) * transmission), s.blur_sigma, s.noise_sigma, ELECTRONS_PER_LEVEL,
+                      self.noise)
 
 
 class TipScene(_Lit):
-    def __init__(self, settings, stage_to_image, principal_point, markers, seed: int = 0):
-        super().__init__(settings, seed)
+    def __init__(self, settings, stage_to_image, principal_point, markers, seed: int = 0,
+                 noise: NoisePool | None = None):
+        super().__init__(settings, seed, noise)
         self._m, self._pp = np.asarray(stage_to_image, dtype=float), principal_point
         self._apex = np.asarray(markers, dtype=float).reshape(-1, 2)[0]
         self._rows = np.arange(settings.height, dtype=float)
@@ -168,8 +172,8 @@ def tip_transmission(dx: np.ndarray, dy: np.ndarray, d: np.ndarray, height: int)
 
 class TextureScene(_Lit):
     def __init__(self, settings, stage_to_image, principal_point, markers, seed: int = 0,
-                 sample: np.ndarray | None = None):
-        super().__init__(settings, seed)
+                 sample: np.ndarray | None = None, noise: NoisePool | None = None):
+        super().__init__(settings, seed, noise)
         self._m, self._pp = np.asarray(stage_to_image, dtype=float), principal_point
         self._centre = np.asarray(markers, dtype=float).reshape(-1, 2)[0]
         if sample is None:
@@ -196,12 +200,14 @@ class TextureScene(_Lit):
         return self.expose(light, t)
 
 
-def make_scene(name: str, settings, stage_to_image, principal_point, markers, seed: int = 0) -> Scene | None:
-    """The scene called `name`; None for "marks", which the camera renders itself."""
+def make_scene(name: str, settings, stage_to_image, principal_point, markers, seed: int = 0,
+               noise: NoisePool | None = None) -> Scene | None:
+    """The scene called `name`; None for "marks", which the camera renders itself. noise: a
+    real-time camera's NoisePool (None: fresh noise every frame, seeded)."""
     if name == "marks":
         return None
     if name == "tip":
-        return TipScene(settings, stage_to_image, principal_point, markers, seed)
+        return TipScene(settings, stage_to_image, principal_point, markers, seed, noise=noise)
     if name == "texture":
-        return TextureScene(settings, stage_to_image, principal_point, markers, seed)
+        return TextureScene(settings, stage_to_image, principal_point, markers, seed, noise=noise)
     raise ValueError(f"unknown scene '{name}' (known: {', '.join(SCENES)})")

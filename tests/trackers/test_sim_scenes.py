@@ -5,6 +5,7 @@ from known_motion import CALIBRATION
 
 from drivers.interfaces import Frame  # noqa: F401  (the camera's contract)
 from drivers.sim.camera import SimCamera, SimCameraSettings
+from drivers.sim.optics import NoisePool
 from drivers.sim.scenes import TextureScene, TipScene, make_scene, tip_transmission
 from drivers.sim.warp import warp_affine_exact
 from estimator.trackers.registry import make_tracker
@@ -89,6 +90,28 @@ def test_the_tip_worked_out_near_it_only_is_the_tip_worked_out_everywhere():
             centre, d = scene._outline(pose)
             everywhere = tip_transmission(xx - np.float32(centre[0]), yy - np.float32(centre[1]), d, height)
             np.testing.assert_array_equal(scene.transmission(pose), everywhere)
+
+
+@pytest.mark.parametrize("scene", ["marks", "tip"])
+def test_a_real_time_camera_takes_its_noise_from_a_pool_of_the_same_statistics(scene):
+    """Same pose, two frames: the difference is noise of the camera's sigma either way (tip: plus
+    shot noise), fresh per frame, whether seeded (virtual clock) or from the pool (real time)."""
+
+    class RealTime(_Clock):
+        is_virtual = False
+
+    spreads = {}
+    for clock in (_Clock(), RealTime()):
+        camera = SimCamera(clock, lambda t: np.array([50e-6, 50e-6, 0.0, 0.0]), CALIBRATION, (159.5, 119.5),
+                           np.zeros((1, 2)), SimCameraSettings(scene=scene, noise_sigma=3.0), seed=3)
+        a, b = (camera.grab().image.astype(float) for _ in range(2))
+        pooled = isinstance(clock, RealTime)
+        spreads[pooled] = np.std((a - b)[:60, 200:]) / np.sqrt(2)  # a bright corner, away from the marks
+        assert (camera._noise is not None) == pooled
+    assert spreads[True] == pytest.approx(spreads[False], rel=0.05) and 2.8 < spreads[False] < 5.0
+    window = NoisePool(320, 240).window()
+    assert window.shape == (240, 320) and not window.flags.writeable
+    assert abs(window.mean()) < 0.01 and window.std() == pytest.approx(1.0, abs=0.01)
 
 
 def test_exact_warp_moves_by_fractions_of_a_pixel():
