@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from drivers.interfaces import CameraError, Frame
-from rig.run.capture import BufferedCamera, CaptureCounters, QueuedRecorder
+from rig.run.capture import BufferedCamera, CaptureCounters, CountedCamera, QueuedRecorder
 
 
 class ListCamera:
@@ -60,6 +60,32 @@ def test_stalls_are_counted_with_and_without_missing_numbers():
     assert "before seq 3" in warnings[0][1]
 
 
+def test_the_camera_s_own_drops_and_the_longest_interval_are_counted_on_either_path():
+    times = [0.0, 1 / 30, 4 / 30, 5 / 30, 0.5]  # numbers 2, 3 never delivered; then a pause, numbered on
+    seqs = [0, 1, 4, 5, 6]
+
+    class Numbered(ListCamera):
+        def grab(self, timeout: float = 2.0):
+            frame = super().grab(timeout)
+            if frame is not None:
+                frame.seq = seqs[frame.seq]
+            return frame
+
+    buffered, counters, _ = drained(Numbered(times), buffer_s=2.0)
+    direct = CaptureCounters()
+    counted = CountedCamera(Numbered(times), direct)
+    assert [counted.grab().seq for _ in times] == seqs and counted.grab() is None
+    for c in (counters, direct):
+        assert (c.frames, c.camera_dropped, c.dropped, c.stalls, c.stalls_without_missing) == (5, 2, 0, 2, 1)
+        assert c.longest_interval_s == pytest.approx(0.5 - 5 / 30)
+    assert counters.decoupled is False and CaptureCounters.from_dict(direct.as_dict()) == direct
+    assert direct.line() == ("5 frames delivered, dropped 2 by the camera (frame numbers missing), none buffered "
+                             "(virtual clock); 2 stalls (1 with no number missing), longest interval 333.3 ms")
+    counters.decoupled = True
+    assert "dropped 2 by the camera (frame numbers missing), 0 by the capture buffer;" in counters.line()
+    assert CaptureCounters.from_dict({"frames": 3, "note": "x"}).frames == 3  # an older record's keys
+
+
 def test_a_camera_error_comes_after_the_frames_delivered_before_it():
     buffered, _, _ = drained(ListCamera([0.0, 1 / 30], CameraError("unplugged")), buffer_s=1.0)
     assert buffered.grab(1.0).seq == 0 and buffered.grab(1.0).seq == 1
@@ -102,3 +128,25 @@ def test_a_failed_write_surfaces_on_the_next_call():
     assert isinstance(writer.failure, OSError)
     with pytest.raises(RuntimeError, match="disk full"):
         writer.event(1.0, "info", "after")
+
+
+def test_the_gil_changes_hands_within_the_switch_interval_while_the_threads_run():
+    """Python's 5 ms default would let the frame loop's Python keep the grab thread waiting a frame."""
+    import sys
+    from types import SimpleNamespace
+
+    from rig.run.capture import SWITCH_INTERVAL, capture_path
+
+    class Recorder(ListRecorder):
+        def metadata(self, name, values):
+            self.calls.append(("metadata", name, values))
+
+    recorder = Recorder()
+    runner = SimpleNamespace(clock=SimpleNamespace(is_virtual=False), camera=ListCamera([0.0, 1 / 30]),
+                             recorder=recorder, stage=None, run_time=lambda t: t)
+    before = sys.getswitchinterval()
+    with capture_path(runner) as counters:
+        assert sys.getswitchinterval() == min(before, SWITCH_INTERVAL) <= 0.001
+        assert [runner.camera.grab(1.0).seq for _ in range(2)] == [0, 1]
+    assert sys.getswitchinterval() == before and counters.decoupled and counters.frames == 2
+    assert recorder.calls[-1][:2] == ("metadata", "capture_path")
