@@ -77,6 +77,13 @@ class LogContext:
     duration: float | None
     logged_model: str | None
     logged_estimator: str | None = None  # the estimator the run itself used (None: foreign log)
+    tail: float | None = None  # s a run went on after its profile (None: foreign log)
+
+    def after_end(self, t: float) -> bool:
+        """Whether a frame at t came after the run's frame loop ended (logged, never estimated)."""
+        if self.profile_start is None or self.duration is None or self.tail is None:
+            return False
+        return t - self.profile_start > self.duration + self.tail
 
 
 @dataclass
@@ -147,7 +154,7 @@ def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
     run = meta.get("run", {})
     return LogContext(config, calibration, n_markers, markers, run.get("profile_start_s"),
                       [tuple(s) for s in protocol.get("segments", [])], float(protocol.get("transient_s", 0.5)),
-                      protocol.get("duration_s"), logged_model, logged_estimator)
+                      protocol.get("duration_s"), logged_model, logged_estimator, run.get("tail_s"))
 
 
 def config_for(name: str, logged: EstimatorConfig) -> EstimatorConfig:
@@ -193,6 +200,8 @@ def extract_track(reader: LogReader, context: LogContext, image_topic: str | Non
     size = (0, 0)
     choice = None
     for frame in reader.frames(image_topic, also):
+        if context.after_end(frame.t):
+            continue  # the frame that ended the run, and any still buffered then: the run estimated none
         if extractor is None:
             size = (frame.image.shape[1], frame.image.shape[0])
             pp = context.calibration.principal_point if context.calibration else ((size[0] - 1) / 2, (size[1] - 1) / 2)

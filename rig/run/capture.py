@@ -57,6 +57,7 @@ class CaptureCounters:
     longest_interval_s: float = 0.0  # between two frames the camera delivered
     max_buffered: int = 0  # deepest the grab buffer got
     write_waits: int = 0  # times the frame loop waited for the writer's queue
+    after_end: int = 0  # frames still buffered when the frame loop ended: logged as images, not estimated
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -71,7 +72,8 @@ class CaptureCounters:
         """'N frames delivered, dropped A by the camera (frame numbers missing), B by the buffer; S stalls, ...'."""
         buffer = f"{self.dropped} by the capture buffer" if self.decoupled else "none buffered (virtual clock)"
         hidden = f" ({self.stalls_without_missing} with no number missing)" if self.stalls else ""
-        return (f"{self.frames} frames delivered, dropped {self.camera_dropped} by the camera (frame numbers "
+        late = f" ({self.after_end} after the run's end, logged as images only)" if self.after_end else ""
+        return (f"{self.frames} frames delivered{late}, dropped {self.camera_dropped} by the camera (frame numbers "
                 f"missing), {buffer}; {self.stalls} stalls{hidden}, longest interval "
                 f"{1e3 * self.longest_interval_s:.1f} ms")
 
@@ -191,6 +193,13 @@ class BufferedCamera:
         if self._thread.is_alive():
             self._thread.join(JOIN_TIMEOUT)
 
+    def take_rest(self) -> list[Frame]:
+        """The frames delivered but never handed on (the frame loop ended first), oldest first."""
+        with self._ready:
+            rest = list(self._frames)
+            self._frames.clear()
+        return rest
+
 
 class QueuedRecorder:
     """The Recorder's message methods, queued for a writer thread; errors surface on the next call.
@@ -292,6 +301,14 @@ def capture_path(runner, buffer_s: float = BUFFER_SECONDS) -> Iterator[CaptureCo
     finally:
         buffered.close()
         runner.camera, runner.recorder = camera, recorder
+        rest = buffered.take_rest()  # captured, so logged: nothing captured is lost
+        counters.after_end += len(rest)
+        for frame in rest:
+            frame.t = runner.run_time(frame.t)  # camera stamps are on the rig clock, the log's on run time
+            try:
+                writer.image(frame)
+            except Exception:
+                break  # the writer failed: reported below
         writer.close()
         sys.setswitchinterval(switch)
         if writer.failure is not None and not failed:

@@ -349,9 +349,11 @@ class Runner:
             t = self.run_time(frame.t)
             tp = t - self.t0
             self.tp = tp
-            if tp > duration + TAIL:
-                break
             frame.t = t
+            if tp > duration + TAIL:
+                rec.image(frame)  # the frame that ends the run was captured: logged, not estimated
+                self.capture.after_end += 1
+                break
             for sample in self.stage.poll():
                 rec.actual(type(sample)(self.run_time(sample.t), sample.pose, sample.device_t))
             if next_command <= t:

@@ -121,7 +121,8 @@ def _frames(log) -> tuple[int, list[int], int]:
     with LogReader(log) as reader:
         counts = {t["topic"]: t["count"] for t in reader.summary()["topics"]}
         seqs = [seq for _, payload in reader.messages("/estimate") for seq in [payload["seq"]]]
-    return counts["/camera/image"], seqs, counts["/estimate"]
+        after_end = reader.metadata().get("capture_path", {}).get("after_end", 1)  # virtual clock: the last frame
+    return counts["/camera/image"] - after_end, seqs, counts["/estimate"]  # images the run estimated
 
 
 def test_a_client_that_never_reads_costs_the_log_nothing(tmp_path, rigs):

@@ -85,7 +85,8 @@ def test_log_holds_the_whole_contract(translation_log):
     for topic in ["/camera/image", "/camera/annotations", "/stage/command", "/stage/actual", "/features",
                   "/estimate", "/expected", "/events"]:
         assert topics.get(topic, 0) > 0, topic
-    assert topics["/camera/image"] == topics["/estimate"] == topics["/expected"] == topics["/features"]
+    assert topics["/estimate"] == topics["/expected"] == topics["/features"]
+    assert topics["/camera/image"] == topics["/estimate"] + 1  # the frame that ended the run: logged, not estimated
     for name in ["rig", "protocol", "calibration", "estimator", "hardware", "clock", "run"]:
         assert name in meta, name
     assert meta["estimator"]["settings"]["M"] > V_PX  # gain derived from the profile

@@ -99,8 +99,10 @@ def test_a_realtime_run_is_stamped_on_the_wall_clock(tmp_path, circle_log, capsy
     printed = capsys.readouterr().out
     capture = rig.open(out).capture  # the capture counters, in the summary and in the log
     assert capture["decoupled"] and capture["frames"] >= 50 and capture["longest_interval_s"] > 0
-    line = (f"capture: {capture['frames']} frames delivered, dropped {capture['camera_dropped']} by the camera "
-            f"(frame numbers missing), {capture['dropped']} by the capture buffer; {capture['stalls']} stalls")
+    assert capture["after_end"] >= 1  # the frame that ended the loop (and any still buffered): logged
+    line = (f"capture: {capture['frames']} frames delivered ({capture['after_end']} after the run's end, logged as "
+            f"images only), dropped {capture['camera_dropped']} by the camera (frame numbers missing), "
+            f"{capture['dropped']} by the capture buffer; {capture['stalls']} stalls")
     assert line in printed, printed
     assert main(["info", str(out), "--json"]) == 0
     assert _json(capsys)["capture"] == capture
