@@ -86,6 +86,7 @@ def _serve(conn, stop_requests, edges, module: str, cls: str, args: tuple, kwarg
 
     threading.Thread(target=stopper, name="stop requests", daemon=True).start()
     closed = False
+    schedule: TriggerSchedule | None = None
     try:
         while not closed:
             try:
@@ -96,8 +97,11 @@ def _serve(conn, stop_requests, edges, module: str, cls: str, args: tuple, kwarg
                 closed = method == "close"  # answered, then the child ends (a failed close included)
                 if closed:
                     stage.stop()  # here, not by the stop thread: stop strictly before close
+                if method == "start" and schedule is not None:  # the rig's lead-in, set on its copy of the schedule
+                    *call_args, schedule.lead_frames = call_args
                 result = getattr(stage, method)(*call_args)
                 if method == "arm_trigger":  # the schedule stays here; its edges go over their own pipe
+                    schedule = result
                     threading.Thread(target=_forward_edges, args=(result, edges), name="trigger edges",
                                      daemon=True).start()
                     result = None
@@ -134,6 +138,7 @@ class IsolatedStage:
         stop_reader, self._stop_writer = context.Pipe(duplex=False)
         self._edges, edges_writer = context.Pipe(duplex=False)
         self._edges_thread: threading.Thread | None = None
+        self._schedule: TriggerSchedule | None = None  # armed: the rig's copy, whose lead-in start() hands on
         self._process = context.Process(target=_serve, name=f"{label} driver", daemon=True,
                                         args=(child_conn, stop_reader, edges_writer, module, cls, args, kwargs))
         self._lock = threading.Lock()
@@ -158,7 +163,10 @@ class IsolatedStage:
         self._call("move_to", list(pose), timeout, timeout=timeout + CALL_TIMEOUT)
 
     def start(self, trajectory: Trajectory, t0: float) -> None:
-        self._call("start", trajectory, t0)
+        if self._schedule is not None:  # armed: the child's schedule gets the lead-in the rig set on this one
+            self._call("start", trajectory, t0, self._schedule.lead_frames)
+        else:
+            self._call("start", trajectory, t0)
 
     def poll(self) -> list[StageSample]:
         return self._call("poll")
@@ -172,7 +180,7 @@ class IsolatedStage:
     def arm_trigger(self, fps: float) -> TriggerSchedule:
         """The driver's trigger output, armed in the child; its edges arrive here as they happen."""
         self._call("arm_trigger", fps)
-        schedule = TriggerSchedule(fps)
+        schedule = self._schedule = TriggerSchedule(fps)
         self._edges_thread = threading.Thread(target=self._receive_edges, args=(schedule,), daemon=True,
                                               name=f"{self.name} trigger edges")
         self._edges_thread.start()

@@ -478,7 +478,8 @@ class URStage:
             self._mode = _RUNNING
         if self._trigger is not None:
             with self._trigger_lock:
-                self._pulses.reset(float(t0))
+                # the schedule's lead-in: lead_frames edges before t0, frames at rest as an untriggered run has
+                self._pulses.reset(float(t0) - self._trigger.lead_frames * self._pulses.period)
                 self._trigger.begin_observed(self._pulses.period)
                 self._stop_at = math.inf
                 self._trigger_on = True

@@ -35,7 +35,7 @@ def test_triggered_exposures_are_the_controllers_edges(tmp_path, mode):
         run = r.metadata()["run"]
         start, lead = run["profile_start_s"], run["lead_s"]
         device_of = {m["seq"]: m.get("device_t") for _, m in r.messages("/features")}  # the edge's own time
-        frames = [(f.t, device_of[f.seq], f.seq) for f in r.frames()]
+        frames = [(f.t, device_of[f.seq], f.seq) for f in r.frames() if f.seq in device_of]  # not those after the end
         est = [(t - start, m["params"]) for t, m in r.messages("/estimate")]
         exp = [(t - start, m["params"]) for t, m in r.messages("/expected")]
     t, device_t, seq = (np.array(c) for c in zip(*frames))

@@ -41,7 +41,7 @@ def test_rigid_square_over_the_ur_controller_with_frames_triggered_by_its_output
         stage = r.metadata()["hardware"]["stage"]
         assert stage["driver"] == "ur" and stage["trigger"]["output"] == 2
         device_of = {m["seq"]: m.get("device_t") for _, m in r.messages("/features")}
-        frames = [(f.t, device_of[f.seq], f.seq) for f in r.frames()]
+        frames = [(f.t, device_of[f.seq], f.seq) for f in r.frames() if f.seq in device_of]  # not those after the end
         est = [(t - start, m["params"]) for t, m in r.messages("/estimate")]
         exp = [m["params"] for _, m in r.messages("/expected")]
         actual = [m for _, m in r.messages("/stage/actual")]
@@ -69,7 +69,9 @@ def test_rigid_square_over_the_ur_controller_with_frames_triggered_by_its_output
     assert np.all(np.round(np.diff(fired) / CYCLE) >= 2)  # whole cycles, a low one between edges
     assert np.median(np.diff(fired)) == pytest.approx(17 * CYCLE)  # 30 fps asked: 17 cycles
     assert np.max(np.abs(t - due)) < CYCLE, np.max(np.abs(t - due))
-    assert abs(t[0] - start) < 0.05  # the trigger starts with the trajectory
+    lead = stage["trigger"]["lead_frames"]
+    assert lead == 6 and np.sum(t < start) == lead  # the lead-in: 0.2 s of frames at rest before the motion
+    assert abs(t[0] - (start - lead * 17 * CYCLE)) < CYCLE
 
 
 @pytest.mark.timeout(120)
