@@ -268,6 +268,7 @@ def test_rig_run_logs_the_pylon_frames_their_counter_and_the_camera(protocol, ma
         camera = reader.metadata()["hardware"]["camera"]
         events = [m["message"] for _, m in reader.messages("/events")]
         device_t = [m.get("device_t") for _, m in reader.messages("/features")]
+        after_end = reader.metadata()["capture_path"]["after_end"]  # logged images, never tracked
     assert camera["driver"] == "pylon" and camera["model"] == "Emulation"
     assert camera["roi"][2:] == [96, 72] and camera["fps"] == 20.0 and camera["exposure_s"] == 1e-3
     assert "clock_offset" in camera and camera["timestamps"]["tick_hz"] == 1e9
@@ -278,7 +279,7 @@ def test_rig_run_logs_the_pylon_frames_their_counter_and_the_camera(protocol, ma
     # publish_time is the exposure's wall time, as log_time (f.t, mapped by the driver's clock
     # offset); the camera's own stamp of each exposure is in its /features record
     assert all(f.device_t is None for f in frames)
-    assert len(device_t) == len(frames) and all(d is not None for d in device_t) and np.all(np.diff(device_t) > 0)
+    assert after_end >= 1 and len(device_t) == len(frames) - after_end and all(d is not None for d in device_t) and np.all(np.diff(device_t) > 0)
     assert all(f.image.shape == (72, 96) for f in frames)
     assert not any("dropped before seq" in e for e in events), events
 
