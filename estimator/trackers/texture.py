@@ -3,8 +3,12 @@
 Corners (cv2.goodFeaturesToTrack) are detected in a keyframe and tracked from the keyframe into
 each frame (cv2.calcOpticalFlowPyrLK, started from the warp predicted at constant velocity),
 checked by tracking back (forward-backward error), and a similarity or affine warp is fitted to
-them (with the model's freedom) with RANSAC, which rejects mismatches and whatever does not move with the sample (static
-dust, background). Tracking from the keyframe rather than frame to frame keeps per-feature errors
+them (with the model's freedom) with RANSAC, which rejects mismatches and whatever does not move
+with the sample (static dust, background). The features are tracked on the full-resolution image
+alone first: from a good prediction (the common case) the pyramid's coarse levels only repeat what
+the prediction says, at most of the cost. The pyramid (`levels`) tracks every feature again when
+that match cannot be trusted: too few features agree on a warp, or the warp is far from the
+prediction (the motion jumped past what the fine level sees). Tracking from the keyframe rather than frame to frame keeps per-feature errors
 from accumulating; a new keyframe is taken (and features detected afresh) when too few features
 survive or the patches have rotated or scaled too much for translational matching.
 
@@ -23,8 +27,6 @@ import numpy as np
 from estimator.trackers import warps
 from estimator.trackers.base import Tracker, need
 from estimator.trackers.state import TrackState
-
-_CHECK_EVERY = 8  # of the features the fine level tracked alone, one in this many is tracked with the pyramid too
 
 
 class TextureTracker(Tracker):
@@ -121,56 +123,64 @@ class TextureTracker(Tracker):
         out = self._ref.copy()
         return out, self._state(out, found=found, inliers=found, score=1.0)
 
-    def _match(self, gray: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-        """Keyframe features, their positions in this frame, and how many failed the back-check.
-
-        Tracked first on the full-resolution image alone, from the constant-velocity prediction:
-        when the prediction is good (the common case) the pyramid's coarse levels only repeat what
-        the prediction says, at most of the cost. The pyramid (`levels`) then tracks the features
-        the fine level cannot vouch for (failed the back-check, or moved far from the prediction),
-        and a sample of the rest as a check: if it disagrees with the fine level (the motion jumped
-        past what the fine level can see), every feature is tracked with the pyramid."""
-        s = self.settings
-        w = self._warp if self._warp_prev is None else self._warp @ np.linalg.inv(self._warp_prev) @ self._warp
+    def _match(self, gray: np.ndarray, levels: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """Keyframe features, their positions in this frame, and how many failed the back-check;
+        tracked with `levels` pyramid levels from the constant-velocity prediction."""
         key = self._key_pts
-        guess = warps.apply(w, key.reshape(-1, 2)).astype(np.float32).reshape(-1, 1, 2)
-        levels = int(s["levels"])
-        fwd, good = self._lk(gray, key, guess, 0)
-        if levels > 0:
-            redo = ~good | (np.hypot(*(fwd - guess).reshape(-1, 2).T) > s["window"] / 4)
-            check = np.zeros(len(key), bool)
-            check[::_CHECK_EVERY] = True
-            check &= ~redo
-            again = redo | check
-            fwd_p, good_p = self._lk(gray, key[again], guess[again], levels)
-            checked = check[again]
-            if not good_p[checked].all() or np.any(np.hypot(*(fwd_p[checked] - fwd[check]).reshape(-1, 2).T)
-                                                   > s["fb_max"]):
-                fwd, good = self._lk(gray, key, guess, levels)  # the fine level was fooled: the pyramid for all
-            else:
-                fwd[redo], good[redo] = fwd_p[~checked], good_p[~checked]
+        guess = self._guess.astype(np.float32).reshape(-1, 1, 2)
+        fwd, good = self._lk(gray, key, guess, levels)
         return key.reshape(-1, 2)[good], fwd.reshape(-1, 2)[good], int((~good).sum())
 
     def _lk(self, gray: np.ndarray, key: np.ndarray, guess: np.ndarray, levels: int) -> tuple[np.ndarray, np.ndarray]:
-        """Features tracked keyframe -> frame from guess, then back: (positions, passed the back-check)."""
+        """Features tracked keyframe -> frame from guess: (positions, passed the back-check).
+
+        Only the features whose patch matches its keyframe patch worse than the median feature's
+        are tracked back: a patch that matches that well is not a mismatch, and the back-check
+        costs as much as the forward pass."""
         s = self.settings
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.003)
         lk = dict(winSize=(s["window"], s["window"]), maxLevel=levels, criteria=crit,
                   flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
         # (images, not prebuilt pyramids: OpenCV 5's Python binding takes no pyramid lists)
-        fwd, ok1, _ = cv2.calcOpticalFlowPyrLK(self._key, gray, key, guess.copy(), **lk)
-        back, ok2, _ = cv2.calcOpticalFlowPyrLK(gray, self._key, fwd, key.copy(), **lk)
-        fb = np.hypot(*(back - key).reshape(-1, 2).T)
-        return fwd, (ok1.ravel() == 1) & (ok2.ravel() == 1) & (fb < s["fb_max"])
+        fwd, ok, err = cv2.calcOpticalFlowPyrLK(self._key, gray, key, guess, **lk)
+        good = ok.ravel() == 1
+        err = err.ravel()
+        back = good & (err > np.median(err[good])) if good.any() else good
+        if back.any():
+            pts, ok2, _ = cv2.calcOpticalFlowPyrLK(gray, self._key, fwd[back], key[back], **lk)
+            fb = np.hypot(*(pts - key[back]).reshape(-1, 2).T)
+            good[back] = (ok2.ravel() == 1) & (fb < s["fb_max"])
+        return fwd, good
+
+    def _matched_warp(self, gray: np.ndarray, levels: int):
+        """_match, and the warp fitted to the matches: (src, dst, failed, (warp, inliers) or None, inliers)."""
+        s = self.settings
+        src, dst, failed = self._match(gray, levels)
+        fitted = warps.fit(self.kind, src, dst, s["ransac"]) if len(src) >= s["min_features"] else None
+        return src, dst, failed, fitted, 0 if fitted is None else int(fitted[1].sum())
+
+    def _fooled(self, fitted, inliers: int) -> bool:
+        """Whether the full-resolution match cannot be trusted: too few features agree on a warp
+        to keep the keyframe (a motion past what the fine level sees scatters them), or the
+        warp they agree on is far from the prediction."""
+        s = self.settings
+        if fitted is None or inliers < s["rekey_fraction"] * self._detected:
+            return True
+        moved = warps.apply(fitted[0], self._key_pts) - self._guess
+        return float(np.max(np.abs(moved))) > s["window"] / 4
 
     # -- per frame ---------------------------------------------------------------------------------
     def _track(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
         if self._ref is None:
             return self._lock(gray)
         s = self.settings
-        src, dst, failed = self._match(gray)
-        fitted = warps.fit(self.kind, src, dst, s["ransac"]) if len(src) >= s["min_features"] else None
-        inliers = 0 if fitted is None else int(fitted[1].sum())
+        w = self._warp if self._warp_prev is None else self._warp @ np.linalg.inv(self._warp_prev) @ self._warp
+        self._guess = warps.apply(w, self._key_pts)  # (K, 2) where the features should be
+        src, dst, failed, fitted, inliers = self._matched_warp(gray, 0)
+        if s["levels"] > 0 and self._fooled(fitted, inliers):  # the pyramid for every feature; the better match
+            pyramid = self._matched_warp(gray, int(s["levels"]))
+            if pyramid[4] >= inliers:
+                src, dst, failed, fitted, inliers = pyramid
         if fitted is None or inliers < s["min_features"]:
             self._reset()
             out = np.full((self.n_points, 2), np.nan)

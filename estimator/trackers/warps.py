@@ -22,44 +22,50 @@ def fit(kind: str, src: np.ndarray, dst: np.ndarray, threshold: float) -> tuple[
     if len(src) < 3:
         return None
     est = cv2.estimateAffine2D if kind == "affine" else cv2.estimateAffinePartial2D
+    # only RANSAC's inliers are used (the warp is solved below): no Levenberg-Marquardt refinement
     m, inliers = est(src, dst, method=cv2.RANSAC, ransacReprojThreshold=threshold, maxIters=500,
-                     confidence=0.995, refineIters=20)
+                     confidence=0.995, refineIters=0)
     if m is None or inliers is None:
         return None
     keep = inliers.ravel().astype(bool)
-    if keep.sum() < 3:
+    n = int(keep.sum())
+    if n < 3:
         return None
+    src, dst = np.asarray(src, dtype=float).reshape(-1, 2), np.asarray(dst, dtype=float).reshape(-1, 2)
     warp = least_squares(kind, src[keep], dst[keep])
     # RANSAC's threshold must allow for the worst honest feature; the spread of the residuals
     # says how good the good ones are: keep those within 3 sigma of it and solve again
     resid = np.hypot(*(apply(warp, src) - dst).T)
-    sigma = 1.4826 * float(np.median(resid[keep]))
+    inside = np.sort(resid[keep])
+    sigma = 1.4826 * 0.5 * float(inside[(n - 1) // 2] + inside[n // 2])  # (the median)
     tight = keep & (resid <= max(3.0 * sigma, 0.02))
-    if tight.sum() >= max(3, keep.sum() // 2):
+    if tight.sum() >= max(3, n // 2):
         warp, keep = least_squares(kind, src[tight], dst[tight]), tight
     return warp, keep
 
 
 def least_squares(kind: str, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """3x3 warp minimising the squared distances from the mapped src to dst."""
-    if kind in ("translation", "euclidean"):
-        cs, cd = src.mean(axis=0), dst.mean(axis=0)
-        angle = 0.0
+    """3x3 warp minimising the squared distances from the mapped src to dst (closed forms about
+    the centroids: the translation maps centroid to centroid)."""
+    src, dst = np.asarray(src, dtype=float), np.asarray(dst, dtype=float)
+    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    a, b = src - cs, dst - cd
+    if kind == "affine":  # the linear part solves (a^T a) L^T = a^T b
+        lin = np.linalg.solve(a.T @ a, a.T @ b).T
+    elif kind == "translation":
+        lin = np.eye(2)
+    else:
+        dot = float(np.sum(a * b))
+        cross = float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
         if kind == "euclidean":  # the rotation best aligning the centred sets (2-D Kabsch)
-            a, b = src - cs, dst - cd
-            angle = math.atan2(float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])), float(np.sum(a * b)))
-        c, s = math.cos(angle), math.sin(angle)
-        r = np.array([[c, -s], [s, c]])
-        return np.vstack([np.hstack([r, (cd - r @ cs)[:, None]]), [0.0, 0.0, 1.0]])
-    x, y = src[:, 0].astype(float), src[:, 1].astype(float)
-    one, zero = np.ones_like(x), np.zeros_like(x)
-    if kind == "similarity":  # [a -b tx; b a ty]
-        rows = np.concatenate([np.stack([x, -y, one, zero], 1), np.stack([y, x, zero, one], 1)])
-        a, b, tx, ty = np.linalg.lstsq(rows, np.concatenate([dst[:, 0], dst[:, 1]]), rcond=None)[0]
-        return np.array([[a, -b, tx], [b, a, ty], [0.0, 0.0, 1.0]])
-    design = np.stack([x, y, one], 1)
-    sol = np.linalg.lstsq(design, dst.astype(float), rcond=None)[0]  # (3, 2)
-    return np.vstack([sol.T, [0.0, 0.0, 1.0]])
+            angle = math.atan2(cross, dot)
+            c, s = math.cos(angle), math.sin(angle)
+        else:  # similarity [c -s; s c]
+            norm = float(np.sum(a * a))
+            c, s = dot / norm, cross / norm
+        lin = np.array([[c, -s], [s, c]])
+    return np.array([[lin[0, 0], lin[0, 1], cd[0] - lin[0] @ cs],
+                     [lin[1, 0], lin[1, 1], cd[1] - lin[1] @ cs], [0.0, 0.0, 1.0]])
 
 
 def apply(warp: np.ndarray, pts: np.ndarray) -> np.ndarray:

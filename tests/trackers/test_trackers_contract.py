@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from known_motion import mark_frames, texture_frames, tip_frames, times, Look
+from known_motion import mark_frames, plane_warps, texture_frames, tip_frames, times, Look
 
 from estimator.features import FeatureExtractor
 from estimator.registry import make_estimator, run_batch
@@ -114,3 +114,23 @@ def test_texture_lost_when_the_view_goes_dark_then_reacquired():
     assert "needed" in states[20].reason
     assert states[26].status == REACQUIRED and all(s.status == LOCKED for s in states[27:])
     assert states[10].inliers >= 50 and states[10].inliers + states[10].outliers <= 150
+
+
+def test_texture_follows_a_jump_past_the_full_resolution_reach():
+    # 0.4 s -> 1.9 s between two frames: a 30 px jump the constant-velocity prediction misses,
+    # then a prediction 28 px too far; the fine level alone loses it, the pyramid fallback does not
+    t = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 1.9, 2.0, 2.1])
+    theta = {"b1": 20.0, "b2": -7.0}
+    frames = texture_frames("camera", theta, Look(width=320, height=240), t)
+    for levels in (2, 0):
+        tr = make_tracker("texture", model="translation", levels=levels)
+        pts, states = [], []
+        for img in frames:
+            pts.append(tr.extract(img))
+            states.append(tr.state.status)
+        true = np.array([pts[0] + a[:2, 2] for a in plane_warps(theta, t)])
+        if levels:
+            assert states == [LOCKED] * len(t)
+            assert np.abs(np.array(pts) - true).max() < 0.1
+        else:
+            assert np.isnan(pts[5]).all() and states[5] != LOCKED
