@@ -145,7 +145,11 @@ class TextureTracker(Tracker):
         fwd, ok, err = cv2.calcOpticalFlowPyrLK(self._key, gray, key, guess, **lk)
         good = ok.ravel() == 1
         err = err.ravel()
-        back = good & (err > np.median(err[good])) if good.any() else good
+        if good.any():
+            matched = err[good]
+            back = good & (err > np.partition(matched, len(matched) // 2)[len(matched) // 2])
+        else:
+            back = good
         if back.any():
             pts, ok2, _ = cv2.calcOpticalFlowPyrLK(gray, self._key, fwd[back], key[back], **lk)
             fb = np.hypot(*(pts - key[back]).reshape(-1, 2).T)

@@ -48,12 +48,12 @@ def least_squares(kind: str, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """3x3 warp minimising the squared distances from the mapped src to dst (closed forms about
     the centroids: the translation maps centroid to centroid)."""
     src, dst = np.asarray(src, dtype=float), np.asarray(dst, dtype=float)
-    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    cs, cd = src.sum(axis=0) / len(src), dst.sum(axis=0) / len(dst)
+    if kind == "translation":
+        return np.array([[1.0, 0.0, cd[0] - cs[0]], [0.0, 1.0, cd[1] - cs[1]], [0.0, 0.0, 1.0]])
     a, b = src - cs, dst - cd
     if kind == "affine":  # the linear part solves (a^T a) L^T = a^T b
         lin = np.linalg.solve(a.T @ a, a.T @ b).T
-    elif kind == "translation":
-        lin = np.eye(2)
     else:
         dot = float(np.sum(a * b))
         cross = float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
@@ -76,9 +76,11 @@ def apply(warp: np.ndarray, pts: np.ndarray) -> np.ndarray:
 def deformation(warp: np.ndarray) -> float:
     """How far the linear part is from the identity (rotation angle, log scale, shear: the largest),
     i.e. how much a square patch around a feature has changed shape."""
-    a = warp[:2, :2]
-    angle = math.atan2(a[1, 0] - a[0, 1], a[0, 0] + a[1, 1])
-    sv = np.linalg.svd(a, compute_uv=False)
-    if sv[-1] <= 0:
+    (a, b), (c, d) = warp[0, :2].tolist(), warp[1, :2].tolist()
+    angle = math.atan2(c - b, a + d)
+    # the singular values of [[a b] [c d]] in closed form
+    q, r = math.hypot((a + d) / 2, (c - b) / 2), math.hypot((a - d) / 2, (c + b) / 2)
+    small, large = abs(q - r), q + r
+    if small <= 0:
         return math.inf
-    return max(abs(angle), abs(math.log(sv[0])), abs(math.log(sv[-1])))
+    return max(abs(angle), abs(math.log(large)), abs(math.log(small)))
