@@ -32,7 +32,7 @@ from estimator.trackers.state import TrackState
 class TextureTracker(Tracker):
     name = "texture"
     DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "max_features": 80, "quality": 0.01, "min_strength": 3e-4,
-                "min_distance": 10, "block": 7, "window": 21, "levels": 2, "fb_max": 0.5, "ransac": 1.0,
+                "min_distance": 10, "block": 7, "window": 21, "levels": 2, "fb_max": 0.5, "fb_window": 11, "ransac": 1.0,
                 "min_features": 12, "rekey_fraction": 0.6, "rekey_deformation": 0.05}
     CHOICES = {"warp": ("auto",) + warps.KINDS}
 
@@ -48,6 +48,8 @@ class TextureTracker(Tracker):
         need(5 <= s["window"] <= 101 and s["window"] % 2 == 1, n, "window", "odd, in 5..101 px", s["window"])
         need(0 <= s["levels"] <= 8, n, "levels", "in 0..8", s["levels"])
         need(0 < s["fb_max"] <= 10, n, "fb_max", "in (0, 10] px", s["fb_max"])
+        need(3 <= s["fb_window"] <= s["window"] and s["fb_window"] % 2 == 1, n, "fb_window",
+             "odd, in 3..window px", s["fb_window"])
         need(0 < s["ransac"] <= 20, n, "ransac", "in (0, 20] px", s["ransac"])
         need(4 <= s["min_features"] <= s["max_features"], n, "min_features", "in 4..max_features", s["min_features"])
         need(0 < s["rekey_fraction"] < 1, n, "rekey_fraction", "in (0, 1)", s["rekey_fraction"])
@@ -135,8 +137,9 @@ class TextureTracker(Tracker):
         """Features tracked keyframe -> frame from guess: (positions, passed the back-check).
 
         Only the features whose patch matches its keyframe patch worse than the median feature's
-        are tracked back: a patch that matches that well is not a mismatch, and the back-check
-        costs as much as the forward pass."""
+        are tracked back: a patch that matches that well is not a mismatch. They are tracked back
+        with a smaller window (`fb_window`), at a fraction of the cost: the back-check only has
+        to tell a match from one off by more than `fb_max`."""
         s = self.settings
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.003)
         lk = dict(winSize=(s["window"], s["window"]), maxLevel=levels, criteria=crit,
@@ -151,6 +154,7 @@ class TextureTracker(Tracker):
         else:
             back = good
         if back.any():
+            lk["winSize"] = (s["fb_window"], s["fb_window"])
             pts, ok2, _ = cv2.calcOpticalFlowPyrLK(gray, self._key, fwd[back], key[back], **lk)
             fb = np.hypot(*(pts - key[back]).reshape(-1, 2).T)
             good[back] = (ok2.ravel() == 1) & (fb < s["fb_max"])
