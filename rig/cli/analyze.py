@@ -54,7 +54,9 @@ class BatchProgress(BatchObserver):
         self._show(self.frames_done + sum(self.running.values()))
 
     def _show(self, frames: int) -> None:
-        if self.total_frames:
+        if self.tasks_done >= self.tasks:
+            fraction = 1.0  # every task done (a log's images may outnumber the frames a run estimated)
+        elif self.total_frames:
             fraction = 0.9 * min(frames / self.total_frames, 1.0) + 0.1 * self.tasks_done / max(self.tasks, 1)
         else:
             fraction = self.tasks_done / max(self.tasks, 1)
