@@ -81,9 +81,8 @@ SLOW_MODULES = {"test_pylon_camera.py", "test_trackers_accuracy.py", "test_offli
 # what `python3 dev.py test` runs alone, after the rest has run on every core: real time against the
 # simulators, signals, process pools and cameras, whose timing bounds assume an otherwise idle machine
 SERIAL_FOLDERS = {"hil", "ur", "pi", "live", "camera"}
-SERIAL_MODULES = {"test_cli_run.py", "test_verdict.py", "test_inputs_outputs.py", "test_cli_models.py",
-                  "test_capture_path.py", "test_log_crash.py", "test_offline_batch.py", "test_progress.py",
-                  "test_executors.py", "test_campaign.py", "test_sim_rig.py"}
+SERIAL_MODULES = {"test_cli_run.py", "test_verdict.py", "test_capture_path.py", "test_progress.py",
+                  "test_executors.py"}
 
 
 def pytest_collection_modifyitems(config, items):
