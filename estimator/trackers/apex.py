@@ -17,6 +17,7 @@ import numpy as np
 from estimator.trackers.tip_model import fit_apex
 
 SMALL = 96  # px: the downsampled frame's shorter side, plenty for a smooth background
+BACK = 3  # the full-resolution apex search reaches this many of its radii behind the coarse apex
 
 
 @dataclass(frozen=True)
@@ -102,16 +103,21 @@ def find_apex(gray: np.ndarray, contrast: float = 0.3, invert: bool = False,
 def _refine(gray: np.ndarray, guess: np.ndarray, d: np.ndarray, bg: float, contrast: float, invert: bool,
             f: int) -> tuple[float, float]:
     """At full resolution near guess: the object pixel farthest along d (the downsampled apex is
-    only good to the downsampling factor)."""
+    only good to the downsampling factor). Only the object's own pixels count: the window reaches
+    BACK times its radius behind the guess so that the body is the largest dark region in it, and
+    that region alone is searched (a dust speck just ahead of the apex is a region of its own)."""
     h, w = gray.shape
     r = 2 * f + 2
-    c0, r0 = max(int(guess[0]) - r, 0), max(int(guess[1]) - r, 0)
-    c1, r1 = min(int(guess[0]) + r + 1, w), min(int(guess[1]) + r + 1, h)
+    back = guess - BACK * r * d
+    c0, r0 = max(int(min(guess[0], back[0])) - r, 0), max(int(min(guess[1], back[1])) - r, 0)
+    c1, r1 = min(int(max(guess[0], back[0])) + r + 1, w), min(int(max(guess[1], back[1])) + r + 1, h)
     win = gray[r0:r1, c0:c1].astype(float)
     obj = (win < bg * (1 - contrast)) if not invert else (win > bg + contrast * (255.0 - bg))
-    rows, cols = np.nonzero(obj)
-    if rows.size == 0:
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(obj.astype(np.uint8), connectivity=8)
+    if n < 2:
         return float(guess[0]), float(guess[1])
+    body = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    rows, cols = np.nonzero(labels == body)
     k = np.argmax(cols * d[0] + rows * d[1])
     return float(c0 + cols[k]), float(r0 + rows[k])
 

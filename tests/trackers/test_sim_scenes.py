@@ -76,6 +76,25 @@ def test_tip_apex_is_found_on_the_outline_whatever_the_blur(monkeypatch, blur, r
     assert np.hypot(*(np.array(subpixel_apex(img, apex)) - truth)) < 0.1
 
 
+@pytest.mark.parametrize("size,blur,noise,seed,pose", [
+    ((320, 240), 1.2, 4.0, 1977, (7.9784628390701e-05, 7.895837474053453e-05, 0.0, -0.266510844657334)),
+    ((640, 480), 0.8, 1.0, 2226, (1.8076628414909127e-05, 2.389853591909771e-05, 0.0, -0.14514696681871825)),
+])
+def test_tip_lock_ignores_a_dust_speck_just_ahead_of_the_apex(size, blur, noise, seed, pose):
+    # scenes in which the pixel-level search used to take a speck 5-10 px ahead of the apex for
+    # its end (the lock 8.2 and 11.8 px off)
+    import cv2
+
+    w, h = size
+    scene = TipScene(SimCameraSettings(width=w, height=h, scene="tip", blur_sigma=blur, noise_sigma=noise),
+                     CALIBRATION, ((w - 1) / 2, (h - 1) / 2), np.zeros((1, 2)), seed)
+    cv2.setRNGSeed(seed + 3)
+    pose = np.array(pose)
+    got = make_tracker("tip").extract(scene.render(pose, 0.0))[0]
+    col, row = scene.truth_pixels(pose)[0]
+    assert np.hypot(*(got - [col - (w - 1) / 2, (h - 1) / 2 - row])) < 0.15
+
+
 def test_exact_warp_moves_by_fractions_of_a_pixel():
     rng = np.random.default_rng(0)
     src = rng.uniform(0, 255, (40, 50)).astype(np.float32)
