@@ -93,20 +93,26 @@ def fit_apex(g: np.ndarray, col: float, row: float, direction: tuple[float, floa
     lo = np.array([-np.inf, -np.inf, -np.inf, 0.3, 0.02, 0.05])
     hi = np.array([np.inf, np.inf, np.inf, 4.0 * HALF, 1.3, MAX_SIGMA])
     steps = np.array([1e-3, 1e-3, 1e-4, 1e-3, 1e-4, 1e-3])
-    weights = None
-    for stage in range(ROUNDS + 1):  # least squares, then reweighted: pixels that do not fit (dust) let go
+    weights = _biweights(win, p)  # robust from the start: dust on the apex lets go before it pulls the fit
+    for stage in range(ROUNDS + 1):  # then reweighted from each fit: pixels that do not fit let go
         p = _levenberg_marquardt(win, p, lo, hi, steps, weights)
         if p is None:
             return None
         if stage == ROUNDS:
             break
-        biweights = tukey_weights(win.residual(p)[0])
-        if np.all(biweights > 0):
+        reweighted = _biweights(win, p)
+        if np.all(reweighted > 0):
             break  # nothing stands out
-        weights = np.sqrt(biweights.astype(float))  # they weight squared residuals
+        weights = reweighted
     if np.hypot(*(p[:2] - start)) > MAX_SHIFT:
         return None
     return float(p[0]), float(p[1])
+
+
+def _biweights(win: _Window, p: np.ndarray) -> np.ndarray:
+    """Weights of the window's pixels against the model `p`: Tukey biweights, as square roots
+    (they weight squared residuals)."""
+    return np.sqrt(tukey_weights(win.residual(p)[0]).astype(float))
 
 
 def _levenberg_marquardt(win: _Window, p: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: np.ndarray,
