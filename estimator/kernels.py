@@ -283,3 +283,92 @@ def ekf_frame(x: np.ndarray, p: np.ndarray, meas: np.ndarray, dt: float, n_sub: 
             avg = 0.5 * (p[i, j] + p[j, i])
             p[i, j] = avg
             p[j, i] = avg
+
+
+@njit(cache=True)
+def tukey_weights_into(resid: np.ndarray, c: float, out: np.ndarray) -> None:
+    """out <- Tukey biweights of resid scaled by its robust spread (1.4826 x the median absolute
+    residual of every third pixel, plenty for a spread; + 1e-3 so a perfect fit is no 0/0)."""
+    n = resid.shape[0]
+    sample = np.empty((n + 2) // 3)
+    for i in range(sample.shape[0]):
+        sample[i] = abs(resid[3 * i])
+    scale = c * (1.4826 * np.median(sample) + 1e-3)
+    for i in range(n):
+        z = resid[i] / scale
+        out[i] = (1.0 - z * z) ** 2 if abs(z) < 1.0 else 0.0
+
+
+@njit(cache=True)
+def template_refine(gray: np.ndarray, col: float, row: float, half: int, jac_t: np.ndarray, jtj_inv: np.ndarray,
+                    iterations: int, tol: float, reweight: int, c: float) -> tuple[float, float, float, int]:
+    """Gauss-Newton of patch = gain * template(x - d) + offset (+ the illumination's gradient times
+    the template) from (col, row); jac_t (6, n): the template's regressors, rows gain, offset,
+    -gx, -gy, x * t, y * t (x, y across the patch in -1..1), jtj_inv their normal matrix's inverse
+    (fixed: unweighted iterations cost one pass over the patch). The patch is
+    the frame's bilinear sample at the (col, row)-centred grid (edge pixels replicated, as
+    cv2.getRectSubPix). reweight > 0: that many first iterations recompute Tukey weights (with
+    constant c) from the residuals, and the last weights hold after. Returns (col, row, gain,
+    status): status 0 converged or out of iterations, 1 gain collapsed, 2 wandered over 2 px,
+    3 weighted normal matrix singular."""
+    h, w = gray.shape
+    size = 2 * half + 1
+    n = size * size
+    patch = np.empty(n)
+    resid = np.empty(n)
+    weights = np.ones(n)
+    a = np.empty((6, 6))
+    inv = jtj_inv.copy()
+    b = np.empty(6)
+    x = np.empty(6)
+    c0, r0 = col, row
+    gain = 1.0
+    for it in range(iterations):
+        left, top = c0 - half, r0 - half
+        ic, ir = int(np.floor(left)), int(np.floor(top))
+        fc, fr = left - ic, top - ir
+        w00, w01, w10, w11 = (1 - fc) * (1 - fr), fc * (1 - fr), (1 - fc) * fr, fc * fr
+        for i in range(size):
+            ra = min(max(ir + i, 0), h - 1)
+            rb = min(max(ir + i + 1, 0), h - 1)
+            for j in range(size):
+                ca = min(max(ic + j, 0), w - 1)
+                cb = min(max(ic + j + 1, 0), w - 1)
+                patch[i * size + j] = (w00 * gray[ra, ca] + w01 * gray[ra, cb]
+                                       + w10 * gray[rb, ca] + w11 * gray[rb, cb])
+        for m in range(6):
+            acc = 0.0
+            for k in range(n):
+                acc += jac_t[m, k] * weights[k] * patch[k]
+            b[m] = acc
+        for m in range(6):
+            acc = 0.0
+            for q in range(6):
+                acc += inv[m, q] * b[q]
+            x[m] = acc
+        gain, u, v = x[0], x[2], x[3]
+        if it < reweight:  # the weights of the next solve, from this one's residuals
+            for k in range(n):
+                acc = patch[k]
+                for m in range(6):
+                    acc -= jac_t[m, k] * x[m]
+                resid[k] = acc
+            tukey_weights_into(resid, c, weights)
+            for m in range(6):
+                for q in range(m + 1):
+                    acc = 0.0
+                    for k in range(n):
+                        acc += jac_t[m, k] * weights[k] * jac_t[q, k]
+                    a[m, q] = acc
+                    a[q, m] = acc
+            if not spd_inverse(a, inv):
+                return c0, r0, gain, 3
+        if not gain > 0.2:
+            return c0, r0, gain, 1
+        dc, dr = u / gain, v / gain
+        c0, r0 = c0 + dc, r0 + dr
+        if abs(c0 - col) > 2 or abs(r0 - row) > 2:
+            return c0, r0, gain, 2
+        if dc * dc + dr * dr < tol * tol:
+            break
+    return c0, r0, gain, 0

@@ -2,18 +2,22 @@
 
 The integer position comes from normalised cross-correlation in a search window. The sub-pixel
 part solves patch = gain * template(x - d) + offset by Gauss-Newton on the template's gradients
-(fixed, so the normal equations are inverted once), sampling the frame with cv2.getRectSubPix,
-whose bilinear weights are exact floats. Gain and offset make it indifferent to the illumination
-gradient the object moves through. (cv2.findTransformECC and cv2.remap interpolate on a 1/32 px
-grid, which shows up as a staircase in slow motion.)
+(fixed, so the normal equations are inverted once per template), sampling the frame bilinearly
+with exact float weights, all in one compiled loop (estimator.kernels.template_refine). Gain and
+offset make it indifferent to the illumination gradient the object moves through.
+(cv2.findTransformECC and cv2.remap interpolate on a 1/32 px grid, which shows up as a staircase
+in slow motion.)
 """
 from __future__ import annotations
 
 import cv2
 import numpy as np
 
+from estimator import kernels
+
 
 REWEIGHT = 3  # robust fit: iterations that recompute the weights
+TUKEY_C = 4.685  # Tukey's constant, in robust spreads of the residuals (95 % efficiency on Gaussian noise)
 
 
 class Template:
@@ -35,8 +39,8 @@ class Template:
         # (light times transmission: the object's contrast scales with it)
         jac = np.stack([t, np.ones(core.size, np.float32), -gx.ravel(), -gy.ravel(),
                         xx.ravel() * t, yy.ravel() * t], axis=1)
-        self._jac = jac
-        self._solve = np.linalg.pinv(jac.astype(float)).astype(np.float32)  # (4, n)
+        self._jac_t = np.ascontiguousarray(jac.T, dtype=float)  # (6, n)
+        self._jtj_inv = np.linalg.pinv(self._jac_t @ self._jac_t.T)  # (a flat template: rank-deficient)
         self.contrast = float(core.std())
 
     def match(self, gray: np.ndarray, col: float, row: float, search: int) -> tuple[float, float, float] | None:
@@ -54,32 +58,18 @@ class Template:
 
     def refine(self, gray: np.ndarray, col: float, row: float, iterations: int = 8,
                tol: float = 1e-3, robust: bool = False) -> tuple[float, float, float] | None:
-        """Sub-pixel (col, row, gain) from a start within about half a pixel; None if it wanders off."""
-        size = 2 * self.half + 1
-        c, r = float(col), float(row)
-        gain = 1.0
-        solve = self._solve
-        for i in range(iterations):
-            patch = cv2.getRectSubPix(gray, (size, size), (c, r), patchType=cv2.CV_32F).ravel()
-            x = solve @ patch
-            gain, _, u, v = x[:4]
-            if robust and i < REWEIGHT:  # reweight while the fit settles, then Gauss-Newton as is
-                jw = self._jac * tukey_weights(patch - self._jac @ x)[:, None]
-                solve = np.linalg.inv((jw.T @ self._jac).astype(float)).astype(np.float32) @ jw.T
-            if not gain > 0.2:
-                return None
-            dc, dr = u / gain, v / gain
-            c, r = c + dc, r + dr
-            if abs(c - col) > 2 or abs(r - row) > 2:
-                return None
-            if dc * dc + dr * dr < tol * tol:
-                break
-        return c, r, float(gain)
+        """Sub-pixel (col, row, gain) from a start within about half a pixel; None if it wanders off.
+        robust: the first REWEIGHT iterations reweight (Tukey) while the fit settles, then Gauss-Newton
+        goes on with the last weights."""
+        c, r, gain, status = kernels.template_refine(
+            np.ascontiguousarray(gray), float(col), float(row), self.half, self._jac_t, self._jtj_inv,
+            int(iterations), float(tol), REWEIGHT if robust else 0, TUKEY_C)
+        return None if status else (float(c), float(r), float(gain))
 
 
-def tukey_weights(resid: np.ndarray, c: float = 4.685) -> np.ndarray:
+def tukey_weights(resid: np.ndarray, c: float = TUKEY_C) -> np.ndarray:
     """Tukey biweights of residuals scaled by their robust spread: pixels that do not move with
     the template (static dust, a changing background) stop pulling the fit."""
-    sigma = 1.4826 * float(np.median(np.abs(resid[::3]))) + 1e-3  # (a third of the pixels: plenty for a spread)
-    z = resid / (c * sigma)
-    return np.where(np.abs(z) < 1, (1 - z * z) ** 2, 0.0).astype(np.float32)
+    out = np.empty(np.size(resid))
+    kernels.tukey_weights_into(np.ascontiguousarray(resid, dtype=float).ravel(), float(c), out)
+    return out.reshape(np.shape(resid))

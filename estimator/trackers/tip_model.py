@@ -112,7 +112,7 @@ def fit_apex(g: np.ndarray, col: float, row: float, direction: tuple[float, floa
 def _biweights(win: _Window, p: np.ndarray) -> np.ndarray:
     """Weights of the window's pixels against the model `p`: Tukey biweights, as square roots
     (they weight squared residuals)."""
-    return np.sqrt(tukey_weights(win.residual(p)[0]).astype(float))
+    return np.sqrt(tukey_weights(win.residual(p)[0]))
 
 
 def _levenberg_marquardt(win: _Window, p: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: np.ndarray,
