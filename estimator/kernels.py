@@ -299,7 +299,7 @@ def tukey_weights_into(resid: np.ndarray, c: float, out: np.ndarray) -> None:
         out[i] = (1.0 - z * z) ** 2 if abs(z) < 1.0 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"reassoc", "contract", "nsz"})  # sums vectorised; NaN checks kept
 def template_refine(gray: np.ndarray, col: float, row: float, half: int, jac_t: np.ndarray, jtj_inv: np.ndarray,
                     iterations: int, tol: float, reweight: int, c: float) -> tuple[float, float, float, int]:
     """Gauss-Newton of patch = gain * template(x - d) + offset (+ the illumination's gradient times
@@ -328,14 +328,20 @@ def template_refine(gray: np.ndarray, col: float, row: float, half: int, jac_t: 
         ic, ir = int(np.floor(left)), int(np.floor(top))
         fc, fr = left - ic, top - ir
         w00, w01, w10, w11 = (1 - fc) * (1 - fr), fc * (1 - fr), (1 - fc) * fr, fc * fr
-        for i in range(size):
-            ra = min(max(ir + i, 0), h - 1)
-            rb = min(max(ir + i + 1, 0), h - 1)
-            for j in range(size):
-                ca = min(max(ic + j, 0), w - 1)
-                cb = min(max(ic + j + 1, 0), w - 1)
-                patch[i * size + j] = (w00 * gray[ra, ca] + w01 * gray[ra, cb]
-                                       + w10 * gray[rb, ca] + w11 * gray[rb, cb])
+        if ic >= 0 and ir >= 0 and ic + size < w and ir + size < h:  # inside: no clamping
+            for i in range(size):
+                top, bottom = gray[ir + i, ic:ic + size + 1], gray[ir + i + 1, ic:ic + size + 1]
+                for j in range(size):
+                    patch[i * size + j] = (w00 * top[j] + w01 * top[j + 1] + w10 * bottom[j] + w11 * bottom[j + 1])
+        else:
+            for i in range(size):
+                ra = min(max(ir + i, 0), h - 1)
+                rb = min(max(ir + i + 1, 0), h - 1)
+                for j in range(size):
+                    ca = min(max(ic + j, 0), w - 1)
+                    cb = min(max(ic + j + 1, 0), w - 1)
+                    patch[i * size + j] = (w00 * gray[ra, ca] + w01 * gray[ra, cb]
+                                           + w10 * gray[rb, ca] + w11 * gray[rb, cb])
         for m in range(6):
             acc = 0.0
             for k in range(n):
