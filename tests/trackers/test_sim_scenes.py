@@ -95,6 +95,20 @@ def test_tip_lock_ignores_a_dust_speck_just_ahead_of_the_apex(size, blur, noise,
     assert np.hypot(*(got - [col - (w - 1) / 2, (h - 1) / 2 - row])) < 0.15
 
 
+def test_tip_lock_with_dust_on_the_apex_stays_near_it():
+    # a faint speck over the apex: the model fit, robust only after a least-squares start, went
+    # 1.57 px into it; with outliers down-weighted from the start it stays within about half a pixel
+    import cv2
+
+    scene = TipScene(SimCameraSettings(scene="tip", blur_sigma=0.8, noise_sigma=1.0), CALIBRATION, (159.5, 119.5),
+                     np.zeros((1, 2)), 665)
+    cv2.setRNGSeed(668)
+    pose = np.array([9.540794319426899e-05, 6.262362281995518e-05, 0.0, -2.2259716190281496])
+    got = make_tracker("tip").extract(scene.render(pose, 12.123))[0]
+    col, row = scene.truth_pixels(pose)[0]
+    assert np.hypot(*(got - [col - 159.5, 119.5 - row])) < 0.8
+
+
 def test_exact_warp_moves_by_fractions_of_a_pixel():
     rng = np.random.default_rng(0)
     src = rng.uniform(0, 255, (40, 50)).astype(np.float32)
