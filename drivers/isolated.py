@@ -175,7 +175,11 @@ class IsolatedStage:
         return self._call("actual")
 
     def describe(self) -> dict:
-        return self._call("describe")
+        described = self._call("describe")
+        trigger = described.get("trigger") if isinstance(described, dict) else None
+        if self._schedule is not None and isinstance(trigger, dict) and "lead_frames" in trigger:
+            trigger["lead_frames"] = self._schedule.lead_frames  # the rig's, handed to the child at start()
+        return described
 
     def arm_trigger(self, fps: float) -> TriggerSchedule:
         """The driver's trigger output, armed in the child; its edges arrive here as they happen."""

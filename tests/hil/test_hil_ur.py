@@ -71,7 +71,9 @@ def test_rigid_square_over_the_ur_controller_with_frames_triggered_by_its_output
     assert np.max(np.abs(t - due)) < CYCLE, np.max(np.abs(t - due))
     lead = stage["trigger"]["lead_frames"]
     assert lead == 6 and np.sum(t < start) == lead  # the lead-in: 0.2 s of frames at rest before the motion
-    assert abs(t[0] - (start - lead * 17 * CYCLE)) < CYCLE
+    # the first pulse is due lead x 17 cycles before the start; it goes out on the host's next packet
+    # and the controller sets the output in the cycle after that
+    assert -CYCLE < t[0] - (start - lead * 17 * CYCLE) < 3 * CYCLE
 
 
 @pytest.mark.timeout(120)

@@ -5,6 +5,7 @@ import io
 
 from rig.cli.common import Progress
 from rig.cli.main import main
+from rig.log.reader import LogReader
 
 
 class Terminal(io.StringIO):
@@ -65,6 +66,20 @@ def test_pool_workers_report_frames_while_they_work(run_logs, capsys, monkeypatc
     assert any(0 < c < 2 * 297 and "0/2 logs" in p for c, p in zip(counts, shown)), shown
 
 
+LONG_CIRCLE = """
+import math
+from rig.profiles import circle, circle_start, dwell
+from rig.protocol import Capture, EstimatorSpec, Protocol
+from rig.units import um
+
+CENTRE = um(50, 50, 50)
+PROTOCOL = Protocol(name="long_circle", start=circle_start(CENTRE, um(10), phase=0.0),
+                    profile=circle(um(10), math.pi, revolutions=20, spin_up=0.5) + dwell(0.5),
+                    capture=Capture(scene="marks", look_at=CENTRE[:2]),
+                    estimator=EstimatorSpec("smo", model="rotation"))
+"""
+
+
 def test_dask_workers_report_frames_while_they_work(run_logs, capsys, monkeypatch, tmp_path):
     """Through a queue on the scheduler: the bar moves before a log is done, as with the pool."""
     import os
@@ -72,10 +87,16 @@ def test_dask_workers_report_frames_while_they_work(run_logs, capsys, monkeypatc
     import pytest
 
     distributed = pytest.importorskip("distributed")
+    # logs long enough (1200 frames) that a report through the scheduler comes before either is done
+    protocol = tmp_path / "long_circle.py"
+    protocol.write_text(LONG_CIRCLE)
+    assert main(["run", str(protocol), "--out", str(tmp_path / "long.mcap"), "--quiet"]) == 0
+    with LogReader(tmp_path / "long.mcap") as reader:
+        frames = sum(1 for _ in reader.messages("/estimate"))
     batch = tmp_path / "batch"
     batch.mkdir()
     for i in range(2):
-        os.link(run_logs / "nanocube_circle.mcap", batch / f"run{i}.mcap")
+        os.link(tmp_path / "long.mcap", batch / f"run{i}.mcap")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         terminal = Terminal()
@@ -83,5 +104,5 @@ def test_dask_workers_report_frames_while_they_work(run_logs, capsys, monkeypatc
         assert main(["analyze", str(batch), "--scheduler", cluster.scheduler_address]) == 0
     shown = [part for part in terminal.getvalue().split("\r") if "analyze [" in part]
     counts = [int(part.split(" frames")[0].split()[-1]) for part in shown]
-    assert counts[-1] == 2 * 297 and "2/2 logs" in shown[-1]
-    assert any(0 < c < 2 * 297 and "0/2 logs" in p for c, p in zip(counts, shown)), shown
+    assert counts[-1] == 2 * frames and "2/2 logs" in shown[-1]
+    assert any(0 < c < 2 * frames and "0/2 logs" in p for c, p in zip(counts, shown)), shown
