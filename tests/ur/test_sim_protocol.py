@@ -229,12 +229,12 @@ def test_reconnect_stops_and_reuploads_a_running_script(start_sim):
     receive = rtde_receive.RTDEReceiveInterface(own.host, 500.0, ["timestamp", "runtime_state", "actual_TCP_pose"])
     first = rtde_control.RTDEControlInterface(own.host)
     first.disconnect()  # leaves rtde_control PLAYING on the controller
-    assert receive.getRuntimeState() == 2
+    assert wait_for(lambda: receive.getRuntimeState() == 2, 2.0)  # the receive thread's newest packet
     second = rtde_control.RTDEControlInterface(own.host)  # stopScript + dashboard stop + upload
     assert second.isProgramRunning()
     assert second.moveL(receive.getActualTCPPose(), 0.1, 0.5)
     second.stopScript()
-    assert receive.getRuntimeState() == 1
+    assert wait_for(lambda: receive.getRuntimeState() == 1, 2.0)  # seen a cycle or more later, not at once
     second.disconnect()
     receive.disconnect()
 
