@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Iterable
 
+from ground.errors import BadInput
+
 STALL_FACTOR = 1.5  # an interval over this many nominal intervals is a stall
 
 
@@ -28,7 +30,7 @@ class StallDetector:
 
     def __init__(self, nominal_interval: float, factor: float = STALL_FACTOR) -> None:
         if not nominal_interval > 0:
-            raise ValueError(f"nominal frame interval must be > 0 s, got {nominal_interval!r}")
+            raise BadInput(f"nominal frame interval must be > 0 s, got {nominal_interval!r}")
         self.threshold = factor * nominal_interval
         self._last: tuple[float, int] | None = None
         self.stalls: list[Stall] = []

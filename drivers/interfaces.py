@@ -14,16 +14,18 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from ground.errors import BadInput, DeviceError
 
-class StageError(RuntimeError):
+
+class StageError(DeviceError):
     """A stage refused a command or lost its connection; the message names the device and cause."""
 
 
-class CameraError(RuntimeError):
+class CameraError(DeviceError):
     """A camera could not be opened or stopped delivering frames."""
 
 
-class LimitError(ValueError):
+class LimitError(BadInput):
     """A trajectory leaves the stage's travel, velocity or acceleration limits (nothing moved)."""
 
 

@@ -50,6 +50,7 @@ try:
 except ImportError as exc:  # an optional extra: say which
     raise ImportError(f"the pylon camera driver needs pypylon (pip install 'rig[basler]'): {exc}") from exc
 
+from ground.errors import BadInput
 from drivers.clock_offset import OffsetTracker
 from drivers.interfaces import CameraError, Clock, Frame
 from drivers.trigger import TriggerSchedule
@@ -71,7 +72,7 @@ NS = 1e9  # ticks per s of SFNC 2 cameras (USB3, the emulation): ns
 OPTIONS = ("exposure_us", "gain", "roi", "fps", "pixel", "trigger", "line", "buffer", "image_file")
 
 
-class PylonSettingsError(ValueError):
+class PylonSettingsError(BadInput):
     """A pylon option that is unknown, malformed or refused by the device (nothing has moved)."""
 
 

@@ -1,7 +1,8 @@
 """`--stage SPEC` / `--camera SPEC` -> a driver, by scheme, like pyserial's serial_for_url.
 
 A spec is `SCHEME[:TARGET][?KEY=VALUE&...]`. The tables below map a scheme to the module and class
-that implement it; the registry only splits the spec, and the class's `from_spec` classmethod
+that implement it (ground.registry.Entry rows, `help` the spec's form, `extra` whether it is
+simulated); the registry only splits the spec, and the class's `from_spec` classmethod
 parses its own target and options (drivers.spec.SpecOptions rejects unknown ones). Adding a driver
 is one module plus one row here; the `--stage`/`--camera` help is generated from the rows.
 
@@ -15,7 +16,6 @@ OpenCV) only matters to the user who picks that driver.
 """
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from urllib.parse import parse_qsl
 
@@ -23,36 +23,25 @@ import numpy as np
 
 from drivers.interfaces import Camera, Clock, Stage
 from drivers.spec import SpecError
+from ground.registry import Entry
 
-__all__ = ["Driver", "STAGES", "CAMERAS", "SpecError", "SceneView", "open_stage", "open_camera", "is_simulated",
+__all__ = ["Entry", "STAGES", "CAMERAS", "SpecError", "SceneView", "open_stage", "open_camera", "is_simulated",
            "stage_help", "camera_help"]
 
 
-@dataclass(frozen=True)
-class Driver:
-    """One table row: where the driver class lives and how its spec reads (for --help)."""
-
-    module: str
-    cls: str
-    usage: str
-    simulated: bool = False  # an in-process simulation that can share a virtual clock
-
-    def load(self) -> type:
-        return getattr(importlib.import_module(self.module), self.cls)
-
-
-STAGES: dict[str, Driver] = {
-    "sim": Driver("drivers.sim.stage", "SimStage", "sim | sim:ur", simulated=True),
-    "pi": Driver("drivers.pi_gcs.stage", "PIStage",
+STAGES: dict[str, Entry] = {
+    "sim": Entry("drivers.sim.stage", "SimStage", "sim | sim:ur", {"simulated": True}),
+    "pi": Entry("drivers.pi_gcs.stage", "PIStage",
                  "pi:/dev/ttyUSB0[?baud=115200&rate=100&mode=stream|wave] | pi:socket://HOST:PORT"),
     # ur_rtde can crash its process when the link drops: from_spec runs the driver in a child
-    "ur": Driver("drivers.ur.stage", "URStage", "ur:HOST[?frequency=500]"),
+    "ur": Entry("drivers.ur.stage", "URStage", "ur:HOST[?frequency=500]"),
 }
 
-CAMERAS: dict[str, Driver] = {
-    "sim": Driver("drivers.sim.camera", "SimCamera", "sim[?drop=P&jitter=S&noise=G&trigger=off|stage]", simulated=True),
-    "opencv": Driver("drivers.opencv_camera", "OpenCVCamera", "opencv:INDEX | opencv:PATH_OR_URL"),
-    "pylon": Driver("drivers.pylon_camera", "PylonCamera",
+CAMERAS: dict[str, Entry] = {
+    "sim": Entry("drivers.sim.camera", "SimCamera", "sim[?drop=P&jitter=S&noise=G&trigger=off|stage]",
+                 {"simulated": True}),
+    "opencv": Entry("drivers.opencv_camera", "OpenCVCamera", "opencv:INDEX | opencv:PATH_OR_URL"),
+    "pylon": Entry("drivers.pylon_camera", "PylonCamera",
                     "pylon[:SERIAL][?exposure_us=..&gain=..&roi=X,Y,W,H&fps=..&pixel=..&trigger=..&line=N&buffer=S]"),
 }
 
@@ -71,7 +60,7 @@ class SceneView:
     scene: str = "marks"  # what a simulated camera images (drivers.sim.scenes)
 
 
-def _split(spec: str, kind: str, table: dict[str, Driver]) -> tuple[Driver, str, dict[str, str]]:
+def _split(spec: str, kind: str, table: dict[str, Entry]) -> tuple[Entry, str, dict[str, str]]:
     head, _, query = spec.partition("?")
     scheme, _, target = head.partition(":")
     if scheme not in table:
@@ -82,7 +71,7 @@ def _split(spec: str, kind: str, table: dict[str, Driver]) -> tuple[Driver, str,
 def is_simulated(spec: str) -> bool:
     """True for specs of in-process simulations (`sim...`), which can share a virtual clock."""
     row = STAGES.get(_scheme(spec)) or CAMERAS.get(_scheme(spec))
-    return row is not None and row.simulated
+    return row is not None and bool(row.extra.get("simulated"))
 
 
 def _scheme(spec: str) -> str:
@@ -102,9 +91,9 @@ def open_camera(spec: str, clock: Clock, stage: Stage, view: SceneView, *, seed:
 
 def stage_help() -> str:
     """The --stage forms, one per table row."""
-    return " | ".join(row.usage for row in STAGES.values())
+    return " | ".join(row.help for row in STAGES.values())
 
 
 def camera_help() -> str:
     """The --camera forms, one per table row."""
-    return " | ".join(row.usage for row in CAMERAS.values())
+    return " | ".join(row.help for row in CAMERAS.values())

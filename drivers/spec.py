@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import math
 
+from ground.errors import BadInput
 
-class SpecError(ValueError):
+
+class SpecError(BadInput):
     """A --stage/--camera spec that names no known driver or has bad options."""
 
 

@@ -22,13 +22,15 @@ from __future__ import annotations
 import math
 import threading
 
+from ground.errors import BadInput
+
 
 class TriggerSchedule:
     """Edge k at host time `start + k * period`, `count` edges (None: until end()). Thread-safe."""
 
     def __init__(self, fps: float):
         if not (math.isfinite(fps) and fps > 0):
-            raise ValueError(f"trigger rate must be > 0 Hz, got {fps!r}")
+            raise BadInput(f"trigger rate must be > 0 Hz, got {fps!r}")
         self.requested_fps = float(fps)
         self.start: float | None = None
         self.period: float | None = None
@@ -43,7 +45,7 @@ class TriggerSchedule:
     def begin(self, start: float, period: float, count: int | None = None) -> None:
         """The trigger runs: first edge at host time `start`, then every `period` s."""
         if not period > 0:
-            raise ValueError(f"trigger period must be > 0 s, got {period!r}")
+            raise BadInput(f"trigger period must be > 0 s, got {period!r}")
         with self._lock:
             self.start, self.period, self.count, self._end = float(start), float(period), count, math.inf
             self._seen = None
@@ -52,7 +54,7 @@ class TriggerSchedule:
     def begin_observed(self, period: float) -> None:
         """The trigger runs with edges about every `period` s, each to be add()ed once seen."""
         if not period > 0:
-            raise ValueError(f"trigger period must be > 0 s, got {period!r}")
+            raise BadInput(f"trigger period must be > 0 s, got {period!r}")
         with self._lock:
             self.start, self.period, self.count, self._end, self._seen = None, float(period), None, math.inf, []
             self._lock.notify_all()

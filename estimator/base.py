@@ -12,6 +12,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from ground.errors import SettingError, UnknownSetting
 from estimator.models import MotionModel, get_model
 
 WARMING_UP = "warming_up"  # not yet informed by enough data (first frame, reaching, filters settling)
@@ -70,9 +71,9 @@ def _coerce(estimator: str, key: str, value: Any, default: Any) -> Any:
     except (TypeError, ValueError):
         raise bad from None
     if not np.isfinite(number):
-        raise ValueError(f"bad value {value!r} for setting '{key}' of {estimator}: expected a finite {kind.__name__}")
+        raise SettingError(f"bad value {value!r} for setting '{key}' of {estimator}: expected a finite {kind.__name__}")
     if abs(number) >= MAX_MAGNITUDE:
-        raise ValueError(f"setting '{key}' of {estimator} must be below {MAX_MAGNITUDE:g} in size, got {value!r}")
+        raise SettingError(f"setting '{key}' of {estimator} must be below {MAX_MAGNITUDE:g} in size, got {value!r}")
     if kind is int:
         if number != int(number):
             raise bad
@@ -88,7 +89,7 @@ def canonical_names(estimator: str, given: dict[str, Any], aliases: dict[str, st
     for key, value in given.items():
         name = aliases.get(key, key)
         if name in out:
-            raise ValueError(f"setting '{name}' of {estimator} given twice, as '{given_as[name]}' and as '{key}'")
+            raise SettingError(f"setting '{name}' of {estimator} given twice, as '{given_as[name]}' and as '{key}'")
         out[name], given_as[name] = value, key
     return out
 
@@ -103,14 +104,14 @@ def resolve_settings(estimator: str, defaults: dict[str, Any], given: dict[str, 
         if key not in defaults:
             others = {k: [a for a, n in aliases.items() if n == k] for k in defaults}
             known = [k + (f" (or {', '.join(others[k])})" if others[k] else "") for k in defaults]
-            raise ValueError(f"unknown setting '{key}' for {estimator} (known: {', '.join(known)})")
+            raise UnknownSetting(f"unknown setting '{key}' for {estimator} (known: {', '.join(known)})")
         out[key] = _coerce(estimator, key, value, defaults[key])
     return out
 
 
 def require(ok: bool, estimator: str, key: str, rule: str, value: Any) -> None:
     if not ok:
-        raise ValueError(f"setting '{key}' of {estimator} must be {rule}, got {value!r}")
+        raise SettingError(f"setting '{key}' of {estimator} must be {rule}, got {value!r}")
 
 
 def check_ranges(estimator: str, settings: dict[str, Any], ranges: dict[str, tuple[float, float]]) -> None:

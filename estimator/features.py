@@ -31,6 +31,8 @@ import math
 import cv2
 import numpy as np
 
+from ground.errors import SettingError
+
 METHODS = ("roi_centroid", "thesis")
 _DEFAULT_THRESHOLD = {"roi_centroid": 128, "thesis": 200}
 _DEFAULT_BLUR = {"roi_centroid": 0, "thesis": 31}
@@ -47,7 +49,7 @@ def _whole(key: str, value, low: int, high: int) -> int:
     except (TypeError, ValueError):
         number = math.nan
     if isinstance(value, bool) or not math.isfinite(number) or number != int(number) or not low <= number <= high:
-        raise ValueError(f"feature setting '{key}' must be a whole number in {low}..{high}, got {value!r}")
+        raise SettingError(f"feature setting '{key}' must be a whole number in {low}..{high}, got {value!r}")
     return int(number)
 
 
@@ -66,7 +68,7 @@ class FeatureExtractor:
                  blur: int | None = None, roi_radius: int = 15, invert: bool = False, min_area: int = 4,
                  margin: int = 10):
         if not isinstance(method, str) or method not in METHODS:
-            raise ValueError(f"unknown feature method {method!r} (known: {', '.join(METHODS)})")
+            raise SettingError(f"unknown feature method {method!r} (known: {', '.join(METHODS)})")
         self.method = method
         self.n_markers = _whole("n_markers", n_markers, 1, MAX_MARKERS)
         self.principal_point = None if principal_point is None else (float(principal_point[0]), float(principal_point[1]))
@@ -74,12 +76,12 @@ class FeatureExtractor:
         self.blur = _whole("blur", _DEFAULT_BLUR[method] if blur is None else blur, 0, MAX_BLUR)
         self.roi_radius = _whole("roi_radius", roi_radius, 1, 256)
         if not isinstance(invert, (bool, np.bool_, int)):
-            raise ValueError(f"feature setting 'invert' must be true or false, got {invert!r}")
+            raise SettingError(f"feature setting 'invert' must be true or false, got {invert!r}")
         self.invert = bool(invert)
         self.min_area = _whole("min_area", min_area, 1, 1 << 20)
         self.margin = _whole("margin", margin, 0, 254)
         if self.blur and self.blur % 2 == 0:
-            raise ValueError(f"feature setting 'blur' must be 0 or an odd number of px, got {self.blur}")
+            raise SettingError(f"feature setting 'blur' must be 0 or an odd number of px, got {self.blur}")
         self.reset()
 
     def reset(self) -> None:

@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from estimator import kernels
+from ground.errors import BadInput
 
 DEFAULT_COND_MAX = 1e3  # equilibrated condition number above which a solve is not trusted
 _PROBES = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1], [1, 1]], dtype=float)
@@ -37,6 +37,8 @@ class MotionModel:
 
     def regressor(self, points: np.ndarray) -> np.ndarray:
         """Phi (2N, k) at points (N, 2), rows ordered x1, y1, x2, y2, ..."""
+        from estimator import kernels  # numba loads on first use: listing the models (--help) stays light
+
         flat = np.ascontiguousarray(points, dtype=float).reshape(-1)
         phi = np.empty((flat.size, len(self.params)))
         kernels.regressor_into(self.basis, flat, phi)
@@ -124,6 +126,11 @@ MODELS: dict[str, MotionModel] = {
 }
 
 
+def model_help() -> str:
+    """The --model help, from the table: each model with its parameters."""
+    return ", ".join(f"{name} ({', '.join(m.params)})" for name, m in MODELS.items())
+
+
 def get_model(model: str | MotionModel) -> MotionModel:
     """A built-in model by name (a MotionModel passes through)."""
     if isinstance(model, MotionModel):
@@ -131,7 +138,7 @@ def get_model(model: str | MotionModel) -> MotionModel:
     try:
         return MODELS[model]
     except (KeyError, TypeError):
-        raise ValueError(f"unknown model '{model}' (known: {', '.join(MODELS)})") from None
+        raise BadInput(f"unknown model '{model}' (known: {', '.join(MODELS)})") from None
 
 
 def solve(model: MotionModel, points: np.ndarray, velocities: np.ndarray, *,
@@ -154,6 +161,8 @@ def solve_regressor(phi: np.ndarray, velocities: np.ndarray, *, cond_max: float 
     u = np.ascontiguousarray(velocities, dtype=float).reshape(-1)
     if phi.ndim != 2 or phi.shape[0] != u.size:
         raise ValueError(f"regressor shape {phi.shape} does not match {u.size} velocity components")
+    from estimator import kernels
+
     k = phi.shape[1]
     theta = np.zeros(k) if fallback is None else np.array(fallback, dtype=float)
     cond = kernels.lstsq_into(phi, u, float(cond_max), theta, np.empty((k, k)), np.empty((k, k)), np.empty(k))

@@ -6,8 +6,9 @@ modules rather than importing them, so listing names (for --help) loads no compi
 """
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING, Any, Sequence
+
+from ground.registry import Entry, help_text, lookup
 
 if TYPE_CHECKING:  # the table itself must stay light to import (numba kernels load with the classes)
     import numpy as np
@@ -15,27 +16,29 @@ if TYPE_CHECKING:  # the table itself must stay light to import (numba kernels l
     from estimator.base import Estimate, Estimator
     from estimator.models import MotionModel
 
-# name: (module, class, the variants `rig compare` runs by default)
-ESTIMATORS: dict[str, tuple[str, str, tuple[str, ...]]] = {
-    "smo": ("estimator.smo", "SlidingModeObserver", ("smo", "smo:D=100")),  # thesis; + combined control
-    "stsmo": ("estimator.supertwisting", "SuperTwistingObserver", ("stsmo",)),
-    "kalman": ("estimator.kalman", "MotionKalman", ("kalman",)),
-    "fdls": ("estimator.fdls", "FiniteDifference", ("fdls",)),  # the floor: least lag
+# name: its module and class, and the variants `rig compare` runs by default (extra["lineup"])
+ESTIMATORS: dict[str, Entry] = {
+    "smo": Entry("estimator.smo", "SlidingModeObserver",
+                 extra={"lineup": ("smo", "smo:D=100")}),  # thesis; + combined control
+    "stsmo": Entry("estimator.supertwisting", "SuperTwistingObserver", extra={"lineup": ("stsmo",)}),
+    "kalman": Entry("estimator.kalman", "MotionKalman", extra={"lineup": ("kalman",)}),
+    "fdls": Entry("estimator.fdls", "FiniteDifference", extra={"lineup": ("fdls",)}),  # the floor: least lag
 }
 
 
 def estimator_class(name: str) -> type:
-    """The class registered as `name`; an unknown name is a ValueError naming the known ones."""
-    try:
-        module, cls, _ = ESTIMATORS[name]
-    except (KeyError, TypeError):
-        raise ValueError(f"unknown estimator '{name}' (known: {', '.join(ESTIMATORS)})") from None
-    return getattr(importlib.import_module(module), cls)
+    """The class registered as `name`; an unknown name is a BadInput naming the known ones."""
+    return lookup(ESTIMATORS, name, "estimator").load()
+
+
+def estimator_help(default: str | None = None) -> str:
+    """The --estimator help, from the table."""
+    return help_text(ESTIMATORS, default)
 
 
 def default_lineup() -> str:
     """`rig compare`'s default line-up, from the table: "smo,smo:D=100,stsmo,...\""""
-    return ",".join(v for _, _, variants in ESTIMATORS.values() for v in variants)
+    return ",".join(v for row in ESTIMATORS.values() for v in row.extra.get("lineup", ()))
 
 
 def make_estimator(name: str, model: str | MotionModel, **settings: Any) -> Estimator:

@@ -5,7 +5,7 @@ From Python (docs/python.md): `rig.open(path)` -> Run, `rig.analyze(...)`, `rig.
 `import rig` stays as light as protocol scripts and `rig --help` need.
 """
 
-__version__ = "0.1.0"
+from rig.core.version import VERSION as __version__
 
 _LAZY = {
     "open": ("rig.api.run", "open_run"),

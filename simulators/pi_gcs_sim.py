@@ -30,6 +30,7 @@ from typing import Callable
 
 import numpy as np
 
+from ground.errors import RigError
 from simulators.pi_trigger import Refused, TriggerOutputs
 from simulators.pty_link import HIGH_WATER, StopSignals, StreamServer, open_raw_pty
 
@@ -56,7 +57,7 @@ INT_MAX = 2**31 - 1  # integer arguments are 32-bit on the controller
 GARBAGE = bytes([0x1B, 0x9D, 0xFF, 0x00, 0x15, 0x81, 0x7F, 0x02]) * 2 + b"\n"
 
 
-class GCSFault(Exception):
+class GCSFault(RigError):
     """A command the controller refuses: latches `code` for ERR?; a failed query sends nothing."""
 
     def __init__(self, code: int):

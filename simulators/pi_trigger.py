@@ -20,6 +20,8 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from ground.errors import RigError
+
 N_LINES = 3
 PARAM_STEP, PARAM_AXIS, PARAM_MODE = 1, 2, 3
 MODE_TIME, MODE_GENERATOR = 1, 4
@@ -27,7 +29,7 @@ MODES = (0, 1, 2, 3, 4)
 TWS_POINTS = 65536  # one level per wave table point
 
 
-class Refused(Exception):
+class Refused(RigError):
     """A trigger command the controller refuses with GCS error `code`."""
 
     def __init__(self, code: int):

@@ -28,6 +28,7 @@ from typing import Sequence
 import numpy as np
 import serial
 
+from ground.errors import BadInput
 from drivers.interfaces import Clock, LimitError, StageError, StageLimits, StageSample, Trajectory
 from drivers.pi_gcs.gcs import GCSClient, GCSError, GCSProtocolError, parse_gcs_array
 from drivers.pi_gcs.profile import check_trajectory, rate_divider, sample
@@ -58,14 +59,14 @@ class PIStage:
         """max_velocity: m/s per axis, written to the controller with VEL at connect (None: keep
         and use the controller's VEL?). max_acceleration: m/s^2 per axis, checked by check()."""
         if mode not in ("stream", "wave"):
-            raise ValueError(f"pi_gcs: mode must be 'stream' or 'wave', got {mode!r}")
+            raise BadInput(f"pi_gcs: mode must be 'stream' or 'wave', got {mode!r}")
         for label, value in (("rate_hz", rate_hz), ("timeout", timeout), ("max_acceleration", max_acceleration)):
             if not value > 0:
-                raise ValueError(f"pi_gcs: {label} must be > 0, got {value}")
+                raise BadInput(f"pi_gcs: {label} must be > 0, got {value}")
         if max_velocity is not None and not max_velocity > 0:
-            raise ValueError(f"pi_gcs: max_velocity must be > 0 m/s, got {max_velocity}")
+            raise BadInput(f"pi_gcs: max_velocity must be > 0 m/s, got {max_velocity}")
         if axes is not None and len(axes) != 3:
-            raise ValueError(f"pi_gcs: axes must name 3 controller axes (x, y, z), got {list(axes)}")
+            raise BadInput(f"pi_gcs: axes must name 3 controller axes (x, y, z), got {list(axes)}")
         self.name = "pi"
         self.url, self.clock, self.mode, self.rate_hz = url, clock, mode, float(rate_hz)
         self.timeout, self.baud = float(timeout), int(baud)

@@ -23,6 +23,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from ground.errors import BadInput, RigError
 from drivers.sim.optics import NoisePool, dust, expose, illumination
 from drivers.sim.warp import warp_affine_exact
 
@@ -179,7 +180,7 @@ class TextureScene(_Lit):
         if sample is None:
             sample = cv2.imread(str(SAMPLE), cv2.IMREAD_GRAYSCALE)
             if sample is None:
-                raise FileNotFoundError(f"texture scene: cannot read its sample {SAMPLE}")
+                raise RigError(f"texture scene: cannot read its sample {SAMPLE}")
         self._sample = (0.12 + 0.88 * np.asarray(sample, dtype=np.float32) / 255.0).astype(np.float32)
 
     def sample_to_pixels(self, pose: np.ndarray) -> np.ndarray:
@@ -210,4 +211,4 @@ def make_scene(name: str, settings, stage_to_image, principal_point, markers, se
         return TipScene(settings, stage_to_image, principal_point, markers, seed, noise=noise)
     if name == "texture":
         return TextureScene(settings, stage_to_image, principal_point, markers, seed, noise=noise)
-    raise ValueError(f"unknown scene '{name}' (known: {', '.join(SCENES)})")
+    raise BadInput(f"unknown scene '{name}' (known: {', '.join(SCENES)})")

@@ -65,6 +65,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ground.errors import BadInput
 from drivers.clock_offset import OffsetTracker
 from drivers.interfaces import Clock, LimitError, Stage, StageError, StageLimits, StageSample, Trajectory
 from drivers.spec import SpecError, SpecOptions
@@ -124,7 +125,7 @@ def _interpolate(table: np.ndarray, step: float, tau: float) -> list[float]:
 def _positive(name: str, value: float) -> float:
     value = float(value)
     if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"URStage: {name} must be a positive number, got {value!r}")
+        raise BadInput(f"URStage: {name} must be a positive number, got {value!r}")
     return value
 
 
@@ -137,7 +138,7 @@ class URStage:
                  base_pose: Sequence[float] | None = None, trigger_out: int = 0) -> None:
         """trigger_out: the standard digital output (0..7) arm_trigger fires the camera with."""
         if trigger_out not in OUTPUTS:
-            raise ValueError(f"URStage: trigger_out must be a standard digital output 0..7, got {trigger_out!r}")
+            raise BadInput(f"URStage: trigger_out must be a standard digital output 0..7, got {trigger_out!r}")
         self.trigger_out = trigger_out
         self.host = host
         self.clock = clock
@@ -150,13 +151,13 @@ class URStage:
         else:
             lo, hi = (tuple(float(v) for v in corner) for corner in workspace)
             if len(lo) != 3 or len(hi) != 3 or not all(a < b for a, b in zip(lo, hi)):
-                raise ValueError(f"URStage: workspace must be ((xmin, ymin, zmin), (xmax, ymax, zmax)) "
+                raise BadInput(f"URStage: workspace must be ((xmin, ymin, zmin), (xmax, ymax, zmax)) "
                                  f"with min < max, got {workspace!r}")
         self.workspace = (lo, hi)
         if base_pose is not None:
             base_pose = [float(v) for v in base_pose]
             if len(base_pose) != 6 or not all(math.isfinite(v) for v in base_pose):
-                raise ValueError(f"URStage: base_pose must be a UR pose [x, y, z, rx, ry, rz], got {base_pose!r}")
+                raise BadInput(f"URStage: base_pose must be a UR pose [x, y, z, rx, ry, rz], got {base_pose!r}")
         self.base_pose = base_pose
         self.name = f"ur:{host}"
         self.period = 1.0 / self.frequency

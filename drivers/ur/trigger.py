@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import math
 
+from ground.errors import BadInput
+
 OUTPUTS = range(8)  # standard digital outputs DO0..DO7
 
 
@@ -29,7 +31,7 @@ class OutputTrigger:
 
     def __init__(self, output: int, cycle: float, fps: float) -> None:
         if output not in OUTPUTS:
-            raise ValueError(f"trigger output must be a standard digital output 0..7, got {output!r}")
+            raise BadInput(f"trigger output must be a standard digital output 0..7, got {output!r}")
         self.output = output
         self.cycle = cycle
         self.cycles_per_frame = max(2, round(1.0 / (fps * cycle)))  # a high cycle needs a low one before it

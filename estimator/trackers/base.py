@@ -13,6 +13,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ground.errors import SettingError, UnknownSetting
 from estimator.base import resolve_settings
 from estimator.models import MODELS, MotionModel, get_model
 from estimator.trackers.state import StatusKeeper, TrackState, UnsupportedModel
@@ -44,13 +45,13 @@ def resolve(tracker: str, defaults: dict[str, Any], given: dict[str, Any],
     default's type); string settings must be one of their choices."""
     for key in given:
         if key not in defaults:
-            raise ValueError(f"unknown setting '{key}' for {tracker} (known: {', '.join(defaults)})")
+            raise UnknownSetting(f"unknown setting '{key}' for {tracker} (known: {', '.join(defaults)})")
     out = resolve_settings(tracker, {k: v for k, v in defaults.items() if k not in choices},
                            {k: v for k, v in given.items() if k not in choices})
     for key, allowed in choices.items():
         value = given.get(key, defaults[key])
         if not isinstance(value, str) or value.strip() not in allowed:
-            raise ValueError(f"bad value {value!r} for setting '{key}' of {tracker}: expected one of "
+            raise SettingError(f"bad value {value!r} for setting '{key}' of {tracker}: expected one of "
                              f"{', '.join(allowed)}")
         out[key] = value.strip()
     return {k: out[k] for k in defaults}
@@ -59,7 +60,7 @@ def resolve(tracker: str, defaults: dict[str, Any], given: dict[str, Any],
 def need(ok: bool, tracker: str, key: str, rule: str, value: Any) -> None:
     """Refuse an out-of-range setting, naming it (the estimators' wording)."""
     if not ok:
-        raise ValueError(f"setting '{key}' of {tracker} must be {rule}, got {value!r}")
+        raise SettingError(f"setting '{key}' of {tracker} must be {rule}, got {value!r}")
 
 
 class Tracker(ABC):
@@ -90,7 +91,7 @@ class Tracker(ABC):
     def _n_points(self, asked: int | None) -> int:
         """Rows the tracker outputs (marks: as many as asked; others: their own number)."""
         if asked is not None and (int(asked) != asked or not 1 <= asked <= MAX_POINTS):
-            raise ValueError(f"{self.name}: n_points must be a whole number in 1..{MAX_POINTS}, got {asked!r}")
+            raise SettingError(f"{self.name}: n_points must be a whole number in 1..{MAX_POINTS}, got {asked!r}")
         return 1 if asked is None else int(asked)
 
     @abstractmethod

@@ -5,32 +5,39 @@ key: they mean `marks`, so old logs re-analyse exactly as before.
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from estimator.models import MotionModel
-from estimator.trackers.auto import AutoTracker
-from estimator.trackers.base import Tracker
-from estimator.trackers.marks import MarksTracker
-from estimator.trackers.texture import TextureTracker
-from estimator.trackers.tip import TipTracker
+from ground.registry import Entry, help_text, lookup
 
-TRACKERS: dict[str, type[Tracker]] = {cls.name: cls for cls in (MarksTracker, TipTracker, TextureTracker, AutoTracker)}
+if TYPE_CHECKING:  # the table stays light (the parser lists its names): classes load when chosen
+    from estimator.models import MotionModel
+    from estimator.trackers.base import Tracker
+
+TRACKERS: dict[str, Entry] = {
+    "marks": Entry("estimator.trackers.marks", "MarksTracker", "bright or dark marks"),
+    "tip": Entry("estimator.trackers.tip", "TipTracker", "a probe tip's apex"),
+    "texture": Entry("estimator.trackers.texture", "TextureTracker", "the image's texture, as virtual points"),
+    "auto": Entry("estimator.trackers.auto", "AutoTracker", "chooses one of these at the first frame"),
+}
 DEFAULT = "auto"  # for new runs and analyses
 LEGACY = "marks"  # for a features dict without a `tracker` key
 
 
-def _lookup(name: str) -> type[Tracker]:
-    try:
-        return TRACKERS[name]
-    except (KeyError, TypeError):
-        raise ValueError(f"unknown tracker '{name}' (known: {', '.join(TRACKERS)})") from None
+def tracker_class(name: str) -> type[Tracker]:
+    """The class registered as `name`; an unknown name is a BadInput naming the known ones."""
+    return lookup(TRACKERS, name, "tracker").load()
+
+
+def tracker_help() -> str:
+    """The --features help, from the table."""
+    return help_text(TRACKERS)
 
 
 def make_tracker(name: str, n_points: int | None = None, principal_point: tuple[float, float] | None = None,
                  model: str | MotionModel | None = None, **settings: Any) -> Tracker:
     """A fresh tracker; unknown names or settings, bad values -> ValueError; a model the tracker
     cannot support -> UnsupportedModel (a ValueError)."""
-    return _lookup(name)(n_points, principal_point, model, **settings)
+    return tracker_class(name)(n_points, principal_point, model, **settings)
 
 
 def from_features(features: dict[str, Any], n_points: int | None = None,
@@ -44,4 +51,4 @@ def from_features(features: dict[str, Any], n_points: int | None = None,
 
 def list_settings(name: str) -> dict[str, Any]:
     """Every setting of a tracker with its default (auto: its own and every candidate's)."""
-    return dict(_lookup(name).DEFAULTS)
+    return dict(tracker_class(name).DEFAULTS)

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+from ground.errors import BadInput
+
 LOCKED = "locked"  # every point tracked, as in the frame before
 REACQUIRED = "reacquired"  # every point tracked again after a loss (a new lock: points may jump)
 LOST = "lost"  # no point this frame (not found yet, or lost)
@@ -20,7 +22,7 @@ _FLAGS = {LOCKED: (), REACQUIRED: (TRACKING_REACQUIRED,), LOST: (TRACKING_LOST,)
           TOO_FEW_POINTS: (TRACKING_LOST, "too_few_points")}
 
 
-class UnsupportedModel(ValueError):
+class UnsupportedModel(BadInput):
     """A motion model the track cannot support (too few points, or a tracker that cannot see it)."""
 
 

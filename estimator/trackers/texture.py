@@ -24,6 +24,7 @@ import math
 import cv2
 import numpy as np
 
+from ground.errors import SettingError
 from estimator.trackers import warps
 from estimator.trackers.base import Tracker, need
 from estimator.trackers.state import TrackState
@@ -58,7 +59,7 @@ class TextureTracker(Tracker):
     def _n_points(self, asked: int | None) -> int:
         n = int(self.settings["points"])
         if asked is not None and asked != n:
-            raise ValueError(f"texture: gives `points` virtual points ({n}), {asked} asked for "
+            raise SettingError(f"texture: gives `points` virtual points ({n}), {asked} asked for "
                              f"(set points={asked})")
         return n
 

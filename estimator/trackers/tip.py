@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ground.errors import SettingError
 from estimator.trackers.apex import find_apex, subpixel_apex
 from estimator.trackers.base import Tracker, need
 from estimator.trackers.state import TrackState
@@ -32,7 +33,7 @@ class TipTracker(Tracker):
 
     def _n_points(self, asked: int | None) -> int:
         if asked not in (None, 1):
-            raise ValueError(f"tip: tracks one point (the apex), {asked} asked for")
+            raise SettingError(f"tip: tracks one point (the apex), {asked} asked for")
         return 1
 
     def capacity(self) -> dict[str, int]:

@@ -8,18 +8,29 @@ does; pandas 2 needs float_precision="round_trip"); empty text cells (no flags) 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
+from ground.errors import BadInput
 from rig.core.jsonable import dumps
 from rig.log.tables import FAMILIES
 
-if TYPE_CHECKING:
-    from rig.api.run import Run
+
+class Run(Protocol):
+    """What an export reads of a run (rig.api.run.Run has it); named here so the two modules do
+    not import each other."""
+
+    path: Path
+    metadata: dict
+    notes: list
+    time_base: Any
+    wall_start: Any
+
+    def to_pandas(self, family: str = ...) -> Any: ...
 
 FORMATS = ("csv", "parquet")
 
 
-class ExportError(ValueError):
+class ExportError(BadInput):
     """An export that cannot be made as asked (format, missing library); names why."""
 
 
@@ -30,7 +41,7 @@ def _require_parquet() -> None:
         raise ExportError("Parquet needs pyarrow: pip install 'rig[parquet]'") from None
 
 
-def time_base_note(run: "Run") -> dict:
+def time_base_note(run: Run) -> dict:
     """What run.json says about the time base."""
     base = run.time_base
     return {"t_s": f"seconds from the {base.source}", "wall_time_ns": "Unix time of the message, ns",
@@ -38,7 +49,7 @@ def time_base_note(run: "Run") -> dict:
             "t_s_zero_run_clock_s": base.origin}
 
 
-def export_run(run: "Run", directory: str | Path, format: str = "csv") -> list[Path]:
+def export_run(run: Run, directory: str | Path, format: str = "csv") -> list[Path]:
     """Write run's tables to directory/<family>.<format> and directory/run.json.
 
     Parameters: run (a rig.api.run.Run), directory (created if missing), format ("csv" or

@@ -9,13 +9,11 @@ import sys
 import time
 from typing import Callable
 
+from ground.errors import BadInput, DeviceError, RigError
 from rig.core.throttle import Throttle
 
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_UNTRUSTED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
-
-
-class BadInput(ValueError):
-    """Usage errors found by the CLI itself."""
+__all__ = ["BadInput", "error_code", "is_ours"]  # BadInput: the usage errors the commands raise
 
 
 class Parser(argparse.ArgumentParser):
@@ -24,15 +22,19 @@ class Parser(argparse.ArgumentParser):
 
 
 def error_code(exc: BaseException) -> int:
-    """The exit code of a failure: a driver fault is 1, anything the user gave wrongly is 2."""
-    from drivers.interfaces import CameraError, LimitError, StageError
-    from rig.log.reader import LogError
-
-    if isinstance(exc, (StageError, CameraError)):
+    """The exit code of a failure, by its class: a device fault is 1 (even one that is also a
+    BadInput, as a controller refusing a target it was sent); anything else the user gave wrongly
+    (a BadInput, or a file named that does not exist) is 2; any other error of rig's and a bug is 1."""
+    if isinstance(exc, DeviceError):
         return EXIT_FAILURE
-    if isinstance(exc, (LimitError, ValueError, FileNotFoundError, LogError)):
+    if isinstance(exc, (BadInput, FileNotFoundError)):
         return EXIT_BAD_INPUT
     return EXIT_FAILURE
+
+
+def is_ours(exc: BaseException) -> bool:
+    """An error rig raised on purpose (its message is the whole story); else a bug, worth a traceback."""
+    return isinstance(exc, (RigError, OSError))
 
 
 def verdict_code(verdicts, stream=None) -> int:

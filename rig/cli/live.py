@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import sys
 
+from ground.errors import BadInput
 from rig.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK
 from rig.live.address import DEFAULT_HOST, DEFAULT_PORT
 
@@ -32,7 +33,7 @@ def start_live(args, name: str = "rig"):
 
     host, port = parse_address(args.live)
     if not args.live_fps >= 0:
-        raise ValueError(f"--live-fps must be >= 0, got {args.live_fps}")
+        raise BadInput(f"--live-fps must be >= 0, got {args.live_fps}")
     from rig.live.publisher import LivePublisher
     from rig.live.server import LiveServer
 

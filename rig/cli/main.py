@@ -9,16 +9,16 @@ import signal
 import sys
 import traceback
 
-from rig import __version__
+from rig.core.version import VERSION
 from rig.cli import catalogue, live, offline, run
-from rig.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, Parser, error_code
+from rig.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, Parser, error_code, is_ours
 from rig.cli.hygiene import filter_native_stderr, quiet_warnings
 from rig.log.text import printable
 
 
 def build_parser() -> Parser:
     parser = Parser(prog="rig", description="Run and analyse motion-estimation experiments on a stage + camera rig.")
-    parser.add_argument("--version", action="version", version=f"rig {__version__}")
+    parser.add_argument("--version", action="version", version=f"rig {VERSION}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     run.add_commands(sub)  # run, calibrate, sim
@@ -67,7 +67,11 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_INTERRUPTED
         if args.debug:
             traceback.print_exc()
-        print(f"rig: error: {printable(exc)}", file=sys.stderr)
+        if is_ours(exc) or args.debug:
+            print(f"rig: error: {printable(exc)}", file=sys.stderr)
+        else:  # not an error rig raised on purpose: a bug, and the traceback is where it is
+            print(f"rig: internal error: {type(exc).__name__}: {printable(exc)} (run again with --debug for the "
+                  "traceback)", file=sys.stderr)
         return error_code(exc)
 
 

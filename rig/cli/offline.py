@@ -6,7 +6,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from estimator.registry import ESTIMATORS, default_lineup
+from estimator.models import model_help
+from estimator.registry import default_lineup, estimator_help
+from estimator.trackers.registry import tracker_help
 from rig.cli.catalogue import add_filter_options
 from rig.cli.common import deferred
 from rig.cli.live import add_live_options
@@ -44,19 +46,19 @@ def may_pool(args) -> bool:
 
 
 ONE_LOG = "MCAP log (a rig run, or a foreign log with images)"
-ESTIMATOR = f"{', '.join(ESTIMATORS)} (default: the log's)"
+ESTIMATOR = estimator_help("the log's")
 OVERRIDE = "override an estimator or tracker setting (repeatable)"
 
 
 def _reading_options(p) -> None:
     """How to read a log: the model to fit, and what a foreign log does not say itself."""
-    p.add_argument("--model", help="motion model: translation, rotation, rigid, affine (default: the log's)")
+    p.add_argument("--model", help=f"motion model: {model_help()} (default: the log's)")
     p.add_argument("--image-topic", help="image topic (default: the log's only image topic)")
     p.add_argument("--scale", type=float, help="foreign logs: px per m of the image plane")
     p.add_argument("--center", help="foreign logs: X,Y pixel column,row of the image-plane origin")
     p.add_argument("--markers", type=int, help="number of marks to track (default: the log's)")
     p.add_argument("--features", metavar="TRACKER",
-                   help="tracker: auto, marks, tip, texture (default: the log's; a foreign log's: auto); "
+                   help=f"tracker: {tracker_help()} (default: the log's; a foreign log's: auto); "
                         "--set reaches its settings too")
 
 

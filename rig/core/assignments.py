@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import itertools
 
+from ground.errors import BadInput
 
-class AssignmentError(ValueError):
+
+class AssignmentError(BadInput):
     """A malformed KEY=VALUE item; the message names the item and shows the expected form."""
 
 

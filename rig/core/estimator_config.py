@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ground.errors import BadInput
 from estimator.models import get_model
 from estimator.registry import canonical_settings, derived_settings, list_settings, make_estimator
 from rig.core.calibration import Calibration
@@ -81,7 +82,7 @@ def derive_settings(name: str, model: str, settings: dict, trajectory, markers: 
     (texture's virtual points), whose speed the gain must cover too."""
     motion_model = get_model(model)  # unknown model -> ValueError naming the known ones
     if len(markers) < motion_model.min_points:
-        raise ValueError(f"model {model!r} needs at least {motion_model.min_points} marks, the capture has "
+        raise BadInput(f"model {model!r} needs at least {motion_model.min_points} marks, the capture has "
                          f"{len(markers)} (capture.markers)")
     derived = derived_settings(name)  # unknown estimator -> ValueError
     out = {**rig_defaults(name), **canonical_settings(name, settings)}  # `gain` -> M

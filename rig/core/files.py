@@ -17,13 +17,15 @@ import secrets
 from pathlib import Path
 from typing import Iterator
 
+from ground.errors import BadInput
+
 try:
     import fcntl
 except ImportError:  # not POSIX: no advisory locks, exclusive creation still holds
     fcntl = None  # type: ignore[assignment]
 
 
-class OutputError(ValueError):
+class OutputError(BadInput):
     """An output that must not be written: it exists, is an input, or cannot be made (bad input)."""
 
 

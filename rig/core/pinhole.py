@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ground.errors import BadInput
 from rig.core.calibration import CORNER_ORIGIN, Calibration
 
 WORKING_DISTANCE = 0.02
@@ -59,11 +60,11 @@ class PinholeView:
 def pinhole_view(calibration: Calibration, distance: float = WORKING_DISTANCE) -> PinholeView:
     """The pinhole camera at `distance` m that images the sample plane exactly as `calibration` does."""
     if not (math.isfinite(distance) and distance > 0):
-        raise ValueError(f"working distance must be a positive number of m, got {distance}")
+        raise BadInput(f"working distance must be a positive number of m, got {distance}")
     flip = np.diag([1.0, -1.0])  # image plane (y up) -> pixel rows (y down)
     m = flip @ calibration.linear  # stage (x, y) m -> viewer pixels, the linear part
     if not abs(np.linalg.det(m)) > 0:
-        raise ValueError("calibration is singular: its linear part has no inverse")
+        raise BadInput("calibration is singular: its linear part has no inverse")
     # RQ of the 2x2 map: m = U @ Q, U upper triangular with positive diagonal, Q orthogonal
     fy_z = float(np.hypot(*m[1]))
     q2 = m[1] / fy_z

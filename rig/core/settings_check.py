@@ -4,18 +4,19 @@ hold the rules (finite numbers, caps that bound the work per frame); this builds
 cheaply, before any frame is read, so a hostile value is refused at once and named."""
 from __future__ import annotations
 
+from ground.errors import SettingError
 from rig.core.estimator_config import EstimatorConfig, build_estimator, build_extractor
 
 
 def check_config(config: EstimatorConfig, n_markers: int, overrides: dict | None = None) -> None:
-    """ValueError naming the first setting the estimator or the feature extractor refuses."""
+    """SettingError naming the first setting the estimator or the feature extractor refuses."""
     if not isinstance(config.settings, dict) or not isinstance(config.features, dict):
-        raise ValueError("estimator settings and features must be objects of KEY: VALUE")
+        raise SettingError("estimator settings and features must be objects of KEY: VALUE")
     try:
         build_estimator(config, overrides)
     except TypeError as exc:  # e.g. a setting name that is not text
-        raise ValueError(f"estimator {config.name}: {exc}") from None
+        raise SettingError(f"estimator {config.name}: {exc}") from exc
     try:
         build_extractor(config, n_markers, (0.0, 0.0))
     except TypeError as exc:  # an unknown feature setting
-        raise ValueError(f"feature settings: {exc}") from None
+        raise SettingError(f"feature settings: {exc}") from exc

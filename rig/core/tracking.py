@@ -12,7 +12,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from estimator.trackers.registry import DEFAULT, LEGACY, TRACKERS, from_features
+from estimator.trackers.registry import DEFAULT, LEGACY, TRACKERS, from_features, tracker_class
 from estimator.trackers.state import TrackState
 
 TRACKER_KEY = "tracker"
@@ -42,7 +42,7 @@ def build_tracker(features: dict, n_markers: int, principal_point: tuple[float, 
 
 def tracker_keys() -> set[str]:
     """Every setting of any tracker (what `--set` routes to the tracker rather than the estimator)."""
-    return {key for cls in TRACKERS.values() for key in cls.DEFAULTS}
+    return {key for row in TRACKERS.values() for key in row.load().DEFAULTS}
 
 
 def split_settings(assignments: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -86,7 +86,7 @@ def gain_points(features: dict, markers: np.ndarray, width: int, height: int) ->
     name = tracker_name(features)
     if name not in ("texture", "auto"):
         return np.zeros((0, 2))
-    cls = TRACKERS["texture"]
+    cls = tracker_class("texture")
     settings = {k: v for k, v in features.items() if k in cls.DEFAULTS}
     return cls(None, None, None, **settings).virtual_points((height, width))
 

@@ -1,6 +1,8 @@
 """`--live [HOST:]PORT` -> (host, port): loopback unless a host is named."""
 from __future__ import annotations
 
+from ground.errors import BadInput
+
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 
@@ -19,11 +21,11 @@ def parse_address(text: str | None) -> tuple[str, int]:
     elif host.startswith("[") and host.endswith("]"):
         host = host[1:-1]
     if sep and not host:
-        raise ValueError(f"--live {text!r}: empty host (use PORT alone for {DEFAULT_HOST}, or HOST:PORT)")
+        raise BadInput(f"--live {text!r}: empty host (use PORT alone for {DEFAULT_HOST}, or HOST:PORT)")
     try:
         port = int(port_text)
     except ValueError:
-        raise ValueError(f"--live {text!r}: expected [HOST:]PORT, e.g. --live 8765 or --live 0.0.0.0:8765") from None
+        raise BadInput(f"--live {text!r}: expected [HOST:]PORT, e.g. --live 8765 or --live 0.0.0.0:8765") from None
     if not 0 <= port <= 65535:
-        raise ValueError(f"--live {text!r}: port must be 0..65535")
+        raise BadInput(f"--live {text!r}: port must be 0..65535")
     return host, port

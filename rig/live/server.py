@@ -15,6 +15,7 @@ import threading
 import foxglove
 from foxglove import Channel, Context, Schema
 
+from ground.errors import BadInput
 from rig.log import topics
 from rig.live.quality import QUALITY
 from rig.log.topics import Topic
@@ -76,7 +77,7 @@ class LiveServer:
                                                  server_listener=self._clients, message_backlog_size=BACKLOG)
         except RuntimeError as error:  # bind failures: port in use, address not on this machine
             reason = str(error).split("Failed to bind port:", 1)[-1].strip()
-            raise ValueError(f"--live {_join(host, port)}: cannot serve there: {reason}") from None
+            raise BadInput(f"--live {_join(host, port)}: cannot serve there: {reason}") from None
         self.host, self.port = host, self._server.port
         self._channels = {t.name: self._channel(t) for t in LIVE_TOPICS}
         self._latched: dict[str, tuple[bytes, int]] = {}  # LATCHED topic -> its last (data, log_ns)

@@ -18,6 +18,7 @@ from mcap.exceptions import EndOfFile
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Schema
 
+from ground.errors import RigError
 from rig.log import limits
 from rig.log.text import printable
 
@@ -26,7 +27,7 @@ _MESSAGE_HEAD = struct.Struct("<HIQQ")  # a message's channel id, sequence, log 
 _MESSAGE, _CHANNEL = int(Opcode.MESSAGE), int(Opcode.CHANNEL)
 
 
-class Unreadable(Exception):
+class Unreadable(RigError):
     """A record that cannot be read; str() says why."""
 
 

@@ -46,6 +46,7 @@ from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkInde
 from mcap.stream_reader import MAGIC_SIZE
 from mcap.summary import Summary
 
+from ground.errors import BadInput, RigError
 from rig.log import limits
 from rig.log.chunks import RECORD_HEAD as _RECORD_HEAD, Unreadable, check_declared, open_chunk, record_name
 from rig.log.text import printable
@@ -94,11 +95,11 @@ _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCH
           (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
 
 
-class LogError(ValueError):
+class LogError(BadInput):
     """The log cannot be read as asked: missing, not MCAP, unreadable, or no such topic (bad input)."""
 
 
-class _Stop(Exception):
+class _Stop(RigError):
     """A record header at pos that makes no sense, or a record cut off by the end of the file:
     nothing after pos can be framed."""
 

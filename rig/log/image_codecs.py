@@ -4,8 +4,8 @@ A decoder takes a message already decoded by its encoding (protobuf object, ROS 
 and returns (image, encoding): HxW uint8 "mono8", HxWx3 uint8 "rgb8" or HxW uint16 "mono16",
 always a fresh writable array. Colour stays colour (bgr8 is reordered to rgb8); consumers convert
 to grey if they want. mono16 is brought to mono8 by a Mono16Scaler, one per stream, because the
-feature extractor (and the recorder) take 8-bit frames. Supporting another schema is one
-decorated function here; the log reader does not change.
+feature extractor (and the recorder) take 8-bit frames. Supporting another schema is a
+function here and one row in DECODERS; the log reader does not change.
 
 Sizes are claims until checked: every decoder checks width and height against rig.log.limits
 (MAX_IMAGE_SIDE, MAX_IMAGE_BYTES) before it allocates, a compressed image from its PNG or JPEG
@@ -21,14 +21,14 @@ import struct
 import cv2
 import numpy as np
 
+from ground.errors import BadInput
+from ground.registry import Entry
 from rig.log import limits
 
 ImageDecoder = Callable[[Any], tuple[np.ndarray, str]]
 
-_DECODERS: dict[str, ImageDecoder] = {}
 
-
-class UnsupportedImage(ValueError):
+class UnsupportedImage(BadInput):
     """The image is well formed but in an encoding or format rig does not read (not damage)."""
 
 
@@ -47,24 +47,14 @@ _RAW_LAYOUTS = {
 }
 
 
-def image_decoder(*schema_names: str) -> Callable[[ImageDecoder], ImageDecoder]:
-    """Register the decorated function as the decoder for messages of these schema names."""
-
-    def register(decode: ImageDecoder) -> ImageDecoder:
-        for name in schema_names:
-            _DECODERS[name] = decode
-        return decode
-
-    return register
-
-
 def decoder_for(schema_name: str) -> ImageDecoder | None:
-    return _DECODERS.get(schema_name)
+    row = DECODERS.get(schema_name)
+    return None if row is None else row.load()
 
 
 def image_schemas() -> tuple[str, ...]:
     """Schema names that have an image decoder."""
-    return tuple(_DECODERS)
+    return tuple(DECODERS)
 
 
 def stamp_ns(msg: Any) -> int | None:
@@ -84,12 +74,12 @@ def stamp_ns(msg: Any) -> int | None:
 def check_size(width: int, height: int, bytes_per_pixel: int, what: str) -> None:
     """ValueError unless a width x height image is not empty and within the caps."""
     if width <= 0 or height <= 0:
-        raise ValueError(f"{what} is {width}x{height}: empty")
+        raise UnsupportedImage(f"{what} is {width}x{height}: empty")
     if width > limits.MAX_IMAGE_SIDE or height > limits.MAX_IMAGE_SIDE:
-        raise ValueError(f"{what} is {width}x{height}, over the {limits.MAX_IMAGE_SIDE} px cap "
+        raise UnsupportedImage(f"{what} is {width}x{height}, over the {limits.MAX_IMAGE_SIDE} px cap "
                          "(limits.MAX_IMAGE_SIDE): not decoded")
     if width * height * bytes_per_pixel > limits.MAX_IMAGE_BYTES:
-        raise ValueError(f"{what} is {width}x{height}x{bytes_per_pixel} bytes, over the "
+        raise UnsupportedImage(f"{what} is {width}x{height}x{bytes_per_pixel} bytes, over the "
                          f"{limits.MAX_IMAGE_BYTES} byte cap (limits.MAX_IMAGE_BYTES): not decoded")
 
 
@@ -106,7 +96,7 @@ def raw_to_array(width: int, height: int, encoding: str, step: int, data: bytes,
     check_size(width, height, layout.channels * sample.itemsize, f"raw {encoding} image")
     row_bytes = width * layout.channels * sample.itemsize
     if step < row_bytes or len(data) != step * height:
-        raise ValueError(f"raw {encoding} image {width}x{height}: step {step} and {len(data)} data "
+        raise UnsupportedImage(f"raw {encoding} image {width}x{height}: step {step} and {len(data)} data "
                          f"bytes do not hold its {row_bytes} bytes per row")
     rows = np.frombuffer(data, np.uint8, count=step * height).reshape(height, step)[:, :row_bytes]
     pixels = rows.view(sample).reshape((height, width) if layout.channels == 1 else (height, width, layout.channels))
@@ -158,14 +148,14 @@ def compressed_size(data: bytes, fmt: str = "") -> tuple[int, int, int]:
     fmt names PNG or JPEG or nothing)."""
     if data[:8] == _PNG:
         if len(data) < 26 or data[12:16] != b"IHDR":
-            raise ValueError("PNG without its IHDR header")
+            raise UnsupportedImage("PNG without its IHDR header")
         width, height, bits, colour = struct.unpack(">IIBB", data[16:26])
         return width, height, _PNG_CHANNELS.get(colour, 4) * (2 if bits == 16 else 1)
     if data[:2] == b"\xff\xd8":
         pos = 2
         while pos + 4 <= len(data):
             if data[pos] != 0xFF:
-                raise ValueError(f"JPEG marker expected at byte {pos}")
+                raise UnsupportedImage(f"JPEG marker expected at byte {pos}")
             marker = data[pos + 1]
             if marker == 0xFF:  # fill byte
                 pos += 1
@@ -182,10 +172,10 @@ def compressed_size(data: bytes, fmt: str = "") -> tuple[int, int, int]:
             if marker == 0xDA:  # scan data before any frame header
                 break
             pos += 2 + length
-        raise ValueError("JPEG without a frame header")
+        raise UnsupportedImage("JPEG without a frame header")
     what = f"compressed image (format {fmt!r}) starts with {bytes(data[:8])!r}"
     if not fmt or any(name in fmt.lower() for name in ("png", "jpeg", "jpg")):
-        raise ValueError(f"{what}: not a PNG or JPEG header")
+        raise UnsupportedImage(f"{what}: not a PNG or JPEG header")
     raise UnsupportedImage(f"{what}: only PNG and JPEG are read")
 
 
@@ -196,7 +186,7 @@ def compressed_to_array(data: bytes, fmt: str) -> tuple[np.ndarray, str]:
     check_size(width, height, per_pixel, f"{fmt or 'compressed'} image")
     image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None:
-        raise ValueError(f"cannot decode compressed image (format {fmt!r}, {len(data)} bytes)")
+        raise UnsupportedImage(f"cannot decode compressed image (format {fmt!r}, {len(data)} bytes)")
     if image.dtype == np.uint16 and image.ndim == 2:
         return image, "mono16"
     if image.dtype != np.uint8:
@@ -209,13 +199,22 @@ def compressed_to_array(data: bytes, fmt: str) -> tuple[np.ndarray, str]:
     return cv2.cvtColor(image, code), "rgb8"
 
 
-@image_decoder("foxglove.RawImage", "sensor_msgs/msg/Image")
-def _raw(msg: Any) -> tuple[np.ndarray, str]:
+def raw_message(msg: Any) -> tuple[np.ndarray, str]:
+    """A Foxglove RawImage or a ROS 2 sensor_msgs/Image -> (array, encoding)."""
     # Foxglove RawImage has no byte order field: little-endian, as its 16-bit encodings are defined
     return raw_to_array(msg.width, msg.height, msg.encoding, msg.step, msg.data,
                         big_endian=bool(getattr(msg, "is_bigendian", 0)))
 
 
-@image_decoder("foxglove.CompressedImage", "sensor_msgs/msg/CompressedImage")
-def _compressed(msg: Any) -> tuple[np.ndarray, str]:
+def compressed_message(msg: Any) -> tuple[np.ndarray, str]:
+    """A Foxglove CompressedImage or a ROS 2 sensor_msgs/CompressedImage -> (array, encoding)."""
     return compressed_to_array(msg.data, msg.format)
+
+
+# schema name -> its decoder, a function of this module (a foreign image message: a decoder, a row)
+DECODERS: dict[str, Entry] = {
+    "foxglove.RawImage": Entry(__name__, "raw_message"),
+    "sensor_msgs/msg/Image": Entry(__name__, "raw_message"),
+    "foxglove.CompressedImage": Entry(__name__, "compressed_message"),
+    "sensor_msgs/msg/CompressedImage": Entry(__name__, "compressed_message"),
+}

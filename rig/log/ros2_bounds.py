@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 from mcap_ros2._dynamic import TimeDefinition, _for_each_msgdef
 
+from ground.errors import BadInput
 from rig.log import limits
 
 _SIZES = {"bool": 1, "byte": 1, "char": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2, "int32": 4,
@@ -42,10 +43,10 @@ class Ros2Bound:
         root = self._defs.get(schema_name)
         self._root = self._cost(schema_name, root, ()) if root is not None else _Cost(1, 0, 0.0)
         if not math.isfinite(self._root.per_byte):
-            raise ValueError(f"schema {schema_name!r} has a variable-length array of a type that takes "
+            raise BadInput(f"schema {schema_name!r} has a variable-length array of a type that takes "
                              "no bytes: its messages could decode to any number of objects")
         if self._root.objects > limits.MAX_DECODED_OBJECTS:
-            raise ValueError(f"schema {schema_name!r}: one message decodes to {self._root.objects} objects "
+            raise BadInput(f"schema {schema_name!r}: one message decodes to {self._root.objects} objects "
                              f"at least, over the cap of {limits.MAX_DECODED_OBJECTS} "
                              "(limits.MAX_DECODED_OBJECTS)")
 
@@ -53,14 +54,14 @@ class Ros2Bound:
         """ValueError if a message of `size` bytes could decode to more than the cap."""
         bound = self._root.objects + size * self._root.per_byte
         if bound > limits.MAX_DECODED_OBJECTS:
-            raise ValueError(f"a message of {size} bytes could decode to {bound:.0f} objects, over the cap "
+            raise BadInput(f"a message of {size} bytes could decode to {bound:.0f} objects, over the cap "
                              f"of {limits.MAX_DECODED_OBJECTS} (limits.MAX_DECODED_OBJECTS): not decoded")
 
     def _cost(self, name: str, msgdef, visiting: tuple[str, ...]) -> _Cost:
         if name in self._costs:
             return self._costs[name]
         if name in visiting:
-            raise ValueError(f"message definition {name!r} contains itself")
+            raise BadInput(f"message definition {name!r} contains itself")
         objects, min_bytes, per_byte = 1, 0 if msgdef.fields else 1, 0.0
         for field in msgdef.fields:
             ftype = field.type

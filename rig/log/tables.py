@@ -15,6 +15,7 @@ from typing import Iterator
 
 import numpy as np
 
+from ground.errors import BadInput
 from rig.log.reader import LogReader
 
 FAMILIES = ("estimates", "expected", "features", "commands", "actual", "events")
@@ -220,5 +221,5 @@ READERS = {"estimates": estimates, "expected": expected, "features": features, "
 def read_family(reader: LogReader, family: str, base: TimeBase) -> Columns:
     """One family's columns (FAMILIES); an unknown family is a ValueError naming the known ones."""
     if family not in READERS:
-        raise ValueError(f"no table {family!r} (tables: {', '.join(FAMILIES)})")
+        raise BadInput(f"no table {family!r} (tables: {', '.join(FAMILIES)})")
     return READERS[family](reader, base)

@@ -11,6 +11,7 @@ import math
 import re
 from typing import Any
 
+from ground.errors import BadInput
 from rig.log import limits
 
 
@@ -30,7 +31,7 @@ def _escape(ch: str) -> str:
     return f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}"
 
 
-class JsonError(ValueError):
+class JsonError(BadInput):
     """Text that is not strict JSON: malformed, non-finite numbers, or nested too deep."""
 
 

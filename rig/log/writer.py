@@ -48,7 +48,7 @@ from google.protobuf.timestamp_pb2 import Timestamp
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from drivers.interfaces import Clock, Frame, StageSample
-from rig import __version__
+from rig.core.version import VERSION
 from rig.core.calibration import CORNER_ORIGIN
 from rig.core.jsonable import dumps, json_bytes
 from rig.core.pinhole import PinholeView, quaternion
@@ -138,7 +138,7 @@ class Recorder:
         self._flush_interval = float(flush_interval)
         self._file = open(self.path, "wb")
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library=f"rig/{__version__} {LIBRARY_IDENTIFIER}")
+        self._writer.start(profile="", library=f"rig/{VERSION} {LIBRARY_IDENTIFIER}")
         self._channels: dict[str, int] = {}
         # called with (topic, log_ns, data, sequence) after each message is logged (the live view's
         # LivePublisher.offer); it must be cheap and must not raise

@@ -19,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from ground.errors import BadInput, UnknownSetting
 from estimator.models import get_model
 from estimator.registry import derived_settings, list_settings
 from rig.core.calibration import Calibration
@@ -41,7 +42,7 @@ MIN_SCALE, MAX_SCALE = 1e-3, 1e12  # px per m a foreign log's --scale may give
 MAX_PIXELS = 1e6  # |--center| in px
 
 
-class AnalysisError(ValueError):
+class AnalysisError(BadInput):
     """The log cannot be analysed as asked (bad option for this log); names the reason."""
 
 
@@ -207,14 +208,14 @@ def extract_track(reader: LogReader, context: LogContext, image_topic: str | Non
             pp = context.calibration.principal_point if context.calibration else ((size[0] - 1) / 2, (size[1] - 1) / 2)
             try:
                 extractor = build_extractor(context.config, context.n_markers, pp)
-            except ValueError as exc:  # unknown tracker or setting, a model it cannot support
-                raise AnalysisError(f"{reader.path}: features: {exc}") from None
+            except BadInput as exc:  # unknown tracker or setting, a model it cannot support
+                raise AnalysisError(f"{reader.path}: features: {exc}") from exc
         t.append(frame.t)
         seq.append(frame.seq)
         try:
             points.append(extractor.extract(frame.image))
         except UnsupportedModel as exc:  # auto chose a tracker that cannot support the model
-            raise AnalysisError(f"{reader.path}: frame {len(t) - 1}: {exc}") from None
+            raise AnalysisError(f"{reader.path}: frame {len(t) - 1}: {exc}") from exc
         states.append(extractor.state)
         if choice is None:
             choice = chosen(extractor)
@@ -321,8 +322,8 @@ def prepare(path: str | Path, options: AnalysisOptions, progress: Progress | Non
         context = read_context(reader, options)
         try:  # the log's own settings obey the command line's rules, checked before any frame
             check_config(context.config, context.n_markers)
-        except ValueError as exc:
-            raise AnalysisError(f"{path}: {exc}") from None
+        except BadInput as exc:
+            raise AnalysisError(f"{path}: {exc}") from exc
         # the topic the expected values come from is read with the frames (the model stays put;
         # a fallback, an /expected with no message, reads /stage/command afterwards)
         side: dict[str, list] = {topic: [] for topic in expected_topics(reader, context, context.config.model)[:1]}
@@ -408,11 +409,9 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
     overrides = dict(overrides or {})
     try:
         est, values, flags = estimate_track(prepared.track, config, overrides)
-    except ValueError as exc:  # an unknown key: say what the tracker knows too (--set reaches both)
-        if not str(exc).startswith("unknown setting"):
-            raise
+    except UnknownSetting as exc:  # an unknown key: say what the tracker knows too (--set reaches both)
         tracker = tracker_name(config.features)
-        raise ValueError(f"{exc}; or of the tracker {tracker}: {', '.join(tracker_settings(tracker))}") from None
+        raise UnknownSetting(f"{exc}; or of the tracker {tracker}: {', '.join(tracker_settings(tracker))}") from exc
     params = tuple(est.model.params)
     verdict = analysis_verdict(prepared, params, values, flags, est.model.name, est.settings)
     return Result(prepared.path, est.name, est.model.name, params, dict(est.settings), overrides,

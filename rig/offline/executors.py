@@ -16,6 +16,8 @@ import uuid
 from pathlib import Path
 from typing import Any, Callable, Iterable, Protocol
 
+from ground.errors import BadInput
+
 
 class Executor(Protocol):
     workers: int  # how many tasks run at once, this process included where it takes a share
@@ -262,7 +264,7 @@ class DaskCluster:
         try:
             from distributed import Client, Queue
         except ImportError:
-            raise ValueError("--scheduler needs Dask distributed: pip install 'rig[cluster]'") from None
+            raise BadInput("--scheduler needs Dask distributed: pip install 'rig[cluster]'") from None
         try:
             self._client = Client(address, timeout=timeout, set_as_default=False)
         except OSError as error:
@@ -333,6 +335,6 @@ def open_executor(jobs: int | None, scheduler: str | None, tasks: int, connect_t
     if scheduler:
         return DaskCluster(scheduler, connect_timeout)
     if jobs is not None and jobs < 1:
-        raise ValueError(f"--jobs {jobs}: must be >= 1")
+        raise BadInput(f"--jobs {jobs}: must be >= 1")
     workers = min(jobs or available_cores(), max(tasks, 1))
     return InlineExecutor() if workers <= 1 else LocalPool(workers)

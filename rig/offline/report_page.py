@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-import rig
+from rig.core.version import VERSION
 from rig.log.reader import LogReader
 from rig.offline.analysis import AnalysisOptions, PreparedLog, Result, estimate, prepare, series_of
 from rig.report.tables import fmt, metric_cells, unit_of
@@ -318,7 +318,7 @@ def render(prepared: PreparedLog, result: Result, meta: dict, figs: Figures, opt
     name = Path(log_path).name
     title = f"rig report: {name}"
     head = [("log", log_path), ("absolute path", str(Path(log_path).resolve())), ("analysed", analysed),
-            ("rig version", rig.__version__),
+            ("rig version", VERSION),
             ("estimator / model", f"{result.estimator} / {result.model}"),
             ("frames", f"{result.frames} ({prepared.track.size[0]} x {prepared.track.size[1]} px)")]
     overrides = ", ".join(f"{k}={v}" for k, v in result.overrides.items())

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ground.errors import BadInput, RigError
 from drivers.interfaces import Camera, Clock, LimitError, Stage
 from rig.core.calibration import Calibration
 
@@ -49,7 +50,7 @@ def load_calibration(path: Path | str) -> Calibration:
     try:
         return Calibration.from_dict(json.loads(Path(path).read_text()))
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ValueError(f"{path}: not a rig calibration file ({exc})") from None
+        raise BadInput(f"{path}: not a rig calibration file ({exc})") from None
 
 
 def grid(centre: np.ndarray, span: float, n: int) -> np.ndarray:
@@ -96,7 +97,7 @@ def measure(stage: Stage, camera: Camera, clock: Clock, extractor, poses: np.nda
     finally:
         camera.close()
     if len(stage_xy) < 3:
-        raise RuntimeError(f"calibration: the marks were found at only {len(stage_xy)} of {len(poses)} grid points")
+        raise RigError(f"calibration: the marks were found at only {len(stage_xy)} of {len(poses)} grid points")
     stage_xy, image_xy = np.array(stage_xy), np.array(image_xy)
     matrix, residual = fit_affine(stage_xy, image_xy)
     # the centroid sits at the marks' mean offset from the stage point: move the offset back to the point

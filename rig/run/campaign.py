@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from ground.errors import BadInput
 from rig.run.experiment import RunOutcome, open_rig, run_protocol, safe_name
 from rig.run.params import label
 from rig.run.protocol import LoadedProtocol, ProtocolError, as_start_pose, load_protocol
@@ -29,7 +30,7 @@ from rig.run.safety import check_profile
 MANIFEST = "campaign.json"
 
 
-class CampaignError(ValueError):
+class CampaignError(BadInput):
     """A campaign that cannot start or resume as asked; the message says why and what to do."""
 
 

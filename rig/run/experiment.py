@@ -16,6 +16,7 @@ from typing import Callable
 
 import numpy as np
 
+from ground.errors import BadInput
 from rig.core.calibration import Calibration
 from rig.core.estimator_config import EstimatorConfig, derive_settings
 from rig.core.expected import marker_states
@@ -27,7 +28,7 @@ from rig.log.outcome import Outcome
 from rig.log.writer import Recorder
 from rig.run.calibrate import load_calibration
 from rig.run.capture import CaptureCounters
-from rig.run.field_of_view import FieldOfViewError, check_field_of_view
+from rig.run.field_of_view import check_field_of_view
 from rig.core.tracking import build_tracker, chosen, for_new_run, gain_points
 from rig.run.protocol import LoadedProtocol, ProtocolError, as_start_pose, load_protocol, marker_offsets
 from rig.run.runner import RunRecord, Runner
@@ -96,20 +97,20 @@ def estimator_config(loaded: LoadedProtocol, calibration: Calibration) -> Estima
     markers = marker_offsets(capture)
     try:  # the tracker's settings and whether it can support the model, before anything moves
         build_tracker(features, len(markers), calibration.principal_point, spec.model)
-    except ValueError as exc:
-        raise ProtocolError(f"{loaded.path}: features: {exc}") from None
+    except BadInput as exc:
+        raise ProtocolError(f"{loaded.path}: features: {exc}") from exc
     tracked = plate_offsets(gain_points(features, markers, capture.width, capture.height), protocol.start,
                             calibration)
     try:
         settings = derive_settings(spec.name, spec.model, spec.settings, protocol.trajectory(),
                                    markers, calibration, capture.fps, tracked)
-    except ValueError as exc:
-        raise ProtocolError(f"{loaded.path}: estimator: {exc}") from None
+    except BadInput as exc:
+        raise ProtocolError(f"{loaded.path}: estimator: {exc}") from exc
     config = EstimatorConfig(spec.name, spec.model, settings, features)
     try:
         check_config(config, len(markers))  # the features, by the rules offline uses
-    except ValueError as exc:
-        raise ProtocolError(f"{loaded.path}: capture: {exc}") from None
+    except BadInput as exc:
+        raise ProtocolError(f"{loaded.path}: capture: {exc}") from exc
     return config
 
 
@@ -146,12 +147,9 @@ def run_protocol(protocol: str | Path | LoadedProtocol, *, stage: str = "sim", c
         calibration = load_calibration(calibration)
     calibration = calibration or capture.calibration()
     config = estimator_config(loaded, calibration)
-    try:  # every mark in view all the way, through the calibration the run will use: nothing has moved
-        check_field_of_view(loaded.protocol.profile, as_start_pose(loaded.protocol.start), marker_offsets(capture),
-                            calibration, capture.width, capture.height, capture.marker_radius_px,
-                            where=str(loaded.path))
-    except FieldOfViewError as exc:
-        raise ProtocolError(str(exc)) from None
+    # every mark in view all the way, through the calibration the run will use: nothing has moved
+    check_field_of_view(loaded.protocol.profile, as_start_pose(loaded.protocol.start), marker_offsets(capture),
+                        calibration, capture.width, capture.height, capture.marker_radius_px, where=str(loaded.path))
 
     if out is not None and not isinstance(out, LogFile):
         Path(out).parent.mkdir(parents=True, exist_ok=True)

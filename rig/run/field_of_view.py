@@ -10,11 +10,12 @@ import numpy as np
 
 from rig.core.calibration import Calibration
 from rig.run.profiles import Profile
+from rig.run.protocol import ProtocolError
 
 MARGIN_PX = 2.0  # beyond the marks' radius: a mark this close to the border counts as leaving
 
 
-class FieldOfViewError(ValueError):
+class FieldOfViewError(ProtocolError):
     """A mark leaves the image during the trajectory; names which, when and where."""
 
 

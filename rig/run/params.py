@@ -20,8 +20,10 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping
 
+from ground.errors import BadInput
 
-class ParamError(ValueError):
+
+class ParamError(BadInput):
     """A parameter value or name the protocol does not accept; the message names both."""
 
 

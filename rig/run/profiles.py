@@ -13,6 +13,8 @@ from typing import Sequence
 
 import numpy as np
 
+from ground.errors import BadInput
+
 Vec4 = tuple[float, float, float, float]
 
 # bounds on what a profile may ask for, checked as it is built, before anything is sampled: a
@@ -26,18 +28,18 @@ def _vec4(v: Sequence[float] | float, name: str) -> np.ndarray:
     """Accept (vx, vy), (vx, vy, vz) or (vx, vy, vz, yaw_rate); pad with zeros."""
     arr = np.atleast_1d(np.asarray(v, dtype=float))
     if arr.ndim != 1 or not 1 <= arr.size <= 4:
-        raise ValueError(f"{name} must have 1 to 4 components [x, y, z, yaw], got {v!r}")
+        raise BadInput(f"{name} must have 1 to 4 components [x, y, z, yaw], got {v!r}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {v!r}")
+        raise BadInput(f"{name} must be finite, got {v!r}")
     return np.concatenate([arr, np.zeros(4 - arr.size)])
 
 
 def _check_duration(duration: float, name: str) -> float:
     duration = float(duration)
     if not math.isfinite(duration) or duration <= 0:
-        raise ValueError(f"{name}: duration must be a positive number of seconds, got {duration!r}")
+        raise BadInput(f"{name}: duration must be a positive number of seconds, got {duration!r}")
     if duration > MAX_DURATION:
-        raise ValueError(f"{name}: duration {duration:g} s is longer than the {MAX_DURATION:g} s a profile may last")
+        raise BadInput(f"{name}: duration {duration:g} s is longer than the {MAX_DURATION:g} s a profile may last")
     return duration
 
 
@@ -49,7 +51,7 @@ def _finite(name: str, **values: float) -> None:
         except (TypeError, ValueError):
             ok = False
         if not ok:
-            raise ValueError(f"{name}: {key} must be a finite number, got {value!r}")
+            raise BadInput(f"{name}: {key} must be a finite number, got {value!r}")
 
 
 def _crossings(c0: float, c1: float, c2: float, duration: float) -> list[float]:
@@ -248,9 +250,9 @@ class Profile:
     def __init__(self, segments: Sequence[Segment], _ends: np.ndarray | None = None,
                  _durations: np.ndarray | None = None):
         if not segments:
-            raise ValueError("a profile needs at least one segment")
+            raise BadInput("a profile needs at least one segment")
         if len(segments) > MAX_SEGMENTS:
-            raise ValueError(f"a profile may have at most {MAX_SEGMENTS} segments, this one has {len(segments)}")
+            raise BadInput(f"a profile may have at most {MAX_SEGMENTS} segments, this one has {len(segments)}")
         self.segments: tuple[Segment, ...] = tuple(segments)
         # each segment's displacement over its whole length (given when joining checked profiles)
         self._ends = np.array([_checked_end(s) for s in self.segments]) if _ends is None else _ends
@@ -258,7 +260,7 @@ class Profile:
         self._durations = durations
         self._starts = np.concatenate([[0.0], np.cumsum(durations)])
         if self._starts[-1] > MAX_DURATION:
-            raise ValueError(f"the profile lasts {self._starts[-1]:g} s, longer than the {MAX_DURATION:g} s a "
+            raise BadInput(f"the profile lasts {self._starts[-1]:g} s, longer than the {MAX_DURATION:g} s a "
                              "profile may last")
         self._offsets = np.concatenate([np.zeros((1, 4)), np.cumsum(self._ends, axis=0)])
 
@@ -269,15 +271,15 @@ class Profile:
     def __add__(self, other: "Profile | Segment") -> "Profile":
         other = other if isinstance(other, Profile) else Profile([other])
         if len(self.segments) + len(other.segments) > MAX_SEGMENTS:
-            raise ValueError(f"a profile may have at most {MAX_SEGMENTS} segments")
+            raise BadInput(f"a profile may have at most {MAX_SEGMENTS} segments")
         return Profile(self.segments + other.segments, np.concatenate([self._ends, other._ends]),
                        np.concatenate([self._durations, other._durations]))
 
     def __mul__(self, n: int) -> "Profile":
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-            raise ValueError(f"a profile can be repeated a positive whole number of times, not {n!r}")
+            raise BadInput(f"a profile can be repeated a positive whole number of times, not {n!r}")
         if n * len(self.segments) > MAX_SEGMENTS or n * self.duration > MAX_DURATION:
-            raise ValueError(f"repeating {n} times gives {n * len(self.segments)} segments over "
+            raise BadInput(f"repeating {n} times gives {n * len(self.segments)} segments over "
                              f"{n * self.duration:g} s; a profile may have at most {MAX_SEGMENTS} segments "
                              f"and last {MAX_DURATION:g} s")
         return Profile(self.segments * n, np.tile(self._ends, (n, 1)), np.tile(self._durations, n))
@@ -380,13 +382,13 @@ class Profile:
 def _checked_end(segment: Segment) -> np.ndarray:
     """A segment's displacement over its length, after checking it is a finite, bounded segment."""
     if not isinstance(segment, Segment):
-        raise ValueError(f"a profile is made of segments, not {type(segment).__name__}")
+        raise BadInput(f"a profile is made of segments, not {type(segment).__name__}")
     name = getattr(segment, "name", type(segment).__name__)
     _check_duration(segment.duration, name)
     ends = np.array([0.0, segment.duration])
     values = np.concatenate([segment.displacement(ends), segment.velocity(ends)])
     if not np.all(np.isfinite(values)):
-        raise ValueError(f"{name}: position or velocity is not finite (a NaN or infinite parameter?)")
+        raise BadInput(f"{name}: position or velocity is not finite (a NaN or infinite parameter?)")
     return values[1]
 
 
@@ -429,14 +431,14 @@ def ramp(v_from: Sequence[float], v_to: Sequence[float], *, accel: float | None 
     """Change velocity linearly, given either the acceleration magnitude (m/s^2) or the duration."""
     a, b = _vec4(v_from, "v_from"), _vec4(v_to, "v_to")
     if (accel is None) == (duration is None):
-        raise ValueError(f"{name}: give exactly one of accel= or duration=")
+        raise BadInput(f"{name}: give exactly one of accel= or duration=")
     if accel is not None:
         _finite(name, accel=accel)
         if not accel > 0:
-            raise ValueError(f"{name}: accel must be positive, got {accel!r}")
+            raise BadInput(f"{name}: accel must be positive, got {accel!r}")
         duration = float(np.max(np.abs(b - a))) / accel
         if duration == 0:
-            raise ValueError(f"{name}: v_from equals v_to; use constant() or dwell()")
+            raise BadInput(f"{name}: v_from equals v_to; use constant() or dwell()")
     return Ramp(a, b, _check_duration(duration, name), name)
 
 
@@ -461,14 +463,14 @@ def circle(radius: float, omega: float, *, revolutions: float | None = None, dur
     _finite(name, radius=radius, omega=omega, phase=phase, spin_up=spin_up, spin_down=spin_down,
             **({} if revolutions is None else {"revolutions": revolutions}))
     if not radius > 0 or not omega > 0:
-        raise ValueError(f"{name}: radius and omega must be positive, got radius={radius!r}, omega={omega!r}")
+        raise BadInput(f"{name}: radius and omega must be positive, got radius={radius!r}, omega={omega!r}")
     d = {"ccw": 1, "cw": -1, 1: 1, -1: -1}.get(direction)
     if d is None:
-        raise ValueError(f"{name}: direction must be 'ccw' or 'cw', got {direction!r}")
+        raise BadInput(f"{name}: direction must be 'ccw' or 'cw', got {direction!r}")
     if (revolutions is None) == (duration is None):
-        raise ValueError(f"{name}: give exactly one of revolutions= or duration=")
+        raise BadInput(f"{name}: give exactly one of revolutions= or duration=")
     if spin_up < 0 or spin_down < 0:
-        raise ValueError(f"{name}: spin_up and spin_down must be >= 0, got {spin_up!r}, {spin_down!r}")
+        raise BadInput(f"{name}: spin_up and spin_down must be >= 0, got {spin_up!r}, {spin_down!r}")
     if revolutions is not None:
         duration = 2 * math.pi * revolutions / omega
     duration = _check_duration(duration, name)
@@ -488,9 +490,9 @@ def sine(amplitude: Sequence[float], frequency: float, *, cycles: float | None =
     """Sinusoidal velocity of peak `amplitude` [m/s per axis] at `frequency` Hz."""
     _finite(name, frequency=frequency, phase=phase, **({} if cycles is None else {"cycles": cycles}))
     if not frequency > 0:
-        raise ValueError(f"{name}: frequency must be positive, got {frequency!r}")
+        raise BadInput(f"{name}: frequency must be positive, got {frequency!r}")
     if (cycles is None) == (duration is None):
-        raise ValueError(f"{name}: give exactly one of cycles= or duration=")
+        raise BadInput(f"{name}: give exactly one of cycles= or duration=")
     if cycles is not None:
         duration = cycles / frequency
     return Sine(_vec4(amplitude, "amplitude"), float(frequency), _check_duration(duration, name), float(phase), name)

@@ -15,6 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ground.errors import BadInput
 from rig.core.calibration import Calibration
 from rig.core.pinhole import WORKING_DISTANCE
 from rig.run.profiles import Profile, Segment
@@ -22,7 +23,7 @@ from rig.run.bounds import check_bounds
 from rig.run.script import ScriptExit, run_script
 
 
-class ProtocolError(ValueError):
+class ProtocolError(BadInput):
     """A protocol file or field is invalid; the message names which and why."""
 
 

@@ -20,10 +20,11 @@ from typing import Callable
 
 import numpy as np
 
-import rig
+from ground.errors import BadInput, RigError
 from drivers.interfaces import Camera, CameraError, Clock, Stage
 from drivers.trigger import TriggerSchedule
 from rig.core.calibration import Calibration
+from rig.core.version import VERSION
 from rig.core.pinhole import pinhole_view
 from rig.core.estimator_config import EstimatorConfig, build_estimator, build_extractor
 from rig.core.expected import expected_params
@@ -45,7 +46,7 @@ LOOK_FRAMES = 10  # frames a look at the camera gives its tracker to lock (auto:
 AT_START_PX = 0.5  # the stage stands at the start pose when it would move the view by less than this
 
 
-class NothingToTrack(ValueError):
+class NothingToTrack(BadInput):
     """At the start pose the run's tracker finds nothing to track: the view, the scene or the
     features are wrong, found before the trajectory starts."""
 
@@ -59,7 +60,7 @@ def frames_before_motion(camera: Camera) -> bool:
     return not str(getattr(getattr(camera, "settings", None), "trigger", "off")).startswith("line")
 
 
-class Interrupted(Exception):
+class Interrupted(RigError):
     """Ctrl-C or SIGTERM during a run; args[0] names the signal."""
 
     @property
@@ -148,7 +149,7 @@ def software_metadata() -> dict:
                                   cwd=Path(__file__).resolve().parent).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         revision = ""
-    return {"version": rig.__version__, "git_revision": revision or "unknown",
+    return {"version": VERSION, "git_revision": revision or "unknown",
             "python": sys.version.split()[0], "platform": platform.platform()}
 
 

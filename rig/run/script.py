@@ -11,10 +11,12 @@ import signal
 import threading
 from typing import Any
 
+from ground.errors import RigError
+
 SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT") if hasattr(signal, name))
 
 
-class ScriptExit(Exception):
+class ScriptExit(RigError):
     """The script tried to end the process (sys.exit, exit(), KeyboardInterrupt of its own)."""
 
 

@@ -22,6 +22,8 @@ import threading
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Mapping
 
+from ground.errors import RigError
+
 if TYPE_CHECKING:
     from simulators.ur_sim.ports import RtdeHost
 
@@ -45,7 +47,7 @@ MAX_OUTPUT_FIELDS = 1024  # variables over all of a connection's output recipes
 MAX_INPUT_RECIPES = 255  # recipe ids are one byte
 
 
-class Malformed(ValueError):
+class Malformed(RigError):
     """A packet that cannot be what its type says: the connection is closed after one log line."""
 
 

@@ -36,7 +36,7 @@ def bench(tmp_path, monkeypatch):
     (tmp_path / "bench_stage_driver.py").write_text(THROWAWAY)
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setitem(registry.STAGES, "bench",
-                        registry.Driver("bench_stage_driver", "BenchStage", "bench:NAME[?noise=M]", simulated=True))
+                        registry.Entry("bench_stage_driver", "BenchStage", "bench:NAME[?noise=M]", {"simulated": True}))
 
 
 def test_a_new_stage_driver_is_one_module_and_one_row(bench):
@@ -109,7 +109,7 @@ def test_sim_camera_from_its_spec_images_the_stage():
 
 
 def test_help_lists_every_row_and_simulation_is_per_row():
-    assert all(row.usage in stage_help() for row in registry.STAGES.values())
-    assert all(row.usage in camera_help() for row in registry.CAMERAS.values())
+    assert all(row.help in stage_help() for row in registry.STAGES.values())
+    assert all(row.help in camera_help() for row in registry.CAMERAS.values())
     assert is_simulated("sim:ur") and is_simulated("sim?drop=0.1")
     assert not any(is_simulated(s) for s in ("pi:/dev/ttyUSB0", "ur:1.2.3.4", "opencv:0", "pylon", "warp"))

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from estimator import registry
+from ground.registry import Entry
 from estimator.base import BaseEstimator
 from estimator.fdls import FiniteDifference
 
@@ -32,7 +33,7 @@ def half(monkeypatch):
     module = types.ModuleType("throwaway_estimator")
     module.HalfDifference = HalfDifference
     monkeypatch.setitem(sys.modules, "throwaway_estimator", module)
-    monkeypatch.setitem(registry.ESTIMATORS, "half", ("throwaway_estimator", "HalfDifference", ("half",)))
+    monkeypatch.setitem(registry.ESTIMATORS, "half", Entry("throwaway_estimator", "HalfDifference", extra={"lineup": ("half",)}))
     return "half"
 
 

@@ -1,9 +1,12 @@
 """The import rules of the house, as data: which packages a package may import.
 
-Layers, top to bottom: rig.cli; the pipelines rig.run and rig.offline; the live view rig.live
-they feed; rig.report; rig.log and rig.core; then drivers and estimator at the ground (simulators: development tools beside them).
-A module may import its own package and anything below it, never above or sideways between the
-pipelines; only rig.cli imports rig.cli."""
+Layers, top to bottom: the facades protocol scripts import (`rig`, `rig.profiles`, `rig.protocol`,
+`rig.units`: the top package, importable by protocol scripts and tests only); rig.cli and rig.api;
+the pipelines rig.run and rig.offline; the live view rig.live they feed; rig.report; rig.log; rig.core;
+then drivers and estimator (simulators: development tools beside them); `ground` (the one error
+tree and the one registry row) at the very bottom. A module may import its own package and anything below it, never above
+or sideways between the pipelines; only rig.cli imports rig.cli. Every import counts, the
+function-level ones and `from rig import NAME` too."""
 from __future__ import annotations
 
 import ast
@@ -11,30 +14,35 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# package -> the packages it may import besides itself (the stdlib and third parties always)
+GROUND = {"ground"}  # the error tree and the registry row: every package may import it
+# package -> the packages it may import besides itself and GROUND (the stdlib and third parties always)
 ALLOWED: dict[str, set[str]] = {
-    "rig.cli": {"rig", "rig.api", "rig.run", "rig.offline", "rig.live", "rig.report", "rig.log", "rig.core", "drivers",
+    "rig": {"rig.run", "rig.core", "rig.api"},  # the facades protocol scripts import; the lazy API
+    "rig.cli": {"rig.api", "rig.run", "rig.offline", "rig.live", "rig.report", "rig.log", "rig.core", "drivers",
                 "estimator", "simulators"},
-    "rig.api": {"rig", "rig.run", "rig.offline", "rig.live", "rig.report", "rig.log", "rig.core", "drivers",
+    "rig.api": {"rig.run", "rig.offline", "rig.live", "rig.report", "rig.log", "rig.core", "drivers",
                 "estimator"},  # the Python API, beside the CLI: library calls without argparse
-    "rig.run": {"rig", "rig.live", "rig.report", "rig.log", "rig.core", "drivers", "estimator"},
-    "rig.offline": {"rig", "rig.live", "rig.report", "rig.log", "rig.core", "drivers", "estimator"},
-    "rig.live": {"rig", "rig.report", "rig.log", "rig.core", "drivers", "estimator"},
-    "rig.report": {"rig", "rig.core"},
-    "rig.log": {"rig", "rig.core", "drivers"},
-    "rig.core": {"rig", "drivers", "estimator"},
-    "rig": {"rig", "rig.run", "rig.core", "rig.api"},  # the facades protocol scripts import; the lazy API
-    "drivers": {"drivers"},
-    "estimator": {"estimator"},
-    "simulators": {"simulators"},
+    "rig.run": {"rig.live", "rig.report", "rig.log", "rig.core", "drivers", "estimator"},
+    "rig.offline": {"rig.live", "rig.report", "rig.log", "rig.core", "drivers", "estimator"},
+    "rig.live": {"rig.report", "rig.log", "rig.core", "drivers", "estimator"},
+    "rig.report": {"rig.core"},
+    "rig.log": {"rig.core", "drivers"},
+    "rig.core": {"drivers", "estimator"},
+    "drivers": set(),
+    "estimator": set(),
+    "simulators": set(),
+    "ground": set(),
+    "protocols": {"rig"},  # protocol scripts: the facades only
 }
-FIRST_PARTY = ("rig", "drivers", "estimator", "simulators")
+FIRST_PARTY = ("ground", "rig", "drivers", "estimator", "simulators", "protocols")
+RIG_PACKAGES = {"cli", "api", "run", "offline", "live", "report", "log", "core"}
 
 
 def package_of(module: str) -> str:
-    """The layer a dotted module name belongs to: rig.<sub> for rig's packages, else the top name."""
+    """The layer a dotted module name belongs to: rig.<sub> for rig's packages, `rig` for the top
+    package and its facade modules (rig.profiles, rig.protocol, rig.units, rig.open...), else the top name."""
     parts = module.split(".")
-    if parts[0] == "rig" and len(parts) > 1 and parts[1] in {"cli", "api", "run", "offline", "live", "report", "log", "core"}:
+    if parts[0] == "rig" and len(parts) > 1 and parts[1] in RIG_PACKAGES:
         return ".".join(parts[:2])
     return parts[0]
 
@@ -45,10 +53,11 @@ def module_name(path: Path) -> str:
     return ".".join(parts)
 
 
-def imports_of(path: Path) -> list[tuple[int, str]]:
-    """(line, imported module) of every first-party import, at any depth (function-level ones too)."""
+def imports_of(path: Path, source: str | None = None) -> list[tuple[int, str]]:
+    """(line, imported module) of every first-party import, at any depth (function-level ones too).
+    `source`: the module's text, when it is not (yet) the file's."""
     found = []
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    for node in ast.walk(ast.parse(path.read_text() if source is None else source, str(path))):
         if isinstance(node, ast.Import):
             found += [(node.lineno, a.name) for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -57,15 +66,22 @@ def imports_of(path: Path) -> list[tuple[int, str]]:
     return [(line, m) for line, m in found if m.split(".")[0] in FIRST_PARTY]
 
 
-def violations(paths: list[Path] | None = None) -> list[str]:
-    """One line per import that breaks ALLOWED."""
+def modules() -> list[Path]:
+    """Every first-party module the rules cover."""
+    return [p for top in FIRST_PARTY for p in (ROOT / top).rglob("*.py")]
+
+
+def violations(paths: list[Path] | None = None, sources: dict[Path, str] | None = None) -> list[str]:
+    """One line per import that breaks ALLOWED. `sources`: synthetic module texts by path (a test's
+    probe, nothing written to the tree)."""
+    sources = sources or {}
     if paths is None:
-        paths = [p for top in FIRST_PARTY for p in (ROOT / top).rglob("*.py")]
+        paths = modules() if not sources else list(sources)
     out = []
     for path in paths:
         own = package_of(module_name(path))
-        for line, imported in imports_of(path):
+        for line, imported in imports_of(path, sources.get(path)):
             target = package_of(imported)
-            if target != own and target not in ALLOWED[own]:
+            if target != own and target not in ALLOWED[own] | GROUND:
                 out.append(f"{path.relative_to(ROOT)}:{line}: {own} imports {imported} ({target} is not below it)")
     return out
