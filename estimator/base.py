@@ -12,20 +12,14 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ground.errors import SettingError, UnknownSetting
+from estimator.flags import NO_FEATURES, TOO_FEW_POINTS
 from estimator.models import MotionModel, get_model
-
-WARMING_UP = "warming_up"  # not yet informed by enough data (first frame, reaching, filters settling)
-ILL_CONDITIONED = "ill_conditioned"  # point geometry makes the solve unreliable: value held
-SLIDING_LOST = "sliding_lost"  # observer error far beyond its sliding band: gain too low, value suspect
-NO_FEATURES = "no_features"  # no points (None, empty or NaN rows) this frame: value held
-TOO_FEW_POINTS = "too_few_points"  # fewer points than the model needs: value held
-FLAGS = (WARMING_UP, ILL_CONDITIONED, SLIDING_LOST, NO_FEATURES, TOO_FEW_POINTS)
+from ground.errors import SettingError, UnknownSetting
 
 
 @dataclass(frozen=True)
 class Estimate:
-    """Motion parameters at frame time t (s); flags from FLAGS; seq is the frame's sequence number."""
+    """Motion parameters at frame time t (s); flags from estimator.flags; seq is the frame's sequence number."""
 
     t: float
     params: dict[str, float]

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimator.base import ILL_CONDITIONED, WARMING_UP, BaseEstimator, require
+from estimator.base import BaseEstimator, require
+from estimator.flags import ILL_CONDITIONED, WARMING_UP
 from estimator.models import DEFAULT_COND_MAX, solve
 
 

@@ -28,7 +28,8 @@ from __future__ import annotations
 import numpy as np
 
 from estimator import kernels
-from estimator.base import ILL_CONDITIONED, SLIDING_LOST, WARMING_UP, BaseEstimator, require
+from estimator.base import BaseEstimator, require
+from estimator.flags import ILL_CONDITIONED, SLIDING_LOST, WARMING_UP
 from estimator.models import DEFAULT_COND_MAX
 
 COMMON = {

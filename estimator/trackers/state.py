@@ -7,19 +7,19 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+from estimator import flags
 from ground.errors import BadInput
 
 LOCKED = "locked"  # every point tracked, as in the frame before
 REACQUIRED = "reacquired"  # every point tracked again after a loss (a new lock: points may jump)
 LOST = "lost"  # no point this frame (not found yet, or lost)
-TOO_FEW_POINTS = "too_few_points"  # some points, or fewer candidates than the tracker needs
+TOO_FEW_POINTS = flags.TOO_FEW_POINTS  # some points, or fewer candidates than the tracker needs
 STATUSES = (LOCKED, REACQUIRED, LOST, TOO_FEW_POINTS)
 
 # estimator flags for the frames whose points are not a clean continuation
-TRACKING_LOST = "tracking_lost"
-TRACKING_REACQUIRED = "tracking_reacquired"
+TRACKING_LOST, TRACKING_REACQUIRED = flags.TRACKING_LOST, flags.TRACKING_REACQUIRED
 _FLAGS = {LOCKED: (), REACQUIRED: (TRACKING_REACQUIRED,), LOST: (TRACKING_LOST,),
-          TOO_FEW_POINTS: (TRACKING_LOST, "too_few_points")}
+          TOO_FEW_POINTS: (TRACKING_LOST, flags.TOO_FEW_POINTS)}
 
 
 class UnsupportedModel(BadInput):

@@ -16,10 +16,8 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from drivers.frame_timing import find_stalls
-
-NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST = "no_features", "too_few_points", "tracking_lost"
-SLIDING_LOST, ILL_CONDITIONED = "sliding_lost", "ill_conditioned"
+from drivers.frame_timing import STALL_FACTOR, find_stalls
+from estimator.flags import ILL_CONDITIONED, NO_FEATURES, SLIDING_LOST, TOO_FEW_POINTS, TRACKING_LOST
 LOCK_FLAGS = (NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST)
 """Estimator (and tracker) flags of a frame without lock: too few of the marks were found."""
 FLAGS = (*LOCK_FLAGS, SLIDING_LOST, ILL_CONDITIONED)
@@ -31,7 +29,7 @@ class VerdictSettings:
     """The thresholds, each a named setting. Percentages are of the frames they name."""
 
     max_dropped_pct: float = 1.0  # frames missing from the counter, % of the frames it numbered
-    stall_factor: float = 1.5  # a frame interval over this many nominal intervals is a stall
+    stall_factor: float = STALL_FACTOR  # a frame interval over this many nominal intervals is a stall
     max_stall_pct: float = 1.0  # stalls the counter does not show (no number missing), % of the frames
     max_gap_s: float = 0.2  # any one frame interval longer than this (s), numbers missing or not
     max_lost_pct: float = 2.0  # moving frames without lock (no_features, too_few_points, tracking_lost)

@@ -30,7 +30,8 @@ from rig.core.settings_check import check_config
 from rig.core.tracking import chosen, for_new_run, merged_flags, tracker_name, with_tracker
 from estimator.trackers.registry import list_settings as tracker_settings
 from rig.offline.speeds import robust_speed
-from estimator.trackers.state import TRACKING_LOST, UnsupportedModel
+from estimator.flags import TRACKING_LOST
+from estimator.trackers.state import UnsupportedModel
 from rig.log.reader import LogReader
 from rig.offline.verdict import analysis_verdict, read_outcome
 from rig.core.series import MotionSeries

@@ -29,7 +29,8 @@ from rig.core.pinhole import pinhole_view
 from rig.core.estimator_config import EstimatorConfig, build_estimator, build_extractor
 from rig.core.expected import expected_params
 from rig.core.tracking import chosen, merged_flags
-from estimator.trackers.state import LOCKED, REACQUIRED, TRACKING_LOST, TrackState
+from estimator.flags import TRACKING_LOST
+from estimator.trackers.state import LOCKED, REACQUIRED, TrackState
 from rig.core.verdict import flag_bits, flags_of_bits
 from rig.log import outcome as outcomes
 from rig.log.outcome import Outcome

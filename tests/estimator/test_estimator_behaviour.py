@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 from est_synth import rmse, trajectory
 
-from estimator.base import FLAGS, Estimator
+from estimator.base import Estimator
+from estimator.flags import ESTIMATOR_FLAGS as FLAGS
 from estimator.models import get_model
 from estimator.registry import ESTIMATORS, list_settings, make_estimator, run_batch
 
