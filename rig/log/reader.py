@@ -259,9 +259,8 @@ class LogReader:
                     values.pop(key, None)
                 self._log.note(("metadata", record.name, str(key)), (
                     f"metadata {name!r}: value of {printable(key)!r} unreadable ({one_line(error)}): skipped"))
-        described = topics.METADATA.get(record.name, {}).get("properties", {})
         for key in list(values):
-            wrong = shape.problem(described[key], values[key], key) if key in described else None
+            wrong = topics.field_problem(record.name, key, values[key])
             if wrong:
                 del values[key]
                 self._log.note(("metadata", record.name, key),

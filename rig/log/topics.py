@@ -23,6 +23,8 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap_protobuf.schema import build_file_descriptor_set
 
+from rig.log import shape
+
 
 @dataclass(frozen=True)
 class Topic:
@@ -165,14 +167,20 @@ JSON_TOPICS = (STAGE_COMMAND, STAGE_ACTUAL, FEATURES, ESTIMATE, EXPECTED)
 JSON_BY_NAME = {topic.name: topic for topic in JSON_TOPICS}
 
 
-def _record(**properties: dict) -> dict:
-    return {"type": "object", "properties": properties}
+def _record(other: dict | None = None, **properties: dict) -> dict:
+    """A record's schema: its fields; `other` the shape of any field not listed (None: no other
+    field belongs to it)."""
+    return {"type": "object", "properties": properties, "additionalProperties": other if other else False}
 
 
 _STRING = {"type": "string"}
 _FINITE = {"type": "number"}
 _PAIR = {"type": "array", "items": _FINITE, "minItems": 2, "maxItems": 2}
 _ANY_OBJECT = {"type": "object"}
+_INTEGER = {"type": "integer"}
+_COUNT = {"type": "integer", "minimum": 0}
+_BOOLEAN = {"type": "boolean"}
+_ANY = {"type": ["string", "number", "integer", "boolean", "array", "object", "null"]}
 
 METADATA = {
     "clock": _record(time_offset=_FINITE, time_offset_ns={"type": "integer"}, clock=_STRING,
@@ -190,14 +198,37 @@ METADATA = {
                            principal_point=_PAIR, units=_STRING),
     "capture": _record(width={"type": "integer", "minimum": 1}, height={"type": "integer", "minimum": 1},
                        fps=_FINITE, markers_m={"type": "array", "items": _PAIR}, working_distance_m=_FINITE),
+    # written twice by a run: at the start, and with features_chosen once `auto` has chosen
     "estimator": _record(name=_STRING, model=_STRING, settings=_ANY_OBJECT, features=_ANY_OBJECT,
-                         effective=_ANY_OBJECT, features_chosen=_ANY_OBJECT),
+                         effective=_ANY_OBJECT, features_chosen=_ANY_OBJECT, source_log=_STRING),
     "hardware": _record(stage=_ANY_OBJECT, camera=_ANY_OBJECT, clock=_STRING),
     "run": _record(profile_start_s=_FINITE, lead_s=_FINITE, tail_s=_FINITE),
+    "params": _record(other=_ANY),  # the protocol's parameter values, by the names it declares
+    "user": _record(other=_STRING),  # --md KEY=VALUE
+    "campaign": _record(id=_STRING, index=_COUNT, run=_COUNT, runs=_COUNT, repeat=_COUNT,
+                        varied={"type": "array", "items": _STRING}, manifest=_STRING),
+    "capture_path": _record(decoupled=_BOOLEAN, buffer_frames=_COUNT, frames=_COUNT, camera_dropped=_COUNT,
+                            dropped=_COUNT, stalls=_COUNT, stalls_without_missing=_COUNT, longest_stall_s=_FINITE,
+                            longest_interval_s=_FINITE, max_buffered=_COUNT, write_waits=_COUNT, after_end=_COUNT),
     "outcome": _record(status=_STRING, reason=_STRING, signal=_STRING, t_s=_FINITE,
                        profile_t_s=_FINITE, frames={"type": "integer"}, dropped={"type": "integer"}),
     "verdict": _record(trustworthy={"type": "boolean"}, reasons={"type": "array", "items": _ANY_OBJECT},
-                       stats=_ANY_OBJECT),
+                       stats=_ANY_OBJECT, source_log=_STRING),
 }
-"""The metadata records of a run: name -> the shape of each of its keys' values (after the
-JSON-encoded ones are decoded)."""
+"""The metadata records of a run: name -> the shape of each of its fields' values (after the
+JSON-encoded ones are decoded). The one merge rule: a record written more than once (`clock` at
+open and with the run's clock; `estimator` at the start and when `auto` has chosen; a re-analysis's
+`verdict`) is read as one, field by field in file order, the later value winning."""
+
+
+def field_problem(record: str, key: str, value: Any) -> str | None:
+    """What is wrong with one field of a rig metadata record (its shape, or a field the record does
+    not have); None when it fits, or when `record` is not one of rig's (a foreign log's own)."""
+    schema = METADATA.get(record)
+    if schema is None:
+        return None
+    described, other = schema["properties"].get(key), schema["additionalProperties"]
+    if described is None and not other:
+        return f"{key!r} is not a field of the {record!r} record"
+    return shape.problem(described or other, value, key)
+

@@ -53,6 +53,7 @@ from rig.core.calibration import CORNER_ORIGIN
 from rig.core.jsonable import dumps, json_bytes
 from rig.core.pinhole import PinholeView, quaternion
 from rig.log import topics
+from rig.log.text import strict_json
 from rig.log.topics import JSON_KEYS, Topic
 
 ZSTD_LEVEL = 1
@@ -158,7 +159,9 @@ class Recorder:
     # -- records outside the message stream --------------------------------------------------
 
     def metadata(self, name: str, values: dict) -> None:
-        """A metadata record; values that are not str are stored JSON-encoded (read back decoded)."""
+        """A metadata record; values that are not str are stored JSON-encoded (read back decoded).
+        One of rig's records (topics.METADATA) is checked field by field as it will read back: a
+        field it does not have, or of the wrong shape, is a ValueError (a bug of the write site)."""
         record: dict[str, str] = {}
         encoded: list[str] = []
         for key, value in values.items():
@@ -168,6 +171,9 @@ class Recorder:
             else:
                 record[key] = dumps(value)
                 encoded.append(key)
+            wrong = topics.field_problem(name, key, value if isinstance(value, str) else strict_json(record[key]))
+            if wrong:
+                raise ValueError(f"metadata {name!r}: {wrong}")
         if JSON_KEYS in record:
             raise ValueError(f"metadata key {JSON_KEYS!r} is reserved")
         if encoded:
