@@ -225,13 +225,14 @@ def test_one_malformed_metadata_value_costs_that_value(tmp_path, record):
 @pytest.mark.parametrize("encoded", ["{bad", '"x"', '[1, [2], "missing"]'])
 def test_a_damaged_list_of_json_values_costs_only_the_values(tmp_path, encoded):
     log = mb.Log()
-    log.add(mb.metadata("capture", {"width": "64", "height": "48", "note": "kept", topics.JSON_KEYS: encoded}))
+    log.add(mb.metadata("protocol", {"duration_s": "64", "transient_s": "48", "name": "kept",
+                                     topics.JSON_KEYS: encoded}))
     log.add(frame_chunk())
     path = tmp_path / "json_keys.mcap"
     path.write_bytes(log.finish())
     with LogReader(path) as reader:
         meta = reader.metadata()
-        assert meta["capture"]["note"] == "kept"
-        assert "width" not in meta["capture"]  # left as text, so not the integer it must be
+        assert meta["protocol"]["name"] == "kept"
+        assert "duration_s" not in meta["protocol"]  # left as text, so not the number it must be
         assert reader.losses
         assert len(list(reader.frames())) == 1
