@@ -43,7 +43,7 @@ def _compile(schema: dict) -> Check:
     items = _compile(schema["items"]) if isinstance(schema.get("items"), dict) else None
     low_n, high_n = schema.get("minItems", 0), schema.get("maxItems")
     low, high = schema.get("minimum"), schema.get("maximum")
-    numbers_only = isinstance(schema.get("items"), dict) and _plain_numbers(schema["items"])
+    numbers_only = _plain_numbers(schema["items"]) if isinstance(schema.get("items"), dict) else None
 
     def check(value: Any, where: str) -> str | None:
         if fits is not None and not any(fit(value) for fit in fits):

@@ -183,7 +183,8 @@ _BOOLEAN = {"type": "boolean"}
 _ANY = {"type": ["string", "number", "integer", "boolean", "array", "object", "null"]}
 
 METADATA = {
-    "clock": _record(time_offset=_FINITE, time_offset_ns={"type": "integer"}, clock=_STRING,
+    # Recorder.record_clock(**details): the caller's details are fields too
+    "clock": _record(other=_ANY, time_offset=_FINITE, time_offset_ns={"type": "integer"}, clock=_STRING,
                      virtual={"type": "boolean"}, origin_s=_FINITE, wall_at_origin=_FINITE, mapping=_STRING,
                      epoch=_STRING),
     "rig": _record(version=_STRING, git_revision=_STRING, python=_STRING, platform=_STRING),

@@ -134,6 +134,9 @@ class Result:
 def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
     meta = reader.metadata()
     logged = meta.get("estimator")
+    missing = [key for key in ("name", "model") if key not in logged] if logged else []
+    if missing:  # dropped by the reader as damaged, or never written
+        raise AnalysisError(f"{reader.path}: its estimator record has no {' or '.join(missing)}")
     config = EstimatorConfig.from_dict(logged) if logged else EstimatorConfig("smo", "translation",
                                                                               rig_defaults("smo"), for_new_run({}))
     logged_model = config.model if logged else None

@@ -20,9 +20,9 @@ def test_the_records_a_run_writes_are_all_defined():
 
 @pytest.mark.parametrize("name, values, wrong", [
     ("capture", {"width": 640, "colour": "red"}, "'colour' is not a field of the 'capture' record"),
-    ("capture", {"width": "640"}, "width is string, not integer"),
+    ("capture", {"width": "640"}, "width is a string, not integer"),
     ("campaign", {"id": "c1", "index": -1}, "index -1 is out of range"),
-    ("user", {"operator": 3}, "operator is integer, not string"),
+    ("user", {"operator": 3}, "operator is a number, not string"),
 ])
 def test_the_recorder_refuses_a_field_the_record_does_not_have(tmp_path, name, values, wrong):
     with Recorder(tmp_path / "a.mcap") as rec:
@@ -62,6 +62,6 @@ def test_the_reader_reports_an_unknown_or_ill_typed_field_and_keeps_the_rest(tmp
         meta = reader.metadata()
         losses = " | ".join(reader.losses)
     assert meta["capture"] == {"width": 640}
-    assert "'colour' is not a field of the 'capture' record" in losses and "height is string, not integer" in losses
+    assert "'colour' is not a field of the 'capture' record" in losses and "height is a string, not integer" in losses
     assert meta["estimator"] == {"name": "smo", "features_chosen": {"tracker": "marks"}}  # the one merge rule
     assert meta["vendor"] == {"colour": "red"}
