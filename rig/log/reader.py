@@ -56,6 +56,7 @@ class LogReader:
         self.frame_time_source: str | None = None
         self._summary: dict | None = None
         self._decoders: dict[int, Callable[[bytes], Any]] = {}
+        self._image_decoders: dict[str, image_codecs.ImageDecoder] = {}  # by schema name
         self._factories = (ProtobufDecoderFactory(), Ros2DecoderFactory())
         self._log.offset_ns = self._offset_ns = self._time_offset_ns()
 
@@ -299,10 +300,12 @@ class LogReader:
                        f"{printable(channel.message_encoding)!r}; messages() reads json and protobuf topics")
 
     def _image_decoder(self, schema: Schema | None, topic: str) -> image_codecs.ImageDecoder:
-        decode = image_codecs.decoder_for(schema.name if schema else "")
+        name = schema.name if schema else ""
+        decode = self._image_decoders.get(name) or image_codecs.decoder_for(name)
         if decode is None:
             raise LogError(f"{self.path}: {printable(topic)} has a channel with schema "
                            f"{printable(schema.name) if schema else 'none'!r}, not an image schema")
+        self._image_decoders[name] = decode
         return decode
 
     def _decoder(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:

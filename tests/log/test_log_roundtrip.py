@@ -19,7 +19,7 @@ def test_every_topic_round_trips(tmp_path, make_frame):
     frames = [make_frame(0, device_t=12.5), make_frame(1), make_frame(3, device_t=12.6)]
     with Recorder(path, time_offset=OFFSET) as rec:
         rec.record_clock(VirtualClock(), note="sim")
-        rec.metadata("rig", {"version": "0.1.0", "revision": "0123456", "python": "3.11"})
+        rec.metadata("rig", {"version": "0.1.0", "git_revision": "0123456", "python": "3.11"})
         rec.metadata("calibration", {"matrix": np.array([[2e6, 0.0, 1.0], [0.0, 2e6, -1.0]]),
                                      "principal_point": (159.5, 119.5), "scale": 2e6,
                                      "valid": True, "missing": float("nan")})
@@ -40,7 +40,7 @@ def test_every_topic_round_trips(tmp_path, make_frame):
         meta = log.metadata()
         assert meta["clock"] == {"time_offset": OFFSET, "time_offset_ns": round(OFFSET * 1e9),
                                  "clock": "VirtualClock", "virtual": True, "note": "sim"}
-        assert meta["rig"] == {"version": "0.1.0", "revision": "0123456", "python": "3.11"}
+        assert meta["rig"] == {"version": "0.1.0", "git_revision": "0123456", "python": "3.11"}
         assert meta["calibration"] == {"matrix": [[2e6, 0.0, 1.0], [0.0, 2e6, -1.0]],
                                        "principal_point": [159.5, 119.5], "scale": 2e6,
                                        "valid": True, "missing": None}
