@@ -20,9 +20,9 @@ def test_every_topic_round_trips(tmp_path, make_frame):
     with Recorder(path, time_offset=OFFSET) as rec:
         rec.record_clock(VirtualClock(), note="sim")
         rec.metadata("rig", {"version": "0.1.0", "git_revision": "0123456", "python": "3.11"})
-        rec.metadata("calibration", {"matrix": np.array([[2e6, 0.0, 1.0], [0.0, 2e6, -1.0]]),
-                                     "principal_point": (159.5, 119.5), "scale": 2e6,
-                                     "valid": True, "missing": float("nan")})
+        rec.metadata("params", {"matrix": np.array([[2e6, 0.0, 1.0], [0.0, 2e6, -1.0]]),  # free fields: every
+                                "principal_point": (159.5, 119.5), "scale": 2e6,  # JSON kind round-trips
+                                "valid": True, "missing": float("nan")})
         rec.attach("protocol.py", b"PROTOCOL = 1\n", "text/x-python", 0.0)
         for frame in frames:
             rec.image(frame)
@@ -41,9 +41,8 @@ def test_every_topic_round_trips(tmp_path, make_frame):
         assert meta["clock"] == {"time_offset": OFFSET, "time_offset_ns": round(OFFSET * 1e9),
                                  "clock": "VirtualClock", "virtual": True, "note": "sim"}
         assert meta["rig"] == {"version": "0.1.0", "git_revision": "0123456", "python": "3.11"}
-        assert meta["calibration"] == {"matrix": [[2e6, 0.0, 1.0], [0.0, 2e6, -1.0]],
-                                       "principal_point": [159.5, 119.5], "scale": 2e6,
-                                       "valid": True, "missing": None}
+        assert meta["params"] == {"matrix": [[2e6, 0.0, 1.0], [0.0, 2e6, -1.0]],
+                                  "principal_point": [159.5, 119.5], "scale": 2e6, "valid": True, "missing": None}
         assert log.attachments() == [("protocol.py", "text/x-python", b"PROTOCOL = 1\n")]
 
         read = list(log.frames())
