@@ -6,8 +6,8 @@ import pytest
 from layers import ALLOWED, FIRST_PARTY, ROOT, imports_of, module_name, modules, package_of, violations
 
 # a probe module's path in each package below the facades (nothing is written there)
-PROBES = {package: ROOT / (package.replace(".", "/") if package != "protocols" else "protocols") / "_layer_probe.py"
-          for package in ALLOWED if package not in {"rig", "protocols"}}
+PROBES = {package: ROOT / package.replace(".", "/") / "_layer_probe.py" for package in ALLOWED
+          if package not in {"rig", "protocols"}}
 
 
 def test_no_module_imports_a_layer_above_its_own():
