@@ -101,9 +101,10 @@ def _run(run_or_path: Run | str | Path) -> Run:
 
 
 def _prepared(run: Run, options: AnalysisOptions, progress: Callable[[int], None] | None) -> PreparedLog:
-    if options not in run._prepared:
-        run._prepared[options] = prepare(run.path, options, progress)
-    return run._prepared[options]
+    key = options.key()
+    if key not in run._prepared:
+        run._prepared[key] = prepare(run.path, options, progress)
+    return run._prepared[key]
 
 
 def _analysis(prepared: PreparedLog, result: Result) -> Analysis:
@@ -121,13 +122,14 @@ def analyze(run_or_path: Run | str | Path, estimator: str | None = None, *, mode
 
     Parameters: run_or_path (a Run or a log path); estimator (default: the log's own); model;
     image_topic, scale (px per m), center ("X,Y" px) and markers for foreign logs; progress
-    (called with frames read); settings (estimator overrides, e.g. tau_p=0.05). With none, a rig
-    log's own estimates are repeated exactly. Returns an Analysis. Raises AnalysisError or
-    ValueError for options this log cannot take, LogError for an unreadable log."""
+    (called with frames read); settings (as `rig analyze --set`: the tracker's, e.g. template=12,
+    and the estimator's overrides, e.g. tau_p=0.05). With none, a rig log's own estimates are
+    repeated exactly. Returns an Analysis. Raises AnalysisError or ValueError for options this
+    log cannot take, LogError for an unreadable log."""
     run = _run(run_or_path)
-    options = AnalysisOptions(estimator, model, image_topic, scale, center, markers)
+    options, overrides = AnalysisOptions(estimator, model, image_topic, scale, center, markers).with_settings(settings)
     prepared = _prepared(run, options, progress)
-    return _analysis(prepared, estimate(prepared, None, settings))
+    return _analysis(prepared, estimate(prepared, None, overrides))
 
 
 @dataclass

@@ -52,7 +52,7 @@ class Run:
             self.notes: list[str] = list(reader.losses)
             """What could not be read (a damaged log), one line each; grows as tables are read."""
         self._tables: dict[str, Table] = {}
-        self._prepared: dict[Any, Any] = {}  # AnalysisOptions -> PreparedLog, for rig.analyze
+        self._prepared: dict[Any, Any] = {}  # AnalysisOptions.key() -> PreparedLog, for rig.analyze
 
     def __repr__(self) -> str:
         return f"<Run {self.path.name}: {self.protocol or 'foreign log'}, {self.summary['messages']} messages>"

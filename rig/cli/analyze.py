@@ -17,9 +17,9 @@ from rig.cli.outputs import STDOUT, Output, check_outputs
 from rig.core.assignments import parse_assignments, parse_grid, parse_lineup
 from rig.core.files import replacing
 from rig.core.jsonable import dumps
-from rig.log.reader import LogReader
 from rig.log.text import printable
 from rig.offline.analysis import AnalysisError, AnalysisOptions, PreparedLog, Result, frame_count, series_of
+from rig.offline.analysis_log import write_analysis_log
 from rig.offline.batch import BatchObserver, Variant, expand_logs, run_batch
 from rig.report.tables import (METRIC_COLUMNS, fmt, format_table, matched_lag_table, metric_cells, metrics_table,
                                summary_json, write_csv)
@@ -183,15 +183,8 @@ def analysis_options(args) -> AnalysisOptions:
 
 
 def options_and_overrides(args) -> tuple[AnalysisOptions, dict]:
-    """The reading options and the estimator's overrides: `--set` keys a tracker knows go to the
-    tracker (read once per log), the others to the estimator."""
-    from dataclasses import replace
-
-    from rig.core.tracking import split_settings
-
-    tracker, estimator = split_settings(parse_assignments(getattr(args, "set", None)))
-    options = analysis_options(args)
-    return (replace(options, feature_settings=tracker) if tracker else options), estimator
+    """The reading options and the estimator's overrides of `--set` (AnalysisOptions.with_settings)."""
+    return analysis_options(args).with_settings(parse_assignments(getattr(args, "set", None)))
 
 
 def _sweep_grid(args) -> tuple[AnalysisOptions, list[dict]]:
@@ -255,18 +248,16 @@ def cmd_analyze(args) -> int:
     live = start_live(args, name=f"rig analyze {logs[0].name}")  # a bad --live: exit 2 before any work
     try:
         (path, prepared, results), = _batch(logs, options, [(None, overrides)], args, "analyze")
-    except BaseException:
+        if isinstance(prepared, Exception):
+            raise prepared
+        result = results[0]
+        if args.out or live is not None:
+            write_analysis_log(path, prepared, result, out=args.out, overwrite=args.overwrite,
+                               image_topic=args.image_topic, live=live)
+    finally:
         if live is not None:
             live.close()
-        raise
-    if isinstance(prepared, Exception):
-        if live is not None:
-            live.close()
-        raise prepared
-    result = results[0]
     track = prepared.track
-    if args.out or live is not None:
-        _show_or_write(path, args, prepared, result, live)
     if args.csv == STDOUT:
         write_csv(sys.stdout, track.t, result.params, result.estimated, prepared.expected, result.flags)
     elif args.csv:
@@ -310,92 +301,6 @@ def write_verdict_sidecar(csv_path, log: Path, result: Result, prepared: Prepare
     with replacing(sidecar_path(csv_path), True) as tmp:  # the CSV's own companion: replaced with it
         Path(tmp).write_text(dumps({"log": str(log), "csv": str(csv_path), "estimator": result.estimator,
                                     "model": result.model, **_verdict_json(result, prepared)}) + "\n")
-
-
-class _Pace:
-    """Sleeps so that successive log times go by as they did when logged."""
-
-    def __init__(self) -> None:
-        self._start: tuple[float, float] | None = None
-
-    def __call__(self, t: float) -> None:
-        import time
-
-        if self._start is None:
-            self._start = (time.monotonic(), t)
-        wait = self._start[0] + (t - self._start[1]) - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
-
-
-def _show_or_write(path: Path, args, prepared: PreparedLog, result: Result, live) -> None:
-    """Write the re-analysed log (--out), streaming it to the live view (--live) as it is written;
-    with --live alone it goes to a scratch file that is removed afterwards."""
-    import tempfile
-
-    from rig.live.overlay import Scene
-
-    if live is not None:
-        context = prepared.context
-        if context.calibration is not None and context.markers is not None:
-            from estimator.models import get_model
-
-            live.scene = Scene(context.calibration, context.markers, get_model(result.model))
-    try:
-        if args.out:
-            with replacing(args.out, args.overwrite) as tmp:
-                _write_analysis_log(path, tmp, args, prepared, result, live)
-            return
-        with tempfile.TemporaryDirectory(prefix="rig-live-") as scratch:
-            _write_analysis_log(path, Path(scratch) / "analysis.mcap", args, prepared, result, live)
-    finally:
-        if live is not None:
-            live.close()
-
-
-def _write_analysis_log(path: Path, out: Path, args, prepared: PreparedLog, result: Result, live=None) -> None:
-    """A new MCAP with the frames, the new features and estimates, and the old metadata + new
-    settings; `live` (a LivePublisher) sees every message as it is written."""
-    from rig.core.estimator_config import EstimatorConfig
-    from rig.core.pinhole import logged_view
-    from rig.log.writer import Recorder
-
-    track, context = prepared.track, prepared.context
-    row_of = {int(f): k for k, f in enumerate(track.file_index)}
-    with LogReader(path) as reader:
-        meta = reader.metadata()
-        with Recorder(out, time_offset=float(meta.get("clock", {}).get("time_offset", 0.0))) as rec:
-            if live is not None:
-                rec.tap = live.offer
-            for name, values in meta.items():
-                if name not in ("estimator", "verdict"):  # the new analysis's own verdict below
-                    rec.metadata(name, values)
-            if result.verdict is not None:
-                rec.metadata("verdict", {**result.verdict.as_dict(), "source_log": str(path)})
-            rec.metadata("estimator", {**EstimatorConfig(result.estimator, result.model, result.settings,
-                                                         context.config.features).as_dict(),
-                                       "effective": result.settings, "source_log": str(path),
-                                       **({"features_chosen": {"tracker": track.chosen[0], "why": track.chosen[1]}}
-                                          if track.chosen else {})})
-            pace = _Pace() if live is not None else None  # a live viewer watches it at the log's own rate
-            view = logged_view(meta)  # the source's calibration as a pinhole camera, before the first frame
-            for i, frame in enumerate(reader.frames(args.image_topic)):
-                k = row_of.get(i)
-                if k is None:  # a frame dropped for a repeated stamp
-                    continue
-                if pace is not None:
-                    pace(frame.t)
-                if view is not None:
-                    rec.camera(frame.t, view, frame.image.shape[1], frame.image.shape[0])
-                    view = None
-                rec.image(frame)
-                pts = track.points[k]
-                pixels = context.calibration.to_pixels(pts) if context.calibration is not None else None
-                expected = (None if prepared.expected is None
-                            else dict(zip(result.params, map(float, prepared.expected[k]))))
-                rec.frame_results(frame.t, frame.seq, pixels, pts, result.model, result.estimator,
-                                  dict(zip(result.params, map(float, result.estimated[k]))), result.flags[k],
-                                  expected, track.states[k].as_dict() if track.states else None)
 
 
 def cmd_sweep(args) -> int:

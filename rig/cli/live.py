@@ -42,14 +42,6 @@ def start_live(args, name: str = "rig"):
     return LivePublisher(server, max_image_rate=args.live_fps)
 
 
-def run_scene(calibration, markers, model_name: str):
-    """The overlay's scene of a run: its calibration, marks and motion model."""
-    from estimator.models import get_model
-    from rig.live.overlay import Scene
-
-    return Scene(calibration, markers, get_model(model_name))
-
-
 def add_play_command(sub) -> None:
     p = sub.add_parser("play", help="replay a log to a live Foxglove WebSocket server",
                        description="Replay LOG (a rig run, or a foreign log with images) to a Foxglove "
@@ -73,7 +65,7 @@ def cmd_play(args) -> int:
     with LogReader(args.log) as reader:
         reader.summary()  # not MCAP, or unreadable: LogError (exit 2) before the server starts
         publisher = start_live(args, name=f"rig play {reader.path.name}")
-        publisher.scene = scene_of(reader)
+        publisher.use_scene(scene_of(reader))
         try:
             passes = 0
             while True:

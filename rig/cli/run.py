@@ -73,40 +73,28 @@ def cmd_run(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    from rig.core.estimator_config import EstimatorConfig, build_extractor
-    from rig.run.calibrate import grid, measure
-    from rig.run.experiment import open_rig
-    from rig.run.protocol import as_start_pose, load_protocol, marker_offsets
-
     from rig.core.files import replacing
+    from rig.run.calibration_session import calibrate_protocol
+    from rig.run.protocol import load_protocol
 
     check_outputs([Output("--out", args.out, (".json",))], [("protocol", args.protocol)], args.overwrite)
-    protocol = load_protocol(args.protocol).protocol
-    capture = protocol.capture
-    markers = marker_offsets(capture)
-    centre = as_start_pose(protocol.start)
+    loaded = load_protocol(args.protocol)
+    centre_xy = None
     if args.center:
         try:
-            x, y = (float(v) * 1e-6 for v in args.center.split(","))
+            centre_xy = tuple(float(v) * 1e-6 for v in args.center.split(","))
+            x, y = centre_xy
             if not (math.isfinite(x) and math.isfinite(y)):
                 raise ValueError
         except ValueError:
             raise BadInput(f"--center {args.center!r}: expected X,Y in um, e.g. --center 50,50") from None
-        centre[:2] = x, y
     if not (0 < args.span <= 1e6 and 1 <= args.grid <= 15):
         raise BadInput(f"--span must be in (0, 1e6] um and --grid 1..15, got {args.span}, {args.grid}")
-    poses = grid(centre, args.span * 1e-6, args.grid)
-    clock, stage, camera = open_rig(args.stage, args.camera, capture, args.realtime, args.seed)
-    principal_point = ((capture.width - 1) / 2.0, (capture.height - 1) / 2.0)
-    extractor = build_extractor(EstimatorConfig("", "", {}, dict(capture.features)), len(markers), principal_point)
-    stage.connect()
-    try:
-        result = measure(stage, camera, clock, extractor, poses, markers, principal_point)
-    finally:
-        stage.stop()
-        stage.close()
+    result, hardware = calibrate_protocol(loaded, stage=args.stage, camera=args.camera, realtime=args.realtime,
+                                          seed=args.seed, span=args.span * 1e-6, points=args.grid,
+                                          centre_xy=centre_xy)
     with replacing(args.out, args.overwrite) as tmp:
-        result.save(tmp, {"stage": stage.describe(), "camera": camera.describe()})
+        result.save(tmp, hardware)
     print(f"calibration: {result.summary()}")
     if not args.quiet:
         print(f"written to {args.out}; use it with: rig run PROTOCOL --calibration {args.out}")

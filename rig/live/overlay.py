@@ -44,6 +44,14 @@ class Scene:
     model: object | None = None
 
 
+def scene_for(calibration: Calibration, markers: np.ndarray, model) -> Scene:
+    """The overlay's scene of a run or a log: the one place a Scene is built, so a live run, a
+    re-analysis and a replay draw the same overlay. model: a name or a MotionModel."""
+    from estimator.models import get_model
+
+    return Scene(calibration, markers, get_model(model))
+
+
 def _stamp(ns: int) -> Timestamp:
     return Timestamp(seconds=ns // 1_000_000_000, nanos=ns % 1_000_000_000)
 

@@ -9,7 +9,6 @@ rig log from before /camera/calibration and /tf plays them too, made from its ca
 from __future__ import annotations
 
 import heapq
-import time
 from typing import Iterator
 
 import numpy as np
@@ -24,7 +23,8 @@ from google.protobuf.timestamp_pb2 import Timestamp
 from rig.log import topics
 from rig.core.calibration import Calibration
 from rig.core.pinhole import logged_view
-from rig.live.overlay import Scene
+from rig.live.overlay import Scene, scene_for
+from rig.live.pacing import Pace
 from rig.log.reader import LogReader
 from rig.log.writer import camera_messages
 from rig.core.jsonable import json_bytes
@@ -50,14 +50,11 @@ def scene_of(reader: LogReader) -> Scene | None:
     """The overlay's scene from a rig log's metadata; None for a log without it."""
     meta = reader.metadata()
     try:
-        from estimator.models import get_model
-
         calibration = Calibration.from_dict(meta["calibration"])
         markers = np.asarray(meta["capture"]["markers_m"], dtype=float).reshape(-1, 2)
-        model = get_model(meta["estimator"]["model"])
+        return scene_for(calibration, markers, meta["estimator"]["model"])
     except (KeyError, TypeError, ValueError):
         return None
-    return Scene(calibration, markers, model)
 
 
 def _images(reader: LogReader, topic: str | None, offset: int) -> Iterator[Item]:
@@ -108,13 +105,9 @@ def _derived_camera(reader: LogReader, offset: int) -> Iterator[Item]:
 
 def replay(reader: LogReader, publisher, speed: float, image_topic: str | None = None) -> int:
     """One pass over the log at speed x real time; returns the messages offered."""
-    start_wall, start_t, count = time.monotonic(), None, 0
+    pace, count = Pace(speed), 0
     for t, log_ns, topic, data, seq in streams(reader, image_topic):
-        if start_t is None:
-            start_t = t
-        wait = start_wall + (t - start_t) / speed - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
+        pace(t)
         publisher.offer(topic, log_ns, data, seq)
         count += 1
     return count

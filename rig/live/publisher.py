@@ -40,13 +40,14 @@ _FRAME_DONE = topics.EXPECTED.name
 
 class LivePublisher:
     """Feeds one LiveServer. scene=None passes the logged /camera/annotations through unchanged
-    (a log without calibration); with a scene they are replaced by the overlay.
+    (a log without calibration); with a scene they are replaced by the overlay. The scene is
+    given here or, when it is known only after the server must be listening, by use_scene().
 
     max_image_rate: images per s of wall time sent live (0: every frame)."""
 
     def __init__(self, server: LiveServer, scene: overlay.Scene | None = None, *, max_image_rate: float = 30.0):
         self.server = server
-        self.scene = scene
+        self._scene = scene
         self._rate = float(max_image_rate)
         self._tokens = 1.0
         self._last_image = time.monotonic()
@@ -67,6 +68,10 @@ class LivePublisher:
         self._thread.start()
 
     # -- the caller's side (the frame loop) -----------------------------------------------------
+
+    def use_scene(self, scene: overlay.Scene | None) -> None:
+        """Draw the overlay of this scene from now on (None: pass logged annotations through)."""
+        self._scene = scene
 
     def offer(self, topic: str, log_ns: int, data: bytes, sequence: int = 0) -> None:
         """Take one logged message. Cheap, never blocks, never raises."""
@@ -152,10 +157,10 @@ class LivePublisher:
 
     def _handle(self, topic: str, log_ns: int, data: bytes) -> None:
         self._last_ns = log_ns
-        if topic == topics.ANNOTATIONS.name and self.scene is not None:
+        if topic == topics.ANNOTATIONS.name and self._scene is not None:
             return  # the overlay replaces the logged marks
         if topic == _COMMAND:
-            if self.scene is not None:
+            if self._scene is not None:
                 self._command = json.loads(data)
         elif topic in _SCORED:
             payload = json.loads(data)
@@ -171,12 +176,12 @@ class LivePublisher:
 
     def _annotate(self, estimate: dict) -> None:
         """The overlay for the frame of this estimate, if its image went out and someone watches."""
-        if self.scene is None or self._features is None or not self.server.subscribed(topics.ANNOTATIONS.name):
+        if self._scene is None or self._features is None or not self.server.subscribed(topics.ANNOTATIONS.name):
             return
         log_ns, features = self._features
         if features.get("seq") != estimate.get("seq") or log_ns not in self._image_times:
             return
-        data = overlay.build(self.scene, log_ns, float(features.get("t", 0.0)), features, estimate, self._command)
+        data = overlay.build(self._scene, log_ns, float(features.get("t", 0.0)), features, estimate, self._command)
         self.server.publish(topics.ANNOTATIONS.name, data, log_ns)
 
     def _publish_quality(self) -> None:

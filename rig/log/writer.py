@@ -129,7 +129,9 @@ class Recorder:
     """Streams one run to ``path``; use as a context manager or call close() in a finally block."""
 
     def __init__(self, path: str | Path, *, time_offset: float = 0.0, chunk_size: int = 1 << 20,
-                 flush_interval: float = 1.0) -> None:
+                 flush_interval: float = 1.0, tap: Callable[[str, int, bytes, int], None] | None = None) -> None:
+        """tap: called with (topic, log_ns, data, sequence) after each message is logged (the live
+        view's LivePublisher.offer); it must be cheap and must not raise."""
         if not flush_interval > 0:
             raise ValueError(f"flush_interval must be > 0 s, got {flush_interval}")
         self.path = Path(path)
@@ -140,9 +142,7 @@ class Recorder:
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=f"rig/{__version__} {LIBRARY_IDENTIFIER}")
         self._channels: dict[str, int] = {}
-        # called with (topic, log_ns, data, sequence) after each message is logged (the live view's
-        # LivePublisher.offer); it must be cheap and must not raise
-        self.tap: Callable[[str, int, bytes, int], None] | None = None
+        self._tap = tap
         self._lock = threading.Lock()
         self._closed = False
         self._failure: BaseException | None = None
@@ -370,8 +370,8 @@ class Recorder:
             if (t - self._last_flush_t >= self._flush_interval
                     or wall - self._last_flush_wall >= self._flush_interval):
                 self._flush(wall, t)
-        if self.tap is not None:
-            self.tap(topic.name, log_ns, data, sequence)
+        if self._tap is not None:
+            self._tap(topic.name, log_ns, data, sequence)
 
     def _flush(self, wall: float, t: float | None) -> None:
         """Close the open chunk and hand everything to the OS (caller holds the lock)."""

@@ -13,7 +13,7 @@ online one exactly: estimates equal the logged ones bit for bit.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -26,7 +26,7 @@ from rig.core.estimator_config import (EstimatorConfig, build_estimator, build_e
                                        fill_gain, rig_defaults)
 from rig.core.expected import expected_params
 from rig.core.settings_check import check_config
-from rig.core.tracking import chosen, for_new_run, merged_flags, tracker_name, with_tracker
+from rig.core.tracking import chosen, for_new_run, merged_flags, split_settings, tracker_name, with_tracker
 from estimator.trackers.registry import list_settings as tracker_settings
 from rig.offline.speeds import robust_speed
 from estimator.trackers.state import TRACKING_LOST, UnsupportedModel
@@ -58,9 +58,17 @@ class AnalysisOptions:
     features: str | None = None  # the tracker (default: the log's; a foreign log's: auto)
     feature_settings: dict | None = None  # the tracker's settings from --set, over the log's
 
-    @classmethod
-    def from_args(cls, args) -> "AnalysisOptions":
-        return cls(**{name: getattr(args, name, None) for name in cls.__dataclass_fields__})
+    def with_settings(self, settings: dict) -> tuple["AnalysisOptions", dict]:
+        """KEY=VALUE settings split as `rig analyze --set` and `rig.analyze(**settings)` both split
+        them: keys a tracker knows go to the tracker (frames are tracked once per log, with them),
+        the others are returned as the estimator's overrides."""
+        tracker, estimator = split_settings(settings)
+        return (replace(self, feature_settings=tracker) if tracker else self), estimator
+
+    def key(self) -> tuple:
+        """These options as a hashable value (feature_settings is a dict), for caching a prepared log."""
+        return tuple(tuple(sorted((k, repr(v)) for k, v in value.items())) if isinstance(value, dict) else value
+                     for value in (getattr(self, name) for name in self.__dataclass_fields__))
 
 
 @dataclass

@@ -20,7 +20,7 @@ from rig.core.calibration import Calibration
 from rig.core.estimator_config import EstimatorConfig, derive_settings
 from rig.core.expected import marker_states
 from rig.core.series import MotionSeries
-from rig.core.files import LogFile, safe_name
+from rig.core.files import LogFile
 from rig.core.settings_check import check_config
 from rig.core.verdict import Verdict
 from rig.log.outcome import Outcome
@@ -55,17 +55,6 @@ class RunOutcome:
     capture: CaptureCounters | None = None  # what the camera delivered and the capture path lost (rig.run.capture)
 
 
-
-
-def fresh_log_path(name: str, folder: Path = LOG_FOLDER) -> Path:
-    """folder/<name>_<time>.mcap, not an existing file (two runs in one second get -2, -3, ...);
-    only a name: fresh_log() claims one, also against a concurrent run."""
-    stem = f"{safe_name(name)}_{dt.datetime.now():%Y%m%d-%H%M%S}"
-    path, n = folder / f"{stem}.mcap", 1
-    while path.exists():
-        n += 1
-        path = folder / f"{stem}-{n}.mcap"
-    return path
 
 
 def fresh_log(name: str, folder: Path = LOG_FOLDER) -> LogFile:
@@ -186,7 +175,7 @@ def _run_logged(loaded: LoadedProtocol, log: LogFile, config: EstimatorConfig, c
     wall_at_origin = time.time() - (clock.now() - runner.origin)
     previous = signal.getsignal(signal.SIGINT)
     try:
-        with Recorder(path, time_offset=wall_at_origin) as recorder:
+        with Recorder(path, time_offset=wall_at_origin, tap=live.offer if live is not None else None) as recorder:
             if loaded.params:
                 recorder.metadata("params", loaded.params)
             if metadata:
@@ -194,10 +183,9 @@ def _run_logged(loaded: LoadedProtocol, log: LogFile, config: EstimatorConfig, c
             for name, values in (records or {}).items():
                 recorder.metadata(name, values)
             if live is not None:
-                from rig.live.overlay import Scene
+                from rig.live.overlay import scene_for
 
-                live.scene = Scene(calibration, marker_offsets(capture), runner.estimator.model)
-                recorder.tap = live.offer
+                live.use_scene(scene_for(calibration, marker_offsets(capture), runner.estimator.model))
             try:
                 record = runner.run(recorder)
             finally:

@@ -37,3 +37,26 @@ def test_analyze_takes_a_path_and_rejects_an_unknown_estimator(speed_run):
     assert rig.analyze(speed_run[0], estimator="fdls").estimator == "fdls"
     with pytest.raises(ValueError):
         rig.analyze(speed_run[0], estimator="nope")
+
+
+def test_a_tracker_setting_works_from_python_as_with_set_on_the_command_line(speed_run, capsys):
+    """rig.analyze(run, method=...) re-tracks the frames with that tracker setting, exactly as
+    `rig analyze --set method=...` does; it is not taken for an estimator setting."""
+    import json
+
+    from rig.cli.main import main
+
+    path = speed_run[0]
+    run = rig.open(path)
+    thesis = rig.analyze(run, method="thesis", tau_p=0.3)
+    assert thesis.overrides == {"tau_p": 0.3}  # the tracker's setting went to the tracker
+    assert len(run._prepared) == 1 and rig.analyze(run, method="thesis").frames == thesis.frames
+    assert len(run._prepared) == 1  # the same tracker settings: the prepared log is reused
+    capsys.readouterr()
+    assert main(["analyze", str(path), "--set", "method=thesis", "--set", "tau_p=0.3", "--json", "--quiet"]) == 0
+    cli = json.loads(capsys.readouterr().out)
+    assert cli["settings"] == thesis.settings
+    for param, metrics in thesis.metrics.items():
+        assert cli["metrics"][param]["rmse"] == pytest.approx(metrics["rmse"], rel=1e-12)
+    with pytest.raises(ValueError, match="roi_size"):  # unknown to the estimator and to the tracker
+        rig.analyze(run, roi_size=3)
