@@ -12,7 +12,7 @@ import traceback
 from rig import __version__
 from rig.cli import catalogue, live, offline, run
 from rig.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, Parser, error_code
-from rig.cli.hygiene import filter_native_stderr, quiet_warnings
+from rig.cli.library_noise import filter_native_stderr, quiet_warnings
 from rig.log.text import printable
 
 

@@ -316,7 +316,7 @@ def test_ctrl_c_outside_a_run_says_only_interrupted(log, capsys, monkeypatch):
 
 
 def test_library_warnings_stay_off_stderr(tmp_path):
-    script = ("import sys, warnings, numpy as np\nfrom rig.cli.hygiene import quiet_warnings\nquiet_warnings()\n"
+    script = ("import sys, warnings, numpy as np\nfrom rig.cli.library_noise import quiet_warnings\nquiet_warnings()\n"
               "np.mean(np.array([]))\nwarnings.warn('x')\nimport cv2\nprint(cv2.utils.logging.getLogLevel())\n")
     run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd=ROOT,
                          env={k: v for k, v in os.environ.items() if k not in ("PYTHONWARNINGS", "OPENCV_LOG_LEVEL")})
