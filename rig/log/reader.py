@@ -34,7 +34,7 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from drivers.interfaces import Frame
-from rig.log import image_codecs, limits, shape, topics
+from rig.log import image_codecs, limits, schema_check, topics
 from rig.log.container import Container, LogError, one_line
 from rig.log.ros2_bounds import Ros2Bound
 from rig.log.text import JsonError, printable, strict_json
@@ -221,7 +221,7 @@ class LogReader:
                 skipped.undecodable(topic, self._t(message.log_time), error)
                 return None
             if described is not None and channel.message_encoding == "json":
-                wrong = shape.problem(described.json_schema, payload)
+                wrong = schema_check.problem(described.json_schema, payload)
                 if wrong:
                     skipped.add((topic, "malformed"), lambda n, t=self._t(message.log_time), why=printable(wrong): (
                         f"{n} {printable(topic)} message(s) malformed (first at t {t:.2f} s: {why}): skipped"))
@@ -261,7 +261,7 @@ class LogReader:
                     f"metadata {name!r}: value of {printable(key)!r} unreadable ({one_line(error)}): skipped"))
         described = topics.METADATA.get(record.name, {}).get("properties", {})
         for key in list(values):
-            wrong = shape.problem(described[key], values[key], key) if key in described else None
+            wrong = schema_check.problem(described[key], values[key], key) if key in described else None
             if wrong:
                 del values[key]
                 self._log.note(("metadata", record.name, key),

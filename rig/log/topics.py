@@ -7,7 +7,7 @@ compatibly: every JSON payload has its t (rig clock, s) and the per-frame ones t
 Numbers that are not finite are written as null.
 
 The same descriptions are what the reader checks payloads and metadata values against
-(rig.log.shape), so a malformed field costs its message or value, not the log. METADATA describes
+(rig.log.schema_check), so a malformed field costs its message or value, not the log. METADATA describes
 the records a run writes, key by key: a record may hold keys not listed, and need not hold all.
 """
 from __future__ import annotations

@@ -57,7 +57,7 @@ def fields(schema: dict, path: tuple = ()):
 
 
 def allowed(schema: dict, name: str, required: bool) -> bool:
-    """Whether the value after this replacement still fits (independently of rig.log.shape)."""
+    """Whether the value after this replacement still fits (independently of rig.log.schema_check)."""
     if name == "deleted":
         return not required
     if name in LITERALS:

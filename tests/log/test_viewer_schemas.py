@@ -11,7 +11,7 @@ import pytest
 
 from rig.live.quality import QUALITY
 from rig.live.server import LIVE_TOPICS
-from rig.log import shape, topics
+from rig.log import schema_check, topics
 
 SCALARS = {"boolean", "string", "number", "integer"}
 JSON_TOPICS = [t for t in LIVE_TOPICS if t.message_encoding == "json"]
@@ -51,11 +51,11 @@ def test_the_full_schemas_are_what_the_apps_dropped():
 
 
 def test_the_payload_checker_still_takes_nulls_and_points():
-    assert shape.problem(topics.STAGE_ACTUAL.json_schema, {"t": 1.0, "position": [0.0, None, 0.0, 0.0],
+    assert schema_check.problem(topics.STAGE_ACTUAL.json_schema, {"t": 1.0, "position": [0.0, None, 0.0, 0.0],
                                                            "device_t": None}) is None
-    assert shape.problem(topics.FEATURES.json_schema, {"t": 1.0, "seq": 0, "points": [[1.0, None]]}) is None
-    assert shape.problem(topics.FEATURES.json_schema, {"t": 1.0, "seq": 0, "points": [[1.0]]}) is not None
-    assert shape.problem(QUALITY.json_schema, {**{k: 0 for k in QUALITY.json_schema["required"]},
+    assert schema_check.problem(topics.FEATURES.json_schema, {"t": 1.0, "seq": 0, "points": [[1.0, None]]}) is None
+    assert schema_check.problem(topics.FEATURES.json_schema, {"t": 1.0, "seq": 0, "points": [[1.0]]}) is not None
+    assert schema_check.problem(QUALITY.json_schema, {**{k: 0 for k in QUALITY.json_schema["required"]},
                                               "frame_rate": None, "rmse": {}, "rmse_recent": {}, "error": {},
                                               "tracking": "ok", "flags": []}) is None
 
