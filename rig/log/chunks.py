@@ -18,7 +18,7 @@ from mcap.exceptions import EndOfFile
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Schema
 
-from rig.log import limits
+from rig.log import reader_caps
 from rig.log.text import printable
 
 RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
@@ -55,10 +55,10 @@ def record_name(opcode: int | None) -> str:
 
 
 def check_declared(size: int) -> None:
-    """Unreadable if a chunk declares more uncompressed bytes than limits.MAX_CHUNK_BYTES."""
-    if size > limits.MAX_CHUNK_BYTES:
-        raise Unreadable(f"declares {size} bytes uncompressed, over the {limits.MAX_CHUNK_BYTES} byte cap "
-                         "(limits.MAX_CHUNK_BYTES): not decompressed")
+    """Unreadable if a chunk declares more uncompressed bytes than reader_caps.MAX_CHUNK_BYTES."""
+    if size > reader_caps.MAX_CHUNK_BYTES:
+        raise Unreadable(f"declares {size} bytes uncompressed, over the {reader_caps.MAX_CHUNK_BYTES} byte cap "
+                         "(reader_caps.MAX_CHUNK_BYTES): not decompressed")
 
 
 def _inflate(chunk: Chunk) -> bytes | bytearray:

@@ -19,7 +19,7 @@ the file frames garbage until a header makes no sense; the search starts there.)
 inside a chunk are framed strictly: one whose length runs past the chunk's data ends the chunk,
 and the rest of it is reported lost rather than read as part of that record.
 
-Bounds (rig.log.limits): a chunk is not decompressed when it declares more than MAX_CHUNK_BYTES,
+Bounds (rig.log.reader_caps): a chunk is not decompressed when it declares more than MAX_CHUNK_BYTES,
 and is decompressed into exactly what it declares, so one that inflates further is refused
 without the excess being made; records are read into memory up to MAX_RECORD_BYTES (chunks,
 messages, attachments) or MAX_INDEX_RECORD_BYTES (the rest); a message index is only counted; the
@@ -46,7 +46,7 @@ from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkInde
 from mcap.stream_reader import MAGIC_SIZE
 from mcap.summary import Summary
 
-from rig.log import limits
+from rig.log import reader_caps
 from rig.log.chunks import RECORD_HEAD as _RECORD_HEAD, Unreadable, check_declared, open_chunk, record_name
 from rig.log.text import printable
 
@@ -318,10 +318,10 @@ class Container:
         """The record whose body (length bytes) follows its header at offset; Unreadable if the
         body does not parse as that record, is over its cap, or an attachment fails its CRC."""
         big = opcode in _BIG_RECORDS
-        cap = limits.MAX_RECORD_BYTES if big else limits.MAX_INDEX_RECORD_BYTES
+        cap = reader_caps.MAX_RECORD_BYTES if big else reader_caps.MAX_INDEX_RECORD_BYTES
         if length > cap and opcode != Opcode.MESSAGE_INDEX:  # a message index is only counted
             raise Unreadable(f"{record_name(opcode)} of {length} bytes, over the {cap} byte cap "
-                             f"(limits.{'MAX_RECORD_BYTES' if big else 'MAX_INDEX_RECORD_BYTES'})")
+                             f"(reader_caps.{'MAX_RECORD_BYTES' if big else 'MAX_INDEX_RECORD_BYTES'})")
         if opcode == Opcode.CHUNK and length >= 24:  # its declared size, before reading its data
             file.seek(offset + _RECORD_HEAD.size + 16)
             (size,) = struct.unpack("<Q", file.read(8))
@@ -369,8 +369,8 @@ class Container:
         """The loss line for the end of a scan: a cut file (no closing magic), or damage."""
         rest = self._end - stop.pos
         if not stop.cut:
-            searched = (f" (no whole chunk in the {limits.MAX_RESYNC_BYTES} bytes searched, "
-                        "limits.MAX_RESYNC_BYTES)" if stop.pos in self._gave_up else "")
+            searched = (f" (no whole chunk in the {reader_caps.MAX_RESYNC_BYTES} bytes searched, "
+                        "reader_caps.MAX_RESYNC_BYTES)" if stop.pos in self._gave_up else "")
             return (f"record header at byte {stop.pos} damaged ({stop}): the remaining {rest} bytes "
                     f"unreadable{searched}, lost")
         cut = f"file cut short (not closed cleanly): the last {rest} bytes"
@@ -448,7 +448,7 @@ class Container:
             pos = _data_at(file, pos, self._end)
             if pos >= self._end:
                 break
-            if searched >= limits.MAX_RESYNC_BYTES:
+            if searched >= reader_caps.MAX_RESYNC_BYTES:
                 self._gave_up.add(stopped_at)
                 return None
             searched += _SEARCH_BLOCK
@@ -499,9 +499,9 @@ class Container:
                 return None  # written without one: nothing lost
             if not MAGIC_SIZE <= footer.summary_start <= footer_at:
                 raise Unreadable("footer damaged")
-            if footer_at - footer.summary_start > limits.MAX_SUMMARY_BYTES:
-                raise Unreadable(f"{footer_at - footer.summary_start} bytes, over the {limits.MAX_SUMMARY_BYTES} "
-                                 "byte cap (limits.MAX_SUMMARY_BYTES)")
+            if footer_at - footer.summary_start > reader_caps.MAX_SUMMARY_BYTES:
+                raise Unreadable(f"{footer_at - footer.summary_start} bytes, over the {reader_caps.MAX_SUMMARY_BYTES} "
+                                 "byte cap (reader_caps.MAX_SUMMARY_BYTES)")
             crc_end = footer_at + _FOOTER_SIZE - 4  # the CRC covers the footer's fields before it
             if footer.summary_crc and footer.summary_crc != _crc(self._file, footer.summary_start, crc_end):
                 raise Unreadable("CRC mismatch")

@@ -7,7 +7,7 @@ to grey if they want. mono16 is brought to mono8 by a Mono16Scaler, one per stre
 feature extractor (and the recorder) take 8-bit frames. Supporting another schema is one
 decorated function here; the log reader does not change.
 
-Sizes are claims until checked: every decoder checks width and height against rig.log.limits
+Sizes are claims until checked: every decoder checks width and height against rig.log.reader_caps
 (MAX_IMAGE_SIDE, MAX_IMAGE_BYTES) before it allocates, a compressed image from its PNG or JPEG
 header, a raw one from its fields, whose data length must then match them exactly.
 """
@@ -21,7 +21,7 @@ import struct
 import cv2
 import numpy as np
 
-from rig.log import limits
+from rig.log import reader_caps
 
 ImageDecoder = Callable[[Any], tuple[np.ndarray, str]]
 
@@ -85,12 +85,12 @@ def check_size(width: int, height: int, bytes_per_pixel: int, what: str) -> None
     """ValueError unless a width x height image is not empty and within the caps."""
     if width <= 0 or height <= 0:
         raise ValueError(f"{what} is {width}x{height}: empty")
-    if width > limits.MAX_IMAGE_SIDE or height > limits.MAX_IMAGE_SIDE:
-        raise ValueError(f"{what} is {width}x{height}, over the {limits.MAX_IMAGE_SIDE} px cap "
-                         "(limits.MAX_IMAGE_SIDE): not decoded")
-    if width * height * bytes_per_pixel > limits.MAX_IMAGE_BYTES:
+    if width > reader_caps.MAX_IMAGE_SIDE or height > reader_caps.MAX_IMAGE_SIDE:
+        raise ValueError(f"{what} is {width}x{height}, over the {reader_caps.MAX_IMAGE_SIDE} px cap "
+                         "(reader_caps.MAX_IMAGE_SIDE): not decoded")
+    if width * height * bytes_per_pixel > reader_caps.MAX_IMAGE_BYTES:
         raise ValueError(f"{what} is {width}x{height}x{bytes_per_pixel} bytes, over the "
-                         f"{limits.MAX_IMAGE_BYTES} byte cap (limits.MAX_IMAGE_BYTES): not decoded")
+                         f"{reader_caps.MAX_IMAGE_BYTES} byte cap (reader_caps.MAX_IMAGE_BYTES): not decoded")
 
 
 def raw_to_array(width: int, height: int, encoding: str, step: int, data: bytes,

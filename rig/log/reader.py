@@ -16,7 +16,7 @@ per damaged part or kind of bad message. So is what does not fit rig's descripti
 (rig.log.topics): a JSON message that is not strict JSON (NaN, Infinity) or lacks a field or has
 one of the wrong type on a rig topic, a metadata value of the wrong shape, a stamp or clock
 offset that is not a physical time, a frame whose size differs from the stream's first, an image
-or ROS 2 message over the caps of rig.log.limits. Only a file that is not MCAP at all (or not a
+or ROS 2 message over the caps of rig.log.reader_caps. Only a file that is not MCAP at all (or not a
 regular file), an image encoding rig does not read, a schema over the caps, or an image topic
 with no readable frame raise LogError (bad input), naming the path.
 
@@ -34,7 +34,7 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from drivers.interfaces import Frame
-from rig.log import image_codecs, limits, schema_check, topics
+from rig.log import image_codecs, reader_caps, schema_check, topics
 from rig.log.container import Container, LogError, one_line
 from rig.log.ros2_bounds import Ros2Bound
 from rig.log.text import JsonError, printable, strict_json
@@ -176,10 +176,10 @@ class LogReader:
                     f"{odd[0]}x{odd[1]}): skipped"))
                 continue
             stamp = image_codecs.stamp_ns(decoded)
-            if stamp is not None and stamp > limits.MAX_TIME_NS:
+            if stamp is not None and stamp > reader_caps.MAX_TIME_NS:
                 skipped.add((topic, "stamp"), lambda n, s=stamp: (
                     f"{n} {name} frame(s) stamped at no physical time (first: {s} ns, past "
-                    "limits.MAX_TIME_NS): their log time used instead"))
+                    "reader_caps.MAX_TIME_NS): their log time used instead"))
                 stamp = None
             sources.add("header stamp" if stamp is not None else "log time")
             self.frame_time_source = ("header stamp, log time where absent" if len(sources) > 1
@@ -275,10 +275,10 @@ class LogReader:
         if exact is not None:
             ns = exact
         elif seconds is not None:
-            ns = round(seconds * 1e9) if abs(seconds) <= limits.MAX_TIME_NS / 1e9 else None
+            ns = round(seconds * 1e9) if abs(seconds) <= reader_caps.MAX_TIME_NS / 1e9 else None
         else:
             return 0
-        if ns is None or not 0 <= ns <= limits.MAX_TIME_NS:
+        if ns is None or not 0 <= ns <= reader_caps.MAX_TIME_NS:
             self._log.note(("metadata", "clock", "range"), (
                 f"metadata 'clock': time offset {printable(exact if exact is not None else seconds)} is not a "
                 "physical time: ignored, times are log times"))
@@ -310,9 +310,9 @@ class LogReader:
         decoder = self._decoders.get(channel.id)
         if decoder is None:
             where = f"{self.path}: {printable(channel.topic)}: schema {printable(schema.name) if schema else ''!r}"
-            if schema is not None and len(schema.data) > limits.MAX_SCHEMA_BYTES:
-                raise LogError(f"{where} is {len(schema.data)} bytes, over the {limits.MAX_SCHEMA_BYTES} byte "
-                               "cap (limits.MAX_SCHEMA_BYTES)")
+            if schema is not None and len(schema.data) > reader_caps.MAX_SCHEMA_BYTES:
+                raise LogError(f"{where} is {len(schema.data)} bytes, over the {reader_caps.MAX_SCHEMA_BYTES} byte "
+                               "cap (reader_caps.MAX_SCHEMA_BYTES)")
             bound = None
             for factory in self._factories:
                 try:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from mcap_ros2._dynamic import TimeDefinition, _for_each_msgdef
 
-from rig.log import limits
+from rig.log import reader_caps
 
 _SIZES = {"bool": 1, "byte": 1, "char": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2, "int32": 4,
           "uint32": 4, "float32": 4, "int64": 8, "uint64": 8, "float64": 8, "string": 4, "wstring": 4}
@@ -29,7 +29,7 @@ class _Cost:
 
 class Ros2Bound:
     """The decoding bound of one schema: ValueError at construction if the schema alone is over
-    limits.MAX_DECODED_OBJECTS (or unbounded), and from check() for a message that could be."""
+    reader_caps.MAX_DECODED_OBJECTS (or unbounded), and from check() for a message that could be."""
 
     def __init__(self, schema_name: str, text: str) -> None:
         self._defs = {"builtin_interfaces/Time": TimeDefinition, "builtin_interfaces/Duration": TimeDefinition}
@@ -44,17 +44,17 @@ class Ros2Bound:
         if not math.isfinite(self._root.per_byte):
             raise ValueError(f"schema {schema_name!r} has a variable-length array of a type that takes "
                              "no bytes: its messages could decode to any number of objects")
-        if self._root.objects > limits.MAX_DECODED_OBJECTS:
+        if self._root.objects > reader_caps.MAX_DECODED_OBJECTS:
             raise ValueError(f"schema {schema_name!r}: one message decodes to {self._root.objects} objects "
-                             f"at least, over the cap of {limits.MAX_DECODED_OBJECTS} "
-                             "(limits.MAX_DECODED_OBJECTS)")
+                             f"at least, over the cap of {reader_caps.MAX_DECODED_OBJECTS} "
+                             "(reader_caps.MAX_DECODED_OBJECTS)")
 
     def check(self, size: int) -> None:
         """ValueError if a message of `size` bytes could decode to more than the cap."""
         bound = self._root.objects + size * self._root.per_byte
-        if bound > limits.MAX_DECODED_OBJECTS:
+        if bound > reader_caps.MAX_DECODED_OBJECTS:
             raise ValueError(f"a message of {size} bytes could decode to {bound:.0f} objects, over the cap "
-                             f"of {limits.MAX_DECODED_OBJECTS} (limits.MAX_DECODED_OBJECTS): not decoded")
+                             f"of {reader_caps.MAX_DECODED_OBJECTS} (reader_caps.MAX_DECODED_OBJECTS): not decoded")
 
     def _cost(self, name: str, msgdef, visiting: tuple[str, ...]) -> _Cost:
         if name in self._costs:

@@ -11,7 +11,7 @@ import math
 import re
 from typing import Any
 
-from rig.log import limits
+from rig.log import reader_caps
 
 
 def printable(text: object) -> str:
@@ -52,7 +52,7 @@ _HUGE_BYTES = re.compile(_HUGE.pattern.encode())
 
 def strict_json(text: str | bytes) -> Any:
     """json.loads, refusing NaN, Infinity, numbers that overflow to inf and nesting deeper than
-    limits.MAX_JSON_DEPTH; JsonError says why. The checks that cost a call per value run only
+    reader_caps.MAX_JSON_DEPTH; JsonError says why. The checks that cost a call per value run only
     where a scan of the text (in C) says they could fail."""
     is_bytes = isinstance(text, (bytes, bytearray))
     huge = (_HUGE_BYTES if is_bytes else _HUGE).search(text)
@@ -65,9 +65,9 @@ def strict_json(text: str | bytes) -> Any:
     except (ValueError, TypeError) as error:  # JSONDecodeError, bad UTF-8, int digit limits
         raise JsonError(" ".join(str(error).split())[:100]) from None
     opens = (b"[", b"{") if is_bytes else ("[", "{")
-    if text.count(opens[0]) + text.count(opens[1]) > limits.MAX_JSON_DEPTH \
-            and depth(value) > limits.MAX_JSON_DEPTH:
-        raise JsonError(f"nested deeper than {limits.MAX_JSON_DEPTH} levels")
+    if text.count(opens[0]) + text.count(opens[1]) > reader_caps.MAX_JSON_DEPTH \
+            and depth(value) > reader_caps.MAX_JSON_DEPTH:
+        raise JsonError(f"nested deeper than {reader_caps.MAX_JSON_DEPTH} levels")
     return value
 
 
