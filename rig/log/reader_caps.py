@@ -4,7 +4,7 @@ A log is input from anywhere, and its lengths, sizes and counts are claims: beli
 a few bytes can ask for gigabytes of memory or hours of work. Each cap bounds one such claim; what
 is refused is skipped and named in the reader's losses (a note), or, where nothing is left to
 read, a one-line LogError. They are read at the moment of use, so a caller (or a test) may change
-them: ``rig.log.limits.MAX_CHUNK_BYTES = 4 << 30``.
+them: ``rig.log.reader_caps.MAX_CHUNK_BYTES = 4 << 30``.
 """
 from __future__ import annotations
 
