@@ -24,7 +24,7 @@ from typing import Callable
 from rig.run.experiment import RunOutcome, open_rig, run_protocol, safe_name
 from rig.run.params import label
 from rig.run.protocol import LoadedProtocol, ProtocolError, as_start_pose, load_protocol
-from rig.run.safety import check_profile
+from rig.run.stage_limits import check_profile
 
 MANIFEST = "campaign.json"
 

@@ -155,7 +155,7 @@ def _with_params(namespace: dict[str, Any], path: Path, given: dict | None) -> t
 
 
 def validate(protocol: Protocol, where: str | Path = "protocol") -> None:
-    """Field-level checks that do not need the hardware (limits are checked by rig.run.safety)."""
+    """Field-level checks that do not need the hardware (limits are checked by rig.run.stage_limits)."""
     def bad(field_name: str, value: object, why: str) -> ProtocolError:
         return ProtocolError(f"{where}: {field_name}={value!r}: {why}")
 

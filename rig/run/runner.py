@@ -34,7 +34,7 @@ from rig.log import outcome as outcomes
 from rig.log.outcome import Outcome
 from rig.run.capture import capture_path
 from rig.run.protocol import LoadedProtocol, as_start_pose, marker_offsets
-from rig.run.safety import check_profile
+from rig.run.stage_limits import check_profile
 
 COMMAND_RATE = 100.0  # Hz, /stage/command samples (the profile is exact; this is for plotting)
 LEAD = 0.2  # s of frames before the profile starts, so the estimator starts at rest (stage-triggered too)

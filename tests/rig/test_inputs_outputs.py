@@ -253,7 +253,7 @@ def test_a_long_profile_is_checked_exactly_and_cheaply():
 
     from drivers.interfaces import StageLimits
     from rig.run.profiles import MAX_SAMPLES, circle, circle_start, dwell
-    from rig.run.safety import check_profile
+    from rig.run.stage_limits import check_profile
 
     limits = StageLimits((0, 0, 0), (100e-6,) * 3, (1e-3,) * 3, (0.5,) * 3)
     profile = dwell(80_000.0) + circle(10e-6, 1.0, duration=5000.0, spin_up=1.0, phase=0.3)

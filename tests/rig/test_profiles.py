@@ -6,7 +6,7 @@ import pytest
 
 from drivers.interfaces import LimitError, StageLimits
 from rig.run.profiles import circle, circle_start, constant, dwell, ramp, sine, trapezoid
-from rig.run.safety import check_profile
+from rig.run.stage_limits import check_profile
 from rig.core.units import um, um_s
 
 NANOCUBE = StageLimits((0, 0, 0), (100e-6,) * 3, (1e-3,) * 3, (0.5,) * 3)

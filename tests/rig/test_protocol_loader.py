@@ -6,7 +6,7 @@ import pytest
 from drivers.sim.stage import SimStage
 from drivers.clock import VirtualClock
 from rig.run.protocol import ProtocolError, load_protocol
-from rig.run.safety import check_profile
+from rig.run.stage_limits import check_profile
 from rig.run.protocol import as_start_pose
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -8,7 +8,7 @@ from drivers.clock import VirtualClock
 from drivers.sim.stage import SimStage
 from rig.protocol import load_protocol
 from rig.run.protocol import as_start_pose
-from rig.run.safety import check_profile
+from rig.run.stage_limits import check_profile
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 
