@@ -18,7 +18,7 @@ import numpy as np
 from rig.core.calibration import Calibration
 from rig.core.pinhole import WORKING_DISTANCE
 from rig.run.profiles import Profile, Segment
-from rig.run.bounds import check_bounds
+from rig.run.protocol_caps import check_bounds
 from rig.run.script import ScriptExit, run_script
 
 
