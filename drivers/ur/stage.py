@@ -49,7 +49,7 @@ and mapped to host time with an offset tracker of that stream's own: the schedul
 (drivers.trigger) is observed edge by edge, not a fixed grid.
 
 Limits. check() refuses positions outside the workspace, |v| above max_speed, yaw rates above
-max_yaw_rate, and acceleration the arm cannot give (drivers.ur.limits: the lag of a velocity
+max_yaw_rate, and acceleration the arm cannot give (drivers.ur.arm_limits: the lag of a velocity
 ramp-limited at max_accel, so small velocity steps pass and a yaw step from rest needs a ramp).
 move_to uses moveL at max_speed / max_accel.
 """
@@ -70,7 +70,7 @@ from drivers.interfaces import Clock, LimitError, Stage, StageError, StageLimits
 from drivers.spec import SpecError, SpecOptions
 from drivers.stage_support import StageSupport
 from drivers.trigger import TriggerSchedule
-from drivers.ur.limits import check_trajectory
+from drivers.ur.arm_limits import check_trajectory
 from drivers.ur.output_stream import OutputStream
 from drivers.ur.preflight import preflight
 from drivers.ur.rotations import matrix_to_rotvec, rot_z, rotvec_to_matrix, wrap
@@ -413,7 +413,7 @@ class URStage:
                            max_yaw_acceleration=self.max_accel)
 
     def check(self, trajectory: Trajectory) -> None:
-        """Workspace, speed, yaw rate and acceleration as following lag (drivers.ur.limits)."""
+        """Workspace, speed, yaw rate and acceleration as following lag (drivers.ur.arm_limits)."""
         check_trajectory(trajectory, self.workspace, self.max_speed, self.max_yaw_rate, self.max_accel, self.period,
                          self.name)
 

@@ -12,7 +12,7 @@ import rtde_receive
 from drivers.interfaces import LimitError, Stage, StageError
 from simulators.ur_sim import kinematics
 from drivers.ur import URStage
-from drivers.ur.limits import YAW_FOLLOW_TOLERANCE
+from drivers.ur.arm_limits import YAW_FOLLOW_TOLERANCE
 from drivers.ur.stage import POSITION_GAIN
 from trajectories import Polyline, square
 
