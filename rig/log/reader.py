@@ -210,6 +210,7 @@ class LogReader:
         decoders: dict[int, Callable[[bytes], Any]] = {}
         skipped = self._log.skips()
         described = topics.JSON_BY_NAME.get(topic)
+        check = schema_check.checker(described.json_schema) if described is not None else None
 
         def read(schema: Schema | None, channel: Channel, message: Any) -> tuple[float, dict] | None:
             decode = decoders.get(channel.id)
@@ -220,8 +221,8 @@ class LogReader:
             except Exception as error:  # a damaged payload: JSON or protobuf errors
                 skipped.undecodable(topic, self._t(message.log_time), error)
                 return None
-            if described is not None and channel.message_encoding == "json":
-                wrong = schema_check.problem(described.json_schema, payload)
+            if check is not None and channel.message_encoding == "json":
+                wrong = check(payload, "")
                 if wrong:
                     skipped.add((topic, "malformed"), lambda n, t=self._t(message.log_time), why=printable(wrong): (
                         f"{n} {printable(topic)} message(s) malformed (first at t {t:.2f} s: {why}): skipped"))

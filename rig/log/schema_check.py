@@ -20,16 +20,18 @@ _TYPES = {
 
 
 Check = Callable[[Any, str], "str | None"]
-_COMPILED: dict[int, tuple[dict, Check]] = {}
+
+
+def checker(schema: dict) -> Check:
+    """The schema compiled to nested closures: called with (value, where), what is wrong with the
+    value (the first thing found) or None. Compile once, check every message with it."""
+    return _compile(schema)
 
 
 def problem(schema: dict, value: Any, where: str = "") -> str | None:
-    """What is wrong with value against schema (the first thing found), or None if it fits.
-    The schema is compiled to nested closures once (it is checked against every message)."""
-    compiled = _COMPILED.get(id(schema))
-    if compiled is None or compiled[0] is not schema:
-        compiled = _COMPILED[id(schema)] = (schema, _compile(schema))
-    return compiled[1](value, where)
+    """What is wrong with value against schema (the first thing found), or None if it fits; for a
+    one-off check (a stream of messages keeps its checker())."""
+    return _compile(schema)(value, where)
 
 
 def _compile(schema: dict) -> Check:

@@ -27,7 +27,7 @@ import sys
 import threading
 from collections import deque
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Callable, Iterator
 
 import numpy as np
@@ -264,56 +264,67 @@ def _owned(value: Any) -> Any:
     return value
 
 
+@dataclass(frozen=True)
+class CapturePath:
+    """What the frame loop grabs from and logs to while it runs, and the counters of what passed."""
+
+    camera: Any  # CountedCamera or BufferedCamera over the run's camera
+    recorder: Any  # the Recorder itself, or the QueuedRecorder in front of it
+    counters: CaptureCounters
+
+
 @contextmanager
-def capture_path(runner, buffer_s: float = BUFFER_SECONDS) -> Iterator[CaptureCounters]:
-    """Around the runner's frame loop: on a real-time clock, runner.camera and runner.recorder are
-    the buffered camera and the queued recorder while it runs. runner.capture holds the counters
-    (also written as the `capture_path` metadata record of a decoupled run)."""
-    counters = runner.capture = CaptureCounters()
-    if runner.clock.is_virtual:
-        camera = runner.camera
-        runner.camera = CountedCamera(camera, counters)
-        try:
-            yield counters
-        finally:
-            runner.camera = camera
+def shorter_switch_interval(seconds: float) -> Iterator[None]:
+    """sys.setswitchinterval at most `seconds` inside, the previous interval restored however it ends."""
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(min(previous, seconds))
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(previous)
+
+
+@contextmanager
+def capture_path(camera: Camera, recorder, clock, stage, run_time: Callable[[float], float],
+                 buffer_s: float = BUFFER_SECONDS) -> Iterator[CapturePath]:
+    """Around a frame loop: on a virtual clock the camera counted as it passes and the recorder
+    itself; on a real-time clock the buffered camera and the queued recorder. The counters are
+    also written as the `capture_path` metadata record of a decoupled run. run_time maps the
+    rig clock to the log's run time (for frames logged after the loop)."""
+    counters = CaptureCounters()
+    if clock.is_virtual:
+        yield CapturePath(CountedCamera(camera, counters), recorder, counters)
         return
     counters.decoupled = True
-    camera, recorder = runner.camera, runner.recorder
     fps = camera.fps if camera.fps and camera.fps > 0 else 30.0
     writer = QueuedRecorder(recorder, counters, max(64, int(QUEUE_SECONDS * fps * MESSAGES_PER_FRAME)))
     buffered = BufferedCamera(camera, counters, buffer_s,
-                              lambda t, message: writer.event(runner.run_time(t), "warning", message))
-    runner.camera, runner.recorder = buffered, writer
-    switch = sys.getswitchinterval()
-    sys.setswitchinterval(min(switch, SWITCH_INTERVAL))
-    buffered.start()
-    failed = False
-    try:
-        yield counters
-    except BaseException:
-        failed = True
+                              lambda t, message: writer.event(run_time(t), "warning", message))
+    with shorter_switch_interval(SWITCH_INTERVAL):
+        buffered.start()
+        failed = False
         try:
-            runner.stage.stop()  # first, before the threads are waited for
-        except Exception:
-            pass  # the runner stops it again and logs why that failed
-        raise
-    finally:
-        buffered.close()
-        runner.camera, runner.recorder = camera, recorder
-        rest = buffered.take_rest()  # captured, so logged: nothing captured is lost
-        counters.after_end += len(rest)
-        for frame in rest:
-            frame.t = runner.run_time(frame.t)  # camera stamps are on the rig clock, the log's on run time
+            yield CapturePath(buffered, writer, counters)
+        except BaseException:
+            failed = True
             try:
-                writer.image(frame)
+                stage.stop()  # first, before the threads are waited for
             except Exception:
-                break  # the writer failed: reported below
-        writer.close()
-        sys.setswitchinterval(switch)
-        if writer.failure is not None and not failed:
-            raise RuntimeError(f"log writer failed: {writer.failure}") from writer.failure
-        try:
-            recorder.metadata("capture_path", counters.as_dict())
-        except Exception:
-            pass  # a closed or failed log: the runner reports that
+                pass  # the runner stops it again and logs why that failed
+            raise
+        finally:
+            buffered.close()
+            rest = buffered.take_rest()  # captured, so logged: nothing captured is lost
+            counters.after_end += len(rest)
+            for frame in rest:
+                try:  # camera stamps are on the rig clock, the log's on run time
+                    writer.image(replace(frame, t=run_time(frame.t)))
+                except Exception:
+                    break  # the writer failed: reported below
+            writer.close()
+            if writer.failure is not None and not failed:
+                raise RuntimeError(f"log writer failed: {writer.failure}") from writer.failure
+            try:
+                recorder.metadata("capture_path", counters.as_dict())
+            except Exception:
+                pass  # a closed or failed log: the runner reports that

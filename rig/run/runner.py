@@ -15,6 +15,7 @@ import math
 import platform
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
@@ -32,7 +33,7 @@ from estimator.trackers.state import LOCKED, REACQUIRED, TRACKING_LOST, TrackSta
 from rig.core.verdict import flag_bits, flags_of_bits
 from rig.log import outcome as outcomes
 from rig.log.outcome import Outcome
-from rig.run.capture import capture_path
+from rig.run.capture import CapturePath, capture_path
 from rig.run.protocol import LoadedProtocol, as_start_pose, marker_offsets
 from rig.run.stage_limits import check_profile
 
@@ -308,8 +309,10 @@ class Runner:
             self.stage.start(self.trajectory, t0_clock)
             recorder.metadata("run", {"profile_start_s": self.t0, "lead_s": lead, "tail_s": TAIL})
             self._event("info", "profile started")
-            with capture_path(self):  # real time: grab and log off the frame loop (rig.run.capture)
-                self._loop(record)
+            # real time: grab and log off the frame loop (rig.run.capture)
+            with capture_path(self.camera, recorder, self.clock, self.stage, self.run_time) as path:
+                self.capture = path.counters
+                self._loop(record, path)
             self._event("info", f"profile finished: {record.frames} frames, {record.dropped} dropped")
             self._end(record, Outcome(outcomes.ABORTED, "the camera stream ended before the profile did")
                       if self.stream_ended else Outcome(outcomes.COMPLETE))
@@ -329,8 +332,8 @@ class Runner:
             self._safe_close()
         return record
 
-    def _loop(self, record: RunRecord) -> None:
-        rec, traj, model = self.recorder, self.trajectory, self.estimator.model
+    def _loop(self, record: RunRecord, path: CapturePath) -> None:
+        camera, rec, traj, model = path.camera, path.recorder, self.trajectory, self.estimator.model
         duration = traj.duration
         next_command = self.t0
         last_seq: int | None = None
@@ -338,26 +341,26 @@ class Runner:
         give_up = self.t0 + duration + TAIL + STAMP_LAG  # by then a frame must have ended the loop
         choice: tuple[str, str] | None = None
         while True:
-            frame = self.camera.grab(FRAME_TIMEOUT)
+            frame = camera.grab(FRAME_TIMEOUT)
             if self.run_time(self.clock.now()) > give_up:
-                raise CameraError(f"{self.camera.name}: frames stopped arriving in time (the stamps stand still "
+                raise CameraError(f"{camera.name}: frames stopped arriving in time (the stamps stand still "
                                   f"or lag by more than {STAMP_LAG:g} s)")
             if frame is None:
                 self._event("warning", "camera stream ended before the profile did")
                 self.stream_ended = True
                 break
-            t = self.run_time(frame.t)
+            frame = replace(frame, t=self.run_time(frame.t))  # the camera's rig-clock stamp, as run time
+            t = frame.t
             tp = t - self.t0
             self.tp = tp
-            frame.t = t
             if tp > duration + TAIL:
                 rec.image(frame)  # the frame that ends the run was captured: logged, not estimated
-                self.capture.after_end += 1
+                path.counters.after_end += 1
                 break
             for sample in self.stage.poll():
                 rec.actual(type(sample)(self.run_time(sample.t), sample.pose, sample.device_t))
             if next_command <= t:
-                next_command = self._record_commands(next_command, t)
+                next_command = self._record_commands(rec, next_command, t)
             if last_seq is not None and frame.seq > last_seq + 1:
                 lost = frame.seq - last_seq - 1
                 record.dropped += lost
@@ -372,7 +375,7 @@ class Runner:
             points = self.extractor.extract(frame.image)
             state = self.extractor.state
             if choice is None and (choice := chosen(self.extractor)) is not None:
-                self._record_choice(t, *choice)
+                self._record_choice(rec, t, *choice)
             estimate = self.estimator.update(t, points, frame.seq)
             flags = merged_flags(estimate.flags, state)
             expected = expected_params(model, traj, np.array([tp]), self.markers, self.calibration)[0]
@@ -388,12 +391,12 @@ class Runner:
                 live = "  ".join(f"{p} {estimate.params[p]:+.4g} (exp {expected_d[p]:+.4g})" for p in moving_first)
                 self.progress(min(max(tp / duration, 0.0), 1.0), tp, live)
 
-    def _record_choice(self, t: float, name: str, why: str) -> None:
+    def _record_choice(self, rec, t: float, name: str, why: str) -> None:
         """The tracker `auto` chose, and why: an event, and `features_chosen` in the estimator record."""
-        self.recorder.event(t, "info", f"tracker auto chose {name}: {why}")
-        self.recorder.metadata("estimator", {"features_chosen": {"tracker": name, "why": why}})
+        rec.event(t, "info", f"tracker auto chose {name}: {why}")
+        rec.metadata("estimator", {"features_chosen": {"tracker": name, "why": why}})
 
-    def _record_commands(self, first: float, until: float) -> float:
+    def _record_commands(self, rec, first: float, until: float) -> float:
         """Log the commanded samples due from run time `first` up to `until`; returns the next due time."""
         traj, duration = self.trajectory, self.trajectory.duration
         n = int(math.floor((until - first) * COMMAND_RATE + 1e-9)) + 1
@@ -401,7 +404,7 @@ class Runner:
         tc = times - self.t0
         positions, velocities = traj.position(tc), traj.velocity(tc)
         for t, tci, p, v in zip(times, tc, positions, velocities):
-            self.recorder.command(float(t), p, v, traj.segment_name(tci) if 0 <= tci <= duration else "hold")
+            rec.command(float(t), p, v, traj.segment_name(tci) if 0 <= tci <= duration else "hold")
         return float(np.round(first + n / COMMAND_RATE, 9))
 
     # -- cleanup ---------------------------------------------------------------------------

@@ -142,11 +142,25 @@ def test_the_gil_changes_hands_within_the_switch_interval_while_the_threads_run(
             self.calls.append(("metadata", name, values))
 
     recorder = Recorder()
-    runner = SimpleNamespace(clock=SimpleNamespace(is_virtual=False), camera=ListCamera([0.0, 1 / 30]),
-                             recorder=recorder, stage=None, run_time=lambda t: t)
     before = sys.getswitchinterval()
-    with capture_path(runner) as counters:
+    with capture_path(ListCamera([0.0, 1 / 30]), recorder, SimpleNamespace(is_virtual=False), None,
+                      lambda t: t) as path:
         assert sys.getswitchinterval() == min(before, SWITCH_INTERVAL) <= 0.001
-        assert [runner.camera.grab(1.0).seq for _ in range(2)] == [0, 1]
+        assert [path.camera.grab(1.0).seq for _ in range(2)] == [0, 1]
+        assert path.recorder is not recorder  # the queued recorder in front of it, while the loop runs
+    counters = path.counters
     assert sys.getswitchinterval() == before and counters.decoupled and counters.frames == 2
     assert recorder.calls[-1][:2] == ("metadata", "capture_path")
+
+
+def test_the_switch_interval_is_restored_when_the_run_fails_inside():
+    import sys
+
+    from rig.run.capture import shorter_switch_interval
+
+    before = sys.getswitchinterval()
+    with pytest.raises(KeyError):
+        with shorter_switch_interval(1e-4):
+            assert sys.getswitchinterval() == min(before, 1e-4)
+            raise KeyError("a fault in the frame loop")
+    assert sys.getswitchinterval() == before
