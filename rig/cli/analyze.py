@@ -12,7 +12,8 @@ from typing import Any
 
 from estimator.registry import knob as knob_of
 from estimator.registry import list_settings
-from rig.cli.common import EXIT_OK, BadInput, Progress, error_code, verdict_code
+from rig.cli.common import BadInput, Progress, verdict_code
+from rig.cli.batch_summary import print_summary, verdict_json
 from rig.cli.outputs import STDOUT, Output, check_outputs
 from rig.core.assignments import parse_assignments, parse_grid, parse_lineup
 from rig.core.files import replacing
@@ -66,113 +67,6 @@ class BatchProgress(BatchObserver):
         self.bar.done()
 
 
-
-
-# ---- output --------------------------------------------------------------------------------
-
-def _failure_code(rows) -> int:
-    """0 if every log was analysed; else the code of the worst failure (2 bad input, 1 other)."""
-    codes = [error_code(p) for _, p, _ in rows if isinstance(p, Exception)]
-    return max(codes, default=0)
-
-
-def _summary_rows(rows, keys: list[str], full: bool = False) -> list[list[str]]:
-    """One line per (log, run, parameter) for the text and CSV tables; the verdict column holds
-    'trustworthy' or the reasons' codes (full: their whole text, for the CSV)."""
-    table = [["log", "estimator", "model", *keys, "frames", "param", *METRIC_COLUMNS, "verdict"]]
-    for path, prepared, results in rows:
-        if isinstance(prepared, Exception):
-            table.append([path.name, "-", "-", *["-"] * len(keys), "-", "-", "failed", "", "", "", "-"])
-            continue
-        for r in results:
-            head = [path.name, r.estimator, r.model, *(str(r.overrides.get(k, "")) for k in keys), str(r.frames)]
-            judged = verdict_cell(r, full)
-            if not r.metrics:
-                table.append([*head, "-", "no expected values", "", "", "", judged])
-            for param, m in r.metrics.items():
-                table.append([*head, param, *metric_cells(m), judged])
-    return table
-
-
-def verdict_cell(r: Result, full: bool = False) -> str:
-    v = r.verdict
-    if v is None or v.trustworthy:
-        return "trustworthy"
-    return v.line() if full else ",".join(reason.code for reason in v.reasons)
-
-
-def _verdict_json(r: Result, prepared: PreparedLog) -> dict:
-    """The verdict and the logged run's outcome, for --json."""
-    return {"verdict": r.verdict.as_dict() if r.verdict is not None else None,
-            "outcome": prepared.outcome.as_dict() if prepared.outcome is not None else None}
-
-
-def _exit_code(rows) -> int:
-    """A failed log's code first (2 bad input, 1 other), then 3 for a result not to be trusted."""
-    failed = _failure_code(rows)
-    if failed:
-        return failed
-    untrusted = [r for _, p, results in rows if not isinstance(p, Exception) for r in results
-                 if r.verdict is not None and not r.verdict.trustworthy]
-    if not untrusted:
-        return EXIT_OK
-    return verdict_code([untrusted[0].verdict], _Prefixed(Path(untrusted[0].path).name))
-
-
-class _Prefixed:
-    """stderr with the log's name before the line, so a batch says which log was not trusted."""
-
-    def __init__(self, name: str) -> None:
-        self.name = name
-
-    def write(self, text: str) -> None:
-        sys.stderr.write(text.replace("rig: not trustworthy: ", f"rig: {self.name}: not trustworthy: ", 1))
-
-    def flush(self) -> None:
-        sys.stderr.flush()
-
-
-def _result_json(r: Result, prepared: PreparedLog) -> dict:
-    return {"path": r.path, "estimator": r.estimator, "model": r.model, "params": list(r.params),
-            "frames": r.frames, "overrides": r.overrides, "settings": r.settings, "metrics": r.metrics,
-            "notes": prepared.notes, **_verdict_json(r, prepared)}
-
-
-def _print_summary(rows, keys: list[str], args) -> int:
-    to_stdout = getattr(args, "csv", None) == STDOUT
-    human = sys.stderr if to_stdout else sys.stdout  # keep stdout pure CSV when piping
-    if args.json:
-        out = []
-        for path, prepared, results in rows:
-            if isinstance(prepared, Exception):
-                out.append({"path": str(path), "error": str(prepared)})
-            out.extend(_result_json(r, prepared) for r in results)
-        print(dumps({"runs": out}))
-    else:
-        table = _summary_rows(rows, keys)
-        print(format_table([[printable(c) for c in row] for row in table], left=3 + len(keys)), file=human)
-        for path, prepared, _ in rows:
-            if isinstance(prepared, Exception):
-                print(f"{printable(path)}: failed: {printable(prepared)}", file=human)
-            for note in prepared.notes if isinstance(prepared, PreparedLog) else []:
-                print(f"{printable(path.name)}: {printable(note)}", file=human)
-        for path, prepared, results in rows:
-            for r in results if isinstance(prepared, PreparedLog) else []:
-                if r.verdict is not None and not r.verdict.trustworthy:
-                    label = " ".join(f"{k}={v}" for k, v in r.overrides.items())
-                    print(f"{printable(path.name)}{' ' + label if label else ''}: verdict: {r.verdict.line()}",
-                          file=human)
-    if getattr(args, "csv", None):
-        import csv
-
-        if to_stdout:
-            csv.writer(sys.stdout).writerows(_summary_rows(rows, keys, full=True))
-        else:
-            with replacing(args.csv, args.overwrite) as tmp, open(tmp, "w", newline="") as f:
-                csv.writer(f).writerows(_summary_rows(rows, keys, full=True))
-            if not args.quiet:
-                print(f"csv: {args.csv}", file=sys.stderr)
-    return _exit_code(rows)
 
 
 # ---- commands ------------------------------------------------------------------------------
@@ -242,7 +136,7 @@ def cmd_analyze(args) -> int:
     if args.json and args.csv == STDOUT:
         raise BadInput("--json and --csv - both write to stdout; give --csv a file")
     if len(logs) > 1:
-        return _print_summary(_batch(logs, options, [(None, overrides)], args, "analyze"), [], args)
+        return print_summary(_batch(logs, options, [(None, overrides)], args, "analyze"), [], args)
     from rig.cli.live import start_live
 
     live = start_live(args, name=f"rig analyze {logs[0].name}")  # a bad --live: exit 2 before any work
@@ -272,7 +166,7 @@ def cmd_analyze(args) -> int:
                         series_of(prepared, result.params, result.estimated))
     if args.json:
         print(summary_json(result.model, result.estimator, result.params, result.frames, result.metrics,
-                           settings=result.settings, notes=prepared.notes, **_verdict_json(result, prepared)))
+                           settings=result.settings, notes=prepared.notes, **verdict_json(result, prepared)))
         return verdict_code([result.verdict])
     human = sys.stderr if args.csv == "-" else sys.stdout  # keep stdout pure CSV when piping
     print(f"{printable(path)}: {result.frames} frames, estimator {result.estimator}, model {result.model}", file=human)
@@ -300,7 +194,7 @@ def sidecar_path(csv_path) -> Path:
 def write_verdict_sidecar(csv_path, log: Path, result: Result, prepared: PreparedLog) -> None:
     with replacing(sidecar_path(csv_path), True) as tmp:  # the CSV's own companion: replaced with it
         Path(tmp).write_text(dumps({"log": str(log), "csv": str(csv_path), "estimator": result.estimator,
-                                    "model": result.model, **_verdict_json(result, prepared)}) + "\n")
+                                    "model": result.model, **verdict_json(result, prepared)}) + "\n")
 
 
 def cmd_sweep(args) -> int:
@@ -312,7 +206,7 @@ def cmd_sweep(args) -> int:
     if args.json and args.csv == STDOUT:
         raise BadInput("--json and --csv - both write to stdout; give --csv a file")
     rows = _batch(logs, options, [(None, point) for point in grid], args, "sweep")
-    return _print_summary(rows, list(grid[0]), args)
+    return print_summary(rows, list(grid[0]), args)
 
 
 def cmd_compare(args) -> int:
