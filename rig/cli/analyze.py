@@ -2,7 +2,7 @@
 
 The work is rig.offline (prepare a log once, estimate many times, fanned out by rig.offline.batch);
 this module turns arguments into options, draws the progress bar and prints or writes the tables.
-Several logs or a sweep give one summary table; one log gives the detailed one.
+Several logs or a sweep give one summary table (rig.cli.batch_summary); one log gives the detailed one.
 """
 from __future__ import annotations
 
