@@ -21,7 +21,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from rig.run.experiment import RunOutcome, open_rig, run_protocol, safe_name
+from rig.core.files import safe_name
+from rig.run.experiment import RunOutcome, open_rig, run_protocol
 from rig.run.params import label
 from rig.run.protocol import LoadedProtocol, ProtocolError, as_start_pose, load_protocol
 from rig.run.stage_limits import check_profile

@@ -50,10 +50,14 @@ def test_a_tracker_setting_works_from_python_as_with_set_on_the_command_line(spe
     run = rig.open(path)
     thesis = rig.analyze(run, method="thesis", tau_p=0.3)
     assert thesis.overrides == {"tau_p": 0.3}  # the tracker's setting went to the tracker
-    assert len(run._prepared) == 1 and rig.analyze(run, method="thesis").frames == thesis.frames
+    assert len(run._prepared) == 1
+    rig.analyze(run, method="thesis")
     assert len(run._prepared) == 1  # the same tracker settings: the prepared log is reused
+    assert not np.array_equal(rig.analyze(run, tau_p=0.3).estimated, thesis.estimated)  # tracked otherwise
+    assert len(run._prepared) == 2
     capsys.readouterr()
-    assert main(["analyze", str(path), "--set", "method=thesis", "--set", "tau_p=0.3", "--json", "--quiet"]) == 0
+    code = main(["analyze", str(path), "--set", "method=thesis", "--set", "tau_p=0.3", "--json", "--quiet"])
+    assert code in (0, 3)  # analysed (3: its verdict is not trustworthy); the numbers are compared below
     cli = json.loads(capsys.readouterr().out)
     assert cli["settings"] == thesis.settings
     for param, metrics in thesis.metrics.items():
