@@ -161,6 +161,6 @@ def test_the_switch_interval_is_restored_when_the_run_fails_inside():
     before = sys.getswitchinterval()
     with pytest.raises(KeyError):
         with shorter_switch_interval(1e-4):
-            assert sys.getswitchinterval() == min(before, 1e-4)
+            assert sys.getswitchinterval() == pytest.approx(min(before, 1e-4))
             raise KeyError("a fault in the frame loop")
     assert sys.getswitchinterval() == before
