@@ -7,7 +7,7 @@ compatibly: every JSON payload has its t (rig clock, s) and the per-frame ones t
 Numbers that are not finite are written as null.
 
 The same descriptions are what the reader checks payloads and metadata values against
-(rig.log.shape), so a malformed field costs its message or value, not the log. METADATA describes
+(rig.log.schema_check), so a malformed field costs its message or value, not the log. METADATA describes
 the records a run writes, key by key: a record may hold keys not listed, and need not hold all.
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap_protobuf.schema import build_file_descriptor_set
 
-from rig.log import shape
+from rig.log import schema_check
 
 
 @dataclass(frozen=True)
@@ -231,5 +231,5 @@ def field_problem(record: str, key: str, value: Any) -> str | None:
     described, other = schema["properties"].get(key), schema["additionalProperties"]
     if described is None and not other:
         return f"{key!r} is not a field of the {record!r} record"
-    return shape.problem(described or other, value, key)
+    return schema_check.problem(described or other, value, key)
 
