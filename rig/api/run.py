@@ -15,6 +15,7 @@ import numpy as np
 from rig.core.calibration import Calibration
 from rig.log import tables
 from rig.log.reader import LogReader
+from rig.log.recordings import open_log
 from rig.api.table import Table
 
 if TYPE_CHECKING:
@@ -42,7 +43,7 @@ class Run:
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"{self.path}: no such log")
-        with LogReader(self.path) as reader:
+        with open_log(self.path) as reader:
             self.metadata: dict[str, dict] = reader.metadata()
             """Every metadata record, name -> values (rig logs: rig, clock, protocol, calibration, ...)."""
             self.summary: dict = reader.summary()
@@ -128,7 +129,7 @@ class Run:
         Parameters: topic (the image topic; default the log's only one). Yields RunFrame.
         """
         base = self.time_base
-        with LogReader(self.path) as reader:
+        with open_log(self.path) as reader:
             for frame in reader.frames(topic):
                 yield RunFrame(float(base.t_s(frame.t)), int(base.wall_ns(frame.t)), int(frame.seq), frame.image)
             self._note(reader)
@@ -139,7 +140,7 @@ class Run:
         """One table (rig.log.tables.FAMILIES: estimates, expected, features, commands, actual,
         events), read on first use. Raises ValueError for an unknown family."""
         if family not in self._tables:
-            with LogReader(self.path) as reader:
+            with open_log(self.path) as reader:
                 self._tables[family] = Table(family, tables.read_family(reader, family, self.time_base))
                 self._note(reader)
         return self._tables[family]

@@ -6,7 +6,7 @@ from __future__ import annotations
 from rig.core.jsonable import dumps
 from rig.core.verdict import Reason, Verdict
 from rig.log import outcome as outcomes
-from rig.log.reader import LogReader
+from rig.log.recordings import open_log
 from rig.log.text import printable
 from rig.run.capture import CaptureCounters
 
@@ -26,7 +26,7 @@ def cmd_info(args) -> int:
     index cannot show a chunk gone bad: exit 1 if it finds damage (a finding about the log, like a
     failed check; exit 2 stays for input that is not a readable MCAP log). Names and values from
     the log are printed escaped (printable), so none can drive the terminal; --json is strict."""
-    with LogReader(args.log) as reader:
+    with open_log(args.log) as reader:
         summary = reader.summary()
         meta = reader.metadata()
         # without --verify, what reading the summary and metadata found damaged

@@ -58,12 +58,13 @@ def add_play_command(sub) -> None:
 
 def cmd_play(args) -> int:
     from rig.live.play import replay, scene_of
-    from rig.log.reader import LogError, LogReader
+    from rig.log.reader import LogError
+    from rig.log.recordings import open_log
 
     if not args.speed > 0:
         print(f"rig: error: --speed must be > 0, got {args.speed}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    with LogReader(args.log) as reader:
+    with open_log(args.log) as reader:
         reader.summary()  # not MCAP, or unreadable: LogError (exit 2) before the server starts
         publisher = start_live(args, name=f"rig play {reader.path.name}")
         publisher.use_scene(scene_of(reader))

@@ -33,6 +33,7 @@ from rig.offline.speeds import robust_speed
 from estimator.flags import TRACKING_LOST
 from estimator.trackers.state import UnsupportedModel
 from rig.log.reader import LogReader
+from rig.log.recordings import open_log
 from rig.offline.verdict import analysis_verdict, read_outcome
 from rig.core.series import MotionSeries
 from rig.core.verdict import Verdict
@@ -330,7 +331,7 @@ def _num(v) -> float:
 def prepare(path: str | Path, options: AnalysisOptions, progress: Progress | None = None) -> PreparedLog:
     """Stage 1 for one log: track, context, expected values and notes."""
     notes: list[str] = []
-    with LogReader(path) as reader:
+    with open_log(path) as reader:
         context = read_context(reader, options)
         try:  # the log's own settings obey the command line's rules, checked before any frame
             check_config(context.config, context.n_markers)
@@ -378,7 +379,7 @@ def _gain_from_track(config: EstimatorConfig, track: Track) -> EstimatorConfig:
 def frame_count(path: str | Path, image_topic: str | None = None) -> int:
     """Frames on the image topic by the log's summary (for progress); 0 when unknown."""
     try:
-        with LogReader(path) as reader:
+        with open_log(path) as reader:
             listed = reader.summary()["topics"]
     except ValueError:
         return 0

@@ -8,7 +8,7 @@ from pathlib import Path
 from rig.core.estimator_config import EstimatorConfig
 from rig.core.files import replacing
 from rig.core.pinhole import logged_view
-from rig.log.reader import LogReader
+from rig.log.recordings import open_log
 from rig.log.writer import Recorder
 from rig.offline.analysis import PreparedLog, Result
 
@@ -52,7 +52,7 @@ def _write(source: Path, out: Path, prepared: PreparedLog, result: Result, image
     settings; `live` sees every message as it is written."""
     track, context = prepared.track, prepared.context
     row_of = {int(f): k for k, f in enumerate(track.file_index)}
-    with LogReader(source) as reader:
+    with open_log(source) as reader:
         meta = reader.metadata()
         with Recorder(out, time_offset=float(meta.get("clock", {}).get("time_offset", 0.0)),
                       tap=live.offer if live is not None else None) as rec:

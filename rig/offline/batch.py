@@ -13,20 +13,24 @@ from typing import Any
 
 from rig.offline.analysis import AnalysisError, AnalysisOptions, PreparedLog, Result, estimate, prepare
 from rig.core.throttle import Throttle
+from rig.log.recordings import IMAGE_SUFFIXES
 from rig.offline.executors import PROGRESS_EVERY, open_executor, report_progress
 
 
 # ---- inputs --------------------------------------------------------------------------------
 
 def expand_logs(items: list[str]) -> list[Path]:
-    """Files as given; folders become every *.mcap below them, sorted."""
+    """Files as given; folders become every *.mcap below them, sorted, and a folder of images
+    without logs is itself one recording (rig.log.recordings)."""
     logs: list[Path] = []
     for item in items:
         path = Path(item)
         if path.is_dir():
             found = sorted(path.rglob("*.mcap"))
+            if not found and any(p.suffix.lower() in IMAGE_SUFFIXES for p in path.iterdir()):
+                found = [path]
             if not found:
-                raise AnalysisError(f"{path}: folder holds no .mcap logs")
+                raise AnalysisError(f"{path}: folder holds no .mcap logs and no images")
             logs.extend(found)
         else:
             logs.append(path)

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from rig.core.version import VERSION
-from rig.log.reader import LogReader
+from rig.log.recordings import open_log
 from rig.offline.analysis import AnalysisOptions, PreparedLog, Result, estimate, prepare, series_of
 from rig.report.tables import fmt, metric_cells, unit_of
 
@@ -67,7 +67,7 @@ def pixel_tracks(prepared: PreparedLog) -> np.ndarray:
 
 def first_frame(path: str | Path, topic: str | None):
     """The first logged frame of the image topic (None if it has none)."""
-    with LogReader(path) as reader:
+    with open_log(path) as reader:
         return next(iter(reader.frames(topic)), None)
 
 
@@ -364,7 +364,7 @@ def build(log: str | Path, options: AnalysisOptions, overrides: dict, progress=N
     analysed = dt.datetime.now().astimezone().isoformat(timespec="seconds")
     prepared = prepare(log, options, progress)
     result = estimate(prepared, None, overrides)
-    with LogReader(log) as reader:
+    with open_log(log) as reader:
         meta = reader.metadata()
     figs = figures(prepared, result, f"{Path(log).name}: {result.estimator} / {result.model}", options.image_topic)
     return render(prepared, result, meta, figs, options, str(log), analysed)

@@ -1,0 +1,162 @@
+"""Recordings that are not MCAP, written by other people's writers (tifffile, PyAV, h5py, OpenCV's
+PNG writer), analysed as logs: a real image under a known translation gives the same RMSE and the
+same verdict as the same frames in a ROS 2 MCAP log; bad files are one line and exit 2."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "trackers"))
+import known_motion as km  # noqa: E402
+from test_foreign_real_scenes import T, analyze, theta_for, worst, write_ros2  # noqa: E402
+
+from rig.cli.main import main  # noqa: E402
+from rig.log.recordings import RecordingReader, kind_of  # noqa: E402
+
+tifffile = pytest.importorskip("tifffile")
+SIZE = (320, 240)
+MODEL = "translation"
+
+
+@pytest.fixture(scope="module")
+def frames() -> list[np.ndarray]:
+    theta = theta_for(MODEL, SIZE[0])
+    return km.texture_frames("camera", theta, km.Look(width=SIZE[0], height=SIZE[1]), T)
+
+
+def score(path, tmp_path, capsys, *extra) -> tuple[float, str]:
+    t, est, printed = analyze(path, tmp_path, capsys, MODEL, SIZE, *extra)
+    return worst(MODEL, theta_for(MODEL, SIZE[0]), t, est), printed
+
+
+@pytest.fixture(scope="module")
+def mcap_score(frames, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("mcap")
+    path = tmp / "same.mcap"
+    write_ros2(path, frames)
+
+    class Cap:  # analyze() needs capsys only to clear and read; a module fixture has none
+        def readouterr(self):
+            return type("R", (), {"out": "", "err": ""})()
+    t, est, _ = analyze(path, tmp, Cap(), MODEL, SIZE)
+    return worst(MODEL, theta_for(MODEL, SIZE[0]), t, est)
+
+
+def write_ome(path: Path, frames, times) -> None:
+    stack = np.stack(frames)
+    tifffile.imwrite(path, stack, ome=True, metadata={
+        "axes": "TYX", "PhysicalSizeX": 0.5, "PhysicalSizeXUnit": "µm", "PhysicalSizeY": 0.5,
+        "Plane": {"DeltaT": list(times), "DeltaTUnit": "s"}})
+
+
+def test_ome_tiff_by_tifffile_same_rmse_as_mcap(frames, mcap_score, tmp_path, capsys):
+    path = tmp_path / "stack.ome.tif"
+    write_ome(path, frames, T)
+    assert kind_of(path) == "tiff"
+    reader = RecordingReader(path)
+    assert [f.t for f in reader.frames()][:3] == pytest.approx(list(T[:3] - T[0]))
+    assert reader.frame_time_source == "OME DeltaT"
+    assert reader.metadata()["recording"]["pixel_size_m"] == pytest.approx(0.5e-6)
+    error, printed = score(path, tmp_path, capsys)
+    assert "verdict: trustworthy" in printed
+    assert error == pytest.approx(mcap_score, rel=0.05, abs=0.05)
+
+
+def test_micromanager_elapsed_times_are_the_frame_times(frames, tmp_path):
+    path = tmp_path / "mm.tif"
+    with tifffile.TiffWriter(path) as tif:
+        for k, image in enumerate(frames):
+            tif.write(image, extratags=[(51123, "s", 0, json.dumps({"ElapsedTime-ms": 1000 * T[k] + 7.0}), True)])
+    reader = RecordingReader(path)
+    times = [f.t for f in reader.frames()]
+    assert reader.frame_time_source == "Micro-Manager ElapsedTime-ms"
+    assert times == pytest.approx(list(T - T[0]), abs=1e-9)
+
+
+def test_imagej_hyperstack_of_two_channels_asks_which(frames, tmp_path, capsys):
+    path = tmp_path / "hyper.tif"
+    stack = np.stack([np.stack([f, 255 - f]) for f in frames])  # T C Y X
+    tifffile.imwrite(path, stack, imagej=True, metadata={"axes": "TCYX", "finterval": 1 / km.FPS})
+    assert main(["analyze", str(path), "--scale", "1e6", "--jobs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "channel" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    reader = RecordingReader(f"{path}?channel=0")
+    first = next(reader.frames())
+    assert np.array_equal(first.image, frames[0])
+
+
+def test_twelve_bit_stack_and_nominal_fps(frames, tmp_path):
+    path = tmp_path / "raw12.tif"
+    tifffile.imwrite(path, np.stack(frames).astype(np.uint16) * 16)  # 12-bit data in 16 bits, no times
+    with pytest.raises(Exception, match="fps"):
+        next(RecordingReader(path).frames())
+    reader = RecordingReader(f"{path}?fps=30")
+    got = list(reader.frames())
+    assert reader.frame_time_source.startswith("nominal")
+    assert got[1].t == pytest.approx(1 / 30)
+    assert np.abs(got[0].image.astype(int) - frames[0]).max() <= 1
+
+
+def test_png_folder_in_natural_order(frames, mcap_score, tmp_path, capsys):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k, image in enumerate(frames):
+        cv2.imwrite(str(folder / f"img{k}.png"), image)  # img2 before img10: natural order
+    error, printed = score(Path(f"{folder}?fps={km.FPS}"), tmp_path, capsys)
+    assert error == pytest.approx(mcap_score, rel=0.05, abs=0.05)
+
+
+def test_hdf5_dataset_listed_when_several(frames, tmp_path, capsys):
+    h5py = pytest.importorskip("h5py")
+    path = tmp_path / "det.h5"
+    with h5py.File(path, "w") as f:
+        f["/entry/data/data"] = np.stack(frames)
+        f["/entry/dark"] = np.zeros((2, 8, 8), np.uint8)
+    assert main(["info", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "/entry/data/data" in err and "/entry/dark" in err
+    reader = RecordingReader(f"{path}?dataset=/entry/data/data&fps=30")
+    assert sum(1 for _ in reader.frames()) == len(frames)
+
+
+def test_video_by_pyav_keeps_its_timestamps(frames, tmp_path, capsys):
+    av = pytest.importorskip("av")
+    path = tmp_path / "clip.mkv"
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("ffv1", rate=30)  # lossless: the same pixels as the MCAP log
+        stream.width, stream.height, stream.pix_fmt = SIZE[0], SIZE[1], "gray"
+        for image in frames:
+            for packet in stream.encode(av.VideoFrame.from_ndarray(image, format="gray")):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+    assert kind_of(path) == "video"
+    reader = RecordingReader(path)
+    got = list(reader.frames())
+    assert len(got) == len(frames)
+    assert np.array_equal(got[5].image, frames[5])
+    assert got[30].t == pytest.approx(1.0, abs=1e-3)
+
+
+@pytest.mark.parametrize("make,expect", [
+    (lambda p: p.write_bytes(b"II*\x00" + b"\x00" * 20), "TIFF"),        # a TIFF cut short
+    (lambda p: p.write_bytes(b"not a recording at all"), "not a log or a recording"),
+])
+def test_bad_files_are_one_line_and_exit_2(make, expect, tmp_path, capsys):
+    path = tmp_path / "bad.tif"
+    make(path)
+    assert main(["analyze", str(path), "--scale", "1e6", "--jobs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert expect in err and "Traceback" not in err
+
+
+def test_empty_folder_is_exit_2(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    assert main(["analyze", str(tmp_path / "empty"), "--jobs", "1"]) == 2
+    assert "no .mcap logs and no images" in capsys.readouterr().err
