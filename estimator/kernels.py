@@ -378,3 +378,133 @@ def template_refine(gray: np.ndarray, col: float, row: float, half: int, jac_t: 
         if dc * dc + dr * dr < tol * tol:
             break
     return c0, r0, gain, 0
+
+
+@njit(cache=True, fastmath={"reassoc", "contract", "nsz"})  # sums vectorised
+def dense_align(img: np.ndarray, px: np.ndarray, tv: np.ndarray, jac_t: np.ndarray, kind: int,
+                centre: np.ndarray, radius: float, warp: np.ndarray, photo: np.ndarray, iterations: int,
+                tol: float, robust: int, c: float, hess: np.ndarray, out: np.ndarray) -> int:
+    """Inverse-compositional Gauss-Newton of frame(warp x) = gain * key(x) + offset over the key's
+    pixels px (n, 2) with values tv and Jacobian jac_t (g + 2, n): g warp rows, then key, 1.
+
+    The increment's warp has `kind`'s freedom (0 translation, 1 euclidean, 2 similarity, 3 affine)
+    about `centre`, its linear parameters in px at `radius`, so a unit step of any parameter moves
+    the pixels by about a pixel; warp (2, 3, key -> frame) is composed with the increment's
+    inverse, photo (gain, offset) updated in place. Weights: robust 0 none, 1 Huber, 2 Tukey, with
+    constant c in robust spreads (1.4826 x the median absolute residual) of this iteration's
+    residuals. The frame is sampled bilinearly with exact float weights; pixels mapped outside it
+    get weight 0. hess <- the last weighted normal matrix; out <- (spread, weight sum, inlier
+    fraction (weight > 0.5), fraction of pixels inside the frame, iterations, the last step's
+    largest displacement in px). Returns 0 converged (or out of iterations), 1 normal matrix
+    singular, 2 fewer than 3 * (g + 2) pixels inside the frame."""
+    h, w = img.shape
+    k, n = jac_t.shape
+    g = k - 2
+    resid = np.empty(n)
+    wts = np.empty(n)
+    wr = np.empty(n)
+    absr = np.empty(n)
+    a = np.empty((k, k))
+    inv = np.empty((k, k))
+    rhs = np.empty(k)
+    step = np.empty(k)
+    cx, cy = centre[0], centre[1]
+    for it in range(iterations):
+        gain, offset = photo[0], photo[1]
+        m = 0
+        for i in range(n):
+            x = warp[0, 0] * px[i, 0] + warp[0, 1] * px[i, 1] + warp[0, 2]
+            y = warp[1, 0] * px[i, 0] + warp[1, 1] * px[i, 1] + warp[1, 2]
+            if not (x >= 0.0 and y >= 0.0 and x < w - 1 and y < h - 1):
+                wts[i] = 0.0
+                resid[i] = 0.0
+                continue
+            ix, iy = int(x), int(y)
+            fx, fy = x - ix, y - iy
+            v = ((1 - fx) * (1 - fy) * img[iy, ix] + fx * (1 - fy) * img[iy, ix + 1]
+                 + (1 - fx) * fy * img[iy + 1, ix] + fx * fy * img[iy + 1, ix + 1])
+            r = v - (gain * tv[i] + offset)
+            resid[i] = r
+            wts[i] = 1.0
+            absr[m] = abs(r)
+            m += 1
+        out[3] = m / n
+        if m < 3 * k:
+            return 2
+        spread = 1.4826 * np.median(absr[:m:2]) + 1e-3  # (every other pixel: plenty for a spread)
+        out[0] = spread
+        limit = c * spread
+        wsum = 0.0
+        good = 0
+        for i in range(n):
+            r = resid[i]
+            if robust == 2:
+                z = r / limit
+                wt = (1.0 - z * z) ** 2 if abs(z) < 1.0 else 0.0
+            elif robust == 1:
+                wt = 1.0 if abs(r) <= limit else limit / abs(r)
+            else:
+                wt = 1.0
+            wt *= wts[i]
+            wts[i] = wt
+            wr[i] = wt * r
+            wsum += wt
+            good += wt > 0.5
+        for p in range(k):
+            acc = 0.0
+            for i in range(n):
+                acc += jac_t[p, i] * wr[i]
+            rhs[p] = acc
+            for q in range(p + 1):
+                acc = 0.0
+                for i in range(n):
+                    acc += jac_t[p, i] * wts[i] * jac_t[q, i]
+                a[p, q] = acc
+                a[q, p] = acc
+        for p in range(k):
+            for q in range(k):
+                hess[p, q] = a[p, q]
+        out[1] = wsum
+        out[2] = good / m
+        if not spd_inverse(a, inv):
+            return 1
+        for p in range(k):
+            acc = 0.0
+            for q in range(k):
+                acc += inv[p, q] * rhs[q]
+            step[p] = acc
+        photo[0] = gain + step[g]
+        photo[1] = offset + step[g + 1]
+        # the increment D: x -> centre + lin (x - centre) + t, from the geometric step / gain
+        tx, ty = step[0] / gain, step[1] / gain
+        l00, l01, l10, l11 = 1.0, 0.0, 0.0, 1.0
+        if kind == 1:
+            ang = step[2] / gain / radius
+            l00, l01, l10, l11 = np.cos(ang), -np.sin(ang), np.sin(ang), np.cos(ang)
+        elif kind == 2:
+            s, t = step[2] / gain / radius, step[3] / gain / radius
+            l00, l01, l10, l11 = 1.0 + s, -t, t, 1.0 + s
+        elif kind == 3:
+            l00, l01 = 1.0 + step[2] / gain / radius, step[3] / gain / radius
+            l10, l11 = step[4] / gain / radius, 1.0 + step[5] / gain / radius
+        det = l00 * l11 - l01 * l10
+        if not abs(det) > 1e-9:
+            return 1
+        # D^-1: y -> centre + lin^-1 (y - centre - t); then warp <- warp o D^-1
+        i00, i01, i10, i11 = l11 / det, -l01 / det, -l10 / det, l00 / det
+        e0 = cx - (i00 * (cx + tx) + i01 * (cy + ty))
+        e1 = cy - (i10 * (cx + tx) + i11 * (cy + ty))
+        w00, w01, w02 = warp[0, 0], warp[0, 1], warp[0, 2]
+        w10, w11, w12 = warp[1, 0], warp[1, 1], warp[1, 2]
+        warp[0, 0] = w00 * i00 + w01 * i10
+        warp[0, 1] = w00 * i01 + w01 * i11
+        warp[0, 2] = w00 * e0 + w01 * e1 + w02
+        warp[1, 0] = w10 * i00 + w11 * i10
+        warp[1, 1] = w10 * i01 + w11 * i11
+        warp[1, 2] = w10 * e0 + w11 * e1 + w12
+        moved = abs(tx) + abs(ty) + radius * (abs(l00 - 1.0) + abs(l01) + abs(l10) + abs(l11 - 1.0))
+        out[4] = it + 1
+        out[5] = moved
+        if moved < tol:
+            break
+    return 0

@@ -7,6 +7,7 @@ NaN rows for points not tracked this frame; `state` says why (estimator.trackers
 """
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -36,6 +37,17 @@ def to_plane(pixels: np.ndarray, shape: tuple[int, int],
     cx, cy = principal_point or ((w - 1) / 2.0, (h - 1) / 2.0)
     px = np.asarray(pixels, dtype=float).reshape(-1, 2)
     return np.stack([px[:, 0] - cx, cy - px[:, 1]], axis=1)
+
+
+def ring_points(shape: tuple[int, int], principal_point: tuple[float, float] | None, n: int,
+                spread: float) -> np.ndarray:
+    """Pixel (col, row) of n virtual points on a ring about the principal point, `spread` of the
+    image size out (the 4-point default: the corners of a box), for trackers whose points are
+    carried by a warp rather than found."""
+    h, w = shape
+    cx, cy = principal_point or ((w - 1) / 2.0, (h - 1) / 2.0)
+    ang = math.pi / 4 + 2 * math.pi * np.arange(n) / n
+    return np.stack([cx + spread * w * math.sqrt(2) * np.cos(ang), cy - spread * h * math.sqrt(2) * np.sin(ang)], axis=1)
 
 
 def resolve(tracker: str, defaults: dict[str, Any], given: dict[str, Any],
@@ -134,3 +146,27 @@ class Tracker(ABC):
         """The status keeper's verdict for these output rows."""
         points = int(np.isfinite(pixels).all(axis=1).sum())
         return self._status.next(self.name, points, len(pixels), **info)
+
+
+class WarpedPoints:
+    """For trackers whose output is `points` virtual points (settings `points`, `spread`) fixed
+    in the first frame and carried by a warp (texture, dense)."""
+
+    settings: dict[str, Any]
+    n_points: int
+    principal_point: tuple[float, float] | None
+
+    def _n_points(self, asked: int | None) -> int:
+        n = int(self.settings["points"])
+        if asked is not None and asked != n:
+            raise ValueError(f"{getattr(self, 'name', '')}: gives `points` virtual points ({n}), {asked} asked for "
+                             f"(set points={asked})")
+        return n
+
+    def _virtual(self, shape: tuple[int, int]) -> np.ndarray:
+        return ring_points(shape, self.principal_point, self.n_points, self.settings["spread"])
+
+    def virtual_points(self, shape: tuple[int, int]) -> np.ndarray:
+        """The virtual points in image-plane px (y up, about the principal point) as defined on a
+        first frame of `shape` (what the estimator gets before any motion)."""
+        return to_plane(self._virtual(shape), shape, self.principal_point)

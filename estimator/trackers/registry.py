@@ -10,11 +10,12 @@ from typing import Any
 from estimator.models import MotionModel
 from estimator.trackers.auto import AutoTracker
 from estimator.trackers.base import Tracker
+from estimator.trackers.dense import DenseTracker
 from estimator.trackers.marks import MarksTracker
 from estimator.trackers.texture import TextureTracker
 from estimator.trackers.tip import TipTracker
 
-TRACKERS: dict[str, type[Tracker]] = {cls.name: cls for cls in (MarksTracker, TipTracker, TextureTracker, AutoTracker)}
+TRACKERS: dict[str, type[Tracker]] = {cls.name: cls for cls in (MarksTracker, TipTracker, TextureTracker, DenseTracker, AutoTracker)}
 DEFAULT = "auto"  # for new runs and analyses
 LEGACY = "marks"  # for a features dict without a `tracker` key
 

@@ -25,11 +25,11 @@ import cv2
 import numpy as np
 
 from estimator.trackers import warps
-from estimator.trackers.base import Tracker, need
+from estimator.trackers.base import Tracker, WarpedPoints, need
 from estimator.trackers.state import TrackState
 
 
-class TextureTracker(Tracker):
+class TextureTracker(WarpedPoints, Tracker):
     name = "texture"
     DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "max_features": 80, "quality": 0.01, "min_strength": 3e-4,
                 "min_distance": 10, "block": 7, "window": 21, "levels": 2, "fb_max": 0.5, "fb_window": 11, "ransac": 1.0,
@@ -55,13 +55,6 @@ class TextureTracker(Tracker):
         need(0 < s["rekey_fraction"] < 1, n, "rekey_fraction", "in (0, 1)", s["rekey_fraction"])
         need(0 < s["rekey_deformation"] <= 0.5, n, "rekey_deformation", "in (0, 0.5]", s["rekey_deformation"])
 
-    def _n_points(self, asked: int | None) -> int:
-        n = int(self.settings["points"])
-        if asked is not None and asked != n:
-            raise ValueError(f"texture: gives `points` virtual points ({n}), {asked} asked for "
-                             f"(set points={asked})")
-        return n
-
     @property
     def kind(self) -> str:
         """The warp fitted: `warp`, or for auto the one with the model's freedom (similarity
@@ -85,21 +78,6 @@ class TextureTracker(Tracker):
         self._detected = 0
 
     # -- pieces ----------------------------------------------------------------------------------
-    def _virtual(self, shape: tuple[int, int]) -> np.ndarray:
-        h, w = shape
-        cx, cy = self.principal_point or ((w - 1) / 2.0, (h - 1) / 2.0)
-        n, s = self.n_points, self.settings["spread"]
-        ang = math.pi / 4 + 2 * math.pi * np.arange(n) / n  # the 4-point default: the corners of a box
-        return np.stack([cx + s * w * math.sqrt(2) * np.cos(ang), cy - s * h * math.sqrt(2) * np.sin(ang)], axis=1)
-
-    def virtual_points(self, shape: tuple[int, int]) -> np.ndarray:
-        """The virtual points in image-plane px (y up, about the principal point) as defined on a
-        first frame of `shape` (what the estimator gets before any motion)."""
-        h, w = shape
-        cx, cy = self.principal_point or ((w - 1) / 2.0, (h - 1) / 2.0)
-        px = self._virtual(shape)
-        return np.stack([px[:, 0] - cx, cy - px[:, 1]], axis=1)
-
     def _new_key(self, gray: np.ndarray, warp_to_here: np.ndarray) -> int:
         s = self.settings
         pts = cv2.goodFeaturesToTrack(gray, s["max_features"], s["quality"], s["min_distance"],

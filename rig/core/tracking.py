@@ -29,7 +29,7 @@ def for_new_run(features: dict) -> dict:
 
 
 def points_asked(features: dict, n_markers: int) -> int | None:
-    """Rows to ask the tracker for: the marks (marks, auto); tip and texture give their own."""
+    """Rows to ask the tracker for: the marks (marks, auto); tip, texture and dense give their own."""
     return n_markers if tracker_name(features) in ("marks", "auto") else None
 
 
@@ -81,12 +81,12 @@ def chosen(tracker) -> tuple[str, str] | None:
 
 def gain_points(features: dict, markers: np.ndarray, width: int, height: int) -> np.ndarray:
     """Image-plane points (px, y up, origin at the principal point) of a tracker's output points
-    at the start, where it has points of its own (texture's virtual points); empty otherwise.
+    at the start, where it has points of its own (texture's and dense's virtual points); empty otherwise.
     The SMO gain must cover the speed of every point the estimator will be given."""
     name = tracker_name(features)
-    if name not in ("texture", "auto"):
+    if name not in ("texture", "dense", "auto"):
         return np.zeros((0, 2))
-    cls = TRACKERS["texture"]
+    cls = TRACKERS["dense" if name == "dense" else "texture"]
     settings = {k: v for k, v in features.items() if k in cls.DEFAULTS}
     return cls(None, None, None, **settings).virtual_points((height, width))
 

@@ -1,0 +1,355 @@
+"""`dense`: a region of the frame aligned as a whole to a keyframe, for scenes corners fail on.
+
+Direct alignment: the keyframe's region (default the whole frame minus a border; or `roi`) is
+matched to each frame by inverse-compositional Gauss-Newton (estimator.kernels.dense_align) with
+exactly the warp's freedom (translation, euclidean, similarity, affine: the model's), jointly with
+a gain and an offset, so flicker and exposure steps do not move it. Tukey (or Huber) weights on
+the residuals keep static dirt, specular spots and whatever does not move with the sample from
+pulling the fit. Coarse to fine on a pyramid (`levels`): the top level takes every pixel of the
+region, the finer ones the strongest-gradient pixels of each cell of a grid (`pixels` at most),
+where the information is. Each frame starts from the constant-velocity prediction; at the top
+level a phase correlation of the keyframe with the frame (as predicted) catches a jump the
+prediction misses, and the start whose alignment leaves the smaller residual wins.
+
+Frames are aligned to the keyframe, not to the frame before, so errors do not accumulate; a new
+keyframe is taken when too little of the region stays in view (`rekey_overlap`), the warp has
+turned or sheared it too far (`rekey_deformation`), or the residual has grown past
+`rekey_residual` times the keyframe's own noise floor (blur, light drift).
+
+Honest state: an alignment is only a measurement when a one-pixel misalignment along its weakest
+direction would raise the residual clearly above the noise (the Hessian's smallest eigenvalue,
+with the gain and offset projected out, per pixel and per unit of residual variance, at least
+`min_distinct`). A blank field, a grating along its stripes, a dark frame fail it: lost, with the
+reason. So does a frame where too few pixels agree with the fit (`min_inliers`) or too little of
+the region is in view (`min_overlap`).
+
+As texture, the output is `points` virtual points fixed in the first frame and carried by the
+accumulated warp (estimator.trackers.base.WarpedPoints), so every estimator and model works; after
+a loss the next lock starts a new reference frame (reacquired).
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from estimator import kernels
+from estimator.trackers import warps
+from estimator.trackers.base import Tracker, WarpedPoints, need
+from estimator.trackers.state import TrackState
+
+KIND_CODES = {"translation": 0, "euclidean": 1, "similarity": 2, "affine": 3}
+GEOMETRIC = {"translation": 2, "euclidean": 3, "similarity": 4, "affine": 6}  # warp parameters
+ROBUST = {"none": 0, "huber": 1, "tukey": 2}
+ROBUST_C = {"none": 0.0, "huber": 1.345, "tukey": 4.685}  # 95 % efficiency on Gaussian noise
+TOP_MIN = 40  # px: the pyramid's top level keeps at least this much of the region's short side
+CELL = 8  # px: the grid the finer levels' pixels are picked from (the strongest of each cell)
+# Immerkaer's noise kernel: flat regions and linear ramps give zero, noise gives 6 sigma sqrt(pi/2)
+_NOISE = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
+
+
+def noise_sigma(gray: np.ndarray) -> float:
+    """The frame's pixel noise (Immerkaer 1996: the mean absolute Laplacian difference; texture
+    adds to it, so a floor taken from it is on the safe side)."""
+    resp = cv2.filter2D(gray.astype(np.float32), -1, _NOISE)[1:-1, 1:-1]
+    return float(math.sqrt(math.pi / 2) * np.mean(np.abs(resp)) / 6.0)
+
+
+def scaled(warp: np.ndarray, factor: float) -> np.ndarray:
+    """A pixel warp at a pyramid level `factor` times the size (pyrDown's pixel i is input 2i)."""
+    out = warp.copy()
+    out[:2, 2] *= factor
+    return out
+
+
+def pyramid(gray: np.ndarray, levels: int) -> list[np.ndarray]:
+    out = [gray]
+    for _ in range(levels):
+        out.append(cv2.pyrDown(out[-1]))
+    return out
+
+
+class KeyLevel:
+    """One pyramid level of a keyframe: its chosen pixels, their values and Jacobian."""
+
+    def __init__(self, img: np.ndarray, box: tuple[int, int, int, int], kind: str, cap: int,
+                 centre: np.ndarray, radius: float):
+        x0, y0, x1, y1 = box
+        f = img.astype(np.float32)
+        gx = np.zeros_like(f)
+        gy = np.zeros_like(f)
+        gx[:, 1:-1] = 0.5 * (f[:, 2:] - f[:, :-2])
+        gy[1:-1, :] = 0.5 * (f[2:, :] - f[:-2, :])
+        rows, cols = self._pick(np.hypot(gx, gy)[y0:y1, x0:x1], cap)
+        rows, cols = rows + y0, cols + x0
+        self.px = np.ascontiguousarray(np.stack([cols, rows], axis=1), dtype=float)
+        self.tv = np.ascontiguousarray(f[rows, cols], dtype=float)
+        u, v = (self.px[:, 0] - centre[0]) / radius, (self.px[:, 1] - centre[1]) / radius
+        ex, ey = gx[rows, cols].astype(float), gy[rows, cols].astype(float)
+        geo = [ex, ey]
+        if kind == "euclidean":
+            geo += [-v * ex + u * ey]
+        elif kind == "similarity":
+            geo += [u * ex + v * ey, -v * ex + u * ey]
+        elif kind == "affine":
+            geo += [u * ex, v * ex, u * ey, v * ey]
+        self.jac_t = np.ascontiguousarray(np.stack(geo + [self.tv, np.ones_like(self.tv)]))  # (g + 2, n)
+        self.centre, self.radius = centre, radius
+
+    @staticmethod
+    def _pick(mag: np.ndarray, cap: int) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, cols) of every pixel when they fit in cap, else the strongest of each CELL x CELL
+        cell, as many per cell as the cap allows."""
+        h, w = mag.shape
+        if h * w <= cap:
+            rows, cols = np.mgrid[0:h, 0:w]
+            return rows.ravel(), cols.ravel()
+        nr, nc = h // CELL, w // CELL
+        per = int(np.clip(cap // max(nr * nc, 1), 1, CELL * CELL))
+        cells = mag[:nr * CELL, :nc * CELL].reshape(nr, CELL, nc, CELL).transpose(0, 2, 1, 3).reshape(nr, nc, -1)
+        best = np.argpartition(-cells, per - 1, axis=2)[:, :, :per] if per < CELL * CELL else \
+            np.broadcast_to(np.arange(CELL * CELL), (nr, nc, CELL * CELL))
+        r0, c0 = np.mgrid[0:nr, 0:nc]
+        rows = (r0[:, :, None] * CELL + best // CELL).ravel()
+        cols = (c0[:, :, None] * CELL + best % CELL).ravel()
+        return rows, cols
+
+
+class DenseTracker(WarpedPoints, Tracker):
+    name = "dense"
+    DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "roi": "", "border": 0.05, "levels": 3,
+                "pixels": 4000, "iterations": 12, "tol": 0.005, "robust": "tukey", "search": True,
+                "min_distinct": 1.0, "min_inliers": 0.4, "min_overlap": 0.3, "rekey_overlap": 0.8,
+                "rekey_deformation": 0.05, "rekey_residual": 2.5}
+    CHOICES = {"warp": ("auto",) + warps.KINDS, "robust": tuple(ROBUST)}
+
+    def _check_settings(self) -> None:
+        s, n = self.settings, self.name
+        need(1 <= s["points"] <= 64, n, "points", "in 1..64", s["points"])
+        need(0 < s["spread"] <= 1, n, "spread", "in (0, 1] of the image size", s["spread"])
+        self._roi = self._parse_roi(s["roi"])
+        need(0 <= s["border"] < 0.4, n, "border", "in [0, 0.4) of the image size", s["border"])
+        need(0 <= s["levels"] <= 6, n, "levels", "in 0..6", s["levels"])
+        need(100 <= s["pixels"] <= 200000, n, "pixels", "in 100..200000", s["pixels"])
+        need(1 <= s["iterations"] <= 100, n, "iterations", "in 1..100", s["iterations"])
+        need(0 < s["tol"] <= 1, n, "tol", "in (0, 1] px", s["tol"])
+        need(0 < s["min_distinct"] <= 1000, n, "min_distinct", "in (0, 1000]", s["min_distinct"])
+        for key in ("min_inliers", "min_overlap", "rekey_overlap"):
+            need(0 < s[key] < 1, n, key, "in (0, 1)", s[key])
+        need(s["min_overlap"] < s["rekey_overlap"], n, "min_overlap", "below rekey_overlap", s["min_overlap"])
+        need(0 < s["rekey_deformation"] <= 0.5, n, "rekey_deformation", "in (0, 0.5]", s["rekey_deformation"])
+        need(1 < s["rekey_residual"] <= 100, n, "rekey_residual", "in (1, 100]", s["rekey_residual"])
+
+    def _parse_roi(self, text: str) -> tuple[int, int, int, int] | None:
+        """'' (the frame minus the border) or 'x,y,width,height' in pixels."""
+        if not text.strip():
+            return None
+        try:
+            x, y, w, h = (int(v) for v in text.split(","))
+        except ValueError:
+            x = y = w = h = -1
+        need(x >= 0 and y >= 0 and w >= 16 and h >= 16, self.name, "roi",
+             "'' or 'x,y,width,height' in px (at least 16 x 16)", text)
+        return x, y, w, h
+
+    @property
+    def kind(self) -> str:
+        """The warp aligned: `warp`, or for auto the model's freedom (similarity without a model)."""
+        w = self.settings["warp"]
+        if w != "auto":
+            return w
+        by_model = {"translation": "translation", "rotation": "euclidean", "rigid": "euclidean", "affine": "affine"}
+        return by_model.get(self.model.name, "affine") if self.model is not None else "similarity"
+
+    def capacity(self) -> dict[str, int]:
+        return {m: self.n_points for m in warps.MODELS[self.kind]}
+
+    def _reset(self) -> None:
+        self._ref: np.ndarray | None = None  # virtual points in the reference frame's pixels
+        self._levels: list[KeyLevel] = []  # the keyframe, finest first
+        self._key_top: np.ndarray | None = None  # the keyframe's top level (phase correlation)
+        self._key_warp = np.eye(3)  # reference frame -> keyframe
+        self._warp = np.eye(3)  # keyframe -> latest frame
+        self._warp_prev: np.ndarray | None = None
+        self._photo = np.array([1.0, 0.0])
+        self._floor = 1.0  # the keyframe's residual noise floor (grey levels)
+        self._recent: tuple[float, float] | None = None  # the last frame's (spread, inliers) at full size
+        self._corners = np.zeros((4, 2))  # the region's corners (how far a warp moves it)
+
+    # -- the keyframe ----------------------------------------------------------------------------
+    def _box(self, shape: tuple[int, int]) -> tuple[int, int, int, int]:
+        h, w = shape
+        if self._roi is not None:
+            x, y, rw, rh = self._roi
+            if x + rw > w or y + rh > h:
+                raise ValueError(f"setting 'roi' of dense ({x},{y},{rw},{rh}) does not fit a {w}x{h} frame")
+            return x, y, x + rw, y + rh
+        b = int(round(self.settings["border"] * min(w, h)))
+        return b, b, w - b, h - b
+
+    def _top(self, box: tuple[int, int, int, int]) -> int:
+        """Pyramid levels above the frame: `levels`, fewer if the region would get too small."""
+        short = min(box[2] - box[0], box[3] - box[1])
+        return int(max(0, min(self.settings["levels"], math.floor(math.log2(max(short, 1) / TOP_MIN)))))
+
+    def _new_key(self, gray: np.ndarray, warp_to_here: np.ndarray) -> float:
+        """Make gray the keyframe; returns its distinctness (noise from the frame itself)."""
+        box = self._box(gray.shape)
+        top = self._top(box)
+        pyr = pyramid(gray, top)
+        cap = int(self.settings["pixels"])
+        self._levels = []
+        for lv, img in enumerate(pyr):
+            f = 0.5 ** lv
+            b = (math.ceil(box[0] * f), math.ceil(box[1] * f), int(box[2] * f), int(box[3] * f))
+            centre = np.array([(b[0] + b[2] - 1) / 2.0, (b[1] + b[3] - 1) / 2.0])
+            radius = 0.5 * math.hypot(b[2] - b[0], b[3] - b[1]) / math.sqrt(3.0)  # RMS radius of the box
+            self._levels.append(KeyLevel(img, b, self.kind, cap if lv < top else 10 ** 9, centre, radius))
+        self._key_top = self._top_crop(pyr[-1], self._levels[-1])
+        self._key_warp, self._warp, self._warp_prev = warp_to_here, np.eye(3), None
+        self._recent = None
+        self._corners = np.array([[box[0], box[1]], [box[2], box[1]], [box[0], box[3]], [box[2], box[3]]], float)
+        sigma = max(noise_sigma(gray[box[1]:box[3], box[0]:box[2]]), 0.5)
+        self._floor = math.sqrt(2.0) * sigma  # the residual of two frames of that noise
+        fine = self._levels[0]
+        return self._distinct(fine.jac_t @ fine.jac_t.T / len(fine.tv), 1.0, self._floor)
+
+    @staticmethod
+    def _top_crop(img: np.ndarray, level: KeyLevel):
+        """(the top level's region, centred and cut to sizes the DFT takes as they are (OpenCV's
+        phase correlation is half a pixel off on others), its corner, a Hanning window)."""
+        x0, y0 = int(level.px[:, 0].min()), int(level.px[:, 1].min())
+        x1, y1 = int(level.px[:, 0].max()) + 1, int(level.px[:, 1].max()) + 1
+        w = max(n for n in range(8, x1 - x0 + 1) if cv2.getOptimalDFTSize(n) == n)
+        h = max(n for n in range(8, y1 - y0 + 1) if cv2.getOptimalDFTSize(n) == n)
+        x0, y0 = x0 + (x1 - x0 - w) // 2, y0 + (y1 - y0 - h) // 2
+        return (img[y0:y0 + h, x0:x0 + w].astype(np.float32), (x0, y0),
+                cv2.createHanningWindow((w, h), cv2.CV_32F))
+
+    def _distinct(self, hess_per_px: np.ndarray, gain: float, spread: float) -> float:
+        """How much a one-pixel misalignment along the weakest direction raises the mean squared
+        residual, in units of the residual variance (gain and offset projected out)."""
+        g = GEOMETRIC[self.kind]
+        hgg, hgp, hpp = hess_per_px[:g, :g], hess_per_px[:g, g:], hess_per_px[g:, g:]
+        try:
+            schur = hgg - hgp @ np.linalg.solve(hpp, hgp.T)
+        except np.linalg.LinAlgError:
+            return 0.0
+        lam = float(np.linalg.eigvalsh(schur)[0])
+        return max(lam, 0.0) * gain * gain / (spread * spread)
+
+    # -- per frame -------------------------------------------------------------------------------
+    def _lock(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
+        distinct = self._new_key(gray, np.eye(3))
+        out = np.full((self.n_points, 2), np.nan)
+        found = len(self._levels[0].tv)
+        if distinct < self.settings["min_distinct"]:
+            self._reset()
+            return out, self._state(out, found=found, reason=self._not_distinct(distinct))
+        self._ref = self._virtual(gray.shape)
+        out = self._ref.copy()
+        return out, self._state(out, found=found, inliers=found, score=1.0)
+
+    def _not_distinct(self, distinct: float) -> str:
+        return (f"the region does not fix the {self.kind} warp: a 1 px misalignment along its weakest "
+                f"direction raises the residual {distinct:.2f} x its noise, {self.settings['min_distinct']:g} "
+                f"needed (blank field, stripes along the motion, or dark)")
+
+    def _align(self, pyr: list[np.ndarray], start: np.ndarray, photo: np.ndarray, lv: int):
+        """One level's alignment from `start` (a level-0 pixel warp): (status, warp, photo, stats, hess)."""
+        s, key = self.settings, self._levels[lv]
+        warp = np.ascontiguousarray(scaled(start, 0.5 ** lv)[:2])
+        photo = photo.copy()
+        hess = np.zeros((key.jac_t.shape[0],) * 2)
+        stats = np.zeros(6)
+        status = kernels.dense_align(pyr[lv], key.px, key.tv, key.jac_t, KIND_CODES[self.kind], key.centre,
+                                     key.radius, warp, photo, int(s["iterations"]), float(s["tol"]) * 0.5 ** lv,
+                                     ROBUST[s["robust"]], ROBUST_C[s["robust"]], hess, stats)
+        full = np.vstack([warp, [0.0, 0.0, 1.0]])
+        return status, scaled(full, 2.0 ** lv), photo, stats, hess
+
+    def _jump(self, pyr: list[np.ndarray], start: np.ndarray) -> np.ndarray | None:
+        """A start shifted by the phase correlation of the keyframe's top level with the frame
+        sampled where `start` puts it; None when it agrees with start within a pixel there."""
+        top = len(self._levels) - 1
+        key, (x0, y0), window = self._key_top
+        h, w = key.shape
+        a = scaled(start, 0.5 ** top)
+        shift = np.array([[1.0, 0.0, x0], [0.0, 1.0, y0], [0.0, 0.0, 1.0]])
+        seen = cv2.warpAffine(pyr[top], (a @ shift)[:2], (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                              borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+        (dx, dy), response = cv2.phaseCorrelate(key, seen, window)
+        if math.hypot(dx, dy) < 1.0 or response < 0.05:
+            return None
+        move = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
+        return start @ scaled(move, 2.0 ** top)
+
+    def _doubtful(self, result, start: np.ndarray) -> bool:
+        """Whether an alignment of the full-resolution level alone from the prediction cannot be
+        trusted: it failed, left a residual or an inlier fraction clearly worse than the frame
+        before's, or went far from the prediction (past what the fine level's gradients see)."""
+        status, warp, _, stats, _ = result
+        spread, inliers = stats[0], stats[2]
+        far = float(np.max(np.abs(warps.apply(warp, self._corners) - warps.apply(start, self._corners))))
+        return (status != 0 or spread > 1.25 * self._recent[0] or inliers < self._recent[1] - 0.05
+                or far > 1.0)
+
+    def _coarse_to_fine(self, pyr: list[np.ndarray], start: np.ndarray):
+        """Every level from the top down; at the top, also from the phase correlation's start."""
+        top = len(self._levels) - 1
+        result = self._align(pyr, start, self._photo, top)
+        if self.settings["search"] and top > 0:
+            other = self._jump(pyr, start)
+            if other is not None:
+                alt = self._align(pyr, other, self._photo, top)
+                if alt[0] == 0 and (result[0] != 0 or alt[3][0] < result[3][0]):
+                    result = alt
+        for lv in range(top - 1, -1, -1):
+            if result[0] != 0:
+                break
+            result = self._align(pyr, result[1], result[2], lv)
+        return result
+
+    def _track(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
+        if self._ref is None:
+            return self._lock(gray)
+        s = self.settings
+        start = self._warp if self._warp_prev is None else self._warp @ np.linalg.inv(self._warp_prev) @ self._warp
+        result = self._align([gray], start, self._photo, 0) if self._recent is not None else None
+        if result is None or self._doubtful(result, start):
+            full = self._coarse_to_fine(pyramid(gray, len(self._levels) - 1), start)
+            if result is None or full[0] == 0 and (result[0] != 0 or full[3][0] < result[3][0]):
+                result = full
+        status, warp, photo, stats, hess = result
+        spread, wsum, inliers, overlap = stats[:4]
+        out = np.full((self.n_points, 2), np.nan)
+        n = len(self._levels[0].tv)
+        reason = ""
+        if status == 2 or overlap < s["min_overlap"]:
+            reason = f"{100 * overlap:.0f} % of the region in view, {100 * s['min_overlap']:.0f} % needed"
+        elif status == 1 or not 0.05 < photo[0] < 20:
+            reason = "the alignment diverged (singular normal matrix or gain collapsed)"
+        elif inliers < s["min_inliers"]:
+            reason = (f"{100 * inliers:.0f} % of the pixels agree with the alignment, "
+                      f"{100 * s['min_inliers']:.0f} % needed")
+        else:
+            distinct = self._distinct(hess / max(wsum, 1e-9), photo[0], spread)
+            if distinct < s["min_distinct"]:
+                reason = self._not_distinct(distinct)
+        if reason:
+            self._reset()
+            return out, self._state(out, found=n, inliers=int(inliers * overlap * n), too_few=False, reason=reason)
+        self._warp_prev, self._warp, self._photo = self._warp, warp, photo
+        self._recent = (spread, inliers)
+        total = warp @ self._key_warp
+        out = warps.apply(total, self._ref)
+        state = self._state(out, found=int(round(overlap * n)), inliers=int(round(inliers * overlap * n)),
+                            outliers=int(round((1 - inliers) * overlap * n)), score=float(inliers))
+        if (overlap < s["rekey_overlap"] or warps.deformation(warp) > s["rekey_deformation"]
+                or spread > s["rekey_residual"] * self._floor):
+            prev_step = warp @ np.linalg.inv(self._warp_prev)
+            self._new_key(gray, total)
+            self._warp_prev = np.linalg.inv(prev_step)  # the constant-velocity prediction carries over
+            self._photo = np.array([1.0, 0.0])
+        return out, state
