@@ -436,6 +436,7 @@ def dense_align(img: np.ndarray, px: np.ndarray, tv: np.ndarray, jac_t: np.ndarr
         limit = c * spread
         wsum = 0.0
         good = 0
+        si = st = sii = stt = 0.0
         for i in range(n):
             r = resid[i]
             if robust == 2:
@@ -449,6 +450,11 @@ def dense_align(img: np.ndarray, px: np.ndarray, tv: np.ndarray, jac_t: np.ndarr
             wts[i] = wt
             wr[i] = wt * r
             wsum += wt
+            v = r + gain * tv[i] + offset
+            si += wt * v
+            st += wt * tv[i]
+            sii += wt * v * v
+            stt += wt * tv[i] * tv[i]
             good += wt > 0.5
         for p in range(k):
             acc = 0.0
@@ -473,8 +479,18 @@ def dense_align(img: np.ndarray, px: np.ndarray, tv: np.ndarray, jac_t: np.ndarr
             for q in range(k):
                 acc += inv[p, q] * rhs[q]
             step[p] = acc
-        photo[0] = gain + step[g]
-        photo[1] = offset + step[g + 1]
+        # gain and offset by matching the weighted means and spreads of frame and key: a least-
+        # squares gain regresses the frame on a noisy key and shrinks towards 0 where the key's
+        # noise is a large part of its variance (a sparse or dim scene); the spreads carry the same
+        # noise in both frames of one camera
+        var_t = stt / wsum - (st / wsum) ** 2
+        var_i = sii / wsum - (si / wsum) ** 2
+        if var_t > 0.0 and var_i > 0.0:
+            photo[0] = np.sqrt(var_i / var_t)
+            photo[1] = si / wsum - photo[0] * st / wsum
+        else:
+            photo[0] = gain + step[g]
+            photo[1] = offset + step[g + 1]
         # the increment D: x -> centre + lin (x - centre) + t, from the geometric step / gain
         tx, ty = step[0] / gain, step[1] / gain
         l00, l01, l10, l11 = 1.0, 0.0, 0.0, 1.0

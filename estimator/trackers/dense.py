@@ -44,6 +44,9 @@ GEOMETRIC = {"translation": 2, "euclidean": 3, "similarity": 4, "affine": 6}  # 
 ROBUST = {"none": 0, "huber": 1, "tukey": 2}
 ROBUST_C = {"none": 0.0, "huber": 1.345, "tukey": 4.685}  # 95 % efficiency on Gaussian noise
 TOP_MIN = 40  # px: the pyramid's top level keeps at least this much of the region's short side
+SCALES = (0.0, 1.5, 4.0)  # px: the smoothings the keyframe's signal is looked for at (the best counts)
+MIN_PIXELS = 200  # pixels with a gradient above the noise's kept at least, if there are that many
+NOISE_GRADIENTS = 2.0  # full-size pixels kept: gradient above this many noise gradient spreads
 CELL = 8  # px: the grid the finer levels' pixels are picked from (the strongest of each cell)
 # Immerkaer's noise kernel: flat regions and linear ramps give zero, noise gives 6 sigma sqrt(pi/2)
 _NOISE = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
@@ -74,28 +77,38 @@ class KeyLevel:
     """One pyramid level of a keyframe: its chosen pixels, their values and Jacobian."""
 
     def __init__(self, img: np.ndarray, box: tuple[int, int, int, int], kind: str, cap: int,
-                 centre: np.ndarray, radius: float):
+                 centre: np.ndarray, radius: float, min_gradient: float = 0.0):
         x0, y0, x1, y1 = box
         f = img.astype(np.float32)
         gx = np.zeros_like(f)
         gy = np.zeros_like(f)
         gx[:, 1:-1] = 0.5 * (f[:, 2:] - f[:, :-2])
         gy[1:-1, :] = 0.5 * (f[2:, :] - f[:-2, :])
-        rows, cols = self._pick(np.hypot(gx, gy)[y0:y1, x0:x1], cap)
+        mag = np.hypot(gx, gy)[y0:y1, x0:x1]
+        rows, cols = self._pick(mag, cap)
+        strong = mag[rows, cols] > min_gradient
+        if strong.sum() >= MIN_PIXELS:  # (noise-only pixels add noise and, in a sparse scene, set the spread)
+            rows, cols = rows[strong], cols[strong]
         rows, cols = rows + y0, cols + x0
         self.px = np.ascontiguousarray(np.stack([cols, rows], axis=1), dtype=float)
         self.tv = np.ascontiguousarray(f[rows, cols], dtype=float)
         u, v = (self.px[:, 0] - centre[0]) / radius, (self.px[:, 1] - centre[1]) / radius
-        ex, ey = gx[rows, cols].astype(float), gy[rows, cols].astype(float)
-        geo = [ex, ey]
-        if kind == "euclidean":
-            geo += [-v * ex + u * ey]
-        elif kind == "similarity":
-            geo += [u * ex + v * ey, -v * ex + u * ey]
-        elif kind == "affine":
-            geo += [u * ex, v * ex, u * ey, v * ey]
-        self.jac_t = np.ascontiguousarray(np.stack(geo + [self.tv, np.ones_like(self.tv)]))  # (g + 2, n)
+        self.jac_t = self.jacobian(kind, gx[rows, cols].astype(float), gy[rows, cols].astype(float), u, v, self.tv)
         self.centre, self.radius = centre, radius
+
+    @staticmethod
+    def jacobian(kind: str, gx: np.ndarray, gy: np.ndarray, u: np.ndarray, v: np.ndarray,
+                 values: np.ndarray) -> np.ndarray:
+        """(g + 2, n): the residual's derivatives by the warp's parameters (u, v: the pixels about
+        the centre in units of the radius), then by gain and offset."""
+        geo = [gx, gy]
+        if kind == "euclidean":
+            geo += [-v * gx + u * gy]
+        elif kind == "similarity":
+            geo += [u * gx + v * gy, -v * gx + u * gy]
+        elif kind == "affine":
+            geo += [u * gx, v * gx, u * gy, v * gy]
+        return np.ascontiguousarray(np.stack(geo + [values, np.ones_like(values)]), dtype=float)
 
     @staticmethod
     def _pick(mag: np.ndarray, cap: int) -> tuple[np.ndarray, np.ndarray]:
@@ -120,7 +133,7 @@ class DenseTracker(WarpedPoints, Tracker):
     name = "dense"
     DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "roi": "", "border": 0.05, "levels": 3,
                 "pixels": 4000, "iterations": 12, "tol": 0.005, "robust": "tukey", "search": True,
-                "min_distinct": 1.0, "min_inliers": 0.4, "min_overlap": 0.3, "rekey_overlap": 0.8,
+                "min_snr": 1.0, "min_inliers": 0.4, "min_overlap": 0.3, "rekey_overlap": 0.8,
                 "rekey_deformation": 0.05, "rekey_residual": 2.5}
     CHOICES = {"warp": ("auto",) + warps.KINDS, "robust": tuple(ROBUST)}
 
@@ -134,7 +147,7 @@ class DenseTracker(WarpedPoints, Tracker):
         need(100 <= s["pixels"] <= 200000, n, "pixels", "in 100..200000", s["pixels"])
         need(1 <= s["iterations"] <= 100, n, "iterations", "in 1..100", s["iterations"])
         need(0 < s["tol"] <= 1, n, "tol", "in (0, 1] px", s["tol"])
-        need(0 < s["min_distinct"] <= 1000, n, "min_distinct", "in (0, 1000]", s["min_distinct"])
+        need(0 < s["min_snr"] <= 1000, n, "min_snr", "in (0, 1000]", s["min_snr"])
         for key in ("min_inliers", "min_overlap", "rekey_overlap"):
             need(0 < s[key] < 1, n, key, "in (0, 1)", s[key])
         need(s["min_overlap"] < s["rekey_overlap"], n, "min_overlap", "below rekey_overlap", s["min_overlap"])
@@ -174,6 +187,9 @@ class DenseTracker(WarpedPoints, Tracker):
         self._warp_prev: np.ndarray | None = None
         self._photo = np.array([1.0, 0.0])
         self._floor = 1.0  # the keyframe's residual noise floor (grey levels)
+        self._signal, self._kappa = 0.0, 0.5  # the keyframe's signal gradient^2 along the weakest direction, noise's share
+        self._snr = 0.0  # their ratio (per sigma^2 of the keyframe's noise)
+        self._spread0 = 0.0  # the residual spread of the first frame aligned to the keyframe
         self._recent: tuple[float, float] | None = None  # the last frame's (spread, inliers) at full size
         self._corners = np.zeros((4, 2))  # the region's corners (how far a warp moves it)
 
@@ -199,21 +215,65 @@ class DenseTracker(WarpedPoints, Tracker):
         top = self._top(box)
         pyr = pyramid(gray, top)
         cap = int(self.settings["pixels"])
+        region = gray[box[1]:box[3], box[0]:box[2]]
+        sigma = max(noise_sigma(region), 0.5)
         self._levels = []
         for lv, img in enumerate(pyr):
             f = 0.5 ** lv
             b = (math.ceil(box[0] * f), math.ceil(box[1] * f), int(box[2] * f), int(box[3] * f))
             centre = np.array([(b[0] + b[2] - 1) / 2.0, (b[1] + b[3] - 1) / 2.0])
             radius = 0.5 * math.hypot(b[2] - b[0], b[3] - b[1]) / math.sqrt(3.0)  # RMS radius of the box
-            self._levels.append(KeyLevel(img, b, self.kind, cap if lv < top else 10 ** 9, centre, radius))
+            self._levels.append(KeyLevel(img, b, self.kind, cap if lv < top else 10 ** 9, centre, radius,
+                                         NOISE_GRADIENTS * math.sqrt(0.5) * sigma if lv == 0 else 0.0))
         self._key_top = self._top_crop(pyr[-1], self._levels[-1])
         self._key_warp, self._warp, self._warp_prev = warp_to_here, np.eye(3), None
         self._recent = None
         self._corners = np.array([[box[0], box[1]], [box[2], box[1]], [box[0], box[3]], [box[2], box[3]]], float)
-        sigma = max(noise_sigma(gray[box[1]:box[3], box[0]:box[2]]), 0.5)
         self._floor = math.sqrt(2.0) * sigma  # the residual of two frames of that noise
-        fine = self._levels[0]
-        return self._distinct(fine.jac_t @ fine.jac_t.T / len(fine.tv), 1.0, self._floor)
+        self._signal, self._kappa = max((self._signal_gradient(region, sigma, scale) for scale in SCALES),
+                                        key=lambda sk: sk[0] / sk[1])
+        self._snr = self._signal / (self._kappa * sigma * sigma)
+        self._spread0 = 0.0
+        return self._snr
+
+    def _signal_gradient(self, region: np.ndarray, sigma: float, scale: float) -> tuple[float, float]:
+        """(the squared gradient of the region smoothed at `scale` px along the warp's weakest
+        direction, less what white noise of `sigma` puts there; kappa: that noise's share per
+        sigma^2). Per pixel, in units of the warp's displacement fields (white noise's Hessian is
+        kappa sigma^2 times the fields' mean products), gain and offset projected out. Every
+        stride-th pixel of the whole region, not the chosen pixels: picking the strongest gradients
+        of each cell picks the strongest noise of a blank one."""
+        f = region.astype(np.float32)
+        if scale > 0:
+            size = 2 * int(math.ceil(3 * scale)) + 1
+            smooth = cv2.getGaussianKernel(size, scale).ravel()
+            f = cv2.GaussianBlur(f, (size, size), scale, borderType=cv2.BORDER_REFLECT)
+            kappa = float(np.sum(smooth ** 2) * np.sum(np.convolve(smooth, [0.5, 0.0, -0.5]) ** 2))
+        else:
+            kappa = 0.5
+        stride = max(2, int(round(scale)))
+        gx = 0.5 * (f[1:-1:stride, 2::stride] - f[1:-1:stride, :-2:stride])
+        gy = 0.5 * (f[2::stride, 1:-1:stride] - f[:-2:stride, 1:-1:stride])
+        h, w = min(gx.shape[0], gy.shape[0]), min(gx.shape[1], gy.shape[1])
+        gx, gy = gx[:h, :w].ravel(), gy[:h, :w].ravel()
+        rows, cols = np.mgrid[0:h, 0:w]
+        u, v = cols - (w - 1) / 2.0, rows - (h - 1) / 2.0
+        radius = math.sqrt(float(np.mean(u * u + v * v))) or 1.0
+        u, v = (u / radius).ravel(), (v / radius).ravel()
+        g = GEOMETRIC[self.kind]
+        jac = KeyLevel.jacobian(self.kind, gx, gy, u, v, f[1:-1:stride, 1:-1:stride][:h, :w].ravel())
+        one, zero = np.ones_like(u), np.zeros_like(u)
+        fx = KeyLevel.jacobian(self.kind, one, zero, u, v, one)[:g]  # x displacement of each parameter
+        fy = KeyLevel.jacobian(self.kind, zero, one, u, v, one)[:g]
+        fields = (fx @ fx.T + fy @ fy.T) / len(u)
+        hess = jac @ jac.T / len(u)
+        try:
+            schur = hess[:g, :g] - hess[:g, g:] @ np.linalg.solve(hess[g:, g:], hess[g:, :g])
+            low = np.linalg.cholesky(fields)
+            whitened = np.linalg.solve(low, np.linalg.solve(low, schur).T)
+        except np.linalg.LinAlgError:
+            return 0.0, kappa
+        return float(np.linalg.eigvalsh(0.5 * (whitened + whitened.T))[0]) - kappa * sigma * sigma, kappa
 
     @staticmethod
     def _top_crop(img: np.ndarray, level: KeyLevel):
@@ -227,34 +287,22 @@ class DenseTracker(WarpedPoints, Tracker):
         return (img[y0:y0 + h, x0:x0 + w].astype(np.float32), (x0, y0),
                 cv2.createHanningWindow((w, h), cv2.CV_32F))
 
-    def _distinct(self, hess_per_px: np.ndarray, gain: float, spread: float) -> float:
-        """How much a one-pixel misalignment along the weakest direction raises the mean squared
-        residual, in units of the residual variance (gain and offset projected out)."""
-        g = GEOMETRIC[self.kind]
-        hgg, hgp, hpp = hess_per_px[:g, :g], hess_per_px[:g, g:], hess_per_px[g:, g:]
-        try:
-            schur = hgg - hgp @ np.linalg.solve(hpp, hgp.T)
-        except np.linalg.LinAlgError:
-            return 0.0
-        lam = float(np.linalg.eigvalsh(schur)[0])
-        return max(lam, 0.0) * gain * gain / (spread * spread)
-
     # -- per frame -------------------------------------------------------------------------------
     def _lock(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
-        distinct = self._new_key(gray, np.eye(3))
+        snr = self._new_key(gray, np.eye(3))
         out = np.full((self.n_points, 2), np.nan)
         found = len(self._levels[0].tv)
-        if distinct < self.settings["min_distinct"]:
+        if snr < self.settings["min_snr"]:
             self._reset()
-            return out, self._state(out, found=found, reason=self._not_distinct(distinct))
+            return out, self._state(out, found=found, reason=self._not_distinct(snr))
         self._ref = self._virtual(gray.shape)
         out = self._ref.copy()
         return out, self._state(out, found=found, inliers=found, score=1.0)
 
-    def _not_distinct(self, distinct: float) -> str:
-        return (f"the region does not fix the {self.kind} warp: a 1 px misalignment along its weakest "
-                f"direction raises the residual {distinct:.2f} x its noise, {self.settings['min_distinct']:g} "
-                f"needed (blank field, stripes along the motion, or dark)")
+    def _not_distinct(self, snr: float) -> str:
+        return (f"the region does not fix the {self.kind} warp: its gradients along the weakest direction "
+                f"carry {snr:.2f} x the noise's, {self.settings['min_snr']:g} needed (blank field, stripes "
+                f"along the motion, or dark)")
 
     def _align(self, pyr: list[np.ndarray], start: np.ndarray, photo: np.ndarray, lv: int):
         """One level's alignment from `start` (a level-0 pixel warp): (status, warp, photo, stats, hess)."""
@@ -334,14 +382,15 @@ class DenseTracker(WarpedPoints, Tracker):
             reason = (f"{100 * inliers:.0f} % of the pixels agree with the alignment, "
                       f"{100 * s['min_inliers']:.0f} % needed")
         else:
-            distinct = self._distinct(hess / max(wsum, 1e-9), photo[0], spread)
-            if distinct < s["min_distinct"]:
-                reason = self._not_distinct(distinct)
+            snr = self._snr * photo[0] ** 2 * (self._spread0 / spread) ** 2 if self._spread0 else self._snr * photo[0] ** 2
+            if snr < s["min_snr"]:
+                reason = self._not_distinct(snr)
         if reason:
             self._reset()
             return out, self._state(out, found=n, inliers=int(inliers * overlap * n), too_few=False, reason=reason)
         self._warp_prev, self._warp, self._photo = self._warp, warp, photo
         self._recent = (spread, inliers)
+        self._spread0 = self._spread0 or spread
         total = warp @ self._key_warp
         out = warps.apply(total, self._ref)
         state = self._state(out, found=int(round(overlap * n)), inliers=int(round(inliers * overlap * n)),

@@ -119,8 +119,10 @@ def sample_image(name: str) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
 
 
-def texture_frames(image: str, theta: dict[str, float], look: Look, t: np.ndarray) -> list[np.ndarray]:
-    """Frames of the sample moving by theta's piecewise flow, with look's effects."""
+def texture_frames(image: str, theta: dict[str, float], look: Look, t: np.ndarray,
+                   plane: list[np.ndarray] | None = None) -> list[np.ndarray]:
+    """Frames of the sample moving by theta's piecewise flow (or by `plane`, the 3x3 image-plane
+    warp of each frame from the first), with look's effects."""
     src = sample_image(image).astype(np.float32) / 255.0 * 0.85 + 0.12
     w, h = look.width, look.height
     z = look.zoom * w / 640.0
@@ -134,7 +136,7 @@ def texture_frames(image: str, theta: dict[str, float], look: Look, t: np.ndarra
     field *= optics.dust(w, h, look.dust, rng)
     cv2.setRNGSeed(look.seed + 1)
     frames = []
-    for i, a in enumerate(plane_warps(theta, t)):
+    for i, a in enumerate(plane_warps(theta, t) if plane is None else plane):
         m = np.linalg.inv(f) @ a @ f @ s0
         light = warp_affine_exact(src, m[:2], (w, h)) * field * (1.0 + look.drift * t[i] / max(t[-1], 1e-9))
         if look.blank and look.blank[0] <= i < look.blank[1]:

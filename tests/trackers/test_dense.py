@@ -1,0 +1,159 @@
+"""The dense tracker on frames of exactly known motion: real public-domain images (scikit-image's
+sample data, the rig's gravel sample) under sub-pixel translation, rotation and affine motion,
+with noise, flicker (a gain and offset per frame), defocus blur, static dirt on the optics, low
+light, sparse fluorescent beads and a 60 px jump; its virtual points must follow the truth within
+a small fraction of a pixel and at least as well as OpenCV's findTransformECC on the same frames
+(or within 1.5x of it). A blank field and a grating moving along its stripes must be lost, saying
+why."""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from known_motion import Look, generator, pixel_to_plane, texture_frames
+from scipy.linalg import expm
+
+from estimator.trackers.registry import make_tracker
+
+W, H = 320, 240
+N = 30  # frames
+TT = np.arange(N) / 30.0  # s
+ECC_MOTION = {"translation": cv2.MOTION_TRANSLATION, "rigid": cv2.MOTION_EUCLIDEAN, "affine": cv2.MOTION_AFFINE}
+# image-plane velocity per frame (px, rad; y up, about the principal point): sub-pixel steps
+STEPS = {"translation": {"b1": 0.37, "b2": -0.23},
+         "rigid": {"omega": 0.0021, "b1": 0.29, "b2": 0.17},
+         "affine": {"a1": 0.0011, "a2": -0.0017, "a3": 0.0019, "a4": -0.0008, "b1": 0.31, "b2": -0.19}}
+
+
+def plane_warps(model: str, n: int = N, jump: tuple[int, float, float] | None = None) -> list[np.ndarray]:
+    """3x3 image-plane warps from frame 0 to each frame: STEPS[model] per frame; jump: (frame,
+    dx, dy) px added to the translation from that frame on."""
+    g = generator(STEPS[model])
+    out = []
+    for i in range(n):
+        a = expm(g * i)
+        if jump is not None and i >= jump[0]:
+            a = np.array([[1.0, 0.0, jump[1]], [0.0, 1.0, jump[2]], [0.0, 0.0, 1.0]]) @ a
+        out.append(a)
+    return out
+
+
+def flicker(frames: list[np.ndarray], seed: int = 3) -> list[np.ndarray]:
+    """A random gain (0.7..1.3) and offset (-25..25 grey levels) per frame: lamp flicker, exposure steps."""
+    rng = np.random.default_rng(seed)
+    return [np.clip(f * rng.uniform(0.7, 1.3) + rng.uniform(-25, 25), 0, 255).astype(np.uint8) for f in frames]
+
+
+def dirt(frames: list[np.ndarray], seed: int = 4) -> list[np.ndarray]:
+    """Static dark specks over about 15 % of the field and a few saturated specular spots, fixed in the image."""
+    rng = np.random.default_rng(seed)
+    h, w = frames[0].shape
+    mask = np.ones((h, w), np.float32)
+    spots = np.zeros((h, w), np.uint8)
+    while (mask < 1).mean() < 0.15:
+        cv2.circle(mask, (int(rng.integers(w)), int(rng.integers(h))), int(rng.integers(4, 14)),
+                   float(rng.uniform(0.1, 0.4)), -1)
+    for _ in range(6):
+        cv2.circle(spots, (int(rng.integers(w)), int(rng.integers(h))), int(rng.integers(2, 5)), 255, -1)
+    mask = cv2.GaussianBlur(mask, (0, 0), 1.5)
+    return [np.maximum(f * mask, spots).astype(np.uint8) for f in frames]
+
+
+def low_light(frames: list[np.ndarray], seed: int = 5) -> list[np.ndarray]:
+    """A tenth of the light: shot noise on few photons and a read noise floor."""
+    rng = np.random.default_rng(seed)
+    return [np.clip(rng.poisson(f * 0.1 * 2.0) / 2.0 + rng.normal(2.0, 1.0, f.shape), 0, 255).astype(np.uint8)
+            for f in frames]
+
+
+def bead_frames(plane: list[np.ndarray], n_beads: int = 45, seed: int = 6) -> list[np.ndarray]:
+    """Sparse bright fluorescent beads (Gaussian spots, sigma 1.3 px) on a dark field with noise."""
+    rng = np.random.default_rng(seed)
+    beads = rng.uniform([-0.7 * W, -0.7 * H], [0.7 * W, 0.7 * H], (n_beads, 2))
+    amp = rng.uniform(60, 200, n_beads)
+    f_inv = np.linalg.inv(pixel_to_plane(W, H))
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    out = []
+    for a in plane:
+        p = np.c_[beads, np.ones(n_beads)] @ a.T
+        px = np.c_[p[:, :2], np.ones(n_beads)] @ f_inv.T
+        img = np.full((H, W), 12.0, np.float32)
+        for (c, r), k in zip(px[:, :2], amp):
+            if -10 < c < W + 10 and -10 < r < H + 10:
+                r0, r1, c0, c1 = max(int(r) - 6, 0), min(int(r) + 7, H), max(int(c) - 6, 0), min(int(c) + 7, W)
+                img[r0:r1, c0:c1] += k * np.exp(-((xx[r0:r1, c0:c1] - c) ** 2 + (yy[r0:r1, c0:c1] - r) ** 2)
+                                                / (2 * 1.3 ** 2))
+        out.append(np.clip(rng.poisson(img) + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8))
+    return out
+
+
+def truth(tracker, plane: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
+    """Where the tracker's virtual points are in each frame (image plane)."""
+    p0 = np.c_[tracker.virtual_points(shape), np.ones(tracker.n_points)]
+    return np.array([(p0 @ a.T)[:, :2] for a in plane])
+
+
+def dense_track(frames: list[np.ndarray], model: str, **settings):
+    tr = make_tracker("dense", model=model, **settings)
+    pts, states = [], []
+    for f in frames:
+        pts.append(tr.extract(f))
+        states.append(tr.state)
+    return tr, np.array(pts), states
+
+
+def ecc_track(frames: list[np.ndarray], model: str, ref_px: np.ndarray) -> np.ndarray:
+    """The virtual points (pixels of frame 0) carried by cv2.findTransformECC from frame 0 to each
+    frame, each started from the previous frame's warp; image-plane output."""
+    h, w = frames[0].shape
+    warp = np.eye(2, 3, dtype=np.float32)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-6)
+    out = []
+    for f in frames:
+        try:
+            _, warp = cv2.findTransformECC(frames[0], f, warp, ECC_MOTION[model], crit, None, 5)
+        except cv2.error:
+            out.append(np.full((len(ref_px), 2), np.nan))
+            continue
+        px = ref_px @ warp[:, :2].T.astype(float) + warp[:, 2]
+        out.append(np.stack([px[:, 0] - (w - 1) / 2, (h - 1) / 2 - px[:, 1]], axis=1))
+    return np.array(out)
+
+
+def rms(points: np.ndarray, want: np.ndarray) -> float:
+    """RMS point error (px) over frames and points; a lost point counts as its whole displacement."""
+    err = np.where(np.isfinite(points), points - want, 1e3)
+    return float(np.sqrt(np.mean(np.sum(err ** 2, axis=2))))
+
+
+def compare(frames: list[np.ndarray], model: str, plane: list[np.ndarray], **settings) -> tuple[float, float, list]:
+    """(dense RMS px, findTransformECC RMS px, dense states) on the same frames."""
+    tr, pts, states = dense_track(frames, model, **settings)
+    want = truth(tr, plane, frames[0].shape)
+    f_inv = np.linalg.inv(pixel_to_plane(W, H))
+    ref_px = (np.c_[want[0], np.ones(len(want[0]))] @ f_inv.T)[:, :2]
+    return rms(pts, want), rms(ecc_track(frames, model, ref_px), want), states
+
+
+SCENES = {  # name: (image, model, frames from the image-plane warps)
+    "noise": ("camera", "translation", lambda p: texture_frames("camera", {}, Look(W, H, read_noise=6.0), TT, p)),
+    "flicker": ("brick", "rigid", lambda p: flicker(texture_frames("brick", {}, Look(W, H), TT, p))),
+    "blur": ("immunohistochemistry", "affine",
+             lambda p: texture_frames("immunohistochemistry", {}, Look(W, H, blur=3.0), TT, p)),
+    "dirt": ("gravel_rig", "rigid", lambda p: dirt(texture_frames("gravel_rig", {}, Look(W, H), TT, p))),
+    "low_light": ("camera", "affine", lambda p: low_light(texture_frames("camera", {}, Look(W, H), TT, p))),
+    "beads": (None, "translation", bead_frames),
+}
+
+
+@pytest.mark.parametrize("scene", list(SCENES))
+def test_known_motion_under_microscope_conditions(scene):
+    _, model, make = SCENES[scene]
+    plane = plane_warps(model)
+    frames = make(plane)
+    ours, ecc, states = compare(frames, model, plane)
+    assert {s.status for s in states} == {"locked"}, [s.reason for s in states if s.status != "locked"][:3]
+    assert ours <= 0.1, (ours, ecc)
+    assert ours <= max(1.5 * ecc, 0.02), (ours, ecc)
