@@ -47,6 +47,8 @@ TOP_MIN = 40  # px: the pyramid's top level keeps at least this much of the regi
 SCALES = (0.0, 1.5, 4.0)  # px: the smoothings the keyframe's signal is looked for at (the best counts)
 MIN_PIXELS = 200  # pixels with a gradient above the noise's kept at least, if there are that many
 NOISE_GRADIENTS = 2.0  # full-size pixels kept: gradient above this many noise gradient spreads
+SMOOTH = 1.5  # px: the Gaussian `smooth=-1` (auto) puts on every frame when the full-size gradients are noisy
+SMOOTH_BELOW = 4.0  # auto smooths when the keyframe's unsmoothed signal-to-noise is below this
 CELL = 8  # px: the grid the finer levels' pixels are picked from (the strongest of each cell)
 # Immerkaer's noise kernel: flat regions and linear ramps give zero, noise gives 6 sigma sqrt(pi/2)
 _NOISE = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
@@ -132,7 +134,7 @@ class KeyLevel:
 class DenseTracker(WarpedPoints, Tracker):
     name = "dense"
     DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "roi": "", "border": 0.05, "levels": 3,
-                "pixels": 4000, "iterations": 12, "tol": 0.005, "robust": "tukey", "search": True,
+                "pixels": 4000, "iterations": 12, "tol": 0.005, "robust": "tukey", "smooth": -1.0, "search": True,
                 "min_snr": 1.0, "min_inliers": 0.4, "min_overlap": 0.3, "rekey_overlap": 0.8,
                 "rekey_deformation": 0.05, "rekey_residual": 2.5}
     CHOICES = {"warp": ("auto",) + warps.KINDS, "robust": tuple(ROBUST)}
@@ -147,6 +149,7 @@ class DenseTracker(WarpedPoints, Tracker):
         need(100 <= s["pixels"] <= 200000, n, "pixels", "in 100..200000", s["pixels"])
         need(1 <= s["iterations"] <= 100, n, "iterations", "in 1..100", s["iterations"])
         need(0 < s["tol"] <= 1, n, "tol", "in (0, 1] px", s["tol"])
+        need(s["smooth"] == -1 or 0 <= s["smooth"] <= 10, n, "smooth", "-1 (auto) or in 0..10 px", s["smooth"])
         need(0 < s["min_snr"] <= 1000, n, "min_snr", "in (0, 1000]", s["min_snr"])
         for key in ("min_inliers", "min_overlap", "rekey_overlap"):
             need(0 < s[key] < 1, n, key, "in (0, 1)", s[key])
@@ -190,6 +193,7 @@ class DenseTracker(WarpedPoints, Tracker):
         self._signal, self._kappa = 0.0, 0.5  # the keyframe's signal gradient^2 along the weakest direction, noise's share
         self._snr = 0.0  # their ratio (per sigma^2 of the keyframe's noise)
         self._spread0 = 0.0  # the residual spread of the first frame aligned to the keyframe
+        self._smooth = 0.0  # px: the Gaussian every frame gets (decided at the lock)
         self._recent: tuple[float, float] | None = None  # the last frame's (spread, inliers) at full size
         self._corners = np.zeros((4, 2))  # the region's corners (how far a warp moves it)
 
@@ -230,8 +234,9 @@ class DenseTracker(WarpedPoints, Tracker):
         self._recent = None
         self._corners = np.array([[box[0], box[1]], [box[2], box[1]], [box[0], box[3]], [box[2], box[3]]], float)
         self._floor = math.sqrt(2.0) * sigma  # the residual of two frames of that noise
-        self._signal, self._kappa = max((self._signal_gradient(region, sigma, scale) for scale in SCALES),
-                                        key=lambda sk: sk[0] / sk[1])
+        found = [self._signal_gradient(region, sigma, scale) for scale in SCALES]
+        self._signal, self._kappa = max(found, key=lambda sk: sk[0] / sk[1])
+        self.raw_snr = found[0][0] / (found[0][1] * sigma * sigma)
         self._snr = self._signal / (self._kappa * sigma * sigma)
         self._spread0 = 0.0
         return self._snr
@@ -288,8 +293,16 @@ class DenseTracker(WarpedPoints, Tracker):
                 cv2.createHanningWindow((w, h), cv2.CV_32F))
 
     # -- per frame -------------------------------------------------------------------------------
+    def _smoothed(self, gray: np.ndarray) -> np.ndarray:
+        return cv2.GaussianBlur(gray, (0, 0), self._smooth) if self._smooth > 0 else gray
+
     def _lock(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
+        self._smooth = self.settings["smooth"]
         snr = self._new_key(gray, np.eye(3))
+        if self._smooth < 0:  # auto: smooth every frame when the full-size gradients are mostly noise
+            self._smooth = SMOOTH if self.raw_snr < SMOOTH_BELOW else 0.0
+            if self._smooth > 0:
+                snr = self._new_key(self._smoothed(gray), np.eye(3))
         out = np.full((self.n_points, 2), np.nan)
         found = len(self._levels[0].tv)
         if snr < self.settings["min_snr"]:
@@ -363,6 +376,7 @@ class DenseTracker(WarpedPoints, Tracker):
         if self._ref is None:
             return self._lock(gray)
         s = self.settings
+        gray = self._smoothed(gray)
         start = self._warp if self._warp_prev is None else self._warp @ np.linalg.inv(self._warp_prev) @ self._warp
         result = self._align([gray], start, self._photo, 0) if self._recent is not None else None
         if result is None or self._doubtful(result, start):

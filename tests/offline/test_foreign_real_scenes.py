@@ -163,4 +163,4 @@ def test_features_and_tracker_settings_from_the_command_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "bogus" in err and "M" in err and "template" in err, err
     assert main([*base, "--features", "nonesuch"]) == 2
-    assert "unknown tracker 'nonesuch' (known: marks, tip, texture, auto)" in capsys.readouterr().err
+    assert "unknown tracker 'nonesuch' (known: marks, tip, texture, dense, auto)" in capsys.readouterr().err

@@ -15,8 +15,8 @@ T = times()
 
 
 def test_registry_and_settings():
-    assert set(TRACKERS) == {"marks", "tip", "texture", "auto"}
-    with pytest.raises(ValueError, match=r"unknown tracker 'sift' \(known: marks, tip, texture, auto\)"):
+    assert set(TRACKERS) == {"marks", "tip", "texture", "dense", "auto"}
+    with pytest.raises(ValueError, match=r"unknown tracker 'sift' \(known: marks, tip, texture, dense, auto\)"):
         make_tracker("sift")
     with pytest.raises(ValueError, match=r"unknown setting 'foo' for texture \(known: warp, points"):
         make_tracker("texture", foo=1)
