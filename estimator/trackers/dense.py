@@ -9,19 +9,24 @@ pulling the fit. Coarse to fine on a pyramid (`levels`): the top level takes eve
 region, the finer ones the strongest-gradient pixels of each cell of a grid (`pixels` at most),
 where the information is. Each frame starts from the constant-velocity prediction; at the top
 level a phase correlation of the keyframe with the frame (as predicted) catches a jump the
-prediction misses, and the start whose alignment leaves the smaller residual wins.
+prediction misses, and the start whose alignment leaves the smaller residual wins. When the
+full-size gradients are mostly noise (low light, sparse beads) every frame is smoothed first
+(`smooth`, auto: SMOOTH px below SMOOTH_BELOW), as findTransformECC does always.
 
 Frames are aligned to the keyframe, not to the frame before, so errors do not accumulate; a new
 keyframe is taken when too little of the region stays in view (`rekey_overlap`), the warp has
 turned or sheared it too far (`rekey_deformation`), or the residual has grown past
 `rekey_residual` times the keyframe's own noise floor (blur, light drift).
 
-Honest state: an alignment is only a measurement when a one-pixel misalignment along its weakest
-direction would raise the residual clearly above the noise (the Hessian's smallest eigenvalue,
-with the gain and offset projected out, per pixel and per unit of residual variance, at least
-`min_distinct`). A blank field, a grating along its stripes, a dark frame fail it: lost, with the
-reason. So does a frame where too few pixels agree with the fit (`min_inliers`) or too little of
-the region is in view (`min_overlap`).
+Honest state: an alignment is only a measurement when the region's image gradients along the
+warp's weakest direction (the smallest eigenvalue of the normal matrix, gain and offset projected
+out, in units of the warp's displacement) carry more than white noise would put there, by
+`min_snr` times (the keyframe's noise measured from the frame itself, the noise's share removed
+at the best of SCALES of smoothing; per frame, scaled by the gain squared and the residual's
+growth). A blank field, a grating moving along its stripes, a dark frame fail it: lost, with the
+reason. So does a frame where too few pixels agree with the fit (`min_inliers`), or many fewer
+than in the frame before (`max_inlier_drop`: a wrong minimum after a jump the search missed, an
+occlusion), or too little of the region is in view (`min_overlap`).
 
 As texture, the output is `points` virtual points fixed in the first frame and carried by the
 accumulated warp (estimator.trackers.base.WarpedPoints), so every estimator and model works; after
@@ -135,7 +140,7 @@ class DenseTracker(WarpedPoints, Tracker):
     name = "dense"
     DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "roi": "", "border": 0.05, "levels": 3,
                 "pixels": 4000, "iterations": 12, "tol": 0.005, "robust": "tukey", "smooth": -1.0, "search": True,
-                "min_snr": 1.0, "min_inliers": 0.4, "min_overlap": 0.3, "rekey_overlap": 0.8,
+                "min_snr": 1.0, "min_inliers": 0.4, "max_inlier_drop": 0.15, "min_overlap": 0.3, "rekey_overlap": 0.8,
                 "rekey_deformation": 0.05, "rekey_residual": 2.5}
     CHOICES = {"warp": ("auto",) + warps.KINDS, "robust": tuple(ROBUST)}
 
@@ -151,7 +156,7 @@ class DenseTracker(WarpedPoints, Tracker):
         need(0 < s["tol"] <= 1, n, "tol", "in (0, 1] px", s["tol"])
         need(s["smooth"] == -1 or 0 <= s["smooth"] <= 10, n, "smooth", "-1 (auto) or in 0..10 px", s["smooth"])
         need(0 < s["min_snr"] <= 1000, n, "min_snr", "in (0, 1000]", s["min_snr"])
-        for key in ("min_inliers", "min_overlap", "rekey_overlap"):
+        for key in ("min_inliers", "max_inlier_drop", "min_overlap", "rekey_overlap"):
             need(0 < s[key] < 1, n, key, "in (0, 1)", s[key])
         need(s["min_overlap"] < s["rekey_overlap"], n, "min_overlap", "below rekey_overlap", s["min_overlap"])
         need(0 < s["rekey_deformation"] <= 0.5, n, "rekey_deformation", "in (0, 0.5]", s["rekey_deformation"])
@@ -383,7 +388,7 @@ class DenseTracker(WarpedPoints, Tracker):
             full = self._coarse_to_fine(pyramid(gray, len(self._levels) - 1), start)
             if result is None or full[0] == 0 and (result[0] != 0 or full[3][0] < result[3][0]):
                 result = full
-        status, warp, photo, stats, hess = result
+        status, warp, photo, stats, _ = result
         spread, wsum, inliers, overlap = stats[:4]
         out = np.full((self.n_points, 2), np.nan)
         n = len(self._levels[0].tv)
@@ -395,6 +400,9 @@ class DenseTracker(WarpedPoints, Tracker):
         elif inliers < s["min_inliers"]:
             reason = (f"{100 * inliers:.0f} % of the pixels agree with the alignment, "
                       f"{100 * s['min_inliers']:.0f} % needed")
+        elif self._recent is not None and inliers < self._recent[1] - s["max_inlier_drop"]:
+            reason = (f"the pixels agreeing with the alignment fell from {100 * self._recent[1]:.0f} % to "
+                      f"{100 * inliers:.0f} % (a wrong match or an occlusion)")
         else:
             snr = self._snr * photo[0] ** 2 * (self._spread0 / spread) ** 2 if self._spread0 else self._snr * photo[0] ** 2
             if snr < s["min_snr"]:

@@ -19,7 +19,6 @@ warp cannot be fitted the points are NaN (lost); the next lock starts a new refe
 """
 from __future__ import annotations
 
-import math
 
 import cv2
 import numpy as np

@@ -172,6 +172,16 @@ def test_a_60_px_jump_is_caught():
     assert rms(pts, truth(tr, plane, (h, w))) <= 0.1
 
 
+def test_without_the_search_a_jump_is_lost_not_locked_wrong():
+    """The same jump with the phase correlation off: the fine levels alone fall into a wrong
+    minimum; the drop in agreeing pixels says so (lost), and the next frame starts afresh."""
+    plane = plane_warps("translation", 12, jump=(8, 60.0, -8.0))
+    frames = texture_frames("camera", {}, Look(640, 480), np.arange(12) / 30.0, plane)
+    tr, pts, states = dense_track(frames, "translation", search=False)
+    assert [s.status for s in states[7:10]] == ["locked", "lost", "reacquired"], [s.reason for s in states]
+    assert "fell from" in states[8].reason
+
+
 def test_a_blank_field_is_lost_saying_why():
     rng = np.random.default_rng(1)
     frames = [np.clip(rng.normal(120, 3, (H, W)), 0, 255).astype(np.uint8) for _ in range(8)]
