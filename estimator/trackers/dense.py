@@ -40,6 +40,7 @@ import cv2
 import numpy as np
 
 from estimator import kernels
+from ground.errors import SettingError
 from estimator.trackers import warps
 from estimator.trackers.base import Tracker, WarpedPoints, need
 from estimator.trackers.state import TrackState
@@ -208,7 +209,7 @@ class DenseTracker(WarpedPoints, Tracker):
         if self._roi is not None:
             x, y, rw, rh = self._roi
             if x + rw > w or y + rh > h:
-                raise ValueError(f"setting 'roi' of dense ({x},{y},{rw},{rh}) does not fit a {w}x{h} frame")
+                raise SettingError(f"setting 'roi' of dense ({x},{y},{rw},{rh}) does not fit a {w}x{h} frame")
             return x, y, x + rw, y + rh
         b = int(round(self.settings["border"] * min(w, h)))
         return b, b, w - b, h - b

@@ -2,7 +2,7 @@
 
 The work is rig.offline (prepare a log once, estimate many times, fanned out by rig.offline.batch);
 this module turns arguments into options, draws the progress bar and prints or writes the tables.
-Several logs or a sweep give one summary table; one log gives the detailed one.
+Several logs or a sweep give one summary table (rig.cli.batch_summary); one log gives the detailed one.
 """
 from __future__ import annotations
 
@@ -12,14 +12,15 @@ from typing import Any
 
 from estimator.registry import knob as knob_of
 from estimator.registry import list_settings
-from rig.cli.common import EXIT_OK, BadInput, Progress, error_code, verdict_code
+from rig.cli.common import BadInput, Progress, verdict_code
+from rig.cli.batch_summary import print_summary, verdict_json
 from rig.cli.outputs import STDOUT, Output, check_outputs
 from rig.core.assignments import parse_assignments, parse_grid, parse_lineup
 from rig.core.files import replacing
 from rig.core.jsonable import dumps
-from rig.log.reader import LogReader
 from rig.log.text import printable
 from rig.offline.analysis import AnalysisError, AnalysisOptions, PreparedLog, Result, frame_count, series_of
+from rig.offline.analysis_log import write_analysis_log
 from rig.offline.batch import BatchObserver, Variant, expand_logs, run_batch
 from rig.report.tables import (METRIC_COLUMNS, fmt, format_table, matched_lag_table, metric_cells, metrics_table,
                                summary_json, write_csv)
@@ -68,113 +69,6 @@ class BatchProgress(BatchObserver):
 
 
 
-# ---- output --------------------------------------------------------------------------------
-
-def _failure_code(rows) -> int:
-    """0 if every log was analysed; else the code of the worst failure (2 bad input, 1 other)."""
-    codes = [error_code(p) for _, p, _ in rows if isinstance(p, Exception)]
-    return max(codes, default=0)
-
-
-def _summary_rows(rows, keys: list[str], full: bool = False) -> list[list[str]]:
-    """One line per (log, run, parameter) for the text and CSV tables; the verdict column holds
-    'trustworthy' or the reasons' codes (full: their whole text, for the CSV)."""
-    table = [["log", "estimator", "model", *keys, "frames", "param", *METRIC_COLUMNS, "verdict"]]
-    for path, prepared, results in rows:
-        if isinstance(prepared, Exception):
-            table.append([path.name, "-", "-", *["-"] * len(keys), "-", "-", "failed", "", "", "", "-"])
-            continue
-        for r in results:
-            head = [path.name, r.estimator, r.model, *(str(r.overrides.get(k, "")) for k in keys), str(r.frames)]
-            judged = verdict_cell(r, full)
-            if not r.metrics:
-                table.append([*head, "-", "no expected values", "", "", "", judged])
-            for param, m in r.metrics.items():
-                table.append([*head, param, *metric_cells(m), judged])
-    return table
-
-
-def verdict_cell(r: Result, full: bool = False) -> str:
-    v = r.verdict
-    if v is None or v.trustworthy:
-        return "trustworthy"
-    return v.line() if full else ",".join(reason.code for reason in v.reasons)
-
-
-def _verdict_json(r: Result, prepared: PreparedLog) -> dict:
-    """The verdict and the logged run's outcome, for --json."""
-    return {"verdict": r.verdict.as_dict() if r.verdict is not None else None,
-            "outcome": prepared.outcome.as_dict() if prepared.outcome is not None else None}
-
-
-def _exit_code(rows) -> int:
-    """A failed log's code first (2 bad input, 1 other), then 3 for a result not to be trusted."""
-    failed = _failure_code(rows)
-    if failed:
-        return failed
-    untrusted = [r for _, p, results in rows if not isinstance(p, Exception) for r in results
-                 if r.verdict is not None and not r.verdict.trustworthy]
-    if not untrusted:
-        return EXIT_OK
-    return verdict_code([untrusted[0].verdict], _Prefixed(Path(untrusted[0].path).name))
-
-
-class _Prefixed:
-    """stderr with the log's name before the line, so a batch says which log was not trusted."""
-
-    def __init__(self, name: str) -> None:
-        self.name = name
-
-    def write(self, text: str) -> None:
-        sys.stderr.write(text.replace("rig: not trustworthy: ", f"rig: {self.name}: not trustworthy: ", 1))
-
-    def flush(self) -> None:
-        sys.stderr.flush()
-
-
-def _result_json(r: Result, prepared: PreparedLog) -> dict:
-    return {"path": r.path, "estimator": r.estimator, "model": r.model, "params": list(r.params),
-            "frames": r.frames, "overrides": r.overrides, "settings": r.settings, "metrics": r.metrics,
-            "notes": prepared.notes, **_verdict_json(r, prepared)}
-
-
-def _print_summary(rows, keys: list[str], args) -> int:
-    to_stdout = getattr(args, "csv", None) == STDOUT
-    human = sys.stderr if to_stdout else sys.stdout  # keep stdout pure CSV when piping
-    if args.json:
-        out = []
-        for path, prepared, results in rows:
-            if isinstance(prepared, Exception):
-                out.append({"path": str(path), "error": str(prepared)})
-            out.extend(_result_json(r, prepared) for r in results)
-        print(dumps({"runs": out}))
-    else:
-        table = _summary_rows(rows, keys)
-        print(format_table([[printable(c) for c in row] for row in table], left=3 + len(keys)), file=human)
-        for path, prepared, _ in rows:
-            if isinstance(prepared, Exception):
-                print(f"{printable(path)}: failed: {printable(prepared)}", file=human)
-            for note in prepared.notes if isinstance(prepared, PreparedLog) else []:
-                print(f"{printable(path.name)}: {printable(note)}", file=human)
-        for path, prepared, results in rows:
-            for r in results if isinstance(prepared, PreparedLog) else []:
-                if r.verdict is not None and not r.verdict.trustworthy:
-                    label = " ".join(f"{k}={v}" for k, v in r.overrides.items())
-                    print(f"{printable(path.name)}{' ' + label if label else ''}: verdict: {r.verdict.line()}",
-                          file=human)
-    if getattr(args, "csv", None):
-        import csv
-
-        if to_stdout:
-            csv.writer(sys.stdout).writerows(_summary_rows(rows, keys, full=True))
-        else:
-            with replacing(args.csv, args.overwrite) as tmp, open(tmp, "w", newline="") as f:
-                csv.writer(f).writerows(_summary_rows(rows, keys, full=True))
-            if not args.quiet:
-                print(f"csv: {args.csv}", file=sys.stderr)
-    return _exit_code(rows)
-
-
 # ---- commands ------------------------------------------------------------------------------
 
 def analysis_options(args) -> AnalysisOptions:
@@ -183,15 +77,8 @@ def analysis_options(args) -> AnalysisOptions:
 
 
 def options_and_overrides(args) -> tuple[AnalysisOptions, dict]:
-    """The reading options and the estimator's overrides: `--set` keys a tracker knows go to the
-    tracker (read once per log), the others to the estimator."""
-    from dataclasses import replace
-
-    from rig.core.tracking import split_settings
-
-    tracker, estimator = split_settings(parse_assignments(getattr(args, "set", None)))
-    options = analysis_options(args)
-    return (replace(options, feature_settings=tracker) if tracker else options), estimator
+    """The reading options and the estimator's overrides of `--set` (AnalysisOptions.with_settings)."""
+    return analysis_options(args).with_settings(parse_assignments(getattr(args, "set", None)))
 
 
 def _sweep_grid(args) -> tuple[AnalysisOptions, list[dict]]:
@@ -249,24 +136,22 @@ def cmd_analyze(args) -> int:
     if args.json and args.csv == STDOUT:
         raise BadInput("--json and --csv - both write to stdout; give --csv a file")
     if len(logs) > 1:
-        return _print_summary(_batch(logs, options, [(None, overrides)], args, "analyze"), [], args)
+        return print_summary(_batch(logs, options, [(None, overrides)], args, "analyze"), [], args)
     from rig.cli.live import start_live
 
     live = start_live(args, name=f"rig analyze {logs[0].name}")  # a bad --live: exit 2 before any work
     try:
         (path, prepared, results), = _batch(logs, options, [(None, overrides)], args, "analyze")
-    except BaseException:
+        if isinstance(prepared, Exception):
+            raise prepared
+        result = results[0]
+        if args.out or live is not None:
+            write_analysis_log(path, prepared, result, out=args.out, overwrite=args.overwrite,
+                               image_topic=args.image_topic, live=live)
+    finally:
         if live is not None:
             live.close()
-        raise
-    if isinstance(prepared, Exception):
-        if live is not None:
-            live.close()
-        raise prepared
-    result = results[0]
     track = prepared.track
-    if args.out or live is not None:
-        _show_or_write(path, args, prepared, result, live)
     if args.csv == STDOUT:
         write_csv(sys.stdout, track.t, result.params, result.estimated, prepared.expected, result.flags)
     elif args.csv:
@@ -281,7 +166,7 @@ def cmd_analyze(args) -> int:
                         series_of(prepared, result.params, result.estimated))
     if args.json:
         print(summary_json(result.model, result.estimator, result.params, result.frames, result.metrics,
-                           settings=result.settings, notes=prepared.notes, **_verdict_json(result, prepared)))
+                           settings=result.settings, notes=prepared.notes, **verdict_json(result, prepared)))
         return verdict_code([result.verdict])
     human = sys.stderr if args.csv == "-" else sys.stdout  # keep stdout pure CSV when piping
     print(f"{printable(path)}: {result.frames} frames, estimator {result.estimator}, model {result.model}", file=human)
@@ -309,93 +194,7 @@ def sidecar_path(csv_path) -> Path:
 def write_verdict_sidecar(csv_path, log: Path, result: Result, prepared: PreparedLog) -> None:
     with replacing(sidecar_path(csv_path), True) as tmp:  # the CSV's own companion: replaced with it
         Path(tmp).write_text(dumps({"log": str(log), "csv": str(csv_path), "estimator": result.estimator,
-                                    "model": result.model, **_verdict_json(result, prepared)}) + "\n")
-
-
-class _Pace:
-    """Sleeps so that successive log times go by as they did when logged."""
-
-    def __init__(self) -> None:
-        self._start: tuple[float, float] | None = None
-
-    def __call__(self, t: float) -> None:
-        import time
-
-        if self._start is None:
-            self._start = (time.monotonic(), t)
-        wait = self._start[0] + (t - self._start[1]) - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
-
-
-def _show_or_write(path: Path, args, prepared: PreparedLog, result: Result, live) -> None:
-    """Write the re-analysed log (--out), streaming it to the live view (--live) as it is written;
-    with --live alone it goes to a scratch file that is removed afterwards."""
-    import tempfile
-
-    from rig.live.overlay import Scene
-
-    if live is not None:
-        context = prepared.context
-        if context.calibration is not None and context.markers is not None:
-            from estimator.models import get_model
-
-            live.scene = Scene(context.calibration, context.markers, get_model(result.model))
-    try:
-        if args.out:
-            with replacing(args.out, args.overwrite) as tmp:
-                _write_analysis_log(path, tmp, args, prepared, result, live)
-            return
-        with tempfile.TemporaryDirectory(prefix="rig-live-") as scratch:
-            _write_analysis_log(path, Path(scratch) / "analysis.mcap", args, prepared, result, live)
-    finally:
-        if live is not None:
-            live.close()
-
-
-def _write_analysis_log(path: Path, out: Path, args, prepared: PreparedLog, result: Result, live=None) -> None:
-    """A new MCAP with the frames, the new features and estimates, and the old metadata + new
-    settings; `live` (a LivePublisher) sees every message as it is written."""
-    from rig.core.estimator_config import EstimatorConfig
-    from rig.core.pinhole import logged_view
-    from rig.log.writer import Recorder
-
-    track, context = prepared.track, prepared.context
-    row_of = {int(f): k for k, f in enumerate(track.file_index)}
-    with LogReader(path) as reader:
-        meta = reader.metadata()
-        with Recorder(out, time_offset=float(meta.get("clock", {}).get("time_offset", 0.0))) as rec:
-            if live is not None:
-                rec.tap = live.offer
-            for name, values in meta.items():
-                if name not in ("estimator", "verdict"):  # the new analysis's own verdict below
-                    rec.metadata(name, values)
-            if result.verdict is not None:
-                rec.metadata("verdict", {**result.verdict.as_dict(), "source_log": str(path)})
-            rec.metadata("estimator", {**EstimatorConfig(result.estimator, result.model, result.settings,
-                                                         context.config.features).as_dict(),
-                                       "effective": result.settings, "source_log": str(path),
-                                       **({"features_chosen": {"tracker": track.chosen[0], "why": track.chosen[1]}}
-                                          if track.chosen else {})})
-            pace = _Pace() if live is not None else None  # a live viewer watches it at the log's own rate
-            view = logged_view(meta)  # the source's calibration as a pinhole camera, before the first frame
-            for i, frame in enumerate(reader.frames(args.image_topic)):
-                k = row_of.get(i)
-                if k is None:  # a frame dropped for a repeated stamp
-                    continue
-                if pace is not None:
-                    pace(frame.t)
-                if view is not None:
-                    rec.camera(frame.t, view, frame.image.shape[1], frame.image.shape[0])
-                    view = None
-                rec.image(frame)
-                pts = track.points[k]
-                pixels = context.calibration.to_pixels(pts) if context.calibration is not None else None
-                expected = (None if prepared.expected is None
-                            else dict(zip(result.params, map(float, prepared.expected[k]))))
-                rec.frame_results(frame.t, frame.seq, pixels, pts, result.model, result.estimator,
-                                  dict(zip(result.params, map(float, result.estimated[k]))), result.flags[k],
-                                  expected, track.states[k].as_dict() if track.states else None)
+                                    "model": result.model, **verdict_json(result, prepared)}) + "\n")
 
 
 def cmd_sweep(args) -> int:
@@ -407,7 +206,7 @@ def cmd_sweep(args) -> int:
     if args.json and args.csv == STDOUT:
         raise BadInput("--json and --csv - both write to stdout; give --csv a file")
     rows = _batch(logs, options, [(None, point) for point in grid], args, "sweep")
-    return _print_summary(rows, list(grid[0]), args)
+    return print_summary(rows, list(grid[0]), args)
 
 
 def cmd_compare(args) -> int:

@@ -48,11 +48,12 @@ from google.protobuf.timestamp_pb2 import Timestamp
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from drivers.interfaces import Clock, Frame, StageSample
-from rig import __version__
+from rig.core.version import VERSION
 from rig.core.calibration import CORNER_ORIGIN
 from rig.core.jsonable import dumps, json_bytes
 from rig.core.pinhole import PinholeView, quaternion
 from rig.log import topics
+from rig.log.text import strict_json
 from rig.log.topics import JSON_KEYS, Topic
 
 ZSTD_LEVEL = 1
@@ -129,7 +130,9 @@ class Recorder:
     """Streams one run to ``path``; use as a context manager or call close() in a finally block."""
 
     def __init__(self, path: str | Path, *, time_offset: float = 0.0, chunk_size: int = 1 << 20,
-                 flush_interval: float = 1.0) -> None:
+                 flush_interval: float = 1.0, tap: Callable[[str, int, bytes, int], None] | None = None) -> None:
+        """tap: called with (topic, log_ns, data, sequence) after each message is logged (the live
+        view's LivePublisher.offer); it must be cheap and must not raise."""
         if not flush_interval > 0:
             raise ValueError(f"flush_interval must be > 0 s, got {flush_interval}")
         self.path = Path(path)
@@ -138,11 +141,9 @@ class Recorder:
         self._flush_interval = float(flush_interval)
         self._file = open(self.path, "wb")
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library=f"rig/{__version__} {LIBRARY_IDENTIFIER}")
+        self._writer.start(profile="", library=f"rig/{VERSION} {LIBRARY_IDENTIFIER}")
         self._channels: dict[str, int] = {}
-        # called with (topic, log_ns, data, sequence) after each message is logged (the live view's
-        # LivePublisher.offer); it must be cheap and must not raise
-        self.tap: Callable[[str, int, bytes, int], None] | None = None
+        self._tap = tap
         self._lock = threading.Lock()
         self._closed = False
         self._failure: BaseException | None = None
@@ -158,7 +159,9 @@ class Recorder:
     # -- records outside the message stream --------------------------------------------------
 
     def metadata(self, name: str, values: dict) -> None:
-        """A metadata record; values that are not str are stored JSON-encoded (read back decoded)."""
+        """A metadata record; values that are not str are stored JSON-encoded (read back decoded).
+        One of rig's records (topics.METADATA) is checked field by field as it will read back: a
+        field it does not have, or of the wrong shape, is a ValueError (a bug of the write site)."""
         record: dict[str, str] = {}
         encoded: list[str] = []
         for key, value in values.items():
@@ -168,6 +171,9 @@ class Recorder:
             else:
                 record[key] = dumps(value)
                 encoded.append(key)
+            wrong = topics.field_problem(name, key, value if isinstance(value, str) else strict_json(record[key]))
+            if wrong:
+                raise ValueError(f"metadata {name!r}: {wrong}")
         if JSON_KEYS in record:
             raise ValueError(f"metadata key {JSON_KEYS!r} is reserved")
         if encoded:
@@ -370,8 +376,8 @@ class Recorder:
             if (t - self._last_flush_t >= self._flush_interval
                     or wall - self._last_flush_wall >= self._flush_interval):
                 self._flush(wall, t)
-        if self.tap is not None:
-            self.tap(topic.name, log_ns, data, sequence)
+        if self._tap is not None:
+            self._tap(topic.name, log_ns, data, sequence)
 
     def _flush(self, wall: float, t: float | None) -> None:
         """Close the open chunk and hand everything to the OS (caller holds the lock)."""
