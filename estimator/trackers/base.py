@@ -17,6 +17,7 @@ import numpy as np
 from ground.errors import SettingError, UnknownSetting
 from estimator.base import resolve_settings
 from estimator.models import MODELS, MotionModel, get_model
+from estimator.trackers import warps
 from estimator.trackers.state import StatusKeeper, TrackState, UnsupportedModel
 
 
@@ -151,11 +152,24 @@ class Tracker(ABC):
 
 class WarpedPoints:
     """For trackers whose output is `points` virtual points (settings `points`, `spread`) fixed
-    in the first frame and carried by a warp (texture, dense)."""
+    in the first frame and carried by a warp of the freedom `warp` (texture, dense)."""
 
     settings: dict[str, Any]
     n_points: int
     principal_point: tuple[float, float] | None
+    model: MotionModel | None
+
+    @property
+    def kind(self) -> str:
+        """The warp: `warp`, or for auto the one with the model's freedom (similarity without a model)."""
+        w = self.settings["warp"]
+        if w != "auto":
+            return w
+        by_model = {"translation": "translation", "rotation": "euclidean", "rigid": "euclidean", "affine": "affine"}
+        return by_model.get(self.model.name, "affine") if self.model is not None else "similarity"
+
+    def capacity(self) -> dict[str, int]:
+        return {m: self.n_points for m in warps.MODELS[self.kind]}
 
     def _n_points(self, asked: int | None) -> int:
         n = int(self.settings["points"])

@@ -175,18 +175,6 @@ class DenseTracker(WarpedPoints, Tracker):
              "'' or 'x,y,width,height' in px (at least 16 x 16)", text)
         return x, y, w, h
 
-    @property
-    def kind(self) -> str:
-        """The warp aligned: `warp`, or for auto the model's freedom (similarity without a model)."""
-        w = self.settings["warp"]
-        if w != "auto":
-            return w
-        by_model = {"translation": "translation", "rotation": "euclidean", "rigid": "euclidean", "affine": "affine"}
-        return by_model.get(self.model.name, "affine") if self.model is not None else "similarity"
-
-    def capacity(self) -> dict[str, int]:
-        return {m: self.n_points for m in warps.MODELS[self.kind]}
-
     def _reset(self) -> None:
         self._ref: np.ndarray | None = None  # virtual points in the reference frame's pixels
         self._levels: list[KeyLevel] = []  # the keyframe, finest first

@@ -54,19 +54,6 @@ class TextureTracker(WarpedPoints, Tracker):
         need(0 < s["rekey_fraction"] < 1, n, "rekey_fraction", "in (0, 1)", s["rekey_fraction"])
         need(0 < s["rekey_deformation"] <= 0.5, n, "rekey_deformation", "in (0, 0.5]", s["rekey_deformation"])
 
-    @property
-    def kind(self) -> str:
-        """The warp fitted: `warp`, or for auto the one with the model's freedom (similarity
-        without a model)."""
-        w = self.settings["warp"]
-        if w != "auto":
-            return w
-        by_model = {"translation": "translation", "rotation": "euclidean", "rigid": "euclidean", "affine": "affine"}
-        return by_model.get(self.model.name, "affine") if self.model is not None else "similarity"
-
-    def capacity(self) -> dict[str, int]:
-        return {m: self.n_points for m in warps.MODELS[self.kind]}
-
     def _reset(self) -> None:
         self._ref: np.ndarray | None = None  # virtual points, pixel coordinates of the reference frame
         self._key: np.ndarray | None = None  # the keyframe
