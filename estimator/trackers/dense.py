@@ -5,8 +5,9 @@ matched to each frame by inverse-compositional Gauss-Newton (estimator.kernels.d
 exactly the warp's freedom (translation, euclidean, similarity, affine: the model's), jointly with
 a gain and an offset, so flicker and exposure steps do not move it. Tukey (or Huber) weights on
 the residuals keep static dirt, specular spots and whatever does not move with the sample from
-pulling the fit. Coarse to fine on a pyramid (`levels`): the top level takes every pixel of the
-region, the finer ones the strongest-gradient pixels of each cell of a grid (`pixels` at most),
+pulling the fit. Coarse to fine on a pyramid (`pyramid` levels above the frame; named apart
+from texture's `levels`, whose default differs, so `auto` can take both): the top level takes
+every pixel of the region, the finer ones the strongest-gradient pixels of each cell of a grid (`pixels` at most),
 where the information is. Each frame starts from the constant-velocity prediction; at the top
 level a phase correlation of the keyframe with the frame (as predicted) catches a jump the
 prediction misses, and the start whose alignment leaves the smaller residual wins. When the
@@ -139,7 +140,7 @@ class KeyLevel:
 
 class DenseTracker(WarpedPoints, Tracker):
     name = "dense"
-    DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "roi": "", "border": 0.05, "levels": 3,
+    DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "roi": "", "border": 0.05, "pyramid": 3,
                 "pixels": 4000, "iterations": 12, "tol": 0.005, "robust": "tukey", "smooth": -1.0, "search": True,
                 "min_snr": 1.0, "min_inliers": 0.4, "max_inlier_drop": 0.15, "min_overlap": 0.3, "rekey_overlap": 0.8,
                 "rekey_deformation": 0.05, "rekey_residual": 2.5}
@@ -151,7 +152,7 @@ class DenseTracker(WarpedPoints, Tracker):
         need(0 < s["spread"] <= 1, n, "spread", "in (0, 1] of the image size", s["spread"])
         self._roi = self._parse_roi(s["roi"])
         need(0 <= s["border"] < 0.4, n, "border", "in [0, 0.4) of the image size", s["border"])
-        need(0 <= s["levels"] <= 6, n, "levels", "in 0..6", s["levels"])
+        need(0 <= s["pyramid"] <= 6, n, "pyramid", "in 0..6", s["pyramid"])
         need(100 <= s["pixels"] <= 200000, n, "pixels", "in 100..200000", s["pixels"])
         need(1 <= s["iterations"] <= 100, n, "iterations", "in 1..100", s["iterations"])
         need(0 < s["tol"] <= 1, n, "tol", "in (0, 1] px", s["tol"])
@@ -203,9 +204,9 @@ class DenseTracker(WarpedPoints, Tracker):
         return b, b, w - b, h - b
 
     def _top(self, box: tuple[int, int, int, int]) -> int:
-        """Pyramid levels above the frame: `levels`, fewer if the region would get too small."""
+        """Pyramid levels above the frame: `pyramid`, fewer if the region would get too small."""
         short = min(box[2] - box[0], box[3] - box[1])
-        return int(max(0, min(self.settings["levels"], math.floor(math.log2(max(short, 1) / TOP_MIN)))))
+        return int(max(0, min(self.settings["pyramid"], math.floor(math.log2(max(short, 1) / TOP_MIN)))))
 
     def _new_key(self, gray: np.ndarray, warp_to_here: np.ndarray) -> float:
         """Make gray the keyframe; returns its distinctness (noise from the frame itself)."""
