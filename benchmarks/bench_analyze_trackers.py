@@ -109,14 +109,19 @@ def extract_rate(make, frames: list) -> float:
     return len(frames) / best.cpu
 
 
+def one_core() -> None:
+    """Pin this process to one core and OpenCV to one thread (what the targets are stated for)."""
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    cv2.setNumThreads(1)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="s of motion in each run")
     ap.add_argument("--passes", type=int, default=3, help="timed passes of each (the best counts)")
     args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    cv2.setNumThreads(1)
+    one_core()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

@@ -21,9 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-import cv2  # noqa: E402
-
-from bench_analyze_trackers import PROTOCOL, Best, analyze_seconds, decoded, quiet  # noqa: E402
+from bench_analyze_trackers import PROTOCOL, Best, analyze_seconds, decoded, one_core, quiet  # noqa: E402
 from estimator.trackers.registry import make_tracker  # noqa: E402
 
 TARGET = 300.0  # frames/s of the tracker alone, one core, 640x480
@@ -46,9 +44,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="s of motion in the run")
     ap.add_argument("--passes", type=int, default=3, help="timed passes of each (the best counts)")
     args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    cv2.setNumThreads(1)
+    one_core()
     with tempfile.TemporaryDirectory() as tmp:
         proto, log = Path(tmp) / "texture.py", Path(tmp) / "texture.mcap"
         proto.write_text(PROTOCOL.format(scene="texture", x0=50 - 3 * args.seconds, look=50, cruise=args.seconds))

@@ -299,6 +299,20 @@ def tukey_weights_into(resid: np.ndarray, c: float, out: np.ndarray) -> None:
         out[i] = (1.0 - z * z) ** 2 if abs(z) < 1.0 else 0.0
 
 
+@njit(cache=True, fastmath={"reassoc", "contract", "nsz"})  # sums vectorised
+def weighted_normal_into(jac_t: np.ndarray, weights: np.ndarray, a: np.ndarray) -> None:
+    """a (k, k) <- jac_t diag(weights) jac_t^T for jac_t (k, n): a weighted normal matrix, one
+    vectorised column sum per entry."""
+    k, n = jac_t.shape
+    for m in range(k):
+        for q in range(m + 1):
+            acc = 0.0
+            for i in range(n):
+                acc += jac_t[m, i] * weights[i] * jac_t[q, i]
+            a[m, q] = acc
+            a[q, m] = acc
+
+
 @njit(cache=True, fastmath={"reassoc", "contract", "nsz"})  # sums vectorised; NaN checks kept
 def template_refine(gray: np.ndarray, col: float, row: float, half: int, jac_t: np.ndarray, jtj_inv: np.ndarray,
                     iterations: int, tol: float, reweight: int, c: float) -> tuple[float, float, float, int]:
@@ -360,13 +374,7 @@ def template_refine(gray: np.ndarray, col: float, row: float, half: int, jac_t: 
                     acc -= jac_t[m, k] * x[m]
                 resid[k] = acc
             tukey_weights_into(resid, c, weights)
-            for m in range(6):
-                for q in range(m + 1):
-                    acc = 0.0
-                    for k in range(n):
-                        acc += jac_t[m, k] * weights[k] * jac_t[q, k]
-                    a[m, q] = acc
-                    a[q, m] = acc
+            weighted_normal_into(jac_t, weights, a)
             if not spd_inverse(a, inv):
                 return c0, r0, gain, 3
         if not gain > 0.2:
@@ -461,12 +469,7 @@ def dense_align(img: np.ndarray, px: np.ndarray, tv: np.ndarray, jac_t: np.ndarr
             for i in range(n):
                 acc += jac_t[p, i] * wr[i]
             rhs[p] = acc
-            for q in range(p + 1):
-                acc = 0.0
-                for i in range(n):
-                    acc += jac_t[p, i] * wts[i] * jac_t[q, i]
-                a[p, q] = acc
-                a[q, p] = acc
+        weighted_normal_into(jac_t, wts, a)
         for p in range(k):
             for q in range(k):
                 hess[p, q] = a[p, q]

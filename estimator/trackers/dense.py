@@ -1,7 +1,7 @@
 """`dense`: a region of the frame aligned as a whole to a keyframe, for scenes corners fail on.
 
-Direct alignment: the keyframe's region (default the whole frame minus a border; or `roi`) is
-matched to each frame by inverse-compositional Gauss-Newton (estimator.kernels.dense_align) with
+Direct alignment: the keyframe's region (default the whole frame minus a border; or `roi_x`,
+`roi_y`, `roi_width`, `roi_height`) is matched to each frame by inverse-compositional Gauss-Newton (estimator.kernels.dense_align) with
 exactly the warp's freedom (translation, euclidean, similarity, affine: the model's), jointly with
 a gain and an offset, so flicker and exposure steps do not move it. Tukey (or Huber) weights on
 the residuals keep static dirt, specular spots and whatever does not move with the sample from
@@ -66,6 +66,16 @@ def noise_sigma(gray: np.ndarray) -> float:
     adds to it, so a floor taken from it is on the safe side)."""
     resp = cv2.filter2D(gray.astype(np.float32), -1, _NOISE)[1:-1, 1:-1]
     return float(math.sqrt(math.pi / 2) * np.mean(np.abs(resp)) / 6.0)
+
+
+def noise_gradient_share(scale: float) -> float:
+    """The variance of a central-difference gradient of white noise of unit variance after a
+    Gaussian of `scale` px (0: none, 1/2): the squared norm of the combined filter."""
+    if scale <= 0:
+        return 0.5
+    size = 2 * int(math.ceil(3 * scale)) + 1
+    smooth = cv2.getGaussianKernel(size, scale).ravel()
+    return float(np.sum(smooth ** 2) * np.sum(np.convolve(smooth, [0.5, 0.0, -0.5]) ** 2))
 
 
 def scaled(warp: np.ndarray, factor: float) -> np.ndarray:
@@ -140,7 +150,8 @@ class KeyLevel:
 
 class DenseTracker(WarpedPoints, Tracker):
     name = "dense"
-    DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "roi": "", "border": 0.05, "pyramid": 3,
+    DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "roi_x": 0, "roi_y": 0, "roi_width": 0, "roi_height": 0,
+                "border": 0.05, "pyramid": 3,
                 "pixels": 4000, "iterations": 12, "tol": 0.005, "robust": "tukey", "smooth": -1.0, "search": True,
                 "min_snr": 1.0, "min_inliers": 0.4, "max_inlier_drop": 0.15, "min_overlap": 0.3, "rekey_overlap": 0.8,
                 "rekey_deformation": 0.05, "rekey_residual": 2.5}
@@ -150,7 +161,7 @@ class DenseTracker(WarpedPoints, Tracker):
         s, n = self.settings, self.name
         need(1 <= s["points"] <= 64, n, "points", "in 1..64", s["points"])
         need(0 < s["spread"] <= 1, n, "spread", "in (0, 1] of the image size", s["spread"])
-        self._roi = self._parse_roi(s["roi"])
+        self._roi = self._parse_roi()
         need(0 <= s["border"] < 0.4, n, "border", "in [0, 0.4) of the image size", s["border"])
         need(0 <= s["pyramid"] <= 6, n, "pyramid", "in 0..6", s["pyramid"])
         need(100 <= s["pixels"] <= 200000, n, "pixels", "in 100..200000", s["pixels"])
@@ -164,17 +175,17 @@ class DenseTracker(WarpedPoints, Tracker):
         need(0 < s["rekey_deformation"] <= 0.5, n, "rekey_deformation", "in (0, 0.5]", s["rekey_deformation"])
         need(1 < s["rekey_residual"] <= 100, n, "rekey_residual", "in (1, 100]", s["rekey_residual"])
 
-    def _parse_roi(self, text: str) -> tuple[int, int, int, int] | None:
-        """'' (the frame minus the border) or 'x,y,width,height' in pixels."""
-        if not text.strip():
+    def _parse_roi(self) -> tuple[int, int, int, int] | None:
+        """None (the frame minus the border) when roi_width and roi_height are 0, else
+        (x, y, width, height) px."""
+        s, n = self.settings, self.name
+        for key in ("roi_x", "roi_y", "roi_width", "roi_height"):
+            need(s[key] >= 0, n, key, "0 or more px", s[key])
+        if s["roi_width"] == 0 and s["roi_height"] == 0:
             return None
-        try:
-            x, y, w, h = (int(v) for v in text.split(","))
-        except ValueError:
-            x = y = w = h = -1
-        need(x >= 0 and y >= 0 and w >= 16 and h >= 16, self.name, "roi",
-             "'' or 'x,y,width,height' in px (at least 16 x 16)", text)
-        return x, y, w, h
+        need(s["roi_width"] >= 16, n, "roi_width", "0 (no roi) or at least 16 px", s["roi_width"])
+        need(s["roi_height"] >= 16, n, "roi_height", "0 (no roi) or at least 16 px", s["roi_height"])
+        return s["roi_x"], s["roi_y"], s["roi_width"], s["roi_height"]
 
     def _reset(self) -> None:
         self._ref: np.ndarray | None = None  # virtual points in the reference frame's pixels
@@ -198,7 +209,7 @@ class DenseTracker(WarpedPoints, Tracker):
         if self._roi is not None:
             x, y, rw, rh = self._roi
             if x + rw > w or y + rh > h:
-                raise SettingError(f"setting 'roi' of dense ({x},{y},{rw},{rh}) does not fit a {w}x{h} frame")
+                raise SettingError(f"the roi of dense ({x},{y},{rw},{rh}) does not fit a {w}x{h} frame")
             return x, y, x + rw, y + rh
         b = int(round(self.settings["border"] * min(w, h)))
         return b, b, w - b, h - b
@@ -209,10 +220,11 @@ class DenseTracker(WarpedPoints, Tracker):
         return int(max(0, min(self.settings["pyramid"], math.floor(math.log2(max(short, 1) / TOP_MIN)))))
 
     def _new_key(self, gray: np.ndarray, warp_to_here: np.ndarray) -> float:
-        """Make gray the keyframe; returns its distinctness (noise from the frame itself)."""
+        """Make gray (as the camera gave it: its noise is measured) the keyframe, smoothed as
+        every frame is; returns its signal-to-noise."""
         box = self._box(gray.shape)
         top = self._top(box)
-        pyr = pyramid(gray, top)
+        pyr = pyramid(self._smoothed(gray), top)
         cap = int(self.settings["pixels"])
         region = gray[box[1]:box[3], box[0]:box[2]]
         sigma = max(noise_sigma(region), 0.5)
@@ -223,7 +235,8 @@ class DenseTracker(WarpedPoints, Tracker):
             centre = np.array([(b[0] + b[2] - 1) / 2.0, (b[1] + b[3] - 1) / 2.0])
             radius = 0.5 * math.hypot(b[2] - b[0], b[3] - b[1]) / math.sqrt(3.0)  # RMS radius of the box
             self._levels.append(KeyLevel(img, b, self.kind, cap if lv < top else 10 ** 9, centre, radius,
-                                         NOISE_GRADIENTS * math.sqrt(0.5) * sigma if lv == 0 else 0.0))
+                                         NOISE_GRADIENTS * math.sqrt(noise_gradient_share(self._smooth)) * sigma
+                                         if lv == 0 else 0.0))
         self._key_top = self._top_crop(pyr[-1], self._levels[-1])
         self._key_warp, self._warp, self._warp_prev = warp_to_here, np.eye(3), None
         self._recent = None
@@ -244,13 +257,9 @@ class DenseTracker(WarpedPoints, Tracker):
         stride-th pixel of the whole region, not the chosen pixels: picking the strongest gradients
         of each cell picks the strongest noise of a blank one."""
         f = region.astype(np.float32)
+        kappa = noise_gradient_share(scale)
         if scale > 0:
-            size = 2 * int(math.ceil(3 * scale)) + 1
-            smooth = cv2.getGaussianKernel(size, scale).ravel()
-            f = cv2.GaussianBlur(f, (size, size), scale, borderType=cv2.BORDER_REFLECT)
-            kappa = float(np.sum(smooth ** 2) * np.sum(np.convolve(smooth, [0.5, 0.0, -0.5]) ** 2))
-        else:
-            kappa = 0.5
+            f = cv2.GaussianBlur(f, (0, 0), scale, borderType=cv2.BORDER_REFLECT)
         stride = max(2, int(round(scale)))
         gx = 0.5 * (f[1:-1:stride, 2::stride] - f[1:-1:stride, :-2:stride])
         gy = 0.5 * (f[2::stride, 1:-1:stride] - f[:-2:stride, 1:-1:stride])
@@ -297,7 +306,7 @@ class DenseTracker(WarpedPoints, Tracker):
         if self._smooth < 0:  # auto: smooth every frame when the full-size gradients are mostly noise
             self._smooth = SMOOTH if self.raw_snr < SMOOTH_BELOW else 0.0
             if self._smooth > 0:
-                snr = self._new_key(self._smoothed(gray), np.eye(3))
+                snr = self._new_key(gray, np.eye(3))
         out = np.full((self.n_points, 2), np.nan)
         found = len(self._levels[0].tv)
         if snr < self.settings["min_snr"]:
@@ -371,7 +380,7 @@ class DenseTracker(WarpedPoints, Tracker):
         if self._ref is None:
             return self._lock(gray)
         s = self.settings
-        gray = self._smoothed(gray)
+        raw, gray = gray, self._smoothed(gray)
         start = self._warp if self._warp_prev is None else self._warp @ np.linalg.inv(self._warp_prev) @ self._warp
         result = self._align([gray], start, self._photo, 0) if self._recent is not None else None
         if result is None or self._doubtful(result, start):
@@ -410,7 +419,7 @@ class DenseTracker(WarpedPoints, Tracker):
         if (overlap < s["rekey_overlap"] or warps.deformation(warp) > s["rekey_deformation"]
                 or spread > s["rekey_residual"] * self._floor):
             prev_step = warp @ np.linalg.inv(self._warp_prev)
-            self._new_key(gray, total)
+            self._new_key(raw, total)
             self._warp_prev = np.linalg.inv(prev_step)  # the constant-velocity prediction carries over
             self._photo = np.array([1.0, 0.0])
         return out, state

@@ -213,16 +213,16 @@ def test_a_dark_frame_is_lost_then_reacquired():
 
 
 def test_settings_are_checked():
-    with pytest.raises(ValueError, match="setting 'roi' of dense must be"):
-        make_tracker("dense", roi="1,2,3")
+    with pytest.raises(ValueError, match="setting 'roi_height' of dense must be 0 \\(no roi\\) or at least 16 px"):
+        make_tracker("dense", roi_width=100, roi_height=3)
     with pytest.raises(ValueError, match="bad value 'x' for setting 'robust' of dense"):
         make_tracker("dense", robust="x")
     with pytest.raises(ValueError, match="setting 'pixels' of dense must be in 100..200000"):
         make_tracker("dense", pixels=10)
-    tr = make_tracker("dense", model="translation", roi="20,20,200,150")
+    tr = make_tracker("dense", model="translation", roi_x=20, roi_y=20, roi_width=200, roi_height=150)
     frames = texture_frames("camera", {}, Look(W, H), TT[:6], plane_warps("translation", 6))
     for f in frames:
         tr.extract(f)
     assert tr.state.status == "locked"
     with pytest.raises(ValueError, match="does not fit a 160x120 frame"):
-        make_tracker("dense", roi="20,20,200,150").extract(np.zeros((120, 160), np.uint8))
+        make_tracker("dense", roi_x=20, roi_y=20, roi_width=200, roi_height=150).extract(np.zeros((120, 160), np.uint8))
