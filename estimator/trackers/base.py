@@ -49,7 +49,8 @@ def ring_points(shape: tuple[int, int], principal_point: tuple[float, float] | N
     h, w = shape
     cx, cy = principal_point or ((w - 1) / 2.0, (h - 1) / 2.0)
     ang = math.pi / 4 + 2 * math.pi * np.arange(n) / n
-    return np.stack([cx + spread * w * math.sqrt(2) * np.cos(ang), cy - spread * h * math.sqrt(2) * np.sin(ang)], axis=1)
+    r = spread * math.sqrt(2)
+    return np.stack([cx + r * w * np.cos(ang), cy - r * h * np.sin(ang)], axis=1)
 
 
 def resolve(tracker: str, defaults: dict[str, Any], given: dict[str, Any],

@@ -1,9 +1,9 @@
 """`dense`: a region of the frame aligned as a whole to a keyframe, for scenes corners fail on.
 
 Direct alignment: the keyframe's region (default the whole frame minus a border; or `roi_x`,
-`roi_y`, `roi_width`, `roi_height`) is matched to each frame by inverse-compositional Gauss-Newton (estimator.kernels.dense_align) with
-exactly the warp's freedom (translation, euclidean, similarity, affine: the model's), jointly with
-a gain and an offset, so flicker and exposure steps do not move it. Tukey (or Huber) weights on
+`roi_y`, `roi_width`, `roi_height`) is matched to each frame by inverse-compositional
+Gauss-Newton (estimator.kernels.dense_align) with exactly the warp's freedom (translation,
+euclidean, similarity, affine: the model's), jointly with a gain and an offset, so flicker and exposure steps do not move it. Tukey (or Huber) weights on
 the residuals keep static dirt, specular spots and whatever does not move with the sample from
 pulling the fit. Coarse to fine on a pyramid (`pyramid` levels above the frame; named apart
 from texture's `levels`, whose default differs, so `auto` can take both): the top level takes
@@ -196,7 +196,8 @@ class DenseTracker(WarpedPoints, Tracker):
         self._warp_prev: np.ndarray | None = None
         self._photo = np.array([1.0, 0.0])
         self._floor = 1.0  # the keyframe's residual noise floor (grey levels)
-        self._signal, self._kappa = 0.0, 0.5  # the keyframe's signal gradient^2 along the weakest direction, noise's share
+        # the keyframe's signal gradient^2 along the weakest direction, and white noise's share of it
+        self._signal, self._kappa = 0.0, 0.5
         self._snr = 0.0  # their ratio (per sigma^2 of the keyframe's noise)
         self._spread0 = 0.0  # the residual spread of the first frame aligned to the keyframe
         self._smooth = 0.0  # px: the Gaussian every frame gets (decided at the lock)
@@ -403,7 +404,8 @@ class DenseTracker(WarpedPoints, Tracker):
             reason = (f"the pixels agreeing with the alignment fell from {100 * self._recent[1]:.0f} % to "
                       f"{100 * inliers:.0f} % (a wrong match or an occlusion)")
         else:
-            snr = self._snr * photo[0] ** 2 * (self._spread0 / spread) ** 2 if self._spread0 else self._snr * photo[0] ** 2
+            growth = (self._spread0 / spread) ** 2 if self._spread0 else 1.0
+            snr = self._snr * photo[0] ** 2 * growth
             if snr < s["min_snr"]:
                 reason = self._not_distinct(snr)
         if reason:
