@@ -3,8 +3,8 @@
 Direct alignment: the keyframe's region (default the whole frame minus a border; or `roi_x`,
 `roi_y`, `roi_width`, `roi_height`) is matched to each frame by inverse-compositional
 Gauss-Newton (estimator.kernels.dense_align) with exactly the warp's freedom (translation,
-euclidean, similarity, affine: the model's), jointly with a gain and an offset, so flicker and exposure steps do not move it. Tukey (or Huber) weights on
-the residuals keep static dirt, specular spots and whatever does not move with the sample from
+euclidean, similarity, affine: the model's), jointly with a gain and an offset, so flicker and
+exposure steps do not move it. Tukey (or Huber) weights on the residuals keep static dirt, specular spots and whatever does not move with the sample from
 pulling the fit. Coarse to fine on a pyramid (`pyramid` levels above the frame; named apart
 from texture's `levels`, whose default differs, so `auto` can take both): the top level takes
 every pixel of the region, the finer ones the strongest-gradient pixels of each cell of a grid (`pixels` at most),
