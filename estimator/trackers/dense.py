@@ -1,18 +1,19 @@
 """`dense`: a region of the frame aligned as a whole to a keyframe, for scenes corners fail on.
 
 Direct alignment: the keyframe's region (default the whole frame minus a border; or `roi_x`,
-`roi_y`, `roi_width`, `roi_height`) is matched to each frame by inverse-compositional
-Gauss-Newton (estimator.kernels.dense_align) with exactly the warp's freedom (translation,
-euclidean, similarity, affine: the model's), jointly with a gain and an offset, so flicker and
-exposure steps do not move it. Tukey (or Huber) weights on the residuals keep static dirt, specular spots and whatever does not move with the sample from
-pulling the fit. Coarse to fine on a pyramid (`pyramid` levels above the frame; named apart
-from texture's `levels`, whose default differs, so `auto` can take both): the top level takes
-every pixel of the region, the finer ones the strongest-gradient pixels of each cell of a grid (`pixels` at most),
-where the information is. Each frame starts from the constant-velocity prediction; at the top
-level a phase correlation of the keyframe with the frame (as predicted) catches a jump the
-prediction misses, and the start whose alignment leaves the smaller residual wins. When the
-full-size gradients are mostly noise (low light, sparse beads) every frame is smoothed first
-(`smooth`, auto: SMOOTH px below SMOOTH_BELOW), as findTransformECC does always.
+`roi_y`, `roi_width`, `roi_height`) is matched to each frame by inverse-compositional Gauss-Newton
+(estimator.kernels.dense_align) with exactly the warp's freedom (translation, euclidean,
+similarity, affine: the model's), jointly with a gain and an offset, so flicker and exposure steps
+do not move it. Tukey (or Huber) weights on the residuals keep static dirt, specular spots and
+whatever does not move with the sample from pulling the fit. Coarse to fine on a pyramid
+(`pyramid` levels above the frame; named apart from texture's `levels`, whose default differs, so
+`auto` can take both): the top level takes every pixel of the region, the finer ones the
+strongest-gradient pixels of each cell of a grid (`pixels` at most), where the information is.
+Each frame starts from the constant-velocity prediction; at the top level a phase correlation of
+the keyframe with the frame (as predicted) catches a jump the prediction misses, and the start
+whose alignment leaves the smaller residual wins. When the full-size gradients are mostly noise
+(low light, sparse beads) every frame is smoothed first (`smooth`, auto: SMOOTH px below
+SMOOTH_BELOW), as findTransformECC does always.
 
 Frames are aligned to the keyframe, not to the frame before, so errors do not accumulate; a new
 keyframe is taken when too little of the region stays in view (`rekey_overlap`), the warp has
