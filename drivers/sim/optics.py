@@ -75,10 +75,11 @@ def unit_noise(shape: tuple[int, int], pool: NoisePool | None) -> np.ndarray:
 
 
 def expose(light: np.ndarray, blur_sigma: float, read_noise: float, electrons_per_level: float,
-           pool: NoisePool | None = None) -> np.ndarray:
+           pool: NoisePool | None = None, bits: int = 8) -> np.ndarray:
     """uint8 frame from float light (grey levels): defocus blur, shot noise (Poisson, as a Gaussian
     of variance level / electrons_per_level), read noise, rounding and saturation. The unit noise
-    is unit_noise's (pool: a real-time camera's NoisePool)."""
+    is unit_noise's (pool: a real-time camera's NoisePool). bits > 8: a uint16 frame of that depth
+    (grey levels then count in its steps)."""
     img = cv2.GaussianBlur(light, (0, 0), blur_sigma) if blur_sigma > 0 else light.copy()
     if read_noise > 0 or electrons_per_level > 0:
         noise = unit_noise(img.shape, pool)
@@ -92,4 +93,6 @@ def expose(light: np.ndarray, blur_sigma: float, read_noise: float, electrons_pe
         else:
             img += noise * np.sqrt(var)
     np.maximum(img, 0.0, out=img)
+    if bits > 8:
+        return np.minimum(np.rint(img), 2**bits - 1).astype(np.uint16)
     return cv2.convertScaleAbs(img)

@@ -26,7 +26,7 @@ ALLOWED: dict[str, set[str]] = {
     "rig": {"rig", "rig.run", "rig.core", "rig.api"},  # the facades protocol scripts import; the lazy API
     "drivers": {"drivers"},
     "estimator": {"estimator"},
-    "simulators": {"simulators"},
+    "simulators": {"simulators", "drivers", "estimator"},  # the foreign corpus renders with drivers.sim, fits models
 }
 FIRST_PARTY = ("rig", "drivers", "estimator", "simulators")
 

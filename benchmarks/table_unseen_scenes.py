@@ -1,0 +1,100 @@
+"""rig on scenes it has never seen: the foreign corpus (simulators.foreign) through `rig analyze`
+and three standard OpenCV methods, scored against each case's exact truth (tests/offline/
+unseen_scoring.py): per case the tracker rig chose, its worst-parameter RMSE %, verdict and exit
+code, and the best OpenCV method with its RMSE; then the issue's summary lines (exit 0 with worst
+above 5 %: target 0; recoverable within 2 %: target >= 90 %; within 1.5x of the best OpenCV
+method; unrecoverable exiting 3: target all).
+
+The logs are written once into logs/foreign-v<VERSION>/ (or --cache DIR) and reused.
+Run: python benchmarks/table_unseen_scenes.py [--cases NAME|GROUP ...] [--markdown] [--no-peers]
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core, as the targets are stated
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "tests" / "offline")]
+
+import cv2  # noqa: E402
+
+import unseen_scoring as us  # noqa: E402
+from simulators.foreign.cases import select  # noqa: E402
+
+
+def pct(x: float) -> str:
+    return "-" if not math.isfinite(x) else (f"{x:.1f}" if x < 100 else f"{x:.0f}")
+
+
+def summary(rows: list[us.Scored]) -> list[str]:
+    rec = [r for r in rows if r.case.recoverable]
+    unrec = [r for r in rows if not r.case.recoverable]
+    wrong = [r for r in rows if r.confident_wrong]
+    close = [r for r in rec if r.close]
+    near = [r for r in rec if r.near_best_peer]
+    peer_close = [r for r in rec if r.best_peer[1] <= us.CLOSE]
+    exit3 = [r for r in unrec if r.rig.exit == 3]
+    frac = lambda a, b: f"{len(a)}/{len(b)}" + (f" ({100 * len(a) / len(b):.0f} %)" if b else "")  # noqa: E731
+    return [
+        f"exit 0 with worst error above {us.WRONG:g} %: {len(wrong)} (target 0)"
+        + (": " + ", ".join(f"{r.case.name} {pct(r.rig.worst)} %" for r in wrong) if wrong else ""),
+        f"recoverable within {us.CLOSE:g} %: {frac(close, rec)} (target >= 90 %); best OpenCV method within "
+        f"{us.CLOSE:g} %: {frac(peer_close, rec)}",
+        f"recoverable within {us.PEER_MARGIN:g}x of the best OpenCV method: {frac(near, rec)} (target all)",
+        f"unrecoverable exiting 3: {frac(exit3, unrec)} (target all)"
+        + ("; others: " + ", ".join(f"{r.case.name} exit {r.rig.exit}" for r in unrec if r.rig.exit != 3)
+           if len(exit3) < len(unrec) else ""),
+    ]
+
+
+HEAD = ("case", "class", "model", "size", "writer", "rig tracker", "worst %", "verdict", "exit", "best OpenCV", "its %")
+
+
+def cells(r: us.Scored) -> tuple[str, ...]:
+    c = r.case
+    name, best = r.best_peer
+    group = c.group if c.recoverable else f"unrecoverable"
+    return (c.name, group, c.model, f"{c.size[0]}x{c.size[1]}", c.writer, r.rig.tracker, pct(r.rig.worst),
+            r.rig.verdict or "-", str(r.rig.exit), name, pct(best))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", nargs="+", metavar="NAME", help="only cases whose name contains NAME (or of that class)")
+    ap.add_argument("--markdown", action="store_true", help="the README's table form")
+    ap.add_argument("--no-peers", action="store_true", help="rig only (faster)")
+    ap.add_argument("--cache", type=Path, default=ROOT / "logs", help="folder of the cached logs (default: logs/)")
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    cases = select(args.cases)
+    widths = (38, 13, 11, 9, 8, 11, 7, 24, 4, 10, 6)
+    if args.markdown:
+        print("| " + " | ".join(HEAD) + " |")
+        print("|" + "|".join("---" for _ in HEAD) + "|")
+    else:
+        print(" ".join(f"{h:{w}s}" for h, w in zip(HEAD, widths)))
+    t0, rows = time.perf_counter(), []
+    with tempfile.TemporaryDirectory() as work:
+        for case in cases:
+            r = us.score_case(case, args.cache, Path(work), peers=not args.no_peers)
+            rows.append(r)
+            line = cells(r)
+            if args.markdown:
+                print("| " + " | ".join(line) + " |", flush=True)
+            else:
+                print(" ".join(f"{x:{w}s}" for x, w in zip(line, widths)), flush=True)
+    print()
+    for line in summary(rows):
+        print(("- " if args.markdown else "") + line)
+    print(f"({len(rows)} cases, {time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
