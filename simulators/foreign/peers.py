@@ -7,9 +7,10 @@ yardstick rig is measured against.
 - cv2.findTransformECC frame to frame (translation, Euclidean or affine warp by the model).
 
 Each gives displacements of image points between two frames; the model's velocity field is fitted
-to them by least squares (estimator.models.solve) at their midpoint positions and times, then
-interpolated onto the frame times. The frame-to-frame methods are averaged over PAIR_MEAN pairs
-centred on each frame (no lag), which only flatters them.
+to them by least squares (estimator.models.solve) at their midpoint positions. Like rig, each is
+causal: an estimate belongs to the later frame of its pair (phase correlation's span, so it lags
+by half of it), and the frame-to-frame methods are averaged over their last PAIR_MEAN pairs; so
+the same half second after each change leaves their transients out of the score as it does rig's.
 """
 from __future__ import annotations
 
@@ -55,11 +56,11 @@ def _on_frames(t: np.ndarray, at: list[float], est: list[np.ndarray], k: int, me
     if not at:
         return out
     est_a, at_a = np.array(est), np.array(at)
-    if mean > 1:
-        kernel = np.ones(mean)
+    if mean > 1:  # trailing: the last `mean` answers
+        kernel, n = np.ones(mean), len(est_a)
         good = np.isfinite(est_a)
-        sums = np.stack([np.convolve(np.where(good[:, j], est_a[:, j], 0.0), kernel, "same") for j in range(k)], 1)
-        counts = np.stack([np.convolve(good[:, j].astype(float), kernel, "same") for j in range(k)], 1)
+        sums = np.stack([np.convolve(np.where(good[:, j], est_a[:, j], 0.0), kernel)[:n] for j in range(k)], 1)
+        counts = np.stack([np.convolve(good[:, j].astype(float), kernel)[:n] for j in range(k)], 1)
         est_a = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
     for j in range(k):
         ok = np.isfinite(est_a[:, j])
@@ -85,7 +86,7 @@ def phase_correlation(frames: list[np.ndarray], t: np.ndarray, model: str) -> Es
                 c = np.array([x + (tw - 1) / 2, y + (th - 1) / 2])
                 before.append(c)
                 after.append(c + (dx, dy))
-        at.append((t[i] + t[i - PHASE_SPAN]) / 2)
+        at.append(t[i])
         est.append(fit(model, np.array(before).reshape(-1, 2), np.array(after).reshape(-1, 2),
                        t[i] - t[i - PHASE_SPAN], (w, h)))
     return _on_frames(t, at, est, k)
@@ -109,7 +110,7 @@ def lk_ransac(frames: list[np.ndarray], t: np.ndarray, model: str) -> Estimates:
                 if inliers is not None:
                     keep = inliers.reshape(-1) == 1
                     theta = fit(model, p0[keep], p1[keep], t[i] - t[i - 1], (w, h))
-        at.append((t[i] + t[i - 1]) / 2)
+        at.append(t[i])
         est.append(theta)
     return _on_frames(t, at, est, k, PAIR_MEAN)
 
@@ -139,7 +140,7 @@ def ecc(frames: list[np.ndarray], t: np.ndarray, model: str) -> Estimates:
             theta = fit(model, grid, grid @ m[:, :2].T + m[:, 2], t[i] - t[i - 1], (w, h))
         except cv2.error:  # no convergence: no answer for this pair; start the next from rest
             warp = np.eye(2, 3, dtype=np.float32)
-        at.append((t[i] + t[i - 1]) / 2)
+        at.append(t[i])
         est.append(theta)
     return _on_frames(t, at, est, k, PAIR_MEAN)
 
