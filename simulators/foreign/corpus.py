@@ -20,11 +20,12 @@ def log_for(case: Case, root: Path) -> Path:
     """The .mcap of the case under root's versioned cache, written now if it is not there."""
     folder = cache_folder(root)
     folder.mkdir(parents=True, exist_ok=True)
-    done = folder / f"{case.name}.done"  # written last: a log cut short by an interrupt is redone
+    done = folder / f"{case.name}.done"  # names the log, written last: a log cut short is redone
     if done.exists():
         return folder / done.read_text().strip()
     frames = render(case.layer(case.size, case.reach), case.motion, case.conditions, case.size, case.times)
-    path = WRITERS[case.writer](folder / f"{case.name}.mcap", frames, case.times)
+    # a name of this process's own: a test and a benchmark writing the same case never share a file
+    path = WRITERS[case.writer](folder / f"{case.name}-{os.getpid()}.mcap", frames, case.times)
     tmp = done.with_suffix(".tmp")
     tmp.write_text(str(path.relative_to(folder)))
     os.replace(tmp, done)

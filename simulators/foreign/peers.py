@@ -23,7 +23,7 @@ from estimator.models import get_model, solve
 
 PHASE_SPAN = 10  # frames between the two images phase correlation compares
 PAIR_MEAN = 5  # frame-to-frame estimates averaged, centred
-ECC_MAX_WIDTH = 640  # larger frames are aligned at half resolution
+ECC_MAX_WIDTH = 400  # wider frames are aligned at half resolution
 
 Estimates = np.ndarray  # (N, k) on the frame times, NaN where a method had no answer
 

@@ -22,8 +22,9 @@ from simulators.foreign.writers import WRITERS, read_frames  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory) -> Path:
-    return tmp_path_factory.mktemp("foreign")
+def cache() -> Path:
+    """The benchmark's cache of the corpus's logs (logs/, keyed by simulators.foreign.corpus.VERSION)."""
+    return Path(__file__).resolve().parents[2] / "logs"
 
 
 def scored(name: str, cache: Path, tmp_path: Path) -> us.Scored:
