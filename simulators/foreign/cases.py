@@ -113,7 +113,7 @@ def _cases() -> list[Case]:
         _case("astronaut-640-translation", "photo", "translation", (640, 480), _photo("astronaut"), TRANSLATION),
         _case("coins-320-rotation-off-centre", "photo", "rigid", (320, 240), _photo("coins"), RIGID_OFF, writer="foxglove"),
         _case("retina-640-affine", "photo", "affine", (640, 480), _photo("retina"), AFFINE, writer="protobuf"),
-        _case("microaneurysms-160-translation", "photo", "translation", (160, 120), _photo("microaneurysms"), TRANSLATION),
+        _case("cell-160-translation", "photo", "translation", (160, 120), _photo("cell"), TRANSLATION),
         _case("chelsea-1280-rigid", "photo", "rigid", (1280, 1024), _photo("chelsea"), RIGID, writer="foxglove"),
         _case("hubble-640-translation", "photo", "translation", (640, 480), _photo("hubble_deep_field"), TRANSLATION,
               writer="protobuf"),
@@ -139,8 +139,7 @@ def _cases() -> list[Case]:
               Conditions(**LOW_LIGHT), writer="foxglove"),
         _case("retina-640-vignetting-12bit", "condition", "rigid", (640, 480), _photo("retina"), RIGID,
               Conditions(vignetting=0.7, gradient=0.4, bits=12), writer="protobuf"),
-        _case("microaneurysms-640-12bit-affine", "condition", "affine", (640, 480), _photo("microaneurysms"), AFFINE,
-              Conditions(bits=12)),
+        _case("cell-640-12bit-affine", "condition", "affine", (640, 480), _photo("cell"), AFFINE, Conditions(bits=12)),
         # procedural scenes
         _case("beads-640-translation", "procedural", "translation", (640, 480),
               lambda s, r: sc.Beads.scattered(s, 40, seed=3), TRANSLATION, Conditions(vignetting=0.05, gradient=0.05, dust=0),

@@ -17,6 +17,8 @@ import unseen_scoring as us  # noqa: E402
 
 from rig.log.reader import LogReader  # noqa: E402
 from simulators.foreign import motions as mo  # noqa: E402
+from simulators.foreign import scenes as sc  # noqa: E402
+from simulators.foreign.conditions import Conditions, pixel_warp, render  # noqa: E402
 from simulators.foreign.cases import CASES, FPS  # noqa: E402
 from simulators.foreign.writers import WRITERS, read_frames  # noqa: E402
 
@@ -50,6 +52,28 @@ def test_warps_follow_the_truth_exactly():
     x = [a[0, 2] for a in mo.warps(jump, t)]
     assert x[60] - x[59] == pytest.approx(60.0 + 12.0 / FPS)  # the jump on top of the motion
     assert mo.truth(("b1", "b2"), jump, t[[59, 60]]).tolist() == [[12.0, 0.0], [12.0, 0.0]]  # no velocity in it
+
+
+def test_rendered_frames_move_as_the_truth_says():
+    """Beads rendered under an affine motion with no noise, blur or shading sit where the truth's
+    warps put them, to quantisation (12-bit frames): the render, the pixel/plane convention and
+    the integration agree."""
+    size = (320, 240)
+    centres = np.array([[60.0, 50.0], [250.0, 60.0], [160.0, 120.0], [80.0, 190.0], [260.0, 200.0]])
+    layer = sc.Beads(centres, np.full(5, 0.8), sigma=2.0, background=0.0)
+    clean = Conditions(vignetting=0, gradient=0, dust=0, read_noise=0, electrons_per_level=0, blur=0, bits=12)
+    motion = mo.scaled(CASES["retina-640-affine"].motion, 0.5)
+    t = np.arange(150) / FPS
+    frames = list(render(layer, motion, clean, size, t))
+    warps = mo.warps(motion, t)
+    for i in (0, 40, 80, 120, 149):
+        w = pixel_warp(warps[i], size)
+        for col, row in centres @ w[:, :2].T + w[:, 2]:
+            c0, r0 = int(round(col)), int(round(row))
+            win = frames[i][r0 - 8:r0 + 9, c0 - 8:c0 + 9].astype(float)
+            rows, cols = np.mgrid[r0 - 8:r0 + 9, c0 - 8:c0 + 9]
+            found = ((win * cols).sum() / win.sum(), (win * rows).sum() / win.sum())
+            assert np.hypot(found[0] - col, found[1] - row) < 0.01
 
 
 @pytest.mark.parametrize("writer", list(WRITERS))
