@@ -8,9 +8,9 @@ yardstick rig is measured against.
 
 Each gives displacements of image points between two frames; the model's velocity field is fitted
 to them by least squares (estimator.models.solve) at their midpoint positions. Like rig, each is
-causal: an estimate belongs to the later frame of its pair (phase correlation's span, so it lags
-by half of it), and the frame-to-frame methods are averaged over their last PAIR_MEAN pairs; so
-the same half second after each change leaves their transients out of the score as it does rig's.
+causal: an estimate belongs to the later frame of its pair (phase correlation lags by half its
+span, the frame-to-frame methods by half a frame, unsmoothed), so the same half second after each
+change leaves their transients out of the score as it does rig's.
 """
 from __future__ import annotations
 
@@ -22,7 +22,6 @@ import numpy as np
 from estimator.models import get_model, solve
 
 PHASE_SPAN = 10  # frames between the two images phase correlation compares
-PAIR_MEAN = 5  # frame-to-frame estimates averaged, centred
 ECC_MAX_WIDTH = 400  # wider frames are aligned at half resolution
 
 Estimates = np.ndarray  # (N, k) on the frame times, NaN where a method had no answer
@@ -51,17 +50,12 @@ def fit(model: str, before: np.ndarray, after: np.ndarray, dt: float, size: tupl
     return theta if ok else np.full(len(m.params), np.nan)
 
 
-def _on_frames(t: np.ndarray, at: list[float], est: list[np.ndarray], k: int, mean: int = 1) -> Estimates:
+def _on_frames(t: np.ndarray, at: list[float], est: list[np.ndarray], k: int) -> Estimates:
+    """Estimates made at the times `at` on the frame times t (each frame: its own or the last one)."""
     out = np.full((len(t), k), np.nan)
     if not at:
         return out
     est_a, at_a = np.array(est), np.array(at)
-    if mean > 1:  # trailing: the last `mean` answers
-        kernel, n = np.ones(mean), len(est_a)
-        good = np.isfinite(est_a)
-        sums = np.stack([np.convolve(np.where(good[:, j], est_a[:, j], 0.0), kernel)[:n] for j in range(k)], 1)
-        counts = np.stack([np.convolve(good[:, j].astype(float), kernel)[:n] for j in range(k)], 1)
-        est_a = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
     for j in range(k):
         ok = np.isfinite(est_a[:, j])
         if ok.sum() >= 2:
@@ -112,7 +106,7 @@ def lk_ransac(frames: list[np.ndarray], t: np.ndarray, model: str) -> Estimates:
                     theta = fit(model, p0[keep], p1[keep], t[i] - t[i - 1], (w, h))
         at.append(t[i])
         est.append(theta)
-    return _on_frames(t, at, est, k, PAIR_MEAN)
+    return _on_frames(t, at, est, k)
 
 
 ECC_MOTION = {"translation": cv2.MOTION_TRANSLATION, "rotation": cv2.MOTION_EUCLIDEAN,
@@ -142,7 +136,7 @@ def ecc(frames: list[np.ndarray], t: np.ndarray, model: str) -> Estimates:
             warp = np.eye(2, 3, dtype=np.float32)
         at.append(t[i])
         est.append(theta)
-    return _on_frames(t, at, est, k, PAIR_MEAN)
+    return _on_frames(t, at, est, k)
 
 
 PEERS: dict[str, Callable[[list[np.ndarray], np.ndarray, str], Estimates]] = {
