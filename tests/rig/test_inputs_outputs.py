@@ -253,7 +253,7 @@ def test_a_long_profile_is_checked_exactly_and_cheaply():
 
     from drivers.interfaces import StageLimits
     from rig.run.profiles import MAX_SAMPLES, circle, circle_start, dwell
-    from rig.run.safety import check_profile
+    from rig.run.stage_limits import check_profile
 
     limits = StageLimits((0, 0, 0), (100e-6,) * 3, (1e-3,) * 3, (0.5,) * 3)
     profile = dwell(80_000.0) + circle(10e-6, 1.0, duration=5000.0, spin_up=1.0, phase=0.3)
@@ -316,7 +316,7 @@ def test_ctrl_c_outside_a_run_says_only_interrupted(log, capsys, monkeypatch):
 
 
 def test_library_warnings_stay_off_stderr(tmp_path):
-    script = ("import sys, warnings, numpy as np\nfrom rig.cli.hygiene import quiet_warnings\nquiet_warnings()\n"
+    script = ("import sys, warnings, numpy as np\nfrom rig.cli.library_noise import quiet_warnings\nquiet_warnings()\n"
               "np.mean(np.array([]))\nwarnings.warn('x')\nimport cv2\nprint(cv2.utils.logging.getLogLevel())\n")
     run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd=ROOT,
                          env={k: v for k, v in os.environ.items() if k not in ("PYTHONWARNINGS", "OPENCV_LOG_LEVEL")})
