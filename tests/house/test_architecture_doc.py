@@ -65,7 +65,8 @@ def test_every_module_is_named_in_its_package_row():
             rel = path.relative_to(ROOT)
             if path.name in ("__init__.py", "__main__.py") or "_layer_probe" in path.name:
                 continue
-            row = rows.get(layer_of(rel.parts), "")
+            sub = ".".join(rel.parts[:2])  # a sub-package with a row of its own (simulators.foreign)
+            row = rows.get(sub if len(rel.parts) > 2 and sub in rows else layer_of(rel.parts), "")
             if f"`{path.stem}`" not in row and f"{path.stem}`" not in row and f"`{path.stem} " not in row:
                 missing.append(str(rel))
     assert missing == [], "modules not named in docs/architecture.md's table: " + ", ".join(missing)
