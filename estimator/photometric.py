@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from estimator.models import MotionModel, solve
+from estimator.models import MotionModel
+from estimator.trackers import warps
 
 CHANGE_FACTOR = 4.0  # a block changed when its no-motion residual is over this many noise floors
 EXPLAIN_FACTOR = 0.25  # ... and a hypothesis explains it below this share of that residual (or below CHANGE_FACTOR)
@@ -24,8 +25,8 @@ DISTINCT_FACTOR = 4.0  # two hypotheses tell a block apart when their residuals 
 MIN_SHIFT_PX = 0.75  # reduced px: pairs whose estimated motion moves the frame less tell no layer apart
 BETTER_FACTOR = 0.8  # the alignment counts against the estimate where its residual is below this share
 _LAPLACE = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
-_ECC_MOTION = {"translation": cv2.MOTION_TRANSLATION, "rotation": cv2.MOTION_EUCLIDEAN,
-               "rigid": cv2.MOTION_EUCLIDEAN, "affine": cv2.MOTION_AFFINE}
+_ECC_MOTION = {"translation": cv2.MOTION_TRANSLATION, "euclidean": cv2.MOTION_EUCLIDEAN,
+               "affine": cv2.MOTION_AFFINE}
 
 
 def reduce(image: np.ndarray, factor: int) -> np.ndarray:
@@ -57,51 +58,38 @@ def plane_to_pixels(principal_point: tuple[float, float]) -> np.ndarray:
     return np.array([[1.0, 0.0, cx], [0.0, -1.0, cy], [0.0, 0.0, 1.0]])
 
 
-def expm3(g: np.ndarray) -> np.ndarray:
-    """exp of a small 3x3 matrix: scaling and squaring of a Taylor series (plenty for a frame's or
-    a pair's motion, and far cheaper than a general matrix exponential)."""
-    norm = float(np.abs(g).sum(axis=1).max())
-    squarings = max(0, int(np.ceil(np.log2(norm))) + 1) if norm > 0.5 else 0
-    a = g / 2.0 ** squarings
-    out, term = np.eye(3), np.eye(3)
-    for k in range(1, 5 if norm < 0.05 else 11):  # a frame's step: 4 terms leave under 1e-8
-        term = term @ a / k
-        out = out + term
-    for _ in range(squarings):
-        out = out @ out
-    return out
-
-
-def generator(model: MotionModel, theta: np.ndarray) -> np.ndarray | None:
-    """3x3 generator of the model's velocity field at theta (image plane), None when the field is
-    not affine in the position (a model with quadratic terms)."""
-    c = np.einsum("mrk,k->mr", model.basis, np.asarray(theta, dtype=float))
-    if np.any(np.abs(c[3:]) > 0):
-        return None
-    return np.array([[c[1, 0], c[2, 0], c[0, 0]], [c[1, 1], c[2, 1], c[0, 1]], [0.0, 0.0, 0.0]])
-
-
-def integrate(model: MotionModel, t: np.ndarray, theta: np.ndarray, start: int, stop: int) -> np.ndarray | None:
-    """The image-plane 3x3 warp from frame `start` to frame `stop` under the estimates theta (N, k),
-    each held over the interval after its frame."""
-    warp = np.eye(3)
+def predict(model: MotionModel, t: np.ndarray, theta: np.ndarray, points: np.ndarray, start: int,
+            stop: int) -> np.ndarray:
+    """Where points (M, 2, image plane) at frame `start` are at frame `stop` if they move with the
+    estimated velocity field theta (N, k), each frame's held over the interval after it (RK4)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2).copy()
     for i in range(start, stop):
-        g = generator(model, np.nan_to_num(theta[i]))
-        if g is None:
-            return None
-        warp = expm3(g * float(t[i + 1] - t[i])) @ warp
-    return warp
+        th, h = np.nan_to_num(theta[i]), float(t[i + 1] - t[i])
+        k1 = model.velocities(p, th)
+        k2 = model.velocities(p + 0.5 * h * k1, th)
+        k3 = model.velocities(p + 0.5 * h * k2, th)
+        k4 = model.velocities(p + h * k3, th)
+        p += h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return p
 
 
-def points_warp(model: MotionModel, ref: np.ndarray, cur: np.ndarray) -> np.ndarray | None:
-    """The image-plane warp the tracker's own points say (ref -> cur, (M, 2) each): the model's mean
-    velocity over the pair, fitted at the chord midpoints, applied for unit time."""
+def warp_kind(model: str, n_points: int) -> str:
+    """The frame warp (estimator.trackers.warps kind) points can pin down under a model: what the
+    model's field does to the whole image where the points are many, a translation for one
+    point (a point on a circle moves the image along it, it does not turn it)."""
+    if n_points < 2 or model == "translation":
+        return "translation"
+    if model == "affine" and n_points >= 3:
+        return "affine"
+    return "euclidean"
+
+
+def points_warp(kind: str, ref: np.ndarray, cur: np.ndarray) -> np.ndarray | None:
+    """The image-plane 3x3 warp of that kind taking points ref to cur (M, 2 each; NaN: not found)."""
     ok = np.all(np.isfinite(ref), axis=1) & np.all(np.isfinite(cur), axis=1)
-    if ok.sum() < model.min_points:
+    if not ok.any() or (kind == "affine" and ok.sum() < 3):
         return None
-    theta, _, fit = solve(model, (ref[ok] + cur[ok]) / 2, cur[ok] - ref[ok])
-    g = generator(model, theta)
-    return expm3(g) if fit and g is not None else None
+    return warps.least_squares(kind, ref[ok], cur[ok])
 
 
 def to_reduced(plane_warp: np.ndarray, principal_point: tuple[float, float], factor: int) -> np.ndarray:
@@ -110,12 +98,12 @@ def to_reduced(plane_warp: np.ndarray, principal_point: tuple[float, float], fac
     return (to_pix @ plane_warp @ np.linalg.inv(to_pix))[:2]
 
 
-def align(ref: np.ndarray, frame: np.ndarray, start: np.ndarray, model: str,
+def align(ref: np.ndarray, frame: np.ndarray, start: np.ndarray, kind: str,
           mask: np.ndarray | None = None) -> np.ndarray | None:
-    """An independent direct alignment (OpenCV's ECC) of ref onto frame with the model's freedom,
-    started at `start` (2x3), over ref's pixels where mask (uint8) is set: the warp, or None when
-    it does not converge."""
-    motion = _ECC_MOTION.get(model)
+    """An independent direct alignment (OpenCV's ECC) of ref onto frame with a warp kind's freedom
+    (warp_kind), started at `start` (2x3), over ref's pixels where mask (uint8) is set: the warp,
+    or None when it does not converge."""
+    motion = _ECC_MOTION.get(kind)
     if motion is None:
         return None
     warp = np.asarray(start, dtype=np.float32).copy()
@@ -202,12 +190,12 @@ class Explanation:
 
 
 def explained(refs: list[np.ndarray], frames: list[np.ndarray], warps: dict[str, list[np.ndarray | None]],
-              model: str | None = None, block: int = 8) -> Explanation:
+              kind: str | None = None, block: int = 8) -> Explanation:
     """Score hypotheses on frame pairs (refs[i] -> frames[i], reduced float32 frames).
 
     warps: hypothesis name -> one 2x3 warp (or None: no opinion) per pair; "estimate" must be one
-    of them, "none" (identity) is added. With `model` (translation, rotation, rigid, affine) an
-    "aligned" hypothesis is added: ECC started at the estimate's warp, on the blocks off the
+    of them, "none" (identity) is added. With a warp `kind` (warp_kind) an "aligned" hypothesis is
+    added: ECC started at the estimate's warp, on the blocks off the
     static layer, so dirt on the optics does not hold it back."""
     identity = np.eye(2, 3)
     hyps = {"none": [identity] * len(refs), **warps}
@@ -221,13 +209,13 @@ def explained(refs: list[np.ndarray], frames: list[np.ndarray], warps: dict[str,
             pairs.append((i, noise, maps, tally.add(maps, moved)))
     static_blocks = tally.static_votes > tally.moving_votes
     ratios, shifts = [], []
-    if model is not None:
+    if kind is not None:
         tally.hits["aligned"], tally.residuals["aligned"] = 0, []
         mask = None
         for i, noise, maps, (valid, change) in pairs:
             if mask is None:
                 mask = _pixel_mask(~static_blocks, block, frames[i].shape)
-            aligned = align(refs[i], frames[i], hyps["estimate"][i], model, mask)
+            aligned = align(refs[i], frames[i], hyps["estimate"][i], kind, mask)
             if aligned is None:
                 continue
             e, v = block_residuals(refs[i], frames[i], aligned, block, noise)

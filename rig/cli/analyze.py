@@ -21,8 +21,8 @@ from rig.log.reader import LogReader
 from rig.log.text import printable
 from rig.offline.analysis import AnalysisError, AnalysisOptions, PreparedLog, Result, frame_count, series_of
 from rig.offline.batch import BatchObserver, Variant, expand_logs, run_batch
-from rig.report.tables import (METRIC_COLUMNS, fmt, format_table, matched_lag_table, metric_cells, metrics_table,
-                               summary_json, write_csv)
+from rig.report.tables import (METRIC_COLUMNS, estimates_line, fmt, format_table, matched_lag_table, metric_cells,
+                               metrics_table, summary_json, write_csv)
 
 
 class BatchProgress(BatchObserver):
@@ -190,6 +190,8 @@ def options_and_overrides(args) -> tuple[AnalysisOptions, dict]:
     from rig.core.tracking import split_settings
 
     tracker, estimator = split_settings(parse_assignments(getattr(args, "set", None)))
+    if getattr(args, "smooth", None):
+        estimator["smoother"] = args.smooth
     options = analysis_options(args)
     return (replace(options, feature_settings=tracker) if tracker else options), estimator
 
@@ -287,6 +289,8 @@ def cmd_analyze(args) -> int:
     print(f"{printable(path)}: {result.frames} frames, estimator {result.estimator}, model {result.model}", file=human)
     print(metrics_table(result.metrics) if result.metrics else "no expected values in this log: estimates only",
           file=human)
+    if not result.metrics:
+        print(estimates_line(result.params, track.t, result.estimated), file=human)
     for note in prepared.notes:
         print(f"note: {printable(note)}", file=human)
     if prepared.outcome is not None and not prepared.outcome.finished:

@@ -90,6 +90,9 @@ def add_commands(sub) -> None:
     a.add_argument("--out", metavar="NEW.mcap", help="write a new log with the new features and estimates")
     add_live_options(a)  # the re-analysis streamed to a Foxglove WebSocket view as it is written
     a.add_argument("--plot", metavar="PNG", help="write expected vs estimated plot")
+    a.add_argument("--smooth", choices=("causal", "zero-lag"),
+                   help="zero-lag: average the estimator run forward and over the time-reversed frames, so its "
+                        "filter's lag cancels (offline only; same as --set smoother=zero-lag)")
     a.set_defaults(func=deferred("rig.cli.analyze", "cmd_analyze", start_pool_early))
 
     s = sub.add_parser("sweep", help="run an estimator over a grid of settings on logs",

@@ -48,31 +48,44 @@ class FrameSampler:
                 for i, f in sorted(self.frames.items()) if i % self.every == 0 and i + BASELINE in self.frames]
 
 
-def check(sampler: FrameSampler, t: np.ndarray, estimated: np.ndarray, points: np.ndarray | None,
+def check(sampler: FrameSampler, t: np.ndarray, estimated: np.ndarray, points: np.ndarray,
           model: str, principal_point: tuple[float, float], rows: np.ndarray | None = None) -> dict | None:
     """The photometric numbers of one result (photometric.Explanation.as_dict() and
-    `points_on_static_pct`), None when there are no complete pairs or the model is not affine.
-    t, estimated (N, k) and points (N, M, 2, image plane) are rows in time order; rows[i]: the row
-    of the i-th frame the sampler was offered (-1: dropped; None: the same order)."""
+    `points_on_static_pct`), None without complete pairs or tracked points. t, estimated (N, k)
+    and points (N, M, 2, image plane) are rows in time order; rows[i]: the row of the i-th frame
+    the sampler was offered (-1: dropped; None: the same order).
+
+    The estimate's hypothesis is the frame warp that takes the tracked points of a pair's first
+    frame to where the estimated velocity field carries them (photometric.predict), of the kind
+    the points pin down (photometric.warp_kind); the tracker's, the warp to where it found them."""
     m = get_model(model)
     rows = np.arange(len(t)) if rows is None else np.asarray(rows)
     pairs = [(rows[i], rows[i + BASELINE], ref, cur) for i, ref, cur in sampler.complete()
              if i + BASELINE < len(rows) and 0 <= rows[i] < rows[i + BASELINE]]
-    if not pairs or photometric.generator(m, np.zeros(len(m.params))) is None:
+    found = np.all(np.isfinite(points), axis=2).sum(axis=1) if len(points) else np.zeros(0)
+    pairs = [p for p in pairs if found[p[0]] > 0]
+    if not pairs:
         return None
-    refs, frames, est, tracker = [], [], [], []
+    kind = photometric.warp_kind(model, int(np.median([found[i] for i, _, _, _ in pairs])))
     f = sampler.factor
+    refs, frames, est, tracker = [], [], [], []
     for i, j, ref, cur in pairs:
+        start = points[i]
+        moved = photometric.predict(m, t, estimated, start, i, j)
+        we, wt = photometric.points_warp(kind, start, moved), photometric.points_warp(kind, start, points[j])
+        if we is None:
+            continue
         refs.append(ref)
         frames.append(cur)
-        est.append(photometric.to_reduced(photometric.integrate(m, t, estimated, i, j), principal_point, f))
-        w = photometric.points_warp(m, points[i], points[j]) if points is not None else None
-        tracker.append(None if w is None else photometric.to_reduced(w, principal_point, f))
-    ex = photometric.explained(refs, frames, {"estimate": est, "tracker": tracker}, model)
+        est.append(photometric.to_reduced(we, principal_point, f))
+        tracker.append(None if wt is None else photometric.to_reduced(wt, principal_point, f))
+    if not refs:
+        return None
+    ex = photometric.explained(refs, frames, {"estimate": est, "tracker": tracker}, kind)
     out = ex.as_dict()
-    if points is not None and len(points):
-        to_pix = photometric.reduced_frame(f) @ photometric.plane_to_pixels(principal_point)
-        first = np.vstack([points[i] for i, _, _, _ in pairs])
-        pix = np.c_[first, np.ones(len(first))] @ to_pix.T
-        out["points_on_static_pct"] = ex.share_on_static(pix[:, :2])
+    to_pix = photometric.reduced_frame(f) @ photometric.plane_to_pixels(principal_point)
+    first = np.vstack([points[i] for i, _, _, _ in pairs])
+    pix = np.c_[first, np.ones(len(first))] @ to_pix.T
+    out["points_on_static_pct"] = ex.share_on_static(pix[:, :2])
+    out["warp"] = kind
     return out

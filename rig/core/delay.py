@@ -27,18 +27,18 @@ def settings_delay(name: str, model: str, settings: dict, fps: float, n_points: 
     unit = np.zeros(len(m.params))
     unit[0] = 1.0
     speed = float(np.max(np.hypot(*m.velocities(points0, unit).T)))
-    if speed <= 0 or photometric.generator(m, unit) is None:
+    if speed <= 0:
         return None
     rate = SPEED_PX_S / speed / RAMP_S  # param per s^2
     est = make_estimator(name, model, **settings)
     dt = 1.0 / fps
-    warp, value, out = np.eye(3), 0.0, None
+    pts, out = points0.copy(), None
+    times = np.array([0.0, dt])
     for i in range(int(round((REST_S + RAMP_S) * fps)) + 1):
         t = i * dt
-        pts = np.c_[points0, np.ones(len(points0))] @ warp[:2].T
         out = est.update(t, pts, i).params[m.params[0]]
         value = rate * max(t + 0.5 * dt - REST_S, 0.0)  # the mean over the next frame interval
-        warp = photometric.expm3(photometric.generator(m, unit * value) * dt) @ warp
+        pts = photometric.predict(m, times, (unit * value)[None, :], pts, 0, 1)
     truth = rate * (REST_S + RAMP_S - REST_S)
     delay = (truth - out) / rate
     return float(delay) if np.isfinite(delay) and -dt < delay < RAMP_S / 2 else None

@@ -1,4 +1,5 @@
-"""Expected vs estimated, on the same timestamps: RMSE, bias, lag and convergence time."""
+"""Expected vs estimated, on the same timestamps: RMSE, bias, lag and convergence time; and the
+estimate's own scatter (its uncertainty), which needs no expectation."""
 from __future__ import annotations
 
 import math
@@ -9,6 +10,22 @@ CONVERGED_BAND = 0.05  # |error| within 5 % of the parameter group's peak expect
 ZERO_SCALE = 1e-9  # a group whose expected values never exceed this is "expected zero": no % figures
 CONVERGED_HOLD = 1.0  # ... and staying there for this long (s)
 MAX_LAG = 0.5  # s, largest lag searched
+SCATTER_WINDOW = 0.5  # s, the running median an estimate's scatter is measured about
+
+
+def scatter(t: np.ndarray, values: np.ndarray, window_s: float = SCATTER_WINDOW) -> float:
+    """An estimate's uncertainty, truth-free: 1.4826 x the median absolute deviation of the values
+    about their running median over window_s (the noise no RMSE can go below; steps stay out)."""
+    from scipy.ndimage import median_filter
+
+    ok = np.isfinite(values)
+    if ok.sum() < 5:
+        return math.nan
+    dt = np.diff(np.asarray(t, dtype=float)[ok])
+    step = float(np.median(dt[dt > 0])) if np.any(dt > 0) else 1.0
+    size = max(3, int(round(window_s / step)) | 1)
+    dev = values[ok] - median_filter(values[ok], size=size, mode="nearest")
+    return float(1.4826 * np.median(np.abs(dev - np.median(dev))))
 
 
 def unit_group(param: str) -> str:
@@ -106,6 +123,7 @@ def compare(t: np.ndarray, expected: np.ndarray, estimated: np.ndarray, params: 
             "converged_s": _converged(t[finite], expected[finite, j], err[finite], tol),
             "scale": scale,
             "samples": int(sel.size),
+            "uncertainty": scatter(t[keep], estimated[keep, j]),
         }
     return out
 

@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field, fields
 import numpy as np
 
 from drivers.frame_timing import find_stalls
+from rig.core.metrics import scatter
 
 NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST = "no_features", "too_few_points", "tracking_lost"
 SLIDING_LOST, ILL_CONDITIONED = "sliding_lost", "ill_conditioned"
@@ -40,6 +41,12 @@ class VerdictSettings:
     divergence_factor: float = 100.0  # an estimate over this many times the peak expected has diverged
     divergence_floor: float = 0.01  # ... where that bound is at least this part of the physical one
     moving_fraction: float = 0.01  # a frame is moving when an expected value is over this part of its peak
+    min_changed_pct: float = 2.0  # sampled blocks that must change between frames before the photometric check judges
+    min_explained_pct: float = 60.0  # of the changed blocks, the share the estimated motion must explain
+    max_disagreement_pct: float = 5.0  # the estimate's warps off an independent alignment that explains better
+    static_layer_pct: float = 10.0  # blocks that stay put while the estimate moves: a static layer, named
+    max_static_points_pct: float = 10.0  # tracked points that may lie on a named static layer
+    max_uncertainty_pct: float = 5.0  # a parameter's frame-to-frame scatter, % of its kind's peak
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
@@ -109,6 +116,9 @@ class FrameData:
     points: np.ndarray | None = None  # (N, M, 2) image-plane px, for the marks' speed in the gain hint
     outcome: tuple[str, str] | None = None  # (code, text) of a run that did not finish
     removed: int = 0  # frames the reading itself left out (repeated stamps): their numbers are not drops
+    accuracy: dict | None = None  # the photometric check's numbers (rig.core.accuracy.check), None: not run
+    lag_s: float | None = None  # the estimator's delay: measured against expectations, else from its settings
+    lag_source: str = ""  # "measured" or "settings"
 
 
 def flag_bits(flags) -> int:
@@ -296,4 +306,76 @@ def judge(data: FrameData, settings: VerdictSettings = VerdictSettings()) -> Ver
     moving = moving_mask(data, settings)
     reasons += _flags(data, settings, moving, stats)
     reasons += _divergence(data, settings, stats)
+    reasons += _uncertainty(data, settings, moving, stats)
+    reasons += _accuracy(data, settings, stats)
+    if data.lag_s is not None:
+        stats.update(lag_s=float(data.lag_s), lag_source=data.lag_source)
     return Verdict(tuple(reasons), stats)
+
+
+def _peaks(data: FrameData, est: np.ndarray, moving: np.ndarray) -> dict[str, float]:
+    """Each unit group's peak: of the expected values, else the 99th percentile of the estimate."""
+    source = data.expected if data.expected is not None and data.expected.size else None
+    peaks: dict[str, float] = {}
+    for j, p in enumerate(data.params):
+        col = source[:, j] if source is not None else est[moving, j]
+        col = np.abs(col[np.isfinite(col)])
+        if col.size:
+            top = float(col.max()) if source is not None else float(np.percentile(col, 99))
+            peaks[_unit_group(p)] = max(peaks.get(_unit_group(p), 0.0), top)
+    return peaks
+
+
+def _uncertainty(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict) -> list[Reason]:
+    est = np.asarray(data.estimated, dtype=float).reshape(len(data.t), -1)
+    if not est.size or not moving.any():
+        return []
+    u = [scatter(data.t[moving], est[moving, j]) for j in range(est.shape[1])]
+    peaks = _peaks(data, est, moving)
+    stats["uncertainty"] = {p: float(u[j]) for j, p in enumerate(data.params)}
+    worst = None
+    for j, p in enumerate(data.params):
+        peak = peaks.get(_unit_group(p), 0.0)
+        if peak > 0 and np.isfinite(u[j]):
+            pct = 100.0 * u[j] / peak
+            if worst is None or pct > worst[1]:
+                worst = (p, pct, u[j], peak)
+    if worst is None:
+        return []
+    stats["uncertainty_pct"] = worst[1]
+    if worst[1] <= s.max_uncertainty_pct:
+        return []
+    p, pct, value, peak = worst
+    return [Reason("uncertain", f"{p} scatters by +-{value:.3g} frame to frame, {pct:.1f} % of its peak "
+                                f"{peak:.3g} (limit {s.max_uncertainty_pct:g} %)")]
+
+
+def _accuracy(data: FrameData, s: VerdictSettings, stats: dict) -> list[Reason]:
+    """The photometric reasons: the estimated motion does not explain how the frames change, an
+    independent alignment explains them better and disagrees, or the tracked points sit on a
+    layer that stays put while the rest moves."""
+    a = data.accuracy
+    if not a:
+        return []
+    stats["photometric"] = {k: v for k, v in a.items()}
+    reasons = []
+    explained = a["explained_pct"].get("estimate", 100.0)
+    if a["changed_pct"] >= s.min_changed_pct and explained < s.min_explained_pct:
+        best = max((k for k in a["explained_pct"] if k != "estimate"), key=lambda k: a["explained_pct"][k],
+                   default=None)
+        alt = f"; {best} explains {a['explained_pct'][best]:.0f} %" if best else ""
+        reasons.append(Reason("unexplained", f"the estimated motion explains {explained:.0f} % of the "
+                                             f"{a['changed_pct']:.0f} % of the image that changes between sampled "
+                                             f"frames (limit {s.min_explained_pct:g} %){alt}"))
+    if a["disagreement_pct"] > s.max_disagreement_pct:
+        reasons.append(Reason("disagrees", f"an independent alignment (ECC) explains the frames better and puts them "
+                                           f"{a['disagreement_pct']:.0f} % of its {a['shift_px']:.2g} px shift away "
+                                           f"from the estimate (median of {a['pairs']} sampled pairs, limit "
+                                           f"{s.max_disagreement_pct:g} %)"))
+    on_static = a.get("points_on_static_pct", 0.0)
+    if a["static_pct"] > s.static_layer_pct and on_static > s.max_static_points_pct:
+        reasons.append(Reason("static_layer", f"a static layer (dirt on the optics or a background) covers "
+                                              f"{a['static_pct']:.0f} % of the moving image and holds "
+                                              f"{on_static:.0f} % of the tracked points (limit "
+                                              f"{s.max_static_points_pct:g} %)"))
+    return reasons

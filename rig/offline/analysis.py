@@ -34,6 +34,9 @@ from rig.log.reader import LogReader
 from rig.offline.verdict import analysis_verdict, read_outcome
 from rig.core.series import MotionSeries
 from rig.core.verdict import Verdict
+from rig.core.accuracy import FrameSampler, check as accuracy_check
+from rig.core.delay import result_lag, settings_delay
+from estimator.smoothing import check_smoother, forward_backward, reversed_times
 from rig.log.outcome import Outcome
 
 
@@ -95,6 +98,8 @@ class Track:
     file_index: np.ndarray  # position of each kept frame among the topic's frames in file order
     states: list = field(default_factory=list)  # the tracker's TrackState of each frame
     chosen: tuple[str, str] | None = None  # (tracker, why) when auto chose one
+    samples: FrameSampler | None = None  # reduced frame pairs for the photometric check (rig.core.accuracy)
+    principal_point: tuple[float, float] | None = None  # pixel column, row of the image-plane origin
 
 
 @dataclass
@@ -199,6 +204,7 @@ def extract_track(reader: LogReader, context: LogContext, image_topic: str | Non
     t, seq, points, states = [], [], [], []
     size = (0, 0)
     choice = None
+    samples = FrameSampler()
     for frame in reader.frames(image_topic, also):
         if context.after_end(frame.t):
             continue  # the frame that ended the run, and any still buffered then: the run estimated none
@@ -211,6 +217,7 @@ def extract_track(reader: LogReader, context: LogContext, image_topic: str | Non
                 raise AnalysisError(f"{reader.path}: features: {exc}") from None
         t.append(frame.t)
         seq.append(frame.seq)
+        samples.add(len(t) - 1, frame.image)
         try:
             points.append(extractor.extract(frame.image))
         except UnsupportedModel as exc:  # auto chose a tracker that cannot support the model
@@ -224,7 +231,8 @@ def extract_track(reader: LogReader, context: LogContext, image_topic: str | Non
         progress(len(t))
     if not t:
         raise AnalysisError(f"{reader.path}: the image topic has no frames")
-    track = Track(np.asarray(t), np.asarray(seq), _same_width(points), size, np.arange(len(t)), states, choice)
+    track = Track(np.asarray(t), np.asarray(seq), _same_width(points), size, np.arange(len(t)), states, choice,
+                  samples, pp)
     return _in_time_order(track, notes if notes is not None else [])
 
 
@@ -253,7 +261,7 @@ def _in_time_order(track: Track, notes: list[str]) -> Track:
     rows = order[keep]
     states = [track.states[i] for i in rows] if track.states else []
     return Track(track.t[rows], track.seq[rows], track.points[rows], track.size, track.file_index[rows], states,
-                 track.chosen)
+                 track.chosen, track.samples, track.principal_point)
 
 
 class _SampledTrajectory:
@@ -406,14 +414,53 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
         settings = fill_from_expected(config.name, config.settings, prepared.expected, prepared.track.t)
         config = EstimatorConfig(config.name, config.model, settings, config.features)
     overrides = dict(overrides or {})
+    smoother = check_smoother(str(overrides.pop("smoother", "causal")))
     try:
         est, values, flags = estimate_track(prepared.track, config, overrides)
+        if smoother == "zero-lag":
+            values, flags = _zero_lag(prepared.track, config, overrides, values, flags, est, prepared.fps)
     except ValueError as exc:  # an unknown key: say what the tracker knows too (--set reaches both)
         if not str(exc).startswith("unknown setting"):
             raise
         tracker = tracker_name(config.features)
         raise ValueError(f"{exc}; or of the tracker {tracker}: {', '.join(tracker_settings(tracker))}") from None
     params = tuple(est.model.params)
-    verdict = analysis_verdict(prepared, params, values, flags, est.model.name, est.settings)
+    metrics = series_of(prepared, params, values).metrics()
+    fps = prepared.fps or _frame_rate(prepared.track.t)
+    lag, source = (0.0, "zero-lag") if smoother == "zero-lag" and not metrics else \
+        result_lag(metrics, est.name, est.model.name, dict(est.settings), fps)
+    accuracy = _accuracy(prepared.track, values, est.model.name)
+    verdict = analysis_verdict(prepared, params, values, flags, est.model.name, est.settings, accuracy=accuracy,
+                               lag=(lag, source))
+    if smoother != "causal":
+        overrides["smoother"] = smoother
     return Result(prepared.path, est.name, est.model.name, params, dict(est.settings), overrides,
-                  len(prepared.track.t), values, flags, series_of(prepared, params, values).metrics(), verdict)
+                  len(prepared.track.t), values, flags, metrics, verdict)
+
+
+def _zero_lag(track: Track, config: EstimatorConfig, overrides: dict, values: np.ndarray, flags: list, est,
+              fps: float | None):
+    """The forward run and a run over the time-reversed track, each taken back by the estimator's
+    delay from its settings, averaged (estimator.smoothing): offline only, it uses frames after
+    each instant. A frame is flagged when either run flags it."""
+    rows = slice(None, None, -1)
+    backward = Track(reversed_times(track.t), track.seq[rows], track.points[rows], track.size,
+                     track.file_index[rows], track.states[rows] if track.states else [])
+    _, back_values, back_flags = estimate_track(backward, config, overrides)
+    merged = [tuple(dict.fromkeys((*a, *b))) for a, b in zip(flags, back_flags[::-1])]
+    delay = settings_delay(est.name, est.model.name, dict(est.settings), fps or _frame_rate(track.t)) or 0.0
+    return forward_backward(track.t, values, back_values, delay), merged
+
+
+def _frame_rate(t: np.ndarray) -> float:
+    dt = np.diff(t)
+    return 1.0 / float(np.median(dt[dt > 0])) if np.any(dt > 0) else 30.0
+
+
+def _accuracy(track: Track, values: np.ndarray, model: str) -> dict | None:
+    """The photometric check's numbers on the track's sampled frames (rig.core.accuracy)."""
+    if track.samples is None or track.principal_point is None:
+        return None
+    rows = np.full(int(track.file_index.max()) + 1, -1) if len(track.t) else np.zeros(0, dtype=int)
+    rows[track.file_index] = np.arange(len(track.t))
+    return accuracy_check(track.samples, track.t, values, track.points, model, track.principal_point, rows)

@@ -18,7 +18,8 @@ def read_outcome(reader: LogReader) -> Outcome:
 
 
 def analysis_verdict(prepared, params: tuple[str, ...], estimated, flags: list, model: str, settings: dict,
-                     verdict_settings: VerdictSettings = VerdictSettings()) -> Verdict:
+                     verdict_settings: VerdictSettings = VerdictSettings(), accuracy: dict | None = None,
+                     lag: tuple[float | None, str] = (None, "")) -> Verdict:
     """The verdict on one estimator's run over a prepared log (rig.offline.analysis.PreparedLog)."""
     c, track = prepared.context, prepared.track
     outcome = prepared.outcome
@@ -28,5 +29,6 @@ def analysis_verdict(prepared, params: tuple[str, ...], estimated, flags: list, 
                      duration=c.duration, fps=prepared.fps, size=track.size, model=model, marks=c.n_markers,
                      min_points=get_model(model).min_points, settings=dict(settings), points=track.points,
                      outcome=outcome.verdict_reason() if outcome is not None else None,
-                     removed=int(track.file_index.max()) + 1 - len(track.t) if len(track.t) else 0)
+                     removed=int(track.file_index.max()) + 1 - len(track.t) if len(track.t) else 0,
+                     accuracy=accuracy, lag_s=lag[0], lag_source=lag[1])
     return judge(data, verdict_settings)

@@ -32,7 +32,8 @@ def metrics_table(metrics: dict[str, dict], *, um_per_px: float | None = None) -
         rows.append([p, unit_of(p), *metric_cells(m), fmt(m["rmse_aligned"]), fmt(m["converged_s"], 3), str(m["samples"])])
     lines = format_table(rows, left=2).splitlines()
     lines.append("RMSE and bias over the samples counted (transients after segment changes left out); RMSE % of "
-                 "the peak expected value; lag: delay of the estimate (RMSE lag-aligned: after taking it out); converged: from motion onset until "
+                 "the peak expected value; +-: the estimate's own scatter frame to frame (its uncertainty, "
+                 "from the estimate alone); lag: delay of the estimate (RMSE lag-aligned: after taking it out); converged: from motion onset until "
                  "within 5 % for 1 s")
     if um_per_px:
         extra = [f"{p}: RMSE {m['rmse'] * um_per_px:.3g} um/s, bias {m['bias'] * um_per_px:.3g} um/s"
@@ -40,6 +41,19 @@ def metrics_table(metrics: dict[str, dict], *, um_per_px: float | None = None) -
         if extra:
             lines.append("in stage units: " + "; ".join(extra))
     return "\n".join(lines)
+
+
+def estimates_line(params: tuple[str, ...], t: np.ndarray, values: np.ndarray) -> str:
+    """A log without expectations: each parameter's median estimate and its scatter (b1 ... +- ...)."""
+    from rig.core.metrics import scatter
+
+    values = np.asarray(values, dtype=float).reshape(len(t), len(params))
+    cells = []
+    for j, p in enumerate(params):
+        col = values[:, j]
+        mid = float(np.nanmedian(col)) if np.isfinite(col).any() else math.nan
+        cells.append(f"{p} {fmt(mid)} +- {fmt(scatter(t, col), 2)} {unit_of(p)}".rstrip())
+    return "estimates (median over the frames, +- the scatter frame to frame): " + "; ".join(cells)
 
 
 def format_table(rows: list[list[str]], left: int = 1) -> str:
@@ -52,13 +66,13 @@ def format_table(rows: list[list[str]], left: int = 1) -> str:
     return "\n".join(lines)
 
 
-METRIC_COLUMNS = ("RMSE", "RMSE %", "bias", "lag ms")
+METRIC_COLUMNS = ("RMSE", "+-", "RMSE %", "bias", "lag ms")
 
 
 def metric_cells(m: dict) -> list[str]:
     """The METRIC_COLUMNS of one parameter's metrics, formatted."""
     lag = None if m.get("lag_s") is None else 1e3 * m["lag_s"]
-    return [fmt(m.get("rmse")), fmt(m.get("rmse_pct"), 3), fmt(m.get("bias")), fmt(lag, 3)]
+    return [fmt(m.get("rmse")), fmt(m.get("uncertainty"), 2), fmt(m.get("rmse_pct"), 3), fmt(m.get("bias")), fmt(lag, 3)]
 
 
 def write_csv(path: Path | str | IO, t: np.ndarray, params: tuple[str, ...], values: np.ndarray,

@@ -202,11 +202,12 @@ def _run_logged(loaded: LoadedProtocol, log: LogFile, config: EstimatorConfig, c
                 record = runner.run(recorder)
             finally:
                 _ignore_interrupts()  # a second Ctrl-C must not cut the log short while it closes
-            verdict = run_verdict(loaded, record, runner.outcome, config.model, runner.estimator.settings)
+            series = run_series(loaded, record, calibration)
+            verdict = run_verdict(loaded, record, runner.outcome, runner.estimator.name, config.model,
+                                  runner.estimator.settings, calibration.principal_point, series.metrics())
             log_verdict(recorder, runner.run_time(clock.now()), verdict)
     finally:
         _restore_interrupts(previous)  # also after a fault: an ignored SIGINT would outlive the run
-    series = run_series(loaded, record, calibration)
     return RunOutcome(path, loaded.protocol.name, config.name, config.model, record.frames, record.dropped, series,
                       series.metrics(), calibration, runner.outcome, verdict, run_notes(runner, record), runner.capture)
 

@@ -29,6 +29,7 @@ from rig.core.estimator_config import EstimatorConfig, build_estimator, build_ex
 from rig.core.expected import expected_params
 from rig.core.tracking import chosen, merged_flags
 from estimator.trackers.state import LOCKED, REACQUIRED, TRACKING_LOST, TrackState
+from rig.core.accuracy import FrameSampler
 from rig.core.verdict import flag_bits, flags_of_bits
 from rig.log import outcome as outcomes
 from rig.log.outcome import Outcome
@@ -99,6 +100,7 @@ class RunRecord:
         self.flagged = 0  # frames with any estimator flag
         self.lost = 0  # frames whose tracker lost its target or found too few points
         self.dropped = 0
+        self.samples = FrameSampler()  # reduced frame pairs for the verdict's photometric check
 
     @property
     def frames(self) -> int:
@@ -382,6 +384,7 @@ class Runner:
                               self.estimator.name, estimate.params, flags, expected_d, state.as_dict(),
                               frame.device_t)
 
+            record.samples.add(record.frames, frame.image)
             record.add(tp, [estimate.params[p] for p in params], expected, points, flags, frame.seq)
             if self.progress is not None:  # live comparison on the progress line
                 moving_first = sorted(params, key=lambda p: -abs(expected_d[p]))  # what matters fits the width

@@ -7,23 +7,30 @@ the run's settings agree.
 from __future__ import annotations
 
 from estimator.models import get_model
+from rig.core.accuracy import check as accuracy_check
+from rig.core.delay import result_lag
 from rig.core.verdict import FrameData, Verdict, VerdictSettings, judge
 from rig.log.outcome import Outcome
 from rig.run.protocol import LoadedProtocol, marker_offsets
 from rig.run.runner import RunRecord
 
 
-def run_verdict(loaded: LoadedProtocol, record: RunRecord, outcome: Outcome | None, model: str,
-                settings: dict, verdict_settings: VerdictSettings = VerdictSettings()) -> Verdict:
-    """The verdict on one run's record (profile time as the run's t, so seconds read as in its plot)."""
+def run_verdict(loaded: LoadedProtocol, record: RunRecord, outcome: Outcome | None, estimator: str, model: str,
+                settings: dict, principal_point: tuple[float, float], metrics: dict,
+                verdict_settings: VerdictSettings = VerdictSettings()) -> Verdict:
+    """The verdict on one run's record (profile time as the run's t, so seconds read as in its plot),
+    with the photometric check on the frames the record sampled and the run's lag."""
     protocol = loaded.protocol
     capture = protocol.capture
     t, expected, estimated = record.arrays()
+    accuracy = accuracy_check(record.samples, t, estimated, record.points, model, principal_point)
+    lag, source = result_lag(metrics, estimator, model, dict(settings), capture.fps)
     data = FrameData(t=t, seq=record.seqs, flags=record.flags, params=record.params, estimated=estimated,
                      expected=expected, profile_t=t, duration=protocol.profile.duration, fps=capture.fps,
                      size=(capture.width, capture.height), model=model, marks=len(marker_offsets(capture)),
                      min_points=get_model(model).min_points, settings=dict(settings), points=record.points,
-                     outcome=outcome.verdict_reason() if outcome is not None else None)
+                     outcome=outcome.verdict_reason() if outcome is not None else None,
+                     accuracy=accuracy, lag_s=lag, lag_source=source)
     return judge(data, verdict_settings)
 
 
