@@ -88,7 +88,7 @@ def _summary_rows(rows, keys: list[str], full: bool = False) -> list[list[str]]:
             head = [path.name, r.estimator, r.model, *(str(r.overrides.get(k, "")) for k in keys), str(r.frames)]
             judged = verdict_cell(r, full)
             if not r.metrics:
-                table.append([*head, "-", "no expected values", "", "", "", judged])
+                table.append([*head, "-", "no expected values", *[""] * (len(METRIC_COLUMNS) - 1), judged])
             for param, m in r.metrics.items():
                 table.append([*head, param, *metric_cells(m), judged])
     return table

@@ -50,7 +50,8 @@ def cmd_runs(args) -> int:
         table.append([e.started.strftime("%Y-%m-%d %H:%M:%S") if e.started else "-", e.path, e.protocol or "-",
                       " ".join(f"{k}={_cell(v)}" for k, v in e.shown_params().items()) or "-",
                       " ".join(f"{k}={v}" for k, v in e.user.items()) or "-", e.outcome or "-", e.verdict or "-",
-                      " ".join(f"{p} {v:.4g}" for p, v in e.rmse.items()) or "-", e.status])
+                      " ".join(f"{p} {v:.4g}" + (f" +- {e.uncertainty[p]:.2g}" if p in e.uncertainty else "")
+                               for p, v in e.rmse.items()) or "-", e.status])
     print(format_table(table, left=len(table[0])))
     for e in chosen:
         if e.status != "ok" and e.note:

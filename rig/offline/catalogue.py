@@ -28,7 +28,7 @@ from rig.log import tables
 from rig.log.reader import LogReader
 
 INDEX_NAME = ".rig-index.sqlite"
-SCHEMA_VERSION = 1  # bump when Entry changes: an index of another version is rebuilt
+SCHEMA_VERSION = 2  # bump when Entry changes: an index of another version is rebuilt
 
 
 @dataclass
@@ -51,6 +51,7 @@ class Entry:
     outcome: str | None = None
     verdict: str | None = None
     rmse: dict = field(default_factory=dict)  # param -> RMSE in the parameter's unit
+    uncertainty: dict = field(default_factory=dict)  # param -> the estimate's scatter (rig.core.metrics.scatter)
 
     @property
     def started(self) -> dt.datetime | None:
@@ -94,9 +95,9 @@ def _word(value: Any) -> str | None:
     return str(value)
 
 
-def _rmse(reader: LogReader, meta: dict, base: tables.TimeBase) -> dict[str, float]:
-    """RMSE per parameter of the logged estimates against the logged expectations, scored as the
-    run scored itself (its segments' transients and the tail left out)."""
+def _rmse(reader: LogReader, meta: dict, base: tables.TimeBase) -> dict[str, dict]:
+    """RMSE and uncertainty per parameter of the logged estimates against the logged expectations,
+    scored as the run scored itself (its segments' transients and the tail left out)."""
     rows = tables.per_frame(reader)
     if not len(rows.t) or not rows.params or not np.isfinite(rows.expected).any():
         return {}
@@ -104,7 +105,7 @@ def _rmse(reader: LogReader, meta: dict, base: tables.TimeBase) -> dict[str, flo
     series = MotionSeries(base.t_s(rows.t), rows.params, rows.estimated, rows.expected,
                           np.empty((len(rows.t), 0, 2)), [tuple(s) for s in protocol.get("segments", [])],
                           float(protocol.get("transient_s", 0.5)), protocol.get("duration_s"))
-    return {p: m["rmse"] for p, m in series.metrics().items()}
+    return series.metrics()
 
 
 def describe(path: Path, relative: str) -> Entry:
@@ -130,7 +131,12 @@ def describe(path: Path, relative: str) -> Entry:
                  meta.get("estimator", {}).get("name"), meta.get("estimator", {}).get("model"),
                  max(image, default=0), float(summary["duration"] or 0.0), dict(meta.get("params", {})),
                  list(campaign.get("varied", [])), dict(meta.get("user", {})), dict(campaign), _word(outcome),
-                 verdict, {k: v for k, v in rmse.items() if v is not None and math.isfinite(v)})
+                 verdict, _finite(rmse, "rmse"), _finite(rmse, "uncertainty"))
+
+
+def _finite(metrics: dict[str, dict], key: str) -> dict[str, float]:
+    values = {p: m.get(key) for p, m in metrics.items()}
+    return {p: v for p, v in values.items() if v is not None and math.isfinite(v)}
 
 
 # ---- the index ---------------------------------------------------------------------------------

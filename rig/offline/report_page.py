@@ -22,7 +22,7 @@ import numpy as np
 import rig
 from rig.log.reader import LogReader
 from rig.offline.analysis import AnalysisOptions, PreparedLog, Result, estimate, prepare, series_of
-from rig.report.tables import fmt, metric_cells, unit_of
+from rig.report.tables import METRIC_COLUMNS, fmt, metric_cells, unit_of
 
 VALUE_CHARS = 160  # metadata values longer than this are cut, the whole value folded away below
 FOLDED_CHARS = 4000  # ... and the folded value itself is cut here (a log may carry anything)
@@ -217,19 +217,20 @@ def _value_cell(value) -> str:
 def metrics_section(result: Result) -> str:
     if not result.metrics:
         return '<p class="missing">no expected values in this log: estimates only, no metrics</p>'
-    header = ["param", "unit", "RMSE", "RMSE %", "bias", "lag ms", "RMSE lag-aligned", "converged s", "samples"]
-    keys = ["rmse", "rmse_pct", "bias", "lag_s", "rmse_aligned", "converged_s", "samples"]
+    header = ["param", "unit", *METRIC_COLUMNS, "RMSE lag-aligned", "converged s", "samples"]
+    keys = ["rmse", "uncertainty", "rmse_pct", "bias", "lag_s", "rmse_aligned", "converged_s", "samples"]
     rows = []
     for p, m in result.metrics.items():
         cells = [*metric_cells(m), fmt(m.get("rmse_aligned")), fmt(m.get("converged_s"), 3), str(m["samples"])]
         raw = [m.get(key) for key in keys]
-        raw[3] = None if raw[3] is None else 1e3 * raw[3]  # lag shown in ms
+        raw[4] = None if raw[4] is None else 1e3 * raw[4]  # lag shown in ms
         rows.append([f'<th data-param="{esc(p)}">{esc(p)}</th>', _td(unit_of(p))]
                     + [_td(text, "num", value if value is not None and np.isfinite(value) else None)
                        for text, value in zip(cells, raw)])
     return (_table(header, rows, "metrics")
             + '<p class="caption">RMSE and bias over the samples counted (transients after segment changes left out); '
-              "RMSE % of the peak expected value; lag: delay of the estimate (RMSE lag-aligned: after taking it out); "
+              "RMSE % of the peak expected value; +-: the estimate's own scatter frame to frame (its uncertainty); "
+              "lag: delay of the estimate (RMSE lag-aligned: after taking it out); "
               "converged: from motion onset until within 5 % for 1 s.</p>")
 
 

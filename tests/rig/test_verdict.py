@@ -150,7 +150,7 @@ def test_gain_below_the_marks_speed(circle_log, capsys, tmp_path):
     assert got["verdict"]["reasons"][0]["code"] == "sliding_lost"
     assert main(["sweep", str(circle_log), "--set", "M=30,200"]) == 3
     rows = capsys.readouterr().out.splitlines()
-    assert any(r.split()[3] == "30" and r.endswith("sliding_lost") for r in rows if r.startswith("circle"))
+    assert any(r.split()[3] == "30" and "sliding_lost" in r.split()[-1] for r in rows if r.startswith("circle"))
     assert any(r.split()[3] == "200" and r.endswith("trustworthy") for r in rows if r.startswith("circle"))
 
 
