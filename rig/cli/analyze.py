@@ -283,10 +283,13 @@ def cmd_analyze(args) -> int:
                         series_of(prepared, result.params, result.estimated))
     if args.json:
         print(summary_json(result.model, result.estimator, result.params, result.frames, result.metrics,
-                           settings=result.settings, notes=prepared.notes, **_verdict_json(result, prepared)))
+                           settings=result.settings, smoother=result.overrides.get("smoother", "causal"),
+                           notes=prepared.notes, **_verdict_json(result, prepared)))
         return verdict_code([result.verdict])
     human = sys.stderr if args.csv == "-" else sys.stdout  # keep stdout pure CSV when piping
-    print(f"{printable(path)}: {result.frames} frames, estimator {result.estimator}, model {result.model}", file=human)
+    smoothed = ", zero-lag smoothing (offline only)" if result.overrides.get("smoother") == "zero-lag" else ""
+    print(f"{printable(path)}: {result.frames} frames, estimator {result.estimator}, model {result.model}{smoothed}",
+          file=human)
     print(metrics_table(result.metrics) if result.metrics else "no expected values in this log: estimates only",
           file=human)
     if not result.metrics:

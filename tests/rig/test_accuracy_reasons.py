@@ -1,0 +1,69 @@
+"""The verdict's accuracy reasons on made-up frames: each fires on its numbers (named thresholds
+of VerdictSettings) and not on a clean result; the lag is in the stats, measured or from the
+estimator's settings."""
+import numpy as np
+import pytest
+
+from rig.core.delay import result_lag, settings_delay
+from rig.core.verdict import FrameData, VerdictSettings, judge
+
+GOOD = {"pairs": 20, "changed_pct": 40.0, "explained_pct": {"none": 0.0, "estimate": 90.0, "aligned": 97.0},
+        "residual": {"none": 40.0, "estimate": 1.4, "aligned": 1.3}, "static_pct": 2.0, "disagreement_pct": 0.0,
+        "shift_px": 2.0, "points_on_static_pct": 0.0, "warp": "translation"}
+
+
+def _frames(n=300, noise=0.0, accuracy=None, **kw) -> FrameData:
+    t = np.arange(n) / 30.0
+    est = 10.0 + noise * np.random.default_rng(1).standard_normal((n, 1))
+    return FrameData(t=t, seq=np.arange(n), flags=[()] * n, params=("b1",), estimated=est,
+                     expected=np.full((n, 1), 10.0), fps=30.0, size=(320, 240), accuracy=accuracy, **kw)
+
+
+def _codes(data, settings=VerdictSettings()):
+    return [r.code for r in judge(data, settings).reasons]
+
+
+def test_a_clean_result_passes_with_its_numbers_in_the_stats():
+    v = judge(_frames(noise=0.05, accuracy=GOOD, lag_s=0.07, lag_source="measured"))
+    assert v.trustworthy, v.line()
+    assert v.stats["photometric"]["explained_pct"]["estimate"] == 90.0
+    assert v.stats["lag_s"] == 0.07 and v.stats["lag_source"] == "measured"
+    assert v.stats["uncertainty"]["b1"] == pytest.approx(0.05, rel=0.25) and v.stats["uncertainty_pct"] < 1
+
+
+@pytest.mark.parametrize("change,code,number", [
+    ({"explained_pct": {"none": 0.0, "estimate": 0.5, "aligned": 33.0}}, "unexplained", "explains 0 %"),
+    ({"disagreement_pct": 13.3}, "disagrees", "13 % of its 2 px shift"),
+    ({"static_pct": 21.0, "points_on_static_pct": 13.0}, "static_layer", "covers 21 %"),
+])
+def test_each_photometric_reason_fires_on_its_numbers(change, code, number):
+    v = judge(_frames(accuracy={**GOOD, **change}))
+    assert [r.code for r in v.reasons] == [code]
+    assert number in v.reasons[0].text, v.reasons[0].text
+
+
+def test_the_thresholds_are_settings():
+    bad = {**GOOD, "disagreement_pct": 7.0, "static_pct": 21.0, "points_on_static_pct": 13.0}
+    assert _codes(_frames(accuracy=bad)) == ["disagrees", "static_layer"]
+    loose = VerdictSettings(max_disagreement_pct=8.0, max_static_points_pct=15.0)
+    assert _codes(_frames(accuracy=bad), loose) == []
+    # a static layer with no tracked point on it is named in the stats, not a reason
+    assert _codes(_frames(accuracy={**GOOD, "static_pct": 40.0})) == []
+    # too little of the image changes for the photometric check to judge how much is explained
+    assert _codes(_frames(accuracy={**GOOD, "changed_pct": 1.0, "explained_pct": {"estimate": 0.0}})) == []
+
+
+def test_a_noisy_estimate_is_uncertain():
+    v = judge(_frames(noise=1.0))  # 10 % of the 10 px/s peak, frame to frame
+    assert [r.code for r in v.reasons] == ["uncertain"]
+    assert "b1 scatters by +-" in v.reasons[0].text and "limit 5 %" in v.reasons[0].text
+    assert judge(_frames(noise=0.3)).trustworthy  # 3 %
+
+
+def test_the_lag_from_the_settings_grows_with_the_filter():
+    short, long = (settings_delay("smo", "translation", {"tau_p": tau, "ramp": True, "M": 40.0}, 30.0)
+                   for tau in (0.02, 0.1))
+    assert 0.02 < short < long < 0.3
+    assert result_lag({"b1": {"lag_s": 0.083}}, "smo", "translation", {}, 30.0) == (0.083, "measured")
+    assert result_lag({}, "smo", "translation", {"tau_p": 0.1}, 30.0)[1] == "settings"
+    assert settings_delay("kalman", "rotation", {}, 30.0) > 0
