@@ -12,7 +12,6 @@ a shared machine; wall times beside it).
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import tempfile
@@ -22,9 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-import cv2  # noqa: E402
-
-from bench_analyze_trackers import PROTOCOL, analyze_seconds, decoded, quiet  # noqa: E402
+from bench_analyze_trackers import PROTOCOL, analyze_seconds, decoded, one_core_args, quiet  # noqa: E402
 from rig.core.accuracy import FrameSampler  # noqa: E402
 from rig.offline import analysis  # noqa: E402
 
@@ -39,13 +36,7 @@ class KeepsNothing(FrameSampler):
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=10.0, help="s of motion in each run")
-    ap.add_argument("--passes", type=int, default=3, help="timed passes of each (the best counts)")
-    args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    cv2.setNumThreads(1)
+    args = one_core_args(__doc__.splitlines()[0])
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

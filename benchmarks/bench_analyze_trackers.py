@@ -109,14 +109,20 @@ def extract_rate(make, frames: list) -> float:
     return len(frames) / best.cpu
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def one_core_args(description: str) -> argparse.Namespace:
+    """--seconds and --passes, with this process pinned to one core and OpenCV to one thread."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--seconds", type=float, default=10.0, help="s of motion in each run")
     ap.add_argument("--passes", type=int, default=3, help="timed passes of each (the best counts)")
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     cv2.setNumThreads(1)
+    return args
+
+
+def main() -> int:
+    args = one_core_args(__doc__.splitlines()[0])
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

@@ -42,7 +42,7 @@ def reduce(image: np.ndarray, factor: int) -> np.ndarray:
 def noise_sigma(image: np.ndarray) -> float:
     """The frame's noise (grey levels): Immerkaer's Laplacian-difference estimate, median-based so
     texture inflates it little."""
-    response = cv2.filter2D(image, cv2.CV_32F, _LAPLACE)[1:-1, 1:-1]
+    response = cv2.filter2D(image, cv2.CV_32F, _LAPLACE)[1:-1:2, 1:-1:2]  # every other pixel: plenty
     return float(1.4826 * np.median(np.abs(response)) / 6.0)
 
 
@@ -61,16 +61,42 @@ def plane_to_pixels(principal_point: tuple[float, float]) -> np.ndarray:
 def predict(model: MotionModel, t: np.ndarray, theta: np.ndarray, points: np.ndarray, start: int,
             stop: int) -> np.ndarray:
     """Where points (M, 2, image plane) at frame `start` are at frame `stop` if they move with the
-    estimated velocity field theta (N, k), each frame's held over the interval after it (RK4)."""
-    p = np.asarray(points, dtype=float).reshape(-1, 2).copy()
-    for i in range(start, stop):
-        th, h = np.nan_to_num(theta[i]), float(t[i + 1] - t[i])
+    estimated velocity field theta (N, k), each frame's held over the interval after it: by the
+    exponential of the field's generator where the field is affine in the position, as every
+    built-in model's is; by RK4 steps otherwise."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    coef = np.einsum("mrk,nk->nmr", model.basis, np.nan_to_num(np.asarray(theta, dtype=float)[start:stop]))
+    dt = np.diff(np.asarray(t, dtype=float)[start:stop + 1])
+    if not np.any(coef[:, 3:]):
+        lin, off = np.eye(2), np.zeros(2)
+        for c, h in zip(coef.tolist(), dt.tolist()):
+            (a, b), (e, f), (u, v) = _affine_step(c[1][0] * h, c[2][0] * h, c[1][1] * h, c[2][1] * h,
+                                                  c[0][0] * h, c[0][1] * h)
+            lin, off = np.array([[a, b], [e, f]]) @ lin, np.array([[a, b], [e, f]]) @ off + (u, v)
+        return p @ lin.T + off
+    p = p.copy()
+    for th, h in zip(np.nan_to_num(np.asarray(theta, dtype=float)[start:stop]), dt):
         k1 = model.velocities(p, th)
         k2 = model.velocities(p + 0.5 * h * k1, th)
         k3 = model.velocities(p + 0.5 * h * k2, th)
         k4 = model.velocities(p + h * k3, th)
         p += h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
     return p
+
+
+def _affine_step(a11: float, a12: float, a21: float, a22: float, b1: float, b2: float):
+    """exp of one frame's small affine generator [[A, b], [0, 0]] as ((A'), (b')): e^A and
+    (sum A^k / (k + 1)!) b by their series in plain floats (a frame turns or strains little: 6
+    terms leave a relative error of (|A| h)^7 / 7!, 2e-11 at 0.1 rad a frame)."""
+    e11, e12, e21, e22 = 1.0, 0.0, 0.0, 1.0  # the sum of A^k / k!
+    p11, p12, p21, p22 = 1.0, 0.0, 0.0, 1.0  # the sum of A^k / (k + 1)!
+    t11, t12, t21, t22 = 1.0, 0.0, 0.0, 1.0  # A^k / k!
+    for k in range(1, 7):
+        t11, t12, t21, t22 = ((t11 * a11 + t12 * a21) / k, (t11 * a12 + t12 * a22) / k,
+                              (t21 * a11 + t22 * a21) / k, (t21 * a12 + t22 * a22) / k)
+        e11, e12, e21, e22 = e11 + t11, e12 + t12, e21 + t21, e22 + t22
+        p11, p12, p21, p22 = p11 + t11 / (k + 1), p12 + t12 / (k + 1), p21 + t21 / (k + 1), p22 + t22 / (k + 1)
+    return (e11, e12), (e21, e22), (p11 * b1 + p12 * b2, p21 * b1 + p22 * b2)
 
 
 def warp_kind(model: str, n_points: int) -> str:
@@ -107,7 +133,7 @@ def align(ref: np.ndarray, frame: np.ndarray, start: np.ndarray, kind: str,
     if motion is None:
         return None
     warp = np.asarray(start, dtype=np.float32).copy()
-    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 1e-3)
     try:
         _, warp = cv2.findTransformECC(ref, frame, warp, motion, criteria, mask, 3)
     except cv2.error:
@@ -120,9 +146,10 @@ def block_residuals(ref: np.ndarray, frame: np.ndarray, warp: np.ndarray, block:
     """(mean squared residual per block in noise floors of a frame difference, blocks valid) of
     frame against ref warped, after one gain and offset (flicker, exposure) fitted over the frame."""
     h, w = frame.shape
-    pred = cv2.warpAffine(ref, np.asarray(warp, dtype=np.float64), (w, h), flags=cv2.INTER_LINEAR)
-    inside = cv2.warpAffine(np.ones_like(ref), np.asarray(warp, dtype=np.float64), (w, h),
-                            flags=cv2.INTER_LINEAR) > 0.999
+    pred = cv2.warpAffine(ref, np.asarray(warp, dtype=np.float64), (w, h), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
+    inside = np.isfinite(pred)  # a pixel any of whose four sources lies outside ref is NaN
+    pred = np.where(inside, pred, 0.0).astype(np.float32)
     valid = inside.astype(np.float32)
     n = valid.sum()
     if n < 16:

@@ -13,7 +13,8 @@ from estimator import photometric
 from estimator.models import get_model
 
 BASELINE = 15  # frames between a pair's reference and its frame
-MAX_PAIRS = 32  # pairs kept; over this the sampler keeps every other one and spaces them twice as far
+MAX_PAIRS = 16  # pairs kept; over this the sampler keeps every other one and spaces them twice as far
+MAX_POINTS = 8  # points carried by the estimate: any 3 pin an affine field's warp down exactly
 REDUCED_WIDTH = 160  # px: frames are averaged down to about this width
 
 
@@ -71,8 +72,9 @@ def check(sampler: FrameSampler, t: np.ndarray, estimated: np.ndarray, points: n
     refs, frames, est, tracker = [], [], [], []
     for i, j, ref, cur in pairs:
         start = points[i]
-        moved = photometric.predict(m, t, estimated, start, i, j)
-        we, wt = photometric.points_warp(kind, start, moved), photometric.points_warp(kind, start, points[j])
+        carried = start[np.all(np.isfinite(start), axis=1)][:MAX_POINTS]
+        we = photometric.points_warp(kind, carried, photometric.predict(m, t, estimated, carried, i, j))
+        wt = photometric.points_warp(kind, start, points[j])
         if we is None:
             continue
         refs.append(ref)
