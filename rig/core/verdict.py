@@ -41,6 +41,7 @@ class VerdictSettings:
     divergence_factor: float = 100.0  # an estimate over this many times the peak expected has diverged
     divergence_floor: float = 0.01  # ... where that bound is at least this part of the physical one
     moving_fraction: float = 0.01  # a frame is moving when an expected value is over this part of its peak
+    min_pairs: int = 4  # sampled frame pairs the photometric check needs before it judges (a short log: stats only)
     min_changed_pct: float = 2.0  # sampled blocks that must change between frames before the photometric check judges
     min_explained_pct: float = 60.0  # of the changed blocks, the share the estimated motion must explain
     max_disagreement_pct: float = 5.0  # the estimate's warps off an independent alignment that explains better
@@ -358,6 +359,8 @@ def _accuracy(data: FrameData, s: VerdictSettings, stats: dict) -> list[Reason]:
     if not a:
         return []
     stats["photometric"] = {k: v for k, v in a.items()}
+    if a["pairs"] < s.min_pairs:
+        return []
     reasons = []
     explained = a["explained_pct"].get("estimate", 100.0)
     if a["changed_pct"] >= s.min_changed_pct and explained < s.min_explained_pct:

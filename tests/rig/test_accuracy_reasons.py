@@ -49,6 +49,8 @@ def test_the_thresholds_are_settings():
     assert _codes(_frames(accuracy=bad), loose) == []
     # a static layer with no tracked point on it is named in the stats, not a reason
     assert _codes(_frames(accuracy={**GOOD, "static_pct": 40.0})) == []
+    # too few sampled pairs (a log under a few seconds): numbers in the stats, no judgement
+    assert _codes(_frames(accuracy={**bad, "pairs": 3})) == []
     # too little of the image changes for the photometric check to judge how much is explained
     assert _codes(_frames(accuracy={**GOOD, "changed_pct": 1.0, "explained_pct": {"estimate": 0.0}})) == []
 
