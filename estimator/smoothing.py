@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ground.errors import SettingError
+
 SMOOTHERS = ("causal", "zero-lag")
 
 
@@ -43,5 +45,5 @@ def _shifted(t: np.ndarray, values: np.ndarray, by: float) -> np.ndarray:
 
 def check_smoother(name: str) -> str:
     if name not in SMOOTHERS:
-        raise ValueError(f"unknown smoother '{name}' (known: {', '.join(SMOOTHERS)})")
+        raise SettingError(f"unknown smoother '{name}' (known: {', '.join(SMOOTHERS)})")
     return name

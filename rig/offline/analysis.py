@@ -13,12 +13,13 @@ online one exactly: estimates equal the logged ones bit for bit.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from ground.errors import BadInput, UnknownSetting
 from estimator.models import get_model
 from estimator.registry import derived_settings, list_settings
 from rig.core.calibration import Calibration
@@ -26,10 +27,11 @@ from rig.core.estimator_config import (EstimatorConfig, build_estimator, build_e
                                        fill_gain, rig_defaults)
 from rig.core.expected import expected_params
 from rig.core.settings_check import check_config
-from rig.core.tracking import chosen, for_new_run, merged_flags, tracker_name, with_tracker
+from rig.core.tracking import chosen, for_new_run, merged_flags, split_settings, tracker_name, with_tracker
 from estimator.trackers.registry import list_settings as tracker_settings
 from rig.offline.speeds import robust_speed
-from estimator.trackers.state import TRACKING_LOST, UnsupportedModel
+from estimator.flags import TRACKING_LOST
+from estimator.trackers.state import UnsupportedModel
 from rig.log.reader import LogReader
 from rig.offline.verdict import analysis_verdict, read_outcome
 from rig.core.series import MotionSeries
@@ -44,7 +46,7 @@ MIN_SCALE, MAX_SCALE = 1e-3, 1e12  # px per m a foreign log's --scale may give
 MAX_PIXELS = 1e6  # |--center| in px
 
 
-class AnalysisError(ValueError):
+class AnalysisError(BadInput):
     """The log cannot be analysed as asked (bad option for this log); names the reason."""
 
 
@@ -61,9 +63,17 @@ class AnalysisOptions:
     features: str | None = None  # the tracker (default: the log's; a foreign log's: auto)
     feature_settings: dict | None = None  # the tracker's settings from --set, over the log's
 
-    @classmethod
-    def from_args(cls, args) -> "AnalysisOptions":
-        return cls(**{name: getattr(args, name, None) for name in cls.__dataclass_fields__})
+    def with_settings(self, settings: dict) -> tuple["AnalysisOptions", dict]:
+        """KEY=VALUE settings split as `rig analyze --set` and `rig.analyze(**settings)` both split
+        them: keys a tracker knows go to the tracker (frames are tracked once per log, with them),
+        the others are returned as the estimator's overrides."""
+        tracker, estimator = split_settings(settings)
+        return (replace(self, feature_settings=tracker) if tracker else self), estimator
+
+    def key(self) -> tuple:
+        """These options as a hashable value (feature_settings is a dict), for caching a prepared log."""
+        return tuple(tuple(sorted((k, repr(v)) for k, v in value.items())) if isinstance(value, dict) else value
+                     for value in (getattr(self, name) for name in self.__dataclass_fields__))
 
 
 @dataclass
@@ -137,6 +147,9 @@ class Result:
 def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
     meta = reader.metadata()
     logged = meta.get("estimator")
+    missing = [key for key in ("name", "model") if key not in logged] if logged else []
+    if missing:  # dropped by the reader as damaged, or never written
+        raise AnalysisError(f"{reader.path}: its estimator record has no {' or '.join(missing)}")
     config = EstimatorConfig.from_dict(logged) if logged else EstimatorConfig("smo", "translation",
                                                                               rig_defaults("smo"), for_new_run({}))
     logged_model = config.model if logged else None
@@ -213,15 +226,15 @@ def extract_track(reader: LogReader, context: LogContext, image_topic: str | Non
             pp = context.calibration.principal_point if context.calibration else ((size[0] - 1) / 2, (size[1] - 1) / 2)
             try:
                 extractor = build_extractor(context.config, context.n_markers, pp)
-            except ValueError as exc:  # unknown tracker or setting, a model it cannot support
-                raise AnalysisError(f"{reader.path}: features: {exc}") from None
+            except BadInput as exc:  # unknown tracker or setting, a model it cannot support
+                raise AnalysisError(f"{reader.path}: features: {exc}") from exc
         t.append(frame.t)
         seq.append(frame.seq)
         samples.add(len(t) - 1, frame.image)
         try:
             points.append(extractor.extract(frame.image))
         except UnsupportedModel as exc:  # auto chose a tracker that cannot support the model
-            raise AnalysisError(f"{reader.path}: frame {len(t) - 1}: {exc}") from None
+            raise AnalysisError(f"{reader.path}: frame {len(t) - 1}: {exc}") from exc
         states.append(extractor.state)
         if choice is None:
             choice = chosen(extractor)
@@ -329,8 +342,8 @@ def prepare(path: str | Path, options: AnalysisOptions, progress: Progress | Non
         context = read_context(reader, options)
         try:  # the log's own settings obey the command line's rules, checked before any frame
             check_config(context.config, context.n_markers)
-        except ValueError as exc:
-            raise AnalysisError(f"{path}: {exc}") from None
+        except BadInput as exc:
+            raise AnalysisError(f"{path}: {exc}") from exc
         # the topic the expected values come from is read with the frames (the model stays put;
         # a fallback, an /expected with no message, reads /stage/command afterwards)
         side: dict[str, list] = {topic: [] for topic in expected_topics(reader, context, context.config.model)[:1]}
@@ -419,11 +432,9 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
         est, values, flags = estimate_track(prepared.track, config, overrides)
         if smoother == "zero-lag":
             values, flags = _zero_lag(prepared.track, config, overrides, values, flags, est, prepared.fps)
-    except ValueError as exc:  # an unknown key: say what the tracker knows too (--set reaches both)
-        if not str(exc).startswith("unknown setting"):
-            raise
+    except UnknownSetting as exc:  # an unknown key: say what the tracker knows too (--set reaches both)
         tracker = tracker_name(config.features)
-        raise ValueError(f"{exc}; or of the tracker {tracker}: {', '.join(tracker_settings(tracker))}") from None
+        raise UnknownSetting(f"{exc}; or of the tracker {tracker}: {', '.join(tracker_settings(tracker))}") from exc
     params = tuple(est.model.params)
     metrics = series_of(prepared, params, values).metrics()
     fps = prepared.fps or _frame_rate(prepared.track.t)

@@ -15,14 +15,15 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ground.errors import BadInput
 from rig.core.calibration import Calibration
 from rig.core.pinhole import WORKING_DISTANCE
 from rig.run.profiles import Profile, Segment
-from rig.run.bounds import check_bounds
+from rig.run.protocol_caps import check_bounds
 from rig.run.script import ScriptExit, run_script
 
 
-class ProtocolError(ValueError):
+class ProtocolError(BadInput):
     """A protocol file or field is invalid; the message names which and why."""
 
 
@@ -155,7 +156,7 @@ def _with_params(namespace: dict[str, Any], path: Path, given: dict | None) -> t
 
 
 def validate(protocol: Protocol, where: str | Path = "protocol") -> None:
-    """Field-level checks that do not need the hardware (limits are checked by rig.run.safety)."""
+    """Field-level checks that do not need the hardware (limits are checked by rig.run.stage_limits)."""
     def bad(field_name: str, value: object, why: str) -> ProtocolError:
         return ProtocolError(f"{where}: {field_name}={value!r}: {why}")
 
