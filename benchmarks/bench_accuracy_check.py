@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_analyze_trackers import PROTOCOL, analyze_seconds, decoded, one_core_args, quiet  # noqa: E402
+from bench_analyze_trackers import analyze_seconds, decoded, one_core_args, simulated_run  # noqa: E402
 from rig.core.accuracy import FrameSampler  # noqa: E402
 from rig.offline import analysis  # noqa: E402
 
@@ -41,12 +41,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for scene in ("marks", "tip", "texture"):
-            path = tmp / f"{scene}.py"
-            path.write_text(PROTOCOL.format(scene=scene, x0=50 - 3 * args.seconds, look=50, cruise=args.seconds))
-            log = tmp / f"{scene}.mcap"
-            code, _ = quiet(["run", str(path), "--out", str(log), "--quiet"])
-            if code != 0:
-                raise SystemExit(f"rig run {path} exited {code}")
+            log = simulated_run(tmp, scene, args.seconds)
             frames, floor = decoded(log, args.passes)
             with_check = analyze_seconds(log, passes=args.passes)
             shipped, analysis.FrameSampler = analysis.FrameSampler, KeepsNothing

@@ -121,6 +121,18 @@ def one_core_args(description: str) -> argparse.Namespace:
     return args
 
 
+def simulated_run(folder: Path, scene: str, seconds: float) -> Path:
+    """The log of PROTOCOL's run of a scene: the mark / tip starts left of the centre and crosses
+    it; 6 um/s at 2 px/um for `seconds`."""
+    path = folder / f"{scene}.py"
+    path.write_text(PROTOCOL.format(scene=scene, x0=50 - 3 * seconds, look=50, cruise=seconds))
+    log = folder / f"{scene}.mcap"
+    code, _ = quiet(["run", str(path), "--out", str(log), "--quiet"])
+    if code != 0:
+        raise SystemExit(f"rig run {path} exited {code}")
+    return log
+
+
 def main() -> int:
     args = one_core_args(__doc__.splitlines()[0])
     rows = []
@@ -128,14 +140,7 @@ def main() -> int:
         tmp = Path(tmp)
         logs = {}
         for scene in ("marks", "tip", "texture"):
-            # the mark / tip starts left of the centre and crosses it; 6 um/s at 2 px/um
-            text = PROTOCOL.format(scene=scene, x0=50 - 3 * args.seconds, look=50, cruise=args.seconds)
-            path = tmp / f"{scene}.py"
-            path.write_text(text)
-            logs[scene] = tmp / f"{scene}.mcap"
-            code, _ = quiet(["run", str(path), "--out", str(logs[scene]), "--quiet"])
-            if code != 0:
-                raise SystemExit(f"rig run {path} exited {code}")
+            logs[scene] = simulated_run(tmp, scene, args.seconds)
         for scene, extra in (("marks", ()), ("marks", ("--features", "auto")), ("tip", ()), ("texture", ())):
             frames, floor = decoded(logs[scene], args.passes)
             best = analyze_seconds(logs[scene], *extra, passes=args.passes)
