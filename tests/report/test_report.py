@@ -195,7 +195,8 @@ def test_report_metrics_are_those_of_analyze_json(translation_report, translatio
     assert set(shown) == set(analysed) == {"b1", "b2"}
     for param, m in analysed.items():
         lag_ms = None if m["lag_s"] is None else 1e3 * m["lag_s"]
-        want = [(m["rmse"], 4), (m["rmse_pct"], 3), (m["bias"], 4), (lag_ms, 3), (m["rmse_aligned"], 4),
+        want = [(m["rmse"], 4), (m["uncertainty"], 2), (m["rmse_pct"], 3), (m["bias"], 4), (lag_ms, 3),
+                (m["rmse_aligned"], 4),
                 (m["converged_s"], 3), (m["samples"], None)]
         cells = shown[param][1:]  # after the unit
         assert len(cells) == len(want), cells
