@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field, fields
 import numpy as np
 
 from drivers.frame_timing import find_stalls
+from rig.core.host import starvation_line
 
 NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST = "no_features", "too_few_points", "tracking_lost"
 SLIDING_LOST, ILL_CONDITIONED = "sliding_lost", "ill_conditioned"
@@ -109,6 +110,7 @@ class FrameData:
     points: np.ndarray | None = None  # (N, M, 2) image-plane px, for the marks' speed in the gain hint
     outcome: tuple[str, str] | None = None  # (code, text) of a run that did not finish
     removed: int = 0  # frames the reading itself left out (repeated stamps): their numbers are not drops
+    starved: tuple[int, float] = (0, 0.0)  # frame deadlines the host missed, longest (s): rig.core.host.starvation
 
 
 def flag_bits(flags) -> int:
@@ -192,6 +194,10 @@ def _timing(data: FrameData, s: VerdictSettings, stats: dict) -> list[Reason]:
         missing = int(max(seq[k + 1] - seq[k] - 1, 0))
         reasons.append(Reason("stall", f"frames stalled for {1e3 * longest:.0f} ms at t={data.t[k + 1]:.2f} s "
                                        f"({missing} frame numbers missing in it; limit {1e3 * s.max_gap_s:.0f} ms)"))
+    starved = starvation_line(*data.starved)
+    if starved:  # the stalls' cause, measured: the loops waited for a CPU
+        stats.update(host_missed=data.starved[0], host_longest_s=data.starved[1])
+        reasons = [Reason(r.code, f"{r.text}: {starved}") if r.code in ("stalls", "stall") else r for r in reasons]
     return reasons
 
 

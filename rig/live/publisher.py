@@ -6,7 +6,10 @@ under --live-fps) and appends it to a bounded deque, which drops its oldest when
 thread drains the deques: it passes messages through with their logged bytes, builds the richer
 /camera/annotations (rig.live.overlay) for the frames whose image went out, and publishes
 /rig/quality. offer() never blocks and never raises, and nothing it touches is shared with the
-log, so the live view can lose messages, never a logged frame.
+log, so the live view can lose messages, never a logged frame. What the server's clients have
+not read is kept within its queue budget (rig.live.server): messages held back by it are counted
+(images as thinned, the rest as dropped). The sender counts its overruns (rig.core.host): cycles
+that end over SEND_DEADLINE after the frame that woke it, and those the host starved.
 """
 from __future__ import annotations
 
@@ -16,6 +19,7 @@ import threading
 import time
 from collections import deque
 
+from rig.core.host import Overruns, RunQueueWait
 from rig.log import topics
 from rig.live import overlay
 from rig.live.quality import QUALITY, Quality
@@ -27,6 +31,7 @@ IMAGE_QUEUE = 4  # images waiting (each up to a frame's size)
 QUALITY_PERIOD = 0.5  # s of wall time between /rig/quality messages
 POLL = 0.02  # s the sender waits at most for a frame to finish while a client is there
 IDLE_POLL = 0.1  # s the same with no client: it only keeps the quality figures then
+SEND_DEADLINE = 0.1  # s from a frame's last message to its messages sent: later is an overrun
 
 # decoded by the sender for the overlay and the quality figures, wanted even with no client there
 _SCORED = frozenset({topics.FEATURES.name, topics.ESTIMATE.name, topics.EXPECTED.name})
@@ -54,7 +59,9 @@ class LivePublisher:
         self._images: deque = deque(maxlen=IMAGE_QUEUE)
         self._image_times: deque[int] = deque(maxlen=64)  # log_ns of the frames whose image was offered
         self.dropped = 0  # messages a full deque pushed out
-        self.thinned = 0  # images not offered (--live-fps, or no one watching them)
+        self.thinned = 0  # images not sent (--live-fps, no one watching them, the queue budget or the client cap)
+        self.overruns = Overruns(SEND_DEADLINE)
+        self._woken_at = 0.0  # monotonic time of the last frame's end, which woke the sender
         self.quality = Quality()
         self._command: dict | None = None
         self._features: tuple[int, dict] | None = None
@@ -72,7 +79,7 @@ class LivePublisher:
         """Take one logged message. Cheap, never blocks, never raises."""
         try:
             if topic == topics.IMAGE.name:
-                if not self._image_due() or not self.server.subscribed(topic):
+                if not self._image_due() or not self.server.subscribed(topic) or self.server.over_cap:
                     self.thinned += 1
                     return
                 self._image_times.append(log_ns)
@@ -86,6 +93,7 @@ class LivePublisher:
                 self.dropped += 1
             self._messages.append((topic, log_ns, data))
             if topic == _FRAME_DONE:
+                self._woken_at = time.monotonic()
                 self._wake.set()
         except Exception:  # the experiment goes on whatever the live view does
             pass
@@ -126,19 +134,26 @@ class LivePublisher:
 
     def _send_loop(self) -> None:
         next_quality = time.monotonic()
+        waiting = RunQueueWait()  # this thread's time waiting for a CPU
+        self.overruns.counts.measured = waiting.available
         try:
             while not self._stop.is_set():
-                self._wake.wait(POLL if self.server.clients else IDLE_POLL)
+                timeout = POLL if self.server.clients else IDLE_POLL
+                asleep, waited = time.monotonic(), waiting.read()
+                woken = self._wake.wait(timeout)
                 self._wake.clear()
+                due = self._woken_at if woken else asleep + timeout  # when this cycle should have begun
                 if self._reset:
                     self._reset = False
                     self.quality.reset()
                     self._command = self._features = None
+                self.server.tell()
                 self.server.publish_latched()
                 while self._images or self._messages:
                     if self._images:
                         topic, log_ns, data = self._images.popleft()
-                        self.server.publish(topic, data, log_ns)
+                        if not self.server.publish(topic, data, log_ns):
+                            self.thinned += 1
                     for _ in range(64):  # a batch, then look at the images again
                         if not self._messages:
                             break
@@ -147,8 +162,11 @@ class LivePublisher:
                 if now >= next_quality:
                     next_quality = now + QUALITY_PERIOD
                     self._publish_quality()
+                self.overruns.cycle(time.monotonic() - max(due, asleep), waiting.read() - waited)
         except Exception as error:  # a bug here must not take the run down: say so once, at the end
             self._failed = f"{type(error).__name__}: {error}"
+        finally:
+            waiting.close()
 
     def _handle(self, topic: str, log_ns: int, data: bytes) -> None:
         self._last_ns = log_ns
@@ -167,7 +185,8 @@ class LivePublisher:
                 self._annotate(payload)
             else:
                 self.quality.expected(payload)
-        self.server.publish(topic, data, log_ns)
+        if not self.server.publish(topic, data, log_ns):
+            self.dropped += 1
 
     def _annotate(self, estimate: dict) -> None:
         """The overlay for the frame of this estimate, if its image went out and someone watches."""

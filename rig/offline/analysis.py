@@ -25,6 +25,7 @@ from rig.core.calibration import Calibration
 from rig.core.estimator_config import (EstimatorConfig, build_estimator, build_extractor, fill_from_expected,
                                        fill_gain, rig_defaults)
 from rig.core.expected import expected_params
+from rig.core.host import starvation
 from rig.core.settings_check import check_config
 from rig.core.tracking import chosen, for_new_run, merged_flags, tracker_name, with_tracker
 from estimator.trackers.registry import list_settings as tracker_settings
@@ -78,6 +79,7 @@ class LogContext:
     logged_model: str | None
     logged_estimator: str | None = None  # the estimator the run itself used (None: foreign log)
     tail: float | None = None  # s a run went on after its profile (None: foreign log)
+    starved: tuple[int, float] = (0, 0.0)  # frame deadlines the host missed during the run, longest (s)
 
     def after_end(self, t: float) -> bool:
         """Whether a frame at t came after the run's frame loop ended (logged, never estimated)."""
@@ -154,7 +156,8 @@ def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
     run = meta.get("run", {})
     return LogContext(config, calibration, n_markers, markers, run.get("profile_start_s"),
                       [tuple(s) for s in protocol.get("segments", [])], float(protocol.get("transient_s", 0.5)),
-                      protocol.get("duration_s"), logged_model, logged_estimator, run.get("tail_s"))
+                      protocol.get("duration_s"), logged_model, logged_estimator, run.get("tail_s"),
+                      starvation((meta.get("capture_path") or {}).get("overruns") or {}))
 
 
 def config_for(name: str, logged: EstimatorConfig) -> EstimatorConfig:

@@ -28,5 +28,6 @@ def analysis_verdict(prepared, params: tuple[str, ...], estimated, flags: list, 
                      duration=c.duration, fps=prepared.fps, size=track.size, model=model, marks=c.n_markers,
                      min_points=get_model(model).min_points, settings=dict(settings), points=track.points,
                      outcome=outcome.verdict_reason() if outcome is not None else None,
-                     removed=int(track.file_index.max()) + 1 - len(track.t) if len(track.t) else 0)
+                     removed=int(track.file_index.max()) + 1 - len(track.t) if len(track.t) else 0,
+                     starved=c.starved)
     return judge(data, verdict_settings)

@@ -13,6 +13,11 @@ compression spike or a slow estimate costs no frame.
 - While the threads run, a thread waiting for the GIL gets it within SWITCH_INTERVAL: with
   Python's default (5 ms, more than a frame at 200 fps and up) the grab thread, back from a
   GIL-free render step or sleep, could wait a whole frame behind the frame loop's Python.
+- The grab thread and the frame loop ask for real-time scheduling or a raised priority
+  (rig.core.host), and each loop (grab, frame loop, writer) counts its overruns: cycles past their
+  deadline, the longest, and those the host starved (the thread waited for a CPU). The garbage
+  collector runs frozen and rarer, every collection timed (rig.core.collector). All of it goes
+  into the `capture_path` record, and starvation into an /events warning.
 
 The counters (CaptureCounters) are what a verdict reads, and what the run's outcome and summary
 show: frames the camera delivered, numbers missing in them (the camera's own drops), frames the
@@ -27,13 +32,15 @@ import sys
 import threading
 from collections import deque
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from drivers.frame_timing import Stall, StallDetector
+from drivers.frame_timing import STALL_FACTOR, Stall, StallDetector
 from drivers.interfaces import Camera, CameraError, Frame
+from rig.core.collector import quiet_collector
+from rig.core.host import Overruns, raised_priority, starvation, starvation_line
 
 BUFFER_SECONDS = 2.0  # s of frames between the grab thread and the frame loop
 QUEUE_SECONDS = 2.0  # s of frame loop output (a few messages a frame) before the loop waits
@@ -58,6 +65,9 @@ class CaptureCounters:
     max_buffered: int = 0  # deepest the grab buffer got
     write_waits: int = 0  # times the frame loop waited for the writer's queue
     after_end: int = 0  # frames still buffered when the frame loop ended: logged as images, not estimated
+    overruns: dict = field(default_factory=dict)  # loop (grab, frame_loop, writer, live_sender) -> OverrunCounts
+    priority: dict = field(default_factory=dict)  # thread -> the scheduling it got (rig.core.host)
+    collector: dict = field(default_factory=dict)  # what the garbage collector did (rig.core.collector)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -65,8 +75,12 @@ class CaptureCounters:
     @classmethod
     def from_dict(cls, values: dict) -> "CaptureCounters":
         """From a logged `capture_path` record (keys a record lacks keep their defaults)."""
-        names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in values.items() if k in names and isinstance(v, (int, float))})
+        kinds = {f.name: dict if f.name in _RECORDS else (int, float) for f in fields(cls)}
+        return cls(**{k: v for k, v in values.items() if k in kinds and isinstance(v, kinds[k])})
+
+    def starved(self) -> tuple[int, float]:
+        """(frame deadlines the host missed, the longest such cycle in s) (rig.core.host.starvation)."""
+        return starvation(self.overruns)
 
     def line(self) -> str:
         """'N frames delivered, dropped A by the camera (frame numbers missing), B by the buffer; S stalls, ...'."""
@@ -76,6 +90,9 @@ class CaptureCounters:
         return (f"{self.frames} frames delivered{late}, dropped {self.camera_dropped} by the camera (frame numbers "
                 f"missing), {buffer}; {self.stalls} stalls{hidden}, longest interval "
                 f"{1e3 * self.longest_interval_s:.1f} ms")
+
+
+_RECORDS = frozenset({"overruns", "priority", "collector"})
 
 
 class _Tally:
@@ -137,6 +154,10 @@ class BufferedCamera:
         self._done = False  # end of stream, or a camera error in _failure
         self._failure: BaseException | None = None
         self._stop = threading.Event()
+        period = 1.0 / (camera.fps or 30.0)
+        self.grab_overruns = Overruns(STALL_FACTOR * period)  # between frames delivered: a stall
+        self.loop_overruns = Overruns(period)  # the frame loop's work on a frame: done before the next is due
+        self._in_loop = False  # a frame is out with the frame loop: its cycle is being timed
         self._thread = threading.Thread(target=self._grab_loop, daemon=True, name=f"grab {camera.name}")
 
     def __getattr__(self, name: str) -> Any:  # describe(), trigger, ... of the camera itself
@@ -146,12 +167,23 @@ class BufferedCamera:
         self._thread.start()
 
     def _grab_loop(self) -> None:
+        with raised_priority() as got:
+            self._counters.priority["grab"] = got
+            self.grab_overruns.begin()
+            try:
+                self._grab_frames()
+            finally:
+                self.grab_overruns.close()
+
+    def _grab_frames(self) -> None:
         counters = self._counters
         try:
             while not self._stop.is_set():
                 frame = self.camera.grab()
                 if frame is None:
                     break
+                self.grab_overruns.end()
+                self.grab_overruns.begin()
                 stall = self._tally.count(frame)
                 if stall is not None:
                     self._warn(frame.t, f"frame interval {stall.interval * 1e3:.1f} ms before seq {frame.seq} "
@@ -174,11 +206,17 @@ class BufferedCamera:
 
     def grab(self, timeout: float = 2.0) -> Frame | None:
         """The oldest buffered frame; None at the end of the stream; the camera's error after the
-        frames it delivered before it; CameraError if none comes within timeout."""
+        frames it delivered before it; CameraError if none comes within timeout. The frame loop's
+        cycle is timed from one frame handed on to the next call."""
+        if self._in_loop:
+            self.loop_overruns.end()
+            self._in_loop = False
         with self._ready:
             if not self._ready.wait_for(lambda: self._frames or self._done, timeout):
                 raise CameraError(f"{self.name}: no frame within {timeout:g} s")
             if self._frames:
+                self._in_loop = True
+                self.loop_overruns.begin()
                 return self._frames.popleft()
         if self._failure is not None:
             raise self._failure
@@ -207,9 +245,11 @@ class QueuedRecorder:
     Small arguments (arrays of points, dicts of parameters) are copied when queued, so a caller may
     reuse its buffers; frame images are passed as they are (every camera hands out a new array)."""
 
-    def __init__(self, recorder, counters: CaptureCounters, maxsize: int):
+    def __init__(self, recorder, counters: CaptureCounters, maxsize: int, deadline_s: float = 1.0 / 30.0):
+        """deadline_s: a write longer than this (a frame period) is counted late in `overruns`."""
         self._recorder = recorder
         self._counters = counters
+        self.overruns = Overruns(deadline_s)
         self._queue: queue.Queue = queue.Queue(maxsize=maxsize)
         self._failure: BaseException | None = None
         self._thread = threading.Thread(target=self._write_loop, daemon=True, name="log writer")
@@ -234,17 +274,22 @@ class QueuedRecorder:
             self._queue.put(item)
 
     def _write_loop(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            if self._failure is not None:
-                continue  # drain: the frame loop learns of the failure on its next call
-            name, args, kwargs = item
-            try:
-                getattr(self._recorder, name)(*args, **kwargs)
-            except BaseException as exc:
-                self._failure = exc
+        try:
+            while True:
+                item = self._queue.get()
+                if item is None:
+                    return
+                if self._failure is not None:
+                    continue  # drain: the frame loop learns of the failure on its next call
+                name, args, kwargs = item
+                self.overruns.begin()
+                try:
+                    getattr(self._recorder, name)(*args, **kwargs)
+                except BaseException as exc:
+                    self._failure = exc
+                self.overruns.end()
+        finally:
+            self.overruns.close()
 
     @property
     def failure(self) -> BaseException | None:
@@ -267,8 +312,9 @@ def _owned(value: Any) -> Any:
 @contextmanager
 def capture_path(runner, buffer_s: float = BUFFER_SECONDS) -> Iterator[CaptureCounters]:
     """Around the runner's frame loop: on a real-time clock, runner.camera and runner.recorder are
-    the buffered camera and the queued recorder while it runs. runner.capture holds the counters
-    (also written as the `capture_path` metadata record of a decoupled run)."""
+    the buffered camera and the queued recorder while it runs, the frame loop's thread has the
+    priority it could get and the collector is quiet. runner.capture holds the counters (also
+    written as the `capture_path` metadata record of a decoupled run)."""
     counters = runner.capture = CaptureCounters()
     if runner.clock.is_virtual:
         camera = runner.camera
@@ -278,10 +324,23 @@ def capture_path(runner, buffer_s: float = BUFFER_SECONDS) -> Iterator[CaptureCo
         finally:
             runner.camera = camera
         return
+    with raised_priority() as got, quiet_collector() as collector:
+        counters.priority["frame_loop"] = got
+        try:
+            with _decoupled(runner, counters, buffer_s):
+                yield counters
+        finally:
+            counters.collector = collector.as_dict()
+            _record(runner, counters)
+
+
+@contextmanager
+def _decoupled(runner, counters: CaptureCounters, buffer_s: float) -> Iterator[None]:
+    """The grab thread and the writer thread around the frame loop; their overruns into counters."""
     counters.decoupled = True
     camera, recorder = runner.camera, runner.recorder
     fps = camera.fps if camera.fps and camera.fps > 0 else 30.0
-    writer = QueuedRecorder(recorder, counters, max(64, int(QUEUE_SECONDS * fps * MESSAGES_PER_FRAME)))
+    writer = QueuedRecorder(recorder, counters, max(64, int(QUEUE_SECONDS * fps * MESSAGES_PER_FRAME)), 1.0 / fps)
     buffered = BufferedCamera(camera, counters, buffer_s,
                               lambda t, message: writer.event(runner.run_time(t), "warning", message))
     runner.camera, runner.recorder = buffered, writer
@@ -290,7 +349,7 @@ def capture_path(runner, buffer_s: float = BUFFER_SECONDS) -> Iterator[CaptureCo
     buffered.start()
     failed = False
     try:
-        yield counters
+        yield
     except BaseException:
         failed = True
         try:
@@ -300,6 +359,7 @@ def capture_path(runner, buffer_s: float = BUFFER_SECONDS) -> Iterator[CaptureCo
         raise
     finally:
         buffered.close()
+        buffered.loop_overruns.close()
         runner.camera, runner.recorder = camera, recorder
         rest = buffered.take_rest()  # captured, so logged: nothing captured is lost
         counters.after_end += len(rest)
@@ -311,9 +371,24 @@ def capture_path(runner, buffer_s: float = BUFFER_SECONDS) -> Iterator[CaptureCo
                 break  # the writer failed: reported below
         writer.close()
         sys.setswitchinterval(switch)
+        counters.overruns.update(grab=buffered.grab_overruns.counts.as_dict(),
+                                 frame_loop=buffered.loop_overruns.counts.as_dict(),
+                                 writer=writer.overruns.counts.as_dict())
         if writer.failure is not None and not failed:
             raise RuntimeError(f"log writer failed: {writer.failure}") from writer.failure
-        try:
-            recorder.metadata("capture_path", counters.as_dict())
-        except Exception:
-            pass  # a closed or failed log: the runner reports that
+
+
+def _record(runner, counters: CaptureCounters) -> None:
+    """The `capture_path` record, with the live sender's overruns where a live view is fed (the
+    recorder's tap is its offer()), and an /events warning when the host starved the loops."""
+    recorder = runner.recorder
+    live = getattr(getattr(recorder, "tap", None), "__self__", None)
+    if live is not None and hasattr(live, "overruns"):
+        counters.overruns["live_sender"] = live.overruns.counts.as_dict()
+    try:
+        line = starvation_line(*counters.starved())
+        if line:
+            recorder.event(runner.run_time(runner.clock.now()), "warning", line)
+        recorder.metadata("capture_path", counters.as_dict())
+    except Exception:
+        pass  # a closed or failed log: the runner reports that

@@ -202,7 +202,8 @@ def _run_logged(loaded: LoadedProtocol, log: LogFile, config: EstimatorConfig, c
                 record = runner.run(recorder)
             finally:
                 _ignore_interrupts()  # a second Ctrl-C must not cut the log short while it closes
-            verdict = run_verdict(loaded, record, runner.outcome, config.model, runner.estimator.settings)
+            verdict = run_verdict(loaded, record, runner.outcome, config.model, runner.estimator.settings,
+                                  capture=runner.capture)
             log_verdict(recorder, runner.run_time(clock.now()), verdict)
     finally:
         _restore_interrupts(previous)  # also after a fault: an ignored SIGINT would outlive the run

@@ -9,21 +9,25 @@ from __future__ import annotations
 from estimator.models import get_model
 from rig.core.verdict import FrameData, Verdict, VerdictSettings, judge
 from rig.log.outcome import Outcome
+from rig.run.capture import CaptureCounters
 from rig.run.protocol import LoadedProtocol, marker_offsets
 from rig.run.runner import RunRecord
 
 
 def run_verdict(loaded: LoadedProtocol, record: RunRecord, outcome: Outcome | None, model: str,
-                settings: dict, verdict_settings: VerdictSettings = VerdictSettings()) -> Verdict:
-    """The verdict on one run's record (profile time as the run's t, so seconds read as in its plot)."""
+                settings: dict, verdict_settings: VerdictSettings = VerdictSettings(),
+                capture: CaptureCounters | None = None) -> Verdict:
+    """The verdict on one run's record (profile time as the run's t, so seconds read as in its plot);
+    capture: the capture path's counters, whose overruns say when the host starved the run."""
     protocol = loaded.protocol
-    capture = protocol.capture
+    view = protocol.capture
     t, expected, estimated = record.arrays()
     data = FrameData(t=t, seq=record.seqs, flags=record.flags, params=record.params, estimated=estimated,
-                     expected=expected, profile_t=t, duration=protocol.profile.duration, fps=capture.fps,
-                     size=(capture.width, capture.height), model=model, marks=len(marker_offsets(capture)),
+                     expected=expected, profile_t=t, duration=protocol.profile.duration, fps=view.fps,
+                     size=(view.width, view.height), model=model, marks=len(marker_offsets(view)),
                      min_points=get_model(model).min_points, settings=dict(settings), points=record.points,
-                     outcome=outcome.verdict_reason() if outcome is not None else None)
+                     outcome=outcome.verdict_reason() if outcome is not None else None,
+                     starved=capture.starved() if capture is not None else (0, 0.0))
     return judge(data, verdict_settings)
 
 
