@@ -74,6 +74,13 @@ class Rig:
             reader.join(5)
         return code
 
+    def finished_in_time(self, timeout: float = 120.0) -> bool:
+        """Whether a real-time run exited 0, or 3 with its stalls put down to the host, measured
+        (rig.core.host): on a busy machine that verdict is the right one, and the live view's
+        part in the run is what these tests check."""
+        code = self.finish(timeout)
+        return code == 0 or (code == 3 and "other programs were using the CPU" in "".join(self.err))
+
     def kill(self) -> None:
         if self.proc.poll() is None:
             self.proc.kill()

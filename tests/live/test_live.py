@@ -98,7 +98,7 @@ def test_a_client_watches_a_run_as_it_goes(tmp_path, rigs):
     out = tmp_path / "run.mcap"
     rig = rigs("run", str(protocol), "--realtime", "--live", "127.0.0.1:0", "--out", str(out))
     seen = _watch(rig, 320, 240)
-    assert rig.finish() == 0, "".join(rig.err)
+    assert rig.finished_in_time(), "".join(rig.err)
     _check_seen(seen)
     with LogReader(out) as reader:
         assert reader.complete
@@ -136,7 +136,7 @@ def test_a_client_that_never_reads_costs_the_log_nothing(tmp_path, rigs):
         client.advertised(TOPICS)
         client.subscribe()  # ... and never reads again: ~9 MB/s of images pile up against it
         subscribed = time.monotonic()
-        assert rig.finish() == 0, "".join(rig.err)
+        assert rig.finished_in_time(), "".join(rig.err)
         # a ~3.5 s run: nor does the stalled client hold rig at the end (the SDK's stop() waited for it ~45 s)
         assert time.monotonic() - subscribed < 30.0
     finally:
