@@ -80,6 +80,7 @@ def _frame(k: int) -> bytes:
     return RawImage(width=640, height=480, encoding="mono8", step=640, data=pixels.tobytes()).SerializeToString()
 
 
+@pytest.mark.slow
 def test_stalled_clients_cost_no_more_memory_than_the_budget(server):
     process = psutil.Process()
     clients = _stalled_clients(server.url, 20)
@@ -95,7 +96,9 @@ def test_stalled_clients_cost_no_more_memory_than_the_budget(server):
         time.sleep(0.5)  # the server's threads have queued what they were given
         grown = process.memory_info().rss - before
     finally:
+        server.close()  # first: a stalled client's close handshake waits behind what it never read
         for client in clients:
+            client.ws.close_timeout = 0.1
             client.close()
     assert 0 < sent < 400
     assert server.budget.peak <= 16 << 20
