@@ -76,26 +76,30 @@ class FoxgloveClient:
 
 
 def main(argv: list[str]) -> int:
-    """`python foxglove_ws_client.py URL [--stall]`: subscribe to everything, then read it all (or,
-    with --stall, never read again) until the server goes away; for benchmarks, in its own process."""
+    """`python foxglove_ws_client.py URL [--stall] [--clients N]`: subscribe to everything, then read
+    it all (or, with --stall, never read again) until the server goes away; N such clients (with
+    --stall only); for benchmarks, in its own process."""
     import sys
 
     url, stall = argv[0], "--stall" in argv[1:]
+    n = int(argv[argv.index("--clients") + 1]) if "--clients" in argv else 1
+    clients = []
     deadline = time.monotonic() + 30.0
-    while True:
+    while len(clients) < n:
         try:
             client = FoxgloveClient(url, max_queue=1 if stall else 256)
-            break
         except OSError:
             if time.monotonic() > deadline:
                 return 1
             time.sleep(0.05)
-    client.advertised({"/camera/image", "/estimate"})
-    client.subscribe()
+            continue
+        client.advertised({"/camera/image", "/estimate"})
+        client.subscribe()
+        clients.append(client)
     print("subscribed", flush=True)
     if stall:
         time.sleep(3600)  # killed by the benchmark
-    count = sum(1 for _ in client.messages(timeout=60.0))
+    count = sum(1 for _ in clients[0].messages(timeout=60.0))
     print(f"received {count}", file=sys.stderr)
     return 0
 
