@@ -150,3 +150,57 @@ def test_the_gil_changes_hands_within_the_switch_interval_while_the_threads_run(
         assert [runner.camera.grab(1.0).seq for _ in range(2)] == [0, 1]
     assert sys.getswitchinterval() == before and counters.decoupled and counters.frames == 2
     assert recorder.calls[-1][:2] == ("metadata", "capture_path")
+
+
+def test_a_real_time_capture_path_records_its_loops_priority_and_collector():
+    from types import SimpleNamespace
+
+    from rig.run.capture import capture_path
+
+    class Recorder(ListRecorder):
+        def metadata(self, name, values):
+            self.calls.append(("metadata", name, values))
+
+    recorder = Recorder()
+    runner = SimpleNamespace(clock=SimpleNamespace(is_virtual=False, now=lambda: 1.0), camera=ListCamera(np.arange(6) / 30),
+                             recorder=recorder, stage=None, run_time=lambda t: t)
+    with capture_path(runner) as counters:
+        for _ in range(6):
+            runner.camera.grab(1.0)
+            runner.recorder.event(0.0, "info", "work")
+    record = recorder.calls[-1][2]
+    assert set(record["overruns"]) == {"grab", "frame_loop", "writer"}
+    assert record["overruns"]["grab"]["cycles"] == 6 and record["overruns"]["frame_loop"]["cycles"] == 5
+    assert record["overruns"]["writer"]["cycles"] == 6
+    assert set(record["priority"]) == {"grab", "frame_loop"}
+    assert record["collector"]["thresholds"] and record["collector"]["frozen"] > 0
+    assert CaptureCounters.from_dict(record) == counters  # read back from a log whole
+
+
+def test_starved_loops_are_said_in_an_event_and_in_the_stall_reasons_of_the_verdict():
+    from types import SimpleNamespace
+
+    from rig.core.verdict import FrameData, judge
+    from rig.run.capture import _record
+
+    class Recorder(ListRecorder):
+        def metadata(self, name, values):
+            self.calls.append(("metadata", name, values))
+
+    counters = CaptureCounters(decoupled=True, overruns={"grab": {"starved": 4, "longest_starved_s": 0.25},
+                                                        "frame_loop": {"starved": 1, "longest_starved_s": 0.1}})
+    recorder = Recorder()
+    _record(SimpleNamespace(recorder=recorder, clock=SimpleNamespace(now=lambda: 2.0), run_time=lambda t: t), counters)
+    said = "the host missed 5 frame deadlines, longest 250 ms: other programs were using the CPU"
+    assert recorder.calls[0] == ("event", 2.0, said) and recorder.calls[1][1] == "capture_path"
+    t = np.arange(100) / 30.0
+    t[50:] += 0.25  # one frame interval of 283 ms, and two of 93 ms, no number missing
+    t[20:] += 0.06
+    t[80:] += 0.06
+    data = FrameData(t=t, seq=np.arange(100), flags=[()] * 100, params=("b1",), estimated=np.zeros((100, 1)),
+                     fps=30.0, starved=counters.starved())
+    reasons = {r.code: r.text for r in judge(data).reasons}
+    assert reasons["stall"].endswith(said) and reasons["stalls"].endswith(said)
+    assert not any(said in text for code, text in reasons.items() if code not in ("stall", "stalls"))
+    unstarved = {r.code: r.text for r in judge(FrameData(**{**data.__dict__, "starved": (0, 0.0)})).reasons}
+    assert "host" not in unstarved["stall"]
