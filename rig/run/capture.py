@@ -83,13 +83,15 @@ class CaptureCounters:
         return starvation(self.overruns)
 
     def line(self) -> str:
-        """'N frames delivered, dropped A by the camera (frame numbers missing), B by the buffer; S stalls, ...'."""
+        """'N frames delivered, dropped A by the camera (frame numbers missing), B by the buffer; S stalls, ...'
+        and, when the host starved the loops, that too."""
         buffer = f"{self.dropped} by the capture buffer" if self.decoupled else "none buffered (virtual clock)"
         hidden = f" ({self.stalls_without_missing} with no number missing)" if self.stalls else ""
         late = f" ({self.after_end} after the run's end, logged as images only)" if self.after_end else ""
+        starved = starvation_line(*self.starved())
         return (f"{self.frames} frames delivered{late}, dropped {self.camera_dropped} by the camera (frame numbers "
                 f"missing), {buffer}; {self.stalls} stalls{hidden}, longest interval "
-                f"{1e3 * self.longest_interval_s:.1f} ms")
+                f"{1e3 * self.longest_interval_s:.1f} ms{'; ' + starved if starved else ''}")
 
 
 _RECORDS = frozenset({"overruns", "priority", "collector"})

@@ -193,6 +193,7 @@ def test_starved_loops_are_said_in_an_event_and_in_the_stall_reasons_of_the_verd
     _record(SimpleNamespace(recorder=recorder, clock=SimpleNamespace(now=lambda: 2.0), run_time=lambda t: t), counters)
     said = "the host missed 5 frame deadlines, longest 250 ms: other programs were using the CPU"
     assert recorder.calls[0] == ("event", 2.0, said) and recorder.calls[1][1] == "capture_path"
+    assert counters.line().endswith("longest interval 0.0 ms; " + said)
     t = np.arange(100) / 30.0
     t[50:] += 0.25  # one frame interval of 283 ms, and two of 93 ms, no number missing
     t[20:] += 0.06
