@@ -2,8 +2,9 @@
 
 A full (generation 2) collection walks every tracked object; after set-up that is every module,
 function and array header of numba, OpenCV, the SDKs, so one stops every thread for tens of ms.
-`quiet_collector()` collects once and freezes what set-up made (gc.freeze: those objects are never
-walked again), raises the generation-0 threshold so young collections come rarer (a frame loop's
+`quiet_collector()` freezes what set-up made (gc.freeze, a splice of lists: no collection at the
+loop's start, where the stage may already be moving; those objects, and any garbage among them,
+wait for the first collection after the loop), raises the generation-0 threshold so young collections come rarer (a frame loop's
 garbage is mostly reference-counted away, not cyclic), and times every collection through
 gc.callbacks, so the log says what the collector cost instead of leaving a stall unexplained.
 """
@@ -53,10 +54,9 @@ class _Timer:
 
 @contextmanager
 def quiet_collector(thresholds: tuple[int, int, int] = RUN_THRESHOLDS) -> Iterator[CollectorCounts]:
-    """Around a real-time loop: collect and freeze set-up, run with `thresholds`, time every
-    collection; the collector's thresholds and the frozen objects are given back afterwards."""
+    """Around a real-time loop: freeze set-up, run with `thresholds`, time every collection; the
+    collector's thresholds and the frozen objects are given back afterwards."""
     before = gc.get_threshold()
-    gc.collect()
     gc.freeze()
     counts = CollectorCounts(thresholds=tuple(thresholds), frozen=gc.get_freeze_count())
     timer = _Timer(counts)
