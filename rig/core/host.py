@@ -2,9 +2,12 @@
 
 A loop that misses its deadline was either slow itself or not running: Linux counts, per thread,
 the time it spent ready on a run queue while other programs had the CPU (/proc/thread-self/schedstat,
-second field). An `Overruns` counter reads it around each late cycle, so a log can say "the host
-missed N deadlines: other programs were using the CPU" from a measurement, not a guess. Where the
-file is missing (not Linux, no schedstats) the wait reads as zero and nothing is blamed on the host.
+second field). An `Overruns` counter reads it around each cycle, so a log can say "the host missed
+N deadlines: other programs were using the CPU" from a measurement, not a guess. A Python thread
+also waits for the interpreter lock, and a thread at real-time priority waits for it behind one at
+normal priority that the host has descheduled; so a loop's cycles can be judged on the run-queue
+wait of every thread measured in this process (shared=True), not its own alone. Where the file is
+missing (not Linux, no schedstats) the wait reads as zero and nothing is blamed on the host.
 
 `raised_priority()` asks for real-time scheduling, then a better nice value, for the calling
 thread, says which it got, falls back quietly where the system permits neither, and restores the
@@ -37,6 +40,9 @@ class RunQueueWait:
             self.read()
         except (OSError, ValueError, IndexError):
             self.close()
+            return
+        with _OPEN_LOCK:
+            _OPEN.add(self)
 
     @property
     def available(self) -> bool:
@@ -48,9 +54,28 @@ class RunQueueWait:
         return int(os.pread(self._fd, 128, 0).split()[1]) * 1e-9
 
     def close(self) -> None:
+        with _OPEN_LOCK:
+            _OPEN.discard(self)
         if getattr(self, "_fd", None) is not None:
             os.close(self._fd)
         self._fd = None
+
+
+_OPEN: set[RunQueueWait] = set()  # the threads measured now, which share this interpreter's lock
+_OPEN_LOCK = threading.Lock()
+
+
+def process_wait() -> float:
+    """The run-queue wait (s) of every thread measured now, summed (a thread that ended without
+    closing its clock reads as gone and is dropped)."""
+    total = 0.0
+    with _OPEN_LOCK:
+        for wait in list(_OPEN):
+            try:
+                total += wait.read()
+            except OSError:
+                _OPEN.discard(wait)
+    return total
 
 
 @dataclass
@@ -63,7 +88,7 @@ class OverrunCounts:
     longest_s: float = 0.0
     starved: int = 0
     longest_starved_s: float = 0.0
-    run_queue_wait_s: float = 0.0  # waited for a CPU during the late cycles
+    run_queue_wait_s: float = 0.0  # waited for a CPU during the late cycles (shared: all threads measured)
     measured: bool = False  # the run-queue wait could be read on this host
 
     def as_dict(self) -> dict:
@@ -88,26 +113,32 @@ def starvation_line(missed: int, longest_s: float) -> str:
 
 class Overruns:
     """Counts one loop's cycles against a deadline (s). begin() at the start of a cycle, end() at
-    its end, both on the loop's own thread (the first call opens the thread's run-queue clock)."""
+    its end, both on the loop's own thread (the first call opens the thread's run-queue clock).
+    shared: judge the cycles on the wait of every thread measured (process_wait), for a loop that
+    shares the interpreter lock with them."""
 
-    def __init__(self, deadline_s: float) -> None:
+    def __init__(self, deadline_s: float, shared: bool = False) -> None:
         self.deadline = float(deadline_s)
         self.counts = OverrunCounts()
+        self._shared = shared
         self._wait: RunQueueWait | None = None
         self._start = 0.0
         self._waited = 0.0
+
+    def _read(self) -> float:
+        return process_wait() if self._shared else self._wait.read()
 
     def begin(self, now: float | None = None) -> None:
         if self._wait is None:
             self._wait = RunQueueWait()
             self.counts.measured = self._wait.available
         self._start = time.monotonic() if now is None else now
-        self._waited = self._wait.read()
+        self._waited = self._read()
 
     def end(self, now: float | None = None) -> float:
         """Close the cycle begun last; returns its length (s)."""
         length = (time.monotonic() if now is None else now) - self._start
-        self.cycle(length, self._wait.read() - self._waited if self._wait is not None else 0.0)
+        self.cycle(length, self._read() - self._waited if self._wait is not None else 0.0)
         return length
 
     def cycle(self, length: float, waited: float) -> None:

@@ -157,8 +157,9 @@ class BufferedCamera:
         self._failure: BaseException | None = None
         self._stop = threading.Event()
         period = 1.0 / (camera.fps or 30.0)
-        self.grab_overruns = Overruns(STALL_FACTOR * period)  # between frames delivered: a stall
-        self.loop_overruns = Overruns(period)  # the frame loop's work on a frame: done before the next is due
+        # both share the interpreter lock with the writer and the live sender: judged on all their waits
+        self.grab_overruns = Overruns(STALL_FACTOR * period, shared=True)  # between frames delivered: a stall
+        self.loop_overruns = Overruns(period, shared=True)  # the frame loop's work on a frame: before the next is due
         self._in_loop = False  # a frame is out with the frame loop: its cycle is being timed
         self._thread = threading.Thread(target=self._grab_loop, daemon=True, name=f"grab {camera.name}")
 

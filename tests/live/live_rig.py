@@ -42,15 +42,22 @@ class Rig:
                                      stderr=subprocess.PIPE, text=True)
         self.out: list[str] = []
         self.err: list[str] = []
-        self._readers = [threading.Thread(target=self._read, args=(s, lines), daemon=True)
-                         for s, lines in ((self.proc.stdout, self.out), (self.proc.stderr, self.err))]
+        self.err_times: list[float] = []  # wall time (time.time()) each stderr line was read
+        self._readers = [threading.Thread(target=self._read, args=(s, lines, times), daemon=True)
+                         for s, lines, times in ((self.proc.stdout, self.out, []),
+                                                 (self.proc.stderr, self.err, self.err_times))]
         for reader in self._readers:
             reader.start()
 
     @staticmethod
-    def _read(stream, lines: list[str]) -> None:
+    def _read(stream, lines: list[str], times: list[float]) -> None:
         for line in stream:
+            times.append(time.time())
             lines.append(line)
+
+    def said_at(self, prefix: str) -> float:
+        """Wall time at which a stderr line starting with prefix was read."""
+        return next(t for t, line in zip(self.err_times, self.err) if line.startswith(prefix))
 
     def url(self, timeout: float = 60.0) -> str:
         """The ws:// URL the process serves, once it says so."""

@@ -4,7 +4,6 @@ they run; a client that never reads costs the log nothing; bad --live input exit
 from __future__ import annotations
 
 import json
-import time
 import socket
 
 import numpy as np
@@ -135,11 +134,14 @@ def test_a_client_that_never_reads_costs_the_log_nothing(tmp_path, rigs):
     try:
         client.advertised(TOPICS)
         client.subscribe()  # ... and never reads again: ~9 MB/s of images pile up against it
-        subscribed = time.monotonic()
         assert rig.finished_in_time(), "".join(rig.err)
-        # a ~3.5 s run: nor does the stalled client hold rig at the end (the SDK's stop() waited for it ~45 s)
-        assert time.monotonic() - subscribed < 30.0
+        with LogReader(out) as reader:
+            summary = reader.summary()
+        # nor does the stalled client hold rig at the end (the SDK's stop() waited for it ~45 s): from
+        # the log's last message to rig's "log:" line, which comes once the live view has closed
+        assert rig.said_at("log:") - (summary["end"] + summary["time_offset"]) < 15.0
     finally:
+        client.ws.close_timeout = 0.1
         client.close()
     images, seqs, estimates = _frames(out)
     want, _, _ = _frames(baseline)

@@ -117,3 +117,44 @@ def test_the_collector_is_frozen_quiet_and_timed_during_a_loop_and_restored_afte
         gc.collect(2)
     assert gc.get_threshold() == before and gc.get_freeze_count() == 0
     assert counts.collections[2] == 1 and counts.longest_s[2] > 0 and counts.total_s >= counts.longest_s[2]
+
+
+@pytest.mark.slow
+def test_a_shared_loop_is_judged_on_the_wait_of_every_thread_measured():
+    """A real-time thread waits for the interpreter lock behind a starved one: the starved thread's
+    run-queue wait is what explains its late cycle."""
+    cpu = sorted(os.sched_getaffinity(0))[-1]
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    os.sched_setaffinity(busy.pid, {cpu})
+    opened, release = threading.Event(), threading.Event()
+    spins = [0]
+
+    def starved() -> None:  # measured, at nice 19 beside the hog on its CPU, spinning for CPU time
+        os.sched_setaffinity(0, {cpu})
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+        wait = RunQueueWait()
+        opened.set()
+        while not release.is_set():
+            _spin(0.001)
+            spins[0] += 1
+        wait.close()
+
+    thread = threading.Thread(target=starved)
+    try:
+        time.sleep(0.2)
+        thread.start()
+        opened.wait(10)
+        own, shared = Overruns(0.010), Overruns(0.010, shared=True)
+        own.begin(), shared.begin()
+        time.sleep(0.5)  # this thread sleeps: it waits for no CPU, the other one does
+        ran = spins[0]
+        while spins[0] == ran:  # the kernel adds up a thread's wait when it next runs
+            time.sleep(0.01)
+        own.end(), shared.end()
+    finally:
+        release.set()
+        thread.join(60)
+        busy.kill()
+        busy.wait()
+    assert own.counts.late == 1 and own.counts.starved == 0
+    assert shared.counts.late == 1 and shared.counts.starved == 1
