@@ -157,4 +157,4 @@ def test_a_shared_loop_is_judged_on_the_wait_of_every_thread_measured():
         busy.kill()
         busy.wait()
     assert own.counts.late == 1 and own.counts.starved == 0
-    assert shared.counts.late == 1 and shared.counts.starved == 1
+    assert shared.counts.late == 1 and shared.counts.starved == 1, (shared.counts, spins)
