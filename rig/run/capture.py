@@ -217,10 +217,11 @@ class BufferedCamera:
         with self._ready:
             if not self._ready.wait_for(lambda: self._frames or self._done, timeout):
                 raise CameraError(f"{self.name}: no frame within {timeout:g} s")
-            if self._frames:
-                self._in_loop = True
-                self.loop_overruns.begin()
-                return self._frames.popleft()
+            frame = self._frames.popleft() if self._frames else None
+        if frame is not None:
+            self._in_loop = True
+            self.loop_overruns.begin()  # outside the lock the grab thread appends under
+            return frame
         if self._failure is not None:
             raise self._failure
         return None
