@@ -195,9 +195,10 @@ def _timing(data: FrameData, s: VerdictSettings, stats: dict) -> list[Reason]:
         reasons.append(Reason("stall", f"frames stalled for {1e3 * longest:.0f} ms at t={data.t[k + 1]:.2f} s "
                                        f"({missing} frame numbers missing in it; limit {1e3 * s.max_gap_s:.0f} ms)"))
     starved = starvation_line(*data.starved)
-    if starved:  # the stalls' cause, measured: the loops waited for a CPU
+    if starved:  # the stalls' and drops' cause, measured: the loops waited for a CPU (a full buffer drops)
         stats.update(host_missed=data.starved[0], host_longest_s=data.starved[1])
-        reasons = [Reason(r.code, f"{r.text}: {starved}") if r.code in ("stalls", "stall") else r for r in reasons]
+        reasons = [Reason(r.code, f"{r.text}: {starved}") if r.code in ("stalls", "stall", "dropped_frames") else r
+                   for r in reasons]
     return reasons
 
 

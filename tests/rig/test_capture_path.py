@@ -203,5 +203,7 @@ def test_starved_loops_are_said_in_an_event_and_in_the_stall_reasons_of_the_verd
     reasons = {r.code: r.text for r in judge(data).reasons}
     assert reasons["stall"].endswith(said) and reasons["stalls"].endswith(said)
     assert not any(said in text for code, text in reasons.items() if code not in ("stall", "stalls"))
+    dropped = FrameData(**{**data.__dict__, "seq": np.r_[np.arange(50), np.arange(50) + 60]})  # 10 numbers missing
+    assert {r.code: r.text for r in judge(dropped).reasons}["dropped_frames"].endswith(said)
     unstarved = {r.code: r.text for r in judge(FrameData(**{**data.__dict__, "starved": (0, 0.0)})).reasons}
     assert "host" not in unstarved["stall"]
