@@ -18,6 +18,7 @@ import foxglove
 from foxglove import Channel, Context, Schema
 from foxglove.websocket import StatusLevel
 
+from ground.errors import BadInput
 from rig.log import topics
 from rig.live.budget import BUDGET_BYTES, IMAGE_SHARE, QueueBudget
 from rig.live.quality import QUALITY
@@ -91,7 +92,7 @@ class LiveServer:
                                                  server_listener=self._clients, message_backlog_size=BACKLOG)
         except RuntimeError as error:  # bind failures: port in use, address not on this machine
             reason = str(error).split("Failed to bind port:", 1)[-1].strip()
-            raise ValueError(f"--live {_join(host, port)}: cannot serve there: {reason}") from None
+            raise BadInput(f"--live {_join(host, port)}: cannot serve there: {reason}") from None
         self.host, self.port = host, self._server.port
         self._channels = {t.name: self._channel(t) for t in LIVE_TOPICS}
         self._latched: dict[str, tuple[bytes, int]] = {}  # LATCHED topic -> its last (data, log_ns)

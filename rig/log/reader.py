@@ -16,7 +16,7 @@ per damaged part or kind of bad message. So is what does not fit rig's descripti
 (rig.log.topics): a JSON message that is not strict JSON (NaN, Infinity) or lacks a field or has
 one of the wrong type on a rig topic, a metadata value of the wrong shape, a stamp or clock
 offset that is not a physical time, a frame whose size differs from the stream's first, an image
-or ROS 2 message over the caps of rig.log.limits. Only a file that is not MCAP at all (or not a
+or ROS 2 message over the caps of rig.log.reader_caps. Only a file that is not MCAP at all (or not a
 regular file), an image encoding rig does not read, a schema over the caps, or an image topic
 with no readable frame raise LogError (bad input), naming the path.
 
@@ -34,7 +34,7 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 from drivers.interfaces import Frame
-from rig.log import image_codecs, limits, shape, topics
+from rig.log import image_codecs, reader_caps, schema_check, topics
 from rig.log.container import Container, LogError, one_line
 from rig.log.ros2_bounds import Ros2Bound
 from rig.log.text import JsonError, printable, strict_json
@@ -56,6 +56,7 @@ class LogReader:
         self.frame_time_source: str | None = None
         self._summary: dict | None = None
         self._decoders: dict[int, Callable[[bytes], Any]] = {}
+        self._image_decoders: dict[str, image_codecs.ImageDecoder] = {}  # by schema name
         self._factories = (ProtobufDecoderFactory(), Ros2DecoderFactory())
         self._log.offset_ns = self._offset_ns = self._time_offset_ns()
 
@@ -176,10 +177,10 @@ class LogReader:
                     f"{odd[0]}x{odd[1]}): skipped"))
                 continue
             stamp = image_codecs.stamp_ns(decoded)
-            if stamp is not None and stamp > limits.MAX_TIME_NS:
+            if stamp is not None and stamp > reader_caps.MAX_TIME_NS:
                 skipped.add((topic, "stamp"), lambda n, s=stamp: (
                     f"{n} {name} frame(s) stamped at no physical time (first: {s} ns, past "
-                    "limits.MAX_TIME_NS): their log time used instead"))
+                    "reader_caps.MAX_TIME_NS): their log time used instead"))
                 stamp = None
             sources.add("header stamp" if stamp is not None else "log time")
             self.frame_time_source = ("header stamp, log time where absent" if len(sources) > 1
@@ -210,6 +211,7 @@ class LogReader:
         decoders: dict[int, Callable[[bytes], Any]] = {}
         skipped = self._log.skips()
         described = topics.JSON_BY_NAME.get(topic)
+        check = schema_check.checker(described.json_schema) if described is not None else None
 
         def read(schema: Schema | None, channel: Channel, message: Any) -> tuple[float, dict] | None:
             decode = decoders.get(channel.id)
@@ -220,8 +222,8 @@ class LogReader:
             except Exception as error:  # a damaged payload: JSON or protobuf errors
                 skipped.undecodable(topic, self._t(message.log_time), error)
                 return None
-            if described is not None and channel.message_encoding == "json":
-                wrong = shape.problem(described.json_schema, payload)
+            if check is not None and channel.message_encoding == "json":
+                wrong = check(payload, "")
                 if wrong:
                     skipped.add((topic, "malformed"), lambda n, t=self._t(message.log_time), why=printable(wrong): (
                         f"{n} {printable(topic)} message(s) malformed (first at t {t:.2f} s: {why}): skipped"))
@@ -259,9 +261,8 @@ class LogReader:
                     values.pop(key, None)
                 self._log.note(("metadata", record.name, str(key)), (
                     f"metadata {name!r}: value of {printable(key)!r} unreadable ({one_line(error)}): skipped"))
-        described = topics.METADATA.get(record.name, {}).get("properties", {})
         for key in list(values):
-            wrong = shape.problem(described[key], values[key], key) if key in described else None
+            wrong = topics.field_problem(record.name, key, values[key])
             if wrong:
                 del values[key]
                 self._log.note(("metadata", record.name, key),
@@ -275,10 +276,10 @@ class LogReader:
         if exact is not None:
             ns = exact
         elif seconds is not None:
-            ns = round(seconds * 1e9) if abs(seconds) <= limits.MAX_TIME_NS / 1e9 else None
+            ns = round(seconds * 1e9) if abs(seconds) <= reader_caps.MAX_TIME_NS / 1e9 else None
         else:
             return 0
-        if ns is None or not 0 <= ns <= limits.MAX_TIME_NS:
+        if ns is None or not 0 <= ns <= reader_caps.MAX_TIME_NS:
             self._log.note(("metadata", "clock", "range"), (
                 f"metadata 'clock': time offset {printable(exact if exact is not None else seconds)} is not a "
                 "physical time: ignored, times are log times"))
@@ -300,19 +301,21 @@ class LogReader:
                        f"{printable(channel.message_encoding)!r}; messages() reads json and protobuf topics")
 
     def _image_decoder(self, schema: Schema | None, topic: str) -> image_codecs.ImageDecoder:
-        decode = image_codecs.decoder_for(schema.name if schema else "")
+        name = schema.name if schema else ""
+        decode = self._image_decoders.get(name) or image_codecs.decoder_for(name)
         if decode is None:
             raise LogError(f"{self.path}: {printable(topic)} has a channel with schema "
                            f"{printable(schema.name) if schema else 'none'!r}, not an image schema")
+        self._image_decoders[name] = decode
         return decode
 
     def _decoder(self, schema: Schema | None, channel: Channel) -> Callable[[bytes], Any]:
         decoder = self._decoders.get(channel.id)
         if decoder is None:
             where = f"{self.path}: {printable(channel.topic)}: schema {printable(schema.name) if schema else ''!r}"
-            if schema is not None and len(schema.data) > limits.MAX_SCHEMA_BYTES:
-                raise LogError(f"{where} is {len(schema.data)} bytes, over the {limits.MAX_SCHEMA_BYTES} byte "
-                               "cap (limits.MAX_SCHEMA_BYTES)")
+            if schema is not None and len(schema.data) > reader_caps.MAX_SCHEMA_BYTES:
+                raise LogError(f"{where} is {len(schema.data)} bytes, over the {reader_caps.MAX_SCHEMA_BYTES} byte "
+                               "cap (reader_caps.MAX_SCHEMA_BYTES)")
             bound = None
             for factory in self._factories:
                 try:

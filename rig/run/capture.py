@@ -32,7 +32,7 @@ import sys
 import threading
 from collections import deque
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, Callable, Iterator
 
 import numpy as np
@@ -313,86 +313,98 @@ def _owned(value: Any) -> Any:
     return value
 
 
+@dataclass(frozen=True)
+class CapturePath:
+    """What the frame loop grabs from and logs to while it runs, and the counters of what passed."""
+
+    camera: Any  # CountedCamera or BufferedCamera over the run's camera
+    recorder: Any  # the Recorder itself, or the QueuedRecorder in front of it
+    counters: CaptureCounters
+
+
 @contextmanager
-def capture_path(runner, buffer_s: float = BUFFER_SECONDS) -> Iterator[CaptureCounters]:
-    """Around the runner's frame loop: on a real-time clock, runner.camera and runner.recorder are
-    the buffered camera and the queued recorder while it runs, the frame loop's thread has the
-    priority it could get and the collector is quiet. runner.capture holds the counters (also
-    written as the `capture_path` metadata record of a decoupled run)."""
-    counters = runner.capture = CaptureCounters()
-    if runner.clock.is_virtual:
-        camera = runner.camera
-        runner.camera = CountedCamera(camera, counters)
-        try:
-            yield counters
-        finally:
-            runner.camera = camera
+def shorter_switch_interval(seconds: float) -> Iterator[None]:
+    """sys.setswitchinterval at most `seconds` inside, the previous interval restored however it ends."""
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(min(previous, seconds))
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(previous)
+
+
+@contextmanager
+def capture_path(camera: Camera, recorder, clock, stage, run_time: Callable[[float], float],
+                 buffer_s: float = BUFFER_SECONDS) -> Iterator[CapturePath]:
+    """Around a frame loop: on a virtual clock the camera counted as it passes and the recorder
+    itself; on a real-time clock the buffered camera and the queued recorder, the frame loop's
+    thread at the priority it could get and the collector quiet. The counters are also written
+    as the `capture_path` metadata record of a decoupled run. run_time maps the rig clock to the
+    log's run time (for frames logged after the loop)."""
+    counters = CaptureCounters()
+    if clock.is_virtual:
+        yield CapturePath(CountedCamera(camera, counters), recorder, counters)
         return
     with raised_priority() as got, quiet_collector() as collector:
         counters.priority["frame_loop"] = got
         try:
-            with _decoupled(runner, counters, buffer_s):
-                yield counters
+            with _decoupled(camera, recorder, stage, run_time, counters, buffer_s) as path:
+                yield path
         finally:
             counters.collector = collector.as_dict()
-            _record(runner, counters)
+            _record(recorder, counters, lambda: run_time(clock.now()))
 
 
 @contextmanager
-def _decoupled(runner, counters: CaptureCounters, buffer_s: float) -> Iterator[None]:
+def _decoupled(camera: Camera, recorder, stage, run_time: Callable[[float], float], counters: CaptureCounters,
+               buffer_s: float) -> Iterator[CapturePath]:
     """The grab thread and the writer thread around the frame loop; their overruns into counters."""
     counters.decoupled = True
-    camera, recorder = runner.camera, runner.recorder
     fps = camera.fps if camera.fps and camera.fps > 0 else 30.0
     writer = QueuedRecorder(recorder, counters, max(64, int(QUEUE_SECONDS * fps * MESSAGES_PER_FRAME)), 1.0 / fps)
     buffered = BufferedCamera(camera, counters, buffer_s,
-                              lambda t, message: writer.event(runner.run_time(t), "warning", message))
-    runner.camera, runner.recorder = buffered, writer
-    switch = sys.getswitchinterval()
-    sys.setswitchinterval(min(switch, SWITCH_INTERVAL))
-    buffered.start()
-    failed = False
-    try:
-        yield
-    except BaseException:
-        failed = True
+                              lambda t, message: writer.event(run_time(t), "warning", message))
+    with shorter_switch_interval(SWITCH_INTERVAL):
+        buffered.start()
+        failed = False
         try:
-            runner.stage.stop()  # first, before the threads are waited for
-        except Exception:
-            pass  # the runner stops it again and logs why that failed
-        raise
-    finally:
-        buffered.close()
-        buffered.loop_overruns.close()
-        runner.camera, runner.recorder = camera, recorder
-        rest = buffered.take_rest()  # captured, so logged: nothing captured is lost
-        counters.after_end += len(rest)
-        for frame in rest:
-            frame.t = runner.run_time(frame.t)  # camera stamps are on the rig clock, the log's on run time
+            yield CapturePath(buffered, writer, counters)
+        except BaseException:
+            failed = True
             try:
-                writer.image(frame)
+                stage.stop()  # first, before the threads are waited for
             except Exception:
-                break  # the writer failed: reported below
-        writer.close()
-        sys.setswitchinterval(switch)
-        counters.overruns.update(grab=buffered.grab_overruns.counts.as_dict(),
-                                 frame_loop=buffered.loop_overruns.counts.as_dict(),
-                                 writer=writer.overruns.counts.as_dict())
-        if writer.failure is not None and not failed:
-            raise RuntimeError(f"log writer failed: {writer.failure}") from writer.failure
+                pass  # the runner stops it again and logs why that failed
+            raise
+        finally:
+            buffered.close()
+            buffered.loop_overruns.close()
+            rest = buffered.take_rest()  # captured, so logged: nothing captured is lost
+            counters.after_end += len(rest)
+            for frame in rest:
+                try:  # camera stamps are on the rig clock, the log's on run time
+                    writer.image(replace(frame, t=run_time(frame.t)))
+                except Exception:
+                    break  # the writer failed: reported below
+            writer.close()
+            counters.overruns.update(grab=buffered.grab_overruns.counts.as_dict(),
+                                     frame_loop=buffered.loop_overruns.counts.as_dict(),
+                                     writer=writer.overruns.counts.as_dict())
+            if writer.failure is not None and not failed:
+                raise RuntimeError(f"log writer failed: {writer.failure}") from writer.failure
 
 
-def _record(runner, counters: CaptureCounters) -> None:
+def _record(recorder, counters: CaptureCounters, now: Callable[[], float]) -> None:
     """The `capture_path` record, with the live sender's overruns where a live view is fed (the
-    recorder's tap is its offer()), and an /events warning when the host starved the loops."""
-    recorder = runner.recorder
+    recorder's tap is its offer()), and an /events warning at run time now() when the host
+    starved the loops."""
     live = getattr(getattr(recorder, "tap", None), "__self__", None)
     if live is not None and hasattr(live, "overruns"):
         counters.overruns["live_sender"] = live.overruns.counts.as_dict()
     try:
         line = starvation_line(*counters.starved())
         if line:
-            recorder.event(runner.run_time(runner.clock.now()), "warning", line)
+            recorder.event(now(), "warning", line)
         recorder.metadata("capture_path", counters.as_dict())
     except Exception:
         pass  # a closed or failed log: the runner reports that

@@ -142,12 +142,13 @@ def test_the_gil_changes_hands_within_the_switch_interval_while_the_threads_run(
             self.calls.append(("metadata", name, values))
 
     recorder = Recorder()
-    runner = SimpleNamespace(clock=SimpleNamespace(is_virtual=False), camera=ListCamera([0.0, 1 / 30]),
-                             recorder=recorder, stage=None, run_time=lambda t: t)
     before = sys.getswitchinterval()
-    with capture_path(runner) as counters:
+    with capture_path(ListCamera([0.0, 1 / 30]), recorder, SimpleNamespace(is_virtual=False), None,
+                      lambda t: t) as path:
         assert sys.getswitchinterval() == min(before, SWITCH_INTERVAL) <= 0.001
-        assert [runner.camera.grab(1.0).seq for _ in range(2)] == [0, 1]
+        assert [path.camera.grab(1.0).seq for _ in range(2)] == [0, 1]
+        assert path.recorder is not recorder  # the queued recorder in front of it, while the loop runs
+    counters = path.counters
     assert sys.getswitchinterval() == before and counters.decoupled and counters.frames == 2
     assert recorder.calls[-1][:2] == ("metadata", "capture_path")
 
@@ -162,12 +163,12 @@ def test_a_real_time_capture_path_records_its_loops_priority_and_collector():
             self.calls.append(("metadata", name, values))
 
     recorder = Recorder()
-    runner = SimpleNamespace(clock=SimpleNamespace(is_virtual=False, now=lambda: 1.0), camera=ListCamera(np.arange(6) / 30),
-                             recorder=recorder, stage=None, run_time=lambda t: t)
-    with capture_path(runner) as counters:
+    with capture_path(ListCamera(np.arange(6) / 30), recorder, SimpleNamespace(is_virtual=False), None,
+                      lambda t: t) as path:
         for _ in range(6):
-            runner.camera.grab(1.0)
-            runner.recorder.event(0.0, "info", "work")
+            path.camera.grab(1.0)
+            path.recorder.event(0.0, "info", "work")
+    counters = path.counters
     record = recorder.calls[-1][2]
     assert set(record["overruns"]) == {"grab", "frame_loop", "writer"}
     assert record["overruns"]["grab"]["cycles"] == 6 and record["overruns"]["frame_loop"]["cycles"] == 5
@@ -190,7 +191,7 @@ def test_starved_loops_are_said_in_an_event_and_in_the_stall_reasons_of_the_verd
     counters = CaptureCounters(decoupled=True, overruns={"grab": {"starved": 4, "longest_starved_s": 0.25},
                                                         "frame_loop": {"starved": 1, "longest_starved_s": 0.1}})
     recorder = Recorder()
-    _record(SimpleNamespace(recorder=recorder, clock=SimpleNamespace(now=lambda: 2.0), run_time=lambda t: t), counters)
+    _record(recorder, counters, lambda: 2.0)
     said = "the host missed 5 frame deadlines, longest 250 ms: other programs were using the CPU"
     assert recorder.calls[0] == ("event", 2.0, said) and recorder.calls[1][1] == "capture_path"
     assert counters.line().endswith("longest interval 0.0 ms; " + said)
@@ -207,3 +208,16 @@ def test_starved_loops_are_said_in_an_event_and_in_the_stall_reasons_of_the_verd
     assert {r.code: r.text for r in judge(dropped).reasons}["dropped_frames"].endswith(said)
     unstarved = {r.code: r.text for r in judge(FrameData(**{**data.__dict__, "starved": (0, 0.0)})).reasons}
     assert "host" not in unstarved["stall"]
+
+
+def test_the_switch_interval_is_restored_when_the_run_fails_inside():
+    import sys
+
+    from rig.run.capture import shorter_switch_interval
+
+    before = sys.getswitchinterval()
+    with pytest.raises(KeyError):
+        with shorter_switch_interval(1e-4):
+            assert sys.getswitchinterval() == pytest.approx(min(before, 1e-4))
+            raise KeyError("a fault in the frame loop")
+    assert sys.getswitchinterval() == before
