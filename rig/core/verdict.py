@@ -19,6 +19,7 @@ import numpy as np
 from drivers.frame_timing import STALL_FACTOR, find_stalls
 from estimator.flags import ILL_CONDITIONED, NO_FEATURES, SLIDING_LOST, TOO_FEW_POINTS, TRACKING_LOST
 from rig.core.metrics import scatter
+from rig.core.host import starvation_line
 LOCK_FLAGS = (NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST)
 """Estimator (and tracker) flags of a frame without lock: too few of the marks were found."""
 FLAGS = (*LOCK_FLAGS, SLIDING_LOST, ILL_CONDITIONED)
@@ -118,6 +119,7 @@ class FrameData:
     accuracy: dict | None = None  # the photometric check's numbers (rig.core.accuracy.check), None: not run
     lag_s: float | None = None  # the estimator's delay: measured against expectations, else from its settings
     lag_source: str = ""  # "measured" or "settings"
+    starved: tuple[int, float] = (0, 0.0)  # frame deadlines the host missed, longest (s): rig.core.host.starvation
 
 
 def flag_bits(flags) -> int:
@@ -201,6 +203,11 @@ def _timing(data: FrameData, s: VerdictSettings, stats: dict) -> list[Reason]:
         missing = int(max(seq[k + 1] - seq[k] - 1, 0))
         reasons.append(Reason("stall", f"frames stalled for {1e3 * longest:.0f} ms at t={data.t[k + 1]:.2f} s "
                                        f"({missing} frame numbers missing in it; limit {1e3 * s.max_gap_s:.0f} ms)"))
+    starved = starvation_line(*data.starved)
+    if starved:  # the stalls' and drops' cause, measured: the loops waited for a CPU (a full buffer drops)
+        stats.update(host_missed=data.starved[0], host_longest_s=data.starved[1])
+        reasons = [Reason(r.code, f"{r.text}: {starved}") if r.code in ("stalls", "stall", "dropped_frames") else r
+                   for r in reasons]
     return reasons
 
 

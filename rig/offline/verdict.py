@@ -30,5 +30,6 @@ def analysis_verdict(prepared, params: tuple[str, ...], estimated, flags: list, 
                      min_points=get_model(model).min_points, settings=dict(settings), points=track.points,
                      outcome=outcome.verdict_reason() if outcome is not None else None,
                      removed=int(track.file_index.max()) + 1 - len(track.t) if len(track.t) else 0,
-                     accuracy=accuracy, lag_s=lag[0], lag_source=lag[1])
+                     accuracy=accuracy, lag_s=lag[0], lag_source=lag[1],
+                     starved=c.starved)
     return judge(data, verdict_settings)

@@ -190,7 +190,8 @@ def _run_logged(loaded: LoadedProtocol, log: LogFile, config: EstimatorConfig, c
                 _ignore_interrupts()  # a second Ctrl-C must not cut the log short while it closes
             series = run_series(loaded, record, calibration)
             verdict = run_verdict(loaded, record, runner.outcome, runner.estimator.name, config.model,
-                                  runner.estimator.settings, calibration.principal_point, series.metrics())
+                                  runner.estimator.settings, calibration.principal_point, series.metrics(),
+                                  capture=runner.capture)
             log_verdict(recorder, runner.run_time(clock.now()), verdict)
     finally:
         _restore_interrupts(previous)  # also after a fault: an ignored SIGINT would outlive the run
