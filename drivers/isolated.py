@@ -18,6 +18,12 @@ Stage-triggered frames. arm_trigger() arms the driver's trigger in the child, wh
 third pipe, and a thread here adds it to the schedule the camera holds, so an edge reaches the
 camera without waiting for the next call. The pipe's end (the child gone) ends the schedule.
 
+Priority. The child asks for real-time scheduling (drivers.realtime.raise_priority: SCHED_FIFO,
+else a better nice value, else nothing) before the driver's threads start, so they inherit it,
+and describe() says what it got (`process_priority`); after connect, gc.freeze() moves the
+set-up's objects out of the collector's reach, so a collection in the driver's cycle walks only
+what the run allocates.
+
 Signals. The child shares the rig's process group, so a Ctrl-C, a closed terminal (SIGHUP) or
 the quit key (SIGQUIT) reach it too: it ignores them, as they belong to the rig, which stops the stage
 and closes it through the pipe. SIGTERM (multiprocessing's terminate(), a kill of the group)
@@ -27,6 +33,7 @@ too does the controller's own watchdog have to stop the arm.
 """
 from __future__ import annotations
 
+import gc
 import importlib
 import multiprocessing
 import signal
@@ -34,6 +41,7 @@ import threading
 from typing import Any, Sequence
 
 from drivers.interfaces import Clock, LimitError, StageError, StageLimits, StageSample, Trajectory
+from drivers.realtime import raise_priority
 from drivers.trigger import TriggerSchedule
 
 CALL_TIMEOUT = 10.0  # s, for calls that only talk to the driver (poll, actual, limits, ...)
@@ -62,6 +70,7 @@ def _serve(conn, stop_requests, edges, module: str, cls: str, args: tuple, kwarg
     for signum in (signal.SIGINT, signal.SIGHUP, signal.SIGQUIT):
         signal.signal(signum, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    priority = raise_priority()  # before the driver's threads start: they inherit it
     try:
         stage = getattr(importlib.import_module(module), cls)(*args, MonotonicClock(), **kwargs)
     except Exception as error:
@@ -100,6 +109,10 @@ def _serve(conn, stop_requests, edges, module: str, cls: str, args: tuple, kwarg
                 if method == "start" and schedule is not None:  # the rig's lead-in, set on its copy of the schedule
                     *call_args, schedule.lead_frames = call_args
                 result = getattr(stage, method)(*call_args)
+                if method == "connect":  # set up: the collector need not walk these objects again
+                    gc.freeze()
+                if method == "describe" and isinstance(result, dict):
+                    result = {**result, "process_priority": priority}
                 if method == "arm_trigger":  # the schedule stays here; its edges go over their own pipe
                     schedule = result
                     threading.Thread(target=_forward_edges, args=(result, edges), name="trigger edges",

@@ -58,6 +58,7 @@ from __future__ import annotations
 import atexit
 import importlib.metadata
 import math
+import socket
 import threading
 import time
 import weakref
@@ -67,6 +68,7 @@ import numpy as np
 
 from drivers.clock_offset import OffsetTracker
 from drivers.interfaces import Clock, LimitError, Stage, StageError, StageLimits, StageSample, Trajectory
+from drivers.realtime import CycleOverruns
 from drivers.spec import SpecError, SpecOptions
 from drivers.stage_support import StageSupport
 from drivers.trigger import TriggerSchedule
@@ -74,6 +76,7 @@ from drivers.ur.limits import check_trajectory
 from drivers.ur.output_stream import OutputStream
 from drivers.ur.preflight import preflight
 from drivers.ur.rotations import matrix_to_rotvec, rot_z, rotvec_to_matrix, wrap
+from drivers.ur import table
 from drivers.ur.trigger import OUTPUTS, OutputTrigger
 
 PROTECTIVE_STOP_BIT = 1 << 2
@@ -102,6 +105,10 @@ RECEIVE_VARIABLES = ["timestamp", "actual_TCP_pose", "actual_TCP_speed", "safety
                      "runtime_state", "robot_mode", "safety_mode"]
 
 _IDLE, _MOVE_REQUESTED, _MOVING, _RUNNING = "idle", "move requested", "moving", "running"
+# table mode: the rig_table program uploaded, playing, ending, then rtde_control uploaded again
+_LOADING, _PLAYING, _RELOADING = "loading the table program", "playing the table", "reloading the control script"
+MODES = ("table", "stream")
+LOAD_TIMEOUT = 3.0  # s for the controller to start the table program
 _OPEN: "weakref.WeakSet[URStage]" = weakref.WeakSet()
 
 
@@ -134,8 +141,13 @@ class URStage:
     def __init__(self, host: str, clock: Clock, *, frequency: float = 500.0, max_speed: float = 0.25,
                  max_accel: float = 1.0, max_yaw_rate: float = 1.0,
                  workspace: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
-                 base_pose: Sequence[float] | None = None, trigger_out: int = 0) -> None:
-        """trigger_out: the standard digital output (0..7) arm_trigger fires the camera with."""
+                 base_pose: Sequence[float] | None = None, trigger_out: int = 0, mode: str = "table") -> None:
+        """trigger_out: the standard digital output (0..7) arm_trigger fires the camera with; mode:
+        "table" plays trajectories on the controller's clock (drivers.ur.table), "stream" sends
+        speedl from the host every cycle."""
+        if mode not in MODES:
+            raise ValueError(f"URStage: mode must be one of {', '.join(MODES)}, got {mode!r}")
+        self.mode = mode
         if trigger_out not in OUTPUTS:
             raise ValueError(f"URStage: trigger_out must be a standard digital output 0..7, got {trigger_out!r}")
         self.trigger_out = trigger_out
@@ -195,12 +207,19 @@ class URStage:
         self._move_stopped = False
         self._last_data_host = 0.0
         self._last_send = 0.0
+        self._overruns = CycleOverruns(self.period)  # the driver thread's cycles, reset at each start()
+        self._io_lock = threading.Lock()  # the IO interface: the driver thread vs the trigger's stream thread
+        self._program: str | None = None  # table mode: the rig_table program of the next start()
+        self._loading_since = 0.0
+        self._table_state = 0
 
     @classmethod
     def from_spec(cls, target: str, options: dict[str, str], clock: Clock, **_) -> Stage:
-        """`ur:HOST[?frequency=500&trigger_out=0]` (frequency 125 for a CB3; trigger_out the standard
-        digital output arm_trigger fires), run in a child process (drivers.isolated): ur_rtde's
-        reconnect after a lost link can crash its process, and then only the child dies."""
+        """`ur:HOST[?frequency=500&trigger_out=0&mode=table]` (frequency 125 for a CB3; trigger_out the
+        standard digital output arm_trigger fires; mode table: the trajectory plays on the
+        controller's clock, stream: the host sends speedl every cycle), run in a child process
+        (drivers.isolated): ur_rtde's reconnect after a lost link can crash its process, and then
+        only the child dies."""
         from drivers.isolated import IsolatedStage
 
         if not target:
@@ -208,11 +227,12 @@ class URStage:
         read = SpecOptions(options, f"ur:{target}")
         frequency = read.positive("frequency", 500.0)
         trigger_out = read.integer("trigger_out", 0)
+        mode = read.choice("mode", MODES)
         read.done()
         if trigger_out not in OUTPUTS:
             raise SpecError(f"ur:{target}: trigger_out={trigger_out} is not a standard digital output (0..7)")
         return IsolatedStage(f"ur:{target}", clock, cls.__module__, cls.__name__, target, frequency=frequency,
-                             trigger_out=trigger_out)
+                             trigger_out=trigger_out, mode=mode)
 
     # -- connection ----------------------------------------------------------------------------
     def connect(self) -> None:
@@ -227,7 +247,8 @@ class URStage:
         except ImportError as exc:
             raise StageError(f"{self.name}: ur_rtde is not installed ({exc})") from None
         try:
-            self._receive = rtde_receive.RTDEReceiveInterface(self.host, self.frequency, RECEIVE_VARIABLES)
+            variables = RECEIVE_VARIABLES + (table.RECEIVE_REGISTERS if self.mode == "table" else [])
+            self._receive = rtde_receive.RTDEReceiveInterface(self.host, self.frequency, variables)
         except Exception as exc:
             self._receive = None
             raise StageError(f"{self.name}: RTDE receive interface failed: {exc}") from None
@@ -242,7 +263,7 @@ class URStage:
         if not self._control.setWatchdog(WATCHDOG_FREQUENCY):
             self._release()
             raise StageError(f"{self.name}: controller refused setWatchdog (control script not running?)")
-        if self._trigger is not None:
+        if self._trigger is not None or self.mode == "table":
             self._connect_io()
         self._last_send = time.monotonic()
         self._quit, self._stop_requested = False, False
@@ -257,16 +278,21 @@ class URStage:
         _OPEN.add(self)
 
     def _connect_io(self) -> None:
-        """The RTDE input connection the trigger output is set through; the output starts low."""
-        try:
-            import rtde_io
+        """The RTDE input connection the table's registers and the trigger output are set through;
+        the output starts low (and the output stream starts with a trigger only)."""
+        if self._io is None:
+            try:
+                import rtde_io
 
-            self._io = rtde_io.RTDEIOInterface(self.host)
-        except Exception as exc:
-            self._io = None
-            self._release()
-            raise StageError(f"{self.name}: RTDE IO interface (trigger output) failed: {exc}") from None
-        self._io.setStandardDigitalOut(self.trigger_out, False)
+                self._io = rtde_io.RTDEIOInterface(self.host)
+            except Exception as exc:
+                self._io = None
+                self._release()
+                raise StageError(f"{self.name}: RTDE IO interface failed: {exc}") from None
+        if self._trigger is None or self._outputs is not None:
+            return
+        with self._io_lock:
+            self._io.setStandardDigitalOut(self.trigger_out, False)
         self._output_offset = OffsetTracker(OFFSET_WINDOW)
         try:
             self._outputs = OutputStream(self.host, self.frequency, self._on_outputs, now=self.clock.now)
@@ -286,7 +312,8 @@ class URStage:
             level = self._pulses.command(self.clock.now())
             if level is not None:
                 try:
-                    self._io.setStandardDigitalOut(self.trigger_out, level)
+                    with self._io_lock:
+                        self._io.setStandardDigitalOut(self.trigger_out, level)
                 except Exception as exc:  # the link is gone: the driver thread reports it
                     self._trigger_failure = f"setting digital output {self.trigger_out} failed: {exc}"
 
@@ -296,7 +323,7 @@ class URStage:
         reports it."""
         self._trigger = TriggerSchedule(fps)
         self._pulses = OutputTrigger(self.trigger_out, self.period, fps)
-        if self._control is not None and self._io is None:
+        if self._control is not None and self._outputs is None:
             self._connect_io()
         return self._trigger
 
@@ -342,6 +369,7 @@ class URStage:
                 if io is not None and link_ok:
                     io.setStandardDigitalOut(self.trigger_out, False)
                 if control is not None and link_ok:
+                    self._stop_table()
                     control.speedStop(STOP_DECELERATION)
                     control.stopScript()
             finally:
@@ -435,6 +463,7 @@ class URStage:
                 raise LimitError(f"{self.name}: move_to {name} = {value:.4f} m is outside the workspace [{a}, {b}] m")
         self._require_connected()
         self._after_pending_stop()
+        self._wait_idle()
         position = self._origin + [x, y, z]
         rotation = matrix_to_rotvec(rot_z(yaw) @ self._reference)
         done = threading.Event()
@@ -471,11 +500,19 @@ class URStage:
             raise StageError(f"{self.name}: arm is {error * 1e3:.2f} mm / {yaw_error * 1e3:.1f} mrad from the "
                              f"trajectory's start {positions[0].tolist()}; move_to it first")
         self._after_pending_stop()
+        self._wait_idle()
+        program = self._table_program(trajectory) if self.mode == "table" else None
         with self._lock:
             if self._mode != _IDLE:
                 raise StageError(f"{self.name}: cannot start a trajectory while {self._mode}")
             self._plan = (positions, velocities, float(t[1]), float(t0), duration)
-            self._mode = _RUNNING
+            self._overruns.reset()
+            if program is None:
+                self._mode = _RUNNING
+            else:
+                self._program, self._table_state = program, 0
+                self._loading_since = time.monotonic()
+                self._mode = _LOADING
         if self._trigger is not None:
             with self._trigger_lock:
                 # the schedule's lead-in: lead_frames edges before t0, frames at rest as an untriggered run has
@@ -483,6 +520,24 @@ class URStage:
                 self._trigger.begin_observed(self._pulses.period)
                 self._stop_at = math.inf
                 self._trigger_on = True
+
+    def _table_program(self, trajectory: Trajectory) -> str:
+        """The rig_table program of this trajectory, its registers reset to "not started"."""
+        rows = table.sample_table(trajectory, self._origin)
+        with self._io_lock:
+            self._io.setInputIntRegister(table.START_REGISTER, 0)
+            self._io.setInputIntRegister(table.HORIZON_REGISTER, 0)
+        return table.program_text(
+            rows, matrix_to_rotvec(self._reference), period=self.period, gain=POSITION_GAIN,
+            correction=CORRECTION_LIMIT, yaw_correction=YAW_CORRECTION_LIMIT, accel=self.max_accel,
+            max_speed=self.max_speed, max_yaw_rate=self.max_yaw_rate, stop_decel=STOP_DECELERATION,
+            follow_limit=TRACKING_LIMIT, yaw_follow_limit=YAW_TRACKING_LIMIT)
+
+    def _wait_idle(self) -> None:
+        """A table that just ended hands the controller back to rtde_control first (reloading)."""
+        deadline = time.monotonic() + 10 * STUCK_THREAD
+        while self._mode in (_PLAYING, _RELOADING) and self._support.fault is None and time.monotonic() < deadline:
+            time.sleep(self.period)
 
     def poll(self) -> list[StageSample]:
         self._support.require(self._control, fault=False)
@@ -518,6 +573,9 @@ class URStage:
             "base_pose": self.base_pose, "origin": self._origin.tolist(),
             "reference_rotation": matrix_to_rotvec(self._reference),
             "position_gain": POSITION_GAIN, "clock_offset": self._offset.offset if self._offset.known else None,
+            "mode": self.mode, "table_step": table.TABLE_STEP if self.mode == "table" else None,
+            "table_lease": table.LEASE if self.mode == "table" else None,
+            "overruns": self._overruns.as_dict(),
             "trigger": ({**self._pulses.describe(), **self._trigger.describe()} if self._trigger is not None
                         else None),
         }
@@ -541,6 +599,7 @@ class URStage:
 
             def send_stop() -> None:
                 try:
+                    self._stop_table()
                     control.speedStop(STOP_DECELERATION)
                 finally:
                     stopped.set()
@@ -548,10 +607,20 @@ class URStage:
             threading.Thread(target=send_stop, name=f"{self.name} fault stop", daemon=True).start()
             stopped.wait(timeout=1.0)
 
+    def _stop_table(self) -> None:
+        """Tell a table program to stop the arm (a horizon below zero); harmless when none runs."""
+        if self.mode == "table" and self._io is not None:
+            with self._io_lock:
+                self._io.setInputIntRegister(table.HORIZON_REGISTER, -1)
+
     def _run(self) -> None:
         control = self._control
+        last = time.monotonic()
         while not self._quit:
             cycle = control.initPeriod()
+            now = time.monotonic()
+            self._overruns.add(now - last)
+            last = now
             try:
                 self._cycle(control)
             except StageError as exc:
@@ -585,6 +654,10 @@ class URStage:
         if bits & PROTECTIVE_STOP_BIT:
             raise StageError(f"{self.name}: protective stop (safety_status_bits {bits:#x}); "
                              f"clear it on the pendant before moving again")
+        mode = self._mode
+        if mode in (_LOADING, _PLAYING, _RELOADING):
+            self._table_cycle(control, mode)
+            return
         runtime_state = receive.getRuntimeState()
         if runtime_state != RUNTIME_PLAYING:
             raise StageError(f"{self.name}: the control script is not running on the controller "
@@ -682,6 +755,111 @@ class URStage:
         if done is not None:
             done.set()
 
+    def _following_error(self, tau: float) -> tuple[float, float, float, float, float]:
+        """The newest sample's error against the trajectory at its own time (ex, ey, ez, eyaw, |e|);
+        a StageError beyond the tracking limits, naming the cycles the host missed if it did."""
+        positions, _, step, t0, duration = self._plan
+        sample = self._last
+        ref = _interpolate(positions, step, min(max(sample.t - t0, 0.0), duration))
+        ex, ey, ez = ref[0] - sample.pose[0], ref[1] - sample.pose[1], ref[2] - sample.pose[2]
+        eyaw = ref[3] - sample.pose[3]
+        error = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if error > TRACKING_LIMIT or abs(eyaw) > YAW_TRACKING_LIMIT:
+            starved = self._overruns.line()
+            raise StageError(f"{self.name}: arm is {error * 1e3:.2f} mm / {abs(eyaw) * 1e3:.1f} mrad behind the "
+                             f"trajectory at t = {tau:.3f} s (limits {TRACKING_LIMIT * 1e3:g} mm / "
+                             f"{YAW_TRACKING_LIMIT * 1e3:g} mrad)" + (f"; {starved}" if starved else ""))
+        return ex, ey, ez, eyaw, error
+
+    # -- table mode (drivers.ur.table) ---------------------------------------------------------
+    def _table_cycle(self, control, mode: str) -> None:
+        """One driver cycle while rig_table has the controller: load it, renew its lease, take it back."""
+        receive = self._receive
+        state = receive.getOutputIntRegister(table.STATE_REGISTER)
+        counter = receive.getOutputIntRegister(table.COUNTER_REGISTER)
+        running = receive.getRuntimeState() == RUNTIME_PLAYING
+        stop, self._stop_requested = self._stop_requested, False
+        if stop and self._trigger_on:
+            self._end_trigger(self._stop_at)
+        if mode == _LOADING:
+            if stop and self._program is not None:  # not sent yet: rtde_control still has the controller
+                self._program = None
+                self._enter(_IDLE)
+            elif stop:
+                self._stop_table()  # the program ends as soon as it runs
+                self._enter(_RELOADING)
+            elif self._program is not None:
+                program, self._program = self._program, None
+                self._table_state = counter  # a program of ours counts up from here: a stale one does not
+                self._send_program(program)
+            elif running and state == table.WAITING and counter > self._table_state:
+                t0 = self._plan[3]
+                start = counter + max(2, math.ceil((t0 - self._last.t) / self.period))
+                with self._io_lock:
+                    self._io.setInputIntRegister(table.HORIZON_REGISTER, start + self._lease_cycles())
+                    self._io.setInputIntRegister(table.START_REGISTER, start)
+                self._enter(_PLAYING)
+            elif time.monotonic() - self._loading_since > LOAD_TIMEOUT:
+                raise StageError(f"{self.name}: the controller did not start the {table.PROGRAM} program within "
+                                 f"{LOAD_TIMEOUT:g} s (runtime_state {receive.getRuntimeState()}, "
+                                 f"program state {table.STATE_NAMES.get(state, state)})")
+        elif mode == _PLAYING:
+            if stop:
+                self._stop_table()  # the program stops the arm at STOP_DECELERATION in its next cycle
+                self._enter(_RELOADING)
+            elif state in table.FINISHED or not running:
+                self._table_ended(state, running)
+            else:
+                tau = self.clock.now() - self._plan[3]
+                if tau >= 0:
+                    self._following_error(tau)
+                with self._io_lock:
+                    self._io.setInputIntRegister(table.HORIZON_REGISTER, counter + self._lease_cycles())
+        elif running:  # _RELOADING: the table program still stops the arm
+            if time.monotonic() - self._loading_since > LOAD_TIMEOUT + 10.0:
+                raise StageError(f"{self.name}: the table program did not end after it was told to stop")
+        else:  # the table program ended: rtde_control back for moves and the watchdog
+            self._heartbeat = time.monotonic()
+            if not control.reuploadScript() or not control.setWatchdog(WATCHDOG_FREQUENCY):
+                raise StageError(f"{self.name}: the control script did not start again after the table program")
+            self._last_send = time.monotonic()
+            self._enter(_IDLE)
+
+    def _lease_cycles(self) -> int:
+        return int(round(table.LEASE / self.period))
+
+    def _enter(self, mode: str) -> None:
+        with self._lock:
+            self._mode = mode
+            self._loading_since = time.monotonic()
+            if mode == _IDLE:
+                self._plan = None
+
+    def _table_ended(self, state: int, running: bool) -> None:
+        """The program finished on its own: the end of the table, or a stop it made (named)."""
+        if state == table.DONE:
+            self._enter(_RELOADING)
+            return
+        starved = self._overruns.line()
+        if state == table.STARVED:
+            raise StageError(f"{self.name}: the controller stopped the arm: the host did not renew the table's "
+                             f"{table.LEASE:g} s lease" + (f" ({starved})" if starved else ""))
+        if state == table.BEHIND:
+            raise StageError(f"{self.name}: the controller stopped the arm: it fell more than "
+                             f"{TRACKING_LIMIT * 1e3:g} mm / {YAW_TRACKING_LIMIT * 1e3:g} mrad behind the table")
+        raise StageError(f"{self.name}: the table program ended on the controller while playing "
+                         f"(state {table.STATE_NAMES.get(state, state)}, "
+                         f"{'running' if running else 'stopped on the pendant or by another program'})")
+
+    def _send_program(self, program: str) -> None:
+        """The program to the controller's script port (it replaces rtde_control until it ends)."""
+        try:
+            with socket.create_connection((self.host, table.SCRIPT_PORT), timeout=2.0) as sock:
+                sock.sendall(program.encode())
+        except OSError as exc:
+            raise StageError(f"{self.name}: could not send the table program to port {table.SCRIPT_PORT}: "
+                             f"{exc}") from None
+
     def _follow(self, control) -> None:
         positions, velocities, step, t0, duration = self._plan
         now = self.clock.now()
@@ -693,15 +871,7 @@ class URStage:
                 self._mode, self._plan = _IDLE, None
             control.speedStop(self.max_accel)
             return
-        sample = self._last
-        ref = _interpolate(positions, step, min(max(sample.t - t0, 0.0), duration))
-        ex, ey, ez = ref[0] - sample.pose[0], ref[1] - sample.pose[1], ref[2] - sample.pose[2]
-        eyaw = ref[3] - sample.pose[3]
-        error = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if error > TRACKING_LIMIT or abs(eyaw) > YAW_TRACKING_LIMIT:
-            raise StageError(f"{self.name}: arm is {error * 1e3:.2f} mm / {abs(eyaw) * 1e3:.1f} mrad behind the "
-                             f"trajectory at t = {tau:.3f} s (limits {TRACKING_LIMIT * 1e3:g} mm / "
-                             f"{YAW_TRACKING_LIMIT * 1e3:g} mrad)")
+        ex, ey, ez, eyaw, error = self._following_error(tau)
         scale = min(1.0, CORRECTION_LIMIT / (POSITION_GAIN * error)) if error > 0 else 1.0
         ff = _interpolate(velocities, step, tau)
         vx = ff[0] + POSITION_GAIN * ex * scale

@@ -35,7 +35,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from simulators.ur_sim import dashboard, kinematics
+from simulators.ur_sim import dashboard, kinematics, table_player
 from simulators.ur_sim.robot import Arm, Idle
 from simulators.ur_sim.rtde import OUTPUT_TYPES, RtdeConnection
 from simulators.ur_sim.script import ControlScript, Registers
@@ -51,6 +51,7 @@ _PROGRAM_START = re.compile(r"(def|sec)\s+(\w+)\s*\(\s*\)\s*:")
 MAX_CONNECTIONS = 64  # clients on all three ports together; more are closed as they arrive
 ACCEPT_BACKOFF = 0.2  # s without accepting after the process ran out of file descriptors
 WARN_EVERY = 10.0  # s: the same problem is logged at most this often
+LAG_WARN = 0.02  # s behind real time that the simulator's log says
 MAX_SCRIPT_LINE = 1 << 16  # characters in one line sent to port 30003
 MAX_PROGRAM = 1 << 22  # characters in one program (ur_rtde's rtde_control is far smaller)
 
@@ -152,6 +153,7 @@ class Controller:
         self._getters: dict[str, Callable[[], object]] = {}
         self._warned: dict[str, float] = {}
         self.stopping = threading.Event()
+        self.lag = Lag(self.dt)
 
     def log(self, msg: str) -> None:
         self._log(msg)
@@ -184,12 +186,21 @@ class Controller:
             if self.script is not None:
                 self.end_program(f"replaced by program {name!r}")
             self.program_name = name
-            if name != "rtde_control":
-                self.log(f"program {name!r} received; only ur_rtde's rtde_control is simulated, not run")
+            if name not in ("rtde_control", table_player.NAME):
+                self.log(f"program {name!r} received; only ur_rtde's rtde_control and rig's "
+                         f"{table_player.NAME} are simulated, not run")
                 return
             if self.robot_mode != self.RUNNING or self.safety_stopped():
                 self.log(f"program {name!r} not started: robot is {self.robot_mode_name()}, "
                          f"safety {self.safety_mode_name()}")
+                return
+            if name == table_player.NAME:
+                try:
+                    self.script = table_player.TablePlayer(self.arm, self.regs, text, self.log)
+                except ValueError as exc:
+                    self.log(f"program {name!r} not started: {exc}")
+                    return
+                self.runtime_state = self.PLAYING
                 return
             int_offset = _OFFSET_INT.search(text)
             float_offset = _OFFSET_FLOAT.search(text)
@@ -453,7 +464,7 @@ class Controller:
             self._inject_faults()
             if self.script is not None and self.runtime_state == self.PLAYING:
                 if not self.script.cycle():
-                    self.end_program("stopScript")
+                    self.end_program("stopScript" if isinstance(self.script, ControlScript) else "its end")
                 elif self.script.watchdog is not None:
                     register, frequency = self.script.watchdog
                     silent = self.timestamp - self.in_int_written[register]
@@ -487,10 +498,15 @@ class Controller:
                     self.on_output_edge(output, self.timestamp, now)
 
     def run(self) -> None:
-        """The cycle on an absolute schedule until `stopping` is set."""
+        """The cycle on an absolute schedule until `stopping` is set; its lag behind real time is
+        counted (`lag`) and said, so a test can tell a starved simulator from a rig defect."""
         next_t = time.monotonic()
         while not self.stopping.is_set():
             behind = time.monotonic() - next_t
+            self.lag.add(behind)
+            if behind > LAG_WARN:
+                self.warn("lag", f"the simulator runs {behind * 1e3:.0f} ms behind real time (the host "
+                                 f"starves it of CPU; {self.lag.line()})")
             if behind > 1.0:  # stalled (e.g. SIGSTOP): resume from now, the controller clock paused
                 next_t = time.monotonic()
             self.tick(next_t)
@@ -606,6 +622,26 @@ class Controller:
             sock.close()
 
 
+class Lag:
+    """How far the cycle ran behind its schedule: cycles late by more than one period, the longest lag."""
+
+    def __init__(self, period: float) -> None:
+        self.period = period
+        self.cycles = 0
+        self.late = 0
+        self.longest = 0.0
+
+    def add(self, behind: float) -> None:
+        self.cycles += 1
+        if behind > self.period:
+            self.late += 1
+            self.longest = max(self.longest, behind)
+
+    def line(self) -> str:
+        return (f"{self.late} of {self.cycles} cycles ran over {self.period * 1e3:g} ms late, "
+                f"longest {self.longest * 1e3:.0f} ms")
+
+
 class _Snapshot(dict):
     """RTDE output values of one controller cycle, each read from its getter on first use."""
 
@@ -677,6 +713,7 @@ def main(argv: list[str] | None = None) -> int:
         ctl.run()
     finally:
         ctl.close()
+        ctl.log(f"lag behind real time: {ctl.lag.line()}")
         if edges is not None:
             edges.close()
         for sig, handler in previous.items():

@@ -1,0 +1,64 @@
+"""A real-time driver loop on a shared PC: asking for priority, and counting the cycles it missed.
+
+A loop that runs late on a busy host was not running: other programs had the CPU. `CycleOverruns`
+counts, from the loop's own cycle starts, how many cycles it missed and the longest gap, so an
+abort message or a log can say "the host missed 37 of 2 ms cycles, longest 180 ms" instead of
+leaving the user to guess. `raise_priority()` asks for SCHED_FIFO for the calling thread, else a
+better nice value, else nothing, and says which it got (for the log's `hardware` record).
+"""
+from __future__ import annotations
+
+import os
+import threading
+
+RT_PRIORITY = 20  # SCHED_FIFO priority: above every normal program, below the kernel's own threads
+NICE_STEP = -10  # asked for when real-time scheduling is not permitted
+LATE_FACTOR = 1.5  # a gap over this many periods between cycle starts is a missed cycle
+
+
+def raise_priority() -> str:
+    """Raise the calling thread's scheduling where permitted; returns what it got."""
+    thread = threading.get_native_id()  # on Linux a thread id names that thread alone
+    try:
+        os.sched_setscheduler(thread, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
+        return f"SCHED_FIFO {RT_PRIORITY}"
+    except (AttributeError, OSError):
+        pass
+    try:
+        before = os.getpriority(os.PRIO_PROCESS, thread)
+        os.setpriority(os.PRIO_PROCESS, thread, before + NICE_STEP)
+        return f"nice {os.getpriority(os.PRIO_PROCESS, thread)}"
+    except (AttributeError, OSError):
+        return "normal (neither real-time scheduling nor a raised priority is permitted)"
+
+
+class CycleOverruns:
+    """Cycles of a periodic loop that started late: `add(gap)` with each gap between cycle starts."""
+
+    def __init__(self, period: float) -> None:
+        self.period = float(period)
+        self.reset()
+
+    def reset(self) -> None:
+        self.cycles = 0
+        self.missed = 0  # whole periods that passed without a cycle
+        self.late = 0  # gaps over LATE_FACTOR periods
+        self.longest = 0.0
+
+    def add(self, gap: float) -> None:
+        self.cycles += 1
+        if gap > LATE_FACTOR * self.period:
+            self.late += 1
+            self.missed += int(gap / self.period + 0.5) - 1
+            self.longest = max(self.longest, gap)
+
+    def as_dict(self) -> dict:
+        return {"period_s": self.period, "cycles": self.cycles, "missed": self.missed, "late": self.late,
+                "longest_gap_s": self.longest}
+
+    def line(self) -> str:
+        """One sentence for a message; empty when no cycle was late."""
+        if not self.late:
+            return ""
+        return (f"the host missed {self.missed} of {self.cycles + self.missed} {self.period * 1e3:g} ms cycles, "
+                f"longest gap {self.longest * 1e3:.0f} ms: other programs were using the CPU")
