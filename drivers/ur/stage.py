@@ -7,8 +7,11 @@ when base_pose is None), so the tool keeps pointing the way it did (e.g. down) w
 TCP rotates about itself, so yaw plus translation is true rigid planar motion of a plate held at
 the TCP.
 
-Following a trajectory. A driver thread runs at the controller rate (initPeriod/waitPeriod) and
-streams speedL each cycle with
+Following a trajectory (mode=table, the default): the trajectory goes to the controller as a
+program that plays it on the controller's own clock while the host renews a lease
+(drivers.ur.table), so a busy host cannot move the arm off its profile. mode=stream: a driver
+thread runs at the controller rate (sleeping to an absolute schedule, see _run) and streams
+speedL each cycle with
 
     v = v_traj(t_now) + clamp(K * (p_traj(t_sample) - p_actual(t_sample)))
 
@@ -212,6 +215,7 @@ class URStage:
         self._program: str | None = None  # table mode: the rig_table program of the next start()
         self._loading_since = 0.0
         self._table_state = 0
+        self._reloaded = False  # _RELOADING: rtde_control sent again
 
     @classmethod
     def from_spec(cls, target: str, options: dict[str, str], clock: Clock, **_) -> Stage:
@@ -464,6 +468,7 @@ class URStage:
         self._require_connected()
         self._after_pending_stop()
         self._wait_idle()
+        self._require_connected()
         position = self._origin + [x, y, z]
         rotation = matrix_to_rotvec(rot_z(yaw) @ self._reference)
         done = threading.Event()
@@ -501,6 +506,7 @@ class URStage:
                              f"trajectory's start {positions[0].tolist()}; move_to it first")
         self._after_pending_stop()
         self._wait_idle()
+        self._require_connected()
         program = self._table_program(trajectory) if self.mode == "table" else None
         with self._lock:
             if self._mode != _IDLE:
@@ -614,10 +620,14 @@ class URStage:
                 self._io.setInputIntRegister(table.HORIZON_REGISTER, -1)
 
     def _run(self) -> None:
+        """The driver cycle on an absolute schedule of controller periods. It sleeps (time.sleep)
+        rather than ur_rtde's waitPeriod, which spins the CPU for the rest of each cycle: a spinning
+        thread at raised priority would take a core from everything else, the controller's
+        simulator included. A late cycle is counted (drivers.realtime) and the schedule moves on
+        from now: missed cycles are not run back to back."""
         control = self._control
-        last = time.monotonic()
+        last = due = time.monotonic()
         while not self._quit:
-            cycle = control.initPeriod()
             now = time.monotonic()
             self._overruns.add(now - last)
             last = now
@@ -633,7 +643,10 @@ class URStage:
                     self._fail(StageError(f"{self.name}: lost the RTDE connection to the controller ({exc})"))
                 return
             self._heartbeat = time.monotonic()
-            control.waitPeriod(cycle)
+            due = max(due + self.period, time.monotonic() - self.period)
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
 
     def _cycle(self, control) -> None:
         receive = self._receive
@@ -815,15 +828,17 @@ class URStage:
                     self._following_error(tau)
                 with self._io_lock:
                     self._io.setInputIntRegister(table.HORIZON_REGISTER, counter + self._lease_cycles())
-        elif running:  # _RELOADING: the table program still stops the arm
-            if time.monotonic() - self._loading_since > LOAD_TIMEOUT + 10.0:
+        elif not self._reloaded and (running or control.isProgramRunning()):  # _RELOADING: the table
+            if time.monotonic() - self._loading_since > LOAD_TIMEOUT + 10.0:  # program still stops the arm
                 raise StageError(f"{self.name}: the table program did not end after it was told to stop")
-        else:  # the table program ended: rtde_control back for moves and the watchdog
+        else:  # it ended (as ur_rtde's control interface sees it too): rtde_control back for moves and the watchdog
             self._heartbeat = time.monotonic()
-            if not control.reuploadScript() or not control.setWatchdog(WATCHDOG_FREQUENCY):
+            self._reloaded = self._reloaded or control.reuploadScript()
+            if self._reloaded and control.isProgramRunning() and control.setWatchdog(WATCHDOG_FREQUENCY):
+                self._last_send = time.monotonic()
+                self._enter(_IDLE)
+            elif time.monotonic() - self._loading_since > LOAD_TIMEOUT:
                 raise StageError(f"{self.name}: the control script did not start again after the table program")
-            self._last_send = time.monotonic()
-            self._enter(_IDLE)
 
     def _lease_cycles(self) -> int:
         return int(round(table.LEASE / self.period))
@@ -832,6 +847,7 @@ class URStage:
         with self._lock:
             self._mode = mode
             self._loading_since = time.monotonic()
+            self._reloaded = False
             if mode == _IDLE:
                 self._plan = None
 

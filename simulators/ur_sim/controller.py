@@ -25,6 +25,7 @@ import argparse
 import codecs
 import errno
 import math
+import os
 import re
 import signal
 import socket
@@ -52,6 +53,7 @@ MAX_CONNECTIONS = 64  # clients on all three ports together; more are closed as 
 ACCEPT_BACKOFF = 0.2  # s without accepting after the process ran out of file descriptors
 WARN_EVERY = 10.0  # s: the same problem is logged at most this often
 LAG_WARN = 0.02  # s behind real time that the simulator's log says
+CYCLE_PRIORITY = 30  # SCHED_FIFO priority of the cycle, above the host driver's (drivers.realtime)
 MAX_SCRIPT_LINE = 1 << 16  # characters in one line sent to port 30003
 MAX_PROGRAM = 1 << 22  # characters in one program (ur_rtde's rtde_control is far smaller)
 
@@ -182,6 +184,12 @@ class Controller:
 
     # -- programs ------------------------------------------------------------------------------
     def start_program(self, name: str, text: str) -> None:
+        parsed: table_player.Program | str | None = None
+        if name == table_player.NAME:  # parsed before the lock: the cycle runs on meanwhile
+            try:
+                parsed = table_player.Program(text)
+            except ValueError as exc:
+                parsed = str(exc)
         with self.lock:
             if self.script is not None:
                 self.end_program(f"replaced by program {name!r}")
@@ -194,12 +202,12 @@ class Controller:
                 self.log(f"program {name!r} not started: robot is {self.robot_mode_name()}, "
                          f"safety {self.safety_mode_name()}")
                 return
-            if name == table_player.NAME:
-                try:
-                    self.script = table_player.TablePlayer(self.arm, self.regs, text, self.log)
-                except ValueError as exc:
-                    self.log(f"program {name!r} not started: {exc}")
-                    return
+            if isinstance(parsed, str):
+                self.log(f"program {name!r} not started: {parsed}")
+                self.runtime_state = self.STOPPED
+                return
+            if parsed is not None:
+                self.script = table_player.TablePlayer(self.arm, self.regs, parsed, self.log)
                 self.runtime_state = self.PLAYING
                 return
             int_offset = _OFFSET_INT.search(text)
@@ -503,7 +511,7 @@ class Controller:
         next_t = time.monotonic()
         while not self.stopping.is_set():
             behind = time.monotonic() - next_t
-            self.lag.add(behind)
+            self.lag.add(behind, self.timestamp)
             if behind > LAG_WARN:
                 self.warn("lag", f"the simulator runs {behind * 1e3:.0f} ms behind real time (the host "
                                  f"starves it of CPU; {self.lag.line()})")
@@ -630,16 +638,18 @@ class Lag:
         self.cycles = 0
         self.late = 0
         self.longest = 0.0
+        self.longest_at = 0.0  # controller time of the longest lag
 
-    def add(self, behind: float) -> None:
+    def add(self, behind: float, timestamp: float) -> None:
         self.cycles += 1
         if behind > self.period:
             self.late += 1
-            self.longest = max(self.longest, behind)
+            if behind > self.longest:
+                self.longest, self.longest_at = behind, timestamp
 
     def line(self) -> str:
         return (f"{self.late} of {self.cycles} cycles ran over {self.period * 1e3:g} ms late, "
-                f"longest {self.longest * 1e3:.0f} ms")
+                f"longest {self.longest * 1e3:.0f} ms at controller time {self.longest_at:.3f} s")
 
 
 class _Snapshot(dict):
@@ -652,6 +662,23 @@ class _Snapshot(dict):
     def __missing__(self, name: str) -> object:
         value = self[name] = self._getters[name]()
         return value
+
+
+def realtime_cycle() -> str:
+    """A controller's cycle runs on a real-time OS: ask for SCHED_FIFO, else a better nice value,
+    for the calling thread and the threads it starts (all of them: a connection thread holding
+    the GIL while descheduled would hold the cycle back too)."""
+    me = threading.get_native_id()
+    try:
+        os.sched_setscheduler(me, os.SCHED_FIFO, os.sched_param(CYCLE_PRIORITY))
+        return f"SCHED_FIFO {CYCLE_PRIORITY}"
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, me, os.getpriority(os.PRIO_PROCESS, me) - 10)
+    except (AttributeError, OSError):
+        return "normal (real-time scheduling not permitted)"
+    return f"nice {os.getpriority(os.PRIO_PROCESS, me)}"
 
 
 def _loopback(host: str) -> str:
@@ -692,6 +719,7 @@ def main(argv: list[str] | None = None) -> int:
                              "(for tests and tools)")
     args = parser.parse_args(argv)
 
+    scheduling = realtime_cycle()  # before any thread starts: every one inherits it
     ctl = Controller(args.host, remote_control=not args.no_remote_control,
                      protective_stop_after=args.protective_stop_after,
                      emergency_stop_after=args.emergency_stop_after)
@@ -708,6 +736,7 @@ def main(argv: list[str] | None = None) -> int:
         ctl.stopping.set()
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    ctl.log(f"scheduling: {scheduling}")
     print(f"ur: {args.host}", flush=True)
     try:
         ctl.run()

@@ -41,12 +41,11 @@ def _rot_z(angle: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-class TablePlayer:
-    """One running rig_table program; `cycle()` is one pass of its loop, False once it ended."""
+class Program:
+    """The constants, reference orientation and table of one rig_table program text (ValueError if
+    it is not one)."""
 
-    watchdog = None  # the program keeps its own lease instead of the RTDE watchdog
-
-    def __init__(self, arm: Arm, regs: Registers, text: str, log: Callable[[str], None]) -> None:
+    def __init__(self, text: str) -> None:
         constants = {name: float(value) for name, value in _CONSTANT.findall(text)}
         missing = [name for name in _NEEDED if name not in constants]
         reference = _REFERENCE.search(text)
@@ -59,6 +58,15 @@ class TablePlayer:
         self.c = constants
         self.table = np.array(rows)
         self.reference = kin.rotvec_to_matrix(np.array([float(v) for v in reference.group(1).split(",")[3:6]]))
+
+
+class TablePlayer:
+    """One running rig_table program; `cycle()` is one pass of its loop, False once it ended."""
+
+    watchdog = None  # the program keeps its own lease instead of the RTDE watchdog
+
+    def __init__(self, arm: Arm, regs: Registers, program: Program, log: Callable[[str], None]) -> None:
+        self.c, self.table, self.reference = program.c, program.table, program.reference
         self.arm = arm
         self.regs = regs
         self.log = log
