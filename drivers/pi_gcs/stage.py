@@ -31,6 +31,7 @@ import serial
 from drivers.interfaces import Clock, LimitError, StageError, StageLimits, StageSample, Trajectory
 from drivers.pi_gcs.gcs import GCSClient, GCSError, GCSProtocolError, parse_gcs_array
 from drivers.pi_gcs.profile import check_trajectory, rate_divider, sample
+from drivers.realtime import CycleOverruns, raise_priority
 from drivers.pi_gcs.trigger import (TRIGGER_LINE, TRIGGER_TAIL, generator_trigger_command, time_trigger_command,
                                     time_trigger_cycles, trigger_points, tws_commands, wave_trigger_plan)
 from drivers.spec import SpecError, SpecOptions
@@ -88,6 +89,8 @@ class PIStage:
         self._trigger: TriggerSchedule | None = None
         self._trigger_period: float | None = None  # s, the frame period the controller keeps
         self._trigger_on = False
+        self._overruns = CycleOverruns(1.0 / self.rate_hz)  # the streaming thread's wake-ups, per run
+        self._priority = "not asked"  # the driver thread's scheduling (drivers.realtime), once it ran
 
     @classmethod
     def from_spec(cls, target: str, options: dict[str, str], clock: Clock, **_) -> "PIStage":
@@ -225,7 +228,7 @@ class PIStage:
             "travel_m": [list(lim.travel_min), list(lim.travel_max)] if lim else None,
             "max_velocity_m_s": list(lim.max_velocity) if lim else self._max_velocity_setting,
             "max_acceleration_m_s2": self._max_acceleration,
-            "last_wave": self._wave_plan,
+            "last_wave": self._wave_plan, "priority": self._priority, "overruns": self._overruns.as_dict(),
             "trigger": ({"line": TRIGGER_LINE, **self._trigger.describe()} if self._trigger is not None else None),
         }
 
@@ -311,6 +314,8 @@ class PIStage:
         self._thread.start()
 
     def _run(self, target, trajectory: Trajectory, t0: float) -> None:
+        if not self.clock.is_virtual:  # a virtual clock's sleep returns at once: no priority for a spin
+            self._priority = raise_priority()
         try:
             target(trajectory, t0)
         except StageError as exc:
@@ -338,10 +343,16 @@ class PIStage:
                 self._trigger_started(self.clock.now(), None)
                 client.check_error(f"TRO {TRIGGER_LINE} 1")
         k = 0
+        self._overruns = CycleOverruns(period)
+        woke = None
         while k <= last and not self._halt.is_set():
             self.clock.sleep_until(t0 + k * period)
             if self._halt.is_set():
                 break
+            now = self.clock.now()
+            if woke is not None:
+                self._overruns.add(now - woke)
+            woke = now
             # the profile at the moment of sending: a late wake-up costs no tracking error
             tau = max(k * period, self.clock.now() - t0) if k < last else trajectory.duration
             command = self._mov(sample(trajectory, np.array([tau]))[0])

@@ -806,8 +806,9 @@ class URStage:
                 self._table_state = counter  # a program of ours counts up from here: a stale one does not
                 self._send_program(program)
             elif running and state == table.WAITING and counter > self._table_state:
-                t0 = self._plan[3]
-                start = counter + max(2, math.ceil((t0 - self._last.t) / self.period))
+                counter, device_t = self._counter_at()
+                # the program's cycle at t0: its counter ticks with the controller's timestamp
+                start = counter + max(2, round((self._plan[3] - self._offset.offset - device_t) / self.period))
                 with self._io_lock:
                     self._io.setInputIntRegister(table.HORIZON_REGISTER, start + self._lease_cycles())
                     self._io.setInputIntRegister(table.START_REGISTER, start)
@@ -839,6 +840,15 @@ class URStage:
                 self._enter(_IDLE)
             elif time.monotonic() - self._loading_since > LOAD_TIMEOUT:
                 raise StageError(f"{self.name}: the control script did not start again after the table program")
+
+    def _counter_at(self) -> tuple[int, float]:
+        """The program's cycle counter and the controller timestamp of the same packet."""
+        receive = self._receive
+        while True:
+            device_t = receive.getTimestamp()
+            counter = receive.getOutputIntRegister(table.COUNTER_REGISTER)
+            if receive.getTimestamp() == device_t:
+                return counter, device_t
 
     def _lease_cycles(self) -> int:
         return int(round(table.LEASE / self.period))

@@ -413,11 +413,24 @@ class Runner:
         if self.recorder is None:
             return
         try:
-            self.recorder.metadata("outcome", outcomes.record(self.outcome, record.frames, record.dropped))
+            values = outcomes.record(self.outcome, record.frames, record.dropped)
+            values["stage_timing"] = self._stage_timing()
+            self.recorder.metadata("outcome", values)
         except Exception:  # a recorder that failed cannot take it; the log then reads as cut short
             return
         level = "info" if outcome.status == outcomes.COMPLETE else "error"
         self._event(level, f"outcome: {self.outcome.line()}")
+
+    def _stage_timing(self) -> dict | None:
+        """The stage driver's real-time loop as it ran (cycles it missed, the priority it got), where
+        the driver counts them; None when it does not or cannot say any more (its process died)."""
+        try:
+            described = self.stage.describe()
+        except Exception:  # noqa: BLE001 - a dead driver has no more to say; the outcome still gets written
+            return None
+        keys = ("mode", "overruns", "priority", "process_priority")
+        timing = {k: described[k] for k in keys if isinstance(described, dict) and k in described}
+        return timing or None
 
     def _event(self, level: str, message: str) -> None:
         if self.recorder is None:

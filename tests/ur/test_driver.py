@@ -112,8 +112,14 @@ def test_follows_a_translation_and_yaw_square(stage, clock):
     host_share = 0.2 * max(gaps.max(), 0.0)  # yaw_rate x the longest stall
     assert yaw_error.max() < YAW_FOLLOW_TOLERANCE + host_share
     end = trajectory.position(trajectory.duration)[0]
-    assert actual[-1][:3] == pytest.approx(end[:3], abs=2e-4)  # back at the start corner
-    assert actual[-1][3] == pytest.approx(end[3], abs=1e-3) and end[3] == pytest.approx(1.55)  # turned 1.55 rad
+    # the last row plays on the controller's cycle (mode=table): a simulator the host starved of CPU
+    # plays it late (it says so in its log), so the end is waited for, not assumed after 0.3 s
+    deadline = clock.now() + 2.0
+    while clock.now() < deadline and math.dist(stage.actual().pose[:3], end[:3]) > 2e-4:
+        time.sleep(0.02)
+    last = stage.actual().pose
+    assert last[:3] == pytest.approx(end[:3], abs=2e-4)  # back at the start corner
+    assert last[3] == pytest.approx(end[3], abs=1e-3) and end[3] == pytest.approx(1.55)  # turned 1.55 rad
 
 
 def here(stage) -> tuple[float, float, float, float]:
