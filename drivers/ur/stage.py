@@ -112,6 +112,7 @@ _IDLE, _MOVE_REQUESTED, _MOVING, _RUNNING = "idle", "move requested", "moving", 
 _LOADING, _PLAYING, _RELOADING = "loading the table program", "playing the table", "reloading the control script"
 MODES = ("table", "stream")
 LOAD_TIMEOUT = 3.0  # s for the controller to start the table program
+RENEW_CYCLES = 10  # the lease is renewed every this many cycles (20 ms at 500 Hz; it reaches 0.5 s ahead)
 _OPEN: "weakref.WeakSet[URStage]" = weakref.WeakSet()
 
 
@@ -216,6 +217,7 @@ class URStage:
         self._loading_since = 0.0
         self._table_state = 0
         self._reloaded = False  # _RELOADING: rtde_control sent again
+        self._horizon = 0  # the last lease written
 
     @classmethod
     def from_spec(cls, target: str, options: dict[str, str], clock: Clock, **_) -> Stage:
@@ -519,6 +521,11 @@ class URStage:
                 self._program, self._table_state = program, 0
                 self._loading_since = time.monotonic()
                 self._mode = _LOADING
+        if program is not None:  # the program is loaded before t0, or start() says why not
+            deadline = time.monotonic() + LOAD_TIMEOUT + 1.0
+            while self._mode == _LOADING and self._support.fault is None and time.monotonic() < deadline:
+                time.sleep(self.period)
+            self._support.raise_fault()
         if self._trigger is not None:
             with self._trigger_lock:
                 # the schedule's lead-in: lead_frames edges before t0, frames at rest as an untriggered run has
@@ -808,9 +815,14 @@ class URStage:
             elif running and state == table.WAITING and counter > self._table_state:
                 counter, device_t = self._counter_at()
                 # the program's cycle at t0: its counter ticks with the controller's timestamp
-                start = counter + max(2, round((self._plan[3] - self._offset.offset - device_t) / self.period))
+                ahead = round((self._plan[3] - self._offset.offset - device_t) / self.period)
+                if ahead < 2:
+                    raise StageError(f"{self.name}: the table program was ready {(2 - ahead) * self.period:.3f} s "
+                                     f"after the trajectory was due to start; start with a later t0")
+                start = counter + ahead
+                self._horizon = start + self._lease_cycles()
                 with self._io_lock:
-                    self._io.setInputIntRegister(table.HORIZON_REGISTER, start + self._lease_cycles())
+                    self._io.setInputIntRegister(table.HORIZON_REGISTER, self._horizon)
                     self._io.setInputIntRegister(table.START_REGISTER, start)
                 self._enter(_PLAYING)
             elif time.monotonic() - self._loading_since > LOAD_TIMEOUT:
@@ -827,8 +839,11 @@ class URStage:
                 tau = self.clock.now() - self._plan[3]
                 if tau >= 0:
                     self._following_error(tau)
-                with self._io_lock:
-                    self._io.setInputIntRegister(table.HORIZON_REGISTER, counter + self._lease_cycles())
+                horizon = counter + self._lease_cycles()
+                if horizon - self._horizon >= RENEW_CYCLES:  # a packet every RENEW_CYCLES, not every cycle
+                    with self._io_lock:
+                        self._io.setInputIntRegister(table.HORIZON_REGISTER, horizon)
+                    self._horizon = horizon
         elif not self._reloaded and (running or control.isProgramRunning()):  # _RELOADING: the table
             if time.monotonic() - self._loading_since > LOAD_TIMEOUT + 10.0:  # program still stops the arm
                 raise StageError(f"{self.name}: the table program did not end after it was told to stop")

@@ -56,7 +56,9 @@ def test_samples_are_on_the_host_clock_at_the_controller_rate(stage, clock):
     samples = stage.poll()
     t = np.array([s.t for s in samples])
     device = np.array([s.device_t for s in samples])
-    assert len(samples) > 0.3 * 500 * 0.5  # a loaded host skips some (RTDE keeps only the newest packet)
+    # a loaded host skips some (RTDE keeps only the newest packet); the count is judged against the
+    # controller cycles the samples span, so a simulator starved of CPU (it says so) is not the driver's fault
+    assert len(samples) > 10 and len(samples) > 0.5 * (device[-1] - device[0]) / 0.002
     assert np.all(np.diff(device) > 0) and np.median(np.diff(device)) == pytest.approx(0.002)
     # host time = controller time + the tracked offset (it moves only as a new least-delayed packet
     # shows up); the newest sample is only a few ms old
@@ -130,7 +132,7 @@ def here(stage) -> tuple[float, float, float, float]:
 def test_stop_from_another_thread_halts_a_run(stage, clock):
     x, y, z, yaw = here(stage)
     line = Polyline([(x, y, z), (x + 0.15, y, z)], speed=0.05, yaw0=yaw)
-    t0 = clock.now() + 0.02
+    t0 = clock.now() + 0.2  # the table program is loaded before t0
     stage.start(line, t0)
     threading.Timer(0.5, stage.stop).start()
     samples = collect(stage, t0 + 1.0, clock)
