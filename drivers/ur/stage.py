@@ -810,9 +810,9 @@ class URStage:
                 self._enter(_RELOADING)
             elif self._program is not None:
                 program, self._program = self._program, None
-                self._table_state = counter  # a program of ours counts up from here: a stale one does not
+                self._table_state = counter  # a new program's counter moves (from 0): a stale value does not
                 self._send_program(program)
-            elif running and state == table.WAITING and counter > self._table_state:
+            elif running and state == table.WAITING and counter != self._table_state:
                 counter, device_t = self._counter_at()
                 # the program's cycle at t0: its counter ticks with the controller's timestamp
                 ahead = round((self._plan[3] - self._offset.offset - device_t) / self.period)
