@@ -56,9 +56,7 @@ def test_samples_are_on_the_host_clock_at_the_controller_rate(stage, clock):
     samples = stage.poll()
     t = np.array([s.t for s in samples])
     device = np.array([s.device_t for s in samples])
-    # a loaded host skips some (RTDE keeps only the newest packet); the count is judged against the
-    # controller cycles the samples span, so a simulator starved of CPU (it says so) is not the driver's fault
-    assert len(samples) > 10 and len(samples) > 0.5 * (device[-1] - device[0]) / 0.002
+    assert len(samples) > 0.3 * 500 * 0.5  # a loaded host skips some (RTDE keeps only the newest packet)
     assert np.all(np.diff(device) > 0) and np.median(np.diff(device)) == pytest.approx(0.002)
     # host time = controller time + the tracked offset (it moves only as a new least-delayed packet
     # shows up); the newest sample is only a few ms old
@@ -116,7 +114,7 @@ def test_follows_a_translation_and_yaw_square(stage, clock):
     end = trajectory.position(trajectory.duration)[0]
     # the last row plays on the controller's cycle (mode=table): a simulator the host starved of CPU
     # plays it late (it says so in its log), so the end is waited for, not assumed after 0.3 s
-    deadline = clock.now() + 2.0
+    deadline = clock.now() + 5.0
     while clock.now() < deadline and math.dist(stage.actual().pose[:3], end[:3]) > 2e-4:
         time.sleep(0.02)
     last = stage.actual().pose
