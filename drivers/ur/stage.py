@@ -7,9 +7,10 @@ when base_pose is None), so the tool keeps pointing the way it did (e.g. down) w
 TCP rotates about itself, so yaw plus translation is true rigid planar motion of a plate held at
 the TCP.
 
-Following a trajectory (mode=table, the default): the trajectory goes to the controller as a
-program that plays it on the controller's own clock while the host renews a lease
-(drivers.ur.table), so a busy host cannot move the arm off its profile. mode=stream: a driver
+Following a trajectory. mode=table: the trajectory goes to the controller as a program that
+plays it on the controller's own clock while the host renews a lease (drivers.ur.table), so a
+busy host cannot move the arm off its profile. mode=stream (the default until the fault and
+SIGKILL tests are shown to pass in table mode too): a driver
 thread runs at the controller rate (sleeping to an absolute schedule, see _run) and streams
 speedL each cycle with
 
@@ -111,7 +112,7 @@ RECEIVE_VARIABLES = ["timestamp", "actual_TCP_pose", "actual_TCP_speed", "safety
 _IDLE, _MOVE_REQUESTED, _MOVING, _RUNNING = "idle", "move requested", "moving", "running"
 # table mode: the rig_table program uploaded, playing, ending, then rtde_control uploaded again
 _LOADING, _PLAYING, _RELOADING = "loading the table program", "playing the table", "reloading the control script"
-MODES = ("table", "stream")
+MODES = ("stream", "table")  # the first is the default
 LOAD_TIMEOUT = 3.0  # s for the controller to start the table program
 RENEW_CYCLES = 10  # the lease is renewed every this many cycles (20 ms at 500 Hz; it reaches 0.5 s ahead)
 _OPEN: "weakref.WeakSet[URStage]" = weakref.WeakSet()
@@ -146,7 +147,7 @@ class URStage:
     def __init__(self, host: str, clock: Clock, *, frequency: float = 500.0, max_speed: float = 0.25,
                  max_accel: float = 1.0, max_yaw_rate: float = 1.0,
                  workspace: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
-                 base_pose: Sequence[float] | None = None, trigger_out: int = 0, mode: str = "table") -> None:
+                 base_pose: Sequence[float] | None = None, trigger_out: int = 0, mode: str = "stream") -> None:
         """trigger_out: the standard digital output (0..7) arm_trigger fires the camera with; mode:
         "table" plays trajectories on the controller's clock (drivers.ur.table), "stream" sends
         speedl from the host every cycle."""
@@ -222,7 +223,7 @@ class URStage:
 
     @classmethod
     def from_spec(cls, target: str, options: dict[str, str], clock: Clock, **_) -> Stage:
-        """`ur:HOST[?frequency=500&trigger_out=0&mode=table]` (frequency 125 for a CB3; trigger_out the
+        """`ur:HOST[?frequency=500&trigger_out=0&mode=stream]` (frequency 125 for a CB3; trigger_out the
         standard digital output arm_trigger fires; mode table: the trajectory plays on the
         controller's clock, stream: the host sends speedl every cycle), run in a child process
         (drivers.isolated): ur_rtde's reconnect after a lost link can crash its process, and then
