@@ -21,7 +21,7 @@ from trajectories import Polyline
 def run_line(stage, clock, length: float = 0.1, speed: float = 0.02) -> float:
     """Start a straight run in -x from where the arm is; returns its t0."""
     x, y, z, yaw = stage.actual().pose
-    t0 = clock.now() + 0.2  # room for a table (mode=table) to load on the controller before t0
+    t0 = clock.now() + 0.02
     stage.start(Polyline([(x, y, z), (x - length, y, z)], speed=speed, yaw0=yaw), t0)
     return t0
 
