@@ -112,8 +112,14 @@ def test_follows_a_translation_and_yaw_square(stage, clock):
     host_share = 0.2 * max(gaps.max(), 0.0)  # yaw_rate x the longest stall
     assert yaw_error.max() < YAW_FOLLOW_TOLERANCE + host_share
     end = trajectory.position(trajectory.duration)[0]
-    assert actual[-1][:3] == pytest.approx(end[:3], abs=2e-4)  # back at the start corner
-    assert actual[-1][3] == pytest.approx(end[3], abs=1e-3) and end[3] == pytest.approx(1.55)  # turned 1.55 rad
+    # the last row plays on the controller's cycle (mode=table): a simulator the host starved of CPU
+    # plays it late (it says so in its log), so the end is waited for, not assumed after 0.3 s
+    deadline = clock.now() + 5.0
+    while clock.now() < deadline and math.dist(stage.actual().pose[:3], end[:3]) > 2e-4:
+        time.sleep(0.02)
+    last = stage.actual().pose
+    assert last[:3] == pytest.approx(end[:3], abs=2e-4)  # back at the start corner
+    assert last[3] == pytest.approx(end[3], abs=1e-3) and end[3] == pytest.approx(1.55)  # turned 1.55 rad
 
 
 def here(stage) -> tuple[float, float, float, float]:
@@ -124,7 +130,7 @@ def here(stage) -> tuple[float, float, float, float]:
 def test_stop_from_another_thread_halts_a_run(stage, clock):
     x, y, z, yaw = here(stage)
     line = Polyline([(x, y, z), (x + 0.15, y, z)], speed=0.05, yaw0=yaw)
-    t0 = clock.now() + 0.02
+    t0 = clock.now() + 0.2  # the table program is loaded before t0
     stage.start(line, t0)
     threading.Timer(0.5, stage.stop).start()
     samples = collect(stage, t0 + 1.0, clock)
