@@ -145,15 +145,40 @@ def _tiff(path: Path, options: dict[str, str]) -> _Stream:
         raise RecordingError(f"{path}: not a readable TIFF ({type(error).__name__}: {printable(error)})") from None
     axes, shape = series.axes, series.shape
     _check_size(shape[-2:] if axes[-1] != "S" else shape[-3:-1], str(path))
+    info = {"format": "OME-TIFF" if tif.is_ome else "ImageJ TIFF" if tif.is_imagej
+            else "Micro-Manager TIFF" if tif.is_micromanager else "TIFF", "axes": axes}
+    if _single_planes(tif):  # one page a frame, each its own series (Micro-Manager-style writers)
+        count = len(tif.series)
+        times, source, more = _tiff_times(tif, count, options)
+        frames: Iterator[np.ndarray] = _pages_of(tif, str(path))
+        return _Stream(frames, count, times, source, {**info, **more, "axes": "T" + axes})
     time_axis, index = _plane(axes, shape, options, str(path))
-    data = series.asarray(out="memmap") if tif.is_uniform else series.asarray()
-    frames = data[tuple(index)]
+    try:
+        data = series.asarray(out="memmap") if tif.is_uniform else series.asarray()
+    except Exception as error:
+        raise RecordingError(f"{path}: TIFF data cut short or unreadable ({type(error).__name__}: "
+                             f"{printable(error)})") from None
+    stack = data[tuple(index)]
     if not time_axis:
-        frames = frames[np.newaxis]
-    times, source, info = _tiff_times(tif, frames.shape[0], options)
-    info.update({"format": "OME-TIFF" if tif.is_ome else "ImageJ TIFF" if tif.is_imagej
-                 else "Micro-Manager TIFF" if tif.is_micromanager else "TIFF", "axes": axes})
-    return _Stream(iter(frames), frames.shape[0], times, source, info)
+        stack = stack[np.newaxis]
+    times, source, more = _tiff_times(tif, stack.shape[0], options)
+    return _Stream(iter(stack), stack.shape[0], times, source, {**info, **more})
+
+
+def _single_planes(tif: Any) -> bool:
+    """Several series of one 2-D plane each, the same shape and type: a stack written page by page."""
+    series = tif.series
+    return len(series) > 1 and all(s.shape == series[0].shape and s.dtype == series[0].dtype
+                                   and s.axes in ("YX", "YXS") for s in series)
+
+
+def _pages_of(tif: Any, what: str) -> Iterator[np.ndarray]:
+    for series in tif.series:
+        try:
+            yield series.asarray()
+        except Exception as error:
+            raise RecordingError(f"{what}: TIFF data cut short or unreadable ({type(error).__name__}: "
+                                 f"{printable(error)})") from None
 
 
 def _tiff_times(tif: Any, count: int, options: dict[str, str]) -> tuple[list[float] | None, str, dict]:
@@ -175,7 +200,7 @@ def _tiff_times(tif: Any, count: int, options: dict[str, str]) -> tuple[list[flo
                 deltas.append(float(t.group(1)))
         if len(deltas) == count:
             return deltas, "OME DeltaT", info
-    if tif.is_micromanager or any("ElapsedTime-ms" in str(p.tags.get(51123, "")) for p in tif.pages[:1]):
+    if tif.is_micromanager or 51123 in tif.pages[0].tags:
         elapsed = []
         for page in tif.pages:
             tag = page.tags.get(51123) if hasattr(page, "tags") else None  # MicroManagerMetadata
@@ -444,6 +469,7 @@ class RecordingReader:
 def open_log(spec: str | Path) -> Any:
     """A LogReader for an MCAP log, a RecordingReader for any other recording rig reads."""
     path, options = split_options(spec)
-    if not options and kind_of(path) in ("mcap", ""):
+    kind = kind_of(path)
+    if not options and (kind == "mcap" or kind == "" and (path.suffix.lower() == ".mcap" or not path.exists())):
         return LogReader(path)
     return RecordingReader(spec)

@@ -52,7 +52,7 @@ def write_ome(path: Path, frames, times) -> None:
     stack = np.stack(frames)
     tifffile.imwrite(path, stack, ome=True, metadata={
         "axes": "TYX", "PhysicalSizeX": 0.5, "PhysicalSizeXUnit": "µm", "PhysicalSizeY": 0.5,
-        "Plane": {"DeltaT": list(times), "DeltaTUnit": "s"}})
+        "Plane": {"DeltaT": [float(t) for t in times], "DeltaTUnit": ["s"] * len(times)}})
 
 
 def test_ome_tiff_by_tifffile_same_rmse_as_mcap(frames, mcap_score, tmp_path, capsys):
