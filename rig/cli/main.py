@@ -52,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         if argv is None:  # the command line's own process: C libraries' notices filtered too
             filter_native_stderr()
     try:
+        offline.attach_recording_options(args)  # --fps etc. as the paths' ?fps= options
         return args.func(args)
     except BrokenPipeError:  # `rig ... | head`: the reader left; not an error of ours
         sys.stdout = open(os.devnull, "w")

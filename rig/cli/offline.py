@@ -45,7 +45,7 @@ def may_pool(args) -> bool:
     return len(paths) > 1 or any(p.is_dir() for p in paths)
 
 
-ONE_LOG = "MCAP log (a rig run, or a foreign log with images)"
+ONE_LOG = "MCAP log (a rig run, or a foreign log with images) or a recording (TIFF, ND2, HDF5, video, image folder)"
 ESTIMATOR = estimator_help("the log's")
 OVERRIDE = "override an estimator or tracker setting (repeatable)"
 
@@ -60,6 +60,31 @@ def _reading_options(p) -> None:
     p.add_argument("--features", metavar="TRACKER",
                    help=f"tracker: {tracker_help()} (default: the log's; a foreign log's: auto); "
                         "--set reaches its settings too")
+    _recording_options(p)
+
+
+RECORDING_FLAGS = ("fps", "channel", "z", "dataset", "times")
+
+
+def _recording_options(p) -> None:
+    """What a recording that is not MCAP may need said; the same as `PATH?fps=30&channel=1`."""
+    p.add_argument("--fps", type=float, help="recordings: frame rate when the file holds no frame times "
+                                             "(the verdict then says the times are nominal)")
+    p.add_argument("--channel", type=int, help="recordings: the channel of a multi-channel file")
+    p.add_argument("--z", type=int, help="recordings: the z plane of a z-stack")
+    p.add_argument("--dataset", help="recordings: the HDF5 image dataset, e.g. /entry/data/data")
+    p.add_argument("--times", metavar="CSV", help="recordings: frame times in s, one a line (last column)")
+
+
+def attach_recording_options(args) -> None:
+    """--fps and friends onto every log path as its `?key=value` options, so readers see one form."""
+    given = {key: getattr(args, key, None) for key in RECORDING_FLAGS}
+    if all(value is None for value in given.values()) or not hasattr(args, "log"):
+        return
+    from rig.log.recordings import with_options
+
+    args.log = ([with_options(p, given) for p in args.log] if isinstance(args.log, list)
+                else with_options(args.log, given))
 
 
 def add_commands(sub) -> None:
@@ -116,6 +141,7 @@ def add_commands(sub) -> None:
 
     i = sub.add_parser("info", help="topics, counts, duration, metadata of a log")
     i.add_argument("log")
+    _recording_options(i)
     i.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     i.add_argument("--quiet", action="store_true", help="print nothing; the exit code says (with --verify)")
     i.add_argument("--verify", action="store_true",

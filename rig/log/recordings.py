@@ -30,7 +30,8 @@ from rig.log import image_codecs, reader_caps
 from rig.log.reader import LogReader
 from rig.log.text import printable
 
-__all__ = ["IMAGE_SUFFIXES", "RecordingError", "RecordingReader", "kind_of", "open_log", "split_options"]
+__all__ = ["IMAGE_SUFFIXES", "OPTIONS", "RecordingError", "RecordingReader", "kind_of", "open_log", "split_options",
+           "with_options"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp", ".pgm")
@@ -56,6 +57,17 @@ def split_options(spec: str | Path) -> tuple[Path, dict[str, str]]:
                                  f"(known: {', '.join(sorted(OPTIONS))}, as key=value)")
         options[key] = value
     return Path(path), options
+
+
+def with_options(spec: str | Path, options: dict[str, object]) -> str:
+    """The path form of command-line options (--fps 30 -> `path?fps=30`): one way of giving them.
+    Options already on the path are kept unless the flag sets the same key."""
+    given = {key: str(value) for key, value in options.items() if value is not None}
+    if not given:
+        return str(spec)
+    path, present = split_options(spec)
+    merged = {**present, **given}
+    return f"{path}?" + "&".join(f"{key}={value}" for key, value in merged.items())
 
 
 def kind_of(path: Path) -> str:

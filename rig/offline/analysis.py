@@ -167,7 +167,7 @@ def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
                                  with_tracker(config.features, options.features, options.feature_settings))
     calibration = Calibration.from_dict(meta["calibration"]) if "calibration" in meta else None
     if options.scale is not None or options.center is not None:
-        calibration = _foreign_calibration(options, calibration)
+        calibration = _foreign_calibration(options, calibration, recording_scale(meta))
     capture = meta.get("capture", {})
     markers = np.asarray(capture["markers_m"], dtype=float).reshape(-1, 2) if "markers_m" in capture else None
     n_markers = options.markers or (len(markers) if markers is not None else get_model(config.model).min_points)
@@ -187,7 +187,31 @@ def config_for(name: str, logged: EstimatorConfig) -> EstimatorConfig:
     return EstimatorConfig(name, logged.model, rig_defaults(name), logged.features)
 
 
-def _foreign_calibration(options: AnalysisOptions, calibration: Calibration | None) -> Calibration:
+def recording_scale(meta: dict) -> float | None:
+    """px per m from a recording's own pixel size (OME PhysicalSizeX, ND2 voxel size), if it has one."""
+    size = (meta.get("recording") or {}).get("pixel_size_m")
+    return 1.0 / size if isinstance(size, (int, float)) and size > 0 else None
+
+
+def recording_notes(reader: LogReader, options: AnalysisOptions) -> list[str]:
+    """What a recording's reader must know: frame times nominal rather than measured, and the
+    pixel size the file offers as the scale."""
+    out = []
+    source = getattr(reader, "frame_time_source", None)
+    if source and "nominal" in source:
+        out.append(f"frame times are {source}: rates, lags and stalls are only as good as that rate")
+    scale = recording_scale(reader.metadata())
+    if scale is not None:
+        used = options.scale is None and options.center is not None
+        out.append(f"the file gives a pixel size of {1e6 / scale:g} um: "
+                   + (f"used as the scale ({scale:g} px/m)" if used else
+                      f"give --center X,Y to use it as the scale ({scale:g} px/m)" if options.scale is None
+                      else "--scale given overrides it"))
+    return out
+
+
+def _foreign_calibration(options: AnalysisOptions, calibration: Calibration | None,
+                         offered: float | None = None) -> Calibration:
     if options.center is None:
         raise AnalysisError("--scale needs --center X,Y (pixel column, row of the image-plane origin)")
     try:
@@ -197,7 +221,8 @@ def _foreign_calibration(options: AnalysisOptions, calibration: Calibration | No
     except ValueError:
         raise AnalysisError(f"--center {options.center!r}: expected X,Y in pixels (finite, under {MAX_PIXELS:g}), "
                             "e.g. --center 160,120") from None
-    scale = options.scale if options.scale is not None else (calibration.scale if calibration else 1.0)
+    scale = (options.scale if options.scale is not None else calibration.scale if calibration
+             else offered if offered is not None else 1.0)
     if not MIN_SCALE <= scale <= MAX_SCALE:  # NaN fails too
         raise AnalysisError(f"--scale {scale!r}: must be px per m in {MIN_SCALE:g}..{MAX_SCALE:g}")
     return Calibration(np.array([[scale, 0.0, 0.0], [0.0, scale, 0.0]]), (cx, cy))
@@ -356,7 +381,7 @@ def prepare(path: str | Path, options: AnalysisOptions, progress: Progress | Non
         if context.logged_model is None:
             context.config = _gain_from_track(context.config, track)
         expected = expected_for(reader, context, context.config.model, track, side)
-        notes[:0] = list(getattr(reader, "losses", []))
+        notes[:0] = list(getattr(reader, "losses", [])) + recording_notes(reader, options)
         outcome = read_outcome(reader)
         fps = reader.metadata().get("capture", {}).get("fps")
     return PreparedLog(str(path), context, track, expected, notes, outcome,

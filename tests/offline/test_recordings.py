@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import sys
+from fractions import Fraction
 from pathlib import Path
 
 import cv2
@@ -65,6 +66,7 @@ def test_ome_tiff_by_tifffile_same_rmse_as_mcap(frames, mcap_score, tmp_path, ca
     assert reader.metadata()["recording"]["pixel_size_m"] == pytest.approx(0.5e-6)
     error, printed = score(path, tmp_path, capsys)
     assert "verdict: trustworthy" in printed
+    assert "pixel size of 0.5 um" in printed  # offered; --scale given overrides it
     assert error == pytest.approx(mcap_score, rel=0.05, abs=0.05)
 
 
@@ -110,6 +112,9 @@ def test_png_folder_in_natural_order(frames, mcap_score, tmp_path, capsys):
         cv2.imwrite(str(folder / f"img{k}.png"), image)  # img2 before img10: natural order
     error, printed = score(Path(f"{folder}?fps={km.FPS}"), tmp_path, capsys)
     assert error == pytest.approx(mcap_score, rel=0.05, abs=0.05)
+    assert "verdict: trustworthy" in printed and "frame times are nominal" in printed
+    flagged, printed = score(folder, tmp_path, capsys, "--fps", str(km.FPS), "--overwrite")  # the same option
+    assert flagged == error and "frame times are nominal" in printed
 
 
 def test_hdf5_dataset_listed_when_several(frames, tmp_path, capsys):
@@ -125,7 +130,7 @@ def test_hdf5_dataset_listed_when_several(frames, tmp_path, capsys):
     assert sum(1 for _ in reader.frames()) == len(frames)
 
 
-def test_video_by_pyav_keeps_its_timestamps(frames, tmp_path, capsys):
+def test_video_by_pyav_keeps_its_timestamps(frames, mcap_score, tmp_path, capsys):
     av = pytest.importorskip("av")
     path = tmp_path / "clip.mkv"
     with av.open(str(path), "w") as container:
@@ -142,6 +147,82 @@ def test_video_by_pyav_keeps_its_timestamps(frames, tmp_path, capsys):
     assert len(got) == len(frames)
     assert np.array_equal(got[5].image, frames[5])
     assert got[30].t == pytest.approx(1.0, abs=1e-3)
+    error, printed = score(path, tmp_path, capsys)
+    assert "verdict: trustworthy" in printed and "nominal" not in printed
+    assert error == pytest.approx(mcap_score, rel=0.05, abs=0.05)
+
+
+def write_video(path: Path, frames, stamps=None) -> None:
+    """ffv1 (lossless) by PyAV; with `stamps` (s) each frame's pts on a 1 ms clock: variable rate."""
+    av = pytest.importorskip("av")
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("ffv1", rate=30)
+        stream.width, stream.height, stream.pix_fmt = frames[0].shape[1], frames[0].shape[0], "gray"
+        if stamps is not None:
+            stream.time_base = stream.codec_context.time_base = Fraction(1, 1000)
+        for k, image in enumerate(frames):
+            frame = av.VideoFrame.from_ndarray(image, format="gray")
+            if stamps is not None:
+                frame.pts, frame.time_base = round(stamps[k] * 1000), Fraction(1, 1000)
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+
+
+def test_variable_frame_rate_video_keeps_each_frames_time(mcap_score, tmp_path, capsys):
+    theta = theta_for(MODEL, SIZE[0])
+    jitter = np.random.default_rng(3).uniform(-0.006, 0.006, len(T))  # a free-running camera's clock
+    stamps = np.arange(len(T)) / km.FPS + np.r_[0.0, jitter[1:]]
+    frames = km.texture_frames("camera", theta, km.Look(width=SIZE[0], height=SIZE[1]), stamps)
+    path = tmp_path / "vfr.mkv"
+    write_video(path, frames, stamps)
+    assert [f.t for f in RecordingReader(path).frames()] == pytest.approx(list(stamps), abs=1e-3)
+    error, printed = score(path, tmp_path, capsys)
+    assert "verdict: trustworthy" in printed
+    assert error == pytest.approx(mcap_score, rel=0.25, abs=0.1)  # other instants of the same motion
+
+
+def test_corrupt_video_packet_is_a_note_not_a_traceback(frames, tmp_path):
+    path = tmp_path / "bad.mkv"
+    write_video(path, frames[:40])
+    data = bytearray(path.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + len(data) // 8] = b"\xab" * (len(data) // 8)
+    path.write_bytes(bytes(data))
+    reader = RecordingReader(path)
+    got = list(reader.frames())
+    assert 0 < len(got) < 40
+    assert any("corrupt packet" in line for line in reader.losses)
+
+
+def test_mixed_frame_sizes_are_skipped_with_a_note(frames, tmp_path):
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    for k, image in enumerate(frames[:6]):
+        cv2.imwrite(str(folder / f"f{k}.png"), image if k != 3 else image[:100, :100])
+    reader = RecordingReader(f"{folder}?fps=30")
+    assert [f.seq for f in reader.frames()] == [0, 1, 2, 4, 5]
+    assert any("frame 3 is 100x100" in line for line in reader.losses)
+
+
+def test_four_channel_file_without_channel_is_one_line_exit_2(frames, tmp_path, capsys):
+    path = tmp_path / "four.ome.tif"
+    tifffile.imwrite(path, np.stack([np.stack([f] * 4) for f in frames[:5]]), ome=True, metadata={"axes": "TCYX"})
+    assert main(["info", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "4 planes along 'C'" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert main(["info", str(path), "--channel", "2", "--fps", "10"]) == 0
+
+
+def test_declared_size_over_the_caps_is_refused_before_decoding(tmp_path, capsys, monkeypatch):
+    from rig.log import reader_caps
+
+    path = tmp_path / "big.tif"
+    tifffile.imwrite(path, np.zeros((2, 64, 80), np.uint8))
+    monkeypatch.setattr(reader_caps, "MAX_IMAGE_SIDE", 32)
+    assert main(["info", str(path), "--fps", "1"]) == 2
+    assert "over the caps" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("make,expect", [
