@@ -9,6 +9,7 @@ the blurred tip), and the tracker follows that point by template matching.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -27,6 +28,7 @@ class Apex:
     direction: tuple[float, float]  # unit (col, row) from the object's body towards the apex
     area: float  # object area, px (full resolution)
     touches_border: bool
+    bright: bool = False  # brighter than the background (dark-field), not darker
 
 
 def background(small: np.ndarray, invert: bool = False, rounds: int = 4) -> np.ndarray:
@@ -50,15 +52,43 @@ def background(small: np.ndarray, invert: bool = False, rounds: int = 4) -> np.n
     return fit.reshape(h, w)
 
 
+def log_background(small: np.ndarray, rounds: int = 6) -> np.ndarray:
+    """Quadratic surface fitted to log(1 + small), pixels far on either side left out iteratively:
+    the illumination multiplies the object's transmission (vignetting, gradients: a dark or a bright
+    object keeps its ratio to the field wherever it lies), and an object of either polarity is an
+    outlier of the surface."""
+    h, w = small.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    x, y = (xx.ravel() / max(w - 1, 1)) * 2 - 1, (yy.ravel() / max(h - 1, 1)) * 2 - 1
+    a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
+    v = np.log1p(small.ravel().astype(float))
+    keep = np.ones(v.size, dtype=bool)
+    fit = np.full(v.size, np.median(v))
+    for _ in range(rounds):
+        if keep.sum() < 12:
+            break
+        ak = a[keep]
+        coef = np.linalg.solve(ak.T @ ak + 1e-9 * np.eye(6), ak.T @ v[keep])  # normal equations: well scaled
+        fit = a @ coef
+        resid = v - fit
+        centre = np.median(resid[keep])
+        spread = 1.4826 * np.median(np.abs(resid[keep] - centre)) + 0.01
+        keep = np.abs(resid - centre) < 3.0 * spread
+    return fit.reshape(h, w)
+
+
 def find_apex(gray: np.ndarray, contrast: float = 0.3, invert: bool = False,
               min_length: float = 12.0) -> Apex | None:
-    """The apex of the largest object `contrast` darker (invert: brighter) than the background."""
+    """The apex of the largest object `contrast` darker (invert: brighter by 1 / (1 - contrast))
+    than the background (log_background)."""
     h, w = gray.shape
     f = max(1, min(h, w) // SMALL)
     small = cv2.resize(gray, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
-    bg = background(small, invert)
-    diff = (bg - small) if not invert else (small - bg)
-    mask = (diff > contrast * np.maximum(bg if not invert else 255.0 - bg, 1.0)).astype(np.uint8)
+    log_bg = log_background(small)
+    resid = np.log1p(small.astype(float)) - log_bg
+    step = -math.log1p(-contrast)  # the object's ratio to the field, in log
+    mask = ((resid > step) if invert else (resid < -step)).astype(np.uint8)
+    bg = np.expm1(log_bg)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     sh, sw = small.shape
     best, best_key = None, None
@@ -97,7 +127,21 @@ def find_apex(gray: np.ndarray, contrast: float = 0.3, invert: bool = False,
         return None
     d = direction / norm
     col, row = _refine(gray, (far + 0.5) * f - 0.5, d, float(bg[int(far[1]), int(far[0])]), contrast, invert, f)
-    return Apex(col, row, (float(d[0]), float(d[1])), float(len(pts) * f * f), touches)
+    return Apex(col, row, (float(d[0]), float(d[1])), float(len(pts) * f * f), touches, invert)
+
+
+POLARITIES = ("auto", "dark", "bright")  # a tip darker than its field, brighter (dark-field), or whichever is there
+
+
+def find_tip(gray: np.ndarray, contrast: float = 0.3, polarity: str = "auto",
+             min_length: float = 12.0) -> Apex | None:
+    """find_apex of the given polarity; `auto`: of both, the one entering from the border, then
+    the larger (a bright tip's own frame has no dark object as large, and the other way round)."""
+    if polarity not in POLARITIES:
+        raise ValueError(f"polarity must be one of {', '.join(POLARITIES)}, got {polarity!r}")
+    found = [a for invert in ((False, True) if polarity == "auto" else (polarity == "bright",))
+             if (a := find_apex(gray, contrast, invert, min_length)) is not None]
+    return max(found, key=lambda a: (a.touches_border, a.area), default=None)
 
 
 def _refine(gray: np.ndarray, guess: np.ndarray, d: np.ndarray, bg: float, contrast: float, invert: bool,
@@ -112,7 +156,7 @@ def _refine(gray: np.ndarray, guess: np.ndarray, d: np.ndarray, bg: float, contr
     c0, r0 = max(int(min(guess[0], back[0])) - r, 0), max(int(min(guess[1], back[1])) - r, 0)
     c1, r1 = min(int(max(guess[0], back[0])) + r + 1, w), min(int(max(guess[1], back[1])) + r + 1, h)
     win = gray[r0:r1, c0:c1].astype(float)
-    obj = (win < bg * (1 - contrast)) if not invert else (win > bg + contrast * (255.0 - bg))
+    obj = (win < bg * (1 - contrast)) if not invert else (win > bg / (1 - contrast))
     n, labels, stats, _ = cv2.connectedComponentsWithStats(obj.astype(np.uint8), connectivity=8)
     if n < 2:
         return float(guess[0]), float(guess[1])

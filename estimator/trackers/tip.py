@@ -1,7 +1,8 @@
-"""`tip`: the apex of a dark elongated object cut by the image border (the thesis's micrometer tip).
+"""`tip`: the apex of an elongated object cut by the image border (the thesis's micrometer tip),
+dark on a bright field or bright on a dark one (dark-field), from any side.
 
 Found by estimator.trackers.apex (object against a fitted background, apex = its end away from the
-border), then followed by a template around the apex taken when it was found (no drift: every
+border; `polarity` auto: whichever of a dark and a bright object enters from the border), then followed by a template around the apex taken when it was found (no drift: every
 frame is matched against the same template, refreshed only when the match degrades), located to a
 fraction of a pixel (estimator.trackers.template). One point: translation, and rotation about the
 image-plane origin when the apex is away from it.
@@ -10,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimator.trackers.apex import find_apex, subpixel_apex
+from estimator.trackers.apex import POLARITIES, find_tip, subpixel_apex
 from estimator.trackers.base import Tracker, need
 from estimator.trackers.state import TrackState
 from estimator.trackers.template import Template
@@ -19,7 +20,8 @@ from estimator.trackers.template import Template
 class TipTracker(Tracker):
     name = "tip"
     DEFAULTS = {"template": 16, "search": 12, "min_score": 0.5, "refresh": 0.8, "contrast": 0.3,
-                "invert": False, "min_length": 12.0, "robust": True}
+                "polarity": "auto", "min_length": 12.0, "robust": True}
+    CHOICES = {"polarity": POLARITIES}
 
     def _check_settings(self) -> None:
         s = self.settings
@@ -45,14 +47,16 @@ class TipTracker(Tracker):
 
     def _lock(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
         s = self.settings
-        apex = find_apex(gray, s["contrast"], s["invert"], s["min_length"])
+        apex = find_tip(gray, s["contrast"], s["polarity"], s["min_length"])
         h, w = gray.shape
         edge = s["template"] + 2
         if apex is None or not (edge <= apex.col < w - edge and edge <= apex.row < h - edge):
             out = np.full((1, 2), np.nan)
-            why = "no dark elongated object" if apex is None else "apex at the image border"
+            why = ("no elongated object " + {"auto": "darker or brighter than", "dark": "darker than",
+                                             "bright": "brighter than"}[s["polarity"]] + " the field"
+                   if apex is None else "apex at the image border")
             return out, self._state(out, reason=why)
-        col, row = subpixel_apex(gray, apex, s["invert"])  # the point itself, so rotation sees its radius
+        col, row = subpixel_apex(gray, apex, apex.bright)  # the point itself, so rotation sees its radius
         self._tmpl = Template(gray, col, row, s["template"])
         self._pos, self._prev = np.array([col, row]), None
         out = self._pos[None, :].copy()

@@ -264,3 +264,68 @@ def run_chain(frames, tracker: str, model: str, theta: dict[str, float], estimat
     exp = expected(model, theta, t) if exp is None else exp
     pct, lag = score(t, exp, est, params)
     return Outcome(name, why, pct, lag, [s.status for s in states], np.array(pts))
+
+
+# ---- tips from any border, either polarity, over a static background -------------------------
+
+SIDES = {  # unit (col, row) from the apex into the shank: the border (or corner) the tip enters from
+    "top": (0.0, -1.0), "bottom": (0.0, 1.0), "left": (-1.0, 0.0), "right": (1.0, 0.0),
+    "top-left": (-0.8, -0.6), "top-right": (0.8, -0.6), "bottom-left": (-0.8, 0.6), "bottom-right": (0.8, 0.6),
+}
+TIP_MOTION = {"b1": 8.0, "b2": -5.0}  # px/s, image plane (y up), at 320x240
+
+
+@dataclass
+class TipLook:
+    """A foreign tip scene: where the tip enters, its polarity and what lies behind it."""
+
+    side: str = "top"
+    bright: bool = False  # dark-field: the tip scatters light into a dark field
+    vignetting: float = 0.15
+    unevenness: float = 0.04
+    background: str | None = None  # a scikit-image sample, static and out of focus behind the tip
+    background_blur: float = 3.0  # px: the background's defocus
+    background_depth: float = 0.35  # the background's contrast (relative modulation of the light)
+    width: int = 320
+    height: int = 240
+    seed: int = 0
+
+
+def true_apex(look: TipLook, t: np.ndarray) -> np.ndarray:
+    """(n, 2) pixel (col, row) of the apex (the outline's end) at each time: it starts 15 % of the
+    frame from the centre towards the side it enters from, and moves by TIP_MOTION's profile."""
+    d = np.array(SIDES[look.side]) / np.hypot(*SIDES[look.side])
+    start = np.array([(look.width - 1) / 2, (look.height - 1) / 2]) + 0.15 * min(look.width, look.height) * d
+    shift = np.array([[sum(k * min(max(ti - s, 0.0), dur) for s, (dur, k) in zip(boundaries(), PROFILE))] for ti in t])
+    return start + shift * np.array([TIP_MOTION["b1"], -TIP_MOTION["b2"]])
+
+
+def border_tip_frames(look: TipLook, t: np.ndarray) -> list[np.ndarray]:
+    """Frames of the rig's tip outline (drivers.sim.scenes.tip_transmission) entering from
+    look.side, dark on a bright field or bright on a dark one, over an optional static defocused
+    texture, under vignetting, static dust, drift, blur, shot and read noise."""
+    from drivers.sim.scenes import TIP_APEX_RADIUS, tip_transmission
+    w, h = look.width, look.height
+    rng = np.random.default_rng(look.seed)
+    field = optics.illumination(w, h, 215.0, look.vignetting, 0.2, look.unevenness, rng)
+    field *= optics.dust(w, h, 8, rng)
+    behind = np.ones((h, w), np.float32)
+    if look.background:
+        tex = cv2.resize(sample_image(look.background), (w, h), interpolation=cv2.INTER_AREA).astype(np.float32)
+        tex = cv2.GaussianBlur(tex, (0, 0), look.background_blur)
+        tex = (tex - tex.mean()) / max(float(tex.std()), 1e-6)
+        behind = np.clip(1.0 + look.background_depth * tex / 2.0, 0.2, 2.0).astype(np.float32)
+    d = np.array(SIDES[look.side]) / np.hypot(*SIDES[look.side])
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    cv2.setRNGSeed(look.seed + 7)
+    frames = []
+    for ti, apex in zip(t, true_apex(look, t)):
+        centre = apex + TIP_APEX_RADIUS * d
+        trans = tip_transmission(xx - np.float32(centre[0]), yy - np.float32(centre[1]), d, h)
+        gain = np.float32(1.0 + 0.05 * ti / max(t[-1], 1e-9))
+        if look.bright:
+            light = field * gain * (0.1 * behind + 0.85 * (1.0 - trans))
+        else:
+            light = field * gain * behind * trans
+        frames.append(optics.expose(light, 1.0, 2.0, 20.0))
+    return frames
