@@ -130,6 +130,15 @@ def find_apex(gray: np.ndarray, contrast: float = 0.3, invert: bool = False,
     return Apex(col, row, (float(d[0]), float(d[1])), float(len(pts) * f * f), touches, invert)
 
 
+SIDES = ("right", "bottom-right", "bottom", "bottom-left", "left", "top-left", "top", "top-right")  # by angle
+
+
+def entry_side(direction: tuple[float, float]) -> str:
+    """The border (or corner) a tip whose apex points along `direction` (col, row) enters from."""
+    angle = math.atan2(-direction[1], -direction[0])  # towards the body: rows grow downwards
+    return SIDES[int(round(angle / (math.pi / 4))) % 8]
+
+
 POLARITIES = ("auto", "dark", "bright")  # a tip darker than its field, brighter (dark-field), or whichever is there
 
 
@@ -194,11 +203,26 @@ def subpixel_apex(gray: np.ndarray, apex: Apex, invert: bool = False) -> tuple[f
     (estimator.trackers.tip_model), which the blur does not pull inwards, started from the
     half-level estimate (half_level_apex) or, where that finds no clear flanks (dust on them),
     from the pixel-level apex; where the fit fails, the best of those two."""
+    p, fit = _apex_fit(gray, apex, invert)
+    return (float(p[0]), float(p[1])) if fit is None else fit[:2]
+
+
+def tip_misfit(gray: np.ndarray, apex: Apex) -> float | None:
+    """How little the object at `apex` looks like a tip: the tip model's misfit (fit_apex), None
+    where the model does not fit at all or the object has no clear flanks."""
+    g = gray.astype(float) if not apex.bright else 255.0 - gray.astype(float)
+    if half_level_apex(g, apex) is None:
+        return None
+    fit = _apex_fit(gray, apex, apex.bright)[1]
+    return None if fit is None else fit[2]
+
+
+def _apex_fit(gray: np.ndarray, apex: Apex, invert: bool) -> tuple[np.ndarray, tuple[float, float, float] | None]:
+    """The model fit's start (half-level or pixel-level apex) and its result (None: failed)."""
     g = gray.astype(float) if not invert else 255.0 - gray.astype(float)
     half = half_level_apex(g, apex)
     p, d, half_angle = half if half is not None else (np.array([apex.col, apex.row]), np.array(apex.direction), 0.2)
-    fit = fit_apex(g, p[0], p[1], (d[0], d[1]), half_angle=half_angle)
-    return (float(p[0]), float(p[1])) if fit is None else fit
+    return p, fit_apex(g, p[0], p[1], (d[0], d[1]), half_angle=half_angle)
 
 
 def half_level_apex(g: np.ndarray, apex: Apex) -> tuple[np.ndarray, np.ndarray, float] | None:

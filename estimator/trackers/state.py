@@ -16,6 +16,7 @@ STATUSES = (LOCKED, REACQUIRED, LOST, TOO_FEW_POINTS)
 # estimator flags for the frames whose points are not a clean continuation
 TRACKING_LOST = "tracking_lost"
 TRACKING_REACQUIRED = "tracking_reacquired"
+CHOICE_CONTESTED = "choice_contested"  # auto's runner-up moved where its choice did not (or the other way)
 _FLAGS = {LOCKED: (), REACQUIRED: (TRACKING_REACQUIRED,), LOST: (TRACKING_LOST,),
           TOO_FEW_POINTS: (TRACKING_LOST, "too_few_points")}
 
@@ -32,7 +33,9 @@ class TrackState:
     seen this frame (marks: dark blobs, texture: features that survived the forward-backward
     check, tip: 1 when the apex matched); inliers / outliers: features kept / rejected by the
     robust fit (texture) or the forward-backward check; score: the tracker's match quality
-    (tip: normalised cross-correlation; texture: inlier fraction; NaN when none).
+    (tip: normalised cross-correlation; texture: inlier fraction; NaN when none); contested:
+    `auto`'s runner-up, tracked beside its choice, puts the target more than CONTEST_PX from where
+    the choice does (estimator.trackers.auto): the evidence that the choice may be the wrong layer.
     """
 
     tracker: str
@@ -44,6 +47,7 @@ class TrackState:
     outliers: int = 0
     score: float = float("nan")
     reason: str = ""
+    contested: bool = False
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -53,7 +57,7 @@ class TrackState:
     @property
     def flags(self) -> tuple[str, ...]:
         """Flags for the estimate of this frame (empty when locked)."""
-        return _FLAGS[self.status]
+        return _FLAGS[self.status] + ((CHOICE_CONTESTED,) if self.contested else ())
 
 
 class StatusKeeper:

@@ -80,10 +80,12 @@ class _Window:
 
 
 def fit_apex(g: np.ndarray, col: float, row: float, direction: tuple[float, float],
-             half_angle: float = 0.2, radius: float = 2.0, sigma: float = 1.0) -> tuple[float, float] | None:
-    """The outline's apex (col, row) of a dark tip in `g` (dark on bright: invert before), from a
-    start within a pixel or so (`direction`: unit (col, row) from the body towards the apex).
-    None when the fit fails (too far from the start, a shape that is no tip)."""
+             half_angle: float = 0.2, radius: float = 2.0, sigma: float = 1.0) -> tuple[float, float, float] | None:
+    """The outline's apex (col, row) of a dark tip in `g` (a bright one: invert before), from a
+    start within a pixel or so (`direction`: unit (col, row) from the body towards the apex), and
+    the misfit: the residual's RMS over the window as a part of the tip's fitted contrast (how
+    much of what is there the model of a tip does not explain). None when the fit fails (too far
+    from the start, a shape that is no tip)."""
     d = np.asarray(direction, dtype=float)
     start = np.array([col, row])
     win = _Window(g, start - BEHIND * d)
@@ -106,7 +108,8 @@ def fit_apex(g: np.ndarray, col: float, row: float, direction: tuple[float, floa
         weights = reweighted
     if np.hypot(*(p[:2] - start)) > MAX_SHIFT:
         return None
-    return float(p[0]), float(p[1])
+    res, lin = win.residual(p)
+    return float(p[0]), float(p[1]), float(np.sqrt(np.mean(res * res)) / max(abs(lin[3]), 1e-9))
 
 
 def _biweights(win: _Window, p: np.ndarray) -> np.ndarray:
