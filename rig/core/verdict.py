@@ -20,10 +20,11 @@ from drivers.frame_timing import find_stalls
 
 NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST = "no_features", "too_few_points", "tracking_lost"
 SLIDING_LOST, ILL_CONDITIONED = "sliding_lost", "ill_conditioned"
+CHOICE_CONTESTED = "choice_contested"  # auto's runner-up tracker explained the frame better (estimator.trackers.auto)
 LOCK_FLAGS = (NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST)
 """Estimator (and tracker) flags of a frame without lock: too few of the marks were found."""
-FLAGS = (*LOCK_FLAGS, SLIDING_LOST, ILL_CONDITIONED)
-"""The flags the verdict counts, in the order of flag_bits."""
+FLAGS = (*LOCK_FLAGS, SLIDING_LOST, ILL_CONDITIONED, CHOICE_CONTESTED)
+"""The flags the verdict counts, in the order of flag_bits (new ones appended: logged bits keep their meaning)."""
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,7 @@ class VerdictSettings:
     max_lost_pct: float = 2.0  # moving frames without lock (no_features, too_few_points, tracking_lost)
     max_sliding_lost_pct: float = 2.0  # moving frames flagged sliding_lost
     max_ill_conditioned_pct: float = 2.0  # moving frames flagged ill_conditioned
+    max_contested_pct: float = 2.0  # moving frames where auto's runner-up tracker explained the frame better
     divergence_factor: float = 100.0  # an estimate over this many times the peak expected has diverged
     divergence_floor: float = 0.01  # ... where that bound is at least this part of the physical one
     moving_fraction: float = 0.01  # a frame is moving when an expected value is over this part of its peak
@@ -223,7 +225,7 @@ def _flags(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict)
     n = int(moving.sum())
     counts = _flag_counts(data, moving)
     stats.update(moving_frames=n, no_lock=counts["no_lock"], sliding_lost=counts[SLIDING_LOST],
-                 ill_conditioned=counts[ILL_CONDITIONED])
+                 ill_conditioned=counts[ILL_CONDITIONED], choice_contested=counts[CHOICE_CONTESTED])
     if _pct(counts["no_lock"], n) > s.max_lost_pct:
         which = ", ".join(f"{name} {counts[name]}" for name in LOCK_FLAGS if counts[name])
         reasons.append(Reason("no_lock", f"no lock on {counts['no_lock']} of {n} moving frames "
@@ -240,6 +242,11 @@ def _flags(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict)
         reasons.append(Reason("ill_conditioned", f"ill-conditioned on {counts[ILL_CONDITIONED]} of {n} moving frames "
                                                  f"({_pct(counts[ILL_CONDITIONED], n):.0f} %): the marks' geometry "
                                                  f"cannot pin the {data.model or 'model'} down"))
+    if _pct(counts[CHOICE_CONTESTED], n) > s.max_contested_pct:
+        reasons.append(Reason("choice_contested", f"auto's choice of tracker contested on {counts[CHOICE_CONTESTED]} of "
+                                                  f"{n} moving frames ({_pct(counts[CHOICE_CONTESTED], n):.0f} %, limit "
+                                                  f"{s.max_contested_pct:g} %): the tracker beside it followed what "
+                                                  "moved, the choice may be on a static layer"))
     return reasons
 
 

@@ -1,0 +1,85 @@
+"""Tips rig's own scene never shows (known_motion.border_tip_frames): entering from each border and
+corner, dark on a bright field or bright on a dark one (dark-field), under strong vignetting, over a
+static out-of-focus textured background. `auto` must choose tip and say on what evidence, the apex
+track must stay within a fraction of a pixel of the truth, and where auto's choice follows a static
+background while the tip moves the frames must say so (choice_contested, in the verdict)."""
+import numpy as np
+import pytest
+from known_motion import (SIDES, TIP_MOTION, TipLook, border_tip_frames, run_chain, times, track,
+                          true_apex)
+
+from estimator.trackers.state import CHOICE_CONTESTED
+from rig.core.verdict import FrameData, judge
+
+T = times()
+SHORT = T[:36]  # 0.5 s at rest, then 0.7 s moving: enough for the lock and a track of ~6 px
+
+
+def _apex_errors(look: TipLook, frames, tracker: str = "auto", **settings):
+    """(the tracker that ran, why, per-frame apex error px) over the frames."""
+    _, name, why, pts, states = track(frames, tracker, "translation", **settings)
+    p = np.array(pts)[:, 0, :]
+    px = np.c_[p[:, 0] + (look.width - 1) / 2, (look.height - 1) / 2 - p[:, 1]]
+    return name, why, np.hypot(*(px - true_apex(look, T[:len(frames)])).T), states
+
+
+@pytest.mark.parametrize("bright", [False, True], ids=["dark", "bright"])
+@pytest.mark.parametrize("side", list(SIDES))
+def test_auto_chooses_tip_from_every_side_in_either_polarity(side, bright):
+    look = TipLook(side=side, bright=bright)
+    name, why, err, states = _apex_errors(look, border_tip_frames(look, SHORT))
+    assert name == "tip", why
+    assert f"{'bright' if bright else 'dark'} object entering from the {side} border" in why
+    assert {s.status for s in states} == {"locked"}
+    assert np.median(err) < 0.1 and err.max() < 0.3, err
+
+
+@pytest.mark.parametrize("look", [
+    TipLook(side="top-right", vignetting=0.5, unevenness=0.15),  # the corner of a vignetted, uneven field
+    TipLook(side="left", background="camera"),  # over a static, out-of-focus photograph
+    TipLook(side="bottom", bright=True, background="camera"),
+], ids=["vignetted-corner", "static-background", "bright-static-background"])
+def test_auto_chooses_tip_over_what_lies_behind_it(look):
+    name, why, err, states = _apex_errors(look, border_tip_frames(look, SHORT))
+    assert name == "tip", why
+    assert "fits the tip model (misfit" in why  # the evidence that won over the texture behind
+    assert not any(CHOICE_CONTESTED in s.flags for s in states)  # texture, beside it, did not win
+    assert np.median(err) < 0.2 and err.max() < 0.4, err
+
+
+def test_tip_on_a_bright_tip_follows_it_and_a_dark_only_tip_refuses():
+    look = TipLook(side="right", bright=True)
+    frames = border_tip_frames(look, SHORT)
+    name, _, err, _ = _apex_errors(look, frames, "tip")
+    assert name == "tip" and err.max() < 0.3, err
+    _, _, _, states = _apex_errors(look, frames[:3], "tip", polarity="dark")
+    assert {s.status for s in states} == {"lost"}  # honestly nothing to follow, not a wrong lock
+    assert "no elongated object darker than the field" in states[0].reason
+
+
+def test_a_choice_on_the_static_background_is_contested_in_the_verdict():
+    """A tip over brick that fits the tip model too poorly to win: auto chooses texture, which
+    follows the static wall; the tip tracked beside it explains the moving frames better."""
+    look = TipLook(side="right", background="brick")
+    frames = border_tip_frames(look, T[:60])
+    name, why, _, states = _apex_errors(look, frames)
+    assert name == "texture" and "tip is tracked beside it" in why, why
+    flags = [s.flags for s in states]
+    moving = T[:60] >= 0.5
+    contested = sum(CHOICE_CONTESTED in f for f, m in zip(flags, moving) if m)
+    assert contested >= 5, contested
+    assert not any(CHOICE_CONTESTED in f for f, m in zip(flags, moving) if not m)  # at rest nothing can tell
+    v = judge(FrameData(t=T[:60], seq=np.arange(60), flags=flags, params=("b1", "b2"),
+                        estimated=np.zeros((60, 2)), profile_t=T[:60] - 0.5, duration=10.0, fps=30.0))
+    assert "choice_contested" in [r.code for r in v.reasons], v.reasons
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("look", [TipLook(side="top"), TipLook(side="top", bright=True),
+                                  TipLook(side="top-right", vignetting=0.5, unevenness=0.15),
+                                  TipLook(side="left", background="camera")],
+                         ids=["top", "top-bright", "vignetted-corner", "static-background"])
+def test_tips_the_issue_found_wrong_are_within_5_percent(look):
+    out = run_chain(border_tip_frames(look, T), "auto", "translation", TIP_MOTION)
+    assert out.tracker == "tip", out.why
+    assert out.worst <= 5.0, out.rmse_pct
