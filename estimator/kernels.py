@@ -301,14 +301,16 @@ def tukey_weights_into(resid: np.ndarray, c: float, out: np.ndarray) -> None:
 
 @njit(cache=True, fastmath={"reassoc", "contract", "nsz"})  # sums vectorised; NaN checks kept
 def template_refine(gray: np.ndarray, col: float, row: float, half: int, jac_t: np.ndarray, jtj_inv: np.ndarray,
-                    iterations: int, tol: float, reweight: int, c: float) -> tuple[float, float, float, int]:
+                    iterations: int, tol: float, reweight: int, c: float,
+                    prior: np.ndarray) -> tuple[float, float, float, int]:
     """Gauss-Newton of patch = gain * template(x - d) + offset (+ the illumination's gradient times
     the template) from (col, row); jac_t (6, n): the template's regressors, rows gain, offset,
     -gx, -gy, x * t, y * t (x, y across the patch in -1..1), jtj_inv their normal matrix's inverse
     (fixed: unweighted iterations cost one pass over the patch). The patch is
     the frame's bilinear sample at the (col, row)-centred grid (edge pixels replicated, as
     cv2.getRectSubPix). reweight > 0: that many first iterations recompute Tukey weights (with
-    constant c) from the residuals, and the last weights hold after. Returns (col, row, gain,
+    constant c) from the residuals, and the last weights hold after. prior (n,): every pixel's
+    weight before those (jtj_inv is the normal matrix weighted by it). Returns (col, row, gain,
     status): status 0 converged or out of iterations, 1 gain collapsed, 2 wandered over 2 px,
     3 weighted normal matrix singular."""
     h, w = gray.shape
@@ -316,7 +318,7 @@ def template_refine(gray: np.ndarray, col: float, row: float, half: int, jac_t: 
     n = size * size
     patch = np.empty(n)
     resid = np.empty(n)
-    weights = np.ones(n)
+    weights = prior.copy()
     a = np.empty((6, 6))
     inv = jtj_inv.copy()
     b = np.empty(6)
@@ -360,6 +362,8 @@ def template_refine(gray: np.ndarray, col: float, row: float, half: int, jac_t: 
                     acc -= jac_t[m, k] * x[m]
                 resid[k] = acc
             tukey_weights_into(resid, c, weights)
+            for k in range(n):
+                weights[k] *= prior[k]
             for m in range(6):
                 for q in range(m + 1):
                     acc = 0.0

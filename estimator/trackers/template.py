@@ -23,7 +23,9 @@ TUKEY_C = 4.685  # Tukey's constant, in robust spreads of the residuals (95 % ef
 class Template:
     """A (2*half+1)^2 template cut from a frame at a (possibly fractional) pixel position."""
 
-    def __init__(self, gray: np.ndarray, col: float, row: float, half: int):
+    def __init__(self, gray: np.ndarray, col: float, row: float, half: int, prior: np.ndarray | None = None):
+        """prior: (2*half+1)^2 weights of the template's pixels in the sub-pixel fit (None: all 1),
+        e.g. 0 on a static background the target moves over."""
         self.half = int(half)
         size = 2 * self.half + 3  # one extra pixel all round for the gradients
         ext = cv2.getRectSubPix(gray, (size, size), (float(col), float(row)), patchType=cv2.CV_32F)
@@ -40,7 +42,8 @@ class Template:
         jac = np.stack([t, np.ones(core.size, np.float32), -gx.ravel(), -gy.ravel(),
                         xx.ravel() * t, yy.ravel() * t], axis=1)
         self._jac_t = np.ascontiguousarray(jac.T, dtype=float)  # (6, n)
-        self._jtj_inv = np.linalg.pinv(self._jac_t @ self._jac_t.T)  # (a flat template: rank-deficient)
+        self._prior = np.ones(core.size) if prior is None else np.ascontiguousarray(prior, dtype=float).ravel()
+        self._jtj_inv = np.linalg.pinv((self._jac_t * self._prior) @ self._jac_t.T)  # (a flat template: rank-deficient)
         self.contrast = float(core.std())
 
     def match(self, gray: np.ndarray, col: float, row: float, search: int) -> tuple[float, float, float] | None:
@@ -63,7 +66,7 @@ class Template:
         goes on with the last weights."""
         c, r, gain, status = kernels.template_refine(
             np.ascontiguousarray(gray), float(col), float(row), self.half, self._jac_t, self._jtj_inv,
-            int(iterations), float(tol), REWEIGHT if robust else 0, TUKEY_C)
+            int(iterations), float(tol), REWEIGHT if robust else 0, TUKEY_C, self._prior)
         return None if status else (float(c), float(r), float(gain))
 
 

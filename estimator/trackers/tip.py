@@ -9,12 +9,28 @@ image-plane origin when the apex is away from it.
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from estimator.trackers.apex import POLARITIES, find_tip, subpixel_apex
 from estimator.trackers.base import Tracker, need
 from estimator.trackers.state import TrackState
 from estimator.trackers.template import Template
+
+
+OUTLINE = 3  # px: the fit's region reaches this far out of the object, so its blurred outline is in it
+BEHIND = 0.05  # weight of the template's pixels beyond that: what lies behind the tip hardly counts
+
+
+def object_region(patch: np.ndarray, bright: bool) -> np.ndarray:
+    """Weights of a patch about the apex: 1 on the object (beyond the level midway between the
+    patch's darkest and brightest 5 %) and OUTLINE px around it, BEHIND elsewhere."""
+    lo, hi = np.percentile(patch, [5, 95])
+    mid = 0.5 * (lo + hi)
+    obj = ((patch > mid) if bright else (patch < mid)).astype(np.uint8)
+    size = 2 * OUTLINE + 1
+    near = cv2.dilate(obj, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
+    return np.where(near > 0, 1.0, BEHIND)
 
 
 class TipTracker(Tracker):
@@ -57,10 +73,18 @@ class TipTracker(Tracker):
                    if apex is None else "apex at the image border")
             return out, self._state(out, reason=why)
         col, row = subpixel_apex(gray, apex, apex.bright)  # the point itself, so rotation sees its radius
-        self._tmpl = Template(gray, col, row, s["template"])
+        self._bright = apex.bright
+        self._tmpl = self._cut(gray, col, row)
         self._pos, self._prev = np.array([col, row]), None
         out = self._pos[None, :].copy()
         return out, self._state(out, found=1, score=1.0)
+
+    def _cut(self, gray: np.ndarray, col: float, row: float) -> Template:
+        """The template about the apex, its sub-pixel fit weighted to the tip and its outline
+        (object_region): a background behind the tip does not move with it."""
+        half = self.settings["template"]
+        patch = cv2.getRectSubPix(gray, (2 * half + 1, 2 * half + 1), (float(col), float(row)), patchType=cv2.CV_32F)
+        return Template(gray, col, row, half, prior=object_region(patch, self._bright))
 
     def _track(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
         if self._tmpl is None:
@@ -79,6 +103,6 @@ class TipTracker(Tracker):
             return out, self._state(out, reason=why, score=np.nan if hit is None else hit[2])
         self._prev, self._pos = self._pos, np.array(fine[:2])
         if s["refresh"] > 0 and hit[2] < s["refresh"]:  # appearance changed: re-cut where it is now
-            self._tmpl = Template(gray, fine[0], fine[1], s["template"])
+            self._tmpl = self._cut(gray, fine[0], fine[1])
         out = self._pos[None, :].copy()
         return out, self._state(out, found=1, score=hit[2])
