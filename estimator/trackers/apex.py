@@ -33,23 +33,11 @@ class Apex:
 
 def background(small: np.ndarray, invert: bool = False, rounds: int = 4) -> np.ndarray:
     """Quadratic surface fitted to `small`, pixels far on the object's side left out iteratively."""
-    h, w = small.shape
-    yy, xx = np.mgrid[0:h, 0:w]
-    x, y = (xx.ravel() / max(w - 1, 1)) * 2 - 1, (yy.ravel() / max(h - 1, 1)) * 2 - 1
-    a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
-    v = small.ravel().astype(float)
-    keep = np.ones(v.size, dtype=bool)
-    fit = np.full(v.size, np.median(v))
-    for _ in range(rounds):
-        if keep.sum() < 12:
-            break
-        ak = a[keep]
-        coef = np.linalg.solve(ak.T @ ak + 1e-9 * np.eye(6), ak.T @ v[keep])  # normal equations: well scaled
-        fit = a @ coef
-        resid = (fit - v) if not invert else (v - fit)  # > 0 on the object's side
-        spread = 1.4826 * np.median(np.abs(resid[keep] - np.median(resid[keep]))) + 0.5
-        keep = resid < 3.0 * spread
-    return fit.reshape(h, w)
+    def keep(resid: np.ndarray, kept: np.ndarray) -> np.ndarray:
+        side = -resid if not invert else resid  # > 0 on the object's side
+        spread = 1.4826 * np.median(np.abs(side[kept] - np.median(side[kept]))) + 0.5
+        return side < 3.0 * spread
+    return _surface(small.astype(float), keep, rounds)
 
 
 def log_background(small: np.ndarray, rounds: int = 6) -> np.ndarray:
@@ -57,11 +45,21 @@ def log_background(small: np.ndarray, rounds: int = 6) -> np.ndarray:
     the illumination multiplies the object's transmission (vignetting, gradients: a dark or a bright
     object keeps its ratio to the field wherever it lies), and an object of either polarity is an
     outlier of the surface."""
-    h, w = small.shape
+    def keep(resid: np.ndarray, kept: np.ndarray) -> np.ndarray:
+        centre = np.median(resid[kept])
+        spread = 1.4826 * np.median(np.abs(resid[kept] - centre)) + 0.01
+        return np.abs(resid - centre) < 3.0 * spread
+    return _surface(np.log1p(small.astype(float)), keep, rounds)
+
+
+def _surface(values: np.ndarray, keep_of, rounds: int) -> np.ndarray:
+    """Quadratic surface over `values` (h, w), refitted `rounds` times to the pixels
+    keep_of(residual, kept) keeps (residual: values - fit, flat)."""
+    h, w = values.shape
     yy, xx = np.mgrid[0:h, 0:w]
     x, y = (xx.ravel() / max(w - 1, 1)) * 2 - 1, (yy.ravel() / max(h - 1, 1)) * 2 - 1
     a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
-    v = np.log1p(small.ravel().astype(float))
+    v = values.ravel()
     keep = np.ones(v.size, dtype=bool)
     fit = np.full(v.size, np.median(v))
     for _ in range(rounds):
@@ -70,10 +68,7 @@ def log_background(small: np.ndarray, rounds: int = 6) -> np.ndarray:
         ak = a[keep]
         coef = np.linalg.solve(ak.T @ ak + 1e-9 * np.eye(6), ak.T @ v[keep])  # normal equations: well scaled
         fit = a @ coef
-        resid = v - fit
-        centre = np.median(resid[keep])
-        spread = 1.4826 * np.median(np.abs(resid[keep] - centre)) + 0.01
-        keep = np.abs(resid - centre) < 3.0 * spread
+        keep = keep_of(v - fit, keep)
     return fit.reshape(h, w)
 
 
