@@ -100,7 +100,7 @@ def test_out_of_view_before_the_move_is_looked_at_at_the_start_before_the_trajec
     else:
         path = _variant(tmp_path, "translation", '{"tracker": "tip", "contrast": 0.95}',
                         start="um(60, 50, 50)", look_at="um(72, 50)")
-        needle = "at the start pose the tip tracker finds nothing to track (no dark elongated object)"
+        needle = "at the start pose the tip tracker finds nothing to track (no elongated object darker or brighter than the field)"
     out = tmp_path / "x.mcap"
     capsys.readouterr()
     assert main(["run", str(path), "--out", str(out), "--quiet"]) == 2

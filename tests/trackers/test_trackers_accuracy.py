@@ -44,7 +44,7 @@ def test_micrometer_tip(kind):
     exp = None if kind == "x" else np.pi * circle_multiple(T)[:, None]
     out = run_chain(frames, "auto", model, theta, exp=exp)
     assert out.tracker == "tip", out.why
-    assert "entering from the border" in out.why
+    assert "object entering from the left border" in out.why
     assert set(out.statuses) == {"locked"}
     # the circle sees where the apex is taken (one point 20 px from the centre): on the outline, not inside
     assert out.worst <= (2.0 if kind == "x" else 0.6), out.rmse_pct
