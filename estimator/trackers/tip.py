@@ -19,18 +19,27 @@ from estimator.trackers.template import Template
 
 
 OUTLINE = 3  # px: the fit's region reaches this far out of the object, so its blurred outline is in it
-BEHIND = 0.05  # weight of the template's pixels beyond that: what lies behind the tip hardly counts
+BEHIND = 0.05  # weight of a textured background's pixels beyond that: what lies behind the tip hardly counts
+TEXTURED = 0.03  # a background whose robust spread exceeds this part of its level is textured
 
 
 def object_region(patch: np.ndarray, bright: bool) -> np.ndarray:
     """Weights of a patch about the apex: 1 on the object (beyond the level midway between the
-    patch's darkest and brightest 5 %) and OUTLINE px around it, BEHIND elsewhere."""
+    patch's darkest and brightest 5 %) and OUTLINE px around it; elsewhere BEHIND where that
+    background is textured (it stays while the tip moves), 1 where it is plain (it only steadies
+    the fit's gain and illumination)."""
     lo, hi = np.percentile(patch, [5, 95])
     mid = 0.5 * (lo + hi)
     obj = ((patch > mid) if bright else (patch < mid)).astype(np.uint8)
     size = 2 * OUTLINE + 1
-    near = cv2.dilate(obj, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
-    return np.where(near > 0, 1.0, BEHIND)
+    near = cv2.dilate(obj, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))) > 0
+    behind = patch[~near]
+    if behind.size < 8:
+        return np.ones(patch.shape)
+    level = float(np.median(behind))
+    spread = 1.4826 * float(np.median(np.abs(behind - level)))
+    textured = spread > TEXTURED * max(level if not bright else float(np.median(patch[near])), 1.0)
+    return np.where(near, 1.0, BEHIND if textured else 1.0)
 
 
 class TipTracker(Tracker):
