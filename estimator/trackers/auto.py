@@ -134,7 +134,7 @@ class AutoTracker(Tracker):
             n = 0 if corners is None else len(corners)
             misfit = tip_misfit(gray, apex) if entering else None
             tip_fits = self.model is None or self.model.name in TipTracker(None).capacity()
-            if misfit is not None and misfit <= TIP_MISFIT and tip_fits:  # a tip over a background: the lab moves the tip
+            if misfit is not None and misfit <= TIP_MISFIT and tip_fits:  # a tip over a background: it moves
                 self._rival = "texture" if n >= s["min_features"] else None
                 return "tip", (f"{_describe(apex, gray)} whose outline fits the tip model (misfit {misfit:.3f} of its "
                                f"contrast, <= {TIP_MISFIT}), over a textured background (spread {spread:.3f}, "

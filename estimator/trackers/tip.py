@@ -2,10 +2,12 @@
 dark on a bright field or bright on a dark one (dark-field), from any side.
 
 Found by estimator.trackers.apex (object against a fitted background, apex = its end away from the
-border; `polarity` auto: whichever of a dark and a bright object enters from the border), then followed by a template around the apex taken when it was found (no drift: every
-frame is matched against the same template, refreshed only when the match degrades), located to a
-fraction of a pixel (estimator.trackers.template). One point: translation, and rotation about the
-image-plane origin when the apex is away from it.
+border; `polarity` auto: whichever of a dark and a bright object enters from the border), then
+followed by a template around the apex taken when it was found (no drift: every frame is matched
+against the same template, refreshed only when the match degrades), located to a fraction of a
+pixel (estimator.trackers.template), its fit weighted to the tip where the background behind it is
+textured (object_region). One point: translation, and rotation about the image-plane origin when
+the apex is away from it.
 """
 from __future__ import annotations
 

@@ -243,10 +243,11 @@ def _flags(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict)
                                                  f"({_pct(counts[ILL_CONDITIONED], n):.0f} %): the marks' geometry "
                                                  f"cannot pin the {data.model or 'model'} down"))
     if _pct(counts[CHOICE_CONTESTED], n) > s.max_contested_pct:
-        reasons.append(Reason("choice_contested", f"auto's choice of tracker contested on {counts[CHOICE_CONTESTED]} of "
-                                                  f"{n} moving frames ({_pct(counts[CHOICE_CONTESTED], n):.0f} %, limit "
-                                                  f"{s.max_contested_pct:g} %): the tracker beside it followed what "
-                                                  "moved, the choice may be on a static layer"))
+        contested = counts[CHOICE_CONTESTED]
+        reasons.append(Reason("choice_contested", f"auto's choice of tracker contested on {contested} of {n} moving "
+                                                  f"frames ({_pct(contested, n):.0f} %, limit {s.max_contested_pct:g} "
+                                                  "%): the tracker beside it followed what moved, the choice may be "
+                                                  "on a static layer"))
     return reasons
 
 

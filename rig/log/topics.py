@@ -141,7 +141,8 @@ FEATURES = json_topic(
      "device_t": {**NUMBER, "description": "the camera's own stamp of the exposure (its clock, s), where it has one"},
      "tracking": {"type": "object",
                   "description": "the tracker's state: tracker, status (locked, reacquired, lost, "
-                                 "too_few_points), points, wanted, found, inliers, outliers, score, reason"}},
+                                 "too_few_points), points, wanted, found, inliers, outliers, score, reason, "
+                                 "contested (auto: its runner-up explained the frame better)"}},
     "Feature points tracked on one frame",
     optional=("tracking", "device_t"),  # logs from before the trackers, and foreign tools, have none
 )
