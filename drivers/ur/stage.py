@@ -49,7 +49,7 @@ and mapped to host time with an offset tracker of that stream's own: the schedul
 (drivers.trigger) is observed edge by edge, not a fixed grid.
 
 Limits. check() refuses positions outside the workspace, |v| above max_speed, yaw rates above
-max_yaw_rate, and acceleration the arm cannot give (drivers.ur.limits: the lag of a velocity
+max_yaw_rate, and acceleration the arm cannot give (drivers.ur.arm_limits: the lag of a velocity
 ramp-limited at max_accel, so small velocity steps pass and a yaw step from rest needs a ramp).
 move_to uses moveL at max_speed / max_accel.
 """
@@ -65,12 +65,13 @@ from typing import Sequence
 
 import numpy as np
 
+from ground.errors import BadInput
 from drivers.clock_offset import OffsetTracker
 from drivers.interfaces import Clock, LimitError, Stage, StageError, StageLimits, StageSample, Trajectory
 from drivers.spec import SpecError, SpecOptions
 from drivers.stage_support import StageSupport
 from drivers.trigger import TriggerSchedule
-from drivers.ur.limits import check_trajectory
+from drivers.ur.arm_limits import check_trajectory
 from drivers.ur.output_stream import OutputStream
 from drivers.ur.preflight import preflight
 from drivers.ur.rotations import matrix_to_rotvec, rot_z, rotvec_to_matrix, wrap
@@ -124,7 +125,7 @@ def _interpolate(table: np.ndarray, step: float, tau: float) -> list[float]:
 def _positive(name: str, value: float) -> float:
     value = float(value)
     if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"URStage: {name} must be a positive number, got {value!r}")
+        raise BadInput(f"URStage: {name} must be a positive number, got {value!r}")
     return value
 
 
@@ -137,7 +138,7 @@ class URStage:
                  base_pose: Sequence[float] | None = None, trigger_out: int = 0) -> None:
         """trigger_out: the standard digital output (0..7) arm_trigger fires the camera with."""
         if trigger_out not in OUTPUTS:
-            raise ValueError(f"URStage: trigger_out must be a standard digital output 0..7, got {trigger_out!r}")
+            raise BadInput(f"URStage: trigger_out must be a standard digital output 0..7, got {trigger_out!r}")
         self.trigger_out = trigger_out
         self.host = host
         self.clock = clock
@@ -150,13 +151,13 @@ class URStage:
         else:
             lo, hi = (tuple(float(v) for v in corner) for corner in workspace)
             if len(lo) != 3 or len(hi) != 3 or not all(a < b for a, b in zip(lo, hi)):
-                raise ValueError(f"URStage: workspace must be ((xmin, ymin, zmin), (xmax, ymax, zmax)) "
+                raise BadInput(f"URStage: workspace must be ((xmin, ymin, zmin), (xmax, ymax, zmax)) "
                                  f"with min < max, got {workspace!r}")
         self.workspace = (lo, hi)
         if base_pose is not None:
             base_pose = [float(v) for v in base_pose]
             if len(base_pose) != 6 or not all(math.isfinite(v) for v in base_pose):
-                raise ValueError(f"URStage: base_pose must be a UR pose [x, y, z, rx, ry, rz], got {base_pose!r}")
+                raise BadInput(f"URStage: base_pose must be a UR pose [x, y, z, rx, ry, rz], got {base_pose!r}")
         self.base_pose = base_pose
         self.name = f"ur:{host}"
         self.period = 1.0 / self.frequency
@@ -413,7 +414,7 @@ class URStage:
                            max_yaw_acceleration=self.max_accel)
 
     def check(self, trajectory: Trajectory) -> None:
-        """Workspace, speed, yaw rate and acceleration as following lag (drivers.ur.limits)."""
+        """Workspace, speed, yaw rate and acceleration as following lag (drivers.ur.arm_limits)."""
         check_trajectory(trajectory, self.workspace, self.max_speed, self.max_yaw_rate, self.max_accel, self.period,
                          self.name)
 

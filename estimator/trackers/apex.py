@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ground.errors import SettingError
+
 from estimator.trackers.tip_model import fit_apex
 
 SMALL = 96  # px: the downsampled frame's shorter side, plenty for a smooth background
@@ -142,7 +144,7 @@ def find_tip(gray: np.ndarray, contrast: float = 0.3, polarity: str = "auto",
     """find_apex of the given polarity; `auto`: of both, the one entering from the border, then
     the larger (a bright tip's own frame has no dark object as large, and the other way round)."""
     if polarity not in POLARITIES:
-        raise ValueError(f"polarity must be one of {', '.join(POLARITIES)}, got {polarity!r}")
+        raise SettingError(f"polarity must be one of {', '.join(POLARITIES)}, got {polarity!r}")
     found = [a for invert in ((False, True) if polarity == "auto" else (polarity == "bright",))
              if (a := find_apex(gray, contrast, invert, min_length)) is not None]
     return max(found, key=lambda a: (a.touches_border, a.area), default=None)

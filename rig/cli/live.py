@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import sys
 
+from ground.errors import BadInput
 from rig.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK
 from rig.live.address import DEFAULT_HOST, DEFAULT_PORT
 
@@ -32,7 +33,7 @@ def start_live(args, name: str = "rig"):
 
     host, port = parse_address(args.live)
     if not args.live_fps >= 0:
-        raise ValueError(f"--live-fps must be >= 0, got {args.live_fps}")
+        raise BadInput(f"--live-fps must be >= 0, got {args.live_fps}")
     from rig.live.publisher import LivePublisher
     from rig.live.server import LiveServer
 
@@ -40,14 +41,6 @@ def start_live(args, name: str = "rig"):
     print(f"live: {server.url} (Foxglove: open connection, Foxglove WebSocket; layout "
           "docs/foxglove/rig-layout.json, in Lichtblick rig-layout-lichtblick.json)", file=sys.stderr, flush=True)
     return LivePublisher(server, max_image_rate=args.live_fps)
-
-
-def run_scene(calibration, markers, model_name: str):
-    """The overlay's scene of a run: its calibration, marks and motion model."""
-    from estimator.models import get_model
-    from rig.live.overlay import Scene
-
-    return Scene(calibration, markers, get_model(model_name))
 
 
 def add_play_command(sub) -> None:
@@ -73,7 +66,7 @@ def cmd_play(args) -> int:
     with LogReader(args.log) as reader:
         reader.summary()  # not MCAP, or unreadable: LogError (exit 2) before the server starts
         publisher = start_live(args, name=f"rig play {reader.path.name}")
-        publisher.scene = scene_of(reader)
+        publisher.use_scene(scene_of(reader))
         try:
             passes = 0
             while True:
