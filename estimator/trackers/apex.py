@@ -9,10 +9,13 @@ the blurred tip), and the tracker follows that point by template matching.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from ground.errors import SettingError
 
 from estimator.trackers.tip_model import fit_apex
 
@@ -27,15 +30,38 @@ class Apex:
     direction: tuple[float, float]  # unit (col, row) from the object's body towards the apex
     area: float  # object area, px (full resolution)
     touches_border: bool
+    bright: bool = False  # brighter than the background (dark-field), not darker
 
 
 def background(small: np.ndarray, invert: bool = False, rounds: int = 4) -> np.ndarray:
     """Quadratic surface fitted to `small`, pixels far on the object's side left out iteratively."""
-    h, w = small.shape
+    def keep(resid: np.ndarray, kept: np.ndarray) -> np.ndarray:
+        side = -resid if not invert else resid  # > 0 on the object's side
+        spread = 1.4826 * np.median(np.abs(side[kept] - np.median(side[kept]))) + 0.5
+        return side < 3.0 * spread
+    return _surface(small.astype(float), keep, rounds)
+
+
+def log_background(small: np.ndarray, rounds: int = 6) -> np.ndarray:
+    """Quadratic surface fitted to log(1 + small), pixels far on either side left out iteratively:
+    the illumination multiplies the object's transmission (vignetting, gradients: a dark or a bright
+    object keeps its ratio to the field wherever it lies), and an object of either polarity is an
+    outlier of the surface."""
+    def keep(resid: np.ndarray, kept: np.ndarray) -> np.ndarray:
+        centre = np.median(resid[kept])
+        spread = 1.4826 * np.median(np.abs(resid[kept] - centre)) + 0.01
+        return np.abs(resid - centre) < 3.0 * spread
+    return _surface(np.log1p(small.astype(float)), keep, rounds)
+
+
+def _surface(values: np.ndarray, keep_of, rounds: int) -> np.ndarray:
+    """Quadratic surface over `values` (h, w), refitted `rounds` times to the pixels
+    keep_of(residual, kept) keeps (residual: values - fit, flat)."""
+    h, w = values.shape
     yy, xx = np.mgrid[0:h, 0:w]
     x, y = (xx.ravel() / max(w - 1, 1)) * 2 - 1, (yy.ravel() / max(h - 1, 1)) * 2 - 1
     a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
-    v = small.ravel().astype(float)
+    v = values.ravel()
     keep = np.ones(v.size, dtype=bool)
     fit = np.full(v.size, np.median(v))
     for _ in range(rounds):
@@ -44,21 +70,22 @@ def background(small: np.ndarray, invert: bool = False, rounds: int = 4) -> np.n
         ak = a[keep]
         coef = np.linalg.solve(ak.T @ ak + 1e-9 * np.eye(6), ak.T @ v[keep])  # normal equations: well scaled
         fit = a @ coef
-        resid = (fit - v) if not invert else (v - fit)  # > 0 on the object's side
-        spread = 1.4826 * np.median(np.abs(resid[keep] - np.median(resid[keep]))) + 0.5
-        keep = resid < 3.0 * spread
+        keep = keep_of(v - fit, keep)
     return fit.reshape(h, w)
 
 
 def find_apex(gray: np.ndarray, contrast: float = 0.3, invert: bool = False,
               min_length: float = 12.0) -> Apex | None:
-    """The apex of the largest object `contrast` darker (invert: brighter) than the background."""
+    """The apex of the largest object `contrast` darker (invert: brighter by 1 / (1 - contrast))
+    than the background (log_background)."""
     h, w = gray.shape
     f = max(1, min(h, w) // SMALL)
     small = cv2.resize(gray, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
-    bg = background(small, invert)
-    diff = (bg - small) if not invert else (small - bg)
-    mask = (diff > contrast * np.maximum(bg if not invert else 255.0 - bg, 1.0)).astype(np.uint8)
+    log_bg = log_background(small)
+    resid = np.log1p(small.astype(float)) - log_bg
+    step = -math.log1p(-contrast)  # the object's ratio to the field, in log
+    mask = ((resid > step) if invert else (resid < -step)).astype(np.uint8)
+    bg = np.expm1(log_bg)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     sh, sw = small.shape
     best, best_key = None, None
@@ -97,7 +124,30 @@ def find_apex(gray: np.ndarray, contrast: float = 0.3, invert: bool = False,
         return None
     d = direction / norm
     col, row = _refine(gray, (far + 0.5) * f - 0.5, d, float(bg[int(far[1]), int(far[0])]), contrast, invert, f)
-    return Apex(col, row, (float(d[0]), float(d[1])), float(len(pts) * f * f), touches)
+    return Apex(col, row, (float(d[0]), float(d[1])), float(len(pts) * f * f), touches, invert)
+
+
+SIDES = ("right", "bottom-right", "bottom", "bottom-left", "left", "top-left", "top", "top-right")  # by angle
+
+
+def entry_side(direction: tuple[float, float]) -> str:
+    """The border (or corner) a tip whose apex points along `direction` (col, row) enters from."""
+    angle = math.atan2(-direction[1], -direction[0])  # towards the body: rows grow downwards
+    return SIDES[int(round(angle / (math.pi / 4))) % 8]
+
+
+POLARITIES = ("auto", "dark", "bright")  # a tip darker than its field, brighter (dark-field), or whichever is there
+
+
+def find_tip(gray: np.ndarray, contrast: float = 0.3, polarity: str = "auto",
+             min_length: float = 12.0) -> Apex | None:
+    """find_apex of the given polarity; `auto`: of both, the one entering from the border, then
+    the larger (a bright tip's own frame has no dark object as large, and the other way round)."""
+    if polarity not in POLARITIES:
+        raise SettingError(f"polarity must be one of {', '.join(POLARITIES)}, got {polarity!r}")
+    found = [a for invert in ((False, True) if polarity == "auto" else (polarity == "bright",))
+             if (a := find_apex(gray, contrast, invert, min_length)) is not None]
+    return max(found, key=lambda a: (a.touches_border, a.area), default=None)
 
 
 def _refine(gray: np.ndarray, guess: np.ndarray, d: np.ndarray, bg: float, contrast: float, invert: bool,
@@ -112,7 +162,7 @@ def _refine(gray: np.ndarray, guess: np.ndarray, d: np.ndarray, bg: float, contr
     c0, r0 = max(int(min(guess[0], back[0])) - r, 0), max(int(min(guess[1], back[1])) - r, 0)
     c1, r1 = min(int(max(guess[0], back[0])) + r + 1, w), min(int(max(guess[1], back[1])) + r + 1, h)
     win = gray[r0:r1, c0:c1].astype(float)
-    obj = (win < bg * (1 - contrast)) if not invert else (win > bg + contrast * (255.0 - bg))
+    obj = (win < bg * (1 - contrast)) if not invert else (win > bg / (1 - contrast))
     n, labels, stats, _ = cv2.connectedComponentsWithStats(obj.astype(np.uint8), connectivity=8)
     if n < 2:
         return float(guess[0]), float(guess[1])
@@ -150,11 +200,26 @@ def subpixel_apex(gray: np.ndarray, apex: Apex, invert: bool = False) -> tuple[f
     (estimator.trackers.tip_model), which the blur does not pull inwards, started from the
     half-level estimate (half_level_apex) or, where that finds no clear flanks (dust on them),
     from the pixel-level apex; where the fit fails, the best of those two."""
+    p, fit = _apex_fit(gray, apex, invert)
+    return (float(p[0]), float(p[1])) if fit is None else fit[:2]
+
+
+def tip_misfit(gray: np.ndarray, apex: Apex) -> float | None:
+    """How little the object at `apex` looks like a tip: the tip model's misfit (fit_apex), None
+    where the model does not fit at all or the object has no clear flanks."""
+    g = gray.astype(float) if not apex.bright else 255.0 - gray.astype(float)
+    if half_level_apex(g, apex) is None:
+        return None
+    fit = _apex_fit(gray, apex, apex.bright)[1]
+    return None if fit is None else fit[2]
+
+
+def _apex_fit(gray: np.ndarray, apex: Apex, invert: bool) -> tuple[np.ndarray, tuple[float, float, float] | None]:
+    """The model fit's start (half-level or pixel-level apex) and its result (None: failed)."""
     g = gray.astype(float) if not invert else 255.0 - gray.astype(float)
     half = half_level_apex(g, apex)
     p, d, half_angle = half if half is not None else (np.array([apex.col, apex.row]), np.array(apex.direction), 0.2)
-    fit = fit_apex(g, p[0], p[1], (d[0], d[1]), half_angle=half_angle)
-    return (float(p[0]), float(p[1])) if fit is None else fit
+    return p, fit_apex(g, p[0], p[1], (d[0], d[1]), half_angle=half_angle)
 
 
 def half_level_apex(g: np.ndarray, apex: Apex) -> tuple[np.ndarray, np.ndarray, float] | None:
