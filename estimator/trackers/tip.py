@@ -1,26 +1,55 @@
-"""`tip`: the apex of a dark elongated object cut by the image border (the thesis's micrometer tip).
+"""`tip`: the apex of an elongated object cut by the image border (the thesis's micrometer tip),
+dark on a bright field or bright on a dark one (dark-field), from any side.
 
 Found by estimator.trackers.apex (object against a fitted background, apex = its end away from the
-border), then followed by a template around the apex taken when it was found (no drift: every
-frame is matched against the same template, refreshed only when the match degrades), located to a
-fraction of a pixel (estimator.trackers.template). One point: translation, and rotation about the
-image-plane origin when the apex is away from it.
+border; `polarity` auto: whichever of a dark and a bright object enters from the border), then
+followed by a template around the apex taken when it was found (no drift: every frame is matched
+against the same template, refreshed only when the match degrades), located to a fraction of a
+pixel (estimator.trackers.template), its fit weighted to the tip where the background behind it is
+textured (object_region). One point: translation, and rotation about the image-plane origin when
+the apex is away from it.
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from ground.errors import SettingError
-from estimator.trackers.apex import find_apex, subpixel_apex
+from estimator.trackers.apex import POLARITIES, find_tip, subpixel_apex
 from estimator.trackers.base import Tracker, need
 from estimator.trackers.state import TrackState
 from estimator.trackers.template import Template
 
 
+OUTLINE = 3  # px: the fit's region reaches this far out of the object, so its blurred outline is in it
+BEHIND = 0.05  # weight of a textured background's pixels beyond that: what lies behind the tip hardly counts
+TEXTURED = 0.03  # a background whose robust spread exceeds this part of its level is textured
+
+
+def object_region(patch: np.ndarray, bright: bool) -> np.ndarray:
+    """Weights of a patch about the apex: 1 on the object (beyond the level midway between the
+    patch's darkest and brightest 5 %) and OUTLINE px around it; elsewhere BEHIND where that
+    background is textured (it stays while the tip moves), 1 where it is plain (it only steadies
+    the fit's gain and illumination)."""
+    lo, hi = np.percentile(patch, [5, 95])
+    mid = 0.5 * (lo + hi)
+    obj = ((patch > mid) if bright else (patch < mid)).astype(np.uint8)
+    size = 2 * OUTLINE + 1
+    near = cv2.dilate(obj, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))) > 0
+    behind = patch[~near]
+    if behind.size < 8:
+        return np.ones(patch.shape)
+    level = float(np.median(behind))
+    spread = 1.4826 * float(np.median(np.abs(behind - level)))
+    textured = spread > TEXTURED * max(level if not bright else float(np.median(patch[near])), 1.0)
+    return np.where(near, 1.0, BEHIND if textured else 1.0)
+
+
 class TipTracker(Tracker):
     name = "tip"
     DEFAULTS = {"template": 16, "search": 12, "min_score": 0.5, "refresh": 0.8, "contrast": 0.3,
-                "invert": False, "min_length": 12.0, "robust": True}
+                "polarity": "auto", "min_length": 12.0, "robust": True}
+    CHOICES = {"polarity": POLARITIES}
 
     def _check_settings(self) -> None:
         s = self.settings
@@ -46,18 +75,28 @@ class TipTracker(Tracker):
 
     def _lock(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
         s = self.settings
-        apex = find_apex(gray, s["contrast"], s["invert"], s["min_length"])
+        apex = find_tip(gray, s["contrast"], s["polarity"], s["min_length"])
         h, w = gray.shape
         edge = s["template"] + 2
         if apex is None or not (edge <= apex.col < w - edge and edge <= apex.row < h - edge):
             out = np.full((1, 2), np.nan)
-            why = "no dark elongated object" if apex is None else "apex at the image border"
+            why = ("no elongated object " + {"auto": "darker or brighter than", "dark": "darker than",
+                                             "bright": "brighter than"}[s["polarity"]] + " the field"
+                   if apex is None else "apex at the image border")
             return out, self._state(out, reason=why)
-        col, row = subpixel_apex(gray, apex, s["invert"])  # the point itself, so rotation sees its radius
-        self._tmpl = Template(gray, col, row, s["template"])
+        col, row = subpixel_apex(gray, apex, apex.bright)  # the point itself, so rotation sees its radius
+        self._bright = apex.bright
+        self._tmpl = self._cut(gray, col, row)
         self._pos, self._prev = np.array([col, row]), None
         out = self._pos[None, :].copy()
         return out, self._state(out, found=1, score=1.0)
+
+    def _cut(self, gray: np.ndarray, col: float, row: float) -> Template:
+        """The template about the apex, its sub-pixel fit weighted to the tip and its outline
+        (object_region): a background behind the tip does not move with it."""
+        half = self.settings["template"]
+        patch = cv2.getRectSubPix(gray, (2 * half + 1, 2 * half + 1), (float(col), float(row)), patchType=cv2.CV_32F)
+        return Template(gray, col, row, half, prior=object_region(patch, self._bright))
 
     def _track(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
         if self._tmpl is None:
@@ -76,6 +115,6 @@ class TipTracker(Tracker):
             return out, self._state(out, reason=why, score=np.nan if hit is None else hit[2])
         self._prev, self._pos = self._pos, np.array(fine[:2])
         if s["refresh"] > 0 and hit[2] < s["refresh"]:  # appearance changed: re-cut where it is now
-            self._tmpl = Template(gray, fine[0], fine[1], s["template"])
+            self._tmpl = self._cut(gray, fine[0], fine[1])
         out = self._pos[None, :].copy()
         return out, self._state(out, found=1, score=hit[2])
