@@ -15,7 +15,7 @@ import numpy as np
 from rig.core.calibration import Calibration
 from rig.log import tables
 from rig.log.reader import LogReader
-from rig.log.recordings import open_log
+from rig.log.recordings import kind_of, open_log, split_options
 from rig.api.table import Table
 
 if TYPE_CHECKING:
@@ -35,15 +35,16 @@ class RunFrame:
 class Run:
     """One log, rig's own or foreign (ROS 2 / Foxglove images). Open it with `rig.open(path)`.
 
-    Parameters: path (an MCAP file). Raises FileNotFoundError for a missing file and
+    Parameters: path (an MCAP file, or a recording rig reads: `stack.tif?fps=30`). Raises FileNotFoundError for a missing file and
     rig.log.reader.LogError for a file that is not MCAP.
     """
 
     def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        if not self.path.is_file():
+        self.spec = str(path)  # a recording's options ride on its path: `stack.tif?fps=30`
+        self.path = split_options(path)[0]
+        if not (self.path.is_file() or self.path.is_dir() and kind_of(self.path) == "folder"):
             raise FileNotFoundError(f"{self.path}: no such log")
-        with open_log(self.path) as reader:
+        with open_log(self.spec) as reader:
             self.metadata: dict[str, dict] = reader.metadata()
             """Every metadata record, name -> values (rig logs: rig, clock, protocol, calibration, ...)."""
             self.summary: dict = reader.summary()
@@ -129,7 +130,7 @@ class Run:
         Parameters: topic (the image topic; default the log's only one). Yields RunFrame.
         """
         base = self.time_base
-        with open_log(self.path) as reader:
+        with open_log(self.spec) as reader:
             for frame in reader.frames(topic):
                 yield RunFrame(float(base.t_s(frame.t)), int(base.wall_ns(frame.t)), int(frame.seq), frame.image)
             self._note(reader)
@@ -140,7 +141,7 @@ class Run:
         """One table (rig.log.tables.FAMILIES: estimates, expected, features, commands, actual,
         events), read on first use. Raises ValueError for an unknown family."""
         if family not in self._tables:
-            with open_log(self.path) as reader:
+            with open_log(self.spec) as reader:
                 self._tables[family] = Table(family, tables.read_family(reader, family, self.time_base))
                 self._note(reader)
         return self._tables[family]
@@ -207,5 +208,5 @@ class Run:
 def open_run(path: str | Path) -> Run:
     """`rig.open(path)`: a Run for a rig log or a foreign one.
 
-    Parameters: path (an MCAP file). Returns a Run; raises FileNotFoundError or LogError."""
+    Parameters: path (an MCAP file, or a recording rig reads: `stack.tif?fps=30`). Returns a Run; raises FileNotFoundError or LogError."""
     return Run(path)

@@ -241,3 +241,51 @@ def test_empty_folder_is_exit_2(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main(["analyze", str(tmp_path / "empty"), "--jobs", "1"]) == 2
     assert "no .mcap logs and no images" in capsys.readouterr().err
+
+
+@pytest.fixture
+def short_recording(frames, tmp_path) -> str:
+    """The frames as an OpenCV PNG folder, with its frame rate on the path: what each command reads."""
+    folder = tmp_path / "short"
+    folder.mkdir()
+    for k, image in enumerate(frames):
+        cv2.imwrite(str(folder / f"frame_{k}.png"), image)
+    return f"{folder}?fps={km.FPS}"
+
+
+CALIBRATED = ["--scale", "1e6", "--center", f"{(SIZE[0] - 1) / 2},{(SIZE[1] - 1) / 2}", "--jobs", "1"]
+
+
+@pytest.mark.parametrize("command", [
+    pytest.param(["sweep", "--set", "tau_p=0.1,0.2", *CALIBRATED], marks=pytest.mark.slow),
+    pytest.param(["compare", "--estimators", "smo,kalman", *CALIBRATED], marks=pytest.mark.slow),
+    pytest.param(["report", *CALIBRATED[:-2]], marks=pytest.mark.slow),
+    ["info", "--json"],
+])
+def test_each_offline_command_reads_a_recording(command, frames, short_recording, tmp_path, capsys):
+    name, *rest = command
+    out = ["-o", str(tmp_path / "r.html")] if name == "report" else []
+    assert main([name, short_recording, *rest, *out]) == 0, capsys.readouterr().err
+    printed = capsys.readouterr()
+    if name == "info":
+        info = json.loads(printed.out)
+        assert info["summary"]["messages"] == len(frames)
+        assert info["metadata"]["recording"]["format"] == f"folder of {len(frames)} images"
+    elif name == "report":
+        assert "frame times are nominal" in (tmp_path / "r.html").read_text()
+    else:
+        assert "smo" in printed.out
+
+
+def test_play_live_replays_a_recording(frames, short_recording, capsys):
+    assert main(["play", short_recording, "--speed", "100", "--live", "127.0.0.1:0"]) == 0
+    assert f"{len(frames)} messages" in capsys.readouterr().err
+
+
+def test_rig_open_reads_a_recording(frames, short_recording):
+    import rig
+
+    run = rig.open(short_recording)
+    assert not run.is_rig_log
+    assert run.metadata["recording"]["format"] == f"folder of {len(frames)} images"
+    assert len(list(run.frames())) == len(frames)
