@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 from rig.cli.common import EXIT_OK, deferred
+from rig.cli.outputs import add_overwrite_option
 
 WHERE_HELP = ("only runs whose field, parameter or user metadata KEY is VALUE (repeatable, all must hold; "
               "V1|V2 for either; e.g. --where sample=tip-3 --where speed_um_s=4)")
@@ -76,12 +77,27 @@ def cmd_export(args) -> int:
     for path, stem in zip(logs, stems):
         run = Run(path)
         folder = out if len(logs) == 1 and not args.per_log else out / stem
-        written = export_run(run, folder, args.format)
-        if not args.quiet:
-            print(f"{path}: {len(written) - 1} tables -> {folder}", file=sys.stderr)
+        if args.format == "ome-tiff":
+            target = _export_stack(run, path, folder / f"{stem}.ome.tif", args.overwrite)
+            if not args.quiet:
+                print(f"{path}: frames -> {target}", file=sys.stderr)
+        else:
+            written = export_run(run, folder, args.format)
+            if not args.quiet:
+                print(f"{path}: {len(written) - 1} tables -> {folder}", file=sys.stderr)
         for note in run.notes:
             print(f"{path.name}: note: {note}", file=sys.stderr)
     return EXIT_OK
+
+
+def _export_stack(run, log: Path, target: Path, overwrite: bool) -> Path:
+    """The frames as an OME-TIFF, under the output rules (an existing file needs --overwrite)."""
+    from rig.api.stack_export import export_ome_tiff
+    from rig.cli.outputs import Output, check_outputs
+
+    target.parent.mkdir(parents=True, exist_ok=True)
+    check_outputs([Output("-o", target)], [("log", log)], overwrite)
+    return export_ome_tiff(run, target, overwrite)
 
 
 def add_commands(sub) -> None:
@@ -105,11 +121,13 @@ def add_commands(sub) -> None:
                                    "t_s from the profile start and wall_time_ns (Unix) in every table, and "
                                    "run.json with the metadata and the time base.")
     e.add_argument("log", nargs="+", help="MCAP logs or folders of them")
-    e.add_argument("--format", choices=("csv", "parquet"), default="csv", help="file format (default csv; "
-                                                                              "parquet needs pyarrow)")
+    e.add_argument("--format", choices=("csv", "parquet", "ome-tiff"), default="csv",
+                   help="file format (default csv; parquet needs pyarrow); ome-tiff: the frames as "
+                        "DIR/<log>.ome.tif with per-frame DeltaT and the calibration's pixel size (rig[formats])")
     e.add_argument("-o", "--out", required=True, metavar="DIR",
                    help="folder to write (one log: its tables; several: a subfolder per log)")
     e.add_argument("--per-log", action="store_true", help="a subfolder per log even for one log")
     e.add_argument("--quiet", action="store_true", help="no file notices")
+    add_overwrite_option(e)
     e.set_defaults(func=deferred("rig.cli.catalogue", "cmd_export"))
 

@@ -68,3 +68,33 @@ def test_analyze_csv_has_expected_error_and_flags(speed_run, tmp_path):
     assert np.array_equal(df["b1_expected"], run["b1_expected_px_s"])
     assert np.array_equal(df["b1_error"], run["b1_error_px_s"])
     assert df["flags"].fillna("").tolist() == run["flags"].tolist()
+
+
+def test_ome_tiff_export_reads_back_with_times_and_pixel_size(speed_run, tmp_path, capsys):
+    """tifffile (not rig) reads the stack: one plane per logged frame, DeltaT the logged times,
+    the pixel size the calibration's; an existing file is refused without --overwrite."""
+    tifffile = pytest.importorskip("tifffile")
+    path, _ = speed_run
+    assert main(["export", str(path), "--format", "ome-tiff", "-o", str(tmp_path), "--quiet"]) == 0
+    stack = tmp_path / f"{path.stem}.ome.tif"
+    run = rig.open(path)
+    frames = list(run.frames())
+    with tifffile.TiffFile(stack) as tif:
+        data = tif.series[0].asarray()
+        xml = tif.ome_metadata
+    assert data.shape[0] == len(frames) and np.array_equal(data[7], frames[7].image)
+    import re
+
+    deltas = [float(v) for v in re.findall(r'DeltaT="([^"]+)"', xml)]
+    assert deltas == pytest.approx([f.t_s - frames[0].t_s for f in frames], abs=1e-9)
+    size = float(re.search(r'PhysicalSizeX="([^"]+)"', xml).group(1))
+    assert size == pytest.approx(1e6 / run.calibration.scale)
+    from rig.log.recordings import RecordingReader  # and rig reads its own export as a recording
+
+    back = RecordingReader(stack)
+    assert back.metadata()["recording"]["pixel_size_m"] == pytest.approx(1 / run.calibration.scale)
+    assert back.frame_time_source is None and len(list(back.frames())) == len(frames)
+    assert back.frame_time_source == "OME DeltaT"
+    assert main(["export", str(path), "--format", "ome-tiff", "-o", str(tmp_path), "--quiet"]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert main(["export", str(path), "--format", "ome-tiff", "-o", str(tmp_path), "--quiet", "--overwrite"]) == 0
