@@ -312,6 +312,21 @@ def _video(path: Path, options: dict[str, str]) -> _Stream:
                    {"format": f"video ({container.format.name}, {stream.codec_context.name})"}, notes)
 
 
+def _video_span(path: Path) -> tuple[int, float | None, float | None] | None:
+    """Frames and span of a video from its packets' timestamps, nothing decoded."""
+    av = _need("av", "formats")
+    try:
+        with av.open(str(path)) as container:
+            stream = container.streams.video[0]
+            base = float(stream.time_base or 0)
+            stamps = [packet.pts for packet in container.demux(stream) if packet.pts is not None]
+    except Exception:  # a damaged container: the decoding pass says what is wrong
+        return None
+    if not stamps or not base:
+        return None
+    return len(stamps), 0.0, (max(stamps) - min(stamps)) * base
+
+
 def _natural(name: str) -> list:
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
 
@@ -360,6 +375,7 @@ class RecordingReader:
         self.losses: list[str] = []
         self.frame_time_source: str | None = None
         self._info: dict | None = None
+        self._span: tuple[int, float | None, float | None] | None = None
         fps = self.options.get("fps")
         try:
             self._fps = float(fps) if fps is not None else None
@@ -398,16 +414,40 @@ class RecordingReader:
         return self.losses
 
     def summary(self) -> dict:
-        count = 0
-        start = end = None
-        for frame in self.frames():
-            count += 1
-            start = frame.t if start is None else start
-            end = frame.t
+        """Counts and span from what the file declares where it can (no frame decoded: a video's
+        packets, a stack's planes and times), else from one pass over the frames."""
+        if self._span is None:
+            self._span = self._declared_span() or self._decoded_span()
+        count, start, end = self._span
         return {"path": str(self.path), "complete": True, "messages": count,
                 "topics": [{"topic": "/camera/image", "schema": self.metadata()["recording"].get("format", ""),
                             "encoding": self.kind, "count": count}],
                 "start": start, "end": end, "duration": (end - start) if count else 0.0, "time_offset": 0.0}
+
+    def _declared_span(self) -> tuple[int, float | None, float | None] | None:
+        if self.kind == "video":
+            return _video_span(self.path)
+        if "times" in self.options:
+            return None
+        stream = self._open()
+        if hasattr(stream.frames, "close"):
+            stream.frames.close()
+        count = stream.count
+        if not count:
+            return None
+        if self._fps is not None:
+            return count, 0.0, (count - 1) / self._fps
+        if stream.times is not None and len(stream.times) >= count:
+            return count, 0.0, float(stream.times[count - 1] - stream.times[0])
+        return None
+
+    def _decoded_span(self) -> tuple[int, float | None, float | None]:
+        count, start, end = 0, None, None
+        for frame in self.frames():
+            count += 1
+            start = frame.t if start is None else start
+            end = frame.t
+        return count, start, end
 
     def messages(self, topic: str) -> Iterator[tuple[float, dict]]:
         """A recording has images only: every other topic is empty."""
