@@ -6,6 +6,7 @@ Several logs or a sweep give one summary table (rig.cli.batch_summary); one log 
 """
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -209,6 +210,18 @@ def cmd_sweep(args) -> int:
     return print_summary(rows, list(grid[0]), args)
 
 
+def add_lineup_points(sweeps: dict[str, tuple[str | None, list]], labels: list[str], lineup_results) -> None:
+    """Each estimator's own setting (its default, or what the line-up gave) as a point of its knob's
+    sweep, in knob order: a lag budget then finds the setting the table above shows."""
+    for label, result in zip(labels, lineup_results):
+        knob, points = sweeps.get(label, (None, []))
+        value = result.settings.get(knob) if knob else None
+        if not isinstance(value, (int, float)) or any(math.isclose(value, v, rel_tol=1e-9) for v, _ in points):
+            continue
+        points.append((value, result.metrics))
+        points.sort(key=lambda point: point[0])
+
+
 def cmd_compare(args) -> int:
     labelled = parse_lineup(args.estimators)
     labels = [label for label, _, _ in labelled]
@@ -244,6 +257,7 @@ def cmd_compare(args) -> int:
         for (n, value), r in zip(sweep_of, results[len(lineup):]):
             knob = (knob_of(lineup[n][0]) or (None,))[0]
             sweeps.setdefault(labels[n], (knob, []))[1].append((value, r.metrics))
+        add_lineup_points(sweeps, labels, results[:len(lineup)])
         with replacing(args.plot, args.overwrite) as tmp:
             plot_tradeoff(tmp, f"{printable(Path(args.log).name)}: RMSE against lag ({model})", sweeps)
         matched = matched_lag_table(sweeps, results[0].params)

@@ -85,13 +85,22 @@ def cmd_campaign(args) -> int:
         print(f"campaign {plan.id}: {len(plan.runs)} runs, {done} done, {len(pending)} to run; checking every "
               "run against the stage limits", file=sys.stderr)
 
+    bars: list[Progress] = []
+
     def progress_for(run):
         """A progress line per run, labelled with its place in the campaign."""
-        return Progress(f"run {run.index + 1}/{len(plan.runs)}", enabled=False if args.quiet else None,
-                        plain_every=5.0)
+        bars.append(Progress(f"run {run.index + 1}/{len(plan.runs)}", enabled=False if args.quiet else None,
+                             plain_every=5.0))
+        return bars[-1]
+
+    def end_bar() -> None:
+        """Close the run's bar line, so what is printed next starts a line of its own."""
+        if bars:
+            bars.pop().done()
 
     def on_done(run, outcome) -> None:
         """One line per finished run: its parameters, frames, RMSE and log."""
+        end_bar()
         rmse = "  ".join(f"{p} RMSE {m['rmse']:.4g}" for p, m in outcome.metrics.items())
         params = " ".join(f"{k}={v}" for k, v in run.params.items())
         print(f"run {run.index + 1}/{len(plan.runs)} {params} repeat {run.repeat}: {outcome.frames} frames  {rmse}  "
@@ -101,9 +110,13 @@ def cmd_campaign(args) -> int:
         campaigns.execute(plan, folder, stage=args.stage, camera=args.camera, realtime=args.realtime,
                           seed=args.seed, calibration=args.calibration, progress_for=progress_for, on_done=on_done)
     except BaseException:
+        end_bar()
         left = len(plan.pending(folder))
         print(f"campaign stopped: {len(plan.runs) - left} of {len(plan.runs)} runs done; continue with: rig run "
               f"{args.protocol} --out-dir {folder} --resume", file=sys.stderr)
         raise
     print(f"campaign {plan.id}: {len(plan.runs)} runs done in {folder}")
+    from rig.cli.summary import campaign_end
+
+    campaign_end(folder, args.quiet)
     return EXIT_OK

@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from rig.cli.common import EXIT_OK, deferred
+from rig.cli.common import EXIT_OK, BadInput, deferred
 
 WHERE_HELP = ("only runs whose field, parameter or user metadata KEY is VALUE (repeatable, all must hold; "
               "V1|V2 for either; e.g. --where sample=tip-3 --where speed_um_s=4)")
@@ -38,6 +38,12 @@ def cmd_runs(args) -> int:
     from rig.offline.catalogue import Catalogue, select
     from rig.report.tables import format_table
 
+    if (args.csv or args.plot) and not args.summary:
+        raise BadInput("--csv and --plot are of the summary: add --summary")
+    if args.summary:
+        from rig.cli.summary import cmd_runs_summary
+
+        return cmd_runs_summary(args)
     folder = Path(args.folder)
     with Catalogue(folder) as catalogue:
         stats = catalogue.refresh()
@@ -95,6 +101,11 @@ def add_commands(sub) -> None:
     r.add_argument("--sort", metavar="KEY", help="sort by a field or parameter (date, protocol, speed_um_s, "
                                                  "rmse.b1, ...); --sort=-KEY for descending (default date)")
     r.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    r.add_argument("--summary", action="store_true",
+                   help="the runs grouped by the varied parameters: RMSE (mean +- spread over repeats), lag, "
+                        "verdicts per group")
+    r.add_argument("--csv", metavar="FILE.csv", help="with --summary: the groups as CSV")
+    r.add_argument("--plot", metavar="FILE.png", help="with --summary: RMSE against each varied parameter")
     r.add_argument("--quiet", action="store_true", help="no index summary on stderr")
     r.set_defaults(func=deferred("rig.cli.catalogue", "cmd_runs"))
 

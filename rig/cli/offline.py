@@ -123,7 +123,8 @@ def add_commands(sub) -> None:
                        description="Analyse LOG as `rig analyze` does and write one HTML file that opens "
                                    "offline: expected vs estimated, the tracks over a logged frame, the error "
                                    "histogram, metrics, metadata, calibration, settings and notes.")
-    r.add_argument("log", help=ONE_LOG)
+    r.add_argument("log", help=ONE_LOG + "; a folder: every run's report and one summary page linking them "
+                               "(runs grouped by the varied parameters, error against each), FOLDER/summary.html")
     r.add_argument("-o", "--out", metavar="REPORT.html", help="HTML file to write (default: next to the log)")
     _reading_options(r)
     r.add_argument("--estimator", help=ESTIMATOR)

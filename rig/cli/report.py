@@ -13,6 +13,10 @@ from rig.offline.report_page import build
 
 def cmd_report(args) -> int:
     log = Path(args.log)
+    if log.is_dir():
+        from rig.cli.summary import cmd_report_folder
+
+        return cmd_report_folder(args)
     out = Path(args.out) if args.out else log.with_suffix(".html")
     check_outputs([Output("-o" if args.out else "-o (beside the log)", out, (".html", ".htm"))], [("log", log)],
                   args.overwrite)

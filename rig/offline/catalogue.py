@@ -28,7 +28,7 @@ from rig.log import tables
 from rig.log.reader import LogReader
 
 INDEX_NAME = ".rig-index.sqlite"
-SCHEMA_VERSION = 1  # bump when Entry changes: an index of another version is rebuilt
+SCHEMA_VERSION = 2  # bump when Entry changes: an index of another version is rebuilt
 
 
 @dataclass
@@ -51,6 +51,7 @@ class Entry:
     outcome: str | None = None
     verdict: str | None = None
     rmse: dict = field(default_factory=dict)  # param -> RMSE in the parameter's unit
+    lag_s: dict = field(default_factory=dict)  # param -> lag of the estimate (s), where it moves
 
     @property
     def started(self) -> dt.datetime | None:
@@ -94,8 +95,8 @@ def _word(value: Any) -> str | None:
     return str(value)
 
 
-def _rmse(reader: LogReader, meta: dict, base: tables.TimeBase) -> dict[str, float]:
-    """RMSE per parameter of the logged estimates against the logged expectations, scored as the
+def _metrics(reader: LogReader, meta: dict, base: tables.TimeBase) -> dict[str, dict]:
+    """The metrics per parameter (RMSE, lag, ...) of the logged estimates against the logged expectations, scored as the
     run scored itself (its segments' transients and the tail left out)."""
     rows = tables.per_frame(reader)
     if not len(rows.t) or not rows.params or not np.isfinite(rows.expected).any():
@@ -104,7 +105,13 @@ def _rmse(reader: LogReader, meta: dict, base: tables.TimeBase) -> dict[str, flo
     series = MotionSeries(base.t_s(rows.t), rows.params, rows.estimated, rows.expected,
                           np.empty((len(rows.t), 0, 2)), [tuple(s) for s in protocol.get("segments", [])],
                           float(protocol.get("transient_s", 0.5)), protocol.get("duration_s"))
-    return {p: m["rmse"] for p, m in series.metrics().items()}
+    return series.metrics()
+
+
+def _finite(metrics: dict[str, dict], key: str) -> dict[str, float]:
+    """One metric per parameter, where it is a finite number."""
+    values = {p: m.get(key) for p, m in metrics.items()}
+    return {p: float(v) for p, v in values.items() if v is not None and math.isfinite(v)}
 
 
 def describe(path: Path, relative: str) -> Entry:
@@ -114,7 +121,7 @@ def describe(path: Path, relative: str) -> Entry:
             meta = reader.metadata()
             summary = reader.summary()
             base = tables.time_base(reader, meta)
-            rmse = _rmse(reader, meta, base) if "rig" in meta else {}
+            metrics = _metrics(reader, meta, base) if "rig" in meta else {}
             losses = list(reader.losses)
             complete = reader.complete
     except Exception as error:  # noqa: BLE001 - an unreadable log is a row, not a failure
@@ -130,7 +137,7 @@ def describe(path: Path, relative: str) -> Entry:
                  meta.get("estimator", {}).get("name"), meta.get("estimator", {}).get("model"),
                  max(image, default=0), float(summary["duration"] or 0.0), dict(meta.get("params", {})),
                  list(campaign.get("varied", [])), dict(meta.get("user", {})), dict(campaign), _word(outcome),
-                 verdict, {k: v for k, v in rmse.items() if v is not None and math.isfinite(v)})
+                 verdict, _finite(metrics, "rmse"), _finite(metrics, "lag_s"))
 
 
 # ---- the index ---------------------------------------------------------------------------------

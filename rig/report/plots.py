@@ -113,3 +113,41 @@ def plot_tradeoff(path: Path | str, title: str, sweeps: dict[str, tuple[str | No
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_error_against(path: Path | str | BinaryIO, title: str, params: list[str],
+                       axes_data: dict[str, list[tuple[object, dict[str, list[float]]]]]) -> Path | BinaryIO:
+    """RMSE against each varied parameter: a row per estimated parameter, a column per varied one;
+    every run a dot, the mean over the runs at a value a line with the spread (sample standard
+    deviation) as error bars. axes_data: varied name -> [(value, {param: the runs' RMSEs})]."""
+    names = list(axes_data)
+    fig, axes = plt.subplots(len(params), len(names), figsize=(5.0 * len(names), 3.0 * len(params) + 0.6),
+                             constrained_layout=True, squeeze=False)
+    for col, name in enumerate(names):
+        points = axes_data[name]
+        try:
+            xs = [float(value) for value, _ in points]
+            ticks = None
+        except (TypeError, ValueError):  # a parameter of words: one slot per value
+            xs, ticks = list(range(len(points))), [str(value) for value, _ in points]
+        for row, p in enumerate(params):
+            ax = axes[row][col]
+            means, spreads = [], []
+            for x, (_, runs) in zip(xs, points):
+                values = np.array([v for v in runs.get(p, []) if np.isfinite(v)], dtype=float)
+                ax.plot(np.full(values.size, x), values, "o", color="0.55", markersize=4,
+                        label="run" if x == xs[0] else None)
+                means.append(values.mean() if values.size else np.nan)
+                spreads.append(values.std(ddof=1) if values.size > 1 else 0.0)
+            ax.errorbar(xs, means, yerr=spreads, marker="s", capsize=4, color="C0", label="mean +- spread")
+            if ticks is not None:
+                ax.set_xticks(xs, ticks)
+            ax.set_xlabel(name)
+            ax.set_ylabel(f"RMSE {p} [{unit_of(p)}]" if unit_of(p) else f"RMSE {p}")
+            ax.set_ylim(bottom=0)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+    return path
