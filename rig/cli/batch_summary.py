@@ -7,7 +7,7 @@ from pathlib import Path
 
 from rig.cli.common import EXIT_OK, error_code, verdict_code
 from rig.cli.outputs import STDOUT
-from rig.core.files import replacing
+from rig.core.files import relative_names, replacing
 from rig.core.jsonable import dumps
 from rig.log.text import printable
 from rig.offline.analysis import PreparedLog, Result
@@ -24,12 +24,13 @@ def _summary_rows(rows, keys: list[str], full: bool = False) -> list[list[str]]:
     """One line per (log, run, parameter) for the text and CSV tables; the verdict column holds
     'trustworthy' or the reasons' codes (full: their whole text, for the CSV)."""
     table = [["log", "estimator", "model", *keys, "frames", "param", *METRIC_COLUMNS, "verdict"]]
+    names = relative_names([path for path, _, _ in rows])
     for path, prepared, results in rows:
         if isinstance(prepared, Exception):
-            table.append([path.name, "-", "-", *["-"] * len(keys), "-", "-", "failed", "", "", "", "-"])
+            table.append([names[path], "-", "-", *["-"] * len(keys), "-", "-", "failed", "", "", "", "-"])
             continue
         for r in results:
-            head = [path.name, r.estimator, r.model, *(str(r.overrides.get(k, "")) for k in keys), str(r.frames)]
+            head = [names[path], r.estimator, r.model, *(str(r.overrides.get(k, "")) for k in keys), str(r.frames)]
             judged = verdict_cell(r, full)
             if not r.metrics:
                 table.append([*head, "-", "no expected values", "", "", "", judged])
@@ -60,7 +61,8 @@ def _exit_code(rows) -> int:
                  if r.verdict is not None and not r.verdict.trustworthy]
     if not untrusted:
         return EXIT_OK
-    return verdict_code([untrusted[0].verdict], _Prefixed(Path(untrusted[0].path).name))
+    names = relative_names([path for path, _, _ in rows])
+    return verdict_code([untrusted[0].verdict], _Prefixed(names.get(Path(untrusted[0].path), untrusted[0].path)))
 
 
 class _Prefixed:
@@ -94,17 +96,18 @@ def print_summary(rows, keys: list[str], args) -> int:
         print(dumps({"runs": out}))
     else:
         table = _summary_rows(rows, keys)
+        names = relative_names([path for path, _, _ in rows])
         print(format_table([[printable(c) for c in row] for row in table], left=3 + len(keys)), file=human)
         for path, prepared, _ in rows:
             if isinstance(prepared, Exception):
                 print(f"{printable(path)}: failed: {printable(prepared)}", file=human)
             for note in prepared.notes if isinstance(prepared, PreparedLog) else []:
-                print(f"{printable(path.name)}: {printable(note)}", file=human)
+                print(f"{printable(names[path])}: {printable(note)}", file=human)
         for path, prepared, results in rows:
             for r in results if isinstance(prepared, PreparedLog) else []:
                 if r.verdict is not None and not r.verdict.trustworthy:
                     label = " ".join(f"{k}={v}" for k, v in r.overrides.items())
-                    print(f"{printable(path.name)}{' ' + label if label else ''}: verdict: {r.verdict.line()}",
+                    print(f"{printable(names[path])}{' ' + label if label else ''}: verdict: {r.verdict.line()}",
                           file=human)
     if getattr(args, "csv", None):
         import csv

@@ -35,6 +35,16 @@ def safe_name(name: str) -> str:
     return cleaned or "run"
 
 
+def relative_names(paths: list[Path]) -> dict[Path, str]:
+    """Each path named relative to the folder all of them share ('/'-separated): a folder's logs
+    by their place in it, so two logs of one file name in different subfolders stay apart."""
+    if not paths:
+        return {}
+    absolute = [p.absolute() for p in paths]
+    common = Path(os.path.commonpath([p.parent for p in absolute]))
+    return {p: a.relative_to(common).as_posix() for p, a in zip(paths, absolute)}
+
+
 def same_file(a: Path, b: Path) -> bool:
     """Whether two paths name one file: by resolved path (through symlinks, also for files not
     made yet) or, when both exist, by device and inode (hard links, bind mounts)."""

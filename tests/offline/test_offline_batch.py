@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -162,6 +163,23 @@ def test_compare_prints_the_line_up_and_the_matched_lag_table(run_logs, tmp_path
     assert "best RMSE within a lag budget" in out and png.stat().st_size > 10_000
     table = out.split("best RMSE within a lag budget")[1].splitlines()
     assert table[1].split()[4:] == ["smo", "smo:D=100", "stsmo", "kalman", "fdls"]
+    # each estimator's own setting is in its sweep: no budget at or over its lag finds worse
+    lineup = {tuple(line.split()[:2]): line.split() for line in out.splitlines()
+              if line.split()[:1] and line.split()[0] in ("smo", "kalman", "stsmo", "fdls")}
+    names = table[1].split()[4:]
+    checked = 0
+    for row in table[3:]:
+        if not row.strip():
+            break
+        param, budget, rest = row.split(None, 2)
+        cells = re.findall(r"(\S+)(?:\s+\([^)]*\))?", rest)
+        for name, cell in zip(names, cells):
+            own = lineup.get((name, param))
+            if own is None or own[5] == "-" or cell == "-" or float(budget) + 0.5 < float(own[5]):
+                continue
+            assert float(cell) <= float(own[2]) * (1 + 1e-3), (name, param, budget, cell, own)
+            checked += 1
+    assert checked >= 5
 
 
 def test_compare_jobs_do_not_change_the_numbers(run_logs, capsys):
