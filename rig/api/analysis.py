@@ -12,7 +12,6 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 
 from rig.core.series import MotionSeries
-from rig.log.tables import param_column
 from rig.offline.analysis import AnalysisOptions, PreparedLog, Result, estimate, prepare, series_of
 from rig.api.run import Run
 
@@ -69,16 +68,9 @@ class Analysis:
         column names of `rig.open(...).to_pandas()`."""
         import pandas as pd
 
-        columns: dict[str, Any] = {"t_s": self.t_s, "seq": self.seq}
-        nan = np.full_like(self.estimated, np.nan)
-        expected = self.expected if self.expected is not None else nan
-        for i, p in enumerate(self.params):
-            columns[param_column(p)] = self.estimated[:, i]
-        for i, p in enumerate(self.params):
-            columns[param_column(p, "expected")] = expected[:, i]
-        for i, p in enumerate(self.params):
-            columns[param_column(p, "error")] = self.estimated[:, i] - expected[:, i]
-        columns["flags"] = [";".join(f) for f in self.flags]
+        from rig.report.tables import frame_columns
+
+        columns = frame_columns(self.t_s, self.seq, self.params, self.estimated, self.expected, self.flags)
         return pd.DataFrame(columns)
 
     def metrics_frame(self) -> "pandas.DataFrame":

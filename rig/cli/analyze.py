@@ -20,11 +20,12 @@ from rig.core.assignments import parse_assignments, parse_grid, parse_lineup
 from rig.core.files import replacing
 from rig.core.jsonable import dumps
 from rig.log.text import printable
-from rig.offline.analysis import AnalysisError, AnalysisOptions, PreparedLog, Result, frame_count, series_of
+from rig.offline.analysis import (AnalysisError, AnalysisOptions, PreparedLog, Result, frame_count, profile_time,
+                                  series_of)
 from rig.offline.analysis_log import write_analysis_log
 from rig.offline.batch import BatchObserver, Variant, expand_logs, run_batch
-from rig.report.tables import (METRIC_COLUMNS, fmt, format_table, matched_lag_table, metric_cells, metrics_table,
-                               summary_json, write_csv)
+from rig.report.tables import (METRIC_COLUMNS, fmt, format_table, frame_columns, matched_lag_table, metric_cells,
+                               metrics_table, summary_json, write_csv)
 
 
 class BatchProgress(BatchObserver):
@@ -152,12 +153,14 @@ def cmd_analyze(args) -> int:
     finally:
         if live is not None:
             live.close()
-    track = prepared.track
+    if args.csv:
+        columns = frame_columns(profile_time(prepared.track, prepared.context), prepared.track.seq, result.params,
+                                result.estimated, prepared.expected, result.flags)
     if args.csv == STDOUT:
-        write_csv(sys.stdout, track.t, result.params, result.estimated, prepared.expected, result.flags)
+        write_csv(sys.stdout, columns)
     elif args.csv:
         with replacing(args.csv, args.overwrite) as tmp:
-            write_csv(tmp, track.t, result.params, result.estimated, prepared.expected, result.flags)
+            write_csv(tmp, columns)
         write_verdict_sidecar(args.csv, path, result, prepared)
     if args.plot:
         from rig.report.plots import plot_series
@@ -188,7 +191,7 @@ def cmd_analyze(args) -> int:
 
 
 def sidecar_path(csv_path) -> Path:
-    """Where --csv PATH puts the verdict: PATH.verdict.json beside it (the CSV stays plain t,params)."""
+    """Where --csv PATH puts the verdict: PATH.verdict.json beside it (the CSV stays one row per frame)."""
     return Path(f"{csv_path}.verdict.json")
 
 

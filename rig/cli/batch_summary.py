@@ -11,7 +11,7 @@ from rig.core.files import relative_names, replacing
 from rig.core.jsonable import dumps
 from rig.log.text import printable
 from rig.offline.analysis import PreparedLog, Result
-from rig.report.tables import METRIC_COLUMNS, format_table, metric_cells
+from rig.report.tables import METRIC_COLUMNS, format_table, metric_cells, unit_of
 
 
 def _failure_code(rows) -> int:
@@ -23,20 +23,26 @@ def _failure_code(rows) -> int:
 def _summary_rows(rows, keys: list[str], full: bool = False) -> list[list[str]]:
     """One line per (log, run, parameter) for the text and CSV tables; the verdict column holds
     'trustworthy' or the reasons' codes (full: their whole text, for the CSV)."""
-    table = [["log", "estimator", "model", *keys, "frames", "param", *METRIC_COLUMNS, "verdict"]]
+    unit = ["unit"] if full else []  # the CSV: the row's unit in a column, the metrics' names plain
+    metrics = list(CSV_METRIC_COLUMNS if full else METRIC_COLUMNS)
+    table = [["log", "estimator", "model", *keys, "frames", "param", *unit, *metrics, "verdict"]]
     names = relative_names([path for path, _, _ in rows])
     for path, prepared, results in rows:
         if isinstance(prepared, Exception):
-            table.append([names[path], "-", "-", *["-"] * len(keys), "-", "-", "failed", "", "", "", "-"])
+            table.append([names[path], "-", "-", *["-"] * len(keys), "-", "-", *["-"] * len(unit), "failed",
+                          "", "", "", "-"])
             continue
         for r in results:
             head = [names[path], r.estimator, r.model, *(str(r.overrides.get(k, "")) for k in keys), str(r.frames)]
             judged = verdict_cell(r, full)
             if not r.metrics:
-                table.append([*head, "-", "no expected values", "", "", "", judged])
+                table.append([*head, "-", *["-"] * len(unit), "no expected values", "", "", "", judged])
             for param, m in r.metrics.items():
-                table.append([*head, param, *metric_cells(m), judged])
+                table.append([*head, param, *([unit_of(param)] if full else []), *metric_cells(m), judged])
     return table
+
+
+CSV_METRIC_COLUMNS = ("rmse", "rmse_pct", "bias", "lag_ms")  # METRIC_COLUMNS as CSV names, RMSE and bias in `unit`
 
 
 def verdict_cell(r: Result, full: bool = False) -> str:

@@ -87,8 +87,9 @@ def add_commands(sub) -> None:
     common(a, many=True)
     a.add_argument("--estimator", help=ESTIMATOR)
     a.add_argument("--set", action="append", metavar="KEY=VALUE", help=OVERRIDE)
-    a.add_argument("--csv", metavar="PATH", help="one log: t,<param>,...,<param>_expected,...,<param>_error,...,"
-                                                 "flags per frame ('-' for stdout); several: the summary table")
+    a.add_argument("--csv", metavar="PATH", help="one log: t_s (from the profile start), seq, <param>_<unit>, ..., "
+                                                 "<param>_expected_<unit>, ..., <param>_error_<unit>, ..., flags per "
+                                                 "frame ('-' for stdout); several: the summary table")
     a.add_argument("--out", metavar="NEW.mcap", help="write a new log with the new features and estimates")
     add_live_options(a)  # the re-analysis streamed to a Foxglove WebSocket view as it is written
     a.add_argument("--plot", metavar="PNG", help="write expected vs estimated plot")

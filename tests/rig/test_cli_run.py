@@ -230,7 +230,7 @@ def test_analyze_writes_csv_plot_and_new_log(translation_log, tmp_path, capsys):
     csv_path, png, new = tmp_path / "a.csv", tmp_path / "a.png", tmp_path / "a.mcap"
     assert main(["analyze", str(translation_log), "--estimator", "kalman", "--csv", str(csv_path),
                  "--plot", str(png), "--out", str(new)]) == 0
-    assert csv_path.read_text().splitlines()[0].startswith("t,b1,b2,")
+    assert csv_path.read_text().splitlines()[0].startswith("t_s,seq,b1_px_s,b2_px_s,b1_expected_px_s,")
     assert png.stat().st_size > 10_000
     with LogReader(new) as r:
         counts = {t["topic"]: t["count"] for t in r.summary()["topics"]}
