@@ -18,7 +18,33 @@ __all__ = ["BadInput", "error_code", "is_ours"]  # BadInput: the usage errors th
 
 class Parser(argparse.ArgumentParser):
     def error(self, message: str):  # argparse's own exit code is 2 as well, but keep it to one line
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}{self._suggestion(message)}\n")
+
+    def _suggestion(self, message: str) -> str:
+        """'; did you mean --realtime?' for a mistyped option (argparse 3.14's suggest_on_error, by
+        difflib), looked up among this parser's options and its subcommands'."""
+        import difflib
+
+        prefix = "unrecognized arguments: "
+        if not message.startswith(prefix):
+            return ""
+        known = sorted(option_strings(self))
+        hints = []
+        for word in message[len(prefix):].split():
+            if word.startswith("-"):
+                match = difflib.get_close_matches(word.split("=")[0], known, n=1, cutoff=0.75)
+                hints += [f"{word.split('=')[0]} -> {match[0]}"] if match else []
+        return f"; did you mean {', '.join(hints)}?" if hints else ""
+
+
+def option_strings(parser: argparse.ArgumentParser) -> set[str]:
+    """Every long option of a parser and of its subcommands' parsers."""
+    found = {o for o in parser._option_string_actions if o.startswith("--")}
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                found |= option_strings(sub)
+    return found
 
 
 def error_code(exc: BaseException) -> int:
