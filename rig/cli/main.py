@@ -10,7 +10,7 @@ import sys
 import traceback
 
 from rig.core.version import VERSION
-from rig.cli import catalogue, live, offline, run
+from rig.cli import catalogue, devices, live, offline, run
 from rig.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, Parser, error_code, is_ours
 from rig.cli.library_noise import filter_native_stderr, quiet_warnings
 from rig.log.text import printable
@@ -25,6 +25,7 @@ def build_parser() -> Parser:
     offline.add_commands(sub)  # analyze, sweep, compare, info, report
     live.add_play_command(sub)  # play
     catalogue.add_commands(sub)  # runs, export
+    devices.add_commands(sub)  # devices
     for command in sub.choices.values():  # --debug also after the command's name
         command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors")
     return parser

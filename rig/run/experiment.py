@@ -68,7 +68,9 @@ def open_rig(stage_spec: str, camera_spec: str, capture, realtime: bool, seed: i
     (real devices keep real time) and real time was not asked for."""
     from drivers.clock import MonotonicClock, VirtualClock
     from drivers.registry import SceneView, is_simulated, open_camera, open_stage
+    from rig.run.devices import check_specs
 
+    check_specs(stage_spec, camera_spec)
     simulated = is_simulated(stage_spec) and is_simulated(camera_spec)
     clock = VirtualClock() if simulated and not realtime else MonotonicClock()
     stage = open_stage(stage_spec, clock, seed=seed)

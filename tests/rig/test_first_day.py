@@ -21,3 +21,48 @@ def test_an_option_far_from_any_gets_no_guess(capsys):
     with pytest.raises(SystemExit) as stop:
         main(["run", PROTOCOL, "--zzzzqqq"])
     assert stop.value.code == 2 and "did you mean" not in capsys.readouterr().err
+
+
+def test_a_serial_port_that_is_not_there_is_exit_2_listing_the_ports(capsys):
+    from rig.run.devices import serial_ports
+
+    code = main(["run", PROTOCOL, "--stage", "pi:/dev/ttyUSB9", "--camera", "sim", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--stage pi:/dev/ttyUSB9: no serial port /dev/ttyUSB9" in err
+    ports = serial_ports()
+    assert all(p.spec in err for p in ports) and ("none found" in err) == (not ports)
+    assert "rig devices" in err
+
+
+def test_a_camera_index_that_does_not_open_is_exit_2_listing_the_cameras(capsys):
+    from rig.run.devices import opencv_cameras
+
+    code = main(["run", PROTOCOL, "--camera", "opencv:5", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--camera opencv:5: camera 5 does not open" in err
+    cameras = opencv_cameras()
+    assert all(c.spec in err for c in cameras) and ("none found" in err) == (not cameras)
+
+
+def test_rig_devices_lists_what_pyserial_and_opencv_find(capsys):
+    import json
+
+    from serial.tools import list_ports
+
+    assert main(["devices", "--json"]) == 0
+    listed = json.loads(capsys.readouterr().out)["devices"]
+    assert {d["spec"] for d in listed if d["kind"] == "serial"} == {f"pi:{p.device}" for p in list_ports.comports()}
+    assert main(["devices"]) == 0
+    assert "--stage sim --camera sim" in capsys.readouterr().out
+
+
+def test_pi_usb_vendor_id_names_the_controller(monkeypatch):
+    from serial.tools import list_ports_common
+
+    from rig.run import devices
+
+    port = list_ports_common.ListPortInfo("/dev/ttyUSB0")
+    port.vid, port.pid, port.description = devices.PI_USB_VENDOR, 0x1008, "C-884"
+    monkeypatch.setattr("serial.tools.list_ports.comports", lambda: [port])
+    [found] = devices.serial_ports()
+    assert found.spec == "pi:/dev/ttyUSB0" and found.description.startswith("PI controller, C-884, USB 1a72:1008")
