@@ -107,7 +107,8 @@ class LogFile:
         self._pending_replace = False
         if self.path.exists() or self.path.is_symlink():
             if not overwrite:
-                raise OutputError(f"{self.path}: exists; give --overwrite to replace it, or another name")
+                raise OutputError(f"{self.path}: exists; give --overwrite (from Python: overwrite=True) to replace "
+                                  "it, or another name")
             if not self.path.is_file():
                 raise OutputError(f"{self.path}: not a regular file; refusing to replace it")
             if _locked(self.path):

@@ -55,6 +55,15 @@ class RunOutcome:
     notes: list[str] = field(default_factory=list)  # what the tracker says (choice, lost frames)
     capture: CaptureCounters | None = None  # what the camera delivered and the capture path lost (rig.run.capture)
 
+    def __repr__(self) -> str:
+        """The log, the run's size and its scores on one line (not the series' arrays)."""
+        rmse = ", ".join(f"{p}={m['rmse']:.4g}" for p, m in self.metrics.items())
+        verdict = None if self.verdict is None else ("trustworthy" if self.verdict.trustworthy else "not trustworthy")
+        ended = None if self.outcome is None else self.outcome.status
+        return (f"RunOutcome(log={str(self.log)!r}, protocol={self.protocol!r}, estimator={self.estimator!r}, "
+                f"model={self.model!r}, frames={self.frames}, dropped={self.dropped}, rmse=({rmse}), "
+                f"outcome={ended!r}, verdict={verdict!r})")
+
 
 
 

@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 import rig
+from api_logs import SPEED_PROTOCOL
 from rig.cli.main import main
 
 
@@ -39,3 +40,18 @@ def test_the_same_frame_at_the_same_t_s_in_every_table(speed_run, tmp_path, caps
     assert {"unit", "rmse", "rmse_pct", "bias", "lag_ms"} <= set(rows[0]) and rows[0]["log"] == log.name
     b1 = next(r for r in rows if r["param"] == "b1")
     assert b1["unit"] == "px/s" and float(b1["rmse"]) > 0
+
+
+def test_run_outcome_repr_is_one_line_without_arrays(speed_run):
+    _, outcome = speed_run
+    text = repr(outcome)
+    assert "\n" not in text and "array" not in text and len(text) < 400
+    assert f"frames={outcome.frames}" in text and "rmse=(b1=" in text and "verdict=" in text
+
+
+def test_a_second_run_to_one_log_tells_python_its_keyword(speed_run, tmp_path):
+    from ground.errors import BadInput
+
+    log, _ = speed_run
+    with pytest.raises(BadInput, match=r"exists; give --overwrite \(from Python: overwrite=True\)"):
+        rig.run_protocol(SPEED_PROTOCOL, out=log)
