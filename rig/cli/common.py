@@ -96,8 +96,11 @@ class Progress:
         self._plain = Throttle(plain_every) if plain_every is not None and enabled is None and not tty else None
         self._repaint = Throttle(0.1)
         self._start = time.monotonic()
+        self._first: tuple[float, float] | None = None  # (time, fraction) of the first report: the rate's origin
 
     def __call__(self, fraction: float, t: float | None, live: str = "") -> None:
+        if self._first is None:
+            self._first = (time.monotonic(), fraction)
         if self._plain is not None:
             if self._plain():
                 clock = "" if t is None else f"t={t:.2f} s  "
@@ -116,13 +119,15 @@ class Progress:
         self.stream.flush()
 
     def _eta(self, fraction: float, now: float) -> str:
-        """Remaining time at the average rate so far; blank until there is a rate to go by."""
-        elapsed = now - self._start
+        """Remaining time at the average rate since the first report (the setup before it, such as
+        connecting and moving to the start, is not progress); blank until there is a rate to go by."""
         if fraction >= 1.0:
-            return f"{elapsed:5.1f} s  "
-        if fraction < 0.02 or elapsed < 0.5:
+            return f"{now - self._start:5.1f} s  "
+        since, origin = self._first if self._first is not None else (self._start, 0.0)
+        elapsed, done = now - since, fraction - origin
+        if done < 0.02 or elapsed < 0.5:
             return ""
-        left = elapsed * (1.0 - fraction) / fraction
+        left = elapsed * (1.0 - fraction) / done
         return f"ETA {left:4.0f} s  " if left < 600 else f"ETA {left / 60:4.0f} min  "
 
     def done(self) -> None:

@@ -13,3 +13,18 @@ def test_plain_lines_when_not_a_terminal():
     quiet = io.StringIO()
     Progress("run", stream=quiet, enabled=False, plain_every=1.0)(0.5, 1.0, "x")
     assert quiet.getvalue() == ""
+
+
+def test_the_eta_goes_by_the_rate_since_the_first_report(monkeypatch):
+    """10 s of setup before the run reports 0 %, then 10 % a second: 9 s left at 10 %, not 18."""
+    import rig.cli.common as common
+
+    now = [100.0]
+    monkeypatch.setattr(common.time, "monotonic", lambda: now[0])
+    out = io.StringIO()
+    bar = Progress("run", stream=out, enabled=True)
+    now[0] = 110.0
+    bar(0.0, 0.0)
+    now[0] = 111.0
+    assert bar._eta(0.1, now[0]).strip() == "ETA    9 s"
+    assert bar._eta(1.0, now[0]).strip() == "11.0 s"  # at the end: the whole time, setup included
