@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from rig.cli.analyze import options_and_overrides
-from rig.cli.common import Progress
+from rig.cli.common import Progress, verdict_code
 from rig.cli.outputs import Output, check_outputs
 from rig.core.files import replacing
 from rig.offline.analysis import frame_count
@@ -25,11 +25,11 @@ def cmd_report(args) -> int:
     total = frame_count(log, options.image_topic) if bar.enabled else 0
     progress = (lambda n: bar(min(n / total, 1.0), None, f"{n} frames")) if total else None
     try:
-        page = build(log, options, overrides, progress)
+        page, result = build(log, options, overrides, progress)
     finally:
         bar.done()
     with replacing(out, args.overwrite) as tmp:
         tmp.write_text(page, encoding="utf-8")
     if not args.quiet:
         print(f"report: {out}")
-    return 0
+    return verdict_code([result.verdict])

@@ -90,7 +90,7 @@ def cmd_report_folder(args) -> int:
                 if not args.quiet:
                     print(f"report: {page}", file=sys.stderr)
                 with replacing(page, True) as tmp:
-                    tmp.write_text(build(folder / run.path, options, overrides), encoding="utf-8")
+                    tmp.write_text(build(folder / run.path, options, overrides)[0], encoding="utf-8")
             linked.add(run.path)
     html = render(summary, str(folder), plot_png(summary, f"runs of {folder}"), linked)
     with replacing(out, args.overwrite) as tmp:

@@ -233,6 +233,27 @@ def metrics_section(result: Result) -> str:
               "converged: from motion onset until within 5 % for 1 s.</p>")
 
 
+def human(key: str, value):
+    """A metadata value as people read it: lengths (`*_m`) in um, Unix times (`*_ns`, `*time_offset`)
+    as local dates, other floats to 6 significant digits; anything else as it is."""
+    def number(v):
+        return float(f"{v:.6g}") if isinstance(v, float) else v
+
+    def each(v, f):
+        if isinstance(v, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            return [f(x) for x in v]
+        return f(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+
+    if key.endswith("_m") and not isinstance(value, (str, dict)):
+        shown = each(value, lambda x: number(x * 1e6))
+        return f"{_json_text(shown)} um" if shown is not value else value
+    if (key.endswith("_ns") and isinstance(value, int) and value > 1e17) or (
+            key.endswith("time_offset") and isinstance(value, float) and value > 1e8):
+        seconds = value / 1e9 if key.endswith("_ns") else value
+        return dt.datetime.fromtimestamp(seconds).astimezone().isoformat(timespec="milliseconds")
+    return each(value, number)
+
+
 def metadata_section(meta: dict) -> str:
     if not meta:
         return "<p>the log carries no metadata records</p>"
@@ -240,7 +261,7 @@ def metadata_section(meta: dict) -> str:
     for name, values in meta.items():
         items = values.items() if isinstance(values, dict) else [("", values)]
         for n, (key, value) in enumerate(items):
-            rows.append([_td(name if n == 0 else ""), _td(key, "mono"), _value_cell(value)])
+            rows.append([_td(name if n == 0 else ""), _td(key, "mono"), _value_cell(human(key, value))])
     return _table(["record", "key", "value"], rows, "metadata")
 
 
@@ -266,7 +287,7 @@ def calibration_section(prepared: PreparedLog, meta: dict, options: AnalysisOpti
         [_td("image size"), _td(f"{w} x {h} px", "mono")],
         [_td("image plane"), _td("x right, y up, origin at the principal point; pixel (col, row) = (cx + x, cy - y)")],
     ]
-    return _table(["", ""], rows, "calibration")
+    return _table(["quantity", "value"], rows, "calibration")
 
 
 def settings_section(result: Result) -> str:
@@ -313,12 +334,34 @@ def notes_section(notes: list[str], result: Result | None = None) -> str:
     return '<ul class="notes">' + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul>"
 
 
+def run_facts(meta: dict, result: Result) -> list[tuple[str, str]]:
+    """When the run was (its profile start, local time), how long, and on what stage and camera
+    (the specs' drivers and what the devices reported), for the page's header."""
+    facts = []
+    clock = meta.get("clock", {})
+    offset = clock.get("time_offset_ns", clock.get("time_offset", 0.0) * 1e9 if "time_offset" in clock else None)
+    start = meta.get("run", {}).get("profile_start_s")
+    if offset is not None and start is not None:
+        when = dt.datetime.fromtimestamp((float(offset) + float(start) * 1e9) / 1e9).astimezone()
+        facts.append(("run", when.isoformat(timespec="seconds")))
+    duration = meta.get("protocol", {}).get("duration_s")
+    if isinstance(duration, (int, float)):
+        facts.append(("duration", f"{duration:.3g} s of profile, {result.frames} frames"))
+    hardware = meta.get("hardware", {})
+    for part in ("stage", "camera"):
+        described = hardware.get(part)
+        if described:
+            facts.append((part, _json_text(described) if not isinstance(described, dict) else
+                          ", ".join(f"{k} {_json_text(human(k, v))}" for k, v in described.items())))
+    return facts
+
+
 def render(prepared: PreparedLog, result: Result, meta: dict, figs: Figures, options: AnalysisOptions,
            log_path: str, analysed: str) -> str:
     name = Path(log_path).name
     title = f"rig report: {name}"
-    head = [("log", log_path), ("absolute path", str(Path(log_path).resolve())), ("analysed", analysed),
-            ("rig version", VERSION),
+    head = [("log", log_path), ("absolute path", str(Path(log_path).resolve())), *run_facts(meta, result),
+            ("analysed", analysed), ("rig version", VERSION),
             ("estimator / model", f"{result.estimator} / {result.model}"),
             ("frames", f"{result.frames} ({prepared.track.size[0]} x {prepared.track.size[1]} px)")]
     overrides = ", ".join(f"{k}={v}" for k, v in result.overrides.items())
@@ -359,12 +402,12 @@ def render(prepared: PreparedLog, result: Result, meta: dict, figs: Figures, opt
 
 # ---- command ---------------------------------------------------------------------------------
 
-def build(log: str | Path, options: AnalysisOptions, overrides: dict, progress=None) -> str:
-    """Analyse one log and return the page."""
+def build(log: str | Path, options: AnalysisOptions, overrides: dict, progress=None) -> tuple[str, Result]:
+    """Analyse one log: the page, and the result (whose verdict is the command's exit code)."""
     analysed = dt.datetime.now().astimezone().isoformat(timespec="seconds")
     prepared = prepare(log, options, progress)
     result = estimate(prepared, None, overrides)
     with LogReader(log) as reader:
         meta = reader.metadata()
     figs = figures(prepared, result, f"{Path(log).name}: {result.estimator} / {result.model}", options.image_topic)
-    return render(prepared, result, meta, figs, options, str(log), analysed)
+    return render(prepared, result, meta, figs, options, str(log), analysed), result
