@@ -215,7 +215,7 @@ def test_an_interrupted_run_says_so_everywhere(tmp_path, rig_process, capsys):
     assert main(["analyze", str(out)]) == 3
     captured = capsys.readouterr()
     assert "outcome: interrupted (SIGINT)" in captured.out and "run interrupted" in captured.err
-    assert main(["report", str(out), "-o", str(tmp_path / "i.html"), "--quiet"]) == 0
+    assert main(["report", str(out), "-o", str(tmp_path / "i.html"), "--quiet"]) == 3  # as analyze
     assert "run interrupted (SIGINT)" in (tmp_path / "i.html").read_text()
 
 
