@@ -187,6 +187,24 @@ def test_report_is_self_contained_html_with_every_section(translation_report, tr
     assert not any(word in notes for word in ("dropped", "stall", "lost on", "reordered")), notes
 
 
+def test_report_header_says_when_how_long_and_on_what(translation_report, translation_log):
+    import datetime as dt
+
+    from rig.log.reader import LogReader
+
+    with LogReader(translation_log) as reader:
+        meta = reader.metadata()
+    started = (meta["clock"]["time_offset_ns"] + meta["run"]["profile_start_s"] * 1e9) / 1e9
+    when = dt.datetime.fromtimestamp(started).astimezone().isoformat(timespec="seconds")
+    plain = Page(translation_report.read_text(encoding="utf-8")).plain
+    assert f"run {when}" in plain
+    assert f"duration {meta['protocol']['duration_s']:.3g} s of profile" in plain
+    assert "stage driver sim" in plain and "camera driver sim" in plain
+    start_um = ", ".join(f"{v * 1e6:.6g}" for v in meta["protocol"]["start_m"])
+    assert f"start_m [{start_um}] um" in plain  # lengths in um, rounded; not 5.99999999999995e-05
+    assert "quantity value" in plain  # the calibration table has its header
+
+
 def test_report_metrics_are_those_of_analyze_json(translation_report, translation_log, capsys):
     capsys.readouterr()
     assert main(["analyze", str(translation_log), "--json", "--quiet"]) == 0
