@@ -245,8 +245,11 @@ def human(key: str, value):
         return f(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v
 
     if key.endswith("_m") and not isinstance(value, (str, dict)):
-        shown = each(value, lambda x: number(x * 1e6))
-        return f"{_json_text(shown)} um" if shown is not value else value
+        pose = isinstance(value, list) and len(value) == 4  # x, y, z in m and yaw in rad
+        shown = each(value[:3] if pose else value, lambda x: number(x * 1e6))
+        if shown is value or (pose and shown is value[:3]):
+            return value
+        return f"{_json_text(shown)} um" + (f", yaw {_json_text(number(value[3]))} rad" if pose else "")
     if (key.endswith("_ns") and isinstance(value, int) and value > 1e17) or (
             key.endswith("time_offset") and isinstance(value, float) and value > 1e8):
         seconds = value / 1e9 if key.endswith("_ns") else value

@@ -200,8 +200,9 @@ def test_report_header_says_when_how_long_and_on_what(translation_report, transl
     assert f"run {when}" in plain
     assert f"duration {meta['protocol']['duration_s']:.3g} s of profile" in plain
     assert "stage driver sim" in plain and "camera driver sim" in plain
-    start_um = ", ".join(f"{v * 1e6:.6g}" for v in meta["protocol"]["start_m"])
-    assert f"start_m [{start_um}] um" in plain  # lengths in um, rounded; not 5.99999999999995e-05
+    x, y, z, yaw = meta["protocol"]["start_m"]
+    start_um = json.dumps([float(f"{v * 1e6:.6g}") for v in (x, y, z)])
+    assert f"start_m {start_um} um, yaw {float(yaw)} rad" in plain  # in um, rounded: not 5.99999999999995e-05
     assert "quantity value" in plain  # the calibration table has its header
 
 
