@@ -246,8 +246,9 @@ def human(key: str, value):
 
     if key.endswith("_m") and not isinstance(value, (str, dict)):
         pose = isinstance(value, list) and len(value) == 4  # x, y, z in m and yaw in rad
-        shown = each(value[:3] if pose else value, lambda x: number(x * 1e6))
-        if shown is value or (pose and shown is value[:3]):
+        part = value[:3] if pose else value
+        shown = each(part, lambda x: number(x * 1e6))
+        if shown is part:  # not numbers: as it is
             return value
         return f"{_json_text(shown)} um" + (f", yaw {_json_text(number(value[3]))} rad" if pose else "")
     if (key.endswith("_ns") and isinstance(value, int) and value > 1e17) or (
