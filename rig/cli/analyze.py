@@ -107,9 +107,18 @@ def _sweep_grid(args) -> tuple[AnalysisOptions, list[dict]]:
 def _batch(logs: list[Path], options: AnalysisOptions, variants: list, args, label: str):
     """run_batch with the command's --jobs, --scheduler and a progress bar (unless --quiet)."""
     progress = BatchProgress(label, logs, options.image_topic, getattr(args, "quiet", False))
+    keys = list(variants[0][1]) if label == "sweep" else []
+
+    def keep_finished(rows) -> None:
+        """Ctrl-C over several logs: the finished ones' table printed and written, marked partial."""
+        if len(logs) > 1 and rows:
+            print(f"interrupted: {len(rows)} of {len(logs)} logs finished; their results (a partial table):",
+                  file=sys.stderr)
+            print_summary(rows, keys, args)
+
     return run_batch(logs, options, variants, jobs=getattr(args, "jobs", None),
                      scheduler=getattr(args, "scheduler", None), connect_timeout=getattr(args, "connect_timeout", 10.0),
-                     progress=progress)
+                     progress=progress, on_interrupt=keep_finished)
 
 
 def chosen_logs(args, items: list[str]) -> list[Path]:

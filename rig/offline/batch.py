@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from rig.offline.analysis import AnalysisError, AnalysisOptions, PreparedLog, Result, estimate, prepare
 from rig.core.throttle import Throttle
@@ -90,24 +90,28 @@ Row = tuple[Path, "PreparedLog | Exception", list[Result]]
 
 def run_batch(paths: list[Path], options: AnalysisOptions, variants: list[Variant], *, jobs: int | None = None,
               scheduler: str | None = None, connect_timeout: float = 10.0,
-              progress: BatchObserver | None = None) -> list[Row]:
+              progress: BatchObserver | None = None,
+              on_interrupt: Callable[[list[Row]], None] | None = None) -> list[Row]:
     """Prepare every log once and run every variant on it, spread over the executor's workers.
 
     Work is a queue of tasks: one per log, then, with more workers than logs, the variants in
     chunks of their own. A local pool is kept a few tasks ahead while this process works the
     queue too; Dask gets everything at once. A log that cannot be read is reported in its row
-    (its exception), not fatal to the others."""
+    (its exception), not fatal to the others. On Ctrl-C, on_interrupt gets the rows of the logs
+    finished by then (every variant done) before the interrupt goes on."""
     progress = progress if progress is not None else BatchObserver()
     executor = open_executor(jobs, scheduler, len(paths) * len(variants), connect_timeout)
+    batch = _Batch(paths, options, variants, executor, progress)
     try:
-        rows = _Batch(paths, options, variants, executor, progress).run()
-    except BaseException:
+        rows = batch.run()
+    except BaseException as stop:
         executor.close(abort=True)
-        raise
-    else:
-        executor.close()
-    finally:
         progress.done()
+        if isinstance(stop, KeyboardInterrupt) and on_interrupt is not None:
+            on_interrupt(batch.finished_rows(len(variants)))
+        raise
+    executor.close()
+    progress.done()
     return rows
 
 
@@ -141,6 +145,13 @@ class _Batch:
             self._collect(executor.done(self.in_flight))
         return [(path, self.prepared[i], [r for _, r in sorted(self.results[i], key=lambda kr: kr[0])])
                 for i, path in enumerate(self.paths)]
+
+    def finished_rows(self, variants: int) -> list[Row]:
+        """The rows of the logs whose every task is done (an unreadable log's too), in log order."""
+        done = [i for i, p in enumerate(self.paths) if i in self.prepared and
+                (isinstance(self.prepared[i], Exception) or len(self.results[i]) == variants)]
+        return [(self.paths[i], self.prepared[i], [r for _, r in sorted(self.results[i], key=lambda kr: kr[0])])
+                for i in done]
 
     def _submit_ahead(self) -> None:
         """Keep the workers a few tasks ahead, leaving one task for this process if it works too."""

@@ -29,3 +29,27 @@ def test_names_are_relative_to_the_shared_folder(tmp_path):
     a, b = tmp_path / "x" / "one.mcap", tmp_path / "x" / "sub" / "two.mcap"
     assert relative_names([a, b]) == {a: "one.mcap", b: "sub/two.mcap"}
     assert relative_names([a]) == {a: "one.mcap"}
+
+
+def test_ctrl_c_over_a_folder_keeps_the_finished_logs_results(tmp_path, capsys, monkeypatch):
+    """Interrupted once two of three logs are done (inline, --jobs 1): exit 130, and the two are
+    printed and written as a partial table, marked interrupted."""
+    from rig.cli.analyze import BatchProgress
+
+    for k in range(3):
+        synthetic_log(tmp_path / f"run_{k}.mcap", speed_px_s=4.0 + k)
+    real = BatchProgress.task_done
+
+    def interrupting(self, *a, **k):
+        real(self, *a, **k)
+        if self.logs_done == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(BatchProgress, "task_done", interrupting)
+    table = tmp_path / "partial.csv"
+    assert main(["analyze", str(tmp_path), "--jobs", "1", "--csv", str(table), "--quiet"]) == 130
+    captured = capsys.readouterr()
+    assert "interrupted: 2 of 3 logs finished" in captured.err
+    assert "run_0.mcap" in captured.out and "run_1.mcap" in captured.out and "run_2.mcap" not in captured.out
+    logs = {row["log"] for row in csv.DictReader(table.open())}
+    assert logs == {"run_0.mcap", "run_1.mcap"}
