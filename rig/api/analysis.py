@@ -68,7 +68,7 @@ class Analysis:
         column names of `rig.open(...).to_pandas()`."""
         import pandas as pd
 
-        from rig.report.tables import frame_columns
+        from rig.log.tables import frame_columns
 
         columns = frame_columns(self.t_s, self.seq, self.params, self.estimated, self.expected, self.flags)
         return pd.DataFrame(columns)

@@ -19,13 +19,14 @@ from rig.cli.outputs import STDOUT, Output, check_outputs
 from rig.core.assignments import parse_assignments, parse_grid, parse_lineup
 from rig.core.files import replacing
 from rig.core.jsonable import dumps
+from rig.log.tables import frame_columns
 from rig.log.text import printable
 from rig.offline.analysis import (AnalysisError, AnalysisOptions, PreparedLog, Result, frame_count, profile_time,
                                   series_of)
 from rig.offline.analysis_log import write_analysis_log
 from rig.offline.batch import BatchObserver, Variant, expand_logs, run_batch
-from rig.report.tables import (METRIC_COLUMNS, fmt, format_table, frame_columns, matched_lag_table, metric_cells,
-                               metrics_table, summary_json, write_csv)
+from rig.report.tables import (METRIC_COLUMNS, fmt, format_table, matched_lag_table, metric_cells, metrics_table,
+                               summary_json, write_csv)
 
 
 class BatchProgress(BatchObserver):

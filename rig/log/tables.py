@@ -11,7 +11,7 @@ log) are NaN.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterator
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -135,16 +135,29 @@ def per_frame(reader: LogReader) -> PerFrame:
 
 
 def estimates(reader: LogReader, base: TimeBase) -> Columns:
-    """Per logged estimate: t_s, wall_time_ns, seq, each parameter, its expected value and error
-    (joined by frame seq; NaN where none was logged) and the flags (';'-joined)."""
+    """Per logged estimate: t_s, wall_time_ns, then frame_columns()' seq, each parameter, its
+    expected value and error (joined by frame seq; NaN where none was logged) and the flags."""
     rows = per_frame(reader)
-    out = {**_stamped(base, rows.t), "seq": rows.seq}
-    for role, values in (("", rows.estimated), ("expected", rows.expected),
-                         ("error", rows.estimated - rows.expected)):
-        for i, p in enumerate(rows.params):
-            out[param_column(p, role)] = values[:, i]
-    out["flags"] = np.array([";".join(f) for f in rows.flags], dtype=object)
+    columns = frame_columns(base.t_s(rows.t), rows.seq, rows.params, rows.estimated, rows.expected, rows.flags)
+    out = {**_stamped(base, rows.t), **{k: v for k, v in columns.items() if k != "t_s"}}
+    out["flags"] = np.array(out["flags"], dtype=object)
     return out
+
+
+def frame_columns(t_s: np.ndarray, seq: np.ndarray, params: tuple[str, ...], values: np.ndarray,
+                  expected: np.ndarray | None = None, flags: list | None = None) -> dict[str, Any]:
+    """The per-frame table of an analysis, the one layout `rig analyze --csv` writes and
+    `Analysis.to_pandas()` returns: t_s (s from the profile start; foreign logs: the first frame),
+    seq, each parameter, its expected value and its error, units in the names (`b1_px_s`,
+    `b1_expected_px_s`, `b1_error_px_s`), flags ';'-joined."""
+    values = np.asarray(values, dtype=float).reshape(len(t_s), len(params))
+    expected = np.full_like(values, np.nan) if expected is None else np.asarray(expected, dtype=float)
+    columns: dict[str, Any] = {"t_s": np.asarray(t_s, dtype=float), "seq": np.asarray(seq, dtype=np.int64)}
+    for role, table in (("", values), ("expected", expected), ("error", values - expected)):
+        for i, p in enumerate(params):
+            columns[param_column(p, role)] = table[:, i]
+    columns["flags"] = [";".join(f) for f in flags] if flags is not None else [""] * len(t_s)
+    return columns
 
 
 def expected(reader: LogReader, base: TimeBase) -> Columns:

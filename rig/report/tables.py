@@ -61,26 +61,8 @@ def metric_cells(m: dict) -> list[str]:
     return [fmt(m.get("rmse")), fmt(m.get("rmse_pct"), 3), fmt(m.get("bias")), fmt(lag, 3)]
 
 
-def frame_columns(t_s: np.ndarray, seq: np.ndarray, params: tuple[str, ...], values: np.ndarray,
-                  expected: np.ndarray | None = None, flags: list | None = None) -> dict[str, Any]:
-    """The per-frame table of an analysis, the one layout `rig analyze --csv` writes and
-    `Analysis.to_pandas()` returns: t_s (s from the profile start; foreign logs: the first frame),
-    seq, each parameter, its expected value and its error, units in the names (`b1_px_s`,
-    `b1_expected_px_s`, `b1_error_px_s`), flags ';'-joined."""
-    from rig.log.tables import param_column
-
-    values = np.asarray(values, dtype=float).reshape(len(t_s), len(params))
-    expected = np.full_like(values, np.nan) if expected is None else np.asarray(expected, dtype=float)
-    columns: dict[str, Any] = {"t_s": np.asarray(t_s, dtype=float), "seq": np.asarray(seq, dtype=np.int64)}
-    for role, table in (("", values), ("expected", expected), ("error", values - expected)):
-        for i, p in enumerate(params):
-            columns[param_column(p, role)] = table[:, i]
-    columns["flags"] = [";".join(f) for f in flags] if flags is not None else [""] * len(t_s)
-    return columns
-
-
 def write_csv(path: Path | str | IO, columns: dict[str, Any]) -> None:
-    """frame_columns() as CSV, one row per frame; a missing number is an empty cell (the expected
+    """rig.log.tables.frame_columns() as CSV, one row per frame; a missing number is an empty cell (the expected
     and error cells of a log without expectations)."""
     own = isinstance(path, (str, Path))
     f = open(path, "w", newline="") if own else path
