@@ -133,7 +133,8 @@ def test_progress_bar_and_run_lines_never_share_a_line(tmp_path):
     os.close(main_fd)
     assert proc.wait(30) == 0
     text = b"".join(chunks).decode(errors="replace")
-    run_lines = [line.split("\r")[-1] for line in text.split("\n") if "repeat 1:" in line]
+    lines = text.replace("\r\n", "\n").split("\n")  # the pty turns each newline into CR LF
+    run_lines = [line.split("\r")[-1] for line in lines if "repeat 1:" in line]
     assert len(run_lines) == 2, text
     for line in run_lines:
         assert line.startswith("run ") and "[" not in line and "%" not in line, line
