@@ -88,6 +88,8 @@ def _word(value: Any) -> str | None:
     if value is None or isinstance(value, str):
         return value
     if isinstance(value, dict):
+        if isinstance(value.get("trustworthy"), bool):  # rig's verdict record
+            return "trustworthy" if value["trustworthy"] else "untrustworthy"
         for key in ("verdict", "status", "outcome", "result", "state"):
             if isinstance(value.get(key), str):
                 return value[key]

@@ -103,6 +103,8 @@ def test_campaign_of_three_speeds_twice_ends_with_its_summary(tmp_path, capsys):
     groups = json.loads(capsys.readouterr().out)["groups"]
     assert [g["values"]["speed_um_s"] for g in groups] == [2.0, 4.0, 6.0]
     assert all(len(g["runs"]) == 2 for g in groups)
+    for g in groups:  # every run's logged verdict read back as a word
+        assert set(g["verdicts"]) <= {"trustworthy", "untrustworthy"} and sum(g["verdicts"].values()) == 2
 
     assert main(["report", str(out), "--quiet"]) == 0
     page = Links()
