@@ -412,6 +412,28 @@ def estimate_track(track: Track, config: EstimatorConfig, overrides: dict) -> tu
     return est, np.asarray(values, dtype=float).reshape(len(track.t), -1), flags
 
 
+def unknown_setting(estimator: str, tracker: str, given: dict, error: UnknownSetting) -> UnknownSetting:
+    """The error for a --set key neither the estimator nor the tracker knows (--set reaches both):
+    with a close match, that match and the settings of its owner; else both lists, labelled."""
+    import difflib
+
+    from estimator.registry import estimator_class
+
+    own = [*list_settings(estimator), *estimator_class(estimator).ALIASES]
+    tracked = list(tracker_settings(tracker))
+    unknown = [k for k in given if k not in own and k not in tracked]
+    if not unknown:
+        return UnknownSetting(str(error))
+    key = unknown[0]
+    match = difflib.get_close_matches(key, own + tracked, n=1, cutoff=0.6)
+    if match:
+        kind, names = (f"estimator {estimator}", own) if match[0] in own else (f"tracker {tracker}", tracked)
+        return UnknownSetting(f"unknown setting '{key}': did you mean '{match[0]}'? (the {kind}'s settings: "
+                              f"{', '.join(names)})")
+    return UnknownSetting(f"unknown setting '{key}' (estimator {estimator}: {', '.join(own)}; "
+                          f"tracker {tracker}: {', '.join(tracked)})")
+
+
 def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dict | None = None) -> Result:
     """Stage 2: one estimator (default: the log's, or the one asked for) with overrides, scored."""
     config = prepared.context.config if estimator is None else config_for(estimator, prepared.context.config)
@@ -421,9 +443,8 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
     overrides = dict(overrides or {})
     try:
         est, values, flags = estimate_track(prepared.track, config, overrides)
-    except UnknownSetting as exc:  # an unknown key: say what the tracker knows too (--set reaches both)
-        tracker = tracker_name(config.features)
-        raise UnknownSetting(f"{exc}; or of the tracker {tracker}: {', '.join(tracker_settings(tracker))}") from exc
+    except UnknownSetting as exc:  # an unknown key: the close match, and the names of its kind only
+        raise unknown_setting(config.name, tracker_name(config.features), overrides, exc) from exc
     params = tuple(est.model.params)
     verdict = analysis_verdict(prepared, params, values, flags, est.model.name, est.settings)
     return Result(prepared.path, est.name, est.model.name, params, dict(est.settings), overrides,

@@ -169,9 +169,10 @@ def test_compare_prints_the_line_up_and_the_matched_lag_table(run_logs, tmp_path
     names = table[1].split()[4:]
     checked = 0
     for row in table[3:]:
-        if not row.strip():
+        parts = row.split(None, 2)
+        if len(parts) < 3 or not re.fullmatch(r"[\d.]+", parts[1]):  # the table ended
             break
-        param, budget, rest = row.split(None, 2)
+        param, budget, rest = parts
         cells = re.findall(r"(\S+)(?:\s+\([^)]*\))?", rest)
         for name, cell in zip(names, cells):
             own = lineup.get((name, param))

@@ -122,14 +122,16 @@ def test_analyze_with_default_settings_reproduces_the_run_exactly(translation_lo
     capsys.readouterr()
     assert main(["analyze", str(translation_log), "--csv", "-"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    header = lines[0].split(",")[:3]  # t,<param> first; expected, error and flags follow
-    assert header == ["t", "b1", "b2"]
-    assert lines[0].split(",")[3:] == ["b1_expected", "b2_expected", "b1_error", "b2_error", "flags"]
+    header = lines[0].split(",")[:4]  # t_s, seq, <param>_<unit> first; expected, error and flags follow
+    assert header == ["t_s", "seq", "b1_px_s", "b2_px_s"]
+    assert lines[0].split(",")[4:] == ["b1_expected_px_s", "b2_expected_px_s", "b1_error_px_s", "b2_error_px_s",
+                                       "flags"]
     rows = [line.split(",") for line in lines[1:]]
     _, est = _series(translation_log, "/estimate")
     assert len(rows) == len(est)
     for row, m in zip(rows, est):
-        for name, value in zip(header[1:], row[1:]):
+        assert int(row[1]) == m["seq"]
+        for name, value in zip(("b1", "b2"), row[2:4]):
             logged = m["params"][name]
             assert (value == "" and logged is None) or float(value) == logged
 

@@ -66,3 +66,29 @@ def test_pi_usb_vendor_id_names_the_controller(monkeypatch):
     monkeypatch.setattr("serial.tools.list_ports.comports", lambda: [port])
     [found] = devices.serial_ports()
     assert found.spec == "pi:/dev/ttyUSB0" and found.description.startswith("PI controller, C-884, USB 1a72:1008")
+
+
+def test_a_mistyped_setting_names_its_match_and_only_its_owners_settings(tmp_path, capsys):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "api"))
+    from api_logs import synthetic_log
+
+    from estimator.registry import list_settings
+    from estimator.trackers.registry import list_settings as tracker_settings
+
+    import re
+
+    log = synthetic_log(tmp_path / "one.mcap")
+    assert main(["analyze", str(log), "--set", "zzzz=1", "--quiet"]) == 2  # nothing close: both, labelled
+    err = capsys.readouterr().err
+    assert "unknown setting 'zzzz' (estimator smo: " in err
+    tracker = re.search(r"; tracker (\w+): ", err).group(1)
+    assert all(name in err for name in tracker_settings(tracker))
+    assert main(["analyze", str(log), "--set", "tau_pp=0.05", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown setting 'tau_pp': did you mean 'tau_p'? (the estimator smo's settings: " in err
+    assert all(name in err for name in list_settings("smo"))
+    listed = set(err.split("settings: ")[1].rstrip(")\n").split(", "))
+    assert not listed & (set(tracker_settings(tracker)) - set(list_settings("smo")))  # no tracker names
