@@ -109,27 +109,43 @@ def extract_rate(make, frames: list) -> float:
     return len(frames) / best.cpu
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=10.0, help="s of motion in each run")
-    ap.add_argument("--passes", type=int, default=3, help="timed passes of each (the best counts)")
-    args = ap.parse_args()
+def one_core() -> None:
+    """Pin this process to one core and OpenCV to one thread (what the targets are stated for)."""
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     cv2.setNumThreads(1)
+
+
+def one_core_args(description: str) -> argparse.Namespace:
+    """--seconds and --passes, with this process on one core (one_core)."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--seconds", type=float, default=10.0, help="s of motion in each run")
+    ap.add_argument("--passes", type=int, default=3, help="timed passes of each (the best counts)")
+    args = ap.parse_args()
+    one_core()
+    return args
+
+
+def simulated_run(folder: Path, scene: str, seconds: float) -> Path:
+    """The log of PROTOCOL's run of a scene: the mark / tip starts left of the centre and crosses
+    it; 6 um/s at 2 px/um for `seconds`."""
+    path = folder / f"{scene}.py"
+    path.write_text(PROTOCOL.format(scene=scene, x0=50 - 3 * seconds, look=50, cruise=seconds))
+    log = folder / f"{scene}.mcap"
+    code, _ = quiet(["run", str(path), "--out", str(log), "--quiet"])
+    if code != 0:
+        raise SystemExit(f"rig run {path} exited {code}")
+    return log
+
+
+def main() -> int:
+    args = one_core_args(__doc__.splitlines()[0])
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         logs = {}
         for scene in ("marks", "tip", "texture"):
-            # the mark / tip starts left of the centre and crosses it; 6 um/s at 2 px/um
-            text = PROTOCOL.format(scene=scene, x0=50 - 3 * args.seconds, look=50, cruise=args.seconds)
-            path = tmp / f"{scene}.py"
-            path.write_text(text)
-            logs[scene] = tmp / f"{scene}.mcap"
-            code, _ = quiet(["run", str(path), "--out", str(logs[scene]), "--quiet"])
-            if code != 0:
-                raise SystemExit(f"rig run {path} exited {code}")
+            logs[scene] = simulated_run(tmp, scene, args.seconds)
         for scene, extra in (("marks", ()), ("marks", ("--features", "auto")), ("tip", ()), ("texture", ())):
             frames, floor = decoded(logs[scene], args.passes)
             best = analyze_seconds(logs[scene], *extra, passes=args.passes)

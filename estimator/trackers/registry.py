@@ -17,6 +17,7 @@ TRACKERS: dict[str, Entry] = {
     "marks": Entry("estimator.trackers.marks", "MarksTracker", "bright or dark marks"),
     "tip": Entry("estimator.trackers.tip", "TipTracker", "a probe tip's apex"),
     "texture": Entry("estimator.trackers.texture", "TextureTracker", "the image's texture, as virtual points"),
+    "dense": Entry("estimator.trackers.dense", "DenseTracker", "a region aligned whole to a keyframe, as virtual points"),
     "auto": Entry("estimator.trackers.auto", "AutoTracker", "chooses one of these at the first frame"),
 }
 DEFAULT = "auto"  # for new runs and analyses

@@ -30,19 +30,20 @@ def _summary_rows(rows, keys: list[str], full: bool = False) -> list[list[str]]:
     for path, prepared, results in rows:
         if isinstance(prepared, Exception):
             table.append([names[path], "-", "-", *["-"] * len(keys), "-", "-", *["-"] * len(unit), "failed",
-                          "", "", "", "-"])
+                          *[""] * (len(metrics) - 1), "-"])
             continue
         for r in results:
             head = [names[path], r.estimator, r.model, *(str(r.overrides.get(k, "")) for k in keys), str(r.frames)]
             judged = verdict_cell(r, full)
             if not r.metrics:
-                table.append([*head, "-", *["-"] * len(unit), "no expected values", "", "", "", judged])
+                table.append([*head, "-", *["-"] * len(unit), "no expected values", *[""] * (len(metrics) - 1),
+                              judged])
             for param, m in r.metrics.items():
                 table.append([*head, param, *([unit_of(param)] if full else []), *metric_cells(m), judged])
     return table
 
 
-CSV_METRIC_COLUMNS = ("rmse", "rmse_pct", "bias", "lag_ms")  # METRIC_COLUMNS as CSV names, RMSE and bias in `unit`
+CSV_METRIC_COLUMNS = ("rmse", "rmse_uncertainty", "rmse_pct", "bias", "lag_ms")  # METRIC_COLUMNS as CSV names, RMSE and bias in `unit`
 
 
 def verdict_cell(r: Result, full: bool = False) -> str:

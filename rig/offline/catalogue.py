@@ -28,7 +28,7 @@ from rig.log import tables
 from rig.log.reader import LogReader
 
 INDEX_NAME = ".rig-index.sqlite"
-SCHEMA_VERSION = 2  # bump when Entry changes: an index of another version is rebuilt
+SCHEMA_VERSION = 3  # bump when Entry changes: an index of another version is rebuilt
 
 
 @dataclass
@@ -51,6 +51,7 @@ class Entry:
     outcome: str | None = None
     verdict: str | None = None
     rmse: dict = field(default_factory=dict)  # param -> RMSE in the parameter's unit
+    uncertainty: dict = field(default_factory=dict)  # param -> the estimate's scatter (rig.core.metrics.scatter)
     lag_s: dict = field(default_factory=dict)  # param -> lag of the estimate (s), where it moves
 
     @property
@@ -98,8 +99,8 @@ def _word(value: Any) -> str | None:
 
 
 def _metrics(reader: LogReader, meta: dict, base: tables.TimeBase) -> dict[str, dict]:
-    """The metrics per parameter (RMSE, lag, ...) of the logged estimates against the logged expectations, scored as the
-    run scored itself (its segments' transients and the tail left out)."""
+    """The metrics per parameter (RMSE, uncertainty, lag, ...) of the logged estimates against the
+    logged expectations, scored as the run scored itself (its segments' transients and the tail left out)."""
     rows = tables.per_frame(reader)
     if not len(rows.t) or not rows.params or not np.isfinite(rows.expected).any():
         return {}
@@ -108,12 +109,6 @@ def _metrics(reader: LogReader, meta: dict, base: tables.TimeBase) -> dict[str, 
                           np.empty((len(rows.t), 0, 2)), [tuple(s) for s in protocol.get("segments", [])],
                           float(protocol.get("transient_s", 0.5)), protocol.get("duration_s"))
     return series.metrics()
-
-
-def _finite(metrics: dict[str, dict], key: str) -> dict[str, float]:
-    """One metric per parameter, where it is a finite number."""
-    values = {p: m.get(key) for p, m in metrics.items()}
-    return {p: float(v) for p, v in values.items() if v is not None and math.isfinite(v)}
 
 
 def describe(path: Path, relative: str) -> Entry:
@@ -139,7 +134,13 @@ def describe(path: Path, relative: str) -> Entry:
                  meta.get("estimator", {}).get("name"), meta.get("estimator", {}).get("model"),
                  max(image, default=0), float(summary["duration"] or 0.0), dict(meta.get("params", {})),
                  list(campaign.get("varied", [])), dict(meta.get("user", {})), dict(campaign), _word(outcome),
-                 verdict, _finite(metrics, "rmse"), _finite(metrics, "lag_s"))
+                 verdict, _finite(metrics, "rmse"), _finite(metrics, "uncertainty"), _finite(metrics, "lag_s"))
+
+
+def _finite(metrics: dict[str, dict], key: str) -> dict[str, float]:
+    """One metric per parameter, where it is a finite number."""
+    values = {p: m.get(key) for p, m in metrics.items()}
+    return {p: v for p, v in values.items() if v is not None and math.isfinite(v)}
 
 
 # ---- the index ---------------------------------------------------------------------------------

@@ -176,7 +176,7 @@ def test_compare_prints_the_line_up_and_the_matched_lag_table(run_logs, tmp_path
         cells = re.findall(r"(\S+)(?:\s+\([^)]*\))?", rest)
         for name, cell in zip(names, cells):
             own = lineup.get((name, param))
-            if own is None or own[5] == "-" or cell == "-" or float(budget) + 0.5 < float(own[5]):
+            if own is None or own[6] == "-" or cell == "-" or float(budget) + 0.5 < float(own[6]):
                 continue
             assert float(cell) <= float(own[2]) * (1 + 1e-3), (name, param, budget, cell, own)
             checked += 1
