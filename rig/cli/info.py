@@ -50,7 +50,8 @@ def cmd_info(args) -> int:
         print(f"  {printable(topic['topic']):<22} {printable(topic['schema']):<28} {topic['count']:>7}")
     for name, values in meta.items():
         text = dumps(values)
-        print(f"  [{printable(name)}] {text if len(text) < 160 else text[:157] + '...'}")
+        cut = not args.full and len(text) >= 160
+        print(f"  [{printable(name)}] {text[:157] + '... (--full for all)' if cut else text}")
     for loss in losses:
         print(f"  note: {printable(loss)}")
     print(f"  outcome: {printable(outcome.line())}")

@@ -118,6 +118,7 @@ def add_commands(sub) -> None:
     i = sub.add_parser("info", help="topics, counts, duration, metadata of a log")
     i.add_argument("log")
     i.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    i.add_argument("--full", action="store_true", help="metadata values whole (they are cut at 160 characters)")
     i.add_argument("--quiet", action="store_true", help="print nothing; the exit code says (with --verify)")
     i.add_argument("--verify", action="store_true",
                    help="read every chunk, checking CRCs and decompression; exit 1 if any is damaged")

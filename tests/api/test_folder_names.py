@@ -53,3 +53,13 @@ def test_ctrl_c_over_a_folder_keeps_the_finished_logs_results(tmp_path, capsys, 
     assert "run_0.mcap" in captured.out and "run_1.mcap" in captured.out and "run_2.mcap" not in captured.out
     logs = {row["log"] for row in csv.DictReader(table.open())}
     assert logs == {"run_0.mcap", "run_1.mcap"}
+
+
+def test_rig_info_full_shows_metadata_whole(tmp_path, capsys):
+    log = synthetic_log(tmp_path / "one.mcap", user={"note": "x" * 300})
+    assert main(["info", str(log)]) == 0
+    cut = [line for line in capsys.readouterr().out.splitlines() if line.startswith("  [user]")]
+    assert cut[0].endswith("... (--full for all)") and "x" * 300 not in cut[0]
+    assert main(["info", str(log), "--full"]) == 0
+    whole = [line for line in capsys.readouterr().out.splitlines() if line.startswith("  [user]")]
+    assert "x" * 300 in whole[0]
