@@ -63,8 +63,10 @@ def test_analyze_csv_has_expected_error_and_flags(speed_run, tmp_path):
     out = tmp_path / "a.csv"
     assert main(["analyze", str(path), "--csv", str(out), "--quiet", "--jobs", "1"]) == 0
     df = pd.read_csv(out)
-    assert list(df.columns) == ["t", "b1", "b2", "b1_expected", "b2_expected", "b1_error", "b2_error", "flags"]
+    assert list(df.columns) == ["t_s", "seq", "b1_px_s", "b2_px_s", "b1_expected_px_s", "b2_expected_px_s",
+                                "b1_error_px_s", "b2_error_px_s", "flags"]
     run = rig.open(path).to_pandas()
-    assert np.array_equal(df["b1_expected"], run["b1_expected_px_s"])
-    assert np.array_equal(df["b1_error"], run["b1_error_px_s"])
+    assert np.array_equal(df["t_s"], run["t_s"]) and np.array_equal(df["seq"], run["seq"])
+    assert np.array_equal(df["b1_expected_px_s"], run["b1_expected_px_s"])
+    assert np.array_equal(df["b1_error_px_s"], run["b1_error_px_s"])
     assert df["flags"].fillna("").tolist() == run["flags"].tolist()

@@ -129,9 +129,9 @@ def foreign_report(tmp_path_factory):
     folder = tmp_path_factory.mktemp("foreign")
     log = folder / "foreign.mcap"
     write_foreign_log(log, metadata={"operator": "<script>alert('x')</script> & co", "long": "y" * 5000})
-    code, stdout = _quiet_main(["report", str(log), "--model", "translation", "--estimator", "fdls",
-                                "--scale", "1e6", "--center", "80,60"])
-    assert code == 0
+    options = ["--model", "translation", "--estimator", "fdls", "--scale", "1e6", "--center", "80,60"]
+    code, stdout = _quiet_main(["report", str(log), *options])
+    assert code == _quiet_main(["analyze", str(log), *options, "--quiet"])[0]  # the exit code of rig analyze
     out = log.with_suffix(".html")  # default: next to the log
     assert stdout.strip() == f"report: {out}"
     return out
