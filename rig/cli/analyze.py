@@ -194,7 +194,7 @@ def cmd_analyze(args) -> int:
     print(metrics_table(result.metrics) if result.metrics else "no expected values in this log: estimates only",
           file=human)
     if not result.metrics:
-        print(estimates_line(result.params, track.t, result.estimated), file=human)
+        print(estimates_line(result.params, prepared.track.t, result.estimated), file=human)
     for note in prepared.notes:
         print(f"note: {printable(note)}", file=human)
     if prepared.outcome is not None and not prepared.outcome.finished:
