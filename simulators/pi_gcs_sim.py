@@ -576,7 +576,7 @@ class NanoCubeController:
         return self._trigger_call(self.triggers.query, pairs)
 
     def cmd_tro(self, args):
-        pairs = [(int(line), int(state)) for line, state in self._pairs(args, int)]
+        pairs = [(int(_number(line, int)), int(state)) for line, state in self._pairs(args, int)]
         self._trigger_call(self.triggers.enable, pairs, self.cycle)
 
     def cmd_tro_q(self, args):
@@ -795,7 +795,11 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     """Serve the simulated controller until SIGTERM/SIGINT; returns the exit code."""
     args = _parse_args(argv)
-    edges = open(args.trigger_log, "w", buffering=1) if args.trigger_log else None
+    try:  # created, never truncated: an existing file is somebody's
+        edges = open(args.trigger_log, "x", buffering=1) if args.trigger_log else None
+    except OSError as exc:
+        print(f"pi_gcs_sim: --trigger-log {args.trigger_log}: {exc.strerror}: give a new file", file=sys.stderr)
+        return 2
     controller = NanoCubeController(lag=args.lag, start_position=args.start)
     if edges is not None:
         boot = controller.boot_time

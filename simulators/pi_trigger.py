@@ -5,8 +5,8 @@ Modes that emit edges here:
 - 4, generator trigger (an E-727 mode): the line takes the TWS level of every point the wave
   generator of the line's axis (CTO parameter 2) outputs; a rising edge is a high point after a low
   one (the line is low before the generator starts).
-- 1, time interval: a rising edge every TriggerStep s (CTO parameter 1, rounded to whole servo
-  cycles), the first one the cycle after the line is enabled. The E-727's manual lists no such mode
+- 1, time interval: a rising edge every TriggerStep s (CTO parameter 1, at least MIN_STEP, rounded
+  to whole servo cycles), the first one the cycle after the line is enabled. The E-727's manual lists no such mode
   (it lists 0, 2, 3, 4); the simulator offers it so a streamed trajectory can fire a camera, and a
   real E-727 refuses it, which the driver reports before anything moves.
 Modes 0 (position distance), 2 (on target) and 3 (min/max threshold) are accepted and stored; their
@@ -27,6 +27,7 @@ PARAM_STEP, PARAM_AXIS, PARAM_MODE = 1, 2, 3
 MODE_TIME, MODE_GENERATOR = 1, 4
 MODES = (0, 1, 2, 3, 4)
 TWS_POINTS = 65536  # one level per wave table point
+MIN_STEP = 1e-3  # s, shortest time-interval trigger step: bounds the edges an idle minute can owe (60,000)
 
 
 class Refused(RigError):
@@ -84,7 +85,7 @@ class TriggerOutputs:
                 line.axis = value
             elif param == PARAM_STEP:
                 step = _real(value)
-                if not step > 0:
+                if not step >= MIN_STEP:  # a camera is not fired faster; also refuses 0, negatives
                     raise Refused(17)
                 line.step_cycles = max(1, round(step / self.servo_time))
             else:

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from ground.errors import BadInput
+from rig.core.files import OutputError, replacing
 from rig.core.jsonable import dumps
 from rig.log.tables import FAMILIES
 
@@ -49,29 +50,37 @@ def time_base_note(run: Run) -> dict:
             "t_s_zero_run_clock_s": base.origin}
 
 
-def export_run(run: Run, directory: str | Path, format: str = "csv") -> list[Path]:
+def export_files(directory: str | Path, format: str = "csv") -> list[Path]:
+    """The files an export into `directory` writes, so a caller can check them before any is."""
+    return [Path(directory) / f"{family}.{format}" for family in FAMILIES] + [Path(directory) / "run.json"]
+
+
+def export_run(run: Run, directory: str | Path, format: str = "csv", overwrite: bool = False) -> list[Path]:
     """Write run's tables to directory/<family>.<format> and directory/run.json.
 
     Parameters: run (a rig.api.run.Run), directory (created if missing), format ("csv" or
-    "parquet"). Returns the files written. Raises ExportError for an unknown format or a missing
-    pyarrow."""
+    "parquet"), overwrite (replace files that exist). Each file is written to a temp name and
+    renamed (rig.core.files.replacing): never through a symlink, an existing file only with
+    overwrite. Returns the files written. Raises ExportError for an unknown format or a missing
+    pyarrow, OutputError for a file that must not be replaced."""
     if format not in FORMATS:
         raise ExportError(f"--format {format!r}: expected one of {', '.join(FORMATS)}")
     if format == "parquet":
         _require_parquet()
     folder = Path(directory)
+    if folder.is_symlink():
+        raise OutputError(f"{folder}: a symbolic link; an export folder is never written through one")
     folder.mkdir(parents=True, exist_ok=True)
-    written = []
-    for family in FAMILIES:
+    *tables, info_path = export_files(folder, format)
+    for family, path in zip(FAMILIES, tables):
         frame = run.to_pandas(family)
-        path = folder / f"{family}.{format}"
-        if format == "csv":
-            frame.to_csv(path, index=False)
-        else:
-            frame.to_parquet(path, index=False)
-        written.append(path)
+        with replacing(path, overwrite) as tmp:
+            if format == "csv":
+                frame.to_csv(tmp, index=False)
+            else:
+                frame.to_parquet(tmp, index=False)
     info = {"log": str(run.path), "time_base": time_base_note(run), "tables": list(FAMILIES),
             "metadata": run.metadata, "notes": run.notes}
-    (folder / "run.json").write_text(dumps(info, indent=2) + "\n")
-    written.append(folder / "run.json")
-    return written
+    with replacing(info_path, overwrite) as tmp:
+        tmp.write_text(dumps(info, indent=2) + "\n")
+    return [*tables, info_path]

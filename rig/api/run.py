@@ -13,7 +13,10 @@ from typing import TYPE_CHECKING, Any, Iterator
 import numpy as np
 
 from rig.core.calibration import Calibration
+from rig.core.verdict import Verdict
+from rig.log import outcome as outcomes
 from rig.log import tables
+from rig.log.outcome import logged_verdict
 from rig.log.reader import LogReader
 from rig.api.table import Table
 
@@ -99,10 +102,10 @@ class Run:
         return dict(values) if isinstance(values, dict) else None
 
     @property
-    def verdict(self) -> Any:
-        """The logged data-quality verdict, None where none was logged."""
-        outcome = self.outcome or {}
-        return outcome.get("verdict", self.metadata.get("verdict", {}).get("verdict"))
+    def verdict(self) -> Verdict | None:
+        """The run's own verdict as `rig info` shows it (`.trustworthy`, `.reasons`, `.line()`):
+        its `verdict` record, or a run that did not finish; None where the log records none."""
+        return logged_verdict(self.metadata, outcomes.read(self.metadata, self.complete))
 
     @property
     def calibration(self) -> Calibration | None:
@@ -191,11 +194,12 @@ class Run:
         Parameters: family (rig.log.tables.FAMILIES). Returns a pandas.DataFrame."""
         return self.table(family).to_pandas()
 
-    def export(self, directory: str | Path, format: str = "csv") -> list[Path]:
-        """Write every table to directory/<family>.<csv|parquet> (rig.api.export). Returns the files."""
+    def export(self, directory: str | Path, format: str = "csv", overwrite: bool = False) -> list[Path]:
+        """Write every table to directory/<family>.<csv|parquet> (rig.api.export); an existing
+        file only with overwrite. Returns the files."""
         from rig.api.export import export_run
 
-        return export_run(self, directory, format)
+        return export_run(self, directory, format, overwrite)
 
     def _note(self, reader: LogReader) -> None:
         for line in reader.losses:

@@ -4,10 +4,12 @@ The parser's options live here so rig/cli/run.py only hands over; the work is ri
 """
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
 from rig.cli.common import EXIT_OK, BadInput, Progress
+from rig.log.text import printable
 
 
 def add_campaign_options(run) -> None:
@@ -44,19 +46,25 @@ def run_params(args) -> dict[str, str]:
 
 
 def _vary(args) -> dict[str, list[str]]:
-    from rig.core.assignments import parse_assignments, parse_grid
+    """--vary KEY=V1,V2 items as the grid's axes (each value once), never the grid itself."""
+    from rig.core.assignments import parse_axes
 
-    grid = parse_grid(args.vary, option="--vary")
-    axes: dict[str, list[str]] = {k: [] for k in parse_assignments(args.vary, option="--vary")}
-    for point in grid:
-        for k, v in point.items():
-            if v not in axes[k]:
-                axes[k].append(v)
-    return axes if args.vary else {}
+    return {k: list(dict.fromkeys(v)) for k, v in parse_axes(args.vary, option="--vary").items()}
+
+
+RUN_DEFAULTS = {"stage": "sim", "camera": "sim", "realtime": False, "seed": 0}  # of the options a resume reuses
+
+
+def fill_run_defaults(args) -> None:
+    """The defaults of the options a campaign's resume takes from its manifest when not given."""
+    for name, value in RUN_DEFAULTS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, value)
 
 
 def cmd_campaign(args) -> int:
-    """Plan (or reload) the campaign, check every run against the limits, run what is pending."""
+    """Plan (or reload) the campaign, check every run against the limits, run what is pending;
+    the folder's lock is held throughout, so a second run or resume on it is refused at once."""
     from rig.run import campaign as campaigns
 
     if not args.out_dir:
@@ -64,21 +72,39 @@ def cmd_campaign(args) -> int:
     if args.out or args.plot or args.live is not None or args.param:
         raise BadInput("a campaign names its own logs in --out-dir: drop --out/--plot/--live/--param "
                        "(vary a parameter with --vary KEY=V)")
+    if args.resume and (args.vary or args.repeat is not None or args.shuffle or args.md):
+        raise BadInput("--resume continues the campaign as planned: drop --vary/--repeat/--shuffle/--md")
+    if not args.resume:
+        campaigns.check_size(_vary(args), 1 if args.repeat is None else args.repeat)  # before anything loads
     folder = Path(args.out_dir)
+    if args.resume and not os.path.lexists(folder / campaigns.MANIFEST):
+        raise BadInput(f"--resume: {folder} holds no {campaigns.MANIFEST}: nothing to resume")
+    with campaigns.locked(folder):
+        return _campaign(args, folder)
+
+
+def _campaign(args, folder: Path) -> int:
+    from rig.run import campaign as campaigns
+    from rig.run.protocol import load_script
+
     existing = campaigns.load(folder)
     if args.resume:
         if existing is None:
             raise BadInput(f"--resume: {folder} holds no {campaigns.MANIFEST}: nothing to resume")
-        if args.vary or args.repeat is not None or args.shuffle or args.md:
-            raise BadInput("--resume continues the campaign as planned: drop --vary/--repeat/--shuffle/--md")
-        campaigns.check_resumable(existing, args.protocol)
+        script = load_script(args.protocol)
+        given = {name: getattr(args, name) for name in (*RUN_DEFAULTS, "calibration")
+                 if getattr(args, name) is not None}
+        campaigns.check_resumable(existing, folder, script, given)
         plan = existing
     else:
         if existing is not None:
             raise BadInput(f"{folder} holds a campaign already ({campaigns.MANIFEST}): --resume to continue it, "
                            "or choose another --out-dir")
-        plan = campaigns.plan(args.protocol, _vary(args), 1 if args.repeat is None else args.repeat,
-                              args.shuffle, args.seed, user_metadata(args))
+        fill_run_defaults(args)
+        script = load_script(args.protocol)
+        plan = campaigns.plan(script, _vary(args), 1 if args.repeat is None else args.repeat, args.shuffle,
+                              args.seed, user_metadata(args))
+        plan.setup = campaigns.setup(folder, args.stage, args.camera, args.realtime, args.calibration)
     pending = plan.pending(folder)
     done = len(plan.runs) - len(pending)
     if not args.quiet:
@@ -93,17 +119,16 @@ def cmd_campaign(args) -> int:
     def on_done(run, outcome) -> None:
         """One line per finished run: its parameters, frames, RMSE and log."""
         rmse = "  ".join(f"{p} RMSE {m['rmse']:.4g}" for p, m in outcome.metrics.items())
-        params = " ".join(f"{k}={v}" for k, v in run.params.items())
+        params = printable(" ".join(f"{k}={v}" for k, v in run.params.items()))
         print(f"run {run.index + 1}/{len(plan.runs)} {params} repeat {run.repeat}: {outcome.frames} frames  {rmse}  "
               f"-> {folder / run.log}", flush=True)
 
     try:
-        campaigns.execute(plan, folder, stage=args.stage, camera=args.camera, realtime=args.realtime,
-                          seed=args.seed, calibration=args.calibration, progress_for=progress_for, on_done=on_done)
+        campaigns.execute(plan, folder, script, progress_for=progress_for, on_done=on_done)
     except BaseException:
         left = len(plan.pending(folder))
         print(f"campaign stopped: {len(plan.runs) - left} of {len(plan.runs)} runs done; continue with: rig run "
-              f"{args.protocol} --out-dir {folder} --resume", file=sys.stderr)
+              f"{printable(args.protocol)} --out-dir {printable(str(folder))} --resume", file=sys.stderr)
         raise
     print(f"campaign {plan.id}: {len(plan.runs)} runs done in {folder}")
     return EXIT_OK

@@ -1,10 +1,12 @@
 """`rig runs DIR` (the catalogue) and `rig export LOG...` (tables to CSV or Parquet)."""
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
-from rig.cli.common import EXIT_OK, deferred
+from rig.cli.common import EXIT_OK, BadInput, deferred
+from rig.cli.outputs import add_overwrite_option
 
 WHERE_HELP = ("only runs whose field, parameter or user metadata KEY is VALUE (repeatable, all must hold; "
               "V1|V2 for either; e.g. --where sample=tip-3 --where speed_um_s=4)")
@@ -35,6 +37,7 @@ def entry_json(entry, folder: Path) -> dict:
 def cmd_runs(args) -> int:
     """Refresh the folder's index, filter, sort, print a table (or JSON)."""
     from rig.core.jsonable import dumps
+    from rig.log.text import printable
     from rig.offline.catalogue import Catalogue, select
     from rig.report.tables import format_table
 
@@ -42,19 +45,22 @@ def cmd_runs(args) -> int:
     with Catalogue(folder) as catalogue:
         stats = catalogue.refresh()
         chosen = select(catalogue.entries(), args.where, args.since, args.until, args.sort)
+    for note in catalogue.notes:
+        print(f"rig runs: {printable(note)}", file=sys.stderr)
     if args.json:
         print(dumps({"folder": str(folder), "runs": [entry_json(e, folder) for e in chosen]}))
         return EXIT_OK
     table = [["date", "log", "protocol", "params", "user", "outcome", "verdict", "RMSE", "status"]]
     for e in chosen:
-        table.append([e.started.strftime("%Y-%m-%d %H:%M:%S") if e.started else "-", e.path, e.protocol or "-",
-                      " ".join(f"{k}={_cell(v)}" for k, v in e.shown_params().items()) or "-",
-                      " ".join(f"{k}={v}" for k, v in e.user.items()) or "-", e.outcome or "-", e.verdict or "-",
-                      " ".join(f"{p} {v:.4g}" for p, v in e.rmse.items()) or "-", e.status])
+        row = [e.started.strftime("%Y-%m-%d %H:%M:%S") if e.started else "-", e.path, e.protocol or "-",
+               " ".join(f"{k}={_cell(v)}" for k, v in e.shown_params().items()) or "-",
+               " ".join(f"{k}={v}" for k, v in e.user.items()) or "-", e.outcome or "-", e.verdict or "-",
+               " ".join(f"{p} {v:.4g}" for p, v in e.rmse.items()) or "-", e.status]
+        table.append([printable(cell) for cell in row])  # every cell came from a log: escaped
     print(format_table(table, left=len(table[0])))
     for e in chosen:
         if e.status != "ok" and e.note:
-            print(f"{e.path}: {e.status}: {e.note}")
+            print(printable(f"{e.path}: {e.status}: {e.note}"))
     if not args.quiet:
         print(f"{len(chosen)} run(s) listed; index: {stats.read} read, {stats.reused} unchanged, "
               f"{stats.dropped} dropped", file=sys.stderr)
@@ -62,25 +68,52 @@ def cmd_runs(args) -> int:
 
 
 def cmd_export(args) -> int:
-    """Every log's tables into -o (a subfolder per log when there are several)."""
-    from rig.api.export import export_run
+    """Every log's tables into -o (a subfolder per log when there are several), every file
+    checked as an output before the first is written."""
+    from rig.api.export import export_files, export_run
     from rig.api.run import Run
+    from rig.cli.outputs import Output, check_outputs
+    from rig.log.text import printable
     from rig.offline.batch import expand_logs
 
     logs = expand_logs(args.log)
     out = Path(args.out)
-    stems = [p.stem for p in logs]
-    if len(set(stems)) != len(stems):  # two logs of one name from different folders
-        stems = [f"{p.parent.name}_{p.stem}" for p in logs]
-    for path, stem in zip(logs, stems):
+    single = len(logs) == 1 and not args.per_log
+    folders = [out] if single else [out / name for name in log_folder_names(logs)]
+    for folder in folders:
+        if folder.is_symlink():
+            raise BadInput(f"-o {out}: {folder} is a symbolic link; an export folder is never written through one")
+    outputs = [Output("-o", path, make_folder=True) for folder in folders for path in export_files(folder, args.format)]
+    check_outputs(outputs, [("log", p) for p in logs], args.overwrite)
+    for path, folder in zip(logs, folders):
         run = Run(path)
-        folder = out if len(logs) == 1 and not args.per_log else out / stem
-        written = export_run(run, folder, args.format)
+        written = export_run(run, folder, args.format, args.overwrite)
         if not args.quiet:
-            print(f"{path}: {len(written) - 1} tables -> {folder}", file=sys.stderr)
+            print(f"{printable(path)}: {len(written) - 1} tables -> {printable(folder)}", file=sys.stderr)
         for note in run.notes:
-            print(f"{path.name}: note: {note}", file=sys.stderr)
+            print(f"{printable(path.name)}: note: {printable(note)}", file=sys.stderr)
     return EXIT_OK
+
+
+def log_folder_names(logs: list[Path]) -> list[str]:
+    """One folder name per log that no other log's can equal: the stem; the path from the logs'
+    common folder where stems repeat (a/x/r.mcap, b/x/r.mcap: a_x_r, b_x_r); a -2, -3 ... after
+    any name still taken (a_x/r and a/x_r)."""
+    from rig.core.files import safe_name
+
+    stems = [p.stem for p in logs]
+    if len(set(stems)) != len(stems):
+        resolved = [p.resolve() for p in logs]
+        common = Path(os.path.commonpath([str(p.parent) for p in resolved]))
+        stems = ["_".join(p.with_suffix("").relative_to(common).parts) for p in resolved]
+    names: list[str] = []
+    for stem in stems:
+        name, n = safe_name(stem), 1
+        while name in names:
+            n += 1
+            name = f"{safe_name(stem)}-{n}"
+        names.append(name)
+    return names
 
 
 def add_commands(sub) -> None:
@@ -110,5 +143,6 @@ def add_commands(sub) -> None:
                    help="folder to write (one log: its tables; several: a subfolder per log)")
     e.add_argument("--per-log", action="store_true", help="a subfolder per log even for one log")
     e.add_argument("--quiet", action="store_true", help="no file notices")
+    add_overwrite_option(e)
     e.set_defaults(func=deferred("rig.cli.catalogue", "cmd_export"))
 

@@ -4,21 +4,10 @@ from __future__ import annotations
 
 
 from rig.core.jsonable import dumps
-from rig.core.verdict import Reason, Verdict
 from rig.log import outcome as outcomes
 from rig.log.reader import LogReader
 from rig.log.text import printable
 from rig.run.capture import CaptureCounters
-
-
-def logged_verdict(meta: dict, outcome: outcomes.Outcome) -> Verdict | None:
-    """The run's own verdict from its `verdict` record; a run that did not finish has none, and
-    its outcome is the reason. None: the log does not say (rig analyze judges it)."""
-    reason = outcome.verdict_reason()
-    if reason is not None:
-        return Verdict((Reason(*reason),))
-    values = meta.get("verdict")
-    return Verdict.from_dict(values) if isinstance(values, dict) else None
 
 
 def cmd_info(args) -> int:
@@ -33,7 +22,7 @@ def cmd_info(args) -> int:
         losses = reader.verify() if args.verify else reader.losses
     code = 1 if args.verify and losses else 0
     outcome = outcomes.read(meta, bool(summary.get("complete", True)))
-    verdict = logged_verdict(meta, outcome)
+    verdict = outcomes.logged_verdict(meta, outcome)
     capture = meta.get("capture_path")  # a real-time run's capture counters (rig.run.capture)
     capture = CaptureCounters.from_dict(capture) if isinstance(capture, dict) else None
     if getattr(args, "quiet", False):

@@ -4,8 +4,8 @@
 An output is refused (exit 2, nothing moved, nothing written) when it is an input of the same
 command (the log, the protocol, the calibration: by resolved path and by inode, so symlinks and
 hard links count), another output of the same command, a folder or special file, in a folder
-that does not exist or cannot be written, of a format the writer cannot make, or an existing
-file without --overwrite. Writing itself is rig.core.files: a run's log exclusively under its
+that does not exist or cannot be written, a symbolic link (never written through), of a format
+the writer cannot make, or an existing file without --overwrite. Writing itself is rig.core.files: a run's log exclusively under its
 final name, every other output to a temp name renamed on success.
 """
 from __future__ import annotations
@@ -68,6 +68,8 @@ def _check_place(path: Path, where: str, overwrite: bool, make_folder: bool = Fa
         raise BadInput(f"{where}: no such folder {folder}")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise BadInput(f"{where}: cannot write in folder {folder}")
+    if path.is_symlink():
+        raise BadInput(f"{where}: a symbolic link; an output is never written through one")
     if path.is_dir():
         raise BadInput(f"{where}: is a folder")
     if path.exists() or path.is_symlink():

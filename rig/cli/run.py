@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 
 from drivers.registry import camera_help, stage_help
-from rig.cli.campaign import add_campaign_options, cmd_campaign, run_params, user_metadata, wants_campaign
+from rig.cli.campaign import (add_campaign_options, cmd_campaign, fill_run_defaults, run_params, user_metadata,
+                              wants_campaign)
 from rig.cli.common import EXIT_OK, BadInput, Progress, verdict_code
 from rig.cli.live import add_live_options
 from rig.cli.outputs import Output, add_overwrite_option, check_outputs
@@ -16,6 +17,7 @@ from rig.cli.outputs import Output, add_overwrite_option, check_outputs
 def cmd_run(args) -> int:
     if wants_campaign(args):
         return cmd_campaign(args)
+    fill_run_defaults(args)
     from rig.cli.live import start_live
     from rig.report.plots import plot_series
     from rig.report.tables import metrics_table
@@ -115,15 +117,16 @@ def add_commands(sub) -> None:
                          description="Run PROTOCOL on the chosen stage and camera (default: the simulated rig), "
                                      "log everything to MCAP, print expected vs estimated, write a PNG plot.")
     run.add_argument("protocol", help="protocol script, e.g. protocols/nanocube_translation_x.py")
-    run.add_argument("--stage", default="sim", help=f"{stage_help()} (default: sim)")  # from the driver tables
-    run.add_argument("--camera", default="sim", help=f"{camera_help()} (default: sim)")
+    # --stage, --camera, --realtime, --seed default to None: a campaign's resume tells given from not given
+    run.add_argument("--stage", help=f"{stage_help()} (default: sim)")  # from the driver tables
+    run.add_argument("--camera", help=f"{camera_help()} (default: sim)")
     run.add_argument("-o", "--out", help="MCAP file to write (default: logs/<protocol>_<time>.mcap)")
     run.add_argument("--plot", help="PNG plot to write (default: next to the log)")
-    run.add_argument("--realtime", action="store_true", help="pace a simulated run in real time")
+    run.add_argument("--realtime", action="store_true", default=None, help="pace a simulated run in real time")
     run.add_argument("--quiet", action="store_true", help="no progress line or file notices (for scripts)")
     add_overwrite_option(run)
     add_live_options(run)
-    run.add_argument("--seed", type=int, default=0, help="random seed of the simulated rig (default 0)")
+    run.add_argument("--seed", type=int, help="random seed of the simulated rig (default 0)")
     run.add_argument("--calibration", metavar="JSON", help="measured calibration from `rig calibrate` (default: "
                                                           "the protocol's capture view)")
     add_campaign_options(run)

@@ -26,13 +26,20 @@ def parse_assignments(items: list[str] | None, option: str = "--set") -> dict[st
 
 def parse_grid(items: list[str] | None, option: str = "--set") -> list[dict[str, str]]:
     """`["tau_p=0.01,0.1", "M=60,120"]` -> every combination, in the order given (first key slowest)."""
+    axes = parse_axes(items, option)
+    return [dict(zip(axes, combo)) for combo in itertools.product(*axes.values())]
+
+
+def parse_axes(items: list[str] | None, option: str = "--set") -> dict[str, list[str]]:
+    """`["tau_p=0.01,0.1", "M=60,120"]` -> {"tau_p": ["0.01", "0.1"], "M": ["60", "120"]}: a grid's
+    axes, so its size can be counted before it is built."""
     axes: dict[str, list[str]] = {}
     for key, values in parse_assignments(items, option).items():
         listed = [v.strip() for v in values.split(",") if v.strip()]
         if not listed:
             raise AssignmentError(f"{option} {key}={values!r}: expected KEY=V1,V2,..., e.g. {option} tau_p=0.01,0.1")
         axes[key] = listed
-    return [dict(zip(axes, combo)) for combo in itertools.product(*axes.values())]
+    return axes
 
 
 def parse_variant(spec: str) -> tuple[str, dict[str, str]]:

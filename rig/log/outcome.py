@@ -79,3 +79,16 @@ def read(metadata: dict, complete: bool) -> Outcome:
     if not complete:
         return Outcome(CUT_SHORT, "no outcome record and no footer: the writing process died mid-run")
     return Outcome(NOT_RECORDED)
+
+
+def logged_verdict(meta: dict, outcome: Outcome) -> "Verdict | None":
+    """The run's own verdict from its `verdict` record (a flat rig.core.verdict record); a run
+    that did not finish has none, and its outcome is the reason. None: the log does not say (rig
+    analyze judges it). `rig info`, the catalogue and `rig.open(log).verdict` all read it here."""
+    from rig.core.verdict import Reason, Verdict
+
+    reason = outcome.verdict_reason()
+    if reason is not None:
+        return Verdict((Reason(*reason),))
+    values = meta.get("verdict")
+    return Verdict.from_dict(values) if isinstance(values, dict) else None

@@ -24,11 +24,16 @@ import numpy as np
 
 from rig.core.assignments import AssignmentError, parse_assignments
 from rig.core.series import MotionSeries
+from rig.log import outcome as outcomes
 from rig.log import tables
+from rig.log.outcome import logged_verdict
 from rig.log.reader import LogReader
 
 INDEX_NAME = ".rig-index.sqlite"
-SCHEMA_VERSION = 1  # bump when Entry changes: an index of another version is rebuilt
+SCHEMA_VERSION = 2  # bump when Entry changes: an index of another version is rebuilt (2: the verdict read right)
+APPLICATION_ID = 0x72696749  # "rigI" in the SQLite header: a database without it is not rig's, never changed
+TABLE = "CREATE TABLE logs (path TEXT PRIMARY KEY, size INTEGER, mtime_ns INTEGER, entry TEXT)"
+VERDICTS = ("trustworthy", "untrustworthy")  # Entry.verdict; None: the log records none
 
 
 @dataclass
@@ -121,8 +126,8 @@ def describe(path: Path, relative: str) -> Entry:
         return Entry(relative, "unreadable", f"{type(error).__name__}: {error}".splitlines()[0][:300])
     image = [t["count"] for t in summary["topics"] if "Image" in t["schema"]]
     outcome = meta.get("outcome")
-    verdict = _word((outcome or {}).get("verdict")) if isinstance(outcome, dict) else None
-    verdict = verdict or _word(meta.get("verdict"))
+    logged = logged_verdict(meta, outcomes.read(meta, complete))  # as `rig info` reads it
+    verdict = None if logged is None else VERDICTS[0] if logged.trustworthy else VERDICTS[1]
     campaign = meta.get("campaign", {})
     status = "ok" if complete and not losses else "damaged"
     note = losses[0] if losses else ("" if complete else "not closed cleanly (cut short)")
@@ -162,19 +167,32 @@ class Catalogue:
         if not self.folder.is_dir():
             raise FileNotFoundError(f"{self.folder}: no such folder")
         self.index_path = self.folder / INDEX_NAME
+        self.notes: list[str] = []  # why the index is kept in memory, if it is
         self._db = self._open()
 
     def _open(self) -> sqlite3.Connection:
-        """The index, made anew if missing, damaged or of another schema; in memory if the folder
-        cannot be written (the listing still works, it is only slower next time)."""
+        """The index, made anew if missing, damaged or of another schema. In memory instead (the
+        listing still works, only slower next time; `notes` says why) when the folder cannot be
+        written, when the index is not a regular file (never followed through a link) or is a
+        database rig did not make (never changed), and for a folder without logs (none left)."""
+        path = self.index_path
+        if not os.path.lexists(path):
+            if not log_files(self.folder):
+                return _memory()
+        elif path.is_symlink() or not path.is_file():
+            return self._aside(f"{path}: not a regular file; the index is kept in memory (never used through a link)")
         for attempt in range(2):
             try:
-                db = sqlite3.connect(self.index_path, timeout=10.0)
+                db = sqlite3.connect(path, timeout=10.0)
+                if not _is_rigs(db):
+                    db.close()
+                    return self._aside(f"{path}: a database rig did not make; left as it is, the index is kept in "
+                                       "memory")
                 version = db.execute("PRAGMA user_version").fetchone()[0]
                 if version != SCHEMA_VERSION:
                     db.execute("DROP TABLE IF EXISTS logs")
-                    db.execute("CREATE TABLE logs (path TEXT PRIMARY KEY, size INTEGER, mtime_ns INTEGER, "
-                               "entry TEXT)")
+                    db.execute(TABLE)
+                    db.execute(f"PRAGMA application_id = {APPLICATION_ID}")
                     db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
                     db.commit()
                 db.execute("SELECT count(*) FROM logs").fetchone()
@@ -182,14 +200,16 @@ class Catalogue:
             except sqlite3.DatabaseError:
                 if attempt == 0:
                     try:
-                        self.index_path.unlink()
+                        path.unlink()
                         continue
                     except OSError:
                         pass
                 break
-        db = sqlite3.connect(":memory:")
-        db.execute("CREATE TABLE logs (path TEXT PRIMARY KEY, size INTEGER, mtime_ns INTEGER, entry TEXT)")
-        return db
+        return _memory()
+
+    def _aside(self, note: str) -> sqlite3.Connection:
+        self.notes.append(note)
+        return _memory()
 
     def close(self) -> None:
         """Close the index (the folder's logs are never held open)."""
@@ -206,7 +226,8 @@ class Catalogue:
 
         Parameters: progress (called with (done, to read) while reading logs). Returns a Refresh."""
         start = time.perf_counter()
-        known = {p: (s, m) for p, s, m in self._db.execute("SELECT path, size, mtime_ns FROM logs")}
+        known = {p: (s, m) for p, s, m, text in self._db.execute("SELECT path, size, mtime_ns, entry FROM logs")
+                 if _entry(p, text) is not None}  # a row that is not a valid entry: its log read again
         stale: list[tuple[Path, str, int, int]] = []
         present = set()
         for path in log_files(self.folder):
@@ -218,7 +239,7 @@ class Catalogue:
                 continue
             if known.get(relative) != (st.st_size, st.st_mtime_ns):
                 stale.append((path, relative, st.st_size, st.st_mtime_ns))
-        gone = [p for p in known if p not in present]
+        gone = [p for (p,) in self._db.execute("SELECT path FROM logs") if p not in present]
         stats = Refresh(dropped=len(gone), reused=len(present) - len(stale))
         try:
             self._db.executemany("DELETE FROM logs WHERE path = ?", [(p,) for p in gone])
@@ -239,9 +260,54 @@ class Catalogue:
         return stats
 
     def entries(self) -> list[Entry]:
-        """Every indexed log (call refresh() first for the folder as it is now), by path."""
-        rows = self._db.execute("SELECT entry FROM logs ORDER BY path").fetchall()
-        return [Entry(**json.loads(text)) for (text,) in rows]
+        """Every indexed log (call refresh() first for the folder as it is now), by path; the path
+        is the row's key, never what the stored entry says."""
+        rows = self._db.execute("SELECT path, entry FROM logs ORDER BY path").fetchall()
+        return [e for e in (_entry(p, text) for p, text in rows) if e is not None]
+
+
+def _memory() -> sqlite3.Connection:
+    db = sqlite3.connect(":memory:")
+    db.execute(TABLE)
+    return db
+
+
+def _is_rigs(db: sqlite3.Connection) -> bool:
+    """Whether a database is rig's index (or a new, empty file that will become one)."""
+    if db.execute("PRAGMA application_id").fetchone()[0] == APPLICATION_ID:
+        return True
+    return db.execute("SELECT count(*) FROM sqlite_master").fetchone()[0] == 0 or (
+        db.execute("PRAGMA application_id").fetchone()[0] == 0
+        and [r[0] for r in db.execute("SELECT name FROM sqlite_master")] == ["logs", "sqlite_autoindex_logs_1"]
+        and [r[1] for r in db.execute("PRAGMA table_info(logs)")] == ["path", "size", "mtime_ns", "entry"])
+
+
+_KINDS = {"str": str, "int": int, "float": (int, float), "dict": dict, "list": list}
+
+
+def _entry(path: object, text: object) -> Entry | None:
+    """The stored entry of `path` if it is one rig wrote (every field of its type), else None."""
+    try:
+        data = json.loads(text) if isinstance(text, str) else None
+    except ValueError:
+        return None
+    if not isinstance(path, str) or not isinstance(data, dict) or not set(data) <= set(Entry.__dataclass_fields__):
+        return None
+    for name, f in Entry.__dataclass_fields__.items():
+        if name not in data:
+            continue
+        value, kinds = data[name], str(f.type).replace(" ", "").split("|")
+        if value is None and "None" in kinds:
+            continue
+        if isinstance(value, bool) or not any(isinstance(value, _KINDS[k]) for k in kinds if k in _KINDS):
+            return None
+    if data.get("status") not in ("ok", "damaged", "unreadable") or data.get("verdict") not in (None, *VERDICTS):
+        return None
+    data["path"] = path
+    try:
+        return Entry(**data)
+    except TypeError:
+        return None
 
 
 # ---- selection ---------------------------------------------------------------------------------

@@ -102,6 +102,24 @@ def load_protocol(path: str | Path, params: dict | None = None) -> LoadedProtoco
 
     A script declaring PARAMS and `def protocol(**params)` (rig.run.params) is built from its
     defaults with `params` in their place; given params without that declaration is an error."""
+    return build_protocol(load_script(path), params)
+
+
+@dataclass(frozen=True)
+class ProtocolScript:
+    """A protocol script read and executed once, to build any number of runs from (a campaign)."""
+
+    path: Path
+    source: str
+    namespace: dict[str, Any]
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.source.encode()).hexdigest()
+
+
+def load_script(path: str | Path) -> ProtocolScript:
+    """Read and execute the script once; a failure is a ProtocolError naming its line."""
     path = Path(path)
     if not path.is_file():
         raise ProtocolError(f"{path}: no such protocol file")
@@ -121,13 +139,19 @@ def load_protocol(path: str | Path, params: dict | None = None) -> LoadedProtoco
         where = f"{path}:{frames[-1].lineno}" if frames else str(path)
         what = "" if isinstance(exc, ScriptExit) else f"{type(exc).__name__}: "
         raise ProtocolError(f"{where}: {what}{exc}") from None
-    protocol, values = _with_params(namespace, path, params)
+    return ProtocolScript(path, source, namespace)
+
+
+def build_protocol(script: ProtocolScript, params: dict | None = None) -> LoadedProtocol:
+    """The script's PROTOCOL, built with `params` if it declares PARAMS, validated."""
+    path = script.path
+    protocol, values = _with_params(script.namespace, path, params)
     if protocol is None:
         raise ProtocolError(f"{path}: defines no PROTOCOL (expected PROTOCOL = Protocol(...))")
     if not isinstance(protocol, Protocol):
         raise ProtocolError(f"{path}: PROTOCOL is a {type(protocol).__name__}, not a rig Protocol")
     validate(protocol, path)
-    return LoadedProtocol(protocol, path, source, values)
+    return LoadedProtocol(protocol, path, script.source, values)
 
 
 def _with_params(namespace: dict[str, Any], path: Path, given: dict | None) -> tuple[Any, dict]:

@@ -12,6 +12,7 @@ setWatchdog arms the controller's RTDE watchdog (rtde_set_watchdog(input_int_reg
 """
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 from simulators.ur_sim.robot import Arm, Motion, MoveL, ServoL, SpeedJ, SpeedL, StopJ, StopL
@@ -21,6 +22,9 @@ DONE = 2
 # codes the script treats as real-time: processed every cycle, answered with READY at once
 REALTIME = frozenset({24, 11, 9, 10, 6, 25, 26, 27, 38, 58, 66, 67, 68, 69, 70, 71})
 STOP_SCRIPT = 255
+# input_double_register_0.. each command reads: a non-finite one is a runtime error on a real
+# controller (the program stops, the arm holds), here a protective stop before the arm is touched
+DOUBLES_READ = {3: 8, 9: 7, 10: 7, 24: 10, 15: 1, 16: 1, 33: 1, 34: 1, 35: 1}
 
 
 class Registers:
@@ -113,6 +117,12 @@ class ControlScript:
     def _process(self, cmd: int) -> bool:
         """Run one command; blocking ones set `waiting` and signal DONE when their motion ends."""
         arm = self.arm
+        bad = [i for i, v in enumerate(self._doubles(0, DOUBLES_READ.get(cmd, 0))) if not math.isfinite(v)]
+        if bad:
+            self.protective_stop(f"rtde_control command {cmd}: input_double_register_{bad[0] + self.float_offset} "
+                                 "is not a finite number")
+            self._signal(DONE)
+            return True
         if cmd == 3:  # movel(pose, a, v), async in input_int_register_1
             pose, speed, accel = self._doubles(0, 6), self._double(6), self._double(7)
             self._stop_async_move()

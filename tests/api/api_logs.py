@@ -17,13 +17,14 @@ SPEED_PROTOCOL = ROOT / "protocols" / "nanocube_translation_speed.py"
 
 
 def synthetic_log(path: Path, *, speed_px_s: float = 8.0, user: dict | None = None, params: dict | None = None,
-                  frames: int = 60, wall_start: float = 1.8e9, noise: float = 0.01, seed: int = 0) -> Path:
+                  frames: int = 60, wall_start: float = 1.8e9, noise: float = 0.01, seed: int = 0,
+                  verdict: dict | None = None, protocol: str = "synthetic") -> Path:
     """A rig-shaped log of a constant b1 = speed_px_s for `frames` frames at 30 fps, with the
     metadata records a run writes (profile start at 0.2 s) and two tiny images."""
     rng = np.random.default_rng(seed)
     with Recorder(path, time_offset=wall_start) as rec:
         rec.metadata("rig", {"version": "test"})
-        rec.metadata("protocol", {"name": "synthetic", "duration_s": frames / 30.0, "transient_s": 0.1,
+        rec.metadata("protocol", {"name": protocol, "duration_s": frames / 30.0, "transient_s": 0.1,
                                   "segments": [["move", 0.0, frames / 30.0]]})
         rec.metadata("estimator", {"name": "smo", "model": "translation", "settings": {}, "features": {}})
         rec.metadata("run", {"profile_start_s": 0.2})
@@ -31,6 +32,8 @@ def synthetic_log(path: Path, *, speed_px_s: float = 8.0, user: dict | None = No
             rec.metadata("params", params)
         if user:
             rec.metadata("user", user)
+        if verdict is not None:
+            rec.metadata("verdict", verdict)
         for k in range(frames):
             t = 0.2 + k / 30.0
             if k < 2:

@@ -12,7 +12,7 @@ import rig
 from api_logs import ROOT, SPEED_PROTOCOL
 from rig.cli.main import main
 from rig.run.campaign import MANIFEST, plan
-from rig.run.protocol import ProtocolError, load_protocol
+from rig.run.protocol import ProtocolError, load_protocol, load_script
 
 
 def test_params_build_the_protocol_with_the_defaults_types():
@@ -29,12 +29,12 @@ def test_params_build_the_protocol_with_the_defaults_types():
 
 
 def test_plan_is_the_grid_repeated_and_shuffles_reproducibly():
-    grid = plan(SPEED_PROTOCOL, {"speed_um_s": ["2", "4"], "leg_s": ["1", "2"]}, 2, False, 0, {})
+    grid = plan(load_script(SPEED_PROTOCOL), {"speed_um_s": ["2", "4"], "leg_s": ["1", "2"]}, 2, False, 0, {})
     assert [(r.params["speed_um_s"], r.params["leg_s"], r.repeat) for r in grid.runs[:4]] == [
         ("2", "1", 1), ("2", "2", 1), ("4", "1", 1), ("4", "2", 1)]
     assert len(grid.runs) == 8 and len({r.log for r in grid.runs}) == 8
-    a = plan(SPEED_PROTOCOL, {"speed_um_s": ["2", "4", "6"]}, 3, True, 7, {})
-    b = plan(SPEED_PROTOCOL, {"speed_um_s": ["2", "4", "6"]}, 3, True, 7, {})
+    a = plan(load_script(SPEED_PROTOCOL), {"speed_um_s": ["2", "4", "6"]}, 3, True, 7, {})
+    b = plan(load_script(SPEED_PROTOCOL), {"speed_um_s": ["2", "4", "6"]}, 3, True, 7, {})
     assert [r.params for r in a.runs] == [r.params for r in b.runs]
     assert Counter(r.params["speed_um_s"] for r in a.runs) == {"2": 3, "4": 3, "6": 3}
 
