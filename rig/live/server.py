@@ -18,6 +18,7 @@ from foxglove import Channel, Context, Schema
 from ground.errors import BadInput
 from rig.log import topics
 from rig.live.quality import QUALITY
+from rig.live.sdk_log import route_sdk_logs
 from rig.log.topics import Topic
 
 LIVE_TOPICS: tuple[Topic, ...] = (
@@ -70,6 +71,7 @@ class LiveServer:
     """A started server; publish(topic, data, log_ns) sends to the clients subscribed to topic."""
 
     def __init__(self, host: str, port: int, name: str = "rig") -> None:
+        route_sdk_logs()  # before the first server: its log lines escaped and rate-limited
         self._clients = _Clients()
         self._context = Context()
         try:

@@ -100,16 +100,23 @@ def report_progress(key: Any, count: int) -> None:
         target.put_nowait((key, count))
 
 
-def tune_worker(progress_queue: Any = None) -> None:
+def tune_worker(progress_queue: Any = None, local: bool = False) -> None:
     """Set up a worker process for frame-heavy work.
 
     - Several workers share the cores: OpenCV's own thread pool would only make them fight, so
       OpenCV runs single-threaded.
     - Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which makes glibc mmap and unmap
       every frame-sized buffer, which slows `rig analyze` several-fold (docs/findings.md).
-      Explicit thresholds keep such buffers on the heap. No effect off glibc."""
+      Explicit thresholds keep such buffers on the heap. No effect off glibc.
+    - `local` (a LocalPool's worker): Ctrl-C reaches the whole process group, so the worker
+      ignores it (the parent stops the pool and says `rig: interrupted`) and prints no traceback.
+      A Dask worker is the user's own process, its Ctrl-C left as it is."""
     import ctypes
     import ctypes.util
+    import signal
+
+    if local:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     import cv2
 
@@ -143,7 +150,7 @@ class LocalPool:
         self.parent_works = True
         self._progress = context.Queue()
         self._pool = cf.ProcessPoolExecutor(max_workers=max(workers - 1, 1), mp_context=context,
-                                            initializer=tune_worker, initargs=(self._progress,))
+                                            initializer=tune_worker, initargs=(self._progress, True))
         self._outbox: queue.SimpleQueue = queue.SimpleQueue()
         self._feeder = threading.Thread(target=self._feed, name="pool feeder", daemon=True)
         self._feeder.start()

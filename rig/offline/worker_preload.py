@@ -6,11 +6,15 @@ call, ~0.3 s). Every worker then starts warm, which is most of a pool's start-up
 """
 from __future__ import annotations
 
-import numpy as np
+import signal
 
-import rig.offline.analysis  # noqa: F401  (imported for the workers)
-import rig.offline.batch  # noqa: F401
-from estimator.registry import ESTIMATORS, make_estimator
+signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: no traceback from the server
+
+import numpy as np  # noqa: E402
+
+import rig.offline.analysis  # noqa: F401,E402  (imported for the workers)
+import rig.offline.batch  # noqa: F401,E402
+from estimator.registry import ESTIMATORS, make_estimator  # noqa: E402
 
 _POINTS = np.array([[10.0, 0.0], [-5.0, 8.0], [3.0, -7.0]])
 for _name in ESTIMATORS:

@@ -1,0 +1,52 @@
+"""The live server's SDK log lines, which quote what clients send, reach stderr escaped and
+rate-limited: 100,000 bad messages with ESC / OSC 52 / CR in them cost a few plain lines."""
+from __future__ import annotations
+
+import io
+import logging
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rig.live.sdk_log import EscapedRateLimited
+
+HERE = Path(__file__).resolve().parent
+HOSTILE = "\x1b]52;c;ZXZpbA==\x07\x1b[2J\rfake"
+
+SERVE_AND_ABUSE = f"""
+import sys, time
+sys.path.insert(0, {str(HERE)!r})
+from foxglove_ws_client import FoxgloveClient
+from rig.live.server import LiveServer
+server = LiveServer("127.0.0.1", 0)
+client = FoxgloveClient(server.url)
+for i in range(int(sys.argv[1])):
+    client.ws.send('{{"op": "{HOSTILE.encode("unicode_escape").decode()}" ' + str(i))
+time.sleep(1.0)
+print("sent", flush=True)
+server.close()
+"""
+
+
+def test_the_handler_escapes_and_holds_back_lines():
+    out = io.StringIO()
+    handler = EscapedRateLimited(out, every=3600.0)
+    record = logging.LogRecord("foxglove.websocket", logging.ERROR, "", 0, f"bad message: {HOSTILE}", None, None)
+    for _ in range(1000):
+        handler.emit(record)
+    assert out.getvalue().count("\n") == 1 and "\x1b" not in out.getvalue() and "\r" not in out.getvalue()
+    assert handler.held == 999
+
+
+@pytest.mark.slow
+def test_a_hundred_thousand_bad_messages_cost_a_few_escaped_lines():
+    done = subprocess.run([sys.executable, "-c", SERVE_AND_ABUSE, "100000"], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "sent"
+    lines = done.stderr.splitlines()
+    assert 1 <= len(lines) <= 5, lines[:10]
+    assert "\x1b" not in done.stderr and "\r" not in done.stderr and "\x07" not in done.stderr
+    assert "Traceback" not in done.stderr
