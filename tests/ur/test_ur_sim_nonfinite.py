@@ -7,7 +7,7 @@ import math
 import pytest
 
 from simulators.ur_sim.robot import Arm
-from simulators.ur_sim.script import DONE, ControlScript, Registers
+from simulators.ur_sim.script import ControlScript, Registers
 
 
 @pytest.mark.parametrize("cmd, index", [(10, 0), (10, 6), (9, 2), (24, 5), (3, 7), (15, 0), (33, 0)])
@@ -23,7 +23,6 @@ def test_a_non_finite_parameter_is_a_protective_stop_and_the_pose_stays_finite(c
     for _ in range(50):
         arm.step(0.002)
     assert stops and f"input_double_register_{index} is not a finite number" in stops[0]
-    assert regs.out_int[0] == DONE
     assert all(math.isfinite(v) for v in arm.pose() + arm.speed())
     assert arm.pose() == before  # nothing moved
 

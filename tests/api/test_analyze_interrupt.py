@@ -1,0 +1,32 @@
+"""Ctrl-C early in `rig analyze` of a folder (the whole process group signalled, as a terminal
+does, while the pool's fork server and workers start): `rig: interrupted`, exit 130, no traceback."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from api_logs import ROOT
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [0.4, 1.0, 2.0])
+def test_ctrl_c_early_in_a_pooled_analyze_is_one_line(speed_run, tmp_path, delay):
+    folder = tmp_path / "logs"
+    folder.mkdir()
+    for i in range(4):
+        (folder / f"r{i}.mcap").write_bytes(speed_run[0].read_bytes())
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "analyze", str(folder), "--jobs", "2", "--quiet"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    time.sleep(delay)
+    assert proc.poll() is None  # four analyses take longer than that
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "rig: interrupted", err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
