@@ -85,16 +85,17 @@ def cmd_campaign(args) -> int:
 
 def _campaign(args, folder: Path) -> int:
     from rig.run import campaign as campaigns
-    from rig.run.protocol import load_script
+    from rig.run.protocol import load_script, read_source
 
     existing = campaigns.load(folder)
     if args.resume:
         if existing is None:
             raise BadInput(f"--resume: {folder} holds no {campaigns.MANIFEST}: nothing to resume")
-        script = load_script(args.protocol)
+        source = read_source(args.protocol)
         given = {name: getattr(args, name) for name in (*RUN_DEFAULTS, "calibration")
                  if getattr(args, name) is not None}
-        campaigns.check_resumable(existing, folder, script, given)
+        campaigns.check_resumable(existing, folder, args.protocol, source, given)
+        script = load_script(args.protocol, source)  # the very text hashed
         plan = existing
     else:
         if existing is not None:

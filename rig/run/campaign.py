@@ -26,7 +26,8 @@ from rig.run.campaign_manifest import (MANIFEST, MAX_PLANNED_RUNS, Campaign, Cam
                                        inside, load, planned_count, save)
 from rig.run.experiment import RunOutcome, open_rig, run_protocol
 from rig.run.params import label
-from rig.run.protocol import LoadedProtocol, ProtocolError, ProtocolScript, as_start_pose, build_protocol
+from rig.run.protocol import (LoadedProtocol, ProtocolError, ProtocolScript, as_start_pose, build_protocol,
+                              source_sha256)
 from rig.run.stage_limits import check_profile
 
 __all__ = ["MANIFEST", "MAX_PLANNED_RUNS", "Campaign", "CampaignError", "PlannedRun", "Setup", "build",
@@ -105,12 +106,13 @@ def plan(script: ProtocolScript, vary: dict[str, list[str]], repeat: int, shuffl
                     Setup("sim", "sim", False, None, None), runs)
 
 
-def check_resumable(campaign: Campaign, folder: Path, script: ProtocolScript, given: dict[str, object]) -> None:
-    """Resuming runs exactly as the campaign started: the same script (by hash) and every option
-    that changes a run (`given`: the ones named on the command line) as recorded; the first
-    difference is refused, naming it."""
-    if script.sha256 != campaign.sha256:
-        raise CampaignError(f"{script.path}: not the script the campaign started with ({campaign.protocol}, sha256 "
+def check_resumable(campaign: Campaign, folder: Path, protocol: str | Path, source: str,
+                    given: dict[str, object]) -> None:
+    """Resuming runs exactly as the campaign started: the same script (`source`, its text, by
+    hash, checked before a line of it runs) and every option that changes a run (`given`: the
+    ones named on the command line) as recorded; the first difference is refused, naming it."""
+    if source_sha256(source) != campaign.sha256:
+        raise CampaignError(f"{protocol}: not the script the campaign started with ({campaign.protocol}, sha256 "
                             "differs): resume with the same script, or start a new campaign in another folder")
     how = campaign.setup
     for option, value in given.items():
@@ -123,8 +125,8 @@ def check_resumable(campaign: Campaign, folder: Path, script: ProtocolScript, gi
                 raise CampaignError(f"--calibration {value}: the campaign ran with "
                                     f"{'no calibration' if how.calibration is None else 'another calibration'}; "
                                     "resume without --calibration")
-        elif getattr(how, option) != value:
-            raise CampaignError(f"--{option} {value}: the campaign ran with {option} {getattr(how, option)!r}; "
+        elif (recorded := campaign.seed if option == "seed" else getattr(how, option)) != value:
+            raise CampaignError(f"--{option} {value}: the campaign ran with {option} {recorded!r}; "
                                 f"resume without --{option} (a resume runs as the campaign started)")
     if how.calibration is not None:
         path = folder / inside(folder, how.calibration, "setup.calibration")

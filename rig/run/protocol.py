@@ -118,15 +118,27 @@ class ProtocolScript:
         return hashlib.sha256(self.source.encode()).hexdigest()
 
 
-def load_script(path: str | Path) -> ProtocolScript:
-    """Read and execute the script once; a failure is a ProtocolError naming its line."""
+def read_source(path: str | Path) -> str:
+    """A protocol script's text; a missing or unreadable one is a ProtocolError."""
     path = Path(path)
     if not path.is_file():
         raise ProtocolError(f"{path}: no such protocol file")
     try:
-        source = path.read_text()
+        return path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise ProtocolError(f"{path}: cannot read: {exc}") from None
+
+
+def source_sha256(source: str) -> str:
+    """The hash a log and a campaign record of a script's text."""
+    return hashlib.sha256(source.encode()).hexdigest()
+
+
+def load_script(path: str | Path, source: str | None = None) -> ProtocolScript:
+    """Execute the script once (`source`: its text, already read and checked, e.g. hashed by a
+    campaign's resume before a line runs); a failure is a ProtocolError naming its line."""
+    path = Path(path)
+    source = read_source(path) if source is None else source
     try:
         code = compile(source, str(path), "exec")
     except SyntaxError as exc:
