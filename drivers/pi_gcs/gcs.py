@@ -11,8 +11,10 @@ answers junk ends in a StageError that names the port and the command.
 """
 from __future__ import annotations
 
+import os
 import select
 import socket
+import stat
 import threading
 import time
 from typing import Iterable
@@ -128,8 +130,12 @@ def parse_gcs_array(lines: list[str], command: str, where: str) -> tuple[dict[st
 
 def _send_immediately(fd: int) -> None:
     """On a TCP link, switch Nagle off: a query written right after a set command would otherwise
-    wait for the peer's delayed ACK (tens of ms per exchange)."""
+    wait for the peer's delayed ACK (tens of ms per exchange). Only a socket is touched:
+    socket.fromfd dups the descriptor, and on a serial device the dup leaked (the port's exclusive
+    lock then held until exit, so the next connect in the same process was refused)."""
     try:
+        if not stat.S_ISSOCK(os.fstat(fd).st_mode):
+            return
         with socket.fromfd(fd, socket.AF_INET, socket.SOCK_STREAM) as sock:
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     except OSError:

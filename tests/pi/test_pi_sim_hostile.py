@@ -52,3 +52,12 @@ def test_an_existing_trigger_log_is_never_truncated(tmp_path, capsys):
     assert "--trigger-log" in err and "give a new file" in err and "Traceback" not in err
     assert hashlib.sha256(existing.read_bytes()).hexdigest() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["edges.txt"]
+
+
+def test_a_closed_stage_can_be_connected_again_in_the_same_process(stage_factory, sim):
+    """A campaign connects for its preflight, closes, and connects for each run: no descriptor of
+    the port (and its exclusive lock) may outlive close()."""
+    first = stage_factory(sim.pty)
+    first.close()
+    second = stage_factory(sim.pty)
+    assert second.limits() is not None
