@@ -1,5 +1,6 @@
 """Ctrl-C early in `rig analyze` of a folder (the whole process group signalled, as a terminal
-does, while the pool's fork server and workers start): `rig: interrupted`, exit 130, no traceback."""
+does, while the pool's fork server and workers start): `rig: interrupted`, exit 130, no traceback.
+(A Ctrl-C while Python is still importing rig, before its handler exists, is Python's own.)"""
 from __future__ import annotations
 
 import os
@@ -7,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -14,7 +16,7 @@ from api_logs import ROOT
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("delay", [0.4, 1.0, 2.0])
+@pytest.mark.parametrize("delay", [0.0, 0.5, 1.5])
 def test_ctrl_c_early_in_a_pooled_analyze_is_one_line(speed_run, tmp_path, delay):
     folder = tmp_path / "logs"
     folder.mkdir()
@@ -23,6 +25,10 @@ def test_ctrl_c_early_in_a_pooled_analyze_is_one_line(speed_run, tmp_path, delay
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "analyze", str(folder), "--jobs", "2", "--quiet"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    deadline = time.monotonic() + 60
+    while not children.read_text().split() and time.monotonic() < deadline:  # rig is running: its fork server starts
+        time.sleep(0.01)
     time.sleep(delay)
     assert proc.poll() is None  # four analyses take longer than that
     os.killpg(proc.pid, signal.SIGINT)
