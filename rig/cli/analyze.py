@@ -22,8 +22,8 @@ from rig.log.text import printable
 from rig.offline.analysis import AnalysisError, AnalysisOptions, PreparedLog, Result, frame_count, series_of
 from rig.offline.analysis_log import write_analysis_log
 from rig.offline.batch import BatchObserver, Variant, expand_logs, run_batch
-from rig.report.tables import (METRIC_COLUMNS, fmt, format_table, matched_lag_table, metric_cells, metrics_table,
-                               summary_json, write_csv)
+from rig.report.tables import (METRIC_COLUMNS, estimates_line, fmt, format_table, matched_lag_table, metric_cells,
+                               metrics_table, summary_json, write_csv)
 
 
 class BatchProgress(BatchObserver):
@@ -77,8 +77,12 @@ def analysis_options(args) -> AnalysisOptions:
 
 
 def options_and_overrides(args) -> tuple[AnalysisOptions, dict]:
-    """The reading options and the estimator's overrides of `--set` (AnalysisOptions.with_settings)."""
-    return analysis_options(args).with_settings(parse_assignments(getattr(args, "set", None)))
+    """The reading options and the estimator's overrides of `--set` (AnalysisOptions.with_settings),
+    with `--smooth` as the smoother override."""
+    options, overrides = analysis_options(args).with_settings(parse_assignments(getattr(args, "set", None)))
+    if getattr(args, "smooth", None):
+        overrides = {**overrides, "smoother": args.smooth}
+    return options, overrides
 
 
 def _sweep_grid(args) -> tuple[AnalysisOptions, list[dict]]:
@@ -166,12 +170,17 @@ def cmd_analyze(args) -> int:
                         series_of(prepared, result.params, result.estimated))
     if args.json:
         print(summary_json(result.model, result.estimator, result.params, result.frames, result.metrics,
-                           settings=result.settings, notes=prepared.notes, **verdict_json(result, prepared)))
+                           settings=result.settings, smoother=result.overrides.get("smoother", "causal"),
+                           notes=prepared.notes, **verdict_json(result, prepared)))
         return verdict_code([result.verdict])
     human = sys.stderr if args.csv == "-" else sys.stdout  # keep stdout pure CSV when piping
-    print(f"{printable(path)}: {result.frames} frames, estimator {result.estimator}, model {result.model}", file=human)
+    smoothed = ", zero-lag smoothing (offline only)" if result.overrides.get("smoother") == "zero-lag" else ""
+    print(f"{printable(path)}: {result.frames} frames, estimator {result.estimator}, model {result.model}{smoothed}",
+          file=human)
     print(metrics_table(result.metrics) if result.metrics else "no expected values in this log: estimates only",
           file=human)
+    if not result.metrics:
+        print(estimates_line(result.params, track.t, result.estimated), file=human)
     for note in prepared.notes:
         print(f"note: {printable(note)}", file=human)
     if prepared.outcome is not None and not prepared.outcome.finished:
@@ -260,7 +269,7 @@ def cmd_compare(args) -> int:
         for param, m in metrics.items():
             table.append([label, param, *metric_cells(m), fmt(m.get("rmse_aligned")), verdict])
         if not metrics:
-            table.append([label, "-", "no expected values", "", "", "", "", verdict])
+            table.append([label, "-", "no expected values", *[""] * len(METRIC_COLUMNS), verdict])
     print(f"{printable(path)}: {frames} frames, model {model}")
     print(format_table(table, left=2))
     if args.plot:

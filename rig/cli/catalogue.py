@@ -55,7 +55,8 @@ def cmd_runs(args) -> int:
         row = [e.started.strftime("%Y-%m-%d %H:%M:%S") if e.started else "-", e.path, e.protocol or "-",
                " ".join(f"{k}={_cell(v)}" for k, v in e.shown_params().items()) or "-",
                " ".join(f"{k}={v}" for k, v in e.user.items()) or "-", e.outcome or "-", e.verdict or "-",
-               " ".join(f"{p} {v:.4g}" for p, v in e.rmse.items()) or "-", e.status]
+               " ".join(f"{p} {v:.4g}" + (f" +- {e.uncertainty[p]:.2g}" if p in e.uncertainty else "")
+                        for p, v in e.rmse.items()) or "-", e.status]
         table.append([printable(cell) for cell in row])  # every cell came from a log: escaped
     print(format_table(table, left=len(table[0])))
     for e in chosen:

@@ -26,6 +26,7 @@ from rig.core.calibration import Calibration
 from rig.core.estimator_config import (EstimatorConfig, build_estimator, build_extractor, fill_from_expected,
                                        fill_gain, rig_defaults)
 from rig.core.expected import expected_params
+from rig.core.host import starvation
 from rig.core.settings_check import check_config
 from rig.core.tracking import chosen, for_new_run, merged_flags, split_settings, tracker_name, with_tracker
 from estimator.trackers.registry import list_settings as tracker_settings
@@ -36,6 +37,9 @@ from rig.log.reader import LogReader
 from rig.offline.verdict import analysis_verdict, read_outcome
 from rig.core.series import MotionSeries
 from rig.core.verdict import Verdict
+from rig.core.accuracy import FrameSampler, check as accuracy_check
+from rig.core.delay import result_lag, settings_delay
+from estimator.smoothing import check_smoother, forward_backward, reversed_times
 from rig.log.outcome import Outcome
 
 
@@ -88,6 +92,7 @@ class LogContext:
     logged_model: str | None
     logged_estimator: str | None = None  # the estimator the run itself used (None: foreign log)
     tail: float | None = None  # s a run went on after its profile (None: foreign log)
+    starved: tuple[int, float] = (0, 0.0)  # frame deadlines the host missed during the run, longest (s)
 
     def after_end(self, t: float) -> bool:
         """Whether a frame at t came after the run's frame loop ended (logged, never estimated)."""
@@ -105,6 +110,8 @@ class Track:
     file_index: np.ndarray  # position of each kept frame among the topic's frames in file order
     states: list = field(default_factory=list)  # the tracker's TrackState of each frame
     chosen: tuple[str, str] | None = None  # (tracker, why) when auto chose one
+    samples: FrameSampler | None = None  # reduced frame pairs for the photometric check (rig.core.accuracy)
+    principal_point: tuple[float, float] | None = None  # pixel column, row of the image-plane origin
 
 
 @dataclass
@@ -167,7 +174,8 @@ def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
     run = meta.get("run", {})
     return LogContext(config, calibration, n_markers, markers, run.get("profile_start_s"),
                       [tuple(s) for s in protocol.get("segments", [])], float(protocol.get("transient_s", 0.5)),
-                      protocol.get("duration_s"), logged_model, logged_estimator, run.get("tail_s"))
+                      protocol.get("duration_s"), logged_model, logged_estimator, run.get("tail_s"),
+                      starvation((meta.get("capture_path") or {}).get("overruns") or {}))
 
 
 def config_for(name: str, logged: EstimatorConfig) -> EstimatorConfig:
@@ -212,6 +220,7 @@ def extract_track(reader: LogReader, context: LogContext, image_topic: str | Non
     t, seq, points, states = [], [], [], []
     size = (0, 0)
     choice = None
+    samples = FrameSampler()
     for frame in reader.frames(image_topic, also):
         if context.after_end(frame.t):
             continue  # the frame that ended the run, and any still buffered then: the run estimated none
@@ -224,6 +233,7 @@ def extract_track(reader: LogReader, context: LogContext, image_topic: str | Non
                 raise AnalysisError(f"{reader.path}: features: {exc}") from exc
         t.append(frame.t)
         seq.append(frame.seq)
+        samples.add(len(t) - 1, frame.image)
         try:
             points.append(extractor.extract(frame.image))
         except UnsupportedModel as exc:  # auto chose a tracker that cannot support the model
@@ -237,7 +247,8 @@ def extract_track(reader: LogReader, context: LogContext, image_topic: str | Non
         progress(len(t))
     if not t:
         raise AnalysisError(f"{reader.path}: the image topic has no frames")
-    track = Track(np.asarray(t), np.asarray(seq), _same_width(points), size, np.arange(len(t)), states, choice)
+    track = Track(np.asarray(t), np.asarray(seq), _same_width(points), size, np.arange(len(t)), states, choice,
+                  samples, pp)
     return _in_time_order(track, notes if notes is not None else [])
 
 
@@ -266,7 +277,7 @@ def _in_time_order(track: Track, notes: list[str]) -> Track:
     rows = order[keep]
     states = [track.states[i] for i in rows] if track.states else []
     return Track(track.t[rows], track.seq[rows], track.points[rows], track.size, track.file_index[rows], states,
-                 track.chosen)
+                 track.chosen, track.samples, track.principal_point)
 
 
 class _SampledTrajectory:
@@ -419,12 +430,51 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
         settings = fill_from_expected(config.name, config.settings, prepared.expected, prepared.track.t)
         config = EstimatorConfig(config.name, config.model, settings, config.features)
     overrides = dict(overrides or {})
+    smoother = check_smoother(str(overrides.pop("smoother", "causal")))
     try:
         est, values, flags = estimate_track(prepared.track, config, overrides)
+        if smoother == "zero-lag":
+            values, flags = _zero_lag(prepared.track, config, overrides, values, flags, est, prepared.fps)
     except UnknownSetting as exc:  # an unknown key: say what the tracker knows too (--set reaches both)
         tracker = tracker_name(config.features)
         raise UnknownSetting(f"{exc}; or of the tracker {tracker}: {', '.join(tracker_settings(tracker))}") from exc
     params = tuple(est.model.params)
-    verdict = analysis_verdict(prepared, params, values, flags, est.model.name, est.settings)
+    metrics = series_of(prepared, params, values).metrics()
+    fps = prepared.fps or _frame_rate(prepared.track.t)
+    lag, source = (0.0, "zero-lag") if smoother == "zero-lag" and not metrics else \
+        result_lag(metrics, est.name, est.model.name, dict(est.settings), fps)
+    accuracy = _accuracy(prepared.track, values, est.model.name)
+    verdict = analysis_verdict(prepared, params, values, flags, est.model.name, est.settings, accuracy=accuracy,
+                               lag=(lag, source))
+    if smoother != "causal":
+        overrides["smoother"] = smoother
     return Result(prepared.path, est.name, est.model.name, params, dict(est.settings), overrides,
-                  len(prepared.track.t), values, flags, series_of(prepared, params, values).metrics(), verdict)
+                  len(prepared.track.t), values, flags, metrics, verdict)
+
+
+def _zero_lag(track: Track, config: EstimatorConfig, overrides: dict, values: np.ndarray, flags: list, est,
+              fps: float | None):
+    """The forward run and a run over the time-reversed track, each taken back by the estimator's
+    delay from its settings, averaged (estimator.smoothing): offline only, it uses frames after
+    each instant. A frame is flagged when either run flags it."""
+    rows = slice(None, None, -1)
+    backward = Track(reversed_times(track.t), track.seq[rows], track.points[rows], track.size,
+                     track.file_index[rows], track.states[rows] if track.states else [])
+    _, back_values, back_flags = estimate_track(backward, config, overrides)
+    merged = [tuple(dict.fromkeys((*a, *b))) for a, b in zip(flags, back_flags[::-1])]
+    delay = settings_delay(est.name, est.model.name, dict(est.settings), fps or _frame_rate(track.t)) or 0.0
+    return forward_backward(track.t, values, back_values, delay), merged
+
+
+def _frame_rate(t: np.ndarray) -> float:
+    dt = np.diff(t)
+    return 1.0 / float(np.median(dt[dt > 0])) if np.any(dt > 0) else 30.0
+
+
+def _accuracy(track: Track, values: np.ndarray, model: str) -> dict | None:
+    """The photometric check's numbers on the track's sampled frames (rig.core.accuracy)."""
+    if track.samples is None or track.principal_point is None:
+        return None
+    rows = np.full(int(track.file_index.max()) + 1, -1) if len(track.t) else np.zeros(0, dtype=int)
+    rows[track.file_index] = np.arange(len(track.t))
+    return accuracy_check(track.samples, track.t, values, track.points, model, track.principal_point, rows)

@@ -32,6 +32,7 @@ from rig.core.expected import expected_params
 from rig.core.tracking import chosen, merged_flags
 from estimator.flags import TRACKING_LOST
 from estimator.trackers.state import LOCKED, REACQUIRED, TrackState
+from rig.core.accuracy import FrameSampler
 from rig.core.verdict import flag_bits, flags_of_bits
 from rig.log import outcome as outcomes
 from rig.log.outcome import Outcome
@@ -102,6 +103,7 @@ class RunRecord:
         self.flagged = 0  # frames with any estimator flag
         self.lost = 0  # frames whose tracker lost its target or found too few points
         self.dropped = 0
+        self.samples = FrameSampler()  # reduced frame pairs for the verdict's photometric check
 
     @property
     def frames(self) -> int:
@@ -387,6 +389,7 @@ class Runner:
                               self.estimator.name, estimate.params, flags, expected_d, state.as_dict(),
                               frame.device_t)
 
+            record.samples.add(record.frames, frame.image)
             record.add(tp, [estimate.params[p] for p in params], expected, points, flags, frame.seq)
             if self.progress is not None:  # live comparison on the progress line
                 moving_first = sorted(params, key=lambda p: -abs(expected_d[p]))  # what matters fits the width
@@ -418,11 +421,24 @@ class Runner:
         if self.recorder is None:
             return
         try:
-            self.recorder.metadata("outcome", outcomes.record(self.outcome, record.frames, record.dropped))
+            values = outcomes.record(self.outcome, record.frames, record.dropped)
+            values["stage_timing"] = self._stage_timing()
+            self.recorder.metadata("outcome", values)
         except Exception:  # a recorder that failed cannot take it; the log then reads as cut short
             return
         level = "info" if outcome.status == outcomes.COMPLETE else "error"
         self._event(level, f"outcome: {self.outcome.line()}")
+
+    def _stage_timing(self) -> dict | None:
+        """The stage driver's real-time loop as it ran (cycles it missed, the priority it got), where
+        the driver counts them; None when it does not or cannot say any more (its process died)."""
+        try:
+            described = self.stage.describe()
+        except Exception:  # noqa: BLE001 - a dead driver has no more to say; the outcome still gets written
+            return None
+        keys = ("mode", "overruns", "priority", "process_priority")
+        timing = {k: described[k] for k in keys if isinstance(described, dict) and k in described}
+        return timing or None
 
     def _event(self, level: str, message: str) -> None:
         if self.recorder is None:

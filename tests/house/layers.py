@@ -30,7 +30,7 @@ ALLOWED: dict[str, set[str]] = {
     "rig.core": {"drivers", "estimator"},
     "drivers": set(),
     "estimator": set(),
-    "simulators": set(),
+    "simulators": {"drivers", "estimator"},  # the foreign corpus renders with drivers.sim, fits with estimator.models
     "ground": set(),
     "protocols": {"rig"},  # protocol scripts: the facades only
 }

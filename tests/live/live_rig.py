@@ -42,15 +42,22 @@ class Rig:
                                      stderr=subprocess.PIPE, text=True)
         self.out: list[str] = []
         self.err: list[str] = []
-        self._readers = [threading.Thread(target=self._read, args=(s, lines), daemon=True)
-                         for s, lines in ((self.proc.stdout, self.out), (self.proc.stderr, self.err))]
+        self.err_times: list[float] = []  # wall time (time.time()) each stderr line was read
+        self._readers = [threading.Thread(target=self._read, args=(s, lines, times), daemon=True)
+                         for s, lines, times in ((self.proc.stdout, self.out, []),
+                                                 (self.proc.stderr, self.err, self.err_times))]
         for reader in self._readers:
             reader.start()
 
     @staticmethod
-    def _read(stream, lines: list[str]) -> None:
+    def _read(stream, lines: list[str], times: list[float]) -> None:
         for line in stream:
+            times.append(time.time())
             lines.append(line)
+
+    def said_at(self, prefix: str) -> float:
+        """Wall time at which a stderr line starting with prefix was read."""
+        return next(t for t, line in zip(self.err_times, self.err) if line.startswith(prefix))
 
     def url(self, timeout: float = 60.0) -> str:
         """The ws:// URL the process serves, once it says so."""
@@ -73,6 +80,13 @@ class Rig:
         for reader in self._readers:
             reader.join(5)
         return code
+
+    def finished_in_time(self, timeout: float = 120.0) -> bool:
+        """Whether a real-time run exited 0, or 3 with its stalls put down to the host, measured
+        (rig.core.host): on a busy machine that verdict is the right one, and the live view's
+        part in the run is what these tests check."""
+        code = self.finish(timeout)
+        return code == 0 or (code == 3 and "other programs were using the CPU" in "".join(self.err))
 
     def kill(self) -> None:
         if self.proc.poll() is None:

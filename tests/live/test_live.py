@@ -4,7 +4,6 @@ they run; a client that never reads costs the log nothing; bad --live input exit
 from __future__ import annotations
 
 import json
-import time
 import socket
 
 import numpy as np
@@ -98,7 +97,7 @@ def test_a_client_watches_a_run_as_it_goes(tmp_path, rigs):
     out = tmp_path / "run.mcap"
     rig = rigs("run", str(protocol), "--realtime", "--live", "127.0.0.1:0", "--out", str(out))
     seen = _watch(rig, 320, 240)
-    assert rig.finish() == 0, "".join(rig.err)
+    assert rig.finished_in_time(), "".join(rig.err)
     _check_seen(seen)
     with LogReader(out) as reader:
         assert reader.complete
@@ -135,11 +134,14 @@ def test_a_client_that_never_reads_costs_the_log_nothing(tmp_path, rigs):
     try:
         client.advertised(TOPICS)
         client.subscribe()  # ... and never reads again: ~9 MB/s of images pile up against it
-        subscribed = time.monotonic()
-        assert rig.finish() == 0, "".join(rig.err)
-        # a ~3.5 s run: nor does the stalled client hold rig at the end (the SDK's stop() waited for it ~45 s)
-        assert time.monotonic() - subscribed < 30.0
+        assert rig.finished_in_time(), "".join(rig.err)
+        with LogReader(out) as reader:
+            summary = reader.summary()
+        # nor does the stalled client hold rig at the end (the SDK's stop() waited for it ~45 s): from
+        # the log's last message to rig's "log:" line, which comes once the live view has closed
+        assert rig.said_at("log:") - (summary["end"] + summary["time_offset"]) < 15.0
     finally:
+        client.ws.close_timeout = 0.1
         client.close()
     images, seqs, estimates = _frames(out)
     want, _, _ = _frames(baseline)
