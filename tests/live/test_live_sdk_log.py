@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from rig.live.sdk_log import EscapedRateLimited
+from rig.live.sdk_log import INTERVAL, EscapedRateLimited
 
 HERE = Path(__file__).resolve().parent
 HOSTILE = "\x1b]52;c;ZXZpbA==\x07\x1b[2J\rfake"
@@ -22,10 +22,11 @@ from foxglove_ws_client import FoxgloveClient
 from rig.live.server import LiveServer
 server = LiveServer("127.0.0.1", 0)
 client = FoxgloveClient(server.url)
+start = time.monotonic()
 for i in range(int(sys.argv[1])):
     client.ws.send('{{"op": "{HOSTILE.encode("unicode_escape").decode()}" ' + str(i))
 time.sleep(1.0)
-print("sent", flush=True)
+print(time.monotonic() - start, flush=True)
 server.close()
 """
 
@@ -45,8 +46,8 @@ def test_a_hundred_thousand_bad_messages_cost_a_few_escaped_lines():
     done = subprocess.run([sys.executable, "-c", SERVE_AND_ABUSE, "100000"], capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.strip() == "sent"
+    seconds = float(done.stdout.strip())
     lines = done.stderr.splitlines()
-    assert 1 <= len(lines) <= 5, lines[:10]
+    assert 1 <= len(lines) <= 2 + seconds / INTERVAL, lines[:10]  # one per INTERVAL, however many were sent
     assert "\x1b" not in done.stderr and "\r" not in done.stderr and "\x07" not in done.stderr
     assert "Traceback" not in done.stderr
