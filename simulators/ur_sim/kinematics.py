@@ -55,31 +55,57 @@ def matrix_to_rotvec(r: np.ndarray) -> np.ndarray:
     return axis * angle
 
 
+_D = np.array(D)
+_A = np.array(A)
+_COS_ALPHA = np.cos(ALPHA)
+_SIN_ALPHA = np.sin(ALPHA)
+
+
 def forward(q) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
-    """TCP position, rotation matrix, and the 7 joint frames (base .. flange) as 4x4 transforms."""
+    """TCP position, rotation matrix, and the 7 joint frames (base .. flange) as 4x4 transforms.
+
+    The six Denavit-Hartenberg steps are filled in one vectorised pass: this runs several times
+    per 2 ms simulator cycle, where building each step from nested lists cost most of the cycle."""
+    q = np.asarray(q, dtype=float)
+    ct, st = np.cos(q), np.sin(q)
+    steps = np.zeros((6, 4, 4))
+    steps[:, 0, 0] = ct
+    steps[:, 0, 1] = -st * _COS_ALPHA
+    steps[:, 0, 2] = st * _SIN_ALPHA
+    steps[:, 0, 3] = _A * ct
+    steps[:, 1, 0] = st
+    steps[:, 1, 1] = ct * _COS_ALPHA
+    steps[:, 1, 2] = -ct * _SIN_ALPHA
+    steps[:, 1, 3] = _A * st
+    steps[:, 2, 1] = _SIN_ALPHA
+    steps[:, 2, 2] = _COS_ALPHA
+    steps[:, 2, 3] = _D
+    steps[:, 3, 3] = 1.0
     t = np.eye(4)
     frames = [t]
-    for qi, d, a, alpha in zip(q, D, A, ALPHA):
-        ct, st, ca, sa = math.cos(qi), math.sin(qi), math.cos(alpha), math.sin(alpha)
-        step = np.array([[ct, -st * ca, st * sa, a * ct],
-                         [st, ct * ca, -ct * sa, a * st],
-                         [0.0, sa, ca, d],
-                         [0.0, 0.0, 0.0, 1.0]])
+    for step in steps:
         t = t @ step
         frames.append(t)
     return t[:3, 3].copy(), t[:3, :3].copy(), frames
 
 
 def jacobian(frames: list[np.ndarray]) -> np.ndarray:
-    """Geometric Jacobian (6x6, rows vx vy vz wx wy wz) in the base frame."""
-    p_end = frames[-1][:3, 3]
+    """Geometric Jacobian (6x6, rows vx vy vz wx wy wz) in the base frame.
+
+    The six cross products are written out over stacked axes: np.cross per joint was most of
+    the simulator's cycle."""
+    stacked = np.array(frames[:6])
+    z = stacked[:, :3, 2]
+    lever = frames[-1][:3, 3] - stacked[:, :3, 3]
     jac = np.empty((6, 6))
-    for i in range(6):
-        z = frames[i][:3, 2]
-        o = frames[i][:3, 3]
-        jac[:3, i] = np.cross(z, p_end - o)
-        jac[3:, i] = z
+    jac[0] = z[:, 1] * lever[:, 2] - z[:, 2] * lever[:, 1]
+    jac[1] = z[:, 2] * lever[:, 0] - z[:, 0] * lever[:, 2]
+    jac[2] = z[:, 0] * lever[:, 1] - z[:, 1] * lever[:, 0]
+    jac[3:] = z.T
     return jac
+
+
+_DAMPING = 1e-6 * np.eye(6)
 
 
 def track(q: np.ndarray, p_target: np.ndarray, r_target: np.ndarray, iterations: int = 3,
@@ -98,6 +124,5 @@ def track(q: np.ndarray, p_target: np.ndarray, r_target: np.ndarray, iterations:
         if residual < tolerance:
             break
         jac = jacobian(frames)
-        damping = 1e-6
-        q += jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
+        q += jac.T @ np.linalg.solve(jac @ jac.T + _DAMPING, err)
     return q, residual

@@ -1,0 +1,52 @@
+"""CPU the simulated UR controller's arm spends per 2 ms cycle with the TCP moving (speedL), vs at rest.
+
+Run: python benchmarks/bench_ur_sim_cycle.py [--cycles N]
+
+The simulator must keep real time beside rig on a shared host, so the arm's per-cycle cost (the
+motion step plus the inverse kinematics that keeps joints and TCP consistent) is printed as CPU
+time per cycle, as a fraction of the 2 ms cycle, and as a ratio to the same arm at rest (no IK),
+measured in the same run. Target: moving <= 0.25 of the cycle. CPU time, not wall time: other
+processes' load shows up in neither, though a busy core's shared caches still slow both.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from simulators.ur_sim.robot import Arm, SpeedL  # noqa: E402
+
+PERIOD = 0.002
+
+
+def cpu_per_cycle(arm: Arm, cycles: int) -> float:
+    """Mean process CPU seconds of one Arm.step."""
+    start = time.process_time()
+    for _ in range(cycles):
+        arm.step(PERIOD)
+    return (time.process_time() - start) / cycles
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cycles", type=int, default=2000)
+    args = parser.parse_args()
+    resting = cpu_per_cycle(Arm(), args.cycles)
+    arm = Arm()
+    arm.start(SpeedL([0.01, -0.005, 0.002, 0.0, 0.0, 0.02], accel=1.0))
+    moving = cpu_per_cycle(arm, args.cycles)
+    if arm.fault is not None:
+        raise SystemExit(f"the arm faulted during the benchmark: {arm.fault}")
+    print(f"load average {os.getloadavg()[0]:.1f}")
+    print(f"at rest: {resting * 1e6:8.1f} us CPU per cycle ({resting / PERIOD:.3f} of the 2 ms cycle)")
+    print(f"moving:  {moving * 1e6:8.1f} us CPU per cycle ({moving / PERIOD:.3f} of the 2 ms cycle, "
+          f"{moving / resting:.1f}x at rest; target <= 0.25 of the cycle)")
+
+
+if __name__ == "__main__":
+    main()
