@@ -84,7 +84,7 @@ def forward(q) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     t = np.eye(4)
     frames = [t]
     for step in steps:
-        t = t @ step
+        t = t.dot(step)  # ndarray.dot: half the overhead of @ on 4x4
         frames.append(t)
     return t[:3, 3].copy(), t[:3, :3].copy(), frames
 
