@@ -18,6 +18,7 @@ STATUSES = (LOCKED, REACQUIRED, LOST, TOO_FEW_POINTS)
 
 # estimator flags for the frames whose points are not a clean continuation
 TRACKING_LOST, TRACKING_REACQUIRED = flags.TRACKING_LOST, flags.TRACKING_REACQUIRED
+CHOICE_CONTESTED = flags.CHOICE_CONTESTED
 _FLAGS = {LOCKED: (), REACQUIRED: (TRACKING_REACQUIRED,), LOST: (TRACKING_LOST,),
           TOO_FEW_POINTS: (TRACKING_LOST, flags.TOO_FEW_POINTS)}
 
@@ -34,7 +35,9 @@ class TrackState:
     seen this frame (marks: dark blobs, texture: features that survived the forward-backward
     check, tip: 1 when the apex matched); inliers / outliers: features kept / rejected by the
     robust fit (texture) or the forward-backward check; score: the tracker's match quality
-    (tip: normalised cross-correlation; texture: inlier fraction; NaN when none).
+    (tip: normalised cross-correlation; texture: inlier fraction; NaN when none); contested:
+    `auto`'s runner-up, tracked beside its choice, puts the target more than CONTEST_PX from where
+    the choice does (estimator.trackers.auto): the evidence that the choice may be the wrong layer.
     """
 
     tracker: str
@@ -46,6 +49,7 @@ class TrackState:
     outliers: int = 0
     score: float = float("nan")
     reason: str = ""
+    contested: bool = False
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -55,7 +59,7 @@ class TrackState:
     @property
     def flags(self) -> tuple[str, ...]:
         """Flags for the estimate of this frame (empty when locked)."""
-        return _FLAGS[self.status]
+        return _FLAGS[self.status] + ((CHOICE_CONTESTED,) if self.contested else ())
 
 
 class StatusKeeper:
