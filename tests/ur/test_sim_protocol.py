@@ -195,7 +195,10 @@ def test_speedstop_decelerates_at_the_given_rate(sim, control):
     last_cruise = np.flatnonzero(np.isclose(vx, 0.1))[-1]
     stopping = slice(last_cruise, None)
     assert cycles_between(t[stopping], vx[stopping] > 0) - 1 == pytest.approx(0.1 / 2.0 / 0.002, abs=1)  # 25
-    assert x[-1] - x[last_cruise] == pytest.approx(0.1 ** 2 / (2 * 2.0), abs=1e-4)
+    # the distance is the ramp's sum over whole cycles (the speed after each cycle's step times 2 ms):
+    # 2.4 mm, not the continuous v^2 / 2a = 2.5 mm, which sat exactly on a 0.1 mm tolerance
+    ramp = 0.1 - 2.0 * 0.002 * np.arange(1, 26)
+    assert x[-1] - x[last_cruise] == pytest.approx(float(np.sum(ramp) * 0.002), abs=1e-9)
     assert vx[-1] == 0.0
 
 
