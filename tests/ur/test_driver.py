@@ -132,7 +132,9 @@ def test_stop_from_another_thread_halts_a_run(stage, clock):
     line = Polyline([(x, y, z), (x + 0.15, y, z)], speed=0.05, yaw0=yaw)
     t0 = clock.now() + 0.2  # the table program is loaded before t0
     stage.start(line, t0)
-    threading.Timer(0.5, stage.stop).start()
+    # stopped 0.5 s into the line on the clock the line runs on, however long start() took to return
+    # (table mode loads its program before t0, streaming returns at once)
+    threading.Timer(max(0.0, t0 + 0.5 - clock.now()), stage.stop).start()
     samples = collect(stage, t0 + 1.0, clock)
     stage.stop()  # idempotent, also when already stopped
     stage.stop()
