@@ -22,6 +22,7 @@ from ground.errors import BadInput
 from rig.log import topics
 from rig.live.budget import BUDGET_BYTES, IMAGE_SHARE, QueueBudget
 from rig.live.quality import QUALITY
+from rig.live.sdk_log import route_sdk_logs
 from rig.log.topics import Topic
 
 LIVE_TOPICS: tuple[Topic, ...] = (
@@ -82,6 +83,7 @@ class LiveServer:
 
     def __init__(self, host: str, port: int, name: str = "rig", *, budget_bytes: int = BUDGET_BYTES,
                  max_clients: int = MAX_CLIENTS) -> None:
+        route_sdk_logs()  # before the first server: its log lines escaped and rate-limited
         self.budget = QueueBudget(BACKLOG, budget_bytes)
         self.max_clients = max_clients
         self._told = False  # the over-the-cap status is out
