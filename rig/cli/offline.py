@@ -112,8 +112,9 @@ def add_commands(sub) -> None:
     common(a, many=True)
     a.add_argument("--estimator", help=ESTIMATOR)
     a.add_argument("--set", action="append", metavar="KEY=VALUE", help=OVERRIDE)
-    a.add_argument("--csv", metavar="PATH", help="one log: t,<param>,...,<param>_expected,...,<param>_error,...,"
-                                                 "flags per frame ('-' for stdout); several: the summary table")
+    a.add_argument("--csv", metavar="PATH", help="one log: t_s (from the profile start), seq, <param>_<unit>, ..., "
+                                                 "<param>_expected_<unit>, ..., <param>_error_<unit>, ..., flags per "
+                                                 "frame ('-' for stdout); several: the summary table")
     a.add_argument("--out", metavar="NEW.mcap", help="write a new log with the new features and estimates")
     add_live_options(a)  # the re-analysis streamed to a Foxglove WebSocket view as it is written
     a.add_argument("--plot", metavar="PNG", help="write expected vs estimated plot")
@@ -143,6 +144,7 @@ def add_commands(sub) -> None:
     i.add_argument("log")
     _recording_options(i)
     i.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    i.add_argument("--full", action="store_true", help="metadata values whole (they are cut at 160 characters)")
     i.add_argument("--quiet", action="store_true", help="print nothing; the exit code says (with --verify)")
     i.add_argument("--verify", action="store_true",
                    help="read every chunk, checking CRCs and decompression; exit 1 if any is damaged")
@@ -152,7 +154,8 @@ def add_commands(sub) -> None:
                        description="Analyse LOG as `rig analyze` does and write one HTML file that opens "
                                    "offline: expected vs estimated, the tracks over a logged frame, the error "
                                    "histogram, metrics, metadata, calibration, settings and notes.")
-    r.add_argument("log", help=ONE_LOG)
+    r.add_argument("log", help=ONE_LOG + "; a folder: every run's report and one summary page linking them "
+                               "(runs grouped by the varied parameters, error against each), FOLDER/summary.html")
     r.add_argument("-o", "--out", metavar="REPORT.html", help="HTML file to write (default: next to the log)")
     _reading_options(r)
     r.add_argument("--estimator", help=ESTIMATOR)
