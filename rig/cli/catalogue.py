@@ -90,13 +90,24 @@ def cmd_export(args) -> int:
     for folder in folders:
         if folder.is_symlink():
             raise BadInput(f"-o {out}: {folder} is a symbolic link; an export folder is never written through one")
-    outputs = [Output("-o", path, make_folder=True) for folder in folders for path in export_files(folder, args.format)]
+    stacks = [folder / f"{path.stem}.ome.tif" for path, folder in zip(logs, folders)]
+    files = ([[stack] for stack in stacks] if args.format == "ome-tiff"
+             else [export_files(folder, args.format) for folder in folders])
+    outputs = [Output("-o", path, make_folder=True) for paths in files for path in paths]
     check_outputs(outputs, [("log", p) for p in logs], args.overwrite)
-    for path, folder in zip(logs, folders):
+    for path, folder, stack in zip(logs, folders, stacks):
         run = Run(path)
-        written = export_run(run, folder, args.format, args.overwrite)
+        if args.format == "ome-tiff":
+            from rig.api.stack_export import export_ome_tiff
+
+            folder.mkdir(parents=True, exist_ok=True)
+            export_ome_tiff(run, stack, args.overwrite)
+            done = f"frames -> {printable(stack)}"
+        else:
+            written = export_run(run, folder, args.format, args.overwrite)
+            done = f"{len(written) - 1} tables -> {printable(folder)}"
         if not args.quiet:
-            print(f"{printable(path)}: {len(written) - 1} tables -> {printable(folder)}", file=sys.stderr)
+            print(f"{printable(path)}: {done}", file=sys.stderr)
         for note in run.notes:
             print(f"{printable(path.name)}: note: {printable(note)}", file=sys.stderr)
     return EXIT_OK
@@ -149,8 +160,9 @@ def add_commands(sub) -> None:
                                    "t_s from the profile start and wall_time_ns (Unix) in every table, and "
                                    "run.json with the metadata and the time base.")
     e.add_argument("log", nargs="+", help="MCAP logs or folders of them")
-    e.add_argument("--format", choices=("csv", "parquet"), default="csv", help="file format (default csv; "
-                                                                              "parquet needs pyarrow)")
+    e.add_argument("--format", choices=("csv", "parquet", "ome-tiff"), default="csv",
+                   help="file format (default csv; parquet needs pyarrow); ome-tiff: the frames as "
+                        "DIR/<log>.ome.tif with per-frame DeltaT and the calibration's pixel size (rig[formats])")
     e.add_argument("-o", "--out", required=True, metavar="DIR",
                    help="folder to write (one log: its tables; several: a subfolder per log)")
     e.add_argument("--per-log", action="store_true", help="a subfolder per log even for one log")

@@ -82,7 +82,7 @@ def test_a_numpy_error_inside_a_command_exits_1_with_a_traceback_hint(monkeypatc
     def broken(path):
         return np.linalg.inv(np.zeros((2, 2)))
 
-    monkeypatch.setattr(info, "LogReader", broken)
+    monkeypatch.setattr(info, "open_log", broken)
     assert main(["info", str(tmp_path / "a.mcap")]) == EXIT_FAILURE
     err = capsys.readouterr().err
     assert "internal error: LinAlgError: Singular matrix" in err and "--debug" in err
