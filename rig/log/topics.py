@@ -213,7 +213,8 @@ METADATA = {
                             longest_interval_s=_FINITE, max_buffered=_COUNT, write_waits=_COUNT, after_end=_COUNT,
                             overruns=_ANY_OBJECT, priority=_ANY_OBJECT, collector=_ANY_OBJECT),
     "outcome": _record(status=_STRING, reason=_STRING, signal=_STRING, t_s=_FINITE,
-                       profile_t_s=_FINITE, frames={"type": "integer"}, dropped={"type": "integer"}),
+                       profile_t_s=_FINITE, frames={"type": "integer"}, dropped={"type": "integer"},
+                       stage_timing=_ANY_OBJECT),  # the stage driver's loop: mode, overruns, priority
     "verdict": _record(trustworthy={"type": "boolean"}, reasons={"type": "array", "items": _ANY_OBJECT},
                        stats=_ANY_OBJECT, source_log=_STRING),
 }

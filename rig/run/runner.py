@@ -422,7 +422,9 @@ class Runner:
             return
         try:
             values = outcomes.record(self.outcome, record.frames, record.dropped)
-            values["stage_timing"] = self._stage_timing()
+            timing = self._stage_timing()
+            if timing is not None:
+                values["stage_timing"] = timing
             self.recorder.metadata("outcome", values)
         except Exception:  # a recorder that failed cannot take it; the log then reads as cut short
             return
