@@ -1,27 +1,31 @@
-"""A real-time driver loop on a shared PC: asking for priority, and counting the cycles it missed.
+"""A real-time loop on a shared PC: asking for priority, and counting the cycles it missed.
 
 A loop that runs late on a busy host was not running: other programs had the CPU. `CycleOverruns`
 counts, from the loop's own cycle starts, how many cycles it missed and the longest gap, so an
 abort message or a log can say "the host missed 37 of 2 ms cycles, longest 180 ms" instead of
 leaving the user to guess. `raise_priority()` asks for SCHED_FIFO for the calling thread, else a
-better nice value, else nothing, and says which it got (for the log's `hardware` record).
+better nice value, else nothing, and says which it got (for the log); `raised_priority()` does the
+same around a block and puts the thread's scheduling back after. The one place rig asks for
+priority: the driver child here, the capture loops in rig.run (rig.core.host counts their overruns).
 """
 from __future__ import annotations
 
 import os
 import threading
+from contextlib import contextmanager
+from typing import Iterator
 
 RT_PRIORITY = 20  # SCHED_FIFO priority: above every normal program, below the kernel's own threads
 NICE_STEP = -10  # asked for when real-time scheduling is not permitted
 LATE_FACTOR = 1.5  # a gap over this many periods between cycle starts is a missed cycle
 
 
-def raise_priority() -> str:
+def raise_priority(rt_priority: int = RT_PRIORITY) -> str:
     """Raise the calling thread's scheduling where permitted; returns what it got."""
     thread = threading.get_native_id()  # on Linux a thread id names that thread alone
     try:
-        os.sched_setscheduler(thread, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
-        return f"SCHED_FIFO {RT_PRIORITY}"
+        os.sched_setscheduler(thread, os.SCHED_FIFO, os.sched_param(rt_priority))
+        return f"SCHED_FIFO {rt_priority}"
     except (AttributeError, OSError):
         pass
     try:
@@ -30,6 +34,28 @@ def raise_priority() -> str:
         return f"nice {os.getpriority(os.PRIO_PROCESS, thread)}"
     except (AttributeError, OSError):
         return "normal (neither real-time scheduling nor a raised priority is permitted)"
+
+
+@contextmanager
+def raised_priority(rt_priority: int = RT_PRIORITY) -> Iterator[str]:
+    """raise_priority() around a block on the calling thread, its scheduling put back afterwards (a
+    test's or a notebook's thread lives on)."""
+    thread = threading.get_native_id()
+    try:
+        policy, param = os.sched_getscheduler(thread), os.sched_getparam(thread)
+        nice = os.getpriority(os.PRIO_PROCESS, thread)
+    except (AttributeError, OSError):  # not Linux: no such calls
+        yield "normal (this system has no per-thread scheduling calls)"
+        return
+    got = raise_priority(rt_priority)
+    try:
+        yield got
+    finally:
+        try:
+            os.sched_setscheduler(thread, policy, param)
+            os.setpriority(os.PRIO_PROCESS, thread, nice)
+        except OSError:
+            pass  # a raised nice value may not be lowered back without the right: it stays raised
 
 
 class CycleOverruns:

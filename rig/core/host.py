@@ -9,21 +9,15 @@ normal priority that the host has descheduled; so a loop's cycles can be judged 
 wait of every thread measured in this process (shared=True), not its own alone. Where the file is
 missing (not Linux, no schedstats) the wait reads as zero and nothing is blamed on the host.
 
-`raised_priority()` asks for real-time scheduling, then a better nice value, for the calling
-thread, says which it got, falls back quietly where the system permits neither, and restores the
-thread's scheduling after.
+Priority for these loops is asked for with drivers.realtime.raised_priority, the one place rig asks.
 """
 from __future__ import annotations
 
 import os
 import threading
 import time
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass
-from typing import Iterator
 
-RT_PRIORITY = 10  # SCHED_FIFO priority asked for: above normal programs, below the kernel's own threads
-NICE_STEP = -5  # the nice value change asked for when real-time scheduling is not permitted
 STARVED_SHARE = 0.5  # a late cycle is starved when the run-queue wait covers this part of its overrun
 FRAME_LOOPS = ("grab", "frame_loop")  # the loops (of a `capture_path` record's overruns) whose late cycles cost frames
 
@@ -157,39 +151,3 @@ class Overruns:
     def close(self) -> None:
         if self._wait is not None:
             self._wait.close()
-
-
-@contextmanager
-def raised_priority() -> Iterator[str]:
-    """Around a real-time loop on the calling thread: SCHED_FIFO if permitted, else a nice value
-    NICE_STEP better, else nothing; yields what it got ('SCHED_FIFO 10', 'nice -5', 'normal (...)')
-    and puts the thread's scheduling back afterwards (a test's or a notebook's thread lives on)."""
-    thread = threading.get_native_id()  # Linux: a thread id names that thread alone, here and for nice
-    try:
-        policy, param = os.sched_getscheduler(thread), os.sched_getparam(thread)
-        nice = os.getpriority(os.PRIO_PROCESS, thread)
-    except (AttributeError, OSError):  # not Linux: no such calls
-        yield "normal (this system has no per-thread scheduling calls)"
-        return
-    got = _ask(thread, nice)
-    try:
-        yield got
-    finally:
-        try:
-            os.sched_setscheduler(thread, policy, param)
-            os.setpriority(os.PRIO_PROCESS, thread, nice)
-        except OSError:
-            pass  # a raised nice value may not be lowered back without the right: it stays raised
-
-
-def _ask(thread: int, nice: int) -> str:
-    try:
-        os.sched_setscheduler(thread, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
-        return f"SCHED_FIFO {RT_PRIORITY}"
-    except OSError:
-        pass
-    try:
-        os.setpriority(os.PRIO_PROCESS, thread, nice + NICE_STEP)
-        return f"nice {os.getpriority(os.PRIO_PROCESS, thread)}"
-    except OSError:
-        return "normal (neither real-time scheduling nor a raised priority is permitted)"

@@ -39,13 +39,15 @@ import numpy as np
 
 from drivers.frame_timing import STALL_FACTOR, Stall, StallDetector
 from drivers.interfaces import Camera, CameraError, Frame
+from drivers.realtime import RT_PRIORITY, raised_priority
 from rig.core.collector import quiet_collector
-from rig.core.host import Overruns, raised_priority, starvation, starvation_line
+from rig.core.host import Overruns, starvation, starvation_line
 
 BUFFER_SECONDS = 2.0  # s of frames between the grab thread and the frame loop
 QUEUE_SECONDS = 2.0  # s of frame loop output (a few messages a frame) before the loop waits
 MESSAGES_PER_FRAME = 8  # image, annotations, features, estimate, expected, stage samples
 JOIN_TIMEOUT = 5.0  # s to wait for the grab thread (a camera's own grab timeout is shorter)
+FRAME_RT_PRIORITY = RT_PRIORITY // 2  # the grab and frame loops: below the driver child, whose motion comes first
 SWITCH_INTERVAL = 0.0005  # s a thread may keep the GIL while another waits for it (sys.setswitchinterval)
 
 
@@ -66,7 +68,7 @@ class CaptureCounters:
     write_waits: int = 0  # times the frame loop waited for the writer's queue
     after_end: int = 0  # frames still buffered when the frame loop ended: logged as images, not estimated
     overruns: dict = field(default_factory=dict)  # loop (grab, frame_loop, writer, live_sender) -> OverrunCounts
-    priority: dict = field(default_factory=dict)  # thread -> the scheduling it got (rig.core.host)
+    priority: dict = field(default_factory=dict)  # thread -> the scheduling it got (drivers.realtime)
     collector: dict = field(default_factory=dict)  # what the garbage collector did (rig.core.collector)
 
     def as_dict(self) -> dict:
@@ -170,7 +172,7 @@ class BufferedCamera:
         self._thread.start()
 
     def _grab_loop(self) -> None:
-        with raised_priority() as got:
+        with raised_priority(FRAME_RT_PRIORITY) as got:
             self._counters.priority["grab"] = got
             self.grab_overruns.begin()
             try:
@@ -345,7 +347,7 @@ def capture_path(camera: Camera, recorder, clock, stage, run_time: Callable[[flo
     if clock.is_virtual:
         yield CapturePath(CountedCamera(camera, counters), recorder, counters)
         return
-    with raised_priority() as got, quiet_collector() as collector:
+    with raised_priority(FRAME_RT_PRIORITY) as got, quiet_collector() as collector:
         counters.priority["frame_loop"] = got
         try:
             with _decoupled(camera, recorder, stage, run_time, counters, buffer_s) as path:

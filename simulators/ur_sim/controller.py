@@ -25,7 +25,6 @@ import argparse
 import codecs
 import errno
 import math
-import os
 import re
 import signal
 import socket
@@ -36,6 +35,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from drivers.realtime import raise_priority
 from simulators.ur_sim import dashboard, kinematics, table_player
 from simulators.ur_sim.robot import Arm, Idle
 from simulators.ur_sim.rtde import OUTPUT_TYPES, RtdeConnection
@@ -668,17 +668,7 @@ def realtime_cycle() -> str:
     """A controller's cycle runs on a real-time OS: ask for SCHED_FIFO, else a better nice value,
     for the calling thread and the threads it starts (all of them: a connection thread holding
     the GIL while descheduled would hold the cycle back too)."""
-    me = threading.get_native_id()
-    try:
-        os.sched_setscheduler(me, os.SCHED_FIFO, os.sched_param(CYCLE_PRIORITY))
-        return f"SCHED_FIFO {CYCLE_PRIORITY}"
-    except (AttributeError, OSError):
-        pass
-    try:
-        os.setpriority(os.PRIO_PROCESS, me, os.getpriority(os.PRIO_PROCESS, me) - 10)
-    except (AttributeError, OSError):
-        return "normal (real-time scheduling not permitted)"
-    return f"nice {os.getpriority(os.PRIO_PROCESS, me)}"
+    return raise_priority(CYCLE_PRIORITY)
 
 
 def _loopback(host: str) -> str:

@@ -12,9 +12,11 @@ import time
 
 import pytest
 
+from drivers import realtime
+from drivers.realtime import raised_priority
 from rig.core import host
 from rig.core.collector import RUN_THRESHOLDS, quiet_collector
-from rig.core.host import Overruns, RunQueueWait, raised_priority, starvation, starvation_line
+from rig.core.host import Overruns, RunQueueWait, starvation, starvation_line
 
 pytestmark = pytest.mark.skipif(not RunQueueWait().available, reason="needs Linux's per-thread schedstat")
 
@@ -101,8 +103,8 @@ def test_priority_falls_back_quietly_when_not_permitted(monkeypatch):
     def refused(*args):
         raise PermissionError(1, "Operation not permitted")
 
-    monkeypatch.setattr(host.os, "sched_setscheduler", refused)
-    monkeypatch.setattr(host.os, "setpriority", refused)
+    monkeypatch.setattr(realtime.os, "sched_setscheduler", refused)
+    monkeypatch.setattr(realtime.os, "setpriority", refused)
     with raised_priority() as got:
         assert got == "normal (neither real-time scheduling nor a raised priority is permitted)"
 
