@@ -26,7 +26,7 @@ def _summary_rows(rows, keys: list[str], full: bool = False) -> list[list[str]]:
     table = [["log", "estimator", "model", *keys, "frames", "param", *METRIC_COLUMNS, "verdict"]]
     for path, prepared, results in rows:
         if isinstance(prepared, Exception):
-            table.append([path.name, "-", "-", *["-"] * len(keys), "-", "-", "failed", "", "", "", "-"])
+            table.append([path.name, "-", "-", *["-"] * len(keys), "-", "-", "failed", *[""] * (len(METRIC_COLUMNS) - 1), "-"])
             continue
         for r in results:
             head = [path.name, r.estimator, r.model, *(str(r.overrides.get(k, "")) for k in keys), str(r.frames)]
