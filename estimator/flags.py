@@ -10,4 +10,5 @@ ESTIMATOR_FLAGS = (WARMING_UP, ILL_CONDITIONED, SLIDING_LOST, NO_FEATURES, TOO_F
 
 TRACKING_LOST = "tracking_lost"  # the tracker has no lock this frame
 TRACKING_REACQUIRED = "tracking_reacquired"  # every point tracked again after a loss (points may jump)
-TRACKER_FLAGS = (TRACKING_LOST, TRACKING_REACQUIRED, TOO_FEW_POINTS)
+CHOICE_CONTESTED = "choice_contested"  # auto's runner-up tracker explained the frame better than its choice
+TRACKER_FLAGS = (TRACKING_LOST, TRACKING_REACQUIRED, TOO_FEW_POINTS, CHOICE_CONTESTED)
