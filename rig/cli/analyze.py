@@ -6,6 +6,7 @@ Several logs or a sweep give one summary table (rig.cli.batch_summary); one log 
 """
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -18,8 +19,10 @@ from rig.cli.outputs import STDOUT, Output, check_outputs
 from rig.core.assignments import parse_assignments, parse_grid, parse_lineup
 from rig.core.files import replacing
 from rig.core.jsonable import dumps
+from rig.log.tables import frame_columns
 from rig.log.text import printable
-from rig.offline.analysis import AnalysisError, AnalysisOptions, PreparedLog, Result, frame_count, series_of
+from rig.offline.analysis import (AnalysisError, AnalysisOptions, PreparedLog, Result, frame_count, profile_time,
+                                  series_of)
 from rig.offline.analysis_log import write_analysis_log
 from rig.offline.batch import BatchObserver, Variant, expand_logs, run_batch
 from rig.report.tables import (METRIC_COLUMNS, estimates_line, fmt, format_table, matched_lag_table, metric_cells,
@@ -109,9 +112,18 @@ def _sweep_grid(args) -> tuple[AnalysisOptions, list[dict]]:
 def _batch(logs: list[Path], options: AnalysisOptions, variants: list, args, label: str):
     """run_batch with the command's --jobs, --scheduler and a progress bar (unless --quiet)."""
     progress = BatchProgress(label, logs, options.image_topic, getattr(args, "quiet", False))
+    keys = list(variants[0][1]) if label == "sweep" else []
+
+    def keep_finished(rows) -> None:
+        """Ctrl-C over several logs: the finished ones' table printed and written, marked partial."""
+        if len(logs) > 1 and rows:
+            print(f"interrupted: {len(rows)} of {len(logs)} logs finished; their results (a partial table):",
+                  file=sys.stderr)
+            print_summary(rows, keys, args)
+
     return run_batch(logs, options, variants, jobs=getattr(args, "jobs", None),
                      scheduler=getattr(args, "scheduler", None), connect_timeout=getattr(args, "connect_timeout", 10.0),
-                     progress=progress)
+                     progress=progress, on_interrupt=keep_finished)
 
 
 def chosen_logs(args, items: list[str]) -> list[Path]:
@@ -155,12 +167,14 @@ def cmd_analyze(args) -> int:
     finally:
         if live is not None:
             live.close()
-    track = prepared.track
+    if args.csv:
+        columns = frame_columns(profile_time(prepared.track, prepared.context), prepared.track.seq, result.params,
+                                result.estimated, prepared.expected, result.flags)
     if args.csv == STDOUT:
-        write_csv(sys.stdout, track.t, result.params, result.estimated, prepared.expected, result.flags)
+        write_csv(sys.stdout, columns)
     elif args.csv:
         with replacing(args.csv, args.overwrite) as tmp:
-            write_csv(tmp, track.t, result.params, result.estimated, prepared.expected, result.flags)
+            write_csv(tmp, columns)
         write_verdict_sidecar(args.csv, path, result, prepared)
     if args.plot:
         from rig.report.plots import plot_series
@@ -180,7 +194,7 @@ def cmd_analyze(args) -> int:
     print(metrics_table(result.metrics) if result.metrics else "no expected values in this log: estimates only",
           file=human)
     if not result.metrics:
-        print(estimates_line(result.params, track.t, result.estimated), file=human)
+        print(estimates_line(result.params, prepared.track.t, result.estimated), file=human)
     for note in prepared.notes:
         print(f"note: {printable(note)}", file=human)
     if prepared.outcome is not None and not prepared.outcome.finished:
@@ -196,7 +210,7 @@ def cmd_analyze(args) -> int:
 
 
 def sidecar_path(csv_path) -> Path:
-    """Where --csv PATH puts the verdict: PATH.verdict.json beside it (the CSV stays plain t,params)."""
+    """Where --csv PATH puts the verdict: PATH.verdict.json beside it (the CSV stays one row per frame)."""
     return Path(f"{csv_path}.verdict.json")
 
 
@@ -216,6 +230,18 @@ def cmd_sweep(args) -> int:
         raise BadInput("--json and --csv - both write to stdout; give --csv a file")
     rows = _batch(logs, options, [(None, point) for point in grid], args, "sweep")
     return print_summary(rows, list(grid[0]), args)
+
+
+def add_lineup_points(sweeps: dict[str, tuple[str | None, list]], labels: list[str], lineup_results) -> None:
+    """Each estimator's own setting (its default, or what the line-up gave) as a point of its knob's
+    sweep, in knob order: a lag budget then finds the setting the table above shows."""
+    for label, result in zip(labels, lineup_results):
+        knob, points = sweeps.get(label, (None, []))
+        value = result.settings.get(knob) if knob else None
+        if not isinstance(value, (int, float)) or any(math.isclose(value, v, rel_tol=1e-9) for v, _ in points):
+            continue
+        points.append((value, result.metrics))
+        points.sort(key=lambda point: point[0])
 
 
 def cmd_compare(args) -> int:
@@ -253,6 +279,7 @@ def cmd_compare(args) -> int:
         for (n, value), r in zip(sweep_of, results[len(lineup):]):
             knob = (knob_of(lineup[n][0]) or (None,))[0]
             sweeps.setdefault(labels[n], (knob, []))[1].append((value, r.metrics))
+        add_lineup_points(sweeps, labels, results[:len(lineup)])
         with replacing(args.plot, args.overwrite) as tmp:
             plot_tradeoff(tmp, f"{printable(Path(args.log).name)}: RMSE against lag ({model})", sweeps)
         matched = matched_lag_table(sweeps, results[0].params)

@@ -41,6 +41,12 @@ def cmd_runs(args) -> int:
     from rig.offline.catalogue import Catalogue, select
     from rig.report.tables import format_table
 
+    if (args.csv or args.plot) and not args.summary:
+        raise BadInput("--csv and --plot are of the summary: add --summary")
+    if args.summary:
+        from rig.cli.summary import cmd_runs_summary
+
+        return cmd_runs_summary(args)
     folder = Path(args.folder)
     with Catalogue(folder) as catalogue:
         stats = catalogue.refresh()
@@ -129,6 +135,11 @@ def add_commands(sub) -> None:
     r.add_argument("--sort", metavar="KEY", help="sort by a field or parameter (date, protocol, speed_um_s, "
                                                  "rmse.b1, ...); --sort=-KEY for descending (default date)")
     r.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    r.add_argument("--summary", action="store_true",
+                   help="the runs grouped by the varied parameters: RMSE (mean +- spread over repeats), lag, "
+                        "verdicts per group")
+    r.add_argument("--csv", metavar="FILE.csv", help="with --summary: the groups as CSV")
+    r.add_argument("--plot", metavar="FILE.png", help="with --summary: RMSE against each varied parameter")
     r.add_argument("--quiet", action="store_true", help="no index summary on stderr")
     r.set_defaults(func=deferred("rig.cli.catalogue", "cmd_runs"))
 
