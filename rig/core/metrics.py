@@ -28,6 +28,25 @@ def scatter(t: np.ndarray, values: np.ndarray, window_s: float = SCATTER_WINDOW)
     return float(1.4826 * np.median(np.abs(dev - np.median(dev))))
 
 
+def lag_drift(t: np.ndarray, values: np.ndarray, lag: float, window_s: float = SCATTER_WINDOW) -> float:
+    """How far a causal estimate delayed by `lag` (s) trails its own motion, truth-free: the median
+    of |m(t) - m(t - lag)| of the running median m over window_s. Zero on steps and constants (the
+    median ignores the brief changes); on a circle or sine, about the error the lag alone makes."""
+    from scipy.ndimage import median_filter
+
+    ok = np.isfinite(values)
+    if ok.sum() < 5 or not lag > 0:
+        return math.nan
+    tt = np.asarray(t, dtype=float)[ok]
+    dt = np.diff(tt)
+    step = float(np.median(dt[dt > 0])) if np.any(dt > 0) else 1.0
+    m = median_filter(values[ok], size=max(3, int(round(window_s / step)) | 1), mode="nearest")
+    later = tt >= tt[0] + lag
+    if not later.any():
+        return math.nan
+    return float(np.median(np.abs(m[later] - np.interp(tt[later] - lag, tt, m))))
+
+
 def unit_group(param: str) -> str:
     """Parameters sharing a unit share a scale: b1/b2 in px/s, a1..a4 in 1/s, omega in rad/s."""
     return param.rstrip("0123456789")

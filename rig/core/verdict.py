@@ -18,7 +18,7 @@ import numpy as np
 
 from drivers.frame_timing import STALL_FACTOR, find_stalls
 from estimator.flags import ILL_CONDITIONED, NO_FEATURES, SLIDING_LOST, TOO_FEW_POINTS, TRACKING_LOST
-from rig.core.metrics import scatter
+from rig.core.metrics import lag_drift, scatter
 from rig.core.host import starvation_line
 LOCK_FLAGS = (NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST)
 """Estimator (and tracker) flags of a frame without lock: too few of the marks were found."""
@@ -47,6 +47,7 @@ class VerdictSettings:
     static_layer_pct: float = 10.0  # blocks that stay put while the estimate moves: a static layer, named
     max_static_points_pct: float = 10.0  # tracked points that may lie on a named static layer
     max_uncertainty_pct: float = 5.0  # a parameter's frame-to-frame scatter, % of its kind's peak
+    max_lag_drift_pct: float = 5.0  # how far the estimate moves within its own lag, % of its kind's peak
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
@@ -316,6 +317,7 @@ def judge(data: FrameData, settings: VerdictSettings = VerdictSettings()) -> Ver
     reasons += _accuracy(data, settings, stats)
     if data.lag_s is not None:
         stats.update(lag_s=float(data.lag_s), lag_source=data.lag_source)
+        reasons += _lag_drift(data, settings, moving, stats)
     return Verdict(tuple(reasons), stats)
 
 
@@ -354,6 +356,29 @@ def _uncertainty(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats:
     p, pct, value, peak = worst
     return [Reason("uncertain", f"{p} scatters by +-{value:.3g} frame to frame, {pct:.1f} % of its peak "
                                 f"{peak:.3g} (limit {s.max_uncertainty_pct:g} %)")]
+
+
+def _lag_drift(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict) -> list[Reason]:
+    """A motion that keeps changing (a circle, a sine) is trailed by the estimator's lag: the
+    estimate's change within that lag is the error the lag alone makes, and no other check sees it."""
+    est = np.asarray(data.estimated, dtype=float).reshape(len(data.t), -1)
+    if not est.size or not moving.any():
+        return []
+    peaks = _peaks(data, est, moving)
+    worst = None
+    for j, p in enumerate(data.params):
+        peak = peaks.get(_unit_group(p), 0.0)
+        drift = lag_drift(data.t[moving], est[moving, j], float(data.lag_s))
+        if peak > 0 and np.isfinite(drift) and (worst is None or 100.0 * drift / peak > worst[1]):
+            worst = (p, 100.0 * drift / peak)
+    if worst is None:
+        return []
+    stats["lag_drift_pct"] = worst[1]
+    if worst[1] <= s.max_lag_drift_pct:
+        return []
+    return [Reason("lags", f"{worst[0]} changes by {worst[1]:.1f} % of its peak within the estimator's "
+                           f"{1000 * data.lag_s:.0f} ms lag: a causal estimate trails it by about that much "
+                           f"(limit {s.max_lag_drift_pct:g} %; offline, the zero-lag smoother removes it)")]
 
 
 def _accuracy(data: FrameData, s: VerdictSettings, stats: dict) -> list[Reason]:
