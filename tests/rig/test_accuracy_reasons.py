@@ -69,3 +69,26 @@ def test_the_lag_from_the_settings_grows_with_the_filter():
     assert result_lag({"b1": {"lag_s": 0.083}}, "smo", "translation", {}, 30.0) == (0.083, "measured")
     assert result_lag({}, "smo", "translation", {"tau_p": 0.1}, 30.0)[1] == "settings"
     assert settings_delay("kalman", "rotation", {}, 30.0) > 0
+
+
+def _circling(omega: float, lag: float, n=300) -> FrameData:
+    """b1 = 10 sin(omega t) px/s, the estimate trailing it by `lag`, as a causal estimator would."""
+    t = np.arange(n) / 30.0
+    est = (10.0 * np.sin(omega * (t - lag)))[:, None]
+    return FrameData(t=t, seq=np.arange(n), flags=[()] * n, params=("b1",), estimated=est,
+                     expected=(10.0 * np.sin(omega * t))[:, None], fps=30.0, size=(320, 240),
+                     lag_s=lag, lag_source="measured")
+
+
+def test_a_motion_that_changes_within_the_lag_lags():
+    # pi rad/s with a 65 ms lag: about 14 % of the peak between estimate and truth, the estimate's
+    # own change within the lag says so without the truth
+    v = judge(_circling(np.pi, 0.065))
+    assert [r.code for r in v.reasons] == ["lags"], v.line()
+    assert 8.0 < v.stats["lag_drift_pct"] < 20.0 and "65 ms lag" in v.reasons[0].text
+    # the thesis's pi/5 rad/s with the same lag: under 5 %, as its error is
+    slow = judge(_circling(np.pi / 5, 0.065))
+    assert slow.trustworthy and slow.stats["lag_drift_pct"] < 5.0
+    # a constant motion never drifts within the lag, however long the lag
+    assert judge(_frames(lag_s=0.3, lag_source="settings")).stats["lag_drift_pct"] < 0.1
+    assert _codes(_circling(np.pi, 0.065), VerdictSettings(max_lag_drift_pct=20.0)) == []
