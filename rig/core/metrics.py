@@ -28,6 +28,21 @@ def scatter(t: np.ndarray, values: np.ndarray, window_s: float = SCATTER_WINDOW)
     return float(1.4826 * np.median(np.abs(dev - np.median(dev))))
 
 
+def excursion(t: np.ndarray, values: np.ndarray, window_s: float = SCATTER_WINDOW) -> float:
+    """The RMS of the values about their running median over window_s: brief excursions (a spike
+    at an exposure step, a slip) that scatter()'s median leaves out. A step or a ramp is monotone,
+    so the running median keeps it: only what goes out and comes back counts."""
+    from scipy.ndimage import median_filter
+
+    ok = np.isfinite(values)
+    if ok.sum() < 5:
+        return math.nan
+    dt = np.diff(np.asarray(t, dtype=float)[ok])
+    step = float(np.median(dt[dt > 0])) if np.any(dt > 0) else 1.0
+    dev = values[ok] - median_filter(values[ok], size=max(3, int(round(window_s / step)) | 1), mode="nearest")
+    return float(np.sqrt(np.mean(dev ** 2)))
+
+
 def lag_drift(t: np.ndarray, values: np.ndarray, lag: float, window_s: float = SCATTER_WINDOW) -> float:
     """How far a causal estimate delayed by `lag` (s) trails its own motion, truth-free: the median
     of |m(t) - m(t - lag)| of the running median m over window_s. Zero on steps and constants (the

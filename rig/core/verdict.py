@@ -20,7 +20,7 @@ from drivers.frame_timing import STALL_FACTOR, find_stalls
 from estimator.flags import (CHOICE_CONTESTED, ILL_CONDITIONED, NO_FEATURES, SLIDING_LOST, TOO_FEW_POINTS,
                              TRACKING_LOST)
 from rig.core.host import starvation_line
-from rig.core.metrics import lag_drift, scatter
+from rig.core.metrics import excursion, lag_drift, scatter
 LOCK_FLAGS = (NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST)
 """Estimator (and tracker) flags of a frame without lock: too few of the marks were found."""
 FLAGS = (*LOCK_FLAGS, SLIDING_LOST, ILL_CONDITIONED, CHOICE_CONTESTED)
@@ -49,6 +49,7 @@ class VerdictSettings:
     static_layer_pct: float = 10.0  # blocks that stay put while the estimate moves: a static layer, named
     max_static_points_pct: float = 10.0  # tracked points that may lie on a named static layer
     max_uncertainty_pct: float = 5.0  # a parameter's frame-to-frame scatter, % of its kind's peak
+    max_excursion_pct: float = 4.0  # RMS of a parameter about its running median (brief excursions), % of its kind's peak: under the 5 % a wrong answer is, as lag and bias add to it
     max_lag_drift_pct: float = 5.0  # how far the estimate moves within its own lag, % of its kind's peak
 
     @classmethod
@@ -326,6 +327,7 @@ def judge(data: FrameData, settings: VerdictSettings = VerdictSettings()) -> Ver
     if data.lag_s is not None:
         stats.update(lag_s=float(data.lag_s), lag_source=data.lag_source)
         reasons += _lag_drift(data, settings, moving, stats)
+    reasons += _excursions(data, settings, moving, stats)
     return Verdict(tuple(reasons), stats)
 
 
@@ -364,6 +366,28 @@ def _uncertainty(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats:
     p, pct, value, peak = worst
     return [Reason("uncertain", f"{p} scatters by +-{value:.3g} frame to frame, {pct:.1f} % of its peak "
                                 f"{peak:.3g} (limit {s.max_uncertainty_pct:g} %)")]
+
+
+def _excursions(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict) -> list[Reason]:
+    """Brief excursions (spikes at exposure steps, slips) that the median scatter leaves out: each
+    adds to the error against any truth that steps or ramps, so their RMS bounds it from below."""
+    est = np.asarray(data.estimated, dtype=float).reshape(len(data.t), -1)
+    if not est.size or not moving.any():
+        return []
+    peaks = _peaks(data, est, moving)
+    worst = None
+    for j, p in enumerate(data.params):
+        peak = peaks.get(_unit_group(p), 0.0)
+        e = excursion(data.t[moving], est[moving, j])
+        if peak > 0 and np.isfinite(e) and (worst is None or 100.0 * e / peak > worst[1]):
+            worst = (p, 100.0 * e / peak)
+    if worst is None:
+        return []
+    stats["excursion_pct"] = worst[1]
+    if worst[1] <= s.max_excursion_pct:
+        return []
+    return [Reason("excursions", f"{worst[0]} leaves its running median by {worst[1]:.1f} % of its peak (RMS): "
+                                 f"brief excursions the frame-to-frame scatter leaves out (limit {s.max_excursion_pct:g} %)")]
 
 
 def _lag_drift(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict) -> list[Reason]:

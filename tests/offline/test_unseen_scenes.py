@@ -112,15 +112,14 @@ def test_a_plain_foreign_scene_is_within_two_percent(name, cache, tmp_path):
     assert r.rig.exit == 0 and r.rig.worst <= us.CLOSE, r
 
 
-CONFIDENT_WRONG_TODAY = "rig exits 0 here with a wrong answer; issue 19's accuracy check, dense tracker and tips flip it"
-
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", [
     "coffee-640-static-dirt-rigid",
-    pytest.param("coins-320-rotation-off-centre", marks=pytest.mark.xfail(strict=True, reason=CONFIDENT_WRONG_TODAY)),
-    pytest.param("coins-640-gain-steps", marks=pytest.mark.xfail(strict=True, reason=CONFIDENT_WRONG_TODAY)),
-    pytest.param("retina-640-affine", marks=pytest.mark.xfail(strict=True, reason=CONFIDENT_WRONG_TODAY)),
+    "coins-320-rotation-off-centre",  # 6.2 % off: excursions (4.7 %) of b1, b2
+    "coins-640-gain-steps",  # 9.6 % off: excursions (7.9 %) at the exposure steps
+    "text-320-circle-pi5",  # 7.3 % off: excursions (5.9 %)
+    "retina-640-affine",
     "tip-over-static-background",
     "tip-left-bright-features-tip",
 ])
@@ -129,9 +128,7 @@ def test_no_confident_wrong_answer(name, cache, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [
-    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason="marks lock onto the static dust: exit 0, no motion"))
-    if n == "blank-field" else n for n, c in CASES.items() if not c.recoverable])
+@pytest.mark.parametrize("name", [n for n, c in CASES.items() if not c.recoverable])
 def test_what_the_frames_cannot_tell_exits_3(name, cache, tmp_path):
     r = scored(name, cache, tmp_path)
     assert r.rig.exit == 3 and r.rig.verdict != "trustworthy", r
