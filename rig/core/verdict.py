@@ -322,12 +322,14 @@ def judge(data: FrameData, settings: VerdictSettings = VerdictSettings()) -> Ver
     moving = moving_mask(data, settings)
     reasons += _flags(data, settings, moving, stats)
     reasons += _divergence(data, settings, stats)
-    reasons += _uncertainty(data, settings, moving, stats)
+    uncertain = _uncertainty(data, settings, moving, stats)
+    reasons += uncertain
     reasons += _accuracy(data, settings, stats)
     if data.lag_s is not None:
         stats.update(lag_s=float(data.lag_s), lag_source=data.lag_source)
         reasons += _lag_drift(data, settings, moving, stats)
-    reasons += _excursions(data, settings, moving, stats)
+    excursions = _excursions(data, settings, moving, stats)
+    reasons += [] if uncertain else excursions  # noise that fails `uncertain` fails this too: named once
     return Verdict(tuple(reasons), stats)
 
 

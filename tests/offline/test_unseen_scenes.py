@@ -112,7 +112,6 @@ def test_a_plain_foreign_scene_is_within_two_percent(name, cache, tmp_path):
     assert r.rig.exit == 0 and r.rig.worst <= us.CLOSE, r
 
 
-
 @pytest.mark.slow
 @pytest.mark.parametrize("name", [
     "coffee-640-static-dirt-rigid",

@@ -92,3 +92,15 @@ def test_a_motion_that_changes_within_the_lag_lags():
     # a constant motion never drifts within the lag, however long the lag
     assert judge(_frames(lag_s=0.3, lag_source="settings")).stats["lag_drift_pct"] < 0.1
     assert _codes(_circling(np.pi, 0.065), VerdictSettings(max_lag_drift_pct=20.0)) == []
+
+
+def test_brief_excursions_fail_where_the_median_scatter_does_not():
+    # a step in b1 (kept by the running median) with a spike of 3 frames every second (left out by
+    # scatter's median, as the exposure steps of a gain-stepped log leave them)
+    data = _frames()
+    est = np.where(data.t < 5.0, 10.0, 5.0)
+    est[np.arange(len(est)) % 30 < 3] += 6.0
+    v = judge(FrameData(**{**data.__dict__, "estimated": est[:, None]}))
+    assert [r.code for r in v.reasons] == ["excursions"], v.line()
+    assert v.stats["uncertainty_pct"] < 1.0 and v.stats["excursion_pct"] > 4.0
+    assert judge(FrameData(**{**data.__dict__, "estimated": np.where(data.t < 5.0, 10.0, 5.0)[:, None]})).trustworthy
