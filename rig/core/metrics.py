@@ -13,18 +13,27 @@ MAX_LAG = 0.5  # s, largest lag searched
 SCATTER_WINDOW = 0.5  # s, the running median an estimate's scatter is measured about
 
 
-def scatter(t: np.ndarray, values: np.ndarray, window_s: float = SCATTER_WINDOW) -> float:
-    """An estimate's uncertainty, truth-free: 1.4826 x the median absolute deviation of the values
-    about their running median over window_s (the noise no RMSE can go below; steps stay out)."""
+def _running_median(t: np.ndarray, values: np.ndarray, window_s: float):
+    """(times, values, their running median over window_s) of the finite values; None under 5."""
     from scipy.ndimage import median_filter
 
     ok = np.isfinite(values)
     if ok.sum() < 5:
-        return math.nan
-    dt = np.diff(np.asarray(t, dtype=float)[ok])
+        return None
+    tt = np.asarray(t, dtype=float)[ok]
+    dt = np.diff(tt)
     step = float(np.median(dt[dt > 0])) if np.any(dt > 0) else 1.0
-    size = max(3, int(round(window_s / step)) | 1)
-    dev = values[ok] - median_filter(values[ok], size=size, mode="nearest")
+    v = np.asarray(values, dtype=float)[ok]
+    return tt, v, median_filter(v, size=max(3, int(round(window_s / step)) | 1), mode="nearest")
+
+
+def scatter(t: np.ndarray, values: np.ndarray, window_s: float = SCATTER_WINDOW) -> float:
+    """An estimate's uncertainty, truth-free: 1.4826 x the median absolute deviation of the values
+    about their running median over window_s (the noise no RMSE can go below; steps stay out)."""
+    run = _running_median(t, values, window_s)
+    if run is None:
+        return math.nan
+    dev = run[1] - run[2]
     return float(1.4826 * np.median(np.abs(dev - np.median(dev))))
 
 
@@ -32,30 +41,18 @@ def excursion(t: np.ndarray, values: np.ndarray, window_s: float = SCATTER_WINDO
     """The RMS of the values about their running median over window_s: brief excursions (a spike
     at an exposure step, a slip) that scatter()'s median leaves out. A step or a ramp is monotone,
     so the running median keeps it: only what goes out and comes back counts."""
-    from scipy.ndimage import median_filter
-
-    ok = np.isfinite(values)
-    if ok.sum() < 5:
-        return math.nan
-    dt = np.diff(np.asarray(t, dtype=float)[ok])
-    step = float(np.median(dt[dt > 0])) if np.any(dt > 0) else 1.0
-    dev = values[ok] - median_filter(values[ok], size=max(3, int(round(window_s / step)) | 1), mode="nearest")
-    return float(np.sqrt(np.mean(dev ** 2)))
+    run = _running_median(t, values, window_s)
+    return math.nan if run is None else float(np.sqrt(np.mean((run[1] - run[2]) ** 2)))
 
 
 def lag_drift(t: np.ndarray, values: np.ndarray, lag: float, window_s: float = SCATTER_WINDOW) -> float:
     """How far a causal estimate delayed by `lag` (s) trails its own motion, truth-free: the median
     of |m(t) - m(t - lag)| of the running median m over window_s. Zero on steps and constants (the
     median ignores the brief changes); on a circle or sine, about the error the lag alone makes."""
-    from scipy.ndimage import median_filter
-
-    ok = np.isfinite(values)
-    if ok.sum() < 5 or not lag > 0:
+    run = _running_median(t, values, window_s)
+    if run is None or not lag > 0:
         return math.nan
-    tt = np.asarray(t, dtype=float)[ok]
-    dt = np.diff(tt)
-    step = float(np.median(dt[dt > 0])) if np.any(dt > 0) else 1.0
-    m = median_filter(values[ok], size=max(3, int(round(window_s / step)) | 1), mode="nearest")
+    tt, _, m = run
     later = tt >= tt[0] + lag
     if not later.any():
         return math.nan
