@@ -30,7 +30,7 @@ from rig.log.outcome import logged_verdict
 from rig.log.reader import LogReader
 
 INDEX_NAME = ".rig-index.sqlite"
-SCHEMA_VERSION = 3  # bump when Entry changes: an index of another version is rebuilt (3: the verdict read right)
+SCHEMA_VERSION = 4  # bump when Entry changes: an index of another version is rebuilt (3: the verdict read right; 4: lag_s)
 APPLICATION_ID = 0x72696749  # "rigI" in the SQLite header: a database without it is not rig's, never changed
 TABLE = "CREATE TABLE logs (path TEXT PRIMARY KEY, size INTEGER, mtime_ns INTEGER, entry TEXT)"
 VERDICTS = ("trustworthy", "untrustworthy")  # Entry.verdict; None: the log records none
@@ -57,6 +57,7 @@ class Entry:
     verdict: str | None = None
     rmse: dict = field(default_factory=dict)  # param -> RMSE in the parameter's unit
     uncertainty: dict = field(default_factory=dict)  # param -> the estimate's scatter (rig.core.metrics.scatter)
+    lag_s: dict = field(default_factory=dict)  # param -> lag of the estimate (s), where it moves
 
     @property
     def started(self) -> dt.datetime | None:
@@ -100,9 +101,9 @@ def _word(value: Any) -> str | None:
     return str(value)
 
 
-def _rmse(reader: LogReader, meta: dict, base: tables.TimeBase) -> dict[str, dict]:
-    """RMSE and uncertainty per parameter of the logged estimates against the logged expectations,
-    scored as the run scored itself (its segments' transients and the tail left out)."""
+def _metrics(reader: LogReader, meta: dict, base: tables.TimeBase) -> dict[str, dict]:
+    """The metrics per parameter (RMSE, uncertainty, lag, ...) of the logged estimates against the
+    logged expectations, scored as the run scored itself (its segments' transients and the tail left out)."""
     rows = tables.per_frame(reader)
     if not len(rows.t) or not rows.params or not np.isfinite(rows.expected).any():
         return {}
@@ -120,7 +121,7 @@ def describe(path: Path, relative: str) -> Entry:
             meta = reader.metadata()
             summary = reader.summary()
             base = tables.time_base(reader, meta)
-            rmse = _rmse(reader, meta, base) if "rig" in meta else {}
+            metrics = _metrics(reader, meta, base) if "rig" in meta else {}
             losses = list(reader.losses)
             complete = reader.complete
     except Exception as error:  # noqa: BLE001 - an unreadable log is a row, not a failure
@@ -136,10 +137,11 @@ def describe(path: Path, relative: str) -> Entry:
                  meta.get("estimator", {}).get("name"), meta.get("estimator", {}).get("model"),
                  max(image, default=0), float(summary["duration"] or 0.0), dict(meta.get("params", {})),
                  list(campaign.get("varied", [])), dict(meta.get("user", {})), dict(campaign), _word(outcome),
-                 verdict, _finite(rmse, "rmse"), _finite(rmse, "uncertainty"))
+                 verdict, _finite(metrics, "rmse"), _finite(metrics, "uncertainty"), _finite(metrics, "lag_s"))
 
 
 def _finite(metrics: dict[str, dict], key: str) -> dict[str, float]:
+    """One metric per parameter, where it is a finite number."""
     values = {p: m.get(key) for p, m in metrics.items()}
     return {p: v for p, v in values.items() if v is not None and math.isfinite(v)}
 

@@ -129,9 +129,9 @@ def foreign_report(tmp_path_factory):
     folder = tmp_path_factory.mktemp("foreign")
     log = folder / "foreign.mcap"
     write_foreign_log(log, metadata={"operator": "<script>alert('x')</script> & co", "long": "y" * 5000})
-    code, stdout = _quiet_main(["report", str(log), "--model", "translation", "--estimator", "fdls",
-                                "--scale", "1e6", "--center", "80,60"])
-    assert code == 0
+    options = ["--model", "translation", "--estimator", "fdls", "--scale", "1e6", "--center", "80,60"]
+    code, stdout = _quiet_main(["report", str(log), *options])
+    assert code == _quiet_main(["analyze", str(log), *options, "--quiet"])[0]  # the exit code of rig analyze
     out = log.with_suffix(".html")  # default: next to the log
     assert stdout.strip() == f"report: {out}"
     return out
@@ -185,6 +185,25 @@ def test_report_is_self_contained_html_with_every_section(translation_report, tr
     notes = plain[plain.index("Notes"):plain.index("Estimator settings")]
     assert "tracker auto chose tip" in notes  # the demo protocol images the tip; nothing was lost
     assert not any(word in notes for word in ("dropped", "stall", "lost on", "reordered")), notes
+
+
+def test_report_header_says_when_how_long_and_on_what(translation_report, translation_log):
+    import datetime as dt
+
+    from rig.log.reader import LogReader
+
+    with LogReader(translation_log) as reader:
+        meta = reader.metadata()
+    started = (meta["clock"]["time_offset_ns"] + meta["run"]["profile_start_s"] * 1e9) / 1e9
+    when = dt.datetime.fromtimestamp(started).astimezone().isoformat(timespec="seconds")
+    plain = Page(translation_report.read_text(encoding="utf-8")).plain
+    assert f"run {when}" in plain
+    assert f"duration {meta['protocol']['duration_s']:.3g} s of profile" in plain
+    assert "stage driver sim" in plain and "camera driver sim" in plain
+    x, y, z, yaw = meta["protocol"]["start_m"]
+    start_um = json.dumps([float(f"{v * 1e6:.6g}") for v in (x, y, z)])
+    assert f"start_m {start_um} um, yaw {float(yaw)} rad" in plain  # in um, rounded: not 5.99999999999995e-05
+    assert "quantity value" in plain  # the calibration table has its header
 
 
 def test_report_metrics_are_those_of_analyze_json(translation_report, translation_log, capsys):
