@@ -66,7 +66,8 @@ def analyze(path: Path, tmp_path: Path, capsys, model: str, size: tuple[int, int
     with open(out) as f:
         rows = list(csv.reader(f))
     k = next(i for i, name in enumerate(rows[0]) if name.endswith("_expected") or name == "flags")
-    table = np.array([[float(x) if x else np.nan for x in r[:k]] for r in rows[1:]])  # t and the estimates
+    keep = [i for i in range(k) if rows[0][i] not in ("seq", "wall_time_ns")]  # t and the estimates
+    table = np.array([[float(r[i]) if r[i] else np.nan for i in keep] for r in rows[1:]])
     return table[:, 0] - table[0, 0], table[:, 1:], printed.out + printed.err
 
 
