@@ -49,7 +49,7 @@ class VerdictSettings:
     static_layer_pct: float = 10.0  # blocks that stay put while the estimate moves: a static layer, named
     max_static_points_pct: float = 10.0  # tracked points that may lie on a named static layer
     max_uncertainty_pct: float = 5.0  # a parameter's frame-to-frame scatter, % of its kind's peak
-    max_excursion_pct: float = 4.0  # RMS of a parameter about its running median (brief excursions), % of its kind's peak: under the 5 % a wrong answer is, as lag and bias add to it
+    max_excursion_pct: float = 4.0  # RMS about the running median, % of peak: under 5 %, as lag and bias add to it
     max_lag_drift_pct: float = 5.0  # how far the estimate moves within its own lag, % of its kind's peak
 
     @classmethod
