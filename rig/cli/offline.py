@@ -138,7 +138,7 @@ def add_commands(sub) -> None:
                    help=f"comma-separated, NAME or NAME:KEY=VALUE[:KEY=VALUE] (default: {default_lineup()})")
     c.add_argument("--plot", metavar="PNG", help="RMSE against lag, sweeping each estimator's smoothing knob "
                                                "(its KNOB: smo/stsmo tau_p, kalman q)")
-    c.set_defaults(func=deferred("rig.cli.analyze", "cmd_compare", start_pool_early))
+    c.set_defaults(func=deferred("rig.cli.compare", "cmd_compare", start_pool_early))
 
     i = sub.add_parser("info", help="topics, counts, duration, metadata of a log")
     i.add_argument("log")

@@ -434,7 +434,7 @@ def _accuracy(data: FrameData, s: VerdictSettings, stats: dict) -> list[Reason]:
         reasons.append(Reason("unexplained", f"the estimated motion explains {explained:.0f} % of the "
                                              f"{a['changed_pct']:.0f} % of the image that changes between sampled "
                                              f"frames (limit {s.min_explained_pct:g} %){alt}"))
-    if a["disagreement_pct"] > s.max_disagreement_pct:
+    if a["changed_pct"] >= s.min_changed_pct and a["disagreement_pct"] > s.max_disagreement_pct:
         reasons.append(Reason("disagrees", f"an independent alignment (ECC) explains the frames better and puts them "
                                            f"{a['disagreement_pct']:.0f} % of its {a['shift_px']:.2g} px shift away "
                                            f"from the estimate (median of {a['pairs']} sampled pairs, limit "
