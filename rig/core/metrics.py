@@ -37,15 +37,26 @@ def scatter(t: np.ndarray, values: np.ndarray, window_s: float = SCATTER_WINDOW)
     return float(1.4826 * np.median(np.abs(dev - np.median(dev))))
 
 
-def excursion(t: np.ndarray, values: np.ndarray, window_s: float = SCATTER_WINDOW) -> float:
+def excursion(t: np.ndarray, values: np.ndarray, window_s: float = SCATTER_WINDOW,
+              keep: np.ndarray | None = None) -> float:
     """The RMS of the values about their running median over window_s: brief excursions (a spike
     at an exposure step, a slip) that scatter()'s median leaves out. A step or a ramp is monotone,
-    so the running median keeps it: only what goes out and comes back counts."""
+    so the running median keeps it: only what goes out and comes back counts. keep: the samples
+    that count (not those beside a known step of the motion, where an estimator's own transient is)."""
     run = _running_median(t, values, window_s)
-    return math.nan if run is None else float(np.sqrt(np.mean((run[1] - run[2]) ** 2)))
+    if run is None:
+        return math.nan
+    tt, v, m = run
+    if keep is not None:
+        counted = np.interp(tt, t, keep.astype(float)) > 0.5
+        if not counted.any():
+            return math.nan
+        v, m = v[counted], m[counted]
+    return float(np.sqrt(np.mean((v - m) ** 2)))
 
 
-def lag_drift(t: np.ndarray, values: np.ndarray, lag: float, window_s: float = SCATTER_WINDOW) -> float:
+def lag_drift(t: np.ndarray, values: np.ndarray, lag: float, window_s: float = SCATTER_WINDOW,
+              keep: np.ndarray | None = None) -> float:
     """How far a causal estimate delayed by `lag` (s) trails its own motion, truth-free: the median
     of |m(t) - m(t - lag)| of the running median m over window_s. Zero on steps and constants (the
     median ignores the brief changes); on a circle or sine, about the error the lag alone makes."""
@@ -54,6 +65,8 @@ def lag_drift(t: np.ndarray, values: np.ndarray, lag: float, window_s: float = S
         return math.nan
     tt, _, m = run
     later = tt >= tt[0] + lag
+    if keep is not None:  # not beside a known step: a step's own transient is not a trailing motion
+        later &= np.interp(tt, t, keep.astype(float)) > 0.5
     if not later.any():
         return math.nan
     return float(np.median(np.abs(m[later] - np.interp(tt[later] - lag, tt, m))))

@@ -20,7 +20,7 @@ from drivers.frame_timing import STALL_FACTOR, find_stalls
 from estimator.flags import (CHOICE_CONTESTED, ILL_CONDITIONED, NO_FEATURES, SLIDING_LOST, TOO_FEW_POINTS,
                              TRACKING_LOST)
 from rig.core.host import starvation_line
-from rig.core.metrics import excursion, lag_drift, scatter
+from rig.core.metrics import SCATTER_WINDOW, excursion, lag_drift, scatter
 LOCK_FLAGS = (NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST)
 """Estimator (and tracker) flags of a frame without lock: too few of the marks were found."""
 FLAGS = (*LOCK_FLAGS, SLIDING_LOST, ILL_CONDITIONED, CHOICE_CONTESTED)
@@ -346,6 +346,24 @@ def _peaks(data: FrameData, est: np.ndarray, moving: np.ndarray) -> dict[str, fl
     return peaks
 
 
+PEAK_FLOOR = 1e-9  # a unit group whose peak is below this is held at rest (omega of a translation): not judged in %
+
+
+def _beside_no_step(data: FrameData) -> np.ndarray:
+    """Samples not within the running-median window of a step of the expected motion (a frame-to-
+    frame change over 30 % of its peak; a pi rad/s circle changes by 10 % a frame at 30 fps): there the estimator's own transient is, not an excursion."""
+    n = len(data.t)
+    if data.expected is None or not data.expected.size or n < 2:
+        return np.ones(n, dtype=bool)
+    expected = np.nan_to_num(np.asarray(data.expected, dtype=float).reshape(n, -1))
+    peak = np.abs(expected).max(axis=0)
+    jumps = np.any(np.abs(np.diff(expected, axis=0)) > 0.3 * np.where(peak > 0, peak, np.inf), axis=1)
+    keep = np.ones(n, dtype=bool)
+    for b in data.t[1:][jumps]:
+        keep &= np.abs(data.t - b) >= SCATTER_WINDOW
+    return keep
+
+
 def _uncertainty(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict) -> list[Reason]:
     est = np.asarray(data.estimated, dtype=float).reshape(len(data.t), -1)
     if not est.size or not moving.any():
@@ -356,7 +374,7 @@ def _uncertainty(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats:
     worst = None
     for j, p in enumerate(data.params):
         peak = peaks.get(_unit_group(p), 0.0)
-        if peak > 0 and np.isfinite(u[j]):
+        if peak > PEAK_FLOOR and np.isfinite(u[j]):
             pct = 100.0 * u[j] / peak
             if worst is None or pct > worst[1]:
                 worst = (p, pct, u[j], peak)
@@ -377,11 +395,12 @@ def _excursions(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: 
     if not est.size or not moving.any():
         return []
     peaks = _peaks(data, est, moving)
+    keep = _beside_no_step(data)[moving]
     worst = None
     for j, p in enumerate(data.params):
         peak = peaks.get(_unit_group(p), 0.0)
-        e = excursion(data.t[moving], est[moving, j])
-        if peak > 0 and np.isfinite(e) and (worst is None or 100.0 * e / peak > worst[1]):
+        e = excursion(data.t[moving], est[moving, j], keep=keep)
+        if peak > PEAK_FLOOR and np.isfinite(e) and (worst is None or 100.0 * e / peak > worst[1]):
             worst = (p, 100.0 * e / peak)
     if worst is None:
         return []
@@ -399,11 +418,12 @@ def _lag_drift(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: d
     if not est.size or not moving.any():
         return []
     peaks = _peaks(data, est, moving)
+    keep = _beside_no_step(data)[moving]
     worst = None
     for j, p in enumerate(data.params):
         peak = peaks.get(_unit_group(p), 0.0)
-        drift = lag_drift(data.t[moving], est[moving, j], float(data.lag_s))
-        if peak > 0 and np.isfinite(drift) and (worst is None or 100.0 * drift / peak > worst[1]):
+        drift = lag_drift(data.t[moving], est[moving, j], float(data.lag_s), keep=keep)
+        if peak > PEAK_FLOOR and np.isfinite(drift) and (worst is None or 100.0 * drift / peak > worst[1]):
             worst = (p, 100.0 * drift / peak)
     if worst is None:
         return []

@@ -74,6 +74,8 @@ def kind_of(path: Path) -> str:
     """mcap, tiff, nd2, hdf5, video or folder, from the content; '' when none of them."""
     if path.is_dir():
         return "folder"
+    if not path.is_file():  # a FIFO or a device would block the read: LogReader refuses them by name
+        return ""
     try:
         with open(path, "rb") as f:
             head = f.read(16)

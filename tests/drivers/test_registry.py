@@ -72,7 +72,7 @@ def test_unknown_scheme_names_the_table():
     ("pi:/dev/null?rate=0", r"option rate=0 must be > 0"),
     ("pi:/dev/null?baud=9600.5", r"option baud=9600.5 is not a whole number"),
     ("pi", r"give a port"),
-    ("ur:127.0.0.1?frequncy=125", r"ur:127.0.0.1: unknown option\(s\) frequncy \(known: frequency, trigger_out\)"),
+    ("ur:127.0.0.1?frequncy=125", r"ur:127.0.0.1: unknown option\(s\) frequncy \(known: frequency, trigger_out, mode\)"),
     ("ur:127.0.0.1?trigger_out=8", r"ur:127.0.0.1: trigger_out=8 is not a standard digital output \(0..7\)"),
     ("ur:127.0.0.1?frequency=nan", r"not a finite number"),
     ("ur", r"give the robot's address"),

@@ -75,7 +75,7 @@ def analyze(path, tmp_path, capsys, *extra: str) -> tuple[np.ndarray, dict]:
     assert code == 0, capsys.readouterr().err
     with open(out) as f:
         rows = list(csv.DictReader(f))
-    table = np.array([[float(r["t"]), float(r["b1"]), float(r["b2"])] for r in rows])
+    table = np.array([[float(r["t_s"]), float(r["b1_px_s"]), float(r["b2_px_s"])] for r in rows])
     return table, capsys.readouterr()
 
 

@@ -106,7 +106,7 @@ def test_sweep_text_table_and_csv(run_logs, tmp_path, capsys):
     header = out.splitlines()[0].split()
     assert header[:4] == ["log", "estimator", "model", "tau_p"]
     lines = csv_path.read_text().splitlines()
-    assert lines[0].startswith("log,estimator,model,tau_p,frames,param,RMSE")
+    assert lines[0].startswith("log,estimator,model,tau_p,frames,param,unit,rmse")
     assert len(lines) == 1 + 2 * (1 + 2)  # two values x (circle omega + translation b1, b2)
 
 
@@ -259,7 +259,8 @@ def test_a_malformed_line_up_is_bad_input(run_logs, capsys, lineup, words):
 def test_compare_gives_each_estimator_its_verdict(run_logs, capsys):
     capsys.readouterr()
     assert main(["compare", str(run_logs / "nanocube_circle.mcap"), "--estimators", "smo,smo:M=30",
-                 "--jobs", "1"]) == 3  # the gain below the marks' speed: that variant is not trustworthy
+                 "--jobs", "1"]) == 0  # the gain below the marks' speed: that variant is not trustworthy,
+    # its row says so, and the comparison stands on the trustworthy one (exit 3 only when none is)
     out = capsys.readouterr().out
     rows = {line.split()[0]: line.split()[-1] for line in out.splitlines() if line.startswith("smo")}
     assert rows["smo"] == "trustworthy" and rows["smo:M=30"] == "sliding_lost", out

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rig.log.tables import param_column
+
 from rig.cli.main import main
 from rig.core.metrics import compare, transient_mask
 from simulators.foreign.cases import TRANSIENT, Case
@@ -115,7 +117,7 @@ def run_rig(case: Case, path: Path, workdir: Path) -> RigResult:
     verdict = "trustworthy" if report.get("verdict", {}).get("trustworthy") else ",".join(r["code"] for r in reasons)
     with open(csv_path) as f:
         rows = list(csv.reader(f))
-    cols = [rows[0].index(p) for p in case.params]
+    cols = [rows[0].index(param_column(p)) for p in case.params]
     t = np.array([float(r[0]) for r in rows[1:]])
     est = np.array([[float(r[c]) if r[c] else np.nan for c in cols] for r in rows[1:]])
     t = t - t[0]

@@ -88,7 +88,7 @@ def test_wrong_pi_port_is_a_clear_error_without_a_hang(tmp_path):
                            "--stage", "pi:/dev/nonexistent-tty", "--out", str(tmp_path / "x.mcap")], cwd=ROOT,
                           capture_output=True, text=True, timeout=60)
     assert time.monotonic() - start < 30
-    assert done.returncode == 1
+    assert done.returncode == 2  # a port that does not exist is bad input (issue 21): nothing moved
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "/dev/nonexistent-tty" in lines[0], done.stderr
     assert not (tmp_path / "x.mcap").exists()

@@ -36,7 +36,7 @@ def test_circle_protocol_is_thesis_circle():
     ("PROTOCOL = (\n", ":1: syntax error"),
     ("x = 1\n", "defines no PROTOCOL"),
     ("PROTOCOL = 42\n", "PROTOCOL is a int, not a rig Protocol"),
-    ("from rig.run.profiles import constant\n\nconstant((1, 0), -2.0)\n", ":3: ValueError: constant: duration must be"),
+    ("from rig.run.profiles import constant\n\nconstant((1, 0), -2.0)\n", ":3: BadInput: constant: duration must be"),
     ("from rig.run.profiles import dwell\nfrom rig.run.protocol import Protocol, Capture\n"
      "PROTOCOL = Protocol(name='x', profile=dwell(1.0), start=(1e-5,), capture=Capture(fps=-1))\n",
      "start=(1e-05,): must be 2 to 4 finite numbers"),
