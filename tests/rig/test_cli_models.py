@@ -68,14 +68,17 @@ def test_analyze_a_foreign_log(tmp_path, capsys):
     log = tmp_path / "foreign.mcap"
     _foreign_log(log, v_px=20.0)
     capsys.readouterr()
+    # raw finite differences scatter over 5 % of the speed frame to frame: the verdict says so (exit 3)
     assert main(["analyze", str(log), "--model", "translation", "--estimator", "fdls", "--scale", "1e6",
-                 "--center", "80,60", "--json"]) == 0
+                 "--center", "80,60", "--json"]) == 3
     out = json.loads(capsys.readouterr().out)
     assert out["metrics"] == {} and out["frames"] == 100
+    assert [r["code"] for r in out["verdict"]["reasons"]] == ["uncertain"]
     csv = tmp_path / "f.csv"
     assert main(["analyze", str(log), "--model", "translation", "--csv", str(csv)]) == 0
-    rows = np.array([[float(x) if x else np.nan for x in line.split(",")[:3]]  # t,b1,b2 first
-                     for line in csv.read_text().splitlines()[1:]])
+    lines = csv.read_text().splitlines()
+    at = [lines[0].split(",").index(name) for name in ("t_s", "b1_px_s", "b2_px_s")]
+    rows = np.array([[float(x) if x else np.nan for x in (line.split(",")[i] for i in at)] for line in lines[1:]])
     assert rows[0, 0] == 0.0 and rows[-1, 0] == pytest.approx(99 / 25.0)
     late = rows[rows[:, 0] > 1.5]
     assert np.nanmean(late[:, 1]) == pytest.approx(20.0, rel=0.03)

@@ -177,7 +177,7 @@ def test_dropped_frames(tmp_path, capsys):
                             "clock); ") in captured.out  # the gaps are stalls as well, each with numbers missing
     assert "(0 with no number missing)" in captured.out
     assert "rig: not trustworthy:" in captured.err and out.exists()
-    assert main(["report", str(out), "-o", str(tmp_path / "drop.html"), "--quiet"]) == 0
+    assert main(["report", str(out), "-o", str(tmp_path / "drop.html"), "--quiet"]) == 3  # exits as analyze does
     page = (tmp_path / "drop.html").read_text()
     assert "verdict: NOT trustworthy" in page and "frame(s) dropped" in page
     assert "no frames lost" not in page
