@@ -33,12 +33,17 @@ def _variant(tmp_path: Path, model: str, markers: str) -> Path:
 ])
 def test_multi_marker_models_on_the_sim_rig(tmp_path, capsys, model, markers):
     """The plate circles without turning: rotation/deformation terms ~0, b follows the circle
-    (a sine at 0.5 Hz, so the SMO's ~0.15 s output lag dominates plain RMSE: judge it aligned)."""
+    (a sine at 0.5 Hz, so the SMO's ~0.15 s output lag dominates plain RMSE: judge it aligned).
+    The causal estimate is that far off the motion at each instant, and the truth-free check says
+    so: the frames are not explained by it (exit 3, `disagrees` among the reasons); the lag-aligned
+    numbers are right."""
     out = tmp_path / f"{model}.mcap"
-    assert main(["run", str(_variant(tmp_path, model, markers)), "--out", str(out)]) == 0
+    assert main(["run", str(_variant(tmp_path, model, markers)), "--out", str(out)]) == 3
     capsys.readouterr()
-    assert main(["analyze", str(out), "--json"]) == 0
-    metrics = json.loads(capsys.readouterr().out)["metrics"]
+    assert main(["analyze", str(out), "--json"]) == 3
+    report = json.loads(capsys.readouterr().out)
+    assert "disagrees" in [r["code"] for r in report["verdict"]["reasons"]]
+    metrics = report["metrics"]
     peak_b = 10e-6 * math.pi * 2e6  # 62.8 px/s
     for b in ("b1", "b2"):
         assert metrics[b]["scale"] == pytest.approx(peak_b, rel=5e-3)  # peak as sampled at 30 fps
