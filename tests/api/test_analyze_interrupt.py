@@ -24,7 +24,8 @@ def test_ctrl_c_early_in_a_pooled_analyze_is_one_line(speed_run, tmp_path, delay
         (folder / f"r{i}.mcap").write_bytes(speed_run[0].read_bytes())
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "analyze", str(folder), "--jobs", "2", "--quiet"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True,  # SIGINT as a terminal gives it, whatever the suite inherited
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
     deadline = time.monotonic() + 60
     while not children.read_text().split() and time.monotonic() < deadline:  # rig is running: its fork server starts
