@@ -388,20 +388,27 @@ def _uncertainty(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats:
                                 f"{peak:.3g} (limit {s.max_uncertainty_pct:g} %)")]
 
 
-def _excursions(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict) -> list[Reason]:
-    """Brief excursions (spikes at exposure steps, slips) that the median scatter leaves out: each
-    adds to the error against any truth that steps or ramps, so their RMS bounds it from below."""
+def _worst_pct(data: FrameData, moving: np.ndarray, measure) -> tuple[str, float] | None:
+    """The parameter whose measure(t, values, keep) is the largest % of its unit group's peak, over
+    the moving frames away from known steps; None when no parameter can be judged."""
     est = np.asarray(data.estimated, dtype=float).reshape(len(data.t), -1)
     if not est.size or not moving.any():
-        return []
+        return None
     peaks = _peaks(data, est, moving)
     keep = _beside_no_step(data)[moving]
     worst = None
     for j, p in enumerate(data.params):
         peak = peaks.get(_unit_group(p), 0.0)
-        e = excursion(data.t[moving], est[moving, j], keep=keep)
-        if peak > PEAK_FLOOR and np.isfinite(e) and (worst is None or 100.0 * e / peak > worst[1]):
-            worst = (p, 100.0 * e / peak)
+        value = measure(data.t[moving], est[moving, j], keep)
+        if peak > PEAK_FLOOR and np.isfinite(value) and (worst is None or 100.0 * value / peak > worst[1]):
+            worst = (p, 100.0 * value / peak)
+    return worst
+
+
+def _excursions(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict) -> list[Reason]:
+    """Brief excursions (spikes at exposure steps, slips) that the median scatter leaves out: each
+    adds to the error against any truth that steps or ramps, so their RMS bounds it from below."""
+    worst = _worst_pct(data, moving, lambda t, v, keep: excursion(t, v, keep=keep))
     if worst is None:
         return []
     stats["excursion_pct"] = worst[1]
@@ -414,17 +421,7 @@ def _excursions(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: 
 def _lag_drift(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict) -> list[Reason]:
     """A motion that keeps changing (a circle, a sine) is trailed by the estimator's lag: the
     estimate's change within that lag is the error the lag alone makes, and no other check sees it."""
-    est = np.asarray(data.estimated, dtype=float).reshape(len(data.t), -1)
-    if not est.size or not moving.any():
-        return []
-    peaks = _peaks(data, est, moving)
-    keep = _beside_no_step(data)[moving]
-    worst = None
-    for j, p in enumerate(data.params):
-        peak = peaks.get(_unit_group(p), 0.0)
-        drift = lag_drift(data.t[moving], est[moving, j], float(data.lag_s), keep=keep)
-        if peak > PEAK_FLOOR and np.isfinite(drift) and (worst is None or 100.0 * drift / peak > worst[1]):
-            worst = (p, 100.0 * drift / peak)
+    worst = _worst_pct(data, moving, lambda t, v, keep: lag_drift(t, v, float(data.lag_s), keep=keep))
     if worst is None:
         return []
     stats["lag_drift_pct"] = worst[1]
