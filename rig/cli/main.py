@@ -48,6 +48,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     for signum in TERMINATING:
         signal.signal(signum, _terminate)
+    if argv is None:  # the command line's own process: Ctrl-C always stops the stage, also where the
+        # shell started rig with SIGINT ignored or blocked (a background job of a script, a CI runner)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, *TERMINATING})
     if not args.debug:
         quiet_warnings()
         if argv is None:  # the command line's own process: C libraries' notices filtered too

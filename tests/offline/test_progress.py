@@ -18,6 +18,7 @@ def test_eta_from_the_rate_so_far(monkeypatch):
     monkeypatch.setattr("rig.cli.common.time.monotonic", lambda: now[0])
     out = Terminal()
     bar = Progress("analyze", stream=out)
+    bar(0.0, None, "0 frames, 0/4 logs")  # the first report: the rate's origin
     now[0] += 10.0
     bar(0.25, None, "300 frames, 0/4 logs")
     line = out.getvalue()

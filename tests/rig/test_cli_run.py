@@ -4,6 +4,7 @@ with a readable log."""
 import json
 import math
 import signal
+import time
 from pathlib import Path
 
 import numpy as np
@@ -209,6 +210,33 @@ def test_ctrl_c_stops_the_stage_and_closes_the_log(tmp_path, rig_process):
     assert summary.get("complete", True)
     counts = {t["topic"]: t["count"] for t in summary["topics"]}
     assert frames == counts["/camera/image"] > 5
+
+
+def test_ctrl_c_stops_a_run_started_with_sigint_ignored_and_blocked(tmp_path):
+    """A script's background job (`rig run ... &`) or a CI runner starts rig with SIGINT ignored or
+    blocked; a Ctrl-C or `kill -INT` must still take the stop path, not be lost while the stage moves."""
+    import subprocess
+    import sys
+
+    def ignore_and_block():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+
+    out = tmp_path / "interrupted.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", str(PROTOCOLS / "nanocube_circle.py"),
+                             "--realtime", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, preexec_fn=ignore_and_block)
+    try:
+        deadline = time.monotonic() + 60
+        while not (out.exists() and out.stat().st_size > 400_000) and proc.poll() is None:
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, stderr
+    assert "interrupted (SIGINT): stage stopped" in stderr
 
 
 def test_info_and_compare(translation_log, capsys, tmp_path):

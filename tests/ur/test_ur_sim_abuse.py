@@ -8,6 +8,7 @@ machine is shared.
 from __future__ import annotations
 
 import os
+import re
 import resource
 import socket
 import struct
@@ -25,6 +26,7 @@ from ur_helpers import RawRTDE, packet
 PROMPT = 1.0  # s, generous bound for one dashboard answer while an abuser misbehaves
 MEMORY_MB = 200  # peak resident memory allowed to the simulator process
 CLOCK_RATE = 0.9  # controller seconds per wall second, at least
+ROUTINE_LINE = re.compile(r"^ur_sim \S+: (scheduling|lag behind real time): ")
 MAX_GAP = 0.35  # s between two U packets to the watcher, at most (the unfixed simulator gave 445 ms)
 
 
@@ -143,7 +145,8 @@ class Abused:
         assert code == 0
         assert "Traceback" not in err
         assert peak < MEMORY_MB
-        return err
+        # what the abuse made it say: without the lines every run logs (its scheduling, its lag)
+        return "\n".join(line for line in err.splitlines() if not ROUTINE_LINE.search(line))
 
 
 @pytest.fixture
