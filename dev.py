@@ -35,7 +35,9 @@ def ensure_env() -> None:
         venv.EnvBuilder(with_pip=True).create(VENV)
     print(f"installing rig and its dependencies into .venv (pip's output: {PIP_LOG.relative_to(ROOT)}) ...",
           flush=True)
-    pip = [str(PY), "-m", "pip", "install", "--disable-pip-version-check"]
+    # --no-compile: Python compiles each module the first time it is imported, so only what rig uses
+    # is compiled, not every file of every dependency (a third of the install's time)
+    pip = [str(PY), "-m", "pip", "install", "--disable-pip-version-check", "--no-compile"]
     with open(PIP_LOG, "w") as log:
         for args in (["--upgrade", "pip"], ["-e", f"{ROOT}[test]"]):
             log.write(f"$ pip install {' '.join(args)}\n")

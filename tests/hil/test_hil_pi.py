@@ -69,8 +69,8 @@ def test_controller_killed_mid_run_exits_1_with_a_readable_log(pi_sim, tmp_path,
     assert any("aborted" in e for e in events)
 
 
-@pytest.mark.parametrize("signame, mode", [("SIGINT", "stream"), ("SIGINT", "wave"), ("SIGTERM", "wave"),
-                                           ("SIGHUP", "wave"), ("SIGQUIT", "wave")])
+@pytest.mark.parametrize("signame, mode", [("SIGINT", "wave"), ("SIGTERM", "stream"), ("SIGHUP", "wave"),
+                                           ("SIGQUIT", "stream")])  # each signal once, each mode twice
 def test_every_terminating_signal_stops_the_pi_controller(pi_sim, tmp_path, rig_process, signame, mode):
     """A signal mid-run (Ctrl-C, kill, a closed terminal, Ctrl-\\): exit 130, a log closed with its
     footer, and the controller itself reports no motion a second later, wave generator included."""

@@ -92,10 +92,11 @@ def test_ur_controller_killed_mid_run_exits_1_with_a_readable_log(ur_sim, tmp_pa
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize("signame", ["SIGHUP", "SIGQUIT", "SIGTERM"])
+@pytest.mark.parametrize("signame", ["SIGHUP"])
 def test_a_terminating_signal_during_a_ur_run_stops_the_arm(ur_sim, tmp_path, rig_process, signame):
-    """A closed terminal (SIGHUP), Ctrl-\\ (SIGQUIT) or kill (SIGTERM) mid-run: exit 130, the log
-    closed with its footer, and the controller reports the arm still a second later."""
+    """A closed terminal (SIGHUP) mid-run: exit 130, the log closed with its footer, and the
+    controller reports the arm still a second later. SIGINT, SIGTERM and SIGQUIT take the same path
+    through rig.cli.main; tests/hil/test_hil_pi.py proves each against the PI controller."""
     import signal
     import time
 
