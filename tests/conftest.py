@@ -79,7 +79,9 @@ SLOW_MODULES = {"test_pylon_camera.py", "test_trackers_accuracy.py", "test_offli
 
 
 # what `python3 dev.py test` runs alone, after the rest has run on every core: real time against the
-# simulators, signals, process pools and cameras, whose timing bounds assume an otherwise idle machine
+# simulators, signals, process pools and cameras, whose timing bounds assume an otherwise idle machine.
+# A test there marked busy_ok asserts nothing a busy machine changes (an exit code, a closed log, a
+# stage that stands still) and runs with the rest
 SERIAL_FOLDERS = {"hil", "ur", "pi", "live", "camera"}
 SERIAL_MODULES = {"test_cli_run.py", "test_verdict.py", "test_capture_path.py", "test_progress.py",
                   "test_executors.py"}
@@ -90,7 +92,8 @@ def pytest_collection_modifyitems(config, items):
         path = item.path
         if path.parent.name in SLOW_FOLDERS or path.name in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)
-        if path.parent.name in SERIAL_FOLDERS or path.name in SERIAL_MODULES:
+        in_serial_place = path.parent.name in SERIAL_FOLDERS or path.name in SERIAL_MODULES
+        if in_serial_place and item.get_closest_marker("busy_ok") is None:
             item.add_marker(pytest.mark.serial)
 
 

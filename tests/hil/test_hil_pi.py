@@ -52,6 +52,7 @@ def test_translation_over_the_pi_controller_meets_the_bar(pi_sim, tmp_path):
     assert len(actual) > 200 and xs.min() < 21e-6 and xs.max() > 43e-6
 
 
+@pytest.mark.busy_ok
 def test_controller_killed_mid_run_exits_1_with_a_readable_log(pi_sim, tmp_path, rig_process):
     out = tmp_path / "fault.mcap"
     run = rig_process("run", "protocols/nanocube_translation_x.py", "--stage", f"pi:{pi_sim.pty}", "--realtime",
@@ -69,6 +70,7 @@ def test_controller_killed_mid_run_exits_1_with_a_readable_log(pi_sim, tmp_path,
     assert any("aborted" in e for e in events)
 
 
+@pytest.mark.busy_ok
 @pytest.mark.parametrize("signame, mode", [("SIGINT", "wave"), ("SIGTERM", "stream"), ("SIGHUP", "wave"),
                                            ("SIGQUIT", "stream")])  # each signal once, each mode twice
 def test_every_terminating_signal_stops_the_pi_controller(pi_sim, tmp_path, rig_process, signame, mode):

@@ -76,6 +76,7 @@ def test_rigid_square_over_the_ur_controller_with_frames_triggered_by_its_output
     assert -CYCLE < t[0] - (start - lead * 17 * CYCLE) < 3 * CYCLE
 
 
+@pytest.mark.busy_ok
 @pytest.mark.timeout(120)
 def test_ur_controller_killed_mid_run_exits_1_with_a_readable_log(ur_sim, tmp_path, rig_process):
     out = tmp_path / "fault.mcap"
@@ -91,6 +92,7 @@ def test_ur_controller_killed_mid_run_exits_1_with_a_readable_log(ur_sim, tmp_pa
     assert frames > 10 and any("aborted" in e for e in events)
 
 
+@pytest.mark.busy_ok
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("signame", ["SIGHUP"])
 def test_a_terminating_signal_during_a_ur_run_stops_the_arm(ur_sim, tmp_path, rig_process, signame):

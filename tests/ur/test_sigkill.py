@@ -29,6 +29,7 @@ def tcp_speed(receive) -> float:
     return math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
 
 
+@pytest.mark.busy_ok
 @pytest.mark.parametrize("whole_group", [False, True], ids=["rig only", "rig and driver child"])
 @pytest.mark.parametrize("following", [True, False], ids=["following", "moving to the start"])
 def test_sigkill_during_a_ur_run_stops_the_arm(start_sim, tmp_path, whole_group, following):
