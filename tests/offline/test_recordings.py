@@ -117,6 +117,32 @@ def test_png_folder_in_natural_order(frames, mcap_score, tmp_path, capsys):
     assert flagged == error and "frame times are nominal" in printed
 
 
+def test_times_that_repeat_go_back_or_jump_are_treated_as_a_logs(frames, tmp_path, capsys):
+    """A times file (or a file's own times) with a repeated stamp, two frames swapped and a 0.5 s
+    gap: put back in order, the repeat dropped, the gap a stall the verdict names (exit 3)."""
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k, image in enumerate(frames):
+        cv2.imwrite(str(folder / f"img{k}.png"), image)
+    t = [k / km.FPS for k in range(len(frames))]
+    t[40] = t[39]  # repeated
+    t[80], t[81] = t[81], t[80]  # backwards
+    t[120:] = [x + 0.5 for x in t[120:]]  # a gap
+    times = tmp_path / "times.csv"
+    times.write_text("".join(f"{x:.6f}\n" for x in t))
+    capsys.readouterr()
+    code = main(["analyze", f"{folder}?times={times}", "--scale", "1", "--center", "160,120", "--model", MODEL,
+                 "--csv", str(tmp_path / "est.csv")])
+    out = capsys.readouterr()
+    assert code == 3, out.err
+    assert f"{len(frames) - 1} frames" in out.out  # the repeat dropped
+    assert "1 frame(s) stamped earlier than the frame before them: put back in time order" in out.out
+    assert "1 frame(s) repeat an earlier frame's stamp: dropped" in out.out
+    assert "frames stalled for 533 ms at t=4.50 s" in out.out and "Traceback" not in out.err
+    stamps = np.loadtxt(tmp_path / "est.csv", delimiter=",", skiprows=1, usecols=0)
+    assert np.all(np.diff(stamps) > 0)  # in time order, none twice
+
+
 def test_hdf5_dataset_listed_when_several(frames, tmp_path, capsys):
     h5py = pytest.importorskip("h5py")
     path = tmp_path / "det.h5"
