@@ -10,6 +10,7 @@ priority: the driver child here, the capture loops in rig.run (rig.core.host cou
 """
 from __future__ import annotations
 
+import copy
 import os
 import threading
 from contextlib import contextmanager
@@ -82,9 +83,14 @@ class CycleOverruns:
         return {"period_s": self.period, "cycles": self.cycles, "missed": self.missed, "late": self.late,
                 "longest_gap_s": self.longest}
 
-    def line(self) -> str:
-        """One sentence for a message; empty when no cycle was late."""
-        if not self.late:
+    def line(self, running: float = 0.0) -> str:
+        """One sentence for a message; empty when no cycle was late. running: how long the cycle under
+        way has taken so far, for a message written inside it (a stall within that cycle counts too)."""
+        probe = self
+        if running > LATE_FACTOR * self.period:
+            probe = copy.copy(self)
+            probe.add(running)
+        if not probe.late:
             return ""
-        return (f"the host missed {self.missed} of {self.cycles + self.missed} {self.period * 1e3:g} ms cycles, "
-                f"longest gap {self.longest * 1e3:.0f} ms: other programs were using the CPU")
+        return (f"the host missed {probe.missed} of {probe.cycles + probe.missed} {self.period * 1e3:g} ms cycles, "
+                f"longest gap {probe.longest * 1e3:.0f} ms: other programs were using the CPU")

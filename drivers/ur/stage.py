@@ -214,6 +214,7 @@ class URStage:
         self._last_data_host = 0.0
         self._last_send = 0.0
         self._overruns = CycleOverruns(self.period)  # the driver thread's cycles, reset at each start()
+        self._cycle_start = time.monotonic()  # when the cycle under way began (a stall inside it is a gap too)
         self._io_lock = threading.Lock()  # the IO interface: the driver thread vs the trigger's stream thread
         self._program: str | None = None  # table mode: the rig_table program of the next start()
         self._loading_since = 0.0
@@ -639,7 +640,7 @@ class URStage:
         while not self._quit:
             now = time.monotonic()
             self._overruns.add(now - last)
-            last = now
+            last = self._cycle_start = now
             try:
                 self._cycle(control)
             except StageError as exc:
@@ -787,7 +788,7 @@ class URStage:
         eyaw = ref[3] - sample.pose[3]
         error = math.sqrt(ex * ex + ey * ey + ez * ez)
         if error > TRACKING_LIMIT or abs(eyaw) > YAW_TRACKING_LIMIT:
-            starved = self._overruns.line()
+            starved = self._overruns.line(running=time.monotonic() - self._cycle_start)
             raise StageError(f"{self.name}: arm is {error * 1e3:.2f} mm / {abs(eyaw) * 1e3:.1f} mrad behind the "
                              f"trajectory at t = {tau:.3f} s (limits {TRACKING_LIMIT * 1e3:g} mm / "
                              f"{YAW_TRACKING_LIMIT * 1e3:g} mrad)" + (f"; {starved}" if starved else ""))
@@ -883,7 +884,7 @@ class URStage:
         if state == table.DONE:
             self._enter(_RELOADING)
             return
-        starved = self._overruns.line()
+        starved = self._overruns.line(running=time.monotonic() - self._cycle_start)
         if state == table.STARVED:
             raise StageError(f"{self.name}: the controller stopped the arm: the host did not renew the table's "
                              f"{table.LEASE:g} s lease" + (f" ({starved})" if starved else ""))
