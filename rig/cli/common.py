@@ -37,6 +37,22 @@ class Parser(argparse.ArgumentParser):
         return f"; did you mean {', '.join(hints)}?" if hints else ""
 
 
+def add_speed_option(parser, what: str) -> None:
+    """--speed X: x the log's pace (`rig play`, `rig export --format mp4|gif`); speed_of reads it."""
+    parser.add_argument("--speed", type=float, default=None, metavar="X",
+                        help=f"{what} speed, x the log's pace (default 1: as recorded)")
+
+
+def speed_of(args) -> float:
+    """--speed as given (1 when not), BadInput unless a finite number > 0."""
+    import math
+
+    speed = 1.0 if args.speed is None else args.speed
+    if not (math.isfinite(speed) and speed > 0):
+        raise BadInput(f"--speed must be a finite number > 0, got {args.speed}")
+    return speed
+
+
 def option_strings(parser: argparse.ArgumentParser) -> set[str]:
     """Every long option of a parser and of its subcommands' parsers."""
     found = {o for o in parser._option_string_actions if o.startswith("--")}

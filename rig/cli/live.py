@@ -8,7 +8,7 @@ from __future__ import annotations
 import sys
 
 from ground.errors import BadInput
-from rig.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK
+from rig.cli.common import EXIT_INTERRUPTED, EXIT_OK, add_speed_option, speed_of
 from rig.live.address import DEFAULT_HOST, DEFAULT_PORT
 
 LIVE_HELP = (f"serve the run live over the Foxglove WebSocket protocol (bare --live: {DEFAULT_HOST}:{DEFAULT_PORT}; "
@@ -49,7 +49,7 @@ def add_play_command(sub) -> None:
                                    "WebSocket server as it happened: the same topics as a live run, with "
                                    "the overlay and /rig/quality computed from the logged messages.")
     p.add_argument("log", help="MCAP log (a rig run, or a foreign log with images)")
-    p.add_argument("--speed", type=float, default=1.0, help="playback speed, x real time (default 1)")
+    add_speed_option(p, "playback")
     p.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
     p.add_argument("--image-topic", help="image topic (default: the log's only image topic)")
     add_live_options(p, required_default=True)
@@ -61,9 +61,7 @@ def cmd_play(args) -> int:
     from rig.log.reader import LogError
     from rig.log.recordings import open_log
 
-    if not args.speed > 0:
-        print(f"rig: error: --speed must be > 0, got {args.speed}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    speed = speed_of(args)
     with open_log(args.log) as reader:
         reader.summary()  # not MCAP, or unreadable: LogError (exit 2) before the server starts
         publisher = start_live(args, name=f"rig play {reader.path.name}")
@@ -71,7 +69,7 @@ def cmd_play(args) -> int:
         try:
             passes = 0
             while True:
-                count = replay(reader, publisher, args.speed, args.image_topic)
+                count = replay(reader, publisher, speed, args.image_topic)
                 passes += 1
                 if not args.loop or count == 0:
                     break

@@ -76,49 +76,69 @@ def _arrows(starts: np.ndarray, deltas: np.ndarray) -> list[Point2]:
     return out
 
 
-def _to_screen(calibration: Calibration, image_plane: np.ndarray) -> np.ndarray:
-    return calibration.to_pixels(image_plane) + CORNER_ORIGIN
-
-
 def _velocity_to_screen(velocity: np.ndarray) -> np.ndarray:
     """Image-plane px/s (y up) -> pixel displacement over ARROW_S (rows down)."""
     return np.stack([velocity[:, 0], -velocity[:, 1]], axis=1) * ARROW_S
+
+
+@dataclass(frozen=True)
+class Marks:
+    """What the overlay draws on one frame, in pixel (col, row) with pixel centres at integers
+    (OpenCV's convention; add CORNER_ORIGIN for Foxglove's): the tracked marks found (N, 2), the
+    expected marks (M, 2) and their arrows, the estimated arrows from the tracked marks (deltas:
+    pixel displacement over ARROW_S, rows down)."""
+
+    tracked: np.ndarray
+    expected: np.ndarray
+    expected_arrows: np.ndarray
+    estimated_arrows: np.ndarray
+
+
+_NONE = np.zeros((0, 2))
+
+
+def marks(scene: Scene, t: float, features: dict, estimate: dict | None, command: dict | None) -> Marks:
+    """The overlay's marks for the frame at rig time t: the one computation the live view and a
+    video export (rig.api.video_export) draw from."""
+    cal = scene.calibration
+    tracked = _points(features.get("points") or [])
+    found = np.isfinite(tracked).all(axis=1)
+    tracked_px = cal.to_pixels(tracked[found]).reshape(-1, 2)
+    expected_px, expected_arrows, estimated_arrows = _NONE, _NONE, _NONE
+    if command is not None and len(scene.markers):
+        pose = np.asarray(command["position"], dtype=float)
+        velocity = np.asarray(command["velocity"], dtype=float)
+        pose = pose + velocity * (t - float(command["t"]))  # the 100 Hz command carried to the frame
+        where, moving = marker_states(pose, velocity, scene.markers, cal)
+        expected_px = cal.to_pixels(where).reshape(-1, 2)
+        expected_arrows = _velocity_to_screen(moving)
+    params = (estimate or {}).get("params") or {}
+    if scene.model is not None and found.any() and params and None not in params.values():
+        theta = np.array([float(params[name]) for name in scene.model.params])
+        estimated_arrows = _velocity_to_screen(scene.model.velocities(tracked[found], theta))
+    return Marks(tracked_px, expected_px, expected_arrows, estimated_arrows)
 
 
 def build(scene: Scene, log_ns: int, t: float, features: dict, estimate: dict | None,
           command: dict | None) -> bytes:
     """Serialized foxglove.ImageAnnotations for the frame logged at log_ns (rig time t)."""
     stamp = _stamp(log_ns)
-    cal = scene.calibration
+    drawn = marks(scene, t, features, estimate, command)
+    tracked_px, expected_px = drawn.tracked + CORNER_ORIGIN, drawn.expected + CORNER_ORIGIN
     circles: list[CircleAnnotation] = []
     lines: list[PointsAnnotation] = []
-    tracked = _points(features.get("points") or [])
-    found = np.isfinite(tracked).all(axis=1)
-    tracked_px = _to_screen(cal, tracked)
-    for x, y in tracked_px[found].tolist():
+    for x, y in tracked_px.tolist():
         circles.append(CircleAnnotation(timestamp=stamp, position=Point2(x=x, y=y), diameter=12.0, thickness=2.0,
                                         outline_color=TRACKED))
-    if command is not None and len(scene.markers):
-        pose = np.asarray(command["position"], dtype=float)
-        velocity = np.asarray(command["velocity"], dtype=float)
-        pose = pose + velocity * (t - float(command["t"]))  # the 100 Hz command carried to the frame
-        where, moving = marker_states(pose, velocity, scene.markers, cal)
-        expected_px = _to_screen(cal, where)
-        for x, y in expected_px.tolist():
-            circles.append(CircleAnnotation(timestamp=stamp, position=Point2(x=x, y=y), diameter=20.0,
-                                            thickness=1.5, outline_color=EXPECTED))
-        segments = _arrows(expected_px, _velocity_to_screen(moving))
+    for x, y in expected_px.tolist():
+        circles.append(CircleAnnotation(timestamp=stamp, position=Point2(x=x, y=y), diameter=20.0,
+                                        thickness=1.5, outline_color=EXPECTED))
+    for starts, deltas, color in ((expected_px, drawn.expected_arrows, EXPECTED),
+                                  (tracked_px, drawn.estimated_arrows, ESTIMATED)):
+        segments = _arrows(starts, deltas)
         if segments:
             lines.append(PointsAnnotation(timestamp=stamp, type=PointsAnnotation.LINE_LIST, points=segments,
-                                          outline_color=EXPECTED, thickness=2.0))
-    params = (estimate or {}).get("params") or {}
-    if scene.model is not None and found.any() and params and None not in params.values():
-        theta = np.array([float(params[name]) for name in scene.model.params])
-        velocity = scene.model.velocities(tracked[found], theta)
-        segments = _arrows(tracked_px[found], _velocity_to_screen(velocity))
-        if segments:
-            lines.append(PointsAnnotation(timestamp=stamp, type=PointsAnnotation.LINE_LIST, points=segments,
-                                          outline_color=ESTIMATED, thickness=2.0))
+                                          outline_color=color, thickness=2.0))
     legend = [TextAnnotation(timestamp=stamp, position=Point2(x=4.0, y=14.0 * (1 + row)), font_size=11.0,
                              text_color=_WHITE, background_color=_SHADE, text=text)
               for row, text in enumerate(LEGEND)]

@@ -12,6 +12,7 @@ import numpy as np  # noqa: E402
 
 from rig.core.metrics import effective_lag  # noqa: E402
 from rig.core.series import MotionSeries  # noqa: E402
+from rig.report.scales import limits, unit_peaks  # noqa: E402
 from rig.report.tables import unit_of  # noqa: E402
 
 
@@ -35,11 +36,7 @@ def plot_run(path: Path | str | BinaryIO, title: str, t: np.ndarray, params: tup
              segments: list[tuple[str, float, float]] | None = None) -> Path | BinaryIO:
     """Write the figure as PNG to a path, or to a binary file object (rig report embeds it)."""
     k = len(params)
-    group_peak: dict[str, float] = {}
-    if expected is not None:
-        for j, p in enumerate(params):
-            g = unit_of(p)
-            group_peak[g] = max(group_peak.get(g, 0.0), float(np.nanmax(np.abs(expected[:, j]))))
+    group_peak = unit_peaks(params, expected) if expected is not None else {}
     fig = plt.figure(figsize=(13, 2.4 * max(k, 2) + 0.6), constrained_layout=True)
     grid = fig.add_gridspec(max(k, 2), 3)
     rows = max(k, 2)
@@ -53,9 +50,7 @@ def plot_run(path: Path | str | BinaryIO, title: str, t: np.ndarray, params: tup
         ax.set_ylabel(f"{p} [{unit_of(p)}]")
         ax.grid(alpha=0.3)
         if expected is not None:
-            lo, hi = np.nanmin(expected[:, j]), np.nanmax(expected[:, j])
-            pad = max(0.5 * (hi - lo), 0.25 * max(abs(lo), abs(hi)), 0.25 * group_peak[unit_of(p)], 1e-3)
-            ax.set_ylim(lo - pad, hi + pad)  # keep the start-up transient from flattening the plot
+            ax.set_ylim(*limits(expected[:, j], group_peak[unit_of(p)]))  # the transient does not flatten it
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time since profile start [s]")
     axes[0].set_title(title, loc="left", fontsize=10)
