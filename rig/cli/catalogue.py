@@ -1,11 +1,12 @@
-"""`rig runs DIR` (the catalogue) and `rig export LOG...` (tables to CSV or Parquet)."""
+"""`rig runs DIR` (the catalogue) and `rig export LOG...` (tables to CSV or Parquet, frames to OME-TIFF,
+MP4 or GIF)."""
 from __future__ import annotations
 
 import os
 import sys
 from pathlib import Path
 
-from rig.cli.common import EXIT_OK, BadInput, deferred
+from rig.cli.common import EXIT_OK, BadInput, add_speed_option, deferred, speed_of
 from rig.cli.outputs import add_overwrite_option
 
 WHERE_HELP = ("only runs whose field, parameter or user metadata KEY is VALUE (repeatable, all must hold; "
@@ -74,6 +75,10 @@ def cmd_runs(args) -> int:
     return EXIT_OK
 
 
+ONE_FILE = {"ome-tiff": ".ome.tif", "mp4": ".mp4", "gif": ".gif"}
+VIDEOS = ("mp4", "gif")
+
+
 def cmd_export(args) -> int:
     """Every log's tables into -o (a subfolder per log when there are several), every file
     checked as an output before the first is written."""
@@ -90,9 +95,12 @@ def cmd_export(args) -> int:
     for folder in folders:
         if folder.is_symlink():
             raise BadInput(f"-o {out}: {folder} is a symbolic link; an export folder is never written through one")
-    stacks = [folder / f"{path.stem}.ome.tif" for path, folder in zip(logs, folders)]
-    files = ([[stack] for stack in stacks] if args.format == "ome-tiff"
-             else [export_files(folder, args.format) for folder in folders])
+    suffix = ONE_FILE.get(args.format)  # a format of one file per log: DIR/<log><suffix>
+    if args.speed is not None and args.format not in VIDEOS:
+        raise BadInput(f"--speed is the pace of a video: --format {' or '.join(VIDEOS)}")
+    speed = speed_of(args)
+    stacks = [folder / f"{path.stem}{suffix}" for path, folder in zip(logs, folders)]
+    files = [[stack] for stack in stacks] if suffix else [export_files(folder, args.format) for folder in folders]
     outputs = [Output("-o", path, make_folder=True) for paths in files for path in paths]
     check_outputs(outputs, [("log", p) for p in logs], args.overwrite)
     for path, folder, stack in zip(logs, folders, stacks):
@@ -103,6 +111,13 @@ def cmd_export(args) -> int:
             folder.mkdir(parents=True, exist_ok=True)
             export_ome_tiff(run, stack, args.overwrite)
             done = f"frames -> {printable(stack)}"
+        elif args.format in VIDEOS:
+            from rig.api.video_export import export_video
+
+            folder.mkdir(parents=True, exist_ok=True)
+            info = export_video(run, stack, args.format, speed, args.overwrite)
+            done = (f"{info.frames} of {info.logged_frames} frames, {info.duration_s:.2f} s at x{speed:g}, "
+                    f"{info.width}x{info.height} -> {printable(stack)}")
         else:
             written = export_run(run, folder, args.format, args.overwrite)
             done = f"{len(written) - 1} tables -> {printable(folder)}"
@@ -154,19 +169,23 @@ def add_commands(sub) -> None:
     r.add_argument("--quiet", action="store_true", help="no index summary on stderr")
     r.set_defaults(func=deferred("rig.cli.catalogue", "cmd_runs"))
 
-    e = sub.add_parser("export", help="write a log's tables as CSV or Parquet",
+    e = sub.add_parser("export", help="write a log's tables as CSV or Parquet, its frames as OME-TIFF, MP4 or GIF",
                        description="One table per topic family (estimates with expected, error and flags; "
                                    "expected; features; commands; actual; events), units in the column names, "
                                    "t_s from the profile start and wall_time_ns (Unix) in every table, and "
                                    "run.json with the metadata and the time base.")
     e.add_argument("log", nargs="+", help="MCAP logs or folders of them")
-    e.add_argument("--format", choices=("csv", "parquet", "ome-tiff"), default="csv",
+    e.add_argument("--format", choices=("csv", "parquet", *ONE_FILE), default="csv",
                    help="file format (default csv; parquet needs pyarrow); ome-tiff: the frames as "
-                        "DIR/<log>.ome.tif with per-frame DeltaT and the calibration's pixel size (rig[formats])")
+                        "DIR/<log>.ome.tif with per-frame DeltaT and the calibration's pixel size (rig[formats]); "
+                        "mp4, gif: DIR/<log>.mp4|.gif, the frames with the tracked and expected marks, the "
+                        "velocity arrows and the estimated vs expected curves beside them, at the log's pace "
+                        "(rig[formats])")
     e.add_argument("-o", "--out", required=True, metavar="DIR",
                    help="folder to write (one log: its tables; several: a subfolder per log)")
     e.add_argument("--per-log", action="store_true", help="a subfolder per log even for one log")
     e.add_argument("--quiet", action="store_true", help="no file notices")
+    add_speed_option(e, "with --format mp4|gif: the video's")
     add_overwrite_option(e)
     e.set_defaults(func=deferred("rig.cli.catalogue", "cmd_export"))
 
