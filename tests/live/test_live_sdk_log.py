@@ -26,8 +26,8 @@ start = time.monotonic()
 for i in range(int(sys.argv[1])):
     client.ws.send('{{"op": "{HOSTILE.encode("unicode_escape").decode()}" ' + str(i))
 time.sleep(1.0)
+server.close()  # the SDK logs until here: on a busy machine it works through the backlog after the sends
 print(time.monotonic() - start, flush=True)
-server.close()
 """
 
 
