@@ -24,7 +24,9 @@ from simulators.ur_sim.rtde import MAX_OUTPUT_FIELDS, MAX_OUTPUT_RECIPES, OUTPUT
 from ur_helpers import RawRTDE, packet
 
 PROMPT = 1.0  # s, generous bound for one dashboard answer while an abuser misbehaves
-MEMORY_MB = 200  # peak resident memory allowed to the simulator process
+# what abuse may add to the simulator's resident memory over its own at start (which numba's compiled
+# kinematics set: about 155 MB with their cache warm, more while a fresh clone compiles them)
+MEMORY_GROWTH_MB = 60
 CLOCK_RATE = 0.9  # controller seconds per wall second, at least
 ROUTINE_LINE = re.compile(r"^ur_sim \S+: (scheduling|lag behind real time): ")
 MAX_GAP = 0.35  # s between two U packets to the watcher, at most (the unfixed simulator gave 445 ms)
@@ -144,7 +146,7 @@ class Abused:
         print(f"RSS before {self.rss_before:.1f} MB, peak {peak:.1f} MB; stderr: {err.strip()[:600]!r}")
         assert code == 0
         assert "Traceback" not in err
-        assert peak < MEMORY_MB
+        assert peak - self.rss_before < MEMORY_GROWTH_MB
         # what the abuse made it say: without the lines every run logs (its scheduling, its lag)
         return "\n".join(line for line in err.splitlines() if not ROUTINE_LINE.search(line))
 
