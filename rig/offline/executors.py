@@ -10,7 +10,6 @@ import concurrent.futures as cf
 import multiprocessing
 import os
 import queue
-import signal
 import threading
 import time
 import uuid
@@ -243,14 +242,9 @@ def _ensure_fork_server(context) -> None:
               "PYTHONPATH": os.pathsep.join([here, *filter(None, [os.environ.get("PYTHONPATH")])])}
     saved = {key: os.environ.get(key) for key in wanted}
     os.environ.update(wanted)
-    # started with Ctrl-C blocked, which it and the workers it forks inherit: a Ctrl-C to the process
-    # group while the server still imports (before worker_preload ignores it) was its traceback;
-    # one that comes meanwhile waits for this process, whose Ctrl-C it is
-    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         forkserver.ensure_running()
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, held)
         for key, value in saved.items():
             if value is None:
                 del os.environ[key]
