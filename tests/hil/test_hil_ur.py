@@ -23,6 +23,9 @@ def ur_sim():
 CYCLE = 0.002  # s, the e-Series controller cycle
 
 
+STARVED = "other programs were using the CPU"  # how a verdict or an abort names a starved host
+
+
 def _run(rig_process, host: str, out: Path, *extra: str):
     return rig_process("run", "protocols/ur_rigid_square.py", "--stage", f"ur:{host}", "--realtime", "--out", str(out),
                        *extra)
@@ -34,6 +37,10 @@ def test_rigid_square_over_the_ur_controller_with_frames_triggered_by_its_output
     with URSimulatorProcess("--trigger-log", str(edges_file)) as sim:
         code, stderr = _run(rig_process, sim.host, out, "--stage", f"ur:{sim.host}?trigger_out=2",
                             "--camera", "sim?trigger=stage").finish(timeout=120)
+    if code == 3 and STARVED in stderr:  # the host could not keep up, and the verdict says so, as it must
+        with LogReader(out) as r:
+            assert r.complete and STARVED in str(r.metadata()["verdict"])
+        pytest.skip(f"timing not judged: {stderr.strip().splitlines()[-1]}")
     assert code == 0, stderr
     with LogReader(out) as r:
         start = r.metadata()["run"]["profile_start_s"]

@@ -23,8 +23,15 @@ from rig.live.server import LiveServer
 server = LiveServer("127.0.0.1", 0)
 client = FoxgloveClient(server.url)
 start = time.monotonic()
-for i in range(int(sys.argv[1])):
-    client.ws.send('{{"op": "{HOSTILE.encode("unicode_escape").decode()}" ' + str(i))
+sent = 0
+while sent < int(sys.argv[1]):
+    try:
+        client.ws.send('{{"op": "{HOSTILE.encode("unicode_escape").decode()}" ' + str(sent))
+        sent += 1
+    except Exception as exc:  # the server dropped the abuser (websockets' ConnectionClosed): it comes back
+        if not ("ConnectionClosed" in type(exc).__name__ or isinstance(exc, OSError)):
+            raise
+        client = FoxgloveClient(server.url)
 time.sleep(1.0)
 server.close()  # the SDK logs until here: on a busy machine it works through the backlog after the sends
 print(time.monotonic() - start, flush=True)
