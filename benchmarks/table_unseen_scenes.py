@@ -6,7 +6,7 @@ above 5 %: target 0; recoverable within 2 %: target >= 90 %; within 1.5x of the 
 method; unrecoverable exiting 3: target all).
 
 The logs are written once into logs/foreign-v<VERSION>/ (or --cache DIR) and reused.
-Run: python benchmarks/table_unseen_scenes.py [--cases NAME|GROUP ...] [--markdown] [--no-peers]
+Run: python benchmarks/table_unseen_scenes.py [--cases NAME|GROUP ...] [--markdown] [--no-peers] [--features T]
 """
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ import os
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core, as the targets are stated
@@ -69,10 +70,14 @@ def main() -> int:
     ap.add_argument("--cases", nargs="+", metavar="NAME", help="only cases whose name contains NAME (or of that class)")
     ap.add_argument("--markdown", action="store_true", help="the README's table form")
     ap.add_argument("--no-peers", action="store_true", help="rig only (faster)")
+    ap.add_argument("--features", metavar="TRACKER", help="rig with this tracker forced on every case that names "
+                    "none (to compare trackers; the table's own figures are rig's defaults)")
     ap.add_argument("--cache", type=Path, default=ROOT / "logs", help="folder of the cached logs (default: logs/)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     cases = select(args.cases)
+    if args.features:
+        cases = [replace(c, features=args.features) if not c.features else c for c in cases]
     widths = (38, 13, 11, 9, 8, 11, 7, 24, 4, 10, 6)
     if args.markdown:
         print("| " + " | ".join(HEAD) + " |")
