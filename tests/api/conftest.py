@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 import rig
-from api_logs import SPEED_PROTOCOL
+from tests.helpers.api_logs import SPEED_PROTOCOL
 
 
 @pytest.fixture(scope="session")

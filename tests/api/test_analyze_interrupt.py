@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from api_logs import ROOT
+from tests.helpers.api_logs import ROOT
 
 
 @pytest.mark.slow

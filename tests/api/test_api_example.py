@@ -6,7 +6,7 @@ import runpy
 import pandas as pd
 import pytest
 
-from api_logs import ROOT
+from tests.helpers.api_logs import ROOT
 
 EXAMPLES = sorted((ROOT / "docs" / "examples").glob("*.py"))
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import rig
-from api_logs import ROOT, foreign_log
+from tests.helpers.api_logs import ROOT, foreign_log
 from rig.log.reader import LogReader
 
 

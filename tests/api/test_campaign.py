@@ -9,7 +9,7 @@ from collections import Counter
 import pytest
 
 import rig
-from api_logs import ROOT, SPEED_PROTOCOL
+from tests.helpers.api_logs import ROOT, SPEED_PROTOCOL
 from rig.cli.main import main
 from rig.run.campaign import MANIFEST, plan
 from rig.run.protocol import ProtocolError, load_protocol, load_script

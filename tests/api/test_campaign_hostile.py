@@ -11,12 +11,12 @@ import shutil
 import pytest
 
 import rig
-from api_logs import SPEED_PROTOCOL
+from tests.helpers.api_logs import SPEED_PROTOCOL
 from rig.cli.main import main
 from rig.run.campaign import LOCK, MANIFEST, MAX_PLANNED_RUNS, build
 from rig.run.campaign_manifest import load
 from rig.run.protocol import load_script
-from tree_state import tree, without
+from tests.helpers.tree_state import tree, without
 
 SHORT = ["--vary", "leg_s=0.5", "--repeat", "2"]
 

@@ -16,7 +16,7 @@ from html.parser import HTMLParser
 import numpy as np
 import pytest
 
-from api_logs import ROOT, SPEED_PROTOCOL
+from tests.helpers.api_logs import ROOT, SPEED_PROTOCOL
 from rig.cli.main import main
 from rig.offline.catalogue import Entry
 from rig.offline.folder_summary import csv_text, summarize, table_rows

@@ -8,7 +8,7 @@ import sqlite3
 import pytest
 
 import rig
-from api_logs import synthetic_log
+from tests.helpers.api_logs import synthetic_log
 from rig.cli.main import main
 from rig.offline.catalogue import INDEX_NAME, Catalogue, select
 

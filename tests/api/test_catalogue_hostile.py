@@ -9,10 +9,10 @@ import sqlite3
 import pytest
 
 import rig
-from api_logs import synthetic_log
+from tests.helpers.api_logs import synthetic_log
 from rig.cli.main import main
 from rig.offline.catalogue import INDEX_NAME, Catalogue, select_logs
-from tree_state import tree
+from tests.helpers.tree_state import tree
 
 GOOD = {"trustworthy": True, "reasons": [], "stats": {}}
 BAD = {"trustworthy": False, "reasons": [{"code": "no_lock", "text": "tracking lost in 30% of frames"}], "stats": {}}

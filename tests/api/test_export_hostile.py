@@ -8,7 +8,7 @@ import pytest
 
 from rig.cli.main import main
 from rig.log.tables import FAMILIES
-from tree_state import tree
+from tests.helpers.tree_state import tree
 
 
 def export(*args: str) -> list[str]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import csv
 
-from api_logs import synthetic_log
+from tests.helpers.api_logs import synthetic_log
 from rig.cli.main import main
 from rig.core.files import relative_names
 

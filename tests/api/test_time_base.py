@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 import rig
-from api_logs import SPEED_PROTOCOL
+from tests.helpers.api_logs import SPEED_PROTOCOL
 from rig.cli.main import main
 
 

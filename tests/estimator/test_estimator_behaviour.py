@@ -1,7 +1,7 @@
 """Estimator contract: sign convention, flags and holding, streaming == batch, settings handling."""
 import numpy as np
 import pytest
-from est_synth import rmse, trajectory
+from tests.helpers.est_synth import rmse, trajectory
 
 from estimator.base import Estimator
 from estimator.flags import ESTIMATOR_FLAGS as FLAGS

@@ -1,7 +1,7 @@
 """Feature extraction on rendered frames (320x240, dark anti-aliased discs r = 5 px, noise 2 grey levels)."""
 import numpy as np
 import pytest
-from est_synth import render_discs, trajectory
+from tests.helpers.est_synth import render_discs, trajectory
 
 from estimator.features import FeatureExtractor, to_pixels
 from estimator.models import get_model

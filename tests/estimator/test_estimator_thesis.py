@@ -5,7 +5,7 @@ the only errors are the estimators' own. Bounds are the measured RMSE (comments)
 """
 import numpy as np
 import pytest
-from est_synth import rmse, trajectory
+from tests.helpers.est_synth import rmse, trajectory
 
 from estimator.models import get_model
 from estimator.registry import make_estimator, run_batch

@@ -11,8 +11,8 @@ from mcap_protobuf.writer import Writer as ProtobufWriter
 
 from drivers.interfaces import Frame
 from rig.log.writer import Recorder
+from tests.helpers import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 SPEED_PROTOCOL = ROOT / "protocols" / "nanocube_translation_speed.py"
 
 

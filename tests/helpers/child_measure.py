@@ -17,9 +17,9 @@ print(json.dumps({"rc": child.returncode, "out": child.stdout, "err": child.stde
 """
 
 
-def measure(command: list[str], cwd: Path | None = None) -> dict:
+def measure(command: list[str], cwd: Path | None = None, env: dict[str, str] | None = None) -> dict:
     """{"rc", "out", "err", "seconds", "mb"} of `command` run to its end (at most 120 s)."""
     run = subprocess.run([sys.executable, "-c", _MEASURE, *command], capture_output=True, text=True, timeout=180,
-                         cwd=cwd)
+                         cwd=cwd, env=env)
     assert run.returncode == 0, run.stderr
     return json.loads(run.stdout)

@@ -7,20 +7,19 @@ import json
 import sys
 from pathlib import Path
 
-from child_measure import measure
+from tests.helpers import ROOT, child_env
+from tests.helpers.child_measure import measure
 
-ROOT = Path(__file__).resolve().parents[2]
 SECONDS, MEGABYTES = 10.0, 400.0  # generous bounds: a bounded read takes a fraction of these
 
 PROBE = r"""
 import contextlib, io, json, sys
-sys.path[:0] = [{root!r}]
 from rig.log.reader import LogError, LogReader
 from rig.log import image_codecs
 from rig.cli.main import main
 
 path = sys.argv[1]
-result = {{"errors": [], "frames": {{}}, "messages": {{}}}}
+result = {"errors": [], "frames": {}, "messages": {}}
 try:
     with LogReader(path) as log:
         summary = log.summary()
@@ -52,8 +51,7 @@ MEASURED: dict[str, tuple[float, float]] = {}  # case -> (s, MB), printed at the
 def probe(path: Path, case: str) -> dict:
     """The probe's result for the log at path, after checking it ended cleanly (no traceback,
     exit 0, one line on stderr at most for `rig info`'s error) within the bounds."""
-    script = PROBE.format(root=str(ROOT))
-    measured = measure([sys.executable, "-c", script, str(path)])
+    measured = measure([sys.executable, "-c", PROBE, str(path)], env=child_env())
     MEASURED[case] = (measured["seconds"], measured["mb"])
     assert "Traceback" not in measured["err"], measured["err"]
     assert measured["rc"] == 0, measured["err"]

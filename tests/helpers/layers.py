@@ -12,7 +12,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.helpers import ROOT
+
 
 GROUND = {"ground"}  # the error tree and the registry row: every package may import it
 # package -> the packages it may import besides itself and GROUND (the stdlib and third parties always)

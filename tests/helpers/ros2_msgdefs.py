@@ -1,5 +1,7 @@
 """ROS 2 message definitions (as rosbag2 stores them) for tests that write bags with mcap_ros2."""
 
+T0 = 1_700_000_000_000_000_000  # ns, Unix time as rosbag2 writes it: the first frame's stamp
+
 ROS_HEADER = """
 ================================================================================
 MSG: std_msgs/Header

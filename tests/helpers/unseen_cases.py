@@ -1,5 +1,5 @@
 """Scenes where a tracker can stay locked on the wrong thing, with their known motion: the failing
-cases of issue 19 rebuilt from tests/trackers/known_motion.py's frames (real images under the
+cases of issue 19 rebuilt from tests/helpers/known_motion.py's frames (real images under the
 simulated optics) and the simulated tip, plus what must stay trustworthy beside them."""
 from __future__ import annotations
 
@@ -9,8 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "trackers"))
-import known_motion as km  # noqa: E402
+from tests.helpers import known_motion as km
 
 
 def static_layer(width: int, height: int, cover: float, seed: int = 0) -> np.ndarray:

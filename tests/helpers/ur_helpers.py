@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.helpers import ROOT, child_env
 
 
 def wait_for(predicate, timeout: float, interval: float = 0.01):
@@ -27,7 +27,7 @@ def wait_for(predicate, timeout: float, interval: float = 0.01):
 def run_python(code: str, timeout: float) -> subprocess.CompletedProcess:
     """Run code in a fresh interpreter (for ur_rtde calls that could hang), killed after timeout."""
     return subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env={**os.environ, "PYTHONPATH": str(ROOT)})
+                          timeout=timeout, env=child_env())
 
 
 def packet(kind: str, payload: bytes = b"") -> bytes:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import re
 
-from layers import ALLOWED, ROOT
+from tests.helpers.layers import ALLOWED, ROOT
 
 DOC = (ROOT / "docs" / "architecture.md").read_text()
 PACKAGES = ("rig", "drivers", "estimator", "simulators", "ground")

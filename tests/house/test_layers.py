@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from layers import ALLOWED, FIRST_PARTY, ROOT, imports_of, module_name, modules, package_of, violations
+from tests.helpers.layers import ALLOWED, FIRST_PARTY, ROOT, imports_of, module_name, modules, package_of, violations
 
 # a probe module's path in each package below the facades (nothing is written there)
 PROBES = {package: ROOT / package.replace(".", "/") / "_layer_probe.py" for package in ALLOWED

@@ -4,15 +4,13 @@ fails here until `python benchmarks/table_readme.py --write` is run and the chan
 from __future__ import annotations
 
 import re
-import sys
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "benchmarks"))
+from benchmarks import table_readme
 
-import table_readme  # noqa: E402
+ROOT = Path(__file__).resolve().parents[2]
 
 NUMBER = re.compile(r"(?<![\w.])-?\d+(?:\.\d+)?(?:e[-+]?\d+)?(?!\w)")  # not the 1 of b1
 

@@ -11,7 +11,7 @@ import numpy as np
 import psutil
 import pytest
 
-from foxglove_ws_client import FoxgloveClient
+from tests.helpers.foxglove_ws_client import FoxgloveClient
 from rig.live.budget import QueueBudget
 from rig.live.server import LiveServer
 from rig.log import topics

@@ -13,8 +13,8 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
-from foxglove_ws_client import FoxgloveClient
-from live_rig import Rig, write_protocol
+from tests.helpers.foxglove_ws_client import FoxgloveClient
+from tests.helpers.live_rig import Rig, write_protocol
 from rig.cli.main import main
 from rig.log.reader import LogReader
 

@@ -11,14 +11,13 @@ from pathlib import Path
 import pytest
 
 from rig.live.sdk_log import INTERVAL, EscapedRateLimited
+from tests.helpers import child_env
 
-HERE = Path(__file__).resolve().parent
 HOSTILE = "\x1b]52;c;ZXZpbA==\x07\x1b[2J\rfake"
 
 SERVE_AND_ABUSE = f"""
 import sys, time
-sys.path.insert(0, {str(HERE)!r})
-from foxglove_ws_client import FoxgloveClient
+from tests.helpers.foxglove_ws_client import FoxgloveClient
 from rig.live.server import LiveServer
 server = LiveServer("127.0.0.1", 0)
 client = FoxgloveClient(server.url)
@@ -51,7 +50,7 @@ def test_the_handler_escapes_and_holds_back_lines():
 @pytest.mark.slow
 def test_a_hundred_thousand_bad_messages_cost_a_few_escaped_lines():
     done = subprocess.run([sys.executable, "-c", SERVE_AND_ABUSE, "100000"], capture_output=True, text=True,
-                          timeout=300)
+                          timeout=300, env=child_env())
     assert done.returncode == 0, done.stderr[-2000:]
     seconds = float(done.stdout.strip())
     lines = done.stderr.splitlines()

@@ -1,12 +1,7 @@
-import sys
-from pathlib import Path
-
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # for `import log_frames`
-
-from drivers.interfaces import Frame  # noqa: E402
-from log_frames import noisy_image  # noqa: E402
+from drivers.interfaces import Frame
+from tests.helpers.log_frames import noisy_image
 
 
 @pytest.fixture
@@ -19,8 +14,8 @@ def make_frame():
 
 
 def pytest_terminal_summary(terminalreporter):
-    """The time and peak RSS each hostile-log probe measured (tests/log/hostile.py)."""
-    from hostile import MEASURED
+    """The time and peak RSS each hostile-log probe measured (tests/helpers/hostile.py)."""
+    from tests.helpers.hostile import MEASURED
 
     if MEASURED:
         terminalreporter.write_line("hostile logs: seconds, peak RSS MB (child process)")

@@ -11,16 +11,15 @@ import pytest
 from mcap.reader import make_reader
 
 from drivers.interfaces import Frame
-from log_frames import noisy_image
+from tests.helpers import child_env
+from tests.helpers.log_frames import noisy_image
 from rig.log.reader import LogReader
 from rig.log.writer import Recorder
 
-ROOT = Path(__file__).resolve().parents[2]
 
 WRITER = """
 import sys, time
-sys.path[:0] = [{root!r}, {here!r}]
-from log_frames import noisy_image
+from tests.helpers.log_frames import noisy_image
 from drivers.interfaces import Frame
 from rig.log.writer import Recorder
 
@@ -44,9 +43,9 @@ else:  # write a little, then sit idle: only the wall-clock flush can save it
 
 def start_writer(tmp_path: Path, mode: str, interval: float) -> tuple[subprocess.Popen, Path]:
     path = tmp_path / f"{mode}.mcap"
-    script = WRITER.format(root=str(ROOT), here=str(Path(__file__).parent), path=str(path),
+    script = WRITER.format(path=str(path),
                            interval=interval, mode=mode)
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, env=child_env())
     return proc, path
 
 

@@ -14,7 +14,7 @@ from mcap.stream_reader import breakup_chunk
 from mcap.writer import Writer
 
 from drivers.interfaces import Frame
-from log_frames import noisy_image
+from tests.helpers.log_frames import noisy_image
 from rig.log import topics
 from rig.cli.main import main
 from rig.log.reader import LogError, LogReader

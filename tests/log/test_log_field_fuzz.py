@@ -8,8 +8,8 @@ import re
 import pytest
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
-import mcap_bytes as mb
-from log_frames import noisy_image
+from tests.helpers import mcap_bytes as mb
+from tests.helpers.log_frames import noisy_image
 from rig.log import topics
 from rig.log.reader import LogError, LogReader
 

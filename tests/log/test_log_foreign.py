@@ -7,11 +7,10 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap_protobuf.writer import Writer as ProtobufWriter
 from mcap_ros2.writer import Writer as Ros2Writer
 
-from log_frames import noisy_image
-from ros2_msgdefs import ROS_COMPRESSED, ROS_IMAGE
+from tests.helpers.log_frames import noisy_image
+from tests.helpers.ros2_msgdefs import ROS_COMPRESSED, ROS_IMAGE, T0
 from rig.log.reader import LogError, LogReader
 
-T0 = 1_700_000_000_000_000_000  # ns, Unix time as rosbag2 writes it
 
 
 

@@ -16,9 +16,10 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap_protobuf.schema import build_file_descriptor_set
 
-import mcap_bytes as mb
-from hostile import ROOT, probe
-from log_frames import noisy_image
+from tests.helpers import mcap_bytes as mb
+from tests.helpers import ROOT, child_env
+from tests.helpers.hostile import probe
+from tests.helpers.log_frames import noisy_image
 from rig.log import topics
 
 T0 = 1_700_000_000_000_000_000
@@ -210,14 +211,14 @@ def test_a_log_whose_writer_was_killed_fails_verify(tmp_path):
     """SIGKILL between flushes leaves whole chunks and no footer: every frame written reads, and
     `rig info --verify` exits 1 saying the file was cut short, as the README promises."""
     path = tmp_path / "killed.mcap"
-    writer = (f"import sys, time; sys.path[:0] = [{str(ROOT)!r}, {str(ROOT / 'tests' / 'log')!r}]\n"
-              "from log_frames import noisy_image\nfrom drivers.interfaces import Frame\n"
+    writer = ("import time\n"
+              "from tests.helpers.log_frames import noisy_image\nfrom drivers.interfaces import Frame\n"
               "from rig.log.writer import Recorder\n"
               f"rec = Recorder({str(path)!r}, flush_interval=0.1)\n"
               "for i in range(5):\n    rec.image(Frame(noisy_image(i, 64, 48), t=i / 30, seq=i))\n"
               "time.sleep(0.3); rec.event(0.2, 'info', 'flushed'); time.sleep(0.3)\n"
               "print('ready', flush=True); time.sleep(60)\n")
-    proc = subprocess.Popen([sys.executable, "-c", writer], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-c", writer], stdout=subprocess.PIPE, text=True, env=child_env())
     try:
         assert proc.stdout.readline().strip() == "ready"
     finally:
@@ -242,7 +243,7 @@ NOTHING = "\n===================================================================
 
 
 def test_a_ros2_schema_with_a_billion_element_array_is_refused(tmp_path):
-    from ros2_msgdefs import ROS_IMAGE
+    from tests.helpers.ros2_msgdefs import ROS_IMAGE
     definition = ROS_IMAGE.replace("uint8[] data\n", "uint8[] data\ntest_msgs/Nothing[1000000000] pad\n") + NOTHING
     result = probe(write(tmp_path, "ros2_fixed.mcap", ros2_log(definition, 3, 8 << 20)), "ros2 Nothing[1e9]")
     [error] = result["errors"]
@@ -253,7 +254,7 @@ def test_a_ros2_schema_with_a_billion_element_array_is_refused(tmp_path):
 def test_a_ros2_message_that_could_decode_to_millions_of_objects_is_skipped(tmp_path):
     """A variable-length array of an empty type: 8 MiB of zeros (tiny in a zstd chunk) would be
     8 million objects per message; each is refused before decoding."""
-    from ros2_msgdefs import ROS_IMAGE
+    from tests.helpers.ros2_msgdefs import ROS_IMAGE
     definition = ROS_IMAGE.replace("uint8[] data\n", "uint8[] data\ntest_msgs/Nothing[] pad\n") + NOTHING
     result = probe(write(tmp_path, "ros2_dynamic.mcap", ros2_log(definition, 3, 8 << 20)), "ros2 Nothing[] x 8 MiB")
     [error] = result["errors"]

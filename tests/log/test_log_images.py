@@ -9,13 +9,12 @@ from mcap_protobuf.writer import Writer as ProtobufWriter
 from mcap_ros2.writer import Writer as Ros2Writer
 
 from estimator.features import FeatureExtractor
-from log_frames import noisy_image
+from tests.helpers.log_frames import noisy_image
 from rig.cli.main import main
 from rig.log.image_codecs import Mono16Scaler
 from rig.log.reader import LogReader
 from rig.log.writer import Recorder
-from ros2_msgdefs import ROS_IMAGE
-from test_log_foreign import T0
+from tests.helpers.ros2_msgdefs import ROS_IMAGE, T0
 
 W, H = 64, 48
 MARK = (30.37, 21.81)  # pixel column, row of the mark's centre

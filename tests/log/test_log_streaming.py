@@ -3,7 +3,7 @@ import tracemalloc
 
 
 from drivers.interfaces import Frame
-from log_frames import noisy_image
+from tests.helpers.log_frames import noisy_image
 from rig.log.reader import LogReader
 from rig.log.writer import Recorder
 

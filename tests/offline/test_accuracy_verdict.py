@@ -1,5 +1,5 @@
 """The truth-free accuracy check on answers that are wrong while every lock and timing check
-passes (issue 19's cases, rebuilt in tests/offline/unseen_cases.py and written as ROS 2 bags by
+passes (issue 19's cases, rebuilt in tests/helpers/unseen_cases.py and written as ROS 2 bags by
 the mcap libraries): each exits 3 naming its reason, and its error against the known motion shows
 the verdict right. The correct answers beside them stay trustworthy with the check's numbers in
 the verdict (test_foreign_real_scenes.py holds the broader set of correct ones)."""
@@ -12,9 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import test_foreign_real_scenes as real  # noqa: E402
-import unseen_cases as cases  # noqa: E402
+from tests.helpers import foreign_scenes as real
+from tests.helpers import unseen_cases as cases
 
 pytestmark = pytest.mark.slow
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_foreign_real_scenes import T, analyze, km, theta_for, worst, write_ros2
+from tests.helpers import known_motion as km
+from tests.helpers.foreign_scenes import T, analyze, theta_for, worst, write_ros2
 
 pytestmark = pytest.mark.slow
 

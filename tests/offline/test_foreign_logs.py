@@ -19,7 +19,7 @@ from mcap_ros2.writer import Writer as Ros2Writer
 from drivers.clock import VirtualClock
 from drivers.sim.camera import SimCamera, SimCameraSettings
 from rig.cli.main import main
-from ros2_msgdefs import ROS_IMAGE
+from tests.helpers.ros2_msgdefs import ROS_IMAGE
 
 WIDTH, HEIGHT, FPS, SECONDS = 160, 120, 30.0, 6.0
 START = np.array([50.0, 70.0])  # pixel column, row of the mark at t = 0

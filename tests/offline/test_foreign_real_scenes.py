@@ -3,86 +3,15 @@ images (scikit-image's sample data and the rig's own gravel sample) under transl
 rigid and affine motion as a ROS 2 bag of raw 640x480 mono8 frames and a Foxglove file of 320x240
 JPEG frames, the simulated micrometer tip, and dark discs. `rig analyze` with the default tracker
 (auto) must pick the right tracker and keep the worst parameter within 2 % RMSE of its peak (the
-discs within 1 %); the frames come from tests/trackers/known_motion.py."""
+discs within 1 %); the frames come from tests/helpers/known_motion.py."""
 from __future__ import annotations
 
-import csv
-import sys
-from pathlib import Path
-
-import cv2
 import numpy as np
 import pytest
-from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-from google.protobuf.timestamp_pb2 import Timestamp
-from mcap_protobuf.writer import Writer as ProtobufWriter
-from mcap_ros2.writer import Writer as Ros2Writer
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "trackers"))
-import known_motion as km  # noqa: E402
-
-from rig.cli.main import main  # noqa: E402
-from ros2_msgdefs import ROS_IMAGE  # noqa: E402
-
-T0 = 1_700_000_000_000_000_000  # ns
-T = km.times()
-
-
-def write_ros2(path: Path, frames: list[np.ndarray]) -> None:
-    with open(path, "wb") as f:
-        writer = Ros2Writer(f)
-        schema = writer.register_msgdef("sensor_msgs/msg/Image", ROS_IMAGE)
-        for k, image in enumerate(frames):
-            stamp = T0 + round(T[k] * 1e9)
-            h, w = image.shape
-            writer.write_message("/camera/image_raw", schema, {
-                "header": {"stamp": {"sec": stamp // 10**9, "nanosec": stamp % 10**9}, "frame_id": "camera"},
-                "height": h, "width": w, "encoding": "mono8", "is_bigendian": 0, "step": w,
-                "data": image.tobytes()}, log_time=stamp + 3_000_000, publish_time=stamp)
-        writer.finish()
-
-
-def write_foxglove_jpeg(path: Path, frames: list[np.ndarray], quality: int = 85) -> None:
-    with open(path, "wb") as f, ProtobufWriter(f) as writer:
-        for k, image in enumerate(frames):
-            stamp = T0 + round(T[k] * 1e9)
-            data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1].tobytes()
-            writer.write_message("/cam", CompressedImage(timestamp=Timestamp(seconds=stamp // 10**9,
-                                                                             nanos=stamp % 10**9),
-                                                         frame_id="cam", data=data, format="jpeg"),
-                                 log_time=stamp + 2_000_000, publish_time=stamp)
-
-
-def analyze(path: Path, tmp_path: Path, capsys, model: str, size: tuple[int, int], *extra: str, expect: int = 0):
-    """(t from the first frame, estimates (N, k), printed output) of `rig analyze` with the rig's
-    experiment filter tau_p = 0.1 s (the demo's) and everything else default."""
-    out = tmp_path / "est.csv"
-    w, h = size
-    capsys.readouterr()
-    code = main(["analyze", str(path), "--scale", "1e6", "--center", f"{(w - 1) / 2},{(h - 1) / 2}",
-                 "--model", model, "--set", "tau_p=0.1", "--csv", str(out), "--jobs", "1", *extra])
-    printed = capsys.readouterr()
-    assert code == expect, printed.err
-    with open(out) as f:
-        rows = list(csv.reader(f))
-    k = next(i for i, name in enumerate(rows[0]) if name.endswith("_expected") or name == "flags")
-    keep = [i for i in range(k) if rows[0][i] not in ("seq", "wall_time_ns")]  # t and the estimates
-    table = np.array([[float(r[i]) if r[i] else np.nan for i in keep] for r in rows[1:]])
-    return table[:, 0] - table[0, 0], table[:, 1:], printed.out + printed.err
-
-
-def worst(model: str, theta: dict, t: np.ndarray, est: np.ndarray, exp: np.ndarray | None = None) -> float:
-    exp = km.expected(model, theta, t) if exp is None else exp
-    pct, _ = km.score(t, exp, est, km.get_model(model).params)
-    return max(pct.values())
-
-
-def theta_for(model: str, width: int) -> dict:
-    th = dict(km.MOTIONS[model])
-    for k in ("b1", "b2"):
-        if k in th:
-            th[k] *= width / 640.0
-    return th
+from rig.cli.main import main
+from tests.helpers import known_motion as km
+from tests.helpers.foreign_scenes import T, analyze, theta_for, worst, write_foxglove_jpeg, write_ros2
 
 
 @pytest.mark.parametrize("image,model,form", [

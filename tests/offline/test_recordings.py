@@ -12,13 +12,10 @@ import cv2
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "trackers"))
-import known_motion as km  # noqa: E402
-from test_foreign_real_scenes import T, analyze, theta_for, worst, write_ros2  # noqa: E402
-
-from rig.cli.main import main  # noqa: E402
-from rig.log.recordings import RecordingReader, kind_of  # noqa: E402
+from rig.cli.main import main
+from rig.log.recordings import RecordingReader, kind_of
+from tests.helpers import known_motion as km
+from tests.helpers.foreign_scenes import T, analyze, theta_for, worst, write_ros2
 
 tifffile = pytest.importorskip("tifffile")
 SIZE = (320, 240)

@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm as scipy_expm
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import unseen_scoring as us  # noqa: E402
+from tests.helpers import unseen_scoring as us
 
 from rig.log.reader import LogReader  # noqa: E402
 from simulators.foreign import motions as mo  # noqa: E402

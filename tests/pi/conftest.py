@@ -7,7 +7,7 @@ import serial
 from drivers.clock import MonotonicClock
 from drivers.pi_gcs import GCSClient, PIStage
 from simulators.pty_link import SimulatorProcess
-from stage_fixtures import connected_stages
+from tests.helpers.stage_fixtures import connected_stages
 
 SIM = "simulators.pi_gcs_sim"
 

@@ -6,7 +6,7 @@ import pytest
 
 from drivers.interfaces import LimitError, StageLimits
 from drivers.pi_gcs.profile import check_trajectory, rate_divider
-from pi_trajectories import Line
+from tests.helpers.pi_trajectories import Line
 
 LIMITS = StageLimits((0.0,) * 3, (100e-6,) * 3, (1e-3,) * 3, (0.5,) * 3)
 

@@ -11,7 +11,7 @@ import serial
 from drivers.clock import VirtualClock
 from drivers.interfaces import LimitError, Stage, StageError
 from drivers.pi_gcs import GCSLimitError, GCSProtocolError, GCSTimeout, PIStage
-from pi_trajectories import Circle, Line, Yaw
+from tests.helpers.pi_trajectories import Circle, Line, Yaw
 
 LAG = 1e-3  # s, the simulator's default closed-loop time constant
 

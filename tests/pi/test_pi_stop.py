@@ -12,7 +12,7 @@ import pytest
 import serial
 
 from drivers.pi_gcs import GCSClient
-from pi_trajectories import Circle, Line
+from tests.helpers.pi_trajectories import Circle, Line
 
 
 @pytest.fixture

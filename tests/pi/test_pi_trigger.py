@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from drivers.pi_gcs.trigger import trigger_points, tws_commands, wave_trigger_plan
-from pi_trajectories import Line
+from tests.helpers.pi_trajectories import Line
 from simulators.pi_gcs_sim import SERVO_TIME, NanoCubeController
 
 

@@ -69,11 +69,7 @@ def test_pi_usb_vendor_id_names_the_controller(monkeypatch):
 
 
 def test_a_mistyped_setting_names_its_match_and_only_its_owners_settings(tmp_path, capsys):
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "api"))
-    from api_logs import synthetic_log
+    from tests.helpers.api_logs import synthetic_log
 
     from estimator.registry import list_settings
     from estimator.trackers.registry import list_settings as tracker_settings

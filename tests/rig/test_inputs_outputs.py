@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from child_measure import measure
+from tests.helpers.child_measure import measure
 from rig.cli.main import main
 from rig.core.files import LogFile, OutputError, replacing, safe_name
 from rig.log.reader import LogReader

@@ -12,7 +12,7 @@ import math
 import cv2
 import numpy as np
 import pytest
-from known_motion import Look, generator, pixel_to_plane, texture_frames
+from tests.helpers.known_motion import Look, generator, pixel_to_plane, texture_frames
 from scipy.linalg import expm
 
 from estimator.trackers.registry import make_tracker

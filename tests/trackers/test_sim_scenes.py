@@ -1,7 +1,7 @@
 """The simulated camera's scenes: default unchanged, tip apex where the pose says, exact warping."""
 import numpy as np
 import pytest
-from known_motion import CALIBRATION
+from tests.helpers.known_motion import CALIBRATION
 
 from drivers.interfaces import Frame  # noqa: F401  (the camera's contract)
 from drivers.sim.camera import SimCamera, SimCameraSettings

@@ -5,7 +5,7 @@ track must stay within a fraction of a pixel of the truth, and where auto's choi
 background while the tip moves the frames must say so (choice_contested, in the verdict)."""
 import numpy as np
 import pytest
-from known_motion import (SIDES, TIP_MOTION, TipLook, border_tip_frames, run_chain, times, track,
+from tests.helpers.known_motion import (SIDES, TIP_MOTION, TipLook, border_tip_frames, run_chain, times, track,
                           true_apex)
 
 from estimator.trackers.state import CHOICE_CONTESTED

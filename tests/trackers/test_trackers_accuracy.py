@@ -4,7 +4,7 @@ micrometer tip and dark marks; `auto` must pick the right tracker and the SMO's 
 stay within 2 % RMSE of its peak (marks 1 %)."""
 import numpy as np
 import pytest
-from known_motion import (MARK_MOTIONS, MOTIONS, Look, circle_multiple, mark_frames, run_chain,
+from tests.helpers.known_motion import (MARK_MOTIONS, MOTIONS, Look, circle_multiple, mark_frames, run_chain,
                           texture_frames, times, tip_frames)
 
 T = times()

@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from known_motion import mark_frames, plane_warps, texture_frames, tip_frames, times, Look
+from tests.helpers.known_motion import mark_frames, plane_warps, texture_frames, tip_frames, times, Look
 
 from estimator.features import FeatureExtractor
 from estimator.registry import make_estimator, run_batch

@@ -17,7 +17,7 @@ from drivers.clock import MonotonicClock
 from drivers.isolated import IsolatedStage
 from simulators.ur_sim.process import URSimulatorProcess
 from drivers.ur import URStage
-from stage_fixtures import connected_stages
+from tests.helpers.stage_fixtures import connected_stages
 
 TEST_TIMEOUT = 40.0  # s, pytest-timeout (thread method)
 HARD_TIMEOUT = 50.0  # s, faulthandler: works even while a constructor holds the GIL

@@ -14,7 +14,7 @@ from simulators.ur_sim import kinematics
 from drivers.ur import URStage
 from drivers.ur.arm_limits import YAW_FOLLOW_TOLERANCE
 from drivers.ur.stage import POSITION_GAIN
-from trajectories import Polyline, square
+from tests.helpers.ur_trajectories import Polyline, square
 
 WORKSPACE = ((0.2, -0.2, 0.2), (0.7, 0.4, 0.6))
 START = (0.45, 0.10, 0.40, 0.0)

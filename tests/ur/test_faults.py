@@ -13,9 +13,10 @@ import pytest
 import rtde_receive
 
 from simulators.ur_sim.process import unused_loopback
-from ur_helpers import ROOT, run_python, wait_for
+from tests.helpers import ROOT, child_env
+from tests.helpers.ur_helpers import run_python, wait_for
 from drivers.interfaces import StageError
-from trajectories import Polyline
+from tests.helpers.ur_trajectories import Polyline
 
 
 def run_line(stage, clock, length: float = 0.1, speed: float = 0.02) -> float:
@@ -146,10 +147,9 @@ def test_rtde_watchdog_stops_the_arm_when_the_host_process_dies(start_sim):
     sim = start_sim()
     child = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
         import sys, time
-        sys.path.insert(0, "tests/ur")
         from drivers.clock import MonotonicClock
         from drivers.ur import URStage
-        from trajectories import Polyline
+        from tests.helpers.ur_trajectories import Polyline
         clock = MonotonicClock()
         stage = URStage("{sim.host}", clock)
         stage.connect()
@@ -158,7 +158,7 @@ def test_rtde_watchdog_stops_the_arm_when_the_host_process_dies(start_sim):
         time.sleep(0.3)
         print("running", flush=True)
         time.sleep(60)
-    """)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    """)], cwd=ROOT, stdout=subprocess.PIPE, text=True, env=child_env())
     try:
         assert child.stdout.readline().strip() == "running"
         watch = rtde_receive.RTDEReceiveInterface(sim.host, 500.0, ["timestamp", "actual_TCP_speed", "runtime_state"])

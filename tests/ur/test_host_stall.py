@@ -18,7 +18,7 @@ import rtde_receive
 
 from drivers.interfaces import StageError
 from drivers.ur import table
-from trajectories import Polyline
+from tests.helpers.ur_trajectories import Polyline
 
 START = (0.45, 0.10, 0.40, 0.0)
 WORKSPACE = ((0.2, -0.2, 0.2), (0.7, 0.4, 0.6))

@@ -13,7 +13,7 @@ from drivers.isolated import IsolatedStage
 
 def journal_stage(tmp_path, **options) -> tuple[IsolatedStage, object]:
     journal = tmp_path / "journal.txt"
-    stage = IsolatedStage("journal", MonotonicClock(), "isolated_fakes", "JournalStage", str(journal), **options)
+    stage = IsolatedStage("journal", MonotonicClock(), "tests.helpers.isolated_fakes", "JournalStage", str(journal), **options)
     return stage, journal
 
 

@@ -6,7 +6,7 @@ import pytest
 from drivers.clock import MonotonicClock
 from drivers.interfaces import LimitError
 from drivers.ur import URStage
-from trajectories import Polyline, square
+from tests.helpers.ur_trajectories import Polyline, square
 
 WORKSPACE = ((0.2, -0.2, 0.2), (0.7, 0.4, 0.6))
 START = (0.45, 0.10, 0.40, 0.0)

@@ -18,7 +18,7 @@ import time
 import pytest
 import rtde_receive
 
-from ur_helpers import ROOT, wait_for
+from tests.helpers.ur_helpers import ROOT, wait_for
 
 MOVING = 0.005  # m/s: the square runs at 0.01 m/s
 STILL = 1e-4  # m/s

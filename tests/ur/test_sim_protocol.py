@@ -12,7 +12,7 @@ import pytest
 import rtde_control
 import rtde_receive
 
-from ur_helpers import RawRTDE, wait_for
+from tests.helpers.ur_helpers import RawRTDE, wait_for
 from simulators.ur_sim import kinematics
 
 # What ur_rtde 1.6.5's RTDEReceiveInterface asks a 5.11 controller for by default (58 names)

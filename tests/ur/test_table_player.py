@@ -15,7 +15,7 @@ from drivers.ur.rotations import matrix_to_rotvec
 from drivers.ur.stage import (CORRECTION_LIMIT, POSITION_GAIN, STOP_DECELERATION, TRACKING_LIMIT,
                               YAW_CORRECTION_LIMIT, YAW_TRACKING_LIMIT)
 from simulators.ur_sim import Controller, kinematics
-from trajectories import square
+from tests.helpers.ur_trajectories import square
 
 DT = 0.002
 START = (0.45, 0.10, 0.40, 0.0)

@@ -21,7 +21,7 @@ from simulators.ur_sim.controller import MAX_CONNECTIONS
 from simulators.ur_sim.dashboard import MAX_LINE
 from simulators.ur_sim.process import URSimulatorProcess
 from simulators.ur_sim.rtde import MAX_OUTPUT_FIELDS, MAX_OUTPUT_RECIPES, OUTPUT_TYPES
-from ur_helpers import RawRTDE, packet
+from tests.helpers.ur_helpers import RawRTDE, packet
 
 PROMPT = 1.0  # s, generous bound for one dashboard answer while an abuser misbehaves
 # what abuse may add to the simulator's resident memory over its own at start (which numba's compiled
