@@ -153,10 +153,10 @@ class DenseTracker(WarpedPoints, Tracker):
     name = "dense"
     DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "roi_x": 0, "roi_y": 0, "roi_width": 0, "roi_height": 0,
                 "border": 0.05, "pyramid": 3,
-                "pixels": 4000, "iterations": 12, "tol": 0.005, "robust": "tukey", "smooth": -1.0, "search": True,
+                "pixels": 4000, "iterations": 12, "tol": 0.005, "weights": "tukey", "smooth": -1.0, "jump_search": True,
                 "min_snr": 1.0, "min_inliers": 0.4, "max_inlier_drop": 0.15, "min_overlap": 0.3, "rekey_overlap": 0.8,
                 "rekey_deformation": 0.05, "rekey_residual": 2.5}
-    CHOICES = {"warp": ("auto",) + warps.KINDS, "robust": tuple(ROBUST)}
+    CHOICES = {"warp": ("auto",) + warps.KINDS, "weights": tuple(ROBUST)}
 
     def _check_settings(self) -> None:
         s, n = self.settings, self.name
@@ -332,7 +332,7 @@ class DenseTracker(WarpedPoints, Tracker):
         stats = np.zeros(6)
         status = kernels.dense_align(pyr[lv], key.px, key.tv, key.jac_t, KIND_CODES[self.kind], key.centre,
                                      key.radius, warp, photo, int(s["iterations"]), float(s["tol"]) * 0.5 ** lv,
-                                     ROBUST[s["robust"]], ROBUST_C[s["robust"]], hess, stats)
+                                     ROBUST[s["weights"]], ROBUST_C[s["weights"]], hess, stats)
         full = np.vstack([warp, [0.0, 0.0, 1.0]])
         return status, scaled(full, 2.0 ** lv), photo, stats, hess
 
@@ -366,7 +366,7 @@ class DenseTracker(WarpedPoints, Tracker):
         """Every level from the top down; at the top, also from the phase correlation's start."""
         top = len(self._levels) - 1
         result = self._align(pyr, start, self._photo, top)
-        if self.settings["search"] and top > 0:
+        if self.settings["jump_search"] and top > 0:
             other = self._jump(pyr, start)
             if other is not None:
                 alt = self._align(pyr, other, self._photo, top)

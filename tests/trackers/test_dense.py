@@ -177,7 +177,7 @@ def test_without_the_search_a_jump_is_lost_not_locked_wrong():
     minimum; the drop in agreeing pixels says so (lost), and the next frame starts afresh."""
     plane = plane_warps("translation", 12, jump=(8, 60.0, -8.0))
     frames = texture_frames("camera", {}, Look(640, 480), np.arange(12) / 30.0, plane)
-    tr, pts, states = dense_track(frames, "translation", search=False)
+    tr, pts, states = dense_track(frames, "translation", jump_search=False)
     assert [s.status for s in states[7:10]] == ["locked", "lost", "reacquired"], [s.reason for s in states]
     assert "fell from" in states[8].reason
 
@@ -215,8 +215,8 @@ def test_a_dark_frame_is_lost_then_reacquired():
 def test_settings_are_checked():
     with pytest.raises(ValueError, match="setting 'roi_height' of dense must be 0 \\(no roi\\) or at least 16 px"):
         make_tracker("dense", roi_width=100, roi_height=3)
-    with pytest.raises(ValueError, match="bad value 'x' for setting 'robust' of dense"):
-        make_tracker("dense", robust="x")
+    with pytest.raises(ValueError, match="bad value 'x' for setting 'weights' of dense"):
+        make_tracker("dense", weights="x")
     with pytest.raises(ValueError, match="setting 'pixels' of dense must be in 100..200000"):
         make_tracker("dense", pixels=10)
     tr = make_tracker("dense", model="translation", roi_x=20, roi_y=20, roi_width=200, roi_height=150)
