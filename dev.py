@@ -88,7 +88,7 @@ def test() -> int:
 def bench() -> int:
     rc = 0
     for script in sorted((ROOT / "benchmarks").glob("bench_*.py")):
-        rc |= run(str(PY), str(script.relative_to(ROOT)))
+        rc |= run(str(PY), "-m", f"benchmarks.{script.stem}")
     return rc
 
 

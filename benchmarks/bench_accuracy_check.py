@@ -1,6 +1,6 @@
 """What the verdict's truth-free accuracy check costs `rig analyze`, at 640x480 on one core.
 
-    .venv/bin/python benchmarks/bench_accuracy_check.py [--seconds 10] [--passes 3]
+    .venv/bin/python -m benchmarks.bench_accuracy_check [--seconds 10] [--passes 3]
 
 Makes the simulated runs of bench_analyze_trackers.py (the x translation at 640x480, 30 fps;
 scenes marks, tip, texture) and analyses each in this process pinned to one core (`--jobs 1`, best
@@ -18,10 +18,8 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_analyze_trackers import analyze_seconds, decoded, one_core_args, simulated_run  # noqa: E402
+from benchmarks.bench_analyze_trackers import analyze_seconds, decoded, one_core_args, simulated_run  # noqa: E402
 from rig.core.accuracy import FrameSampler  # noqa: E402
 from rig.offline import analysis  # noqa: E402
 

@@ -1,6 +1,6 @@
 """Throughput of offline re-analysis at 640x480, on one core, on a 2-core pool and on Dask.
 
-    .venv/bin/python benchmarks/bench_analyze.py [--seconds 30] [--logs 8]
+    .venv/bin/python -m benchmarks.bench_analyze [--seconds 30] [--logs 8]
 
 Makes one simulated circle run at 640x480, 30 fps (hard-linked --logs times into a folder), then:
 - one core: `rig analyze LOG --jobs 1` frames/s, against reading + decoding the frames alone
@@ -28,10 +28,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_memory import circle_protocol  # noqa: E402
+from benchmarks.bench_memory import circle_protocol  # noqa: E402
 from rig.cli.main import main as rig_main  # noqa: E402
 from rig.log.reader import LogReader  # noqa: E402
 

@@ -1,6 +1,6 @@
 """`rig analyze` at 640x480 on one core, per tracker, against bare read + decode in the same run.
 
-    .venv/bin/python benchmarks/bench_analyze_trackers.py [--seconds 10]
+    .venv/bin/python -m benchmarks.bench_analyze_trackers [--seconds 10]
 
 Makes one simulated run per scene at 640x480, 30 fps (the thesis's x translation, lengthened):
 marks (the camera's dark disc, tracker marks), tip (the micrometer tip, tracker tip) and texture
@@ -28,7 +28,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import cv2  # noqa: E402
 

@@ -1,6 +1,6 @@
 """The real-time capture path under load: the simulated camera at 640x480, recorded and estimated.
 
-    .venv/bin/python benchmarks/bench_capture.py [--seconds 60] [--fps 300,600] [--one-core]
+    .venv/bin/python -m benchmarks.bench_capture [--seconds 60] [--fps 300,600] [--one-core]
 
 For each frame rate, in one process and one after the other:
 - bare: the camera loop alone (the simulated stage runs the circle; grab, nothing else), for
@@ -32,7 +32,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from rig.log.writer import Recorder  # noqa: E402
 from rig.run.experiment import estimator_config, open_rig  # noqa: E402

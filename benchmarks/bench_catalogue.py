@@ -1,6 +1,6 @@
 """`rig runs` on 1000 logs: the first indexing, then listing and a filtered query from the index.
 
-    python benchmarks/bench_catalogue.py [N]
+    python -m benchmarks.bench_catalogue [N]
 
 The logs are small synthetic rig logs written with rig's Recorder (metadata records as a run
 writes them, 60 frames of /estimate and /expected, two tiny images), each with its own sample,
@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from drivers.interfaces import Frame  # noqa: E402
 from rig.log.writer import Recorder  # noqa: E402

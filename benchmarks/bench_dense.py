@@ -1,6 +1,6 @@
 """The dense tracker at 640x480 on one core, against bare read + decode of the same log in the same run.
 
-    .venv/bin/python benchmarks/bench_dense.py [--seconds 10] [--passes 3]
+    .venv/bin/python -m benchmarks.bench_dense [--seconds 10] [--passes 3]
 
 Makes one simulated run of the gravel sample (scene texture) at 640x480, 30 fps, under the
 thesis's x translation (lengthened), reads and decodes it with nothing else done (the floor),
@@ -18,10 +18,8 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_analyze_trackers import PROTOCOL, Best, analyze_seconds, decoded, one_core, quiet  # noqa: E402
+from benchmarks.bench_analyze_trackers import PROTOCOL, Best, analyze_seconds, decoded, one_core, quiet  # noqa: E402
 from estimator.trackers.registry import make_tracker  # noqa: E402
 
 TARGET = 300.0  # frames/s of the tracker alone, one core, 640x480

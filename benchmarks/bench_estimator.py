@@ -1,6 +1,6 @@
 """Estimator and feature-extractor throughput on one core, against baselines measured in the same run.
 
-    .venv/bin/python benchmarks/bench_estimator.py
+    .venv/bin/python -m benchmarks.bench_estimator
 
 Estimators (default settings): frames/s of update() on the rigid model with 2 points (a
 counter-clockwise rotation at 30 fps), the SMO at its 200 sub-steps per frame against finite-difference least squares (the cheapest
@@ -11,14 +11,11 @@ The process is pinned to one core and numba is warmed up (compiled or loaded fro
 from __future__ import annotations
 
 import os
-import sys
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from estimator.features import FeatureExtractor  # noqa: E402
 from estimator.registry import make_estimator  # noqa: E402

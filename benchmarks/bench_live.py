@@ -1,6 +1,6 @@
 """What `rig run --live` costs the frame loop and memory, against the same run without it, in one process.
 
-    .venv/bin/python benchmarks/bench_live.py
+    .venv/bin/python -m benchmarks.bench_live
 
 A simulated run at 640x480, 30 fps, paced in real time (--realtime), five ways, alternated over
 ROUNDS rounds: without --live; with --live and no client; with one client (in its own process)
@@ -29,11 +29,9 @@ from pathlib import Path
 import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "live"))
 
 import drivers.registry  # noqa: E402
-from live_rig import write_protocol  # noqa: E402
+from tests.helpers.live_rig import write_protocol  # noqa: E402
 from rig.cli.main import main as rig_main  # noqa: E402
 from rig.log.reader import LogReader  # noqa: E402
 
@@ -41,7 +39,7 @@ ROUNDS = int(os.environ.get("BENCH_ROUNDS", "3"))
 STALLED = 50  # clients of the last way
 CRUISE_S = 6.0
 SKIP_S = 1.0
-CLIENT = ROOT / "tests" / "live" / "foxglove_ws_client.py"
+CLIENT = ROOT / "tests" / "helpers" / "foxglove_ws_client.py"
 
 
 class TimedCamera:

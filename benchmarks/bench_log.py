@@ -1,6 +1,6 @@
 """Recorder and reader frames/s against baselines measured in the same run.
 
-    python benchmarks/bench_log.py
+    python -m benchmarks.bench_log
 
 Write: rig.log.writer.Recorder.image (protobuf RawImage + zstd chunks, everything the rig pays per
 frame) vs the raw mcap writer with no compression given pre-serialised bytes (the floor of what
@@ -21,7 +21,6 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from drivers.interfaces import Frame  # noqa: E402
 from rig.log import topics  # noqa: E402

@@ -1,6 +1,6 @@
 """Peak memory of a long simulated run at 640x480 and of `rig analyze` on its log.
 
-    .venv/bin/python benchmarks/bench_memory.py [--minutes 10]
+    .venv/bin/python -m benchmarks.bench_memory [--minutes 10]
 
 Memory must be bounded by design (frames stream to the log and back), not by run length: the
 script runs the same protocol for 1 minute and for --minutes, and `rig analyze` on both logs, each

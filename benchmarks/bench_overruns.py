@@ -1,6 +1,6 @@
 """Missed cycles of a 2 ms driver loop on a loaded host: normal priority vs raised (drivers.realtime) vs raised + gc.freeze().
 
-Run: python benchmarks/bench_overruns.py [--seconds S] [--hogs N]
+Run: python -m benchmarks.bench_overruns [--seconds S] [--hogs N]
 
 The loop is the shape of the UR driver's cycle: sleep to an absolute 2 ms schedule, then a little
 work that allocates (a few lists and floats, as reading a packet and computing a command do).
@@ -17,12 +17,9 @@ import argparse
 import gc
 import multiprocessing
 import os
-import sys
 import threading
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from drivers.realtime import CycleOverruns, raise_priority  # noqa: E402
 

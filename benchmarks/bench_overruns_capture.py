@@ -1,6 +1,6 @@
 """Loop overruns of a real-time run under load, with and without the priority and collector changes.
 
-    .venv/bin/python benchmarks/bench_overruns_capture.py
+    .venv/bin/python -m benchmarks.bench_overruns_capture
 
 One CPU hog per core (a busy Python loop at normal priority, started here and ended here) while
 `rig run --realtime --live` runs the live tests' protocol at 640x480, 30 fps, four ways alternated
@@ -21,11 +21,9 @@ from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "live"))
 
 import rig.run.capture as capture  # noqa: E402
-from live_rig import write_protocol  # noqa: E402
+from tests.helpers.live_rig import write_protocol  # noqa: E402
 from rig.cli.main import main as rig_main  # noqa: E402
 from rig.core.collector import CollectorCounts  # noqa: E402
 from rig.log.reader import LogReader  # noqa: E402

@@ -1,6 +1,6 @@
 """PI GCS round trips per second over a pty, against a raw pty echo measured in the same run.
 
-Run: python benchmarks/bench_pi.py [--seconds S]
+Run: python -m benchmarks.bench_pi [--seconds S]
 
 Baseline: write b"POS?\\n" to a pty whose other end echoes every byte (simulators.pty_link),
 read until the LF; no GCS at all. Measured: the same query answered by the simulated E-727

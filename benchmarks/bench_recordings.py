@@ -1,6 +1,6 @@
 """`rig analyze` of a 640x480 video and a TIFF stack against the same frames from MCAP, in one run.
 
-    .venv/bin/python benchmarks/bench_recordings.py [--seconds 10] [--passes 3]
+    .venv/bin/python -m benchmarks.bench_recordings [--seconds 10] [--passes 3]
 
 Makes the simulated texture run of bench_analyze_trackers.py (640x480, 30 fps), takes its frames
 and times, and writes them three ways: an MCAP log holding only the images (rig's writer, read as
@@ -14,20 +14,17 @@ Prints each recording's analysis time as a ratio of the MCAP one (target <= 1.2)
 from __future__ import annotations
 
 import os
-import sys
 import tempfile
 from fractions import Fraction
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import av  # noqa: E402
 import numpy as np  # noqa: E402
 import tifffile  # noqa: E402
 
-from bench_analyze_trackers import analyze_seconds, one_core_args, simulated_run  # noqa: E402
+from benchmarks.bench_analyze_trackers import analyze_seconds, one_core_args, simulated_run  # noqa: E402
 from drivers.interfaces import Frame  # noqa: E402
 from rig.log.reader import LogReader  # noqa: E402
 from rig.log.writer import Recorder  # noqa: E402

@@ -1,6 +1,6 @@
 """End-to-end throughput of a simulated run and of `rig analyze`, against baselines in the same run.
 
-    .venv/bin/python benchmarks/bench_rig.py
+    .venv/bin/python -m benchmarks.bench_rig
 
 run: frames/s of a whole `rig run` of the circle protocol (30 revolutions) on the virtual clock at 320x240 (render,
 features, SMO, expected values, MCAP with zstd), against the simulated camera + stage alone
@@ -19,7 +19,6 @@ from pathlib import Path
 
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from drivers.clock import VirtualClock  # noqa: E402
 from drivers.sim.camera import SimCamera  # noqa: E402

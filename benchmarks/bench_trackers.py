@@ -1,6 +1,6 @@
 """Tracker throughput at 640x480 on one core, against bare image decode measured in the same run.
 
-    .venv/bin/python benchmarks/bench_trackers.py [--frames 120]
+    .venv/bin/python -m benchmarks.bench_trackers [--frames 120]
 
 Frames are rendered first (the simulated camera's scenes, moving as in the thesis's x
 translation), then each tracker runs over them (best of 3 passes, a fresh tracker each pass):
@@ -19,7 +19,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402

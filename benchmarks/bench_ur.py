@@ -1,6 +1,6 @@
 """speedL setpoint streaming to the simulated UR controller at 500 Hz: period error vs a bare loop.
 
-Run: python benchmarks/bench_ur.py [--seconds S] [--host 127.0.0.N]
+Run: python -m benchmarks.bench_ur [--seconds S] [--host 127.0.0.N]
 
 Baseline: the same 500 Hz loop on this host with nothing in it but MonotonicClock.sleep_until
 (cycle start + 2 ms, like ur_rtde's waitPeriod). Measured, against the simulator in its own
@@ -23,7 +23,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from drivers.clock import MonotonicClock  # noqa: E402
 from drivers.ur import URStage  # noqa: E402

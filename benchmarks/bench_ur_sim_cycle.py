@@ -1,6 +1,6 @@
 """CPU the simulated UR controller's arm spends per 2 ms cycle with the TCP moving (speedL), vs at rest.
 
-Run: python benchmarks/bench_ur_sim_cycle.py [--cycles N]
+Run: python -m benchmarks.bench_ur_sim_cycle [--cycles N]
 
 The simulator must keep real time beside rig on a shared host, so the arm's per-cycle cost (the
 motion step plus the inverse kinematics that keeps joints and TCP consistent) is printed as CPU
@@ -14,12 +14,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from simulators.ur_sim import kinematics  # noqa: E402
 from simulators.ur_sim.robot import Arm, SpeedL  # noqa: E402

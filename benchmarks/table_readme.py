@@ -7,7 +7,7 @@ same numbers): `demo` is what `rig run` prints for the translation demo, `compar
 trade-off plots docs/compare_*.png drawn by the same runs. tests/house/test_readme_numbers.py
 checks the README against these generators.
 
-Run: python benchmarks/table_readme.py [--write]   (prints the blocks; --write puts them in README.md)
+Run: python -m benchmarks.table_readme [--write]   (prints the blocks; --write puts them in README.md)
 """
 from __future__ import annotations
 
@@ -21,7 +21,6 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from rig.cli.main import main  # noqa: E402
 

@@ -1,6 +1,6 @@
 """How far the tip tracker's lock lands from the simulated tip's true apex, over randomized scenes.
 
-    .venv/bin/python benchmarks/table_tip_locks.py [--locks 300] [--seed 1]
+    .venv/bin/python -m benchmarks.table_tip_locks [--locks 300] [--seed 1]
 
 Each lock is one frame of the simulated camera's tip scene (drivers.sim.scenes.TipScene) with its
 own dust layout and illumination (scene seed), size (320x240 or 640x480), blur, noise, tip pose
@@ -19,7 +19,6 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402

@@ -4,7 +4,7 @@ Each row runs a tracker and the SMO (rig's settings: tau_p = 0.1 s, ramp, gain f
 speed) over frames of known motion (tests/trackers/known_motion.py): public-domain images at
 640x480 raw and 320x240 JPEG under translation, rotation, rigid and affine (zoom + rotation)
 motion, the simulated micrometer tip (the thesis's x translation and circle) and dark marks.
-`auto` rows say what auto chose. Run: python benchmarks/table_trackers.py [--quick]
+`auto` rows say what auto chose. Run: python -m benchmarks.table_trackers [--quick]
 """
 from __future__ import annotations
 
@@ -13,12 +13,11 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT), str(ROOT / "tests" / "trackers")]
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-import known_motion as km  # noqa: E402
+from tests.helpers import known_motion as km  # noqa: E402
 
 from estimator.trackers.state import UnsupportedModel  # noqa: E402
 

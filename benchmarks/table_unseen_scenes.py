@@ -6,7 +6,7 @@ above 5 %: target 0; recoverable within 2 %: target >= 90 %; within 1.5x of the 
 method; unrecoverable exiting 3: target all).
 
 The logs are written once into logs/foreign-v<VERSION>/ (or --cache DIR) and reused.
-Run: python benchmarks/table_unseen_scenes.py [--cases NAME|GROUP ...] [--markdown] [--no-peers] [--features T]
+Run: python -m benchmarks.table_unseen_scenes [--cases NAME|GROUP ...] [--markdown] [--no-peers] [--features T]
 """
 from __future__ import annotations
 
@@ -21,11 +21,10 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core, as the targets are stated
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT), str(ROOT / "tests" / "offline")]
 
 import cv2  # noqa: E402
 
-import unseen_scoring as us  # noqa: E402
+from tests.helpers import unseen_scoring as us  # noqa: E402
 from simulators.foreign.cases import select  # noqa: E402
 
 

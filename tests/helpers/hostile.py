@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from tests.helpers import ROOT, child_env
+from tests.helpers import child_env
 from tests.helpers.child_measure import measure
 
 SECONDS, MEGABYTES = 10.0, 400.0  # generous bounds: a bounded read takes a fraction of these

@@ -3,8 +3,6 @@ cases of issue 19 rebuilt from tests/helpers/known_motion.py's frames (real imag
 simulated optics) and the simulated tip, plus what must stay trustworthy beside them."""
 from __future__ import annotations
 
-import sys
-from pathlib import Path
 
 import cv2
 import numpy as np

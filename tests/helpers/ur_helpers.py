@@ -2,13 +2,11 @@
 folder has, so importing from it depends on which folder pytest loaded first)."""
 from __future__ import annotations
 
-import os
 import socket
 import struct
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 from tests.helpers import ROOT, child_env
 

@@ -1,4 +1,4 @@
-"""docs/architecture.md is the design: its layer picture is tests/house/layers.py's table, and every
+"""docs/architecture.md is the design: its layer picture is tests/helpers/layers.py's table, and every
 module of rig's packages is named in its package's row of the module table."""
 from __future__ import annotations
 

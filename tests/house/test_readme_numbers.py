@@ -1,6 +1,6 @@
 """The README's measured numbers are what rig measures today: each generated block is regenerated
 from fresh runs (benchmarks/table_readme.py) and must match, so a change that moves a number
-fails here until `python benchmarks/table_readme.py --write` is run and the change committed."""
+fails here until `python -m benchmarks.table_readme --write` is run and the change committed."""
 from __future__ import annotations
 
 import re
@@ -37,7 +37,7 @@ def test_every_generated_block_of_the_readme_is_what_rig_measures_now(tmp_path):
     fresh = table_readme.blocks(tmp_path)
     assert set(readme) == set(fresh), "README generated blocks and generators differ"
     stale = [name for name in fresh if not _same(readme[name], fresh[name])]
-    assert not stale, (f"README blocks {stale} are stale: run `python benchmarks/table_readme.py --write`\n"
+    assert not stale, (f"README blocks {stale} are stale: run `python -m benchmarks.table_readme --write`\n"
                        + "\n".join(f"--- README {n}:\n{readme[n]}--- now:\n{fresh[n]}" for n in stale))
 
 

@@ -17,7 +17,7 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from tests.helpers import mcap_bytes as mb
-from tests.helpers import ROOT, child_env
+from tests.helpers import child_env
 from tests.helpers.hostile import probe
 from tests.helpers.log_frames import noisy_image
 from rig.log import topics

@@ -6,8 +6,6 @@ the verdict (test_foreign_real_scenes.py holds the broader set of correct ones).
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest

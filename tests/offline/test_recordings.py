@@ -4,7 +4,6 @@ same verdict as the same frames in a ROS 2 MCAP log; bad files are one line and 
 from __future__ import annotations
 
 import json
-import sys
 from fractions import Fraction
 from pathlib import Path
 

@@ -5,7 +5,6 @@ foxglove-sdk, mcap protobuf) bit for bit, through their own readers and rig's.""
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
