@@ -93,10 +93,7 @@ def _run(run_or_path: Run | str | Path) -> Run:
 
 
 def _prepared(run: Run, options: AnalysisOptions, progress: Callable[[int], None] | None) -> PreparedLog:
-    key = options.key()
-    if key not in run._prepared:
-        run._prepared[key] = prepare(run.path, options, progress)
-    return run._prepared[key]
+    return run.prepared(options.key(), lambda: prepare(run.path, options, progress))
 
 
 def _analysis(prepared: PreparedLog, result: Result) -> Analysis:

@@ -8,7 +8,7 @@ from __future__ import annotations
 import datetime as dt
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterator
+from typing import TYPE_CHECKING, Any, Callable, Hashable, Iterator
 
 import numpy as np
 
@@ -58,6 +58,13 @@ class Run:
             """What could not be read (a damaged log), one line each; grows as tables are read."""
         self._tables: dict[str, Table] = {}
         self._prepared: dict[Any, Any] = {}  # AnalysisOptions.key() -> PreparedLog, for rig.analyze
+
+    def prepared(self, key: Hashable, make: Callable[[], Any]) -> Any:
+        """make() once per key for this run: rig.analyze and rig.compare reuse the frames tracked
+        under the same tracker options (AnalysisOptions.key()) instead of reading the log again."""
+        if key not in self._prepared:
+            self._prepared[key] = make()
+        return self._prepared[key]
 
     def __repr__(self) -> str:
         return f"<Run {self.path.name}: {self.protocol or 'foreign log'}, {self.summary['messages']} messages>"

@@ -5,6 +5,22 @@ import numpy as np
 import pytest
 
 import rig
+import rig.api.analysis
+
+
+@pytest.fixture
+def preparations(monkeypatch) -> list:
+    """The log path of every preparation (reading and tracking the frames) rig.analyze and
+    rig.compare start during the test: a reused preparation adds none."""
+    made: list = []
+    real = rig.api.analysis.prepare
+
+    def spy(path, *args, **kwargs):
+        made.append(path)
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(rig.api.analysis, "prepare", spy)
+    return made
 
 
 def test_analyze_repeats_the_run_exactly(speed_run):
@@ -19,12 +35,12 @@ def test_analyze_repeats_the_run_exactly(speed_run):
     assert list(result.metrics_frame()["param"]) == ["b1", "b2"]
 
 
-def test_settings_and_estimators_reuse_the_prepared_log(speed_run, tmp_path):
+def test_settings_and_estimators_reuse_the_prepared_log(speed_run, tmp_path, preparations):
     run = rig.open(speed_run[0])
     smooth = rig.analyze(run, tau_p=0.3)
     assert smooth.overrides == {"tau_p": 0.3} and smooth.settings["tau_p"] == 0.3
     comparison = rig.compare(run, ["smo", "kalman"])
-    assert len(run._prepared) == 1  # the frames were read once, for the analysis and the comparison
+    assert len(preparations) == 1  # the frames were read once, for the analysis and the comparison
     assert list(comparison.results) == ["smo", "kalman"]
     table = comparison.to_pandas()
     assert set(table["estimator"]) == {"smo", "kalman"} and (table["rmse"] > 0).all()
@@ -39,7 +55,7 @@ def test_analyze_takes_a_path_and_rejects_an_unknown_estimator(speed_run):
         rig.analyze(speed_run[0], estimator="nope")
 
 
-def test_a_tracker_setting_works_from_python_as_with_set_on_the_command_line(speed_run, capsys):
+def test_a_tracker_setting_works_from_python_as_with_set_on_the_command_line(speed_run, capsys, preparations):
     """rig.analyze(run, method=...) re-tracks the frames with that tracker setting, exactly as
     `rig analyze --set method=...` does; it is not taken for an estimator setting."""
     import json
@@ -50,11 +66,11 @@ def test_a_tracker_setting_works_from_python_as_with_set_on_the_command_line(spe
     run = rig.open(path)
     thesis = rig.analyze(run, method="thesis", tau_p=0.3)
     assert thesis.overrides == {"tau_p": 0.3}  # the tracker's setting went to the tracker
-    assert len(run._prepared) == 1
+    assert len(preparations) == 1
     rig.analyze(run, method="thesis")
-    assert len(run._prepared) == 1  # the same tracker settings: the prepared log is reused
+    assert len(preparations) == 1  # the same tracker settings: the prepared log is reused
     assert not np.array_equal(rig.analyze(run, tau_p=0.3).estimated, thesis.estimated)  # tracked otherwise
-    assert len(run._prepared) == 2
+    assert len(preparations) == 2
     capsys.readouterr()
     code = main(["analyze", str(path), "--set", "method=thesis", "--set", "tau_p=0.3", "--json", "--quiet"])
     assert code in (0, 3)  # analysed (3: its verdict is not trustworthy); the numbers are compared below

@@ -333,6 +333,7 @@ def test_measured_bounds():
 PNG_PROBE = r"""
 import os, struct, sys, zlib
 import cv2, numpy as np
+import rig.cli.info
 from rig.cli import main as entry
 ok, buf = cv2.imencode(".png", np.zeros((8, 8), np.uint8))
 data = bytes(buf)
@@ -343,12 +344,7 @@ def decode(args):
     os.write(2, b"a native line of substance\n")
     print("rig's own line", file=sys.stderr)
     return 0
-build = entry.build_parser
-def patched():
-    parser = build()
-    parser._subparsers._group_actions[0].choices["info"].set_defaults(func=decode)
-    return parser
-entry.build_parser = patched
+rig.cli.info.cmd_info = decode  # `rig info` looks its function up when it runs
 sys.argv = ["rig", "info", "x.mcap"]
 sys.exit(entry.main())
 """

@@ -10,7 +10,7 @@ from drivers import registry
 from drivers.clock import VirtualClock
 from drivers.interfaces import Stage
 from drivers.registry import SceneView, SpecError, camera_help, is_simulated, open_camera, open_stage, stage_help
-from rig.cli.main import build_parser
+from rig.cli.main import main
 
 THROWAWAY = '''
 """A throwaway stage driver: a simulated NanoCube under another scheme, with an option of its own."""
@@ -39,7 +39,7 @@ def bench(tmp_path, monkeypatch):
                         registry.Entry("bench_stage_driver", "BenchStage", "bench:NAME[?noise=M]", {"simulated": True}))
 
 
-def test_a_new_stage_driver_is_one_module_and_one_row(bench):
+def test_a_new_stage_driver_is_one_module_and_one_row(bench, capsys):
     clock = VirtualClock()
     stage = open_stage("bench:left?noise=1e-9", clock, seed=3)
     assert isinstance(stage, Stage) and type(stage).__name__ == "BenchStage"
@@ -50,7 +50,10 @@ def test_a_new_stage_driver_is_one_module_and_one_row(bench):
     stage.close()
     assert is_simulated("bench:left")
     assert "bench:NAME[?noise=M]" in stage_help()
-    run_help = build_parser()._subparsers._group_actions[0].choices["run"].format_help()
+    with pytest.raises(SystemExit) as help_exit:
+        main(["run", "--help"])
+    assert help_exit.value.code == 0
+    run_help = capsys.readouterr().out
     assert "bench:NAME[?noise=M]" in " ".join(run_help.split())
     with pytest.raises(SpecError, match=r"bench:left: unknown option\(s\) speed \(known: noise\)"):
         open_stage("bench:left?speed=2", clock)
