@@ -24,7 +24,9 @@ def test_the_eta_goes_by_the_rate_since_the_first_report(monkeypatch):
     out = io.StringIO()
     bar = Progress("run", stream=out, enabled=True)
     now[0] = 110.0
-    bar(0.0, 0.0)
+    bar(0.0, None)
     now[0] = 111.0
-    assert bar._eta(0.1, now[0]).strip() == "ETA    9 s"
-    assert bar._eta(1.0, now[0]).strip() == "11.0 s"  # at the end: the whole time, setup included
+    bar(0.1, None)
+    assert out.getvalue().rsplit("\r", 1)[-1].strip().endswith("10.0%  ETA    9 s")
+    bar(1.0, None)  # at the end: the whole time, setup included
+    assert out.getvalue().rsplit("\r", 1)[-1].strip().endswith("100.0%   11.0 s")
