@@ -32,9 +32,12 @@ class Parser(argparse.ArgumentParser):
         hints = []
         for word in message[len(prefix):].split():
             if word.startswith("-"):
-                match = difflib.get_close_matches(word.split("=")[0], known, n=1, cutoff=0.75)
-                hints += [f"{word.split('=')[0]} -> {match[0]}"] if match else []
-        return f"; did you mean {', '.join(hints)}?" if hints else ""
+                typed = word.split("=")[0]
+                match = difflib.get_close_matches(typed, known, n=1, cutoff=0.75)
+                hints += [(typed, match[0])] if match else []
+        if len(hints) == 1:
+            return f"; did you mean {hints[0][1]}?"
+        return ("; did you mean " + ", ".join(f"{fix} (for {typed})" for typed, fix in hints) + "?") if hints else ""
 
 
 def add_speed_option(parser, what: str) -> None:

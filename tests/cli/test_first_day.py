@@ -14,7 +14,14 @@ def test_a_mistyped_option_gets_the_close_match(typo, fix, capsys):
         main(["run", PROTOCOL, typo])
     assert stop.value.code == 2
     err = capsys.readouterr().err
-    assert f"unrecognized arguments: {typo}" in err and f"did you mean {typo} -> {fix}?" in err
+    assert f"unrecognized arguments: {typo}; did you mean {fix}?" in err
+
+
+def test_two_mistyped_options_get_each_its_match(capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["run", PROTOCOL, "--real-time", "--over-write"])
+    assert stop.value.code == 2
+    assert "did you mean --realtime (for --real-time), --overwrite (for --over-write)?" in capsys.readouterr().err
 
 
 def test_an_option_far_from_any_gets_no_guess(capsys):

@@ -15,8 +15,11 @@ from tests.helpers import child_env
 HOSTILE = "\x1b]52;c;ZXZpbA==\x07\x1b[2J\rfake"
 
 SERVE_AND_ABUSE = f"""
-import sys, time
+import logging, sys, time
 from tests.helpers.foxglove_ws_client import FoxgloveClient
+# the abuser's own client library (websockets) logs, with a traceback, the server dropping it:
+# those lines are the test harness's, not rig's, and only rig's are counted
+logging.getLogger("websockets").disabled = True
 from rig.live.server import LiveServer
 server = LiveServer("127.0.0.1", 0)
 client = FoxgloveClient(server.url)
