@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import os
 import time
+from pathlib import Path
 
+import psutil
 import pytest
 
 from rig.offline.executors import InlineExecutor, LocalPool
@@ -22,6 +24,13 @@ def _fail(message: str) -> None:
 def _sleep(seconds: float) -> int:
     time.sleep(seconds)
     return os.getpid()
+
+
+def _sleep_named(folder: str, seconds: float) -> int:
+    """_sleep, having first left the worker's pid as a file name in folder (how a test learns
+    which processes run its tasks without the pool's internals)."""
+    (Path(folder) / str(os.getpid())).touch()
+    return _sleep(seconds)
 
 
 def test_pool_results_and_errors_come_back_like_inline():
@@ -50,23 +59,22 @@ def test_submit_returns_before_the_pool_has_started():
         pool.close()
 
 
-def test_abort_cancels_what_has_not_started_and_ends_the_workers():
+def test_abort_cancels_what_has_not_started_and_ends_the_workers(tmp_path):
     pool = LocalPool(2)
-    futures = [pool.submit(_sleep, 5.0) for _ in range(4)]
+    futures = [pool.submit(_sleep_named, str(tmp_path), 5.0) for _ in range(4)]
     deadline = time.monotonic() + 30.0
-    while not getattr(pool._pool, "_processes", None) and time.monotonic() < deadline:
+    while not any(tmp_path.iterdir()) and time.monotonic() < deadline:
         time.sleep(0.01)
-    processes = list(pool._pool._processes.values())
-    assert processes
+    workers = [psutil.Process(int(p.name)) for p in tmp_path.iterdir()]  # a task has started in each
+    assert workers
     started = time.monotonic()
     pool.close(abort=True)
     assert time.monotonic() - started < 4.0  # did not wait for the 5 s tasks
     for future in futures:  # cancelled, or failed because its worker was terminated: no result
         assert future.done()
         assert future.cancelled() or future.exception(timeout=0) is not None
-    for process in processes:
-        process.join(timeout=5.0)
-        assert not process.is_alive()
+    _, alive = psutil.wait_procs(workers, timeout=5.0)  # the fork server's children: gone once it reaps them
+    assert not alive
 
 
 def test_batch_command_lines_start_the_fork_server_early(tmp_path):
