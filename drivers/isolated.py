@@ -162,6 +162,11 @@ class IsolatedStage:
         edges_writer.close()
         self.name = self._reply("start", CONNECT_TIMEOUT)
 
+    @property
+    def driver_pid(self) -> int:
+        """The driver process's pid: what an operator (or a test that stalls it) watches from outside."""
+        return self._process.pid
+
     # -- the Stage interface ---------------------------------------------------------------------
     def connect(self) -> None:
         self._call("connect", timeout=CONNECT_TIMEOUT)

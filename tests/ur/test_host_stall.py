@@ -37,7 +37,7 @@ def _run_with_stall(stage, clock, stall_at: float, stall: float) -> tuple[np.nda
     stage.poll()
     t0 = clock.now() + 0.3
     stage.start(trajectory, t0)
-    pid = stage._process.pid
+    pid = stage.driver_pid
     clock.sleep_until(t0 + stall_at)
     os.kill(pid, signal.SIGSTOP)
     time.sleep(stall)
@@ -84,7 +84,7 @@ def test_a_stall_longer_than_the_lease_stops_the_arm_on_the_controller(start_sim
         stage.start(_l_path(), t0)
         clock.sleep_until(t0 + 0.5)
         assert math.dist(watcher.getActualTCPSpeed()[:3], (0, 0, 0)) == pytest.approx(0.01, rel=0.1)
-        os.kill(stage._process.pid, signal.SIGSTOP)
+        os.kill(stage.driver_pid, signal.SIGSTOP)
         stopped_at = watcher.getTimestamp()
         at_rest = None
         try:
@@ -94,7 +94,7 @@ def test_a_stall_longer_than_the_lease_stops_the_arm_on_the_controller(start_sim
                     at_rest = watcher.getTimestamp()
                 time.sleep(0.005)
         finally:
-            os.kill(stage._process.pid, signal.SIGCONT)
+            os.kill(stage.driver_pid, signal.SIGCONT)
         # the lease the host last renewed ran out: the controller stopped the arm by itself
         assert at_rest is not None and at_rest - stopped_at < table.LEASE + 0.05
         with pytest.raises(StageError, match=r"did not renew the table's 0.5 s lease \(the host missed \d+ of"):

@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import time
 
+import psutil
 import pytest
 
 from drivers.clock import MonotonicClock, VirtualClock
@@ -101,7 +102,7 @@ def test_a_hung_driver_times_out_and_is_ended(tmp_path, monkeypatch):
     with pytest.raises(StageError, match="did not answer poll within 0.5 s"):
         stage.poll()
     stage.close()
-    assert not stage._process.is_alive()
+    assert not psutil.pid_exists(stage.driver_pid)  # ended and reaped
 
 
 def test_the_child_stops_and_closes_the_driver_when_the_rig_goes_away(tmp_path):
