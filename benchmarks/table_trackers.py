@@ -1,7 +1,7 @@
 """Accuracy table of the trackers: scene x model x tracker -> worst-parameter RMSE % and lag.
 
 Each row runs a tracker and the SMO (rig's settings: tau_p = 0.1 s, ramp, gain from the tracked
-speed) over frames of known motion (tests/trackers/known_motion.py): public-domain images at
+speed) over frames of known motion (tests/helpers/known_motion.py): public-domain images at
 640x480 raw and 320x240 JPEG under translation, rotation, rigid and affine (zoom + rotation)
 motion, the simulated micrometer tip (the thesis's x translation and circle) and dark marks.
 `auto` rows say what auto chose. Run: python -m benchmarks.table_trackers [--quick]

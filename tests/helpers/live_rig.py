@@ -9,12 +9,12 @@ import threading
 import time
 from pathlib import Path
 
+from tests.helpers import ROOT
 
 PROTOCOL = '''
 from rig.profiles import constant, dwell, ramp
 from rig.protocol import Capture, EstimatorSpec, Protocol
 from rig.units import um, um_s
-from tests.helpers import ROOT
 
 V = um_s(6, 0, 0)
 PROTOCOL = Protocol(
