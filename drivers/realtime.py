@@ -11,6 +11,7 @@ priority: the driver child here, the capture loops in rig.run (rig.core.host cou
 from __future__ import annotations
 
 import copy
+import math
 import os
 import threading
 from contextlib import contextmanager
@@ -82,6 +83,17 @@ class CycleOverruns:
     def as_dict(self) -> dict:
         return {"period_s": self.period, "cycles": self.cycles, "missed": self.missed, "late": self.late,
                 "longest_gap_s": self.longest}
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "CycleOverruns":
+        """From as_dict() as a log holds it (read from a file: ValueError/TypeError/KeyError when not that)."""
+        period = float(values["period_s"])
+        if not (period > 0 and math.isfinite(period)):
+            raise ValueError(f"period_s {period}")
+        out = cls(period)
+        out.cycles, out.missed, out.late = (max(0, int(values[k])) for k in ("cycles", "missed", "late"))
+        out.longest = float(values["longest_gap_s"])
+        return out
 
     def line(self, running: float = 0.0) -> str:
         """One sentence for a message; empty when no cycle was late. running: how long the cycle under

@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field, fields
 import numpy as np
 
 from drivers.frame_timing import STALL_FACTOR, find_stalls
+from drivers.realtime import CycleOverruns
 from estimator.flags import (CHOICE_CONTESTED, ILL_CONDITIONED, NO_FEATURES, SLIDING_LOST, TOO_FEW_POINTS,
                              TRACKING_LOST)
 from rig.core.host import starvation_line
@@ -124,6 +125,7 @@ class FrameData:
     lag_s: float | None = None  # the estimator's delay: measured against expectations, else from its settings
     lag_source: str = ""  # "measured" or "settings"
     starved: tuple[int, float] = (0, 0.0)  # frame deadlines the host missed, longest (s): rig.core.host.starvation
+    stage_late: str = ""  # the stage driver's own loop ran late (stage_late_line of the outcome's stage_timing)
 
 
 def flag_bits(flags) -> int:
@@ -330,7 +332,28 @@ def judge(data: FrameData, settings: VerdictSettings = VerdictSettings()) -> Ver
         reasons += _lag_drift(data, settings, moving, stats)
     excursions = _excursions(data, settings, moving, stats)
     reasons += [] if uncertain else excursions  # noise that fails `uncertain` fails this too: named once
-    return Verdict(tuple(reasons), stats)
+    return Verdict(tuple(_with_stage_late(r, data.stage_late) for r in reasons), stats)
+
+
+MOTION_REASONS = ("uncertain", "excursions", "lags", "disagrees")
+"""Reasons a stage that moved unevenly makes (a setpoint stream that paused, then caught up)."""
+
+
+def _with_stage_late(reason: Reason, stage_late: str) -> Reason:
+    """A motion reason with the stage loop's lateness named: the stage itself moved unevenly."""
+    if not stage_late or reason.code not in MOTION_REASONS:
+        return reason
+    return Reason(reason.code, f"{reason.text}; the stage driver's loop ran late, so the stage itself paused "
+                               f"and caught up ({stage_late})")
+
+
+def stage_late_line(stage_timing: dict | None) -> str:
+    """The sentence for an outcome's `stage_timing` whose loop missed cycles ('' when none, or not readable:
+    it is read from a log)."""
+    try:
+        return CycleOverruns.from_dict((stage_timing or {})["overruns"]).line()
+    except (KeyError, TypeError, ValueError, OverflowError):
+        return ""
 
 
 def _peaks(data: FrameData, est: np.ndarray, moving: np.ndarray) -> dict[str, float]:

@@ -37,7 +37,7 @@ from rig.log.reader import LogReader
 from rig.log.recordings import open_log
 from rig.offline.verdict import analysis_verdict, read_outcome
 from rig.core.series import MotionSeries
-from rig.core.verdict import Verdict
+from rig.core.verdict import Verdict, stage_late_line
 from rig.core.accuracy import FrameSampler, check as accuracy_check
 from rig.core.delay import result_lag, settings_delay
 from estimator.smoothing import check_smoother, forward_backward, reversed_times
@@ -94,6 +94,7 @@ class LogContext:
     logged_estimator: str | None = None  # the estimator the run itself used (None: foreign log)
     tail: float | None = None  # s a run went on after its profile (None: foreign log)
     starved: tuple[int, float] = (0, 0.0)  # frame deadlines the host missed during the run, longest (s)
+    stage_late: str = ""  # the stage driver's loop ran late during the run (rig.core.verdict.stage_late_line)
 
     def after_end(self, t: float) -> bool:
         """Whether a frame at t came after the run's frame loop ended (logged, never estimated)."""
@@ -176,7 +177,8 @@ def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
     return LogContext(config, calibration, n_markers, markers, run.get("profile_start_s"),
                       [tuple(s) for s in protocol.get("segments", [])], float(protocol.get("transient_s", 0.5)),
                       protocol.get("duration_s"), logged_model, logged_estimator, run.get("tail_s"),
-                      starvation((meta.get("capture_path") or {}).get("overruns") or {}))
+                      starvation((meta.get("capture_path") or {}).get("overruns") or {}),
+                      stage_late_line((meta.get("outcome") or {}).get("stage_timing")))
 
 
 def config_for(name: str, logged: EstimatorConfig) -> EstimatorConfig:

@@ -31,5 +31,5 @@ def analysis_verdict(prepared, params: tuple[str, ...], estimated, flags: list, 
                      outcome=outcome.verdict_reason() if outcome is not None else None,
                      removed=int(track.file_index.max()) + 1 - len(track.t) if len(track.t) else 0,
                      accuracy=accuracy, lag_s=lag[0], lag_source=lag[1],
-                     starved=c.starved)
+                     starved=c.starved, stage_late=c.stage_late)
     return judge(data, verdict_settings)

@@ -202,7 +202,7 @@ def _run_logged(loaded: LoadedProtocol, log: LogFile, config: EstimatorConfig, c
             series = run_series(loaded, record, calibration)
             verdict = run_verdict(loaded, record, runner.outcome, runner.estimator.name, config.model,
                                   runner.estimator.settings, calibration.principal_point, series.metrics(),
-                                  capture=runner.capture)
+                                  capture=runner.capture, stage_timing=runner.stage_timing)
             log_verdict(recorder, runner.run_time(clock.now()), verdict)
     finally:
         _restore_interrupts(previous)  # also after a fault: an ignored SIGINT would outlive the run

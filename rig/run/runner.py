@@ -177,6 +177,7 @@ class Runner:
         self.tp = math.nan  # profile time of the latest frame
         self.stream_ended = False  # the camera ran out of frames before the profile did
         self.outcome: Outcome | None = None
+        self.stage_timing: dict | None = None  # the stage driver's loop as it ran, once the run ended
         self.capture = None  # rig.run.capture.CaptureCounters once the frame loop has run
         self.seen_start = False  # the camera was looked at with the stage at the start pose (check)
         self.trigger = getattr(camera, "trigger", None)  # frames exposed at the stage's trigger edges
@@ -422,7 +423,7 @@ class Runner:
             return
         try:
             values = outcomes.record(self.outcome, record.frames, record.dropped)
-            timing = self._stage_timing()
+            timing = self.stage_timing = self._stage_timing()
             if timing is not None:
                 values["stage_timing"] = timing
             self.recorder.metadata("outcome", values)

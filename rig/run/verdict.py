@@ -9,7 +9,7 @@ from __future__ import annotations
 from estimator.models import get_model
 from rig.core.accuracy import check as accuracy_check
 from rig.core.delay import result_lag
-from rig.core.verdict import FrameData, Verdict, VerdictSettings, judge
+from rig.core.verdict import FrameData, Verdict, VerdictSettings, judge, stage_late_line
 from rig.log.outcome import Outcome
 from rig.run.capture import CaptureCounters
 from rig.run.protocol import LoadedProtocol, marker_offsets
@@ -19,10 +19,11 @@ from rig.run.runner import RunRecord
 def run_verdict(loaded: LoadedProtocol, record: RunRecord, outcome: Outcome | None, estimator: str, model: str,
                 settings: dict, principal_point: tuple[float, float], metrics: dict,
                 verdict_settings: VerdictSettings = VerdictSettings(),
-                capture: CaptureCounters | None = None) -> Verdict:
+                capture: CaptureCounters | None = None, stage_timing: dict | None = None) -> Verdict:
     """The verdict on one run's record (profile time as the run's t, so seconds read as in its plot),
     with the photometric check on the frames the record sampled and the run's lag; capture: the
-    capture path's counters, whose overruns say when the host starved the run."""
+    capture path's counters, whose overruns say when the host starved the run; stage_timing: the
+    stage driver's loop as it ran (the outcome record's), whose missed cycles moved the stage unevenly."""
     protocol = loaded.protocol
     view = protocol.capture
     t, expected, estimated = record.arrays()
@@ -34,7 +35,8 @@ def run_verdict(loaded: LoadedProtocol, record: RunRecord, outcome: Outcome | No
                      min_points=get_model(model).min_points, settings=dict(settings), points=record.points,
                      outcome=outcome.verdict_reason() if outcome is not None else None,
                      accuracy=accuracy, lag_s=lag, lag_source=source,
-                     starved=capture.starved() if capture is not None else (0, 0.0))
+                     starved=capture.starved() if capture is not None else (0, 0.0),
+                     stage_late=stage_late_line(stage_timing))
     return judge(data, verdict_settings)
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from rig.core.delay import result_lag, settings_delay
-from rig.core.verdict import FrameData, VerdictSettings, judge
+from rig.core.verdict import FrameData, VerdictSettings, judge, stage_late_line
 
 GOOD = {"pairs": 20, "changed_pct": 40.0, "explained_pct": {"none": 0.0, "estimate": 90.0, "aligned": 97.0},
         "residual": {"none": 40.0, "estimate": 1.4, "aligned": 1.3}, "static_pct": 2.0, "disagreement_pct": 0.0,
@@ -104,3 +104,28 @@ def test_brief_excursions_fail_where_the_median_scatter_does_not():
     assert [r.code for r in v.reasons] == ["excursions"], v.line()
     assert v.stats["uncertainty_pct"] < 1.0 and v.stats["excursion_pct"] > 4.0
     assert judge(FrameData(**{**data.__dict__, "estimated": np.where(data.t < 5.0, 10.0, 5.0)[:, None]})).trustworthy
+
+
+def test_a_stage_loop_that_ran_late_is_named_in_the_motion_reasons():
+    """A setpoint stream the host paused moves the stage itself unevenly: the excursions it makes
+    say so, with the driver's own count; the sentence comes from the outcome record as logged, and
+    a malformed record (read from a file) adds nothing rather than failing."""
+    data = _frames()
+    est = np.where(data.t < 5.0, 10.0, 5.0)
+    est[np.arange(len(est)) % 30 < 3] += 6.0
+    timing = {"mode": "stream", "priority": "SCHED_FIFO 20",
+              "overruns": {"period_s": 0.01, "cycles": 1187, "missed": 18, "late": 3, "longest_gap_s": 0.1376}}
+    late = stage_late_line(timing)
+    assert late == "the host missed 18 of 1205 10 ms cycles, longest gap 138 ms: other programs were using the CPU"
+    v = judge(FrameData(**{**data.__dict__, "estimated": est[:, None], "stage_late": late}))
+    assert [r.code for r in v.reasons] == ["excursions"]
+    assert "the stage driver's loop ran late" in v.line() and late in v.line()
+    quiet = {**timing, "overruns": {**timing["overruns"], "missed": 0, "late": 0, "longest_gap_s": 0.0}}
+    assert stage_late_line(quiet) == ""
+    for broken in (None, {}, {"overruns": None}, {"overruns": {"period_s": "x"}}, {"overruns": {"period_s": -1}},
+                   {"overruns": {**timing["overruns"], "cycles": float("inf")}}):
+        assert stage_late_line(broken) == ""
+    # a reason of another kind (a stall is the camera's) is left as it was
+    dropped = judge(FrameData(**{**data.__dict__, "seq": np.delete(np.arange(len(data.t) + 10), range(50, 60)),
+                                 "stage_late": late}))
+    assert dropped.reasons and all("stage driver" not in r.text for r in dropped.reasons)

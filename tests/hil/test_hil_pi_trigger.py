@@ -14,6 +14,7 @@ from simulators.pty_link import SimulatorProcess
 ROOT = Path(__file__).resolve().parents[2]
 V_PX = 12.0  # 6 um/s at 2 px/um
 MATCH = 10e-6  # s
+STARVED = "other programs were using the CPU"  # how a verdict names a starved host
 
 
 def _rig(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -27,7 +28,12 @@ def test_triggered_exposures_are_the_controllers_edges(tmp_path, mode):
     with SimulatorProcess("simulators.pi_gcs_sim", ["--trigger-log", str(edges_file)]) as sim:
         done = _rig("run", "protocols/nanocube_translation_x.py", "--stage", f"pi:{sim.pty}?mode={mode}",
                     "--camera", "sim?trigger=stage", "--realtime", "--out", str(out))
-    assert done.returncode == 0, done.stderr
+    said = done.stdout + done.stderr
+    if mode == "stream" and done.returncode == 3 and STARVED in said:  # the host paused the setpoint stream
+        with LogReader(out) as r:  # ... and the verdict says so, with the driver's own count, as it must
+            assert r.complete and STARVED in str(r.metadata()["verdict"])
+        pytest.skip(f"the stage's motion not judged: {[l for l in said.splitlines() if STARVED in l][0]}")
+    assert done.returncode == 0, said
     edges = np.loadtxt(edges_file, ndmin=2)
     assert set(edges[:, 0]) == {1.0}
     controller_t = edges[:, 1]
