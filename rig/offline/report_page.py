@@ -9,9 +9,7 @@ The analysis is rig.offline.analysis (prepare, estimate): the numbers are those 
 """
 from __future__ import annotations
 
-import base64
 import datetime as dt
-import html
 import io
 import json
 from dataclasses import dataclass
@@ -22,6 +20,12 @@ import numpy as np
 from rig.core.version import VERSION
 from rig.log.recordings import open_log
 from rig.offline.analysis import AnalysisOptions, PreparedLog, Result, estimate, prepare, series_of
+from rig.core.verdict import VerdictSettings
+from rig.offline.report_data import HardwareView, hardware_view
+from rig.offline.report_hardware import (HardwareFigures, events_section, frames_section, hardware_figures,
+                                         segments_section, stage_section)
+from rig.offline.report_html import CSS, esc, img, table, td
+from rig.offline.report_values import human
 from rig.report.tables import METRIC_COLUMNS, fmt, metric_cells, unit_of
 
 VALUE_CHARS = 160  # metadata values longer than this are cut, the whole value folded away below
@@ -33,6 +37,7 @@ class Figures:
     timeline: bytes  # PNG: expected vs estimated per parameter, beside the tracked points
     frame: bytes | None  # PNG: tracks over a logged frame
     errors: bytes | None  # PNG: histogram of estimated - expected (None without expected values)
+    hardware: HardwareFigures  # PNGs: stage following, frame intervals
 
 
 # ---- figures ---------------------------------------------------------------------------------
@@ -141,64 +146,16 @@ def errors_png(prepared: PreparedLog, result: Result) -> bytes:
     return _png(fig)
 
 
-def figures(prepared: PreparedLog, result: Result, title: str, image_topic: str | None) -> Figures:
+def figures(prepared: PreparedLog, result: Result, title: str, image_topic: str | None,
+            view: HardwareView) -> Figures:
     frame = first_frame(prepared.path, image_topic)
     return Figures(timeline_png(prepared, result, title),
                    frame_png(prepared, frame) if frame is not None else None,
-                   errors_png(prepared, result) if prepared.expected is not None else None)
+                   errors_png(prepared, result) if prepared.expected is not None else None,
+                   hardware_figures(view, Path(prepared.path).name))
 
 
 # ---- HTML ------------------------------------------------------------------------------------
-
-CSS = """
-body { font: 14px/1.45 system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; color: #1c1c1c;
-       margin: 24px auto; max-width: 1200px; padding: 0 16px; background: #fff; }
-h1 { font-size: 22px; margin: 0 0 6px; }
-h2 { font-size: 17px; margin: 28px 0 8px; padding-bottom: 3px; border-bottom: 1px solid #ddd; }
-h3 { font-size: 14px; margin: 14px 0 4px; }
-.head { color: #555; margin: 0; }
-.head td { padding: 1px 12px 1px 0; border: 0; }
-table { border-collapse: collapse; margin: 6px 0; }
-th, td { padding: 3px 10px; border: 1px solid #ddd; text-align: left; vertical-align: top; }
-th { background: #f3f4f6; font-weight: 600; }
-td.num { text-align: right; font-variant-numeric: tabular-nums; font-family: ui-monospace, Menlo, Consolas, monospace; }
-td.mono, code, pre { font-family: ui-monospace, Menlo, Consolas, monospace; font-size: 12.5px; }
-td.mono { word-break: break-all; max-width: 820px; }
-pre { white-space: pre-wrap; word-break: break-all; margin: 4px 0; background: #f7f7f7; padding: 6px; }
-img { display: block; max-width: 100%; height: auto; border: 1px solid #eee; margin: 6px 0; }
-.verdict { border: 2px solid; padding: 8px 14px; margin: 12px 0; display: inline-block; }
-.verdict.ok { color: #0f5f26; background: #eaf7ee; border-color: #4caf6a; }
-.verdict.bad { color: #8a1010; background: #fdeeee; border-color: #d9534f; }
-.verdict ul { margin: 4px 0 0; }
-.missing { color: #8a4b00; background: #fff5e6; border: 1px solid #f0c890; padding: 8px 12px; display: inline-block; }
-.caption { color: #555; font-size: 12.5px; margin: 2px 0 10px; }
-.override { font-weight: 700; color: #0b5cad; }
-details summary { color: #555; cursor: pointer; font-size: 12px; }
-ul.notes { margin: 4px 0; }
-"""
-
-
-def esc(value) -> str:
-    return html.escape(str(value), quote=True)
-
-
-def _img(png: bytes, alt: str) -> str:
-    return f'<img alt="{esc(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode("ascii")}">'
-
-
-def _table(header: list[str], rows: list[list[str]], cls: str = "") -> str:
-    """rows are already HTML (cells escaped by the caller); header is text."""
-    head = "".join(f"<th>{esc(h)}</th>" for h in header)
-    body = "\n".join("<tr>" + "".join(row) + "</tr>" for row in rows)
-    return f'<table class="{esc(cls)}"><thead><tr>{head}</tr></thead><tbody>\n{body}\n</tbody></table>'
-
-
-def _td(text, cls: str = "", value=None) -> str:
-    attrs = f' class="{esc(cls)}"' if cls else ""
-    if value is not None:
-        attrs += f' data-value="{esc(repr(float(value)))}"'
-    return f"<td{attrs}>{esc(text)}</td>"
-
 
 def _json_text(value) -> str:
     return value if isinstance(value, str) else json.dumps(value, default=str)
@@ -208,7 +165,7 @@ def _value_cell(value) -> str:
     """A metadata value: short ones whole, long ones cut with the rest folded away (itself capped)."""
     text = _json_text(value)
     if len(text) <= VALUE_CHARS:
-        return _td(text, "mono")
+        return td(text, "mono")
     whole = text if len(text) <= FOLDED_CHARS else f"{text[:FOLDED_CHARS]} ... ({len(text) - FOLDED_CHARS} more characters)"
     return (f'<td class="mono">{esc(text[:VALUE_CHARS - 3])}...'
             f"<details><summary>whole value ({len(text)} characters)</summary><pre>{esc(whole)}</pre></details></td>")
@@ -224,39 +181,14 @@ def metrics_section(result: Result) -> str:
         cells = [*metric_cells(m), fmt(m.get("rmse_aligned")), fmt(m.get("converged_s"), 3), str(m["samples"])]
         raw = [m.get(key) for key in keys]
         raw[4] = None if raw[4] is None else 1e3 * raw[4]  # lag shown in ms
-        rows.append([f'<th data-param="{esc(p)}">{esc(p)}</th>', _td(unit_of(p))]
-                    + [_td(text, "num", value if value is not None and np.isfinite(value) else None)
+        rows.append([f'<th data-param="{esc(p)}">{esc(p)}</th>', td(unit_of(p))]
+                    + [td(text, "num", value if value is not None and np.isfinite(value) else None)
                        for text, value in zip(cells, raw)])
-    return (_table(header, rows, "metrics")
+    return (table(header, rows, "metrics")
             + '<p class="caption">RMSE and bias over the samples counted (transients after segment changes left out); '
               "RMSE % of the peak expected value; +-: the estimate's own scatter frame to frame (its uncertainty); "
               "lag: delay of the estimate (RMSE lag-aligned: after taking it out); "
               "converged: from motion onset until within 5 % for 1 s.</p>")
-
-
-def human(key: str, value):
-    """A metadata value as people read it: lengths (`*_m`) in um, Unix times (`*_ns`, `*time_offset`)
-    as local dates, other floats to 6 significant digits; anything else as it is."""
-    def number(v):
-        return float(f"{v:.6g}") if isinstance(v, float) else v
-
-    def each(v, f):
-        if isinstance(v, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-            return [f(x) for x in v]
-        return f(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v
-
-    if key.endswith("_m") and not isinstance(value, (str, dict)):
-        pose = isinstance(value, list) and len(value) == 4  # x, y, z in m and yaw in rad
-        part = value[:3] if pose else value
-        shown = each(part, lambda x: number(x * 1e6))
-        if shown is part:  # not numbers: as it is
-            return value
-        return f"{_json_text(shown)} um" + (f", yaw {_json_text(number(value[3]))} rad" if pose else "")
-    if (key.endswith("_ns") and isinstance(value, int) and value > 1e17) or (
-            key.endswith("time_offset") and isinstance(value, float) and value > 1e8):
-        seconds = value / 1e9 if key.endswith("_ns") else value
-        return dt.datetime.fromtimestamp(seconds).astimezone().isoformat(timespec="milliseconds")
-    return each(value, number)
 
 
 def metadata_section(meta: dict) -> str:
@@ -266,8 +198,8 @@ def metadata_section(meta: dict) -> str:
     for name, values in meta.items():
         items = values.items() if isinstance(values, dict) else [("", values)]
         for n, (key, value) in enumerate(items):
-            rows.append([_td(name if n == 0 else ""), _td(key, "mono"), _value_cell(human(key, value))])
-    return _table(["record", "key", "value"], rows, "metadata")
+            rows.append([td(name if n == 0 else ""), td(key, "mono"), _value_cell(human(key, value))])
+    return table(["record", "key", "value"], rows, "metadata")
 
 
 def calibration_section(prepared: PreparedLog, meta: dict, options: AnalysisOptions) -> str:
@@ -283,27 +215,27 @@ def calibration_section(prepared: PreparedLog, meta: dict, options: AnalysisOpti
         source = "from the log" if "calibration" in meta else "-"
     m = c.matrix
     rows = [
-        [_td("source"), _td(source)],
-        [_td("stage -> image-plane matrix [px/m | px]"),
-         _td("; ".join(" ".join(f"{v:.6g}" for v in row) for row in m), "mono")],
-        [_td("scale"), _td(f"{c.scale:.6g} px/m ({1e6 / c.scale:.4g} um per px)" if c.scale > 0 else "-", "mono")],
-        [_td("principal point (pixel column, row)"),
-         _td(f"{c.principal_point[0]:.6g}, {c.principal_point[1]:.6g}", "mono")],
-        [_td("image size"), _td(f"{w} x {h} px", "mono")],
-        [_td("image plane"), _td("x right, y up, origin at the principal point; pixel (col, row) = (cx + x, cy - y)")],
+        [td("source"), td(source)],
+        [td("stage -> image-plane matrix [px/m | px]"),
+         td("; ".join(" ".join(f"{v:.6g}" for v in row) for row in m), "mono")],
+        [td("scale"), td(f"{c.scale:.6g} px/m ({1e6 / c.scale:.4g} um per px)" if c.scale > 0 else "-", "mono")],
+        [td("principal point (pixel column, row)"),
+         td(f"{c.principal_point[0]:.6g}, {c.principal_point[1]:.6g}", "mono")],
+        [td("image size"), td(f"{w} x {h} px", "mono")],
+        [td("image plane"), td("x right, y up, origin at the principal point; pixel (col, row) = (cx + x, cy - y)")],
     ]
-    return _table(["quantity", "value"], rows, "calibration")
+    return table(["quantity", "value"], rows, "calibration")
 
 
 def settings_section(result: Result) -> str:
     rows = []
     for key, value in result.settings.items():
         mark = ' <span class="override">(--set)</span>' if key in result.overrides else ""
-        rows.append([_td(key, "mono"), f'<td class="mono">{esc(_json_text(value))}{mark}</td>'])
+        rows.append([td(key, "mono"), f'<td class="mono">{esc(_json_text(value))}{mark}</td>'])
     intro = (f"<p>{esc(result.estimator)}, model {esc(result.model)} ({esc(', '.join(result.params))}): the "
              "effective settings, the log's own"
              + (" with the --set overrides marked" if result.overrides else "") + "</p>")
-    return intro + _table(["setting", "value"], rows, "settings")
+    return intro + table(["setting", "value"], rows, "settings")
 
 
 def verdict_section(result: Result, prepared: PreparedLog) -> str:
@@ -327,7 +259,7 @@ def timing_notes(result: Result) -> list[str]:
     if stats.get("dropped"):
         notes.append(f"{stats['dropped']} frame(s) dropped (gaps in the frame numbers)")
     if stats.get("stalls"):
-        notes.append(f"{stats['stalls']} frame-interval stall(s) over 1.5x nominal ({stats.get('hidden_stalls', 0)} "
+        notes.append(f"{stats['stalls']} frame-interval stall(s) over {VerdictSettings().stall_factor:g}x nominal ({stats.get('hidden_stalls', 0)} "
                      f"with no frame number missing), longest interval {1e3 * stats['longest_interval_s']:.0f} ms")
     return notes
 
@@ -361,8 +293,17 @@ def run_facts(meta: dict, result: Result) -> list[tuple[str, str]]:
     return facts
 
 
+def hardware_sections(view: HardwareView, figs: Figures, result: Result) -> list[str]:
+    """The stage, the frames, the segments and the events, each under its heading."""
+    stats = result.verdict.stats if result.verdict is not None else {}
+    return ['<h2 id="stage">Stage: commanded vs actual</h2>', stage_section(view, figs.hardware.stage),
+            '<h2 id="frames">Frame intervals</h2>', frames_section(view, stats, figs.hardware.intervals),
+            '<h2 id="segments">Segments</h2>', segments_section(view),
+            '<h2 id="events">Events</h2>', events_section(view)]
+
+
 def render(prepared: PreparedLog, result: Result, meta: dict, figs: Figures, options: AnalysisOptions,
-           log_path: str, analysed: str) -> str:
+           log_path: str, analysed: str, view: HardwareView) -> str:
     name = Path(log_path).name
     title = f"rig report: {name}"
     head = [("log", log_path), ("absolute path", str(Path(log_path).resolve())), *run_facts(meta, result),
@@ -380,12 +321,12 @@ def render(prepared: PreparedLog, result: Result, meta: dict, figs: Figures, opt
         '<table class="head">' + "".join(f"<tr><td>{esc(k)}</td><td>{esc(v)}</td></tr>" for k, v in head) + "</table>",
         verdict_section(result, prepared),
         '<h2 id="estimates">Expected vs estimated</h2>',
-        _img(figs.timeline, "expected and estimated parameters over time, and the tracked points"),
+        img(figs.timeline, "expected and estimated parameters over time, and the tracked points"),
     ]
     if prepared.expected is None:
         parts.append('<p class="missing">no expected values in this log: estimates only</p>')
     parts.append('<h2 id="tracks">Tracks over a logged frame</h2>')
-    parts.append(_img(figs.frame, "tracked trajectory over a logged frame") if figs.frame is not None
+    parts.append(img(figs.frame, "tracked trajectory over a logged frame") if figs.frame is not None
                  else '<p class="missing">the log has no frame to draw the tracks on</p>')
     parts.append('<p class="caption">every tracked mark from the first to the last frame, drawn in pixel '
                  "coordinates over the first logged frame (circle: first position, cross: last).</p>")
@@ -393,11 +334,12 @@ def render(prepared: PreparedLog, result: Result, meta: dict, figs: Figures, opt
     parts.append(metrics_section(result))
     parts.append('<h2 id="errors">Estimation error</h2>')
     if figs.errors is not None:
-        parts.append(_img(figs.errors, "histogram of the estimation error per parameter"))
+        parts.append(img(figs.errors, "histogram of the estimation error per parameter"))
         parts.append('<p class="caption">estimated - expected over the samples the metrics count.</p>')
     else:
         parts.append('<p class="missing">no expected values in this log: no error histogram</p>')
-    parts += ['<h2 id="notes">Notes</h2>', notes_section(prepared.notes, result),
+    parts += [*hardware_sections(view, figs, result),
+              '<h2 id="notes">Notes</h2>', notes_section(prepared.notes, result),
               '<h2 id="settings">Estimator settings</h2>', settings_section(result),
               '<h2 id="calibration">Calibration</h2>', calibration_section(prepared, meta, options),
               '<h2 id="metadata">Log metadata</h2>', metadata_section(meta),
@@ -414,5 +356,7 @@ def build(log: str | Path, options: AnalysisOptions, overrides: dict, progress=N
     result = estimate(prepared, None, overrides)
     with open_log(log) as reader:
         meta = reader.metadata()
-    figs = figures(prepared, result, f"{Path(log).name}: {result.estimator} / {result.model}", options.image_topic)
-    return render(prepared, result, meta, figs, options, str(log), analysed), result
+        view = hardware_view(reader, meta, prepared, result.verdict.stats if result.verdict is not None else {})
+    figs = figures(prepared, result, f"{Path(log).name}: {result.estimator} / {result.model}", options.image_topic,
+                   view)
+    return render(prepared, result, meta, figs, options, str(log), analysed, view), result

@@ -6,7 +6,7 @@ import io
 from pathlib import Path
 
 from rig.offline.folder_summary import Summary, by_value, table_rows
-from rig.offline.report_page import CSS, _img, _table, _td, esc
+from rig.offline.report_html import CSS, esc, img, table, td
 
 
 def report_of(log_path: str) -> str:
@@ -31,19 +31,19 @@ def render(summary: Summary, folder: str, png: bytes | None, linked: set[str]) -
     """The one page; runs whose path is in `linked` link to their report beside the log."""
     rows = table_rows(summary)
     numeric = len(summary.varied)
-    groups = _table(rows[0], [[_td(c, "num" if numeric <= i < len(r) - 1 else "") for i, c in enumerate(r)]
+    groups = table(rows[0], [[td(c, "num" if numeric <= i < len(r) - 1 else "") for i, c in enumerate(r)]
                               for r in rows[1:]])
     run_rows = []
     for g in summary.groups:
         for r in g.runs:
             name = (f'<a href="{esc(report_of(r.path))}">{esc(r.path)}</a>' if r.path in linked else esc(r.path))
             run_rows.append([f"<td>{name}</td>",
-                             _td(r.started.strftime("%Y-%m-%d %H:%M:%S") if r.started else "-"),
-                             _td(" ".join(f"{k}={v}" for k, v in g.values.items()) or "-"),
-                             _td(str(r.campaign.get("repeat", "-")), "num"),
-                             _td(" ".join(f"{p} {v:.4g}" for p, v in r.rmse.items()) or "-", "num"),
-                             _td(r.outcome or "-"), _td(r.verdict or "-"), _td(r.status)])
-    runs = _table(["log", "date", "values", "repeat", "RMSE", "outcome", "verdict", "status"], run_rows)
+                             td(r.started.strftime("%Y-%m-%d %H:%M:%S") if r.started else "-"),
+                             td(" ".join(f"{k}={v}" for k, v in g.values.items()) or "-"),
+                             td(str(r.campaign.get("repeat", "-")), "num"),
+                             td(" ".join(f"{p} {v:.4g}" for p, v in r.rmse.items()) or "-", "num"),
+                             td(r.outcome or "-"), td(r.verdict or "-"), td(r.status)])
+    runs = table(["log", "date", "values", "repeat", "RMSE", "outcome", "verdict", "status"], run_rows)
     varied = ", ".join(summary.varied) or "nothing (one group)"
     parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
              f"<title>runs of {esc(folder)}</title>", f"<style>{CSS}</style>", "</head><body>",
@@ -52,7 +52,7 @@ def render(summary: Summary, folder: str, png: bytes | None, linked: set[str]) -
              f"groups; varied: {esc(varied)}; RMSE as mean +- spread (sample standard deviation) over "
              "the runs of a group</p>", "<h2>By varied parameter</h2>", groups]
     if png is not None:
-        parts += ["<h2>Error against the varied parameters</h2>", _img(png, "RMSE against each varied parameter"),
+        parts += ["<h2>Error against the varied parameters</h2>", img(png, "RMSE against each varied parameter"),
                   '<p class="caption">every run a grey dot; the mean over the runs at a value with the spread '
                   "as error bars (other varied parameters pooled)</p>"]
     parts += ["<h2>Runs</h2>", runs]

@@ -26,7 +26,8 @@ from rig.report.tables import fmt
 ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = "/usr/bin/chromium"
 RENDER_TIMEOUT_S = 30.0
-SECTIONS = {"estimates", "tracks", "metrics", "errors", "notes", "settings", "calibration", "metadata"}
+SECTIONS = {"estimates", "tracks", "metrics", "errors", "stage", "frames", "segments", "events", "notes", "settings",
+            "calibration", "metadata"}
 
 
 class Page(HTMLParser):
@@ -37,6 +38,8 @@ class Page(HTMLParser):
         self.tags: list[tuple[str, dict]] = []
         self.text: list[str] = []
         self.metrics: dict[str, list[tuple[str, str | None]]] = {}  # param -> [(text, data-value)]
+        self.rows: dict[str, list[list[tuple[str, str | None]]]] = {}  # table class -> body rows of (text, data-value)
+        self._any: dict | None = None
         self._table: list[str] = []
         self._row: str | None = None
         self._cell: dict | None = None
@@ -54,6 +57,10 @@ class Page(HTMLParser):
             self.metrics[self._row] = []
         if in_metrics and tag == "td" and self._row is not None:
             self._cell = {"value": attrs.get("data-value"), "text": ""}
+        if tag == "tr" and self._table:
+            self.rows.setdefault(self._table[-1], []).append([])
+        if tag == "td" and self._table:
+            self._any = {"value": attrs.get("data-value"), "text": ""}
 
     def handle_endtag(self, tag):
         if tag == "table" and self._table:
@@ -61,6 +68,9 @@ class Page(HTMLParser):
         if tag == "td" and self._cell is not None:
             self.metrics[self._row].append((self._cell["text"].strip(), self._cell["value"]))
             self._cell = None
+        if tag == "td" and self._any is not None:
+            self.rows[self._table[-1]][-1].append((self._any["text"].strip(), self._any["value"]))
+            self._any = None
         if tag == "tr":
             self._row = None
 
@@ -68,9 +78,15 @@ class Page(HTMLParser):
         self.text.append(data)
         if self._cell is not None:
             self._cell["text"] += data
+        if self._any is not None:
+            self._any["text"] += data
 
-    def all(self, tag: str) -> list[dict]:
-        return [a for t, a in self.tags if t == tag]
+    def all(self, tag: str, cls: str | None = None) -> list[dict]:
+        return [a for t, a in self.tags if t == tag and (cls is None or a.get("class") == cls)]
+
+    def body(self, cls: str) -> list[list[tuple[str, str | None]]]:
+        """The table's body rows (its header row has no td cells)."""
+        return [row for row in self.rows.get(cls, []) if row]
 
     @property
     def ids(self) -> set[str]:
@@ -240,11 +256,15 @@ def test_report_of_a_foreign_log_has_estimates_and_tracks_but_no_metrics(foreign
     _assert_self_contained(text, page)
     assert SECTIONS <= page.ids
     images = page.all("img")
-    assert len(images) == 2  # estimates and tracks over the frame; no histogram without expected values
+    assert len(images) == 3  # estimates, tracks over the frame, frame intervals; no histogram, no stage
     for img in images:
         _png_of(img["src"])
     plain = page.plain
     assert "no expected values in this log: estimates only, no metrics" in plain
+    # no stage, events or segments in a foreign log: a note each, not an empty panel
+    assert "no stage readings in this log" in plain and not page.all("table", "following")
+    assert "no events in this log" in plain and "no protocol segments in this log" in plain
+    assert "50 frames, 0 dropped (frame numbers missing), 0 stalls" in plain  # 25 fps, every frame there
     assert "no expected values in this log: no error histogram" in plain
     assert not page.metrics and 'class="metrics"' not in text
     assert "fdls / translation" in plain and "from --scale / --center" in plain
@@ -277,6 +297,128 @@ def test_report_bad_input_exits_2_with_one_line(tmp_path, translation_log, capsy
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unrecognized arguments: --bogus" in err[0], err
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+# ---- the hardware: stage, frames, segments, events ---------------------------------------------
+
+def _raw_messages(path: Path, topic: str) -> list[tuple[int, object]]:
+    """(log time ns, payload) of one topic, read with the mcap library alone (not rig's reader):
+    JSON parsed, protobuf decoded by mcap-protobuf-support."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    out = []
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, message, decoded in reader.iter_decoded_messages(topics=[topic]) if topic == "/events" else (
+                (s, c, m, json.loads(m.data)) for s, c, m in reader.iter_messages(topics=[topic])):
+            out.append((message.log_time, decoded))
+    return out
+
+
+def _raw_metadata(path: Path) -> dict[str, dict]:
+    """The metadata records as the mcap library reads them, JSON-encoded values decoded."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        records = {}
+        for record in make_reader(f).iter_metadata():
+            values = dict(record.metadata)
+            for key in json.loads(values.pop("_json", "[]")):
+                values[key] = json.loads(values[key])
+            records[record.name] = values
+    return records
+
+
+def _profile_start_ns(path: Path) -> int:
+    meta = _raw_metadata(path)
+    return meta["clock"]["time_offset_ns"] + round(meta["run"]["profile_start_s"] * 1e9)
+
+
+def test_report_stage_following_error_is_the_logs_actual_minus_commanded(translation_report, translation_log):
+    commands = _raw_messages(translation_log, "/stage/command")
+    readings = _raw_messages(translation_log, "/stage/actual")
+    ct = np.array([ns for ns, _ in commands], dtype=np.int64)
+    at = np.array([ns for ns, _ in readings], dtype=np.int64)
+    cx = np.array([m["position"][0] for _, m in commands])
+    ax = np.array([m["position"][0] for _, m in readings])
+    inside = (at >= ct.min()) & (at <= ct.max())
+    error = ax[inside] - np.interp((at[inside] - ct[0]) / 1e9, (ct - ct[0]) / 1e9, cx)
+    rms, worst = float(np.sqrt(np.mean(error ** 2))), float(np.abs(error).max())
+    page = Page(translation_report.read_text(encoding="utf-8"))
+    rows = page.body("following")
+    assert [row[0][0] for row in rows] == ["x"]  # the one moving axis: the protocol moves along x only
+    (_, unit, (_, rms_um), (_, max_um), (compared, _)) = rows[0]
+    assert unit[0] == "um" and int(compared) == int(inside.sum()) > 1000
+    assert float(rms_um) == pytest.approx(1e6 * rms, rel=1e-6)
+    assert float(max_um) == pytest.approx(1e6 * worst, rel=1e-6)
+    # the simulated stage lags its setpoints by servo_lag: at 6 um/s that is the error while moving
+    lag = _raw_metadata(translation_log)["hardware"]["stage"]["servo_lag"]
+    assert float(max_um) == pytest.approx(lag * 6.0, abs=0.01)
+    assert any(a.get("alt", "").startswith("stage commanded and actual") for a in page.all("img"))
+
+
+def test_report_segments_are_the_protocols_with_their_velocities(translation_report, translation_log):
+    segments = _raw_metadata(translation_log)["protocol"]["segments"]
+    rows = Page(translation_report.read_text(encoding="utf-8")).body("segments")
+    assert [row[0][0] for row in rows] == [name for name, _, _ in segments]
+    for row, (_, start, end) in zip(rows, segments):
+        assert float(row[1][1]) == start and float(row[2][1]) == end
+    by_name = {row[0][0]: row for row in rows}
+    # the protocol: 6 um/s along +x, dwell, 6 um/s along -x (speed, then vx)
+    assert [c[0] for c in by_name["forward"][4:]] == ["6", "6"]
+    assert [c[0] for c in by_name["back"][4:]] == ["6", "-6"]
+    assert [c[0] for c in by_name["stop"][4:]] == ["0", "0"]
+    assert by_name["accelerate"][4][0] == "-"  # 6 ms: shorter than the setpoint interval, not resolved
+
+
+def test_report_events_are_the_logs_at_profile_time(translation_report, translation_log):
+    events = _raw_messages(translation_log, "/events")
+    start = _profile_start_ns(translation_log)
+    rows = Page(translation_report.read_text(encoding="utf-8")).body("events")
+    assert len(rows) == len(events) > 5
+    for row, (ns, message) in zip(rows, events):
+        assert float(row[0][1]) == pytest.approx((ns - start) / 1e9, abs=1e-9)
+        assert row[3][0] == message.message
+    texts = [row[3][0] for row in rows]
+    assert "profile started" in texts and texts[-1] == "verdict: trustworthy"
+
+
+@pytest.fixture(scope="module")
+def faulty_camera_report(tmp_path_factory):
+    """A run whose camera drops frames and stalls once: its report, and its log."""
+    log = tmp_path_factory.mktemp("faulty") / "faulty.mcap"
+    code, _ = _quiet_main(["run", str(ROOT / "protocols" / "nanocube_translation_x.py"), "--camera",
+                           "sim?drop=0.03&stall=0.3&stall_at=4", "--out", str(log), "--seed", "5"])
+    assert code == 3  # not trustworthy: dropped frames, a stall
+    code, _ = _quiet_main(["report", str(log)])
+    assert code == 3  # as rig analyze
+    return log.with_suffix(".html"), log
+
+
+def test_report_frame_intervals_count_what_the_verdict_counts(faulty_camera_report):
+    from rig.core.verdict import VerdictSettings
+
+    report, log = faulty_camera_report
+    features = _raw_messages(log, "/features")
+    seq = np.array([m["seq"] for _, m in features])
+    t = np.array([ns for ns, _ in features], dtype=np.int64) / 1e9
+    interval = np.diff(t)
+    nominal = 1.0 / _raw_metadata(log)["capture"]["fps"]
+    dropped = int(np.sum(np.diff(seq) - 1))
+    stalls = int(np.sum(interval > VerdictSettings().stall_factor * nominal))
+    assert dropped > 3 and stalls > dropped // 2  # the camera really dropped frames and stalled
+    verdict = _raw_metadata(log)["verdict"]["stats"]
+    assert (verdict["frames"], verdict["dropped"], verdict["stalls"]) == (len(seq), dropped, stalls)
+    page = Page(report.read_text(encoding="utf-8"))
+    plain = page.plain
+    assert (f"{len(seq)} frames, {dropped} dropped (frame numbers missing), {stalls} stalls "
+            f"({verdict['hidden_stalls']} with no frame number missing), longest interval "
+            f"{fmt(1e3 * interval.max(), 4)} ms") in plain
+    assert f"{fmt(VerdictSettings().stall_factor, 3)}x the nominal {fmt(1e3 * nominal, 4)} ms" in plain
+    png = _png_of(next(a["src"] for a in page.all("img") if a["alt"].startswith("frame-to-frame interval")))
+    assert _colour_pixels(png, (14, 127, 255)) > 100  # tab:orange: the frames after a drop are marked
+    assert "dropped_frames" in plain and "stall" in plain  # the verdict box says why
 
 
 # ---- rendered in a browser -------------------------------------------------------------------
