@@ -57,6 +57,7 @@ MIN_PIXELS = 200  # pixels with a gradient above the noise's kept at least, if t
 NOISE_GRADIENTS = 2.0  # full-size pixels kept: gradient above this many noise gradient spreads
 SMOOTH = 1.5  # px: the Gaussian `smooth=-1` (auto) puts on every frame when the full-size gradients are noisy
 SMOOTH_BELOW = 4.0  # auto smooths when the keyframe's unsmoothed signal-to-noise is below this
+STAY = 1.05  # a doubtful alignment is kept over its retries only with a cost under 1 / STAY of theirs
 CELL = 8  # px: the grid the finer levels' pixels are picked from (the strongest of each cell)
 # Immerkaer's noise kernel: flat regions and linear ramps give zero, noise gives 6 sigma sqrt(pi/2)
 _NOISE = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
@@ -323,16 +324,18 @@ class DenseTracker(WarpedPoints, Tracker):
                 f"carry {snr:.2f} x the noise's, {self.settings['min_snr']:g} needed (blank field, stripes "
                 f"along the motion, or dark)")
 
-    def _align(self, pyr: list[np.ndarray], start: np.ndarray, photo: np.ndarray, lv: int):
-        """One level's alignment from `start` (a level-0 pixel warp): (status, warp, photo, stats, hess)."""
+    def _align(self, pyr: list[np.ndarray], start: np.ndarray, photo: np.ndarray, lv: int, weights: str = ""):
+        """One level's alignment from `start` (a level-0 pixel warp), with the `weights` setting's
+        robust weights or those named: (status, warp, photo, stats, hess)."""
         s, key = self.settings, self._levels[lv]
+        weights = weights or s["weights"]
         warp = np.ascontiguousarray(scaled(start, 0.5 ** lv)[:2])
         photo = photo.copy()
         hess = np.zeros((key.jac_t.shape[0],) * 2)
         stats = np.zeros(6)
         status = kernels.dense_align(pyr[lv], key.px, key.tv, key.jac_t, KIND_CODES[self.kind], key.centre,
                                      key.radius, warp, photo, int(s["iterations"]), float(s["tol"]) * 0.5 ** lv,
-                                     ROBUST[s["weights"]], ROBUST_C[s["weights"]], hess, stats)
+                                     ROBUST[weights], ROBUST_C[weights], hess, stats)
         full = np.vstack([warp, [0.0, 0.0, 1.0]])
         return status, scaled(full, 2.0 ** lv), photo, stats, hess
 
@@ -378,6 +381,29 @@ class DenseTracker(WarpedPoints, Tracker):
             result = self._align(pyr, result[1], result[2], lv)
         return result
 
+    def _graduated(self, gray: np.ndarray, start: np.ndarray):
+        """The full-size alignment from `start` with Huber weights, then Tukey's from there: Tukey's,
+        scaled by the median residual, gives up every pixel of a sparse scene's objects (beads) as an
+        outlier once they are a pixel off, as after a reversal the prediction is; Huber's keep
+        pulling. (None: the setting's weights are not Tukey's.)"""
+        if self.settings["weights"] != "tukey":
+            return None
+        first = self._align([gray], start, self._photo, 0, "huber")
+        return self._align([gray], first[1], first[2], 0) if first[0] == 0 else first
+
+    def _cost(self, gray: np.ndarray, result) -> float:
+        """The full-size key pixels' mean squared residual under a result's warp, gain and offset,
+        each capped at the robust constant times the keyframe's noise floor (outside the frame:
+        the cap): two alignments compared on one scale. Their own spreads (median residuals) are
+        the background's noise on a sparse scene whichever is right, and the one that gives the
+        sparse objects up as outliers looks the better by them."""
+        key, (_, warp, (gain, offset), _, _) = self._levels[0], result
+        at = key.px @ warp[:2, :2].T + warp[:2, 2]
+        seen = cv2.remap(gray.astype(np.float32), at[:, :1].astype(np.float32), at[:, 1:].astype(np.float32),
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))[:, 0]
+        cap = (ROBUST_C["tukey"] * self._floor) ** 2
+        return float(np.mean(np.minimum(np.nan_to_num((seen - gain * key.tv - offset) ** 2, nan=cap), cap)))
+
     def _track(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
         if self._ref is None:
             return self._lock(gray)
@@ -386,9 +412,14 @@ class DenseTracker(WarpedPoints, Tracker):
         start = self._warp if self._warp_prev is None else self._warp @ np.linalg.inv(self._warp_prev) @ self._warp
         result = self._align([gray], start, self._photo, 0) if self._recent is not None else None
         if result is None or self._doubtful(result, start):
-            full = self._coarse_to_fine(pyramid(gray, len(self._levels) - 1), start)
-            if result is None or full[0] == 0 and (result[0] != 0 or full[3][0] < result[3][0]):
-                result = full
+            # retried with graduated weights and coarse to fine, the three compared on one scale; the
+            # doubtful one stays only when clearly better (converged in one step, its stats are stale)
+            tries = [result, self._graduated(gray, start) if result is not None else None,
+                     self._coarse_to_fine(pyramid(gray, len(self._levels) - 1), start)]
+            tries = [r for r in tries if r is not None]
+            good = [r for r in tries if r[0] == 0]
+            doubt = result
+            result = min(good, key=lambda r: self._cost(gray, r) * (STAY if r is doubt else 1.0)) if good else tries[-1]
         status, warp, photo, stats, _ = result
         spread, wsum, inliers, overlap = stats[:4]
         out = np.full((self.n_points, 2), np.nan)
