@@ -1,14 +1,15 @@
-"""`auto`: picks marks, tip or texture from the first frames, and says which and why.
+"""`auto`: picks marks, tip, texture or dense from the first frames, and says which and why.
 
 Against the smooth background estimate of estimator.trackers.apex: a frame whose residual spread
-(robust, relative to the background level) exceeds `flatness` is textured -> texture, if it has
-enough corner features, unless an object (dark or bright) of at least TIP_AREA of the frame enters
-from a border and its outline fits the model of a tip (TIP_MISFIT): a tip over a textured, static
-background -> tip (the lab moves the tip; the background stays). A plain frame with such an object
-entering from the border -> tip; else with at least as many compact dark blobs as marks asked
-for -> marks. A frame that fits none is looked at again, for up to `frames` frames, then marks is
-taken (it reports what it cannot find). Settings of every tracker are accepted and go to the one
-chosen.
+(robust, relative to the background level) exceeds `flatness` is textured. Unless an object (dark
+or bright) of at least TIP_AREA of the frame enters from a border and its outline fits the model
+of a tip (TIP_MISFIT: a tip over a textured, static background -> tip, as the lab moves the tip),
+a textured frame with enough corner features is for texture or dense: both track the first
+frames side by side (estimator.trackers.trial) and the one whose motion explains them best is
+kept; with too few corner features, dense. A plain frame with such an object entering from the
+border -> tip; else with at least as many compact dark blobs as marks asked for -> marks. A frame
+that fits none is looked at again, for up to `frames` frames, then marks is taken (it reports what
+it cannot find). Settings of every tracker are accepted and go to the one chosen.
 """
 from __future__ import annotations
 
@@ -20,10 +21,12 @@ import numpy as np
 
 from estimator.trackers.apex import SMALL, Apex, background, entry_side, find_tip, tip_misfit
 from estimator.trackers.base import Tracker, need
+from estimator.trackers.dense import DenseTracker
 from estimator.trackers.marks import MarksTracker
 from estimator.trackers.state import LOCKED, TrackState, UnsupportedModel
 from estimator.trackers.texture import TextureTracker
 from estimator.trackers.tip import TipTracker
+from estimator.trackers.trial import Trial
 
 TIP_AREA = 0.01  # an object entering from the border this large (of the frame) is a tip, not a cut mark
 RIVAL_MISFIT = 0.2  # ... and up to this, a tip is still tracked beside texture, for the evidence (CONTEST_PX)
@@ -32,7 +35,9 @@ RIVAL_WINS = 0.5  # the rival's patch residual under this part of the choice's: 
 PATCH = 16  # px: half-size of the patch about the apex the frames are judged on (the tip's template)
 TIP_MISFIT = 0.08  # on a textured frame, an object entering from the border is a tip when the tip model
 # leaves at most this part of its contrast unexplained (a tip: noise, a few %; a dark patch of a sample: over 10 %)
-CANDIDATES = {cls.name: cls for cls in (MarksTracker, TipTracker, TextureTracker)}
+CANDIDATES = {cls.name: cls for cls in (MarksTracker, TipTracker, TextureTracker, DenseTracker)}
+ON_TEXTURE = ("dense", "texture")  # tried side by side on a textured frame; the first's points are given
+# during the trial and it is kept on a tie (whole-frame alignment uses every pixel's gradient, corners a few)
 
 
 def _merged(attr: str) -> dict:
@@ -78,7 +83,7 @@ def compact_blobs(gray: np.ndarray, threshold: int = 128, min_area: int = 4, inv
 
 class AutoTracker(Tracker):
     name = "auto"
-    OWN = {"frames": 10, "flatness": 0.02}
+    OWN = {"frames": 10, "flatness": 0.02, "trial": 60}
     DEFAULTS = {**OWN, **_merged("DEFAULTS")}
     CHOICES = _merged("CHOICES")
 
@@ -90,6 +95,7 @@ class AutoTracker(Tracker):
         s = self.settings
         need(1 <= s["frames"] <= 1000, self.name, "frames", "in 1..1000", s["frames"])
         need(0 < s["flatness"] < 1, self.name, "flatness", "in (0, 1)", s["flatness"])
+        need(1 <= s["trial"] <= 1000, self.name, "trial", "in 1..1000 frames", s["trial"])
         for cls in CANDIDATES.values():  # each candidate's own range checks, before any frame
             cls(None if cls is not MarksTracker else self._asked, **self._settings_for(cls))
 
@@ -119,6 +125,8 @@ class AutoTracker(Tracker):
         self._looked = 0
         self._rival: str | None = None
         self.rival: Rival | None = None
+        self.trial: Trial | None = None
+        self._shown: str | None = None  # the trial's candidate whose points the last frame gave
 
     def classify(self, gray: np.ndarray) -> tuple[str | None, str]:
         """(tracker name or None if undecided, why: the evidence); sets self._rival, the other
@@ -144,7 +152,7 @@ class AutoTracker(Tracker):
                 self._rival = "tip" if misfit is not None and misfit <= RIVAL_MISFIT else None
                 return "texture", (f"textured frame (spread {spread:.3f} of the background), {n} corner features"
                                    + tip_note)
-            return None, f"textured frame but only {n} corner features"
+            return "dense", f"textured frame but only {n} corner features"
         threshold = 128 if s["threshold"] < 0 else s["threshold"]
         blobs = compact_blobs(gray, threshold, s["min_area"], s["invert"])
         want = 1 if self._asked is None else self._asked
@@ -163,29 +171,62 @@ class AutoTracker(Tracker):
         return 1 if asked is None else super()._n_points(asked)
 
     def _track(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
-        if self.chosen is None:
-            self._looked += 1
-            name, why = self.classify(gray)
-            if name is None and self._looked >= self.settings["frames"]:
-                name, why = "marks", f"nothing recognisable in {self._looked} frames ({why})"
-            if name is None:
-                out = np.full((self.n_points, 2), np.nan)
-                return out, TrackState(self.name, "lost", 0, self.n_points, reason=f"choosing: {why}")
-            try:
-                self.chosen = self._build(CANDIDATES[name])
-            except UnsupportedModel as exc:
-                raise UnsupportedModel(f"auto chose {name} ({why}), but {exc}") from None
-            if self._rival is not None:
-                self.rival = Rival(self._build(CANDIDATES[self._rival], check=False))
-                why += f"; {self._rival} is tracked beside it, and frames where the two disagree are flagged"
-            self.why = why
-            self.n_points = self.chosen.n_points
-            pixels, state = self._both(gray)
-            self.chosen.state = state = replace(state, reason=f"auto chose {name}: {why}"
-                                                + (f"; {state.reason}" if state.reason else ""))
-            return pixels, state
-        pixels, self.chosen.state = self._both(gray)
-        return pixels, self.chosen.state
+        if self.chosen is not None:
+            pixels, self.chosen.state = self._both(gray)
+            return pixels, self.chosen.state
+        if self.trial is not None:
+            return self._try(gray)
+        self._looked += 1
+        name, why = self.classify(gray)
+        if name is None and self._looked >= self.settings["frames"]:
+            name, why = "marks", f"nothing recognisable in {self._looked} frames ({why})"
+        if name is None:
+            out = np.full((self.n_points, 2), np.nan)
+            return out, TrackState(self.name, "lost", 0, self.n_points, reason=f"choosing: {why}")
+        if name == "texture":  # texture or dense: the first frames' evidence decides
+            self.trial = Trial({n: self._build(CANDIDATES[n]) for n in ON_TEXTURE}, self.settings["trial"])
+            self.why, self.n_points = why, self.trial.candidates[ON_TEXTURE[0]].n_points
+            return self._try(gray)
+        try:
+            tracker = self._build(CANDIDATES[name])
+        except UnsupportedModel as exc:
+            raise UnsupportedModel(f"auto chose {name} ({why}), but {exc}") from None
+        self._choose(tracker, why)
+        pixels, state = self._both(gray)
+        self.chosen.state = state = replace(state, reason=f"auto chose {name}: {why}"
+                                            + (f"; {state.reason}" if state.reason else ""))
+        return pixels, state
+
+    def _choose(self, tracker: Tracker, why: str) -> None:
+        """Keep `tracker`, with the rival the first frame named beside it."""
+        self.chosen = tracker
+        if self._rival is not None:
+            self.rival = Rival(self._build(CANDIDATES[self._rival], check=False))
+            why += f"; {self._rival} is tracked beside it, and frames where the two disagree are flagged"
+        self.why = why
+        self.n_points = tracker.n_points
+
+    def _try(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
+        """A frame of the trial: the preferred live candidate's points; at the choice, the winner's
+        (or one frame without points where the choice is not what the frames before gave, so the
+        estimator starts afresh on the winner's points rather than taking the switch as motion)."""
+        trial = self.trial
+        tracks, outcome = trial.step(gray)
+        if outcome is None:
+            self._shown = trial.preferred
+            return tracks[self._shown]
+        self.trial = None
+        winner = trial.candidates[outcome.name]
+        self._choose(winner, f"{self.why}; {outcome.why}")
+        pixels, state = tracks[outcome.name]
+        note = f"auto chose {outcome.name}: {self.why}"
+        if self._shown is not None and self._shown != outcome.name:
+            pixels = np.full_like(pixels, np.nan)
+            state = TrackState(self.name, "lost", 0, self.n_points, reason=f"{note} (switched from {self._shown})")
+        else:
+            state = replace(state, reason=note + (f"; {state.reason}" if state.reason else ""))
+        winner.state = state
+        return pixels, state
 
     def _both(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
         """The choice's track of this frame, flagged contested where the rival disagrees."""

@@ -58,12 +58,13 @@ def test_tip_on_a_bright_tip_follows_it_and_a_dark_only_tip_refuses():
 
 
 def test_a_choice_on_the_static_background_is_contested_in_the_verdict():
-    """A tip over brick that fits the tip model too poorly to win: auto chooses texture, which
-    follows the static wall; the tip tracked beside it explains the moving frames better."""
+    """A tip over brick that fits the tip model too poorly to win: auto chooses texture or dense
+    (neither explains the moving tip: both follow the static wall); the tip tracked beside the
+    choice explains the moving frames better."""
     look = TipLook(side="right", background="brick")
     frames = border_tip_frames(look, T[:60])
     name, why, _, states = _apex_errors(look, frames)
-    assert name == "texture" and "tip is tracked beside it" in why, why
+    assert name in ("texture", "dense") and "tip is tracked beside it" in why, why
     flags = [s.flags for s in states]
     moving = T[:60] >= 0.5
     contested = sum(CHOICE_CONTESTED in f for f, m in zip(flags, moving) if m)

@@ -1,6 +1,6 @@
 """Trackers + estimators on frames of known motion (known_motion.py): real public-domain images at
 640x480 raw and 320x240 JPEG under translation, rotation, rigid and affine motion, the simulated
-micrometer tip and dark marks; `auto` must pick the right tracker and the SMO's worst parameter
+micrometer tip and dark marks; `auto` must pick the right tracker (on texture: texture or dense) and the SMO's worst parameter
 stay within 2 % RMSE of its peak (marks 1 %)."""
 import numpy as np
 import pytest
@@ -33,7 +33,7 @@ def test_textured_images(image, model, width, jpeg):
     theta = _theta(model, width)
     frames = texture_frames(image, theta, Look(width=width, height=width * 3 // 4, jpeg=jpeg), T)
     out = run_chain(frames, "auto", model, theta)
-    assert out.tracker == "texture", out.why
+    assert out.tracker in ("dense", "texture"), out.why  # the two tried side by side: the frames decide
     assert set(out.statuses) == {"locked"}
     assert out.worst <= 2.0, out.rmse_pct
 
