@@ -29,6 +29,13 @@ def pytest_collection_modifyitems(items):
             item.add_marker(pytest.mark.timeout(TEST_TIMEOUT, method="thread"))
 
 
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Each phase's report on the item (item.report_call, ...), for fixtures that act on a failure."""
+    report = (yield).get_result()
+    setattr(item, f"report_{report.when}", report)
+
+
 @pytest.fixture(autouse=True)
 def hang_guard():
     faulthandler.dump_traceback_later(HARD_TIMEOUT, exit=True)

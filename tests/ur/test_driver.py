@@ -31,6 +31,19 @@ def stage(sim, clock):
     s.close()
 
 
+@pytest.fixture(autouse=True)
+def a_failure_leaves_the_next_test_a_fresh_stage(request):
+    """The module shares one stage; a test that fails (on a starved host the controller's RTDE
+    watchdog stops the control script) must fail alone, not every test after it: the shared stage
+    is connected anew after a failed test (connect uploads the control script again)."""
+    yield
+    report = getattr(request.node, "report_call", None)
+    if report is not None and report.failed and "stage" in request.fixturenames:
+        stage = request.getfixturevalue("stage")
+        stage.close()
+        stage.connect()
+
+
 def collect(stage, until: float, clock) -> list:
     samples = []
     while clock.now() < until:
