@@ -640,6 +640,8 @@ class URStage:
         while not self._quit:
             now = time.monotonic()
             self._overruns.add(now - last)
+            if now - last > STALE_DATA / 2:  # this process was stopped or starved, ur_rtde's receiver in it
+                self._last_data_host = max(self._last_data_host, now)  # too: data counts as stale from here
             last = self._cycle_start = now
             try:
                 self._cycle(control)
