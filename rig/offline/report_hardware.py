@@ -7,6 +7,8 @@ from __future__ import annotations
 import io
 from dataclasses import dataclass
 
+import numpy as np
+
 from rig.offline.report_data import AXES, HardwareView
 from rig.offline.report_html import caption, esc, img, missing, table, td
 from rig.report.tables import fmt
@@ -86,6 +88,15 @@ def events_section(view: HardwareView) -> str:
             + more + caption("t: seconds from the profile start (negative: before it)."))
 
 
+def _rate(value: float) -> str:
+    """A speed or velocity to 4 significant digits without an exponent (10000, not 1e+04), no -0;
+    tiny ones (float noise about a stop) as fmt writes them."""
+    if value != 0 and abs(value) < 1e-3:
+        return fmt(value)
+    text = np.format_float_positional(value, precision=4, unique=False, fractional=False, trim="-")
+    return "0" if text == "-0" else text
+
+
 def _velocity(row, axes: tuple[int, ...]) -> list[str]:
     cells = []
     for i in axes:
@@ -93,7 +104,7 @@ def _velocity(row, axes: tuple[int, ...]) -> list[str]:
         if row.first is None:
             cells.append(td("-"))
             continue
-        a, b = fmt(factor * row.first[i]), fmt(factor * row.last[i])
+        a, b = _rate(factor * row.first[i]), _rate(factor * row.last[i])
         text = a if a == b else f"{a} -> {b}"
         cells.append(td(text, "num"))
     return cells
@@ -108,7 +119,7 @@ def segments_section(view: HardwareView) -> str:
     rows = []
     for row in view.segments[:MAX_ROWS]:
         low, high = (1e6 * v for v in row.speed) if row.speed is not None else (None, None)
-        speed = "-" if low is None else fmt(low) if low == high else f"{fmt(low)} - {fmt(high)}"
+        speed = "-" if low is None else _rate(low) if low == high else f"{_rate(low)} - {_rate(high)}"
         rows.append([td(row.name), td(f"{row.start:.3f}", "num", row.start), td(f"{row.end:.3f}", "num", row.end),
                      td(str(row.setpoints), "num"), td(speed, "num"), *_velocity(row, axes)])
     more = caption(f"{len(view.segments) - MAX_ROWS} more segments not listed") if len(view.segments) > MAX_ROWS else ""
