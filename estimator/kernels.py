@@ -395,7 +395,7 @@ def template_refine(gray: np.ndarray, col: float, row: float, half: int, jac_t: 
 @njit(cache=True, fastmath={"reassoc", "contract", "nsz"})  # sums vectorised
 def dense_align(img: np.ndarray, px: np.ndarray, tv: np.ndarray, jac_t: np.ndarray, kind: int,
                 centre: np.ndarray, radius: float, warp: np.ndarray, photo: np.ndarray, iterations: int,
-                tol: float, robust: int, c: float, hess: np.ndarray, out: np.ndarray) -> int:
+                tol: float, robust: int, c: float, min_spread: float, hess: np.ndarray, out: np.ndarray) -> int:
     """Inverse-compositional Gauss-Newton of frame(warp x) = gain * key(x) + offset over the key's
     pixels px (n, 2) with values tv and Jacobian jac_t (g + 2, n): g warp rows, then key, 1.
 
@@ -403,8 +403,8 @@ def dense_align(img: np.ndarray, px: np.ndarray, tv: np.ndarray, jac_t: np.ndarr
     about `centre`, its linear parameters in px at `radius`, so a unit step of any parameter moves
     the pixels by about a pixel; warp (2, 3, key -> frame) is composed with the increment's
     inverse, photo (gain, offset) updated in place. Weights: robust 0 none, 1 Huber, 2 Tukey, with
-    constant c in robust spreads (1.4826 x the median absolute residual) of this iteration's
-    residuals. The frame is sampled bilinearly with exact float weights; pixels mapped outside it
+    constant c in robust spreads (1.4826 x the median absolute residual, at least min_spread: on
+    a frame mostly clipped to black the median residual is 0) of this iteration's residuals. The frame is sampled bilinearly with exact float weights; pixels mapped outside it
     get weight 0. hess <- the last weighted normal matrix; out <- (spread, weight sum, inlier
     fraction (weight > 0.5), fraction of pixels inside the frame, iterations, the last step's
     largest displacement in px). Returns 0 converged (or out of iterations), 1 normal matrix
@@ -443,7 +443,7 @@ def dense_align(img: np.ndarray, px: np.ndarray, tv: np.ndarray, jac_t: np.ndarr
         out[3] = m / n
         if m < 3 * k:
             return 2
-        spread = 1.4826 * np.median(absr[:m:2]) + 1e-3  # (every other pixel: plenty for a spread)
+        spread = max(1.4826 * np.median(absr[:m:2]), min_spread, 1e-3)  # (every other pixel: plenty for a spread)
         out[0] = spread
         limit = c * spread
         wsum = 0.0

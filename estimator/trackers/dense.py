@@ -58,6 +58,7 @@ NOISE_GRADIENTS = 2.0  # full-size pixels kept: gradient above this many noise g
 SMOOTH = 1.5  # px: the Gaussian `smooth=-1` (auto) puts on every frame when the full-size gradients are noisy
 SMOOTH_BELOW = 4.0  # auto smooths when the keyframe's unsmoothed signal-to-noise is below this
 STAY = 1.05  # a doubtful alignment is kept over its retries only with a cost under 1 / STAY of theirs
+SPREAD_FLOOR = 0.5  # the robust weights' spread is at least this part of the residual noise a right fit leaves
 CELL = 8  # px: the grid the finer levels' pixels are picked from (the strongest of each cell)
 # Immerkaer's noise kernel: flat regions and linear ramps give zero, noise gives 6 sigma sqrt(pi/2)
 _NOISE = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
@@ -68,6 +69,14 @@ def noise_sigma(gray: np.ndarray) -> float:
     adds to it, so a floor taken from it is on the safe side)."""
     resp = cv2.filter2D(gray.astype(np.float32), -1, _NOISE)[1:-1, 1:-1]
     return float(math.sqrt(math.pi / 2) * np.mean(np.abs(resp)) / 6.0)
+
+
+def noise_share(scale: float) -> float:
+    """The variance of white noise of unit variance after a Gaussian of `scale` px (0: none, 1)."""
+    if scale <= 0:
+        return 1.0
+    size = 2 * int(math.ceil(3 * scale)) + 1
+    return float(np.sum(cv2.getGaussianKernel(size, scale) ** 2) ** 2)
 
 
 def noise_gradient_share(scale: float) -> float:
@@ -198,6 +207,7 @@ class DenseTracker(WarpedPoints, Tracker):
         self._warp_prev: np.ndarray | None = None
         self._photo = np.array([1.0, 0.0])
         self._floor = 1.0  # the keyframe's residual noise floor (grey levels)
+        self._min_spread = 0.0  # the robust weights' least spread (grey levels, full size)
         # the keyframe's signal gradient^2 along the weakest direction, and white noise's share of it
         self._signal, self._kappa = 0.0, 0.5
         self._snr = 0.0  # their ratio (per sigma^2 of the keyframe's noise)
@@ -245,6 +255,7 @@ class DenseTracker(WarpedPoints, Tracker):
         self._recent = None
         self._corners = np.array([[box[0], box[1]], [box[2], box[1]], [box[0], box[3]], [box[2], box[3]]], float)
         self._floor = math.sqrt(2.0) * sigma  # the residual of two frames of that noise
+        self._min_spread = SPREAD_FLOOR * self._floor * math.sqrt(noise_share(self._smooth))
         found = [self._signal_gradient(region, sigma, scale) for scale in SCALES]
         self._signal, self._kappa = max(found, key=lambda sk: sk[0] / sk[1])
         self.raw_snr = found[0][0] / (found[0][1] * sigma * sigma)
@@ -301,7 +312,9 @@ class DenseTracker(WarpedPoints, Tracker):
 
     # -- per frame -------------------------------------------------------------------------------
     def _smoothed(self, gray: np.ndarray) -> np.ndarray:
-        return cv2.GaussianBlur(gray, (0, 0), self._smooth) if self._smooth > 0 else gray
+        """The frame as aligned: smoothed in float32 (rounded back to 8 bits, a smoothed frame's
+        residuals are 0 or 1 grey level, and the robust spread flips between the two)."""
+        return cv2.GaussianBlur(gray.astype(np.float32), (0, 0), self._smooth) if self._smooth > 0 else gray
 
     def _lock(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
         self._smooth = self.settings["smooth"]
@@ -335,7 +348,7 @@ class DenseTracker(WarpedPoints, Tracker):
         stats = np.zeros(6)
         status = kernels.dense_align(pyr[lv], key.px, key.tv, key.jac_t, KIND_CODES[self.kind], key.centre,
                                      key.radius, warp, photo, int(s["iterations"]), float(s["tol"]) * 0.5 ** lv,
-                                     ROBUST[weights], ROBUST_C[weights], hess, stats)
+                                     ROBUST[weights], ROBUST_C[weights], self._min_spread * 0.5 ** lv, hess, stats)
         full = np.vstack([warp, [0.0, 0.0, 1.0]])
         return status, scaled(full, 2.0 ** lv), photo, stats, hess
 
