@@ -113,16 +113,21 @@ def _velocity(row, axes: tuple[int, ...]) -> list[str]:
 def segments_section(view: HardwareView) -> str:
     if not view.segments:
         return missing("no protocol segments in this log")
+    shown = view.segments[:MAX_ROWS]
+    more = caption(f"{len(view.segments) - MAX_ROWS} more segments not listed") if len(view.segments) > MAX_ROWS else ""
+    times = [[td(row.name), td(f"{row.start:.3f}", "num", row.start), td(f"{row.end:.3f}", "num", row.end)]
+             for row in shown]
+    if not any(row.setpoints for row in view.segments):  # a re-analysis log: the protocol, not the setpoints
+        return (table(["segment", "start s", "end s"], times, "segments") + more
+                + caption("times from the profile start; no stage setpoints in this log, so no velocities."))
     axes = view.moving_axes
     header = ["segment", "start s", "end s", "setpoints", "speed um/s",
               *[f"v{AXES[i]} {RATE_UNITS[AXES[i]][1]}" for i in axes]]
     rows = []
-    for row in view.segments[:MAX_ROWS]:
+    for cells, row in zip(times, shown):
         low, high = (1e6 * v for v in row.speed) if row.speed is not None else (None, None)
         speed = "-" if low is None else _rate(low) if low == high else f"{_rate(low)} - {_rate(high)}"
-        rows.append([td(row.name), td(f"{row.start:.3f}", "num", row.start), td(f"{row.end:.3f}", "num", row.end),
-                     td(str(row.setpoints), "num"), td(speed, "num"), *_velocity(row, axes)])
-    more = caption(f"{len(view.segments) - MAX_ROWS} more segments not listed") if len(view.segments) > MAX_ROWS else ""
+        rows.append([*cells, td(str(row.setpoints), "num"), td(speed, "num"), *_velocity(row, axes)])
     return (table(header, rows, "segments") + more
             + caption("times from the profile start; speed over the setpoints logged inside the segment, the "
                       "velocity of its first -> last setpoint (one value: constant); '-': fewer than two "

@@ -13,6 +13,8 @@ from rig.report.plots import along_a_line
 def test_metadata_values_in_um_dates_and_rounded():
     assert human("start_m", [5.99999999999995e-05, 5e-05, 5e-05, 0.0]) == "[60.0, 50.0, 50.0] um, yaw 0.0 rad"
     assert human("markers_m", [[1e-05, -2.0000000000000003e-05]]) == "[[10.0, -20.0]] um"
+    assert human("max_velocity_m_s", [0.001, 0.001]) == "[1000.0, 1000.0] um/s"  # PI's describe()
+    assert human("max_acceleration_m_s2", 0.5) == "500000.0 um/s^2"
     assert human("matrix", [[2e6, 0.0, -64.0], [0.0, 2e6, -99.99999999999999]]) == [[2e6, 0.0, -64.0],
                                                                                      [0.0, 2e6, -100.0]]
     assert human("segments", [["stop", 5.0120000000000005, 7.0120000000000005]]) == [["stop", 5.012, 7.012]]
