@@ -5,7 +5,8 @@ output of one generator here, run on the simulated rig (virtual clock, so the sa
 same numbers): `demo` is what `rig run` prints for the translation demo, `compare` the table of
 `rig compare` on both demo logs (every estimator's default, its RMSE, lag and verdict), with the
 trade-off plots docs/compare_*.png drawn by the same runs. tests/house/test_readme_numbers.py
-checks the README against these generators.
+checks the README against these generators. Blocks in ELSEWHERE are written by their own
+generator's --write (the foreign corpus's table takes minutes) and left alone here.
 
 Run: python -m benchmarks.table_readme [--write]   (prints the blocks; --write puts them in README.md)
 """
@@ -28,6 +29,8 @@ README = ROOT / "README.md"
 BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- end generated -->)", re.S)
 DEMOS = {"translation": "nanocube_translation_x", "circle": "nanocube_circle"}
 SHOWN = {"translation": "b1", "circle": "omega"}  # the parameter each demo is about
+# blocks another generator writes with its own --write (too slow to regenerate in a test)
+ELSEWHERE = {"unseen-scenes": "benchmarks.table_unseen_scenes"}
 
 
 def _rig(*argv: str) -> str:
@@ -87,12 +90,17 @@ def in_readme(text: str) -> dict[str, str]:
     return {m["name"]: m["body"] for m in BLOCK.finditer(text)}
 
 
-def with_blocks(text: str, new: dict[str, str]) -> str:
-    """The README text with each generated block's body replaced by new[name]."""
-    unknown = set(in_readme(text)) - set(new)
-    if unknown:
+def with_blocks(text: str, new: dict[str, str], only: bool = False) -> str:
+    """The README text with each generated block's body replaced by new[name]. A block named
+    neither in new nor in ELSEWHERE is refused; only=True rewrites the blocks in new and leaves
+    the others as they are (another generator's --write)."""
+    unknown = set(in_readme(text)) - set(new) - set(ELSEWHERE)
+    if unknown and not only:
         raise SystemExit(f"README blocks with no generator: {', '.join(sorted(unknown))}")
-    return BLOCK.sub(lambda m: m.group(1) + new[m["name"]] + m.group(4), text)
+    missing = set(new) - set(in_readme(text))
+    if missing:
+        raise SystemExit(f"README has no generated block {', '.join(sorted(missing))} to rewrite")
+    return BLOCK.sub(lambda m: m.group(1) + new.get(m["name"], m["body"]) + m.group(4), text)
 
 
 def run() -> int:

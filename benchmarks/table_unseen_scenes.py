@@ -5,8 +5,11 @@ code, and the best OpenCV method with its RMSE; then the issue's summary lines (
 above 5 %: target 0; recoverable within 2 %: target >= 90 %; within 1.5x of the best OpenCV
 method; unrecoverable exiting 3: target all).
 
-The logs are written once into logs/foreign-v<VERSION>/ (or --cache DIR) and reused.
+The logs are written once into logs/foreign-v<VERSION>/ (or --cache DIR) and reused. --write
+puts the whole table (every case, rig and the peers, defaults) with its summary lines into the
+README's `unseen-scenes` generated block (benchmarks.table_readme's block form).
 Run: python -m benchmarks.table_unseen_scenes [--cases NAME|GROUP ...] [--markdown] [--no-peers] [--features T]
+     python -m benchmarks.table_unseen_scenes --write
 """
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 import cv2  # noqa: E402
 
+from benchmarks import table_readme  # noqa: E402
 from tests.helpers import unseen_scoring as us  # noqa: E402
 from simulators.foreign.cases import select  # noqa: E402
 
@@ -64,6 +68,25 @@ def cells(r: us.Scored) -> tuple[str, ...]:
             r.rig.verdict or "-", str(r.rig.exit), name, pct(best))
 
 
+BLOCK = "unseen-scenes"  # the README's generated block (benchmarks.table_readme.ELSEWHERE)
+
+
+def markdown_row(line: tuple[str, ...]) -> str:
+    return "| " + " | ".join(line) + " |"
+
+
+def block(rows: list[us.Scored]) -> str:
+    """The README block: the markdown table of every row, then the summary lines."""
+    lines = [markdown_row(HEAD), "|" + "|".join("---" for _ in HEAD) + "|"]
+    lines += [markdown_row(cells(r)) for r in rows] + [""] + ["- " + line for line in summary(rows)]
+    return "\n".join(lines) + "\n"
+
+
+def write_readme(rows: list[us.Scored], readme: Path = table_readme.README) -> None:
+    """Rewrite the README's unseen-scenes block with these rows, leaving its other blocks alone."""
+    readme.write_text(table_readme.with_blocks(readme.read_text(), {BLOCK: block(rows)}, only=True))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", nargs="+", metavar="NAME", help="only cases whose name contains NAME (or of that class)")
@@ -72,14 +95,17 @@ def main() -> int:
     ap.add_argument("--features", metavar="TRACKER", help="rig with this tracker forced on every case that names "
                     "none (to compare trackers; the table's own figures are rig's defaults)")
     ap.add_argument("--cache", type=Path, default=ROOT / "logs", help="folder of the cached logs (default: logs/)")
+    ap.add_argument("--write", action="store_true", help=f"put the whole table into README.md's {BLOCK} block")
     args = ap.parse_args()
+    if args.write and (args.cases or args.no_peers or args.features):
+        ap.error("--write takes the whole table as rig's defaults give it: no --cases, --no-peers or --features")
     cv2.setNumThreads(1)
     cases = select(args.cases)
     if args.features:
         cases = [replace(c, features=args.features) if not c.features else c for c in cases]
     widths = (38, 13, 11, 9, 8, 11, 7, 24, 4, 10, 6)
     if args.markdown:
-        print("| " + " | ".join(HEAD) + " |")
+        print(markdown_row(HEAD))
         print("|" + "|".join("---" for _ in HEAD) + "|")
     else:
         print(" ".join(f"{h:{w}s}" for h, w in zip(HEAD, widths)))
@@ -90,13 +116,16 @@ def main() -> int:
             rows.append(r)
             line = cells(r)
             if args.markdown:
-                print("| " + " | ".join(line) + " |", flush=True)
+                print(markdown_row(line), flush=True)
             else:
                 print(" ".join(f"{x:{w}s}" for x, w in zip(line, widths)), flush=True)
     print()
     for line in summary(rows):
         print(("- " if args.markdown else "") + line)
     print(f"({len(rows)} cases, {time.perf_counter() - t0:.0f} s)")
+    if args.write:
+        write_readme(rows)
+        print(f"wrote the {BLOCK} block into {table_readme.README.name}")
     return 0
 
 
