@@ -13,10 +13,13 @@ which, so the verdict can say when the times are nominal rather than measured. E
 package is imported only for its format, and a missing one is one line naming rig's extra."""
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
+import logging
 import math
 import re
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -153,17 +156,24 @@ def _plane(axes: str, shape: tuple[int, ...], options: dict[str, str], what: str
 def _tiff(path: Path, options: dict[str, str]) -> _Stream:
     tifffile = _need("tifffile", "formats")
     try:
-        tif = tifffile.TiffFile(path)
-        series = tif.series[0]
+        with _library_log("tifffile") as said:
+            tif = tifffile.TiffFile(path)
+            series = tif.series[0]
+            pages = list(tif.pages)
     except Exception as error:
         raise RecordingError(f"{path}: not a readable TIFF ({type(error).__name__}: {printable(error)})") from None
     axes, shape = series.axes, series.shape
     _check_size(shape[-2:] if axes[-1] != "S" else shape[-3:-1], str(path))
     info = {"format": "OME-TIFF" if tif.is_ome else "ImageJ TIFF" if tif.is_imagej
             else "Micro-Manager TIFF" if tif.is_micromanager else "TIFF", "axes": axes}
+    size = path.stat().st_size
+    whole = [p for p in pages if all(o + n <= size for o, n in zip(p.dataoffsets, p.databytecounts))]
+    if said or len(whole) < len(pages):  # cut short: the whole pages are what is left
+        return _damaged_tiff(path, options, tif, whole, info, printable(said[0]) if said else
+                             f"{len(pages) - len(whole)} page(s) end past the file's end")
     if _single_planes(tif):  # one page a frame, each its own series (Micro-Manager-style writers)
         count = len(tif.series)
-        times, source, more = _tiff_times(tif, count, options)
+        times, source, more = _tiff_times(tif, pages, count, options)
         frames: Iterator[np.ndarray] = _pages_of(tif, str(path))
         return _Stream(frames, count, times, source, {**info, **more, "axes": "T" + axes})
     time_axis, index = _plane(axes, shape, options, str(path))
@@ -175,8 +185,50 @@ def _tiff(path: Path, options: dict[str, str]) -> _Stream:
     stack = data[tuple(index)]
     if not time_axis:
         stack = stack[np.newaxis]
-    times, source, more = _tiff_times(tif, stack.shape[0], options)
+    times, source, more = _tiff_times(tif, pages, stack.shape[0], options)
     return _Stream(iter(stack), stack.shape[0], times, source, {**info, **more})
+
+
+@contextlib.contextmanager
+def _library_log(name: str) -> Iterator[list[str]]:
+    """A library's logged warnings kept (not printed): a damaged file's signs, said once as a note."""
+    logger = logging.getLogger(name)
+    said: list[str] = []
+
+    class Keep(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            said.append(record.getMessage())
+
+    handler, propagate = Keep(logging.WARNING), logger.propagate
+    logger.addHandler(handler)
+    logger.propagate = False
+    try:
+        yield said
+    finally:
+        logger.removeHandler(handler)
+        logger.propagate = propagate
+
+
+def _damaged_tiff(path: Path, options: dict[str, str], tif: Any, whole: list, info: dict, why: str) -> _Stream:
+    """A TIFF cut short (a copy or an acquisition stopped): its whole pages in file order, with a
+    note, as a truncated MCAP log is read up to its cut. The metadata that says which page is
+    which plane may be what was lost, so a plane cannot be chosen in such a file."""
+    if not whole:
+        raise RecordingError(f"{path}: TIFF cut short or damaged, no whole frame in it ({why})")
+    if any(key in options for key in ("channel", "z")) or whole[0].shape != whole[-1].shape:
+        raise RecordingError(f"{path}: TIFF cut short or damaged ({why}): its planes cannot be told apart")
+    times, source, more = _tiff_times(tif, whole, len(whole), options)
+
+    def read() -> Iterator[np.ndarray]:
+        for page in whole:
+            try:
+                yield page.asarray()
+            except Exception as error:
+                raise RecordingError(f"{path}: TIFF data cut short or unreadable ({type(error).__name__}: "
+                                     f"{printable(error)})") from None
+
+    return _Stream(read(), len(whole), times, source, {**info, **more, "axes": "T" + whole[0].axes},
+                   [f"the TIFF is cut short or damaged ({why}): its {len(whole)} whole frame(s) read, the rest lost"])
 
 
 def _single_planes(tif: Any) -> bool:
@@ -195,7 +247,7 @@ def _pages_of(tif: Any, what: str) -> Iterator[np.ndarray]:
                                  f"{printable(error)})") from None
 
 
-def _tiff_times(tif: Any, count: int, options: dict[str, str]) -> tuple[list[float] | None, str, dict]:
+def _tiff_times(tif: Any, pages: list, count: int, options: dict[str, str]) -> tuple[list[float] | None, str, dict]:
     """Per-frame times from OME DeltaT or Micro-Manager ElapsedTime-ms, with the pixel size."""
     info: dict = {}
     if tif.is_ome:
@@ -214,9 +266,9 @@ def _tiff_times(tif: Any, count: int, options: dict[str, str]) -> tuple[list[flo
                 deltas.append(float(t.group(1)))
         if len(deltas) == count:
             return deltas, "OME DeltaT", info
-    if tif.is_micromanager or 51123 in tif.pages[0].tags:
+    if tif.is_micromanager or pages and 51123 in getattr(pages[0], "tags", {}):
         elapsed = []
-        for page in tif.pages:
+        for page in pages:
             tag = page.tags.get(51123) if hasattr(page, "tags") else None  # MicroManagerMetadata
             value = tag.value if tag is not None else None
             if isinstance(value, str):
@@ -235,31 +287,50 @@ def _tiff_times(tif: Any, count: int, options: dict[str, str]) -> tuple[list[flo
 
 
 def _nd2(path: Path, options: dict[str, str]) -> _Stream:
+    """The chosen plane's frames read one by one (by sequence index, as NIS-Elements stores them),
+    each with its own acquisition time: a T x Z file has a time per plane, not per time point."""
     nd2 = _need("nd2", "formats")
     try:
-        file = nd2.ND2File(path)
+        with warnings.catch_warnings():  # the reader warns of a missing times table: said below
+            warnings.simplefilter("ignore")
+            with nd2.ND2File(path) as file:
+                sizes = dict(file.sizes)
+                loops = list(file.loop_indices)
+                events = file.events(orient="records")
+                volume = file.metadata.channels[0].volume if file.metadata.channels else None
     except Exception as error:
         raise RecordingError(f"{path}: not a readable ND2 file ({type(error).__name__}: {printable(error)})") from None
-    axes = "".join(file.sizes)
-    shape = tuple(file.sizes.values())
-    _check_size(shape[-2:], str(path))
+    axes, shape = "".join(sizes), tuple(sizes.values())
+    _check_size((sizes.get("Y", 1), sizes.get("X", 1)), str(path))
     time_axis, index = _plane(axes, shape, options, str(path))
-    frames = file.asarray()[tuple(index)]
-    if not time_axis:
-        frames = frames[np.newaxis]
-    times = None
-    try:
-        stamps = [event.get("Time [s]") for event in file.events(orient="records")]
-        if len(stamps) == frames.shape[0] and all(isinstance(s, (int, float)) for s in stamps):
-            times = [float(s) for s in stamps]
-    except Exception:  # older files have no events table: times then come from fps
-        times = None
-    info = {"format": "ND2", "axes": axes}
-    try:
-        info["pixel_size_m"] = float(file.voxel_size().x) * 1e-6
-    except Exception:
-        pass
-    return _Stream(iter(frames), frames.shape[0], times, "ND2 frame times" if times else "", info)
+    chosen = {axis: pick for axis, pick in zip(axes, index) if isinstance(pick, int)}
+    sequence = [k for k, loop in enumerate(loops)
+                if all(at == chosen.get(axis, 0) for axis, at in loop.items() if axis != time_axis)] or [0]
+    channel = chosen.get("C") if "C" in sizes and not any("C" in loop for loop in loops[:1]) else None
+    stamps = {int(e["Index"]): e.get("Time [s]") for e in events if isinstance(e.get("Index"), (int, np.integer))}
+    times = [stamps.get(k) for k in sequence]
+    if not all(isinstance(t, (int, float)) and math.isfinite(t) for t in times):
+        times = None  # an older file without its acquisition times: they then come from fps
+    info: dict = {"format": "ND2", "axes": axes}
+    if volume is not None and all(volume.axesCalibrated[:2]):  # an uncalibrated file says 1 um: not a size
+        info["pixel_size_m"] = float(volume.axesCalibration[0]) * 1e-6
+
+    def read() -> Iterator[np.ndarray]:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                with nd2.ND2File(path) as file:
+                    for k in sequence:  # a copy: the reader's frame is a view of a map closed at the end
+                        frame = file.read_frame(k)
+                        yield np.array(frame[channel] if channel is not None else frame)
+        except RecordingError:
+            raise
+        except Exception as error:
+            raise RecordingError(f"{path}: ND2 frame data cut short or unreadable ({type(error).__name__}: "
+                                 f"{printable(error)})") from None
+
+    return _Stream(read(), len(sequence), [float(t) for t in times] if times else None,
+                   "ND2 frame times" if times else "", info)
 
 
 def _hdf5(path: Path, options: dict[str, str]) -> _Stream:
@@ -403,6 +474,8 @@ class RecordingReader:
         if self._info is None:
             stream = self._open()
             self._info = {**stream.info, "path": str(self.path), "frames": stream.count}
+            for note in stream.notes:  # what the file's opening found (a cut) is said before any frame
+                self._note(note)
             if hasattr(stream.frames, "close"):
                 stream.frames.close()
         return {"recording": dict(self._info)}

@@ -3,7 +3,11 @@ PNG writer), analysed as logs: a real image under a known translation gives the 
 same verdict as the same frames in a ROS 2 MCAP log; bad files are one line and exit 2."""
 from __future__ import annotations
 
+import contextlib
+import io
 import json
+import re
+import struct
 from fractions import Fraction
 from pathlib import Path
 
@@ -15,6 +19,7 @@ from rig.cli.main import main
 from rig.log.recordings import RecordingReader, kind_of
 from tests.helpers import known_motion as km
 from tests.helpers.foreign_scenes import T, analyze, theta_for, worst, write_ros2
+from tests.helpers.nd2_files import write_nd2
 
 tifffile = pytest.importorskip("tifffile")
 SIZE = (320, 240)
@@ -32,17 +37,39 @@ def score(path, tmp_path, capsys, *extra) -> tuple[float, str]:
     return worst(MODEL, theta_for(MODEL, SIZE[0]), t, est), printed
 
 
+class _Capture:
+    """capsys for a module fixture (which has none): what main prints, read as capsys reads it."""
+
+    def __init__(self) -> None:
+        self.out, self.err = io.StringIO(), io.StringIO()
+
+    def readouterr(self):
+        out, err = self.out.getvalue(), self.err.getvalue()
+        self.out.seek(0), self.out.truncate(), self.err.seek(0), self.err.truncate()
+        return type("R", (), {"out": out, "err": err})()
+
+
 @pytest.fixture(scope="module")
-def mcap_score(frames, tmp_path_factory):
+def mcap_run(frames, tmp_path_factory) -> tuple[float, str]:
+    """(worst error, verdict word) of the same frames in a ROS 2 MCAP log: what each recording must match."""
     tmp = tmp_path_factory.mktemp("mcap")
     path = tmp / "same.mcap"
     write_ros2(path, frames)
+    cap = _Capture()
+    with contextlib.redirect_stdout(cap.out), contextlib.redirect_stderr(cap.err):
+        t, est, printed = analyze(path, tmp, cap, MODEL, SIZE)
+    return worst(MODEL, theta_for(MODEL, SIZE[0]), t, est), verdict_of(printed)
 
-    class Cap:  # analyze() needs capsys only to clear and read; a module fixture has none
-        def readouterr(self):
-            return type("R", (), {"out": "", "err": ""})()
-    t, est, _ = analyze(path, tmp, Cap(), MODEL, SIZE)
-    return worst(MODEL, theta_for(MODEL, SIZE[0]), t, est)
+
+@pytest.fixture(scope="module")
+def mcap_score(mcap_run) -> float:
+    return mcap_run[0]
+
+
+def verdict_of(printed: str) -> str:
+    found = re.search(r"verdict: (\w[\w-]*)", printed)
+    assert found, printed
+    return found.group(1)
 
 
 def write_ome(path: Path, frames, times) -> None:
@@ -311,3 +338,237 @@ def test_rig_open_reads_a_recording(frames, short_recording):
     assert not run.is_rig_log
     assert run.metadata["recording"]["format"] == f"folder of {len(frames)} images"
     assert len(list(run.frames())) == len(frames)
+
+
+def write_imagej(path: Path, frames) -> str:
+    tifffile.imwrite(path, np.stack(frames), imagej=True, metadata={"axes": "TYX", "finterval": 1 / km.FPS})
+    return str(path)
+
+
+def write_micromanager(path: Path, frames) -> str:
+    with tifffile.TiffWriter(path) as tif:
+        for k, image in enumerate(frames):
+            tif.write(image, extratags=[(51123, "s", 0, json.dumps({"ElapsedTime-ms": 1000 * T[k] + 7.0}), True)])
+    return str(path)
+
+
+def write_hdf5(path: Path, frames) -> str:
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(path, "w") as f:
+        f.create_dataset("/entry/data/data", data=np.stack(frames), chunks=(1, *frames[0].shape))
+    return f"{path}?fps={km.FPS}"
+
+
+@pytest.mark.parametrize("write, name, source", [
+    (write_imagej, "hyper.tif", "ImageJ finterval (nominal)"),
+    (write_micromanager, "mm.tif", "Micro-Manager ElapsedTime-ms"),
+    (write_hdf5, "det.h5", "nominal (fps given, not measured)"),
+])
+def test_each_writer_gives_the_rmse_and_verdict_of_the_same_frames_in_mcap(write, name, source, frames, mcap_run,
+                                                                           tmp_path, capsys):
+    spec = write(tmp_path / name, frames)
+    reader = RecordingReader(spec)
+    assert sum(1 for _ in reader.frames()) == len(frames) and reader.frame_time_source == source
+    error, printed = score(Path(spec), tmp_path, capsys)
+    assert error == pytest.approx(mcap_run[0], rel=0.05, abs=0.05)
+    assert verdict_of(printed) == mcap_run[1]
+
+
+def test_the_verdicts_of_ome_video_and_folder_are_the_mcap_ones(frames, mcap_run, tmp_path, capsys):
+    """The same word as the MCAP log's verdict, not only 'trustworthy' (the tests above check the RMSE)."""
+    ome = tmp_path / "s.ome.tif"
+    write_ome(ome, frames, T)
+    video = tmp_path / "v.mkv"
+    write_video(video, frames, T - T[0])
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k, image in enumerate(frames):
+        cv2.imwrite(str(folder / f"f{k}.png"), image)
+    for spec in (ome, video, Path(f"{folder}?fps={km.FPS}")):
+        _, printed = score(spec, tmp_path, capsys, "--overwrite")
+        assert verdict_of(printed) == mcap_run[1], spec
+
+
+def test_truncated_tiff_reads_its_whole_frames_with_a_note(frames, tmp_path, capsys):
+    """A Micro-Manager-style stack cut in half (a copy stopped): the whole frames before the cut
+    are analysed with their own times and a note says the rest is lost; one line of rig, no
+    library log lines. A contiguous OME stack cut in half keeps only what its pages still point to."""
+    full = tmp_path / "mm.tif"
+    write_micromanager(full, frames)
+    data = full.read_bytes()
+    cut = tmp_path / "cut.tif"
+    cut.write_bytes(data[:len(data) // 2])
+    reader = RecordingReader(cut)
+    got = list(reader.frames())
+    assert len(frames) // 2 - 2 <= len(got) < len(frames)
+    assert [f.t for f in got] == pytest.approx(list(T[:len(got)] - T[0]), abs=1e-9)
+    assert reader.frame_time_source == "Micro-Manager ElapsedTime-ms"
+    assert np.array_equal(got[-1].image, frames[len(got) - 1])
+    capsys.readouterr()
+    code = main(["analyze", str(cut), "--scale", "1e6", "--center", "159.5,119.5", "--model", MODEL,
+                 "--jobs", "1", "--csv", str(tmp_path / "cut.csv")])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    assert "the TIFF is cut short or damaged" in out.out and f"its {len(got)} whole frame(s) read" in out.out
+    assert "Traceback" not in out.err and "tifffile" not in out.err
+    ome = tmp_path / "s.ome.tif"
+    write_ome(ome, frames, T)
+    data = ome.read_bytes()
+    ome.write_bytes(data[:len(data) // 2])
+    assert main(["info", str(ome), "--fps", "30"]) == 0
+    out = capsys.readouterr()
+    assert "the TIFF is cut short or damaged" in out.out and "Traceback" not in out.err
+
+
+def test_corrupt_video_packet_through_analyze_is_a_note_and_exit_3(frames, tmp_path, capsys):
+    """8 kB overwritten mid-file: the packet the decoder refuses is skipped with a note, and what
+    the damage did to the frames around it is seen by the verdict (not trustworthy, exit 3)."""
+    path = tmp_path / "bad.mkv"
+    write_video(path, frames)
+    data = bytearray(path.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + 8192] = b"\xab" * 8192
+    path.write_bytes(bytes(data))
+    capsys.readouterr()
+    code = main(["analyze", str(path), "--scale", "1e6", "--center", "159.5,119.5", "--model", MODEL, "--jobs", "1"])
+    out = capsys.readouterr()
+    assert code == 3, out.err
+    assert f"{len(frames) - 1} frames" in out.out and "note: a corrupt packet of the video was skipped" in out.out
+    assert "verdict: NOT trustworthy" in out.out and "Traceback" not in out.err
+
+
+def _mkv_declaring_width(path: Path, frames, width: int) -> None:
+    """An FFV1 MKV whose track header says `width` px (EBML PixelWidth, 2 bytes) while its packets hold 320."""
+    write_video(path, frames)
+    data = bytearray(path.read_bytes())
+    at = data.find(bytes([0xB0, 0x82]) + SIZE[0].to_bytes(2, "big"))
+    assert at > 0
+    data[at + 2:at + 4] = width.to_bytes(2, "big")
+    path.write_bytes(bytes(data))
+
+
+def _tiff_declaring(path: Path, width: int, height: int) -> None:
+    """A small zlib TIFF whose tags say width x height: the pixel data is a few bytes."""
+    tifffile.imwrite(path, np.zeros((2, 64, 80), np.uint8), compression="zlib")
+    data = bytearray(path.read_bytes())
+    with tifffile.TiffFile(path) as tif:
+        for page in tif.pages:
+            for tag, value in (("ImageWidth", width), ("ImageLength", height)):
+                item = page.tags[tag]
+                fmt = "<I" if item.dtype == 4 else "<H"
+                data[item.valueoffset:item.valueoffset + (4 if fmt == "<I" else 2)] = struct.pack(fmt, value)
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("kind", ["tiff", "hdf5", "video", "nd2"])
+def test_bombs_are_refused_from_their_declared_size(kind, frames, tmp_path, capsys):
+    """Each format's header claims 60000 px a side over a few bytes of data: refused by the size
+    caps before a pixel is decoded (the real caps, not lowered), one line, exit 2."""
+    if kind == "tiff":
+        path = tmp_path / "bomb.tif"
+        _tiff_declaring(path, 60000, 60000)
+    elif kind == "hdf5":
+        h5py = pytest.importorskip("h5py")
+        path = tmp_path / "bomb.h5"
+        with h5py.File(path, "w") as f:  # chunks never written take no room: 7 GB declared, a few kB on disk
+            f.create_dataset("/entry/data/data", shape=(2, 60000, 60000), dtype=np.uint8, chunks=(1, 256, 256))
+        assert path.stat().st_size < 1 << 20
+    elif kind == "video":
+        path = tmp_path / "bomb.mkv"
+        _mkv_declaring_width(path, frames[:3], 60000)
+    else:
+        path = tmp_path / "bomb.nd2"
+        write_nd2(path, np.stack(frames[:2]), T[:2], 0.5, declared=(60000, 60000))
+    assert main(["analyze", str(path), "--fps", "30", "--scale", "1e6", "--center", "1,1", "--jobs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "over the caps" in err and "60000" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+@pytest.fixture(scope="module")
+def nd2_file(frames, tmp_path_factory) -> tuple[Path, np.ndarray]:
+    """The known motion as a 12-bit camera's counts in a modern ND2 (tests/helpers/nd2_files.py,
+    written to the format's layout: no tool here writes ND2), 0.5 um pixels, the MCAP log's times."""
+    path = tmp_path_factory.mktemp("nd2") / "run.nd2"
+    stack = np.stack(frames).astype(np.uint16) * 16
+    write_nd2(path, stack, T, 0.5, significant_bits=12)
+    return path, stack
+
+
+def test_nd2_file_is_what_the_nd2_package_reads(nd2_file, frames):
+    """The third-party reader (not rig) sees the frames, their times and the pixel size written."""
+    nd2 = pytest.importorskip("nd2")
+    path, stack = nd2_file
+    with nd2.ND2File(path) as f:
+        assert f.version == (3, 0) and not f.is_legacy
+        assert dict(f.sizes) == {"T": len(frames), "Y": SIZE[1], "X": SIZE[0]} and f.dtype == np.uint16
+        assert np.array_equal(f.asarray(), stack)
+        assert [e["Time [s]"] for e in f.events(orient="records")] == pytest.approx(list(T), abs=1e-12)
+        assert f.voxel_size().x == pytest.approx(0.5) and f.metadata.channels[0].volume.axesCalibrated[0]
+        assert f.attributes.bitsPerComponentSignificant == 12
+        assert f.frame_metadata(7).channels[0].time.relativeTimeMs == pytest.approx(1e3 * T[7])
+        assert f.text_info["description"] == f"Dimensions: T({len(frames)})"
+
+
+def test_nd2_analysed_as_the_same_frames_in_mcap(nd2_file, frames, mcap_run, tmp_path, capsys):
+    path, _ = nd2_file
+    assert kind_of(path) == "nd2"
+    reader = RecordingReader(path)
+    got = list(reader.frames())
+    assert reader.frame_time_source == "ND2 frame times"
+    assert [f.t for f in got] == pytest.approx(list(T - T[0]), abs=1e-9)
+    assert max(int(np.abs(f.image.astype(int) - frames[k]).max()) for k, f in enumerate(got)) <= 1
+    assert reader.metadata()["recording"]["pixel_size_m"] == pytest.approx(0.5e-6)
+    error, printed = score(path, tmp_path, capsys)
+    assert error == pytest.approx(mcap_run[0], rel=0.05, abs=0.05)
+    assert verdict_of(printed) == mcap_run[1] and "nominal" not in printed
+    assert "the file gives a pixel size of 0.5 um: --scale given overrides it" in printed
+
+
+def test_nd2_pixel_size_is_the_default_scale_with_its_note(nd2_file, tmp_path, capsys):
+    """Only --center given: the file's 0.5 um pixels are the calibration's scale (2e6 px/m) and a
+    note says so; --scale given wins. (Estimates are px/s either way: the scale calibrates the
+    expected values and the markers, so the calibration itself is what is checked.)"""
+    from rig.offline.analysis import AnalysisOptions, read_context
+
+    path, _ = nd2_file
+    center = f"{(SIZE[0] - 1) / 2},{(SIZE[1] - 1) / 2}"
+    with RecordingReader(path) as reader:
+        assert read_context(reader, AnalysisOptions(center=center)).calibration.scale == pytest.approx(2e6)
+        assert read_context(reader, AnalysisOptions(scale=1e6, center=center)).calibration.scale == pytest.approx(1e6)
+    capsys.readouterr()
+    assert main(["analyze", str(path), "--center", center, "--model", MODEL, "--jobs", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "note: the file gives a pixel size of 0.5 um: used as the scale (2e+06 px/m)" in printed
+    assert main(["analyze", str(path), "--scale", "1e6", "--model", MODEL, "--jobs", "1"]) == 2  # no centre: no scale
+    assert "--center" in capsys.readouterr().err
+
+
+def test_nd2_z_stack_picks_a_plane_with_its_own_times(frames, tmp_path, capsys):
+    """T x Z, each plane acquired 4 ms after the one before: ?z=1 gives plane 1's frames at plane
+    1's times (NIS-Elements' per-plane times, not per time point); no --z is one line, exit 2."""
+    path = tmp_path / "tz.nd2"
+    n = 12
+    stack = np.stack([np.stack([f, 255 - f]) for f in frames[:n]])  # T Z Y X, uint8
+    times = np.array([[T[k] + 0.004 * z for z in range(2)] for k in range(n)])
+    write_nd2(path, stack, times, 0.65)
+    assert main(["info", str(path), "--fps", "30"]) == 2
+    err = capsys.readouterr().err
+    assert "2 planes along 'Z'" in err and "?z=N" in err and len(err.strip().splitlines()) == 1
+    reader = RecordingReader(f"{path}?z=1")
+    got = list(reader.frames())
+    assert [f.t for f in got] == pytest.approx(list(times[:, 1] - times[0, 1]), abs=1e-9)
+    assert all(np.array_equal(f.image, 255 - frames[k]) for k, f in enumerate(got))
+    assert reader.metadata()["recording"] == {"format": "ND2", "axes": "TZYX", "pixel_size_m": pytest.approx(0.65e-6),
+                                              "path": str(path), "frames": n}
+
+
+def test_nd2_cut_short_is_one_line_exit_2(nd2_file, tmp_path, capsys):
+    """An ND2's chunk map is its last chunk: a copy cut short has none, and rig says so in one line."""
+    path, _ = nd2_file
+    cut = tmp_path / "cut.nd2"
+    cut.write_bytes(path.read_bytes()[:200_000])
+    assert kind_of(cut) == "nd2"
+    assert main(["analyze", str(cut), "--scale", "1e6", "--center", "1,1", "--jobs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "not a readable ND2 file" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
