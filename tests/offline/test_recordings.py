@@ -8,6 +8,7 @@ import io
 import json
 import re
 import struct
+import sys
 from fractions import Fraction
 from pathlib import Path
 
@@ -572,3 +573,52 @@ def test_nd2_cut_short_is_one_line_exit_2(nd2_file, tmp_path, capsys):
     assert main(["analyze", str(cut), "--scale", "1e6", "--center", "1,1", "--jobs", "1"]) == 2
     err = capsys.readouterr().err
     assert "not a readable ND2 file" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("name, codec, pix_fmt, options, rel", [
+    ("raw.avi", "rawvideo", "gray", {}, 0.05),              # a camera viewer's raw AVI: the same pixels
+    ("h264.mp4", "libx264", "yuv420p", {"crf": "18"}, 0.3),  # the usual export: lossy, the same motion
+    ("h264.mov", "libx264", "yuv420p", {"crf": "18"}, 0.3),
+])
+def test_avi_mp4_mov_by_pyav(name, codec, pix_fmt, options, rel, frames, mcap_run, tmp_path, capsys):
+    """Each container PyAV writes, at the MCAP RMSE (H.264's loss allowed for) and verdict; an AVI's
+    clock (the frame rate it declares, not a time per frame) said to be nominal."""
+    av = pytest.importorskip("av")
+    path = tmp_path / name
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream(codec, rate=Fraction(km.FPS).limit_denominator(1001), options=options)
+        stream.width, stream.height, stream.pix_fmt = SIZE[0], SIZE[1], pix_fmt
+        for image in frames:
+            frame = av.VideoFrame.from_ndarray(image, format="gray").reformat(format=pix_fmt)
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+    assert kind_of(path) == "video"
+    reader = RecordingReader(path)
+    got = list(reader.frames())
+    assert len(got) == len(frames) and got[30].t == pytest.approx(1.0, abs=1e-3)
+    error, printed = score(path, tmp_path, capsys)
+    assert error == pytest.approx(mcap_run[0], rel=rel, abs=0.05)
+    assert verdict_of(printed) == mcap_run[1]
+    nominal = name.endswith(".avi")
+    assert ("nominal" in reader.frame_time_source) == nominal and ("frame times are video container" in printed) == nominal
+
+
+@pytest.mark.parametrize("kind, module", [("tiff", "tifffile"), ("hdf5", "h5py"), ("video", "av"), ("nd2", "nd2")])
+def test_a_missing_package_is_one_line_naming_the_extra(kind, module, frames, tmp_path, capsys, monkeypatch):
+    path = {"tiff": tmp_path / "s.tif", "hdf5": tmp_path / "s.h5", "video": tmp_path / "s.mkv",
+            "nd2": tmp_path / "s.nd2"}[kind]
+    if kind == "tiff":
+        tifffile.imwrite(path, np.stack(frames[:3]), photometric="minisblack")
+    elif kind == "hdf5":
+        write_hdf5(path, frames[:3])
+    elif kind == "video":
+        write_video(path, frames[:3])
+    else:
+        write_nd2(path, np.stack(frames[:3]), T[:3], 0.5)
+    monkeypatch.setitem(sys.modules, module, None)  # `import module` now raises ImportError
+    assert main(["info", str(path), "--fps", "30"]) == 2
+    err = capsys.readouterr().err
+    assert f"needs the {module!r} package: pip install 'rig[formats]'" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
