@@ -20,6 +20,11 @@ keyframe is taken when too little of the region stays in view (`rekey_overlap`),
 turned or sheared it too far (`rekey_deformation`), or the residual has grown past
 `rekey_residual` times the keyframe's own noise floor (blur, light drift).
 
+A frame that lands more than `jump_px` from the constant-velocity prediction (a knock, a step of
+the stage, found by the retries' phase correlation) is tracked but its points are withheld, with
+the jump as the reason: the estimator restarts after it at the new place instead of taking the
+jump for motion it then takes seconds to unwind (0: off).
+
 Honest state: an alignment is only a measurement when the region's image gradients along the
 warp's weakest direction (the smallest eigenvalue of the normal matrix, gain and offset projected
 out, in units of the warp's displacement) carry more than white noise would put there, by
@@ -165,7 +170,7 @@ class DenseTracker(WarpedPoints, Tracker):
                 "border": 0.05, "pyramid": 3,
                 "pixels": 4000, "iterations": 12, "tol": 0.005, "weights": "tukey", "smooth": -1.0, "jump_search": True,
                 "min_snr": 1.0, "min_inliers": 0.4, "max_inlier_drop": 0.15, "min_overlap": 0.3, "rekey_overlap": 0.8,
-                "rekey_deformation": 0.05, "rekey_residual": 2.5}
+                "rekey_deformation": 0.05, "rekey_residual": 2.5, "jump_px": 8.0}
     CHOICES = {"warp": ("auto",) + warps.KINDS, "weights": tuple(ROBUST)}
 
     def _check_settings(self) -> None:
@@ -185,6 +190,7 @@ class DenseTracker(WarpedPoints, Tracker):
         need(s["min_overlap"] < s["rekey_overlap"], n, "min_overlap", "below rekey_overlap", s["min_overlap"])
         need(0 < s["rekey_deformation"] <= 0.5, n, "rekey_deformation", "in (0, 0.5]", s["rekey_deformation"])
         need(1 < s["rekey_residual"] <= 100, n, "rekey_residual", "in (1, 100]", s["rekey_residual"])
+        need(s["jump_px"] == 0 or 1 <= s["jump_px"] <= 10000, n, "jump_px", "0 (off) or in 1..10000 px", s["jump_px"])
 
     def _parse_roi(self) -> tuple[int, int, int, int] | None:
         """None (the frame minus the border) when roi_width and roi_height are 0, else
@@ -368,15 +374,18 @@ class DenseTracker(WarpedPoints, Tracker):
         move = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
         return start @ scaled(move, 2.0 ** top)
 
+    def _off(self, warp: np.ndarray, start: np.ndarray) -> float:
+        """px the warp moves the region's corners from where `start` puts them (at most)."""
+        return float(np.max(np.abs(warps.apply(warp, self._corners) - warps.apply(start, self._corners))))
+
     def _doubtful(self, result, start: np.ndarray) -> bool:
         """Whether an alignment of the full-resolution level alone from the prediction cannot be
         trusted: it failed, left a residual or an inlier fraction clearly worse than the frame
         before's, or went far from the prediction (past what the fine level's gradients see)."""
         status, warp, _, stats, _ = result
         spread, inliers = stats[0], stats[2]
-        far = float(np.max(np.abs(warps.apply(warp, self._corners) - warps.apply(start, self._corners))))
         return (status != 0 or spread > 1.25 * self._recent[0] or inliers < self._recent[1] - 0.05
-                or far > 1.0)
+                or self._off(warp, start) > 1.0)
 
     def _coarse_to_fine(self, pyr: list[np.ndarray], start: np.ndarray):
         """Every level from the top down; at the top, also from the phase correlation's start."""
@@ -456,17 +465,28 @@ class DenseTracker(WarpedPoints, Tracker):
         if reason:
             self._reset()
             return out, self._state(out, found=n, inliers=int(inliers * overlap * n), too_few=False, reason=reason)
-        self._warp_prev, self._warp, self._photo = self._warp, warp, photo
+        jump = self._off(warp, start) if self._warp_prev is not None else 0.0
+        jumped = 0 < s["jump_px"] < jump
+        if jumped:  # the motion before it carries on from the new place (the prediction's step kept)
+            self._warp_prev, self._warp = warp @ np.linalg.inv(np.linalg.inv(self._warp_prev) @ self._warp), warp
+        else:
+            self._warp_prev, self._warp = self._warp, warp
+        self._photo = photo
         self._recent = (spread, inliers)
         self._spread0 = self._spread0 or spread
         total = warp @ self._key_warp
         out = warps.apply(total, self._ref)
-        state = self._state(out, found=int(round(overlap * n)), inliers=int(round(inliers * overlap * n)),
-                            outliers=int(round((1 - inliers) * overlap * n)), score=float(inliers))
+        counts = dict(found=int(round(overlap * n)), inliers=int(round(inliers * overlap * n)))
+        if jumped:
+            state = self._state(np.full_like(out, np.nan), **counts, too_few=False,
+                                reason=f"the frame jumped {jump:.0f} px from the prediction ({s['jump_px']:g} px "
+                                       "allowed): tracked on, the estimate restarts after it")
+        else:
+            state = self._state(out, **counts, outliers=int(round((1 - inliers) * overlap * n)), score=float(inliers))
         if (overlap < s["rekey_overlap"] or warps.deformation(warp) > s["rekey_deformation"]
                 or spread > s["rekey_residual"] * self._floor):
             prev_step = warp @ np.linalg.inv(self._warp_prev)
             self._new_key(raw, total)
             self._warp_prev = np.linalg.inv(prev_step)  # the constant-velocity prediction carries over
             self._photo = np.array([1.0, 0.0])
-        return out, state
+        return (np.full_like(out, np.nan) if jumped else out), state

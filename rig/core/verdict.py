@@ -19,7 +19,7 @@ import numpy as np
 from drivers.frame_timing import STALL_FACTOR, find_stalls
 from drivers.realtime import CycleOverruns
 from estimator.flags import (CHOICE_CONTESTED, ILL_CONDITIONED, NO_FEATURES, SLIDING_LOST, TOO_FEW_POINTS,
-                             TRACKING_LOST)
+                             TRACKING_LOST, TRACKING_REACQUIRED)
 from rig.core.host import starvation_line
 from rig.core.metrics import SCATTER_WINDOW, excursion, lag_drift, scatter
 LOCK_FLAGS = (NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST)
@@ -374,14 +374,19 @@ PEAK_FLOOR = 1e-9  # a unit group whose peak is below this is held at rest (omeg
 
 def _beside_no_step(data: FrameData) -> np.ndarray:
     """Samples not within the running-median window of a step of the expected motion (a frame-to-
-    frame change over 30 % of its peak; a pi rad/s circle changes by 10 % a frame at 30 fps): there the estimator's own transient is, not an excursion."""
+    frame change over 30 % of its peak; a pi rad/s circle changes by 10 % a frame at 30 fps) nor
+    after the tracker's lock came back (the estimator restarts there, as after a jump the tracker
+    withheld): there the estimator's own transient is, not an excursion. The frames without lock
+    are counted by no_lock."""
     n = len(data.t)
+    keep = np.ones(n, dtype=bool)
+    for t0 in data.t[[TRACKING_REACQUIRED in f for f in data.flags]] if len(data.flags) == n else ():
+        keep &= ~((data.t >= t0) & (data.t < t0 + SCATTER_WINDOW))
     if data.expected is None or not data.expected.size or n < 2:
-        return np.ones(n, dtype=bool)
+        return keep
     expected = np.nan_to_num(np.asarray(data.expected, dtype=float).reshape(n, -1))
     peak = np.abs(expected).max(axis=0)
     jumps = np.any(np.abs(np.diff(expected, axis=0)) > 0.3 * np.where(peak > 0, peak, np.inf), axis=1)
-    keep = np.ones(n, dtype=bool)
     for b in data.t[1:][jumps]:
         keep &= np.abs(data.t - b) >= SCATTER_WINDOW
     return keep

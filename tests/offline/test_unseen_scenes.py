@@ -111,6 +111,15 @@ def test_a_plain_foreign_scene_is_within_two_percent(name, cache, tmp_path):
 
 
 @pytest.mark.slow
+def test_a_sudden_jump_is_tracked_through_and_the_estimate_restarts(cache, tmp_path):
+    """A 60 px jump of the sample mid-run: dense follows it, withholds that one frame's points, and
+    the estimator starts afresh at the new place instead of unwinding 60 px of 'motion' for
+    seconds (it was 267 % off, sliding lost)."""
+    r = scored("astronaut-320-jump-60px", cache, tmp_path)
+    assert r.rig.tracker == "dense" and r.rig.exit == 0 and r.rig.worst <= us.CLOSE, r
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name", [
     "coffee-640-static-dirt-rigid",
     "coins-320-rotation-off-centre",  # 6.2 % off: excursions (4.7 %) of b1, b2

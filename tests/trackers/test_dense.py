@@ -163,13 +163,21 @@ def test_known_motion_under_microscope_conditions(scene):
 @pytest.mark.slow
 def test_a_60_px_jump_is_caught():
     """640x480: sub-pixel steps, then the sample jumps 60 px (a bumped stage) and goes on: the
-    phase correlation at the pyramid's top finds it, the track stays locked and on the truth."""
+    phase correlation at the pyramid's top finds it and the track stays on the truth; the jump's
+    frame has its points withheld, saying so (an estimator restarts after it rather than taking a
+    60 px step for motion), and the next frame is reacquired where the truth is."""
     w, h = 640, 480
     plane = plane_warps("translation", 24, jump=(12, 60.0, -8.0))
     frames = texture_frames("camera", {}, Look(w, h), np.arange(24) / 30.0, plane)
     tr, pts, states = dense_track(frames, "translation")
-    assert {s.status for s in states} == {"locked"}, [s.reason for s in states]
-    assert rms(pts, truth(tr, plane, (h, w))) <= 0.1
+    assert [s.status for s in states] == ["locked"] * 12 + ["lost", "reacquired"] + ["locked"] * 10, \
+        [s.reason for s in states]
+    assert "jumped 60 px from the prediction" in states[12].reason
+    want = truth(tr, plane, (h, w))
+    tracked = [i for i in range(24) if i != 12]
+    assert rms(pts[tracked], want[tracked]) <= 0.1
+    _, pts_off, states_off = dense_track(frames, "translation", jump_px=0)  # off: the jump is a frame like any
+    assert {s.status for s in states_off} == {"locked"} and rms(pts_off, want) <= 0.1
 
 
 def test_without_the_search_a_jump_is_lost_not_locked_wrong():
