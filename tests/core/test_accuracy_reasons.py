@@ -106,6 +106,22 @@ def test_brief_excursions_fail_where_the_median_scatter_does_not():
     assert judge(FrameData(**{**data.__dict__, "estimated": np.where(data.t < 5.0, 10.0, 5.0)[:, None]})).trustworthy
 
 
+def test_an_estimator_restart_after_a_lost_frame_is_no_excursion():
+    """A frame without lock (a jump the tracker withheld), then the estimator's restart transient:
+    the running-median window after the reacquired frame is the estimator's own transient, not an
+    excursion; the lost frame is counted (1 of 300: under no_lock's limit). The same dip with no
+    reacquired lock before it is an excursion."""
+    data = _frames()
+    est = np.full(len(data.t), 10.0)
+    est[151:156] = [10.0, 6.0, 4.0, 7.0, 9.0]  # warming up after the restart at frame 151
+    flags = [()] * len(data.t)
+    flags[150], flags[151] = ("no_features", "tracking_lost"), ("warming_up", "tracking_reacquired")
+    restarted = judge(FrameData(**{**data.__dict__, "estimated": est[:, None], "flags": flags}))
+    assert restarted.trustworthy and restarted.stats["no_lock"] == 1, restarted.line()
+    unexplained = judge(FrameData(**{**data.__dict__, "estimated": est[:, None]}))
+    assert [r.code for r in unexplained.reasons] == ["excursions"], unexplained.line()
+
+
 def test_a_stage_loop_that_ran_late_is_named_in_the_motion_reasons():
     """A setpoint stream the host paused moves the stage itself unevenly: the excursions it makes
     say so, with the driver's own count; the sentence comes from the outcome record as logged, and
