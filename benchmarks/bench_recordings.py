@@ -3,10 +3,11 @@
     .venv/bin/python -m benchmarks.bench_recordings [--seconds 10] [--passes 3]
 
 Makes the simulated texture run of bench_analyze_trackers.py (640x480, 30 fps), takes its frames
-and times, and writes them three ways: an MCAP log holding only the images (rig's writer, read as
+and times, and writes them each way: an MCAP log holding only the images (rig's writer, read as
 a foreign log), an FFV1 video by PyAV with each frame's time as its pts (lossless, so the pixels
-are the same), an H.264 MP4 (the usual camera-viewer export; lossy, the same motion), and an
-OME-TIFF by tifffile with per-frame DeltaT. Each is analysed in this process
+are the same), an H.264 MP4 (the usual camera-viewer export; lossy, the same motion), an
+OME-TIFF by tifffile with per-frame DeltaT, and an 8-bit ND2 (tests/helpers/nd2_files.py: no
+tool here writes ND2) read through the `nd2` package. Each is analysed in this process
 on one core (`--jobs 1`, the same --scale/--center/--model, best of --passes after a warm-up).
 Prints each recording's analysis time as a ratio of the MCAP one (target <= 1.2), by CPU time
 (the work's own cost on a shared machine) with the wall ratio beside it.
@@ -28,6 +29,7 @@ from benchmarks.bench_analyze_trackers import analyze_seconds, one_core_args, si
 from drivers.interfaces import Frame  # noqa: E402
 from rig.log.reader import LogReader  # noqa: E402
 from rig.log.writer import Recorder  # noqa: E402
+from tests.helpers.nd2_files import write_nd2  # noqa: E402
 
 TARGET = 1.2
 WIDTH, HEIGHT = 640, 480
@@ -71,11 +73,13 @@ def main() -> int:
         tmp = Path(tmp)
         images, times = frames_of(simulated_run(tmp, "texture", args.seconds))
         files = {"mcap": tmp / "frames.mcap", "video (H.264 mp4)": tmp / "frames.mp4",
-                 "video (FFV1 mkv)": tmp / "frames.mkv", "tiff (OME)": tmp / "frames.ome.tif"}
+                 "video (FFV1 mkv)": tmp / "frames.mkv", "tiff (OME)": tmp / "frames.ome.tif",
+                 "nd2 (8-bit)": tmp / "frames.nd2"}
         write_mcap(files["mcap"], images, times)
         write_video(files["video (H.264 mp4)"], images, times, "libx264", "yuv420p")
         write_video(files["video (FFV1 mkv)"], images, times)
         write_tiff(files["tiff (OME)"], images, times)
+        write_nd2(files["nd2 (8-bit)"], np.stack(images), np.asarray(times), 0.5)
         best = {name: analyze_seconds(path, *SAME, passes=args.passes) for name, path in files.items()}
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     base = best["mcap"]
