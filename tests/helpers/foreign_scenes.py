@@ -20,12 +20,14 @@ from tests.helpers.ros2_msgdefs import ROS_IMAGE, T0
 T = km.times()
 
 
-def write_ros2(path: Path, frames: list[np.ndarray]) -> None:
+def write_ros2(path: Path, frames: list[np.ndarray], times: np.ndarray | None = None) -> None:
+    """A ROS 2 bag of raw mono8 frames stamped at `times` (s; default T)."""
+    times = T if times is None else np.asarray(times)
     with open(path, "wb") as f:
         writer = Ros2Writer(f)
         schema = writer.register_msgdef("sensor_msgs/msg/Image", ROS_IMAGE)
         for k, image in enumerate(frames):
-            stamp = T0 + round(T[k] * 1e9)
+            stamp = T0 + round(times[k] * 1e9)
             h, w = image.shape
             writer.write_message("/camera/image_raw", schema, {
                 "header": {"stamp": {"sec": stamp // 10**9, "nanosec": stamp % 10**9}, "frame_id": "camera"},

@@ -221,6 +221,8 @@ def write_video(path: Path, frames, stamps=None) -> None:
 
 
 def test_variable_frame_rate_video_keeps_each_frames_time(mcap_score, tmp_path, capsys):
+    """Frames at a free-running camera's instants: each keeps its own time, and the analysis is
+    that of the same frames at the same instants in MCAP (and near the regular-rate one)."""
     theta = theta_for(MODEL, SIZE[0])
     jitter = np.random.default_rng(3).uniform(-0.006, 0.006, len(T))  # a free-running camera's clock
     stamps = np.arange(len(T)) / km.FPS + np.r_[0.0, jitter[1:]]
@@ -229,7 +231,12 @@ def test_variable_frame_rate_video_keeps_each_frames_time(mcap_score, tmp_path, 
     write_video(path, frames, stamps)
     assert [f.t for f in RecordingReader(path).frames()] == pytest.approx(list(stamps), abs=1e-3)
     error, printed = score(path, tmp_path, capsys)
-    assert "verdict: trustworthy" in printed
+    twin = tmp_path / "vfr.mcap"
+    write_ros2(twin, frames, np.round(stamps, 3))  # the video's 1 ms clock
+    (tmp_path / "est.csv").unlink()
+    same, twin_printed = score(twin, tmp_path, capsys)
+    assert error == pytest.approx(same, rel=0.05, abs=0.05)
+    assert verdict_of(printed) == verdict_of(twin_printed) == "trustworthy"
     assert error == pytest.approx(mcap_score, rel=0.25, abs=0.1)  # other instants of the same motion
 
 
