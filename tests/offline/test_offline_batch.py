@@ -219,16 +219,24 @@ def test_sigterm_during_a_pooled_batch_stops_the_workers_and_exits_130(run_logs,
     for i in range(80):  # ~15 s of work on 2 cores: still running, not finishing, when the signal comes
         os.link(run_logs / "nanocube_circle.mcap", batch / f"run{i}.mcap")
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "sweep", str(batch), "--set", "tau_p=0.01,0.1",
-                             "--jobs", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 20.0  # the pool is up and working (slow to start on a busy machine)
-    while len(children := descendants(proc.pid)) < 3 and time.monotonic() < deadline:  # fork server + workers
-        time.sleep(0.2)
-    time.sleep(0.5)
-    assert len(children) >= 3, children
-    assert proc.poll() is None, "the batch ended before it could be interrupted"
-    start = time.monotonic()
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=30)
+                             "--jobs", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        # the pool is up and working: resource tracker, fork server, worker (its preload takes
+        # seconds on a busy machine; waiting is not what is tested)
+        deadline = time.monotonic() + 60.0
+        while len(children := descendants(proc.pid)) < 3 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(0.5)
+        assert len(children) >= 3, children
+        assert proc.poll() is None, "the batch ended before it could be interrupted"
+        start = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:  # a failed check must not leave an 80-log batch running beside the rest of the suite
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
     assert time.monotonic() - start < 5.0
     time.sleep(0.5)
@@ -264,3 +272,42 @@ def test_compare_gives_each_estimator_its_verdict(run_logs, capsys):
     out = capsys.readouterr().out
     rows = {line.split()[0]: line.split()[-1] for line in out.splitlines() if line.startswith("smo")}
     assert rows["smo"] == "trustworthy" and rows["smo:M=30"] == "sliding_lost", out
+
+
+_INTERRUPT_THE_STARTING_SERVER = """
+import os, signal, sys, time
+import psutil
+from rig.offline.executors import LocalPool, start_fork_server
+signal.signal(signal.SIGINT, lambda *a: None)  # this process's own Ctrl-C is not under test (a handler: not inherited)
+start_fork_server()
+servers = [c for c in psutil.Process().children() if "multiprocessing.forkserver" in " ".join(c.cmdline())]
+end = time.monotonic() + 2.0
+while time.monotonic() < end:  # Ctrl-C, again and again, to every process it started, from their first instant
+    for child in psutil.Process().children(recursive=True):
+        try:
+            os.kill(child.pid, signal.SIGINT)
+        except ProcessLookupError:
+            pass
+    time.sleep(0.0005)
+print("server", len(servers), servers[0].is_running() and servers[0].status() != psutil.STATUS_ZOMBIE)
+pool = LocalPool(2)
+future = pool.submit(abs, -3)
+print("result", future.result(timeout=60))
+pool.close()
+"""
+
+
+def test_ctrl_c_while_the_fork_server_starts_prints_nothing_and_kills_nothing():
+    """A Ctrl-C to the process group during the pool's fork server's Python start-up (before its
+    preload ignores it) killed the server (SIGINT's default action, before Python's handler) or
+    printed a KeyboardInterrupt traceback (after it); it is started deaf to SIGINT from exec on."""
+    import subprocess
+    import sys
+
+    from tests.helpers import child_env
+
+    done = subprocess.run([sys.executable, "-c", _INTERRUPT_THE_STARTING_SERVER], capture_output=True, text=True,
+                          timeout=120, env=child_env())
+    assert done.returncode == 0 and "result 3" in done.stdout, done.stderr
+    assert "server 1 True" in done.stdout, "the fork server died of the Ctrl-C (SIGINT's default action)"
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
