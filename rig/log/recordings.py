@@ -364,6 +364,7 @@ def _video(path: Path, options: dict[str, str]) -> _Stream:
     notes: list[str] = []
     base = float(stream.time_base) if stream.time_base else None
     times: list[float] = []
+    tables: dict[tuple[str, int], np.ndarray | None] = {}
 
     def decode() -> Iterator[np.ndarray]:
         try:
@@ -372,7 +373,7 @@ def _video(path: Path, options: dict[str, str]) -> _Stream:
                     for frame in packet.decode():
                         stamp = frame.pts if frame.pts is not None else frame.dts
                         times.append(stamp * base if stamp is not None and base else math.nan)
-                        yield frame.to_ndarray(format="gray")
+                        yield _gray(av, frame, tables)
                 except av.error.InvalidDataError:
                     notes.append("a corrupt packet of the video was skipped")
         finally:
@@ -383,6 +384,32 @@ def _video(path: Path, options: dict[str, str]) -> _Stream:
         source += " (AVI: nominal, from the frame rate the file declares)"
     return _Stream(decode(), stream.frames or None, times, source,
                    {"format": f"video ({container.format.name}, {stream.codec_context.name})"}, notes)
+
+
+LUMA_FIRST = ("gray", "yuv420p", "yuvj420p", "yuv422p", "yuvj422p", "yuv444p", "yuvj444p", "nv12", "nv21")
+
+
+def _gray(av: Any, frame: Any, tables: dict[tuple[str, int], np.ndarray | None]) -> np.ndarray:
+    """A decoded frame as 8-bit gray, equal to swscale's `to_ndarray(format="gray")`: for 8-bit
+    formats whose first plane is luma, that plane through a 256-level table swscale itself makes
+    from a ramp (once per format and colour range), which costs less than converting each frame."""
+    plane = frame.planes[0] if frame.format.name in LUMA_FIRST else None
+    if plane is None or plane.buffer_size < plane.line_size * frame.height:
+        return frame.to_ndarray(format="gray")
+    import cv2
+
+    key = (frame.format.name, int(frame.color_range))
+    if key not in tables:
+        ramp = av.VideoFrame(256, 2, frame.format.name)
+        ramp.color_range = frame.color_range
+        levels = np.zeros((2, ramp.planes[0].line_size), np.uint8)
+        levels[:, :256] = np.arange(256, dtype=np.uint8)
+        ramp.planes[0].update(levels.tobytes())
+        table = np.ascontiguousarray(ramp.to_ndarray(format="gray")[0])
+        tables[key] = None if np.array_equal(table, np.arange(256)) else table  # full range: luma as it is
+    luma = np.frombuffer(plane, np.uint8).reshape(frame.height, plane.line_size)[:, :frame.width]
+    table = tables[key]
+    return luma.copy() if table is None else cv2.LUT(luma, table)
 
 
 def _video_span(path: Path) -> tuple[int, float | None, float | None] | None:

@@ -629,3 +629,31 @@ def test_a_missing_package_is_one_line_naming_the_extra(kind, module, frames, tm
     err = capsys.readouterr().err
     assert f"needs the {module!r} package: pip install 'rig[formats]'" in err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+@pytest.mark.parametrize("name, codec, pix_fmt", [
+    ("limited.mp4", "libx264", "yuv420p"),   # studio range: luma 16-235 stretched
+    ("full.avi", "mjpeg", "yuvj420p"),       # full range: luma as it is
+    ("chroma444.mkv", "ffv1", "yuv444p"),
+    ("nv12.mkv", "rawvideo", "nv12"),
+    ("bgr.avi", "rawvideo", "bgr24"),        # no luma plane: swscale converts
+])
+def test_video_frames_are_pyavs_own_gray_conversion(name, codec, pix_fmt, frames, tmp_path):
+    """rig's gray frames (luma through a table swscale made) equal PyAV's to_ndarray(format='gray')
+    of each decoded frame, pixel for pixel, in every range and layout."""
+    av = pytest.importorskip("av")
+    path = tmp_path / name
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream(codec, rate=30)
+        stream.width, stream.height, stream.pix_fmt = SIZE[0], SIZE[1], pix_fmt
+        for image in frames[:6]:
+            for packet in stream.encode(av.VideoFrame.from_ndarray(image, format="gray").reformat(format=pix_fmt)):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+    with av.open(str(path)) as container:
+        standard = [frame.to_ndarray(format="gray") for frame in container.decode(video=0)]
+    got = [f.image for f in RecordingReader(path).frames()]
+    assert len(got) == len(standard) == 6
+    assert all(np.array_equal(a, b) for a, b in zip(got, standard))
+    assert np.abs(got[3].astype(int) - frames[3]).mean() < 3  # and it is the frame written
