@@ -89,32 +89,39 @@ class _Chunks:
 
 def write_nd2(path: Path, frames: np.ndarray, times_s: np.ndarray, pixel_size_um: float,
               z_step_um: float = 0.5, significant_bits: int | None = None,
-              description: str = "", declared: tuple[int, int] | None = None) -> None:
-    """`frames` (T, Y, X) or (T, Z, Y, X), uint8 or uint16, one channel; `times_s` the time of
-    each acquired plane (T, or T*Z in acquisition order), in s from the experiment's start.
+              description: str = "", declared: tuple[int, int] | None = None,
+              channels: tuple[str, ...] = ("Mono",)) -> None:
+    """`frames` (T, Y, X) or (T, Z, Y, X), uint8 or uint16, with a last axis of one component per
+    channel when `channels` names more than one (NIS-Elements keeps a frame's channels interleaved,
+    Y x X x C); `times_s` the time of each acquired plane (T, or T*Z in acquisition order), in s
+    from the experiment's start.
     `declared` (width, height) puts other dimensions in the attributes than the frames hold:
     a file that claims more than it has, as a decompression bomb does."""
     frames = np.asarray(frames)
-    if frames.ndim == 3:
+    if len(channels) == 1:
+        frames = frames[..., np.newaxis]
+    if frames.ndim == 4:
         frames = frames[:, np.newaxis]
-    count, planes, height, width = frames.shape
+    count, planes, height, width, components = frames.shape
+    if components != len(channels):
+        raise ValueError(f"{len(channels)} channels named, frames of {components} components")
     times_ms = np.asarray(times_s, dtype=np.float64).reshape(-1) * 1e3
     if times_ms.size != count * planes or frames.dtype not in (np.uint8, np.uint16):
         raise ValueError("one time per plane, and uint8 or uint16 frames")
     bits = frames.dtype.itemsize * 8
     chunks = _Chunks()
     chunks.add(SIGNATURE, b"Ver3.0".ljust(64, b"\x00"), mapped=False)
-    sequence = frames.reshape(count * planes, height, width)
+    sequence = frames.reshape(count * planes, height, width, components)
     for k, plane in enumerate(sequence):
         chunks.add(f"ImageDataSeq|{k}!".encode(), struct.pack("<d", times_ms[k]) + plane.tobytes(),
                    name_bytes=FRAME_NAME_BYTES)
     if declared is not None:
         width, height = declared
     chunks.add(b"ImageAttributesLV!", clx("SLxImageAttributes", {
-        "uiWidth": U32(width), "uiWidthBytes": U32(width * bits // 8), "uiHeight": U32(height),
-        "uiComp": U32(1), "uiBpcInMemory": U32(bits), "uiBpcSignificant": U32(significant_bits or bits),
+        "uiWidth": U32(width), "uiWidthBytes": U32(width * components * bits // 8), "uiHeight": U32(height),
+        "uiComp": U32(components), "uiBpcInMemory": U32(bits), "uiBpcSignificant": U32(significant_bits or bits),
         "uiSequenceCount": U32(count * planes), "uiTileWidth": U32(width), "uiTileHeight": U32(height),
-        "eCompression": 2, "dCompressionParam": 0.0, "ePixelType": 1, "uiVirtualComponents": U32(1)}))
+        "eCompression": 2, "dCompressionParam": 0.0, "ePixelType": 1, "uiVirtualComponents": U32(components)}))
     period = float(np.median(np.diff(times_ms[::planes]))) if count > 1 else 0.0
     inner: dict = {}
     if planes > 1:
@@ -133,9 +140,10 @@ def write_nd2(path: Path, frames: np.ndarray, times_s: np.ndarray, pixel_size_um
         "dTimeMSec": float(times_ms[0]), "dCalibration": float(pixel_size_um), "dAspect": 1.0,
         "bCalibrated": True, "wsObjectiveName": "Plan Apo 20x", "dObjectiveMag": 20.0,
         "dObjectiveNA": 0.75, "ePictureXAxis": 0, "ePictureYAxis": 1,
-        "sPicturePlanes": {"uiCount": U32(1), "uiCompCount": U32(1), "sPlaneNew": {"a0": {
-            "uiCompCount": U32(1), "uiSampleIndex": U32(0), "uiColor": U32(0xFFFFFF),
-            "sDescription": "Mono", "pFluorescentProbe": {"m_sName": "none"}}}}}))
+        "sPicturePlanes": {"uiCount": U32(components), "uiCompCount": U32(components), "sPlaneNew": {
+            f"a{c}": {"uiCompCount": U32(1), "uiSampleIndex": U32(0), "uiColor": U32(0xFFFFFF),
+                      "sDescription": name, "pFluorescentProbe": {"m_sName": name}}
+            for c, name in enumerate(channels)}}}))
     chunks.add(b"ImageTextInfoLV!", clx("SLxImageTextInfo", {
         "TextInfoItem_5": description or f"Dimensions: T({count})" + (f" x Z({planes})" if planes > 1 else ""),
         "TextInfoItem_9": "22/12/2026  09:00:00", "TextInfoItem_13": "Plan Apo 20x"}))

@@ -657,3 +657,23 @@ def test_video_frames_are_pyavs_own_gray_conversion(name, codec, pix_fmt, frames
     assert len(got) == len(standard) == 6
     assert all(np.array_equal(a, b) for a, b in zip(got, standard))
     assert np.abs(got[3].astype(int) - frames[3]).mean() < 3  # and it is the frame written
+
+
+def test_nd2_channels_interleaved_in_each_frame_ask_which(frames, tmp_path, capsys):
+    """Two channels in each frame, as NIS-Elements stores them (Y x X x C): the nd2 package names
+    them, rig asks which (one line, exit 2) and ?channel=1 gives that channel's frames exactly."""
+    nd2 = pytest.importorskip("nd2")
+    path = tmp_path / "two.nd2"
+    n = 10
+    stack = np.stack([np.stack([f, 255 - f], axis=-1) for f in frames[:n]])  # T Y X C
+    write_nd2(path, stack, T[:n], 0.5, channels=("GFP", "mCherry"))
+    with nd2.ND2File(path) as f:
+        assert dict(f.sizes) == {"T": n, "C": 2, "Y": SIZE[1], "X": SIZE[0]}
+        assert [c.channel.name for c in f.metadata.channels] == ["GFP", "mCherry"]
+        assert np.array_equal(f.asarray()[:, 1], 255 - np.stack(frames[:n]))
+    assert main(["info", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "2 planes along 'C'" in err and "?channel=N" in err and len(err.strip().splitlines()) == 1
+    got = list(RecordingReader(f"{path}?channel=1").frames())
+    assert len(got) == n and all(np.array_equal(f.image, 255 - frames[k]) for k, f in enumerate(got))
+    assert [f.t for f in got] == pytest.approx(list(T[:n] - T[0]), abs=1e-9)
