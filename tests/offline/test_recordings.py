@@ -677,3 +677,25 @@ def test_nd2_channels_interleaved_in_each_frame_ask_which(frames, tmp_path, caps
     got = list(RecordingReader(f"{path}?channel=1").frames())
     assert len(got) == n and all(np.array_equal(f.image, 255 - frames[k]) for k, f in enumerate(got))
     assert [f.t for f in got] == pytest.approx(list(T[:n] - T[0]), abs=1e-9)
+
+
+def test_ome_z_and_channel_stack_gives_the_chosen_planes_own_times(tmp_path, capsys):
+    """A T x Z x C OME-TIFF by tifffile whose planes were acquired at their own instants (each z a
+    little later per time point): ?z=2&channel=1 reads that plane's pixels at that plane's DeltaT."""
+    n, depth = 8, 3
+    stack = np.zeros((n, depth, 2, 24, 32), np.uint8)
+    for t in range(n):
+        for z in range(depth):
+            stack[t, z, 0], stack[t, z, 1] = 10 * t + z, 100 + 10 * t + z
+    times = [0.1 * t + 0.01 * z * t + 0.001 * c for t in range(n) for z in range(depth) for c in range(2)]
+    path = tmp_path / "tzc.ome.tif"
+    tifffile.imwrite(path, stack, ome=True, metadata={"axes": "TZCYX", "Plane": {
+        "DeltaT": times, "DeltaTUnit": ["s"] * len(times)}})
+    assert main(["info", str(path), "--channel", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "3 planes along 'Z'" in err and len(err.strip().splitlines()) == 1
+    reader = RecordingReader(f"{path}?z=2&channel=1")
+    got = list(reader.frames())
+    assert reader.frame_time_source == "OME DeltaT"
+    assert [int(f.image[0, 0]) for f in got] == [100 + 10 * t + 2 for t in range(n)]
+    assert [f.t for f in got] == pytest.approx([0.12 * t for t in range(n)], abs=1e-9)
