@@ -90,11 +90,11 @@ class _Chunks:
 def write_nd2(path: Path, frames: np.ndarray, times_s: np.ndarray, pixel_size_um: float,
               z_step_um: float = 0.5, significant_bits: int | None = None,
               description: str = "", declared: tuple[int, int] | None = None,
-              channels: tuple[str, ...] = ("Mono",)) -> None:
+              channels: tuple[str, ...] = ("Mono",), with_times: bool = True) -> None:
     """`frames` (T, Y, X) or (T, Z, Y, X), uint8 or uint16, with a last axis of one component per
     channel when `channels` names more than one (NIS-Elements keeps a frame's channels interleaved,
     Y x X x C); `times_s` the time of each acquired plane (T, or T*Z in acquisition order), in s
-    from the experiment's start.
+    from the experiment's start (`with_times=False` leaves out the times table, as some exports do).
     `declared` (width, height) puts other dimensions in the attributes than the frames hold:
     a file that claims more than it has, as a decompression bomb does."""
     frames = np.asarray(frames)
@@ -147,7 +147,8 @@ def write_nd2(path: Path, frames: np.ndarray, times_s: np.ndarray, pixel_size_um
     chunks.add(b"ImageTextInfoLV!", clx("SLxImageTextInfo", {
         "TextInfoItem_5": description or f"Dimensions: T({count})" + (f" x Z({planes})" if planes > 1 else ""),
         "TextInfoItem_9": "22/12/2026  09:00:00", "TextInfoItem_13": "Plan Apo 20x"}))
-    chunks.add(b"CustomData|AcqTimesCache!", times_ms.tobytes())
+    if with_times:
+        chunks.add(b"CustomData|AcqTimesCache!", times_ms.tobytes())
     entries = b"".join(name + struct.pack("<QQ", offset, size) for name, offset, size in chunks.map)
     chunks.data += b"\x00" * (-len(chunks.data) % ALIGN)
     at = len(chunks.data)

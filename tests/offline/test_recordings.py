@@ -699,3 +699,15 @@ def test_ome_z_and_channel_stack_gives_the_chosen_planes_own_times(tmp_path, cap
     assert reader.frame_time_source == "OME DeltaT"
     assert [int(f.image[0, 0]) for f in got] == [100 + 10 * t + 2 for t in range(n)]
     assert [f.t for f in got] == pytest.approx([0.12 * t for t in range(n)], abs=1e-9)
+
+
+def test_nd2_without_its_times_table_asks_for_the_rate(frames, tmp_path, capsys):
+    """No acquisition times in the file: one line asking for --fps (exit 2), the reader's own
+    warning kept off the terminal; with --fps the times are nominal and the verdict says so."""
+    path = tmp_path / "untimed.nd2"
+    write_nd2(path, np.stack(frames), T, 0.5, with_times=False)
+    assert main(["info", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "holds no frame times" in err and "fps" in err and len(err.strip().splitlines()) == 1
+    error, printed = score(Path(f"{path}?fps={km.FPS}"), tmp_path, capsys)
+    assert "frame times are nominal" in printed and verdict_of(printed) == "trustworthy"
