@@ -10,6 +10,7 @@ function-level ones and `from rig import NAME` too."""
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 from tests.helpers import ROOT
@@ -57,14 +58,21 @@ def module_name(path: Path) -> str:
 def imports_of(path: Path, source: str | None = None) -> list[tuple[int, str]]:
     """(line, imported module) of every first-party import, at any depth (function-level ones too).
     `source`: the module's text, when it is not (yet) the file's."""
+    return list(_imports_in(str(path), path.read_text() if source is None else source))
+
+
+@functools.lru_cache(maxsize=4096)
+def _imports_in(filename: str, source: str) -> tuple[tuple[int, str], ...]:
+    """imports_of of one text, cached by the text itself (an edited file is parsed anew): the three
+    whole-tree checks of tests/house/test_layers.py parse every module once between them."""
     found = []
-    for node in ast.walk(ast.parse(path.read_text() if source is None else source, str(path))):
+    for node in ast.walk(ast.parse(source, filename)):
         if isinstance(node, ast.Import):
             found += [(node.lineno, a.name) for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             found.append((node.lineno, node.module))
             found += [(node.lineno, f"{node.module}.{a.name}") for a in node.names if node.module == "rig"]
-    return [(line, m) for line, m in found if m.split(".")[0] in FIRST_PARTY]
+    return tuple((line, m) for line, m in found if m.split(".")[0] in FIRST_PARTY)
 
 
 def modules() -> list[Path]:
