@@ -485,6 +485,7 @@ def test_bombs_are_refused_from_their_declared_size(kind, frames, tmp_path, caps
         path = tmp_path / "bomb.mkv"
         _mkv_declaring_width(path, frames[:3], 60000)
     else:
+        pytest.importorskip("nd2")
         path = tmp_path / "bomb.nd2"
         write_nd2(path, np.stack(frames[:2]), T[:2], 0.5, declared=(60000, 60000))
     assert main(["analyze", str(path), "--fps", "30", "--scale", "1e6", "--center", "1,1", "--jobs", "1"]) == 2
@@ -497,6 +498,7 @@ def test_bombs_are_refused_from_their_declared_size(kind, frames, tmp_path, caps
 def nd2_file(frames, tmp_path_factory) -> tuple[Path, np.ndarray]:
     """The known motion as a 12-bit camera's counts in a modern ND2 (tests/helpers/nd2_files.py,
     written to the format's layout: no tool here writes ND2), 0.5 um pixels, the MCAP log's times."""
+    pytest.importorskip("nd2")
     path = tmp_path_factory.mktemp("nd2") / "run.nd2"
     stack = np.stack(frames).astype(np.uint16) * 16
     write_nd2(path, stack, T, 0.5, significant_bits=12)
@@ -555,6 +557,7 @@ def test_nd2_pixel_size_is_the_default_scale_with_its_note(nd2_file, tmp_path, c
 def test_nd2_z_stack_picks_a_plane_with_its_own_times(frames, tmp_path, capsys):
     """T x Z, each plane acquired 4 ms after the one before: ?z=1 gives plane 1's frames at plane
     1's times (NIS-Elements' per-plane times, not per time point); no --z is one line, exit 2."""
+    pytest.importorskip("nd2")
     path = tmp_path / "tz.nd2"
     n = 12
     stack = np.stack([np.stack([f, 255 - f]) for f in frames[:n]])  # T Z Y X, uint8
@@ -704,6 +707,7 @@ def test_ome_z_and_channel_stack_gives_the_chosen_planes_own_times(tmp_path, cap
 def test_nd2_without_its_times_table_asks_for_the_rate(frames, tmp_path, capsys):
     """No acquisition times in the file: one line asking for --fps (exit 2), the reader's own
     warning kept off the terminal; with --fps the times are nominal and the verdict says so."""
+    pytest.importorskip("nd2")
     path = tmp_path / "untimed.nd2"
     write_nd2(path, np.stack(frames), T, 0.5, with_times=False)
     assert main(["info", str(path)]) == 2
