@@ -20,6 +20,9 @@ chunks, each 4096-aligned:
   record's start to its children's end, the children, then each child's offset from the
   record's start (uint64, in name order);
 - `CustomData|AcqTimesCache!` is every sequence frame's time as float64 ms;
+- version 2.0 files (NIS-Elements before 4) name those four chunks without `LV` and hold them as
+  CLxVariant XML instead: `<variant><no_name runtype="CLxListVariant">`, one element a value with
+  its `runtype` (`lx_uint32`, `lx_int32`, `double`, `bool`, `CLxStringW`) and `value`;
 - the last chunk is the map: `ND2 FILEMAP SIGNATURE NAME 0001!` whose data lists each chunk's
   name, its offset and its data length (2 x uint64), then `ND2 CHUNK MAP SIGNATURE 0000001!` and
   the map chunk's own offset, which are also the file's last 40 bytes."""
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import struct
 from pathlib import Path
+from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -72,6 +76,21 @@ def clx(name: str, value: object) -> bytes:
     raise TypeError(f"no CLx-lite form for {type(value).__name__}")
 
 
+def clx_xml(value: object, name: str = "no_name") -> str:
+    """The CLxVariant XML element of a value (a dict: a list variant of its items)."""
+    if isinstance(value, dict):
+        return (f'<{name} runtype="CLxListVariant">' + "".join(clx_xml(v, k) for k, v in value.items())
+                + f"</{name}>")
+    runtype = ("bool" if isinstance(value, bool) else "lx_uint32" if isinstance(value, U32)
+               else "lx_int32" if isinstance(value, int) else "double" if isinstance(value, float)
+               else "CLxStringW" if isinstance(value, str) else None)
+    if runtype is None:
+        raise TypeError(f"no CLxVariant form for {type(value).__name__}")
+    text = ("true" if value else "false") if isinstance(value, bool) else repr(value) if isinstance(value, float) \
+        else str(value)
+    return f'<{name} runtype="{runtype}" value={quoteattr(text)}/>'
+
+
 class _Chunks:
     def __init__(self) -> None:
         self.data = bytearray()
@@ -90,11 +109,12 @@ class _Chunks:
 def write_nd2(path: Path, frames: np.ndarray, times_s: np.ndarray, pixel_size_um: float,
               z_step_um: float = 0.5, significant_bits: int | None = None,
               description: str = "", declared: tuple[int, int] | None = None,
-              channels: tuple[str, ...] = ("Mono",), with_times: bool = True) -> None:
+              channels: tuple[str, ...] = ("Mono",), with_times: bool = True, version: str = "3.0") -> None:
     """`frames` (T, Y, X) or (T, Z, Y, X), uint8 or uint16, with a last axis of one component per
     channel when `channels` names more than one (NIS-Elements keeps a frame's channels interleaved,
     Y x X x C); `times_s` the time of each acquired plane (T, or T*Z in acquisition order), in s
-    from the experiment's start (`with_times=False` leaves out the times table, as some exports do).
+    from the experiment's start (`with_times=False` leaves out the times table, as some exports do);
+    `version` "3.0" (CLx-lite metadata) or "2.0" (XML metadata).
     `declared` (width, height) puts other dimensions in the attributes than the frames hold:
     a file that claims more than it has, as a decompression bomb does."""
     frames = np.asarray(frames)
@@ -110,18 +130,28 @@ def write_nd2(path: Path, frames: np.ndarray, times_s: np.ndarray, pixel_size_um
         raise ValueError("one time per plane, and uint8 or uint16 frames")
     bits = frames.dtype.itemsize * 8
     chunks = _Chunks()
-    chunks.add(SIGNATURE, b"Ver3.0".ljust(64, b"\x00"), mapped=False)
+    if version not in ("2.0", "3.0"):
+        raise ValueError("version 2.0 or 3.0")
+
+    def meta(chunk: str, root: str, value: dict) -> None:
+        if version == "3.0":
+            chunks.add(f"{chunk}LV{'|0' if chunk == 'ImageMetadataSeq' else ''}!".encode(), clx(root, value))
+        else:
+            xml = f'<?xml version="1.0" encoding="UTF-8"?><variant version="1.0">{clx_xml(value)}</variant>'
+            chunks.add(f"{chunk}{'|0' if chunk == 'ImageMetadataSeq' else ''}!".encode(), xml.encode())
+
+    chunks.add(SIGNATURE, f"Ver{version}".encode().ljust(64, b"\x00"), mapped=False)
     sequence = frames.reshape(count * planes, height, width, components)
     for k, plane in enumerate(sequence):
         chunks.add(f"ImageDataSeq|{k}!".encode(), struct.pack("<d", times_ms[k]) + plane.tobytes(),
                    name_bytes=FRAME_NAME_BYTES)
     if declared is not None:
         width, height = declared
-    chunks.add(b"ImageAttributesLV!", clx("SLxImageAttributes", {
+    meta("ImageAttributes", "SLxImageAttributes", {
         "uiWidth": U32(width), "uiWidthBytes": U32(width * components * bits // 8), "uiHeight": U32(height),
         "uiComp": U32(components), "uiBpcInMemory": U32(bits), "uiBpcSignificant": U32(significant_bits or bits),
         "uiSequenceCount": U32(count * planes), "uiTileWidth": U32(width), "uiTileHeight": U32(height),
-        "eCompression": 2, "dCompressionParam": 0.0, "ePixelType": 1, "uiVirtualComponents": U32(components)}))
+        "eCompression": 2, "dCompressionParam": 0.0, "ePixelType": 1, "uiVirtualComponents": U32(components)})
     period = float(np.median(np.diff(times_ms[::planes]))) if count > 1 else 0.0
     inner: dict = {}
     if planes > 1:
@@ -130,23 +160,23 @@ def write_nd2(path: Path, frames: np.ndarray, times_s: np.ndarray, pixel_size_um
                                       "dZHigh": z_step_um * (planes - 1) / 2, "dZStep": z_step_um,
                                       "dZHome": 0.0, "bZInverted": False, "iType": 0},
             "uiNextLevelCount": U32(0)}}}
-    chunks.add(b"ImageMetadataLV!", clx("SLxExperiment", {
+    meta("ImageMetadata", "SLxExperiment", {
         "eType": 1, "wsApplicationDesc": "ND Acquisition",
         "uLoopPars": {"uiCount": U32(count), "dStart": 0.0, "dPeriod": period,
                       "dDuration": float(times_ms[-1] - times_ms[0]), "dMinPeriodDiff": 0.0,
                       "dMaxPeriodDiff": 0.0, "dAvgPeriodDiff": period},
-        "uiNextLevelCount": U32(1 if planes > 1 else 0), **inner}))
-    chunks.add(b"ImageMetadataSeqLV|0!", clx("SLxPictureMetadata", {
+        "uiNextLevelCount": U32(1 if planes > 1 else 0), **inner})
+    meta("ImageMetadataSeq", "SLxPictureMetadata", {
         "dTimeMSec": float(times_ms[0]), "dCalibration": float(pixel_size_um), "dAspect": 1.0,
         "bCalibrated": True, "wsObjectiveName": "Plan Apo 20x", "dObjectiveMag": 20.0,
         "dObjectiveNA": 0.75, "ePictureXAxis": 0, "ePictureYAxis": 1,
         "sPicturePlanes": {"uiCount": U32(components), "uiCompCount": U32(components), "sPlaneNew": {
             f"a{c}": {"uiCompCount": U32(1), "uiSampleIndex": U32(0), "uiColor": U32(0xFFFFFF),
                       "sDescription": name, "pFluorescentProbe": {"m_sName": name}}
-            for c, name in enumerate(channels)}}}))
-    chunks.add(b"ImageTextInfoLV!", clx("SLxImageTextInfo", {
+            for c, name in enumerate(channels)}}})
+    meta("ImageTextInfo", "SLxImageTextInfo", {
         "TextInfoItem_5": description or f"Dimensions: T({count})" + (f" x Z({planes})" if planes > 1 else ""),
-        "TextInfoItem_9": "22/12/2026  09:00:00", "TextInfoItem_13": "Plan Apo 20x"}))
+        "TextInfoItem_9": "22/12/2026  09:00:00", "TextInfoItem_13": "Plan Apo 20x"})
     if with_times:
         chunks.add(b"CustomData|AcqTimesCache!", times_ms.tobytes())
     entries = b"".join(name + struct.pack("<QQ", offset, size) for name, offset, size in chunks.map)

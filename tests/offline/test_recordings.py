@@ -494,14 +494,15 @@ def test_bombs_are_refused_from_their_declared_size(kind, frames, tmp_path, caps
     assert len(err.strip().splitlines()) == 1
 
 
-@pytest.fixture(scope="module")
-def nd2_file(frames, tmp_path_factory) -> tuple[Path, np.ndarray]:
-    """The known motion as a 12-bit camera's counts in a modern ND2 (tests/helpers/nd2_files.py,
-    written to the format's layout: no tool here writes ND2), 0.5 um pixels, the MCAP log's times."""
+@pytest.fixture(scope="module", params=["3.0", "2.0"])
+def nd2_file(request, frames, tmp_path_factory) -> tuple[Path, np.ndarray]:
+    """The known motion as a 12-bit camera's counts in an ND2 (tests/helpers/nd2_files.py, written
+    to the format's layout: no tool here writes ND2), 0.5 um pixels, the MCAP log's times; version
+    3.0 (CLx-lite metadata, NIS-Elements 4 and later) and 2.0 (XML metadata, older)."""
     pytest.importorskip("nd2")
-    path = tmp_path_factory.mktemp("nd2") / "run.nd2"
+    path = tmp_path_factory.mktemp("nd2") / f"run{request.param}.nd2"
     stack = np.stack(frames).astype(np.uint16) * 16
-    write_nd2(path, stack, T, 0.5, significant_bits=12)
+    write_nd2(path, stack, T, 0.5, significant_bits=12, version=request.param)
     return path, stack
 
 
@@ -510,7 +511,7 @@ def test_nd2_file_is_what_the_nd2_package_reads(nd2_file, frames):
     nd2 = pytest.importorskip("nd2")
     path, stack = nd2_file
     with nd2.ND2File(path) as f:
-        assert f.version == (3, 0) and not f.is_legacy
+        assert f.version == tuple(int(v) for v in path.stem[3:].split(".")) and not f.is_legacy
         assert dict(f.sizes) == {"T": len(frames), "Y": SIZE[1], "X": SIZE[0]} and f.dtype == np.uint16
         assert np.array_equal(f.asarray(), stack)
         assert [e["Time [s]"] for e in f.events(orient="records")] == pytest.approx(list(T), abs=1e-12)
