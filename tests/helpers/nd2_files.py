@@ -20,7 +20,7 @@ chunks, each 4096-aligned:
   record's start to its children's end, the children, then each child's offset from the
   record's start (uint64, in name order);
 - `CustomData|AcqTimesCache!` is every sequence frame's time as float64 ms;
-- version 2.0 files (NIS-Elements before 4) name those four chunks without `LV` and hold them as
+- version 2.0 files (older NIS-Elements) name those four chunks without `LV` and hold them as
   CLxVariant XML instead: `<variant><no_name runtype="CLxListVariant">`, one element a value with
   its `runtype` (`lx_uint32`, `lx_int32`, `double`, `bool`, `CLxStringW`) and `value`;
 - the last chunk is the map: `ND2 FILEMAP SIGNATURE NAME 0001!` whose data lists each chunk's

@@ -498,7 +498,7 @@ def test_bombs_are_refused_from_their_declared_size(kind, frames, tmp_path, caps
 def nd2_file(request, frames, tmp_path_factory) -> tuple[Path, np.ndarray]:
     """The known motion as a 12-bit camera's counts in an ND2 (tests/helpers/nd2_files.py, written
     to the format's layout: no tool here writes ND2), 0.5 um pixels, the MCAP log's times; version
-    3.0 (CLx-lite metadata, NIS-Elements 4 and later) and 2.0 (XML metadata, older)."""
+    3.0 (CLx-lite metadata, the current form) and 2.0 (XML metadata, older files)."""
     pytest.importorskip("nd2")
     path = tmp_path_factory.mktemp("nd2") / f"run{request.param}.nd2"
     stack = np.stack(frames).astype(np.uint16) * 16
