@@ -127,11 +127,14 @@ class Stage(Protocol):
         """Go to pose [x, y, z, yaw] and block until there (within the device's tolerance)."""
         ...
 
-    def start(self, trajectory: Trajectory, t0: float) -> None:
-        """Begin following trajectory with its t=0 at clock time t0; returns at once.
+    def start(self, trajectory: Trajectory, t0: float) -> float:
+        """Begin following trajectory with its t=0 at clock time t0; the clock time its t=0 falls at.
 
         The driver chooses how: stream setpoints from its own thread at its rate, or upload to the
-        controller (wave generator, robot script). Faults surface from poll().
+        controller (wave generator, robot script). An upload that outlasts the lead before t0 (a
+        long table, a busy host) starts the trajectory that much later rather than failing: the
+        time returned is then later than t0, and the caller's profile starts there. Faults
+        surface from poll().
         """
         ...
 

@@ -180,11 +180,10 @@ class IsolatedStage:
     def move_to(self, pose: Sequence[float], timeout: float = 30.0) -> None:
         self._call("move_to", list(pose), timeout, timeout=timeout + CALL_TIMEOUT)
 
-    def start(self, trajectory: Trajectory, t0: float) -> None:
+    def start(self, trajectory: Trajectory, t0: float) -> float:
         if self._schedule is not None:  # armed: the child's schedule gets the lead-in the rig set on this one
-            self._call("start", trajectory, t0, self._schedule.lead_frames)
-        else:
-            self._call("start", trajectory, t0)
+            return float(self._call("start", trajectory, t0, self._schedule.lead_frames))
+        return float(self._call("start", trajectory, t0))
 
     def poll(self) -> list[StageSample]:
         return self._call("poll")

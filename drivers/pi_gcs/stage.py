@@ -46,6 +46,7 @@ RECORDER_POINTS = 262144  # E-727 data recorder, shared by the configured tables
 PNT_CHUNK = 100  # wave points per WAV line, keeps lines far below the controller's buffer
 DRR_CHUNK = 1000  # recorder rows per DRR? query
 START_TOLERANCE = 1e-6  # m: how far from the trajectory's start start() accepts the stage
+WAVE_START_MARGIN = 0.05  # s between a wave's upload and its WGO, at the least (a late upload moves the start)
 ERR_CHECK_RATE = 10.0  # Hz: ERR? during streaming (each MOV is not checked on its own)
 BUFFER_SECONDS = 120.0  # s of samples kept when nobody polls
 DEFAULT_MAX_ACCELERATION = 0.5  # m/s^2 per axis: well below a P-611.3's resonance-limited capability
@@ -283,7 +284,7 @@ class PIStage:
     def _running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
-    def start(self, trajectory: Trajectory, t0: float) -> None:
+    def start(self, trajectory: Trajectory, t0: float) -> float:
         client = self._require()
         if self._running():
             raise StageError(f"{self._where}: a trajectory is already running")
@@ -296,23 +297,26 @@ class PIStage:
                              f"{list(start[:3])} m; move_to it first")
         self._halt.clear()
         self._support.reset()
+        late, begin = 0.0, t0  # s the trajectory starts after t0; when the driver's thread begins
         if self.mode == "stream":
             target = self._stream
         else:
-            trigger_plan = None
+            trigger_plan, lead = None, 0.0
             if self._trigger is not None:  # frames at rest before the motion and after it
                 trigger_plan = self._wave_trigger_plan(trajectory.duration + TRIGGER_TAIL)
                 wtr, _, per_frame = trigger_plan
                 lead = self._trigger.lead_frames * per_frame * wtr * self._servo_time
-                trajectory, t0 = _Held(trajectory, TRIGGER_TAIL, lead), t0 - lead  # the wave starts at t0
+                trajectory = _Held(trajectory, TRIGGER_TAIL, lead)  # the wave starts lead before t0
             plan = self._upload_wave(client, trajectory, trigger_plan)
-            if self.clock.now() > t0:
-                raise StageError(f"{self._where}: wave upload finished {self.clock.now() - t0:.3f} s after the wave "
-                                 "was due to start; start with a later t0")
+            # an upload that outlasted the lead (a long table over a busy host's serial link) starts
+            # the wave later, and the caller's profile with it, instead of failing the run
+            late = max(0.0, self.clock.now() + WAVE_START_MARGIN - (t0 - lead))
+            begin = t0 - lead + late
             target = functools.partial(self._play_wave, plan=plan)
-        self._thread = threading.Thread(target=self._run, args=(target, trajectory, t0), daemon=True,
+        self._thread = threading.Thread(target=self._run, args=(target, trajectory, begin), daemon=True,
                                         name=f"pi_gcs {self.mode}")
         self._thread.start()
+        return t0 + late
 
     def _run(self, target, trajectory: Trajectory, t0: float) -> None:
         if not self.clock.is_virtual:  # a virtual clock's sleep returns at once: no priority for a spin

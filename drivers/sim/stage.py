@@ -142,7 +142,7 @@ class SimStage:
         self._trigger = TriggerSchedule(fps)
         return self._trigger
 
-    def start(self, trajectory: Trajectory, t0: float) -> None:
+    def start(self, trajectory: Trajectory, t0: float) -> float:
         self._require_connected()
         self.commands.append("start")
         with self._lock:
@@ -151,6 +151,7 @@ class SimStage:
         if self._trigger is not None:
             period = 1.0 / self._trigger.requested_fps
             self._trigger.begin(t0 - self._trigger.lead_frames * period, period)
+        return t0
 
     def stop(self) -> None:
         """Freeze the setpoint where the stage is now (callable from a signal handler)."""

@@ -114,6 +114,7 @@ _IDLE, _MOVE_REQUESTED, _MOVING, _RUNNING = "idle", "move requested", "moving", 
 _LOADING, _PLAYING, _RELOADING = "loading the table program", "playing the table", "reloading the control script"
 MODES = ("stream", "table")  # the first is the default
 LOAD_TIMEOUT = 3.0  # s for the controller to start the table program
+LATE_START_MARGIN = 0.05  # s from a table that was ready after its t0 to the start it is then given
 RENEW_CYCLES = 10  # the lease is renewed every this many cycles (20 ms at 500 Hz; it reaches 0.5 s ahead)
 _OPEN: "weakref.WeakSet[URStage]" = weakref.WeakSet()
 
@@ -494,8 +495,9 @@ class URStage:
         if self._move_stopped:
             raise StageError(f"{self.name}: move_to {list(pose)} interrupted by stop()")
 
-    def start(self, trajectory: Trajectory, t0: float) -> None:
-        """Follow the trajectory from clock time t0; the arm must already be at its start."""
+    def start(self, trajectory: Trajectory, t0: float) -> float:
+        """Follow the trajectory from clock time t0 (later in table mode when the program was ready
+        after it: the time returned); the arm must already be at its start."""
         self._require_connected()
         duration = float(trajectory.duration)
         if not math.isfinite(duration) or duration <= 0:
@@ -524,11 +526,13 @@ class URStage:
                 self._program, self._table_state = program, 0
                 self._loading_since = time.monotonic()
                 self._mode = _LOADING
-        if program is not None:  # the program is loaded before t0, or start() says why not
+        if program is not None:  # wait for the program: its t0 is then known (moved later if it was ready late)
             deadline = time.monotonic() + LOAD_TIMEOUT + 1.0
             while self._mode == _LOADING and self._support.fault is None and time.monotonic() < deadline:
                 time.sleep(self.period)
             self._support.raise_fault()
+            with self._lock:
+                t0 = self._plan[3] if self._plan is not None else t0
         if self._trigger is not None:
             with self._trigger_lock:
                 # the schedule's lead-in: lead_frames edges before t0, frames at rest as an untriggered run has
@@ -536,6 +540,7 @@ class URStage:
                 self._trigger.begin_observed(self._pulses.period)
                 self._stop_at = math.inf
                 self._trigger_on = True
+        return float(t0)
 
     def _table_program(self, trajectory: Trajectory) -> str:
         """The rig_table program of this trajectory, its registers reset to "not started"."""
@@ -821,9 +826,11 @@ class URStage:
                 counter, device_t = self._counter_at()
                 # the program's cycle at t0: its counter ticks with the controller's timestamp
                 ahead = round((self._plan[3] - self._offset.offset - device_t) / self.period)
-                if ahead < 2:
-                    raise StageError(f"{self.name}: the table program was ready {(2 - ahead) * self.period:.3f} s "
-                                     f"after the trajectory was due to start; start with a later t0")
+                if ahead < 2:  # ready after t0 (a busy host, a slow load): the table, and start()'s t0, move later
+                    later = max(2, round(LATE_START_MARGIN / self.period))  # cycles for the start register to land
+                    positions, velocities, step, t0, duration = self._plan
+                    self._plan = (positions, velocities, step, t0 + (later - ahead) * self.period, duration)
+                    ahead = later
                 start = counter + ahead
                 self._horizon = start + self._lease_cycles()
                 with self._io_lock:

@@ -309,10 +309,13 @@ class Runner:
             setup, lead = 0.0, LEAD  # untriggered: frames from now on, the motion LEAD later
             if self.trigger is not None:  # the stage's edges from LEAD on (its time to set up), motion lead_frames later
                 setup, lead = LEAD, self.trigger.lead_frames / self.trigger.requested_fps
-            t0_clock = self.clock.now() + setup + lead
+            planned = self.clock.now() + setup + lead
+            t0_clock = self.stage.start(self.trajectory, planned)  # later when the stage's upload outlasted the lead
             self.t0 = self.run_time(t0_clock)
-            self.stage.start(self.trajectory, t0_clock)
             recorder.metadata("run", {"profile_start_s": self.t0, "lead_s": lead, "tail_s": TAIL})
+            if t0_clock > planned:
+                self._event("warning", f"the stage's set-up outlasted the {setup + lead:.3f} s lead: the profile "
+                                       f"starts {t0_clock - planned:.3f} s later than planned")
             self._event("info", "profile started")
             # real time: grab and log off the frame loop (rig.run.capture)
             with capture_path(self.camera, recorder, self.clock, self.stage, self.run_time) as path:

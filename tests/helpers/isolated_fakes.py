@@ -41,12 +41,13 @@ class JournalStage:
     def move_to(self, pose, timeout: float = 30.0) -> None:
         self._note(f"move_to {pose} {timeout:g}")
 
-    def start(self, trajectory, t0: float) -> None:
+    def start(self, trajectory, t0: float) -> float:
         self._note("start")
         if trajectory == "fault":
             raise StageError("journal: the controller refused the trajectory")
         if trajectory == "bug":
             raise KeyError("no such axis")
+        return t0
 
     def poll(self):
         self._note("poll")

@@ -133,6 +133,33 @@ def test_wave_mode_follows_a_circle_from_the_recorder(sim, stage_factory, clock)
     stage.move_to([50e-6, 50e-6, 50e-6])  # the generators were released: MOV works again
 
 
+def test_a_wave_whose_upload_outlasts_the_lead_starts_later_and_says_when(sim, stage_factory, clock):
+    """On a busy host the wave's upload can take longer than the caller's lead (it failed the run:
+    'wave upload finished 0.077 s after the wave was due to start'); the wave starts when it can,
+    and start() returns that time, which the samples confirm."""
+    stage = stage_factory(sim.pty, mode="wave", rate_hz=100.0)
+    circle = Circle([50e-6, 50e-6, 50e-6], 10e-6, np.pi, 1.0)
+    stage.move_to(circle.position(np.zeros(1))[0])
+    asked = clock.now()  # no lead at all: the upload must outlast it
+    began = stage.start(circle, asked)
+    assert began > asked + 0.04  # at least the start margin after the upload
+    samples = collect(stage, began + circle.duration + 0.2, clock)
+    t = np.array([s.t for s in samples])
+    assert t[0] == pytest.approx(began, abs=0.01)  # the recorder's first sample is the wave's start
+    pose = np.array([s.pose for s in samples])
+    expected = circle.position(np.clip(t - began - LAG, 0, 1.0))
+    assert np.max(np.abs(pose - expected)) < 0.1e-6
+
+
+def test_a_wave_uploaded_within_the_lead_starts_at_t0(sim, stage_factory, clock):
+    stage = stage_factory(sim.pty, mode="wave", rate_hz=100.0)
+    line = Line([10e-6, 10e-6, 10e-6], [6e-6, 0, 0], 0.5)
+    stage.move_to(line.position(np.zeros(1))[0])
+    t0 = clock.now() + 1.0
+    assert stage.start(line, t0) == t0
+    collect(stage, t0 + 0.7, clock)
+
+
 def test_socket_transport_streams(start_sim, stage_factory, clock):
     sim = start_sim("--tcp", "0")
     stage = stage_factory(f"socket://{sim.tcp}", rate_hz=50.0)

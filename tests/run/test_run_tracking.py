@@ -71,7 +71,7 @@ PROTOCOL = Protocol(
     ("translation", '{"tracker": "tip", "contrast": 0.95}', None,
      {"start": "um(50, 50, 50)", "look_at": "um(62, 50)"}, "at the start pose the tip tracker finds nothing to track"),
     ("rotation", '{"tracker": "auto", "warp": "translation"}', None, {"scene": "texture"},
-     "tracker 'texture' cannot support the rotation model"),
+     "cannot support the rotation model (it supports: translation)"),  # auto's choice, dense or texture, with that warp
     ("rigid", '{"tracker": "tip"}', TWO_MARKS, {}, "tracker 'tip' cannot support the rigid model"),  # by name
     ("rigid", '{"tracker": "auto"}', TWO_MARKS, {}, "auto chose tip"),  # from the camera's first frames
     ("affine", '{"tracker": "auto"}', THREE_MARKS, {}, "tracker 'tip' cannot support the affine model"),

@@ -103,3 +103,27 @@ def test_a_stall_longer_than_the_lease_stops_the_arm_on_the_controller(start_sim
                 time.sleep(0.01)
     finally:
         watcher.disconnect()
+
+
+@pytest.mark.slow
+def test_a_table_ready_after_its_t0_starts_later_and_says_when(start_sim, isolated_stage_factory, clock):
+    """Loading the table program takes the controller some cycles, more on a busy host: a t0 it
+    misses used to fail the run ('the table program was ready ... after the trajectory was due to
+    start'); the table starts when it can, and start() returns that time, which the arm follows."""
+    sim = start_sim()
+    stage = isolated_stage_factory(sim.host, workspace=WORKSPACE, mode="table")
+    stage.move_to(START)
+    trajectory = _l_path()
+    stage.poll()
+    asked = clock.now()  # no lead at all: the program cannot be ready by then
+    began = stage.start(trajectory, asked)
+    assert began > asked
+    samples = []
+    while clock.now() < began + trajectory.duration + 0.5:
+        time.sleep(0.02)
+        samples += stage.poll()
+    t = np.array([s.t for s in samples])
+    pose = np.array([s.pose for s in samples])
+    during = (t >= began) & (t <= began + trajectory.duration)
+    error = np.linalg.norm(pose[during, :3] - trajectory.position(t[during] - began)[:, :3], axis=1)
+    assert during.sum() > 100 and error.max() < 2e-4  # on its profile from the time start() gave
