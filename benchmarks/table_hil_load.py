@@ -1,0 +1,151 @@
+"""HIL runs over the wire-level simulators, repeated, with or without busy loops beside them: how
+often a real-time run ends trustworthy, how often it ends naming a starved host (exit 3 with the
+overruns said, as it must when the host could not keep up) and how often it ends any other way (a
+defect: an opaque abort, a wrong verdict), with the stage's following error and the driver loop's
+missed cycles per run.
+
+Run: python -m benchmarks.table_hil_load [--runs N] [--busy] [--cases NAME,...]
+
+--busy starts one CPU-bound loop per core at normal priority for the whole table (a lab PC's other
+work). The load average is printed beside each run.
+"""
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rig.log import tables
+from rig.log.reader import LogReader
+from rig.offline.report_data import moving_axes, stage_following
+from simulators.pty_link import SimulatorProcess
+from simulators.ur_sim.process import URSimulatorProcess
+
+ROOT = Path(__file__).resolve().parents[1]
+STARVED = "other programs were using the CPU"  # how a verdict or an abort names a starved host
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    protocol: str
+    simulator: str  # "pi" or "ur"
+    options: str  # stage spec options after '?'
+
+
+CASES = (
+    Case("pi-translation-stream", "nanocube_translation_x", "pi", "mode=stream"),
+    Case("pi-translation-wave", "nanocube_translation_x", "pi", "mode=wave"),
+    Case("pi-circle-stream", "nanocube_circle", "pi", "mode=stream"),
+    Case("pi-circle-wave", "nanocube_circle", "pi", "mode=wave"),
+    Case("ur-square-stream", "ur_rigid_square", "ur", "mode=stream"),
+    Case("ur-square-table", "ur_rigid_square", "ur", "mode=table"),
+)
+
+
+def _hog(stop_at: float) -> None:
+    while time.monotonic() < stop_at:
+        pass
+
+
+def _simulator(kind: str):
+    return SimulatorProcess("simulators.pi_gcs_sim") if kind == "pi" else URSimulatorProcess()
+
+
+def _stage_spec(case: Case, sim) -> str:
+    address = sim.pty if case.simulator == "pi" else sim.host
+    return f"{case.simulator}:{address}?{case.options}"
+
+
+def _following(reader: LogReader) -> str:
+    """Worst moving axis's RMS and max following error (um, or mrad for yaw)."""
+    base = tables.time_base(reader)
+    commands, actual = tables.commands(reader, base), tables.actual(reader, base)
+    following = stage_following(commands, actual, moving_axes(commands))
+    if following is None or not following.axes:
+        return "-"
+    parts = []
+    for axis in following.axes:
+        unit, scale = ("mrad", 1e3) if axis.axis == "yaw" else ("um", 1e6)
+        parts.append(f"{axis.axis} {scale * axis.rms:.2f}/{scale * axis.max_abs:.2f} {unit}")
+    return ", ".join(parts)
+
+
+def _missed(meta: dict) -> str:
+    overruns = (meta.get("outcome", {}).get("stage_timing") or {}).get("overruns") or {}
+    if not overruns:
+        return "-"
+    return f"{overruns.get('missed', 0)} of {overruns.get('cycles', 0)}, longest {1e3 * overruns.get('longest_gap_s', 0):.0f} ms"
+
+
+def run_once(case: Case, out: Path) -> dict:
+    with _simulator(case.simulator) as sim:
+        load = os.getloadavg()[0]
+        done = subprocess.run([sys.executable, "-m", "rig.cli", "run", f"protocols/{case.protocol}.py", "--stage",
+                               _stage_spec(case, sim), "--realtime", "--out", str(out)],
+                              cwd=ROOT, capture_output=True, text=True, timeout=300)
+    lines = (done.stdout + done.stderr).strip().splitlines()
+    verdict = next((line for line in reversed(lines) if "trustworthy" in line or line.startswith("rig:")), lines[-1])
+    row = {"case": case.name, "exit": done.returncode, "load": load, "verdict": verdict.strip(),
+           "following": "-", "missed": "-"}
+    if out.exists():
+        with LogReader(out) as reader:
+            row["following"] = _following(reader)
+            row["missed"] = _missed(reader.metadata())
+    if done.returncode == 0:
+        row["kind"] = "trustworthy"
+    elif done.returncode == 3 and STARVED in done.stdout + done.stderr:
+        row["kind"] = "starvation named"
+    else:
+        row["kind"] = "OTHER"
+    return row
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--busy", action="store_true", help="one busy loop per core beside the runs")
+    parser.add_argument("--cases", default="", help="comma-separated case names (default: all)")
+    args = parser.parse_args()
+    wanted = set(filter(None, args.cases.split(",")))
+    cases = [c for c in CASES if not wanted or c.name in wanted]
+    hogs = []
+    if args.busy:
+        stop_at = time.monotonic() + 24 * 3600
+        hogs = [multiprocessing.Process(target=_hog, args=(stop_at,), daemon=True)
+                for _ in range(len(os.sched_getaffinity(0)))]
+        for hog in hogs:
+            hog.start()
+    rows = []
+    try:
+        with tempfile.TemporaryDirectory() as folder:
+            for case in cases:
+                for k in range(args.runs):
+                    row = run_once(case, Path(folder) / f"{case.name}_{k}.mcap")
+                    rows.append(row)
+                    print(f"{row['case']:24} run {k + 1}  load {row['load']:4.1f}  exit {row['exit']}  "
+                          f"{row['kind']:16}  following {row['following']}  missed {row['missed']}  | "
+                          f"{row['verdict'][:160]}", flush=True)
+    finally:
+        for hog in hogs:
+            hog.terminate()
+    print(f"\n{'case':24} {'runs':>4} {'trustworthy':>11} {'starved, said':>13} {'other':>5}")
+    for case in cases:
+        mine = [r for r in rows if r["case"] == case.name]
+        kinds = [r["kind"] for r in mine]
+        print(f"{case.name:24} {len(mine):4} {kinds.count('trustworthy'):11} {kinds.count('starvation named'):13} "
+              f"{kinds.count('OTHER'):5}")
+    print(f"busy loops: {len(hogs)}; load average at the end {os.getloadavg()[0]:.1f}")
+    return 1 if any(r["kind"] == "OTHER" for r in rows) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
