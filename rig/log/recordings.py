@@ -168,14 +168,17 @@ def _tiff(path: Path, options: dict[str, str]) -> _Stream:
             else "Micro-Manager TIFF" if tif.is_micromanager else "TIFF", "axes": axes}
     size = path.stat().st_size
     whole = [p for p in pages if all(o + n <= size for o, n in zip(p.dataoffsets, p.databytecounts))]
-    if said or len(whole) < len(pages):  # cut short: the whole pages are what is left
-        return _damaged_tiff(path, options, tif, whole, info, printable(said[0]) if said else
+    past_end = [line for line in said if "offset" in line or "missing" in line]  # pointed past the end, or fewer
+    # frames than the metadata declares (which tifffile would zero)
+    if past_end or len(whole) < len(pages):  # cut short: the whole pages are what is left
+        return _damaged_tiff(path, options, tif, whole, info, printable(past_end[0]) if past_end else
                              f"{len(pages) - len(whole)} page(s) end past the file's end")
+    notes = [f"tifffile: {printable(line)}" for line in said[:3]]  # kept off the terminal, said once
     if _single_planes(tif):  # one page a frame, each its own series (Micro-Manager-style writers)
         count = len(tif.series)
         times, source, more = _tiff_times(tif, pages, count, options)
         frames: Iterator[np.ndarray] = _pages_of(tif, str(path))
-        return _Stream(frames, count, times, source, {**info, **more, "axes": "T" + axes})
+        return _Stream(frames, count, times, source, {**info, **more, "axes": "T" + axes}, notes)
     time_axis, index = _plane(axes, shape, options, str(path))
     try:
         data = series.asarray(out="memmap") if tif.is_uniform else series.asarray()
@@ -186,7 +189,7 @@ def _tiff(path: Path, options: dict[str, str]) -> _Stream:
     if not time_axis:
         stack = stack[np.newaxis]
     times, source, more = _tiff_times(tif, pages, stack.shape[0], options)
-    return _Stream(iter(stack), stack.shape[0], times, source, {**info, **more})
+    return _Stream(iter(stack), stack.shape[0], times, source, {**info, **more}, notes)
 
 
 @contextlib.contextmanager
@@ -305,7 +308,7 @@ def _nd2(path: Path, options: dict[str, str]) -> _Stream:
     time_axis, index = _plane(axes, shape, options, str(path))
     chosen = {axis: pick for axis, pick in zip(axes, index) if isinstance(pick, int)}
     sequence = [k for k, loop in enumerate(loops)
-                if all(at == chosen.get(axis, 0) for axis, at in loop.items() if axis != time_axis)] or [0]
+                if all(at == chosen.get(axis, 0) for axis, at in loop.items() if axis != time_axis)]
     channel = chosen.get("C") if "C" in sizes and not any("C" in loop for loop in loops[:1]) else None
     stamps = {int(e["Index"]): e.get("Time [s]") for e in events if isinstance(e.get("Index"), (int, np.integer))}
     times = [stamps.get(k) for k in sequence]

@@ -716,3 +716,40 @@ def test_nd2_without_its_times_table_asks_for_the_rate(frames, tmp_path, capsys)
     assert "holds no frame times" in err and "fps" in err and len(err.strip().splitlines()) == 1
     error, printed = score(Path(f"{path}?fps={km.FPS}"), tmp_path, capsys)
     assert "frame times are nominal" in printed and verdict_of(printed) == "trustworthy"
+
+
+def test_tiff_holding_fewer_frames_than_it_declares_reads_those_it_holds(frames, tmp_path, capsys):
+    """An OME stack whose XML says 7 time points over 5 pages: tifffile would zero the 2 missing;
+    rig reads the 5 it holds, says so in a note, and keeps tifffile's log lines off the terminal."""
+    path = tmp_path / "short.ome.tif"
+    tifffile.imwrite(path, np.stack(frames[:5]), ome=True, metadata={"axes": "TYX"})
+    data = bytearray(path.read_bytes())
+    at = data.find(b'SizeT="5"')
+    data[at:at + 9] = b'SizeT="7"'
+    path.write_bytes(bytes(data))
+    reader = RecordingReader(f"{path}?fps=30")
+    got = list(reader.frames())
+    assert len(got) == 5 and all(np.array_equal(f.image, frames[k]) for k, f in enumerate(got))
+    assert any("missing 2 frames" in line and "its 5 whole frame(s) read" in line for line in reader.losses)
+    assert main(["info", str(path), "--fps", "30"]) == 0
+    out = capsys.readouterr()
+    assert "5 messages" in out.out and "note: the TIFF is cut short or damaged" in out.out and out.err == ""
+
+
+def test_tiffs_harmless_complaint_is_a_note_and_the_stack_is_read_as_usual(frames, tmp_path, capsys):
+    """A private tag of an unknown data type: tifffile skips it and logs an error; the stack is
+    whole, so it is read as usual and tifffile's line becomes one note instead of terminal noise."""
+    path = tmp_path / "odd.tif"
+    tifffile.imwrite(path, np.stack(frames[:4]), photometric="minisblack", extratags=[(65000, "H", 1, 7, True)])
+    with tifffile.TiffFile(path) as tif:
+        where = tif.pages[0].tags[65000].offset
+    data = bytearray(path.read_bytes())
+    data[where + 2:where + 4] = struct.pack("<H", 99)  # the tag's data type field
+    path.write_bytes(bytes(data))
+    reader = RecordingReader(f"{path}?fps=30")
+    assert len(list(reader.frames())) == 4
+    assert len(reader.losses) == 1 and reader.losses[0].startswith("tifffile: ")
+    assert "65000" in reader.losses[0] and "99" in reader.losses[0]
+    assert main(["info", str(path), "--fps", "30"]) == 0
+    out = capsys.readouterr()
+    assert "note: tifffile:" in out.out and out.err == ""
