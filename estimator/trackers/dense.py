@@ -168,7 +168,7 @@ class DenseTracker(WarpedPoints, Tracker):
     name = "dense"
     DEFAULTS = {"warp": "auto", "points": 4, "spread": 0.25, "roi_x": 0, "roi_y": 0, "roi_width": 0, "roi_height": 0,
                 "border": 0.05, "pyramid": 3,
-                "pixels": 4000, "iterations": 12, "tol": 0.005, "weights": "tukey", "smooth": -1.0, "jump_search": True,
+                "pixels": 20000, "iterations": 12, "tol": 0.005, "weights": "tukey", "smooth": -1.0, "jump_search": True,
                 "min_snr": 1.0, "min_inliers": 0.4, "max_inlier_drop": 0.15, "min_overlap": 0.3, "rekey_overlap": 0.8,
                 "rekey_deformation": 0.05, "rekey_residual": 2.5, "jump_px": 8.0}
     CHOICES = {"warp": ("auto",) + warps.KINDS, "weights": tuple(ROBUST)}

@@ -111,6 +111,16 @@ def test_a_plain_foreign_scene_is_within_two_percent(name, cache, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("name", ["beads-320-rigid-12bit", "crossed-grating-320-rotation-off-centre",
+                                  "coffee-320-shear"])
+def test_dense_on_sparse_or_repetitive_scenes_is_within_two_percent(name, cache, tmp_path):
+    """Sparse beads, a crossed grating and a shear: dense aligns enough of the frame's strong
+    gradients (its `pixels`) that their noise stays under the bar, with exit 0."""
+    r = scored(name, cache, tmp_path)
+    assert r.rig.tracker == "dense" and r.rig.exit == 0 and r.rig.worst <= us.CLOSE, r
+
+
+@pytest.mark.slow
 def test_a_sudden_jump_is_tracked_through_and_the_estimate_restarts(cache, tmp_path):
     """A 60 px jump of the sample mid-run: dense follows it, withholds that one frame's points, and
     the estimator starts afresh at the new place instead of unwinding 60 px of 'motion' for
