@@ -65,6 +65,7 @@ SMOOTH_BELOW = 4.0  # auto smooths when the keyframe's unsmoothed signal-to-nois
 STAY = 1.05  # a doubtful alignment is kept over its retries only with a cost under 1 / STAY of theirs
 SPREAD_FLOOR = 0.5  # the robust weights' spread is at least this part of the residual noise a right fit leaves
 CELL = 8  # px: the grid the finer levels' pixels are picked from (the strongest of each cell)
+REMAP_COLUMNS = 256  # the key pixels' sample maps are laid out this wide (OpenCV's remap caps rows and columns)
 # Immerkaer's noise kernel: flat regions and linear ramps give zero, noise gives 6 sigma sqrt(pi/2)
 _NOISE = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
 
@@ -421,8 +422,13 @@ class DenseTracker(WarpedPoints, Tracker):
         sparse objects up as outliers looks the better by them."""
         key, (_, warp, (gain, offset), _, _) = self._levels[0], result
         at = key.px @ warp[:2, :2].T + warp[:2, 2]
-        seen = cv2.remap(gray.astype(np.float32), at[:, :1].astype(np.float32), at[:, 1:].astype(np.float32),
-                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))[:, 0]
+        n = len(at)
+        rows = -(-n // REMAP_COLUMNS)  # the maps as a block: remap takes fewer than 32767 rows
+        maps = np.full((rows * REMAP_COLUMNS, 2), -1.0, dtype=np.float32)
+        maps[:n] = at
+        maps = maps.reshape(rows, REMAP_COLUMNS, 2)
+        seen = cv2.remap(gray.astype(np.float32), maps[..., 0], maps[..., 1], cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan")).ravel()[:n]
         cap = (ROBUST_C["tukey"] * self._floor) ** 2
         return float(np.mean(np.minimum(np.nan_to_num((seen - gain * key.tv - offset) ** 2, nan=cap), cap)))
 

@@ -161,6 +161,16 @@ def test_known_motion_under_microscope_conditions(scene):
 
 
 @pytest.mark.slow
+def test_more_key_pixels_than_opencv_remap_takes_in_a_column():
+    """pixels over 32767 (the rows cv2.remap takes): the retries' cost samples them as a block,
+    so the setting's whole range tracks (it was an internal error)."""
+    plane = plane_warps("translation", 6)
+    frames = texture_frames("camera", {}, Look(640, 480), np.arange(6) / 30.0, plane)
+    tr, pts, states = dense_track(frames, "translation", pixels=60000)
+    assert states[-1].found > 32767 and {s.status for s in states} == {"locked"}, [s.reason for s in states]
+    assert rms(pts, truth(tr, plane, (480, 640))) <= 0.05
+
+
 def test_a_60_px_jump_is_caught():
     """640x480: sub-pixel steps, then the sample jumps 60 px (a bumped stage) and goes on: the
     phase correlation at the pyramid's top finds it and the track stays on the truth; the jump's
