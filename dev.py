@@ -14,6 +14,7 @@ import hashlib
 import os
 import subprocess
 import sys
+import time
 import venv
 from pathlib import Path
 
@@ -78,8 +79,16 @@ def test() -> int:
     if cores < 2 or any(a in ("-k", "-m") or (ROOT / a.split("::")[0]).exists() for a in args):
         return run(*pytest, *args, *(["-m", "not slow"] if quick else []))
     only = "not slow and " if quick else ""
+    load = os.getloadavg()[0]
+    began = time.monotonic()
     shared = run(*pytest, "-n", str(cores), "--dist", "loadfile", "-m", f"{only}not serial", *args)
+    split = time.monotonic()
     alone = run(*pytest, "-m", f"{only}serial", *args)
+    end = time.monotonic()
+    # the suite's own timing, measured, with the machine's load beside it (the README quotes no figure)
+    print(f"dev.py test{' --quick' if quick else ''}: shared lane ({cores} workers) {split - began:.0f} s, "
+          f"serial lane {end - split:.0f} s, total {end - began:.0f} s; "
+          f"load average {load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end", flush=True)
     no_tests = 5  # pytest's exit code when a lane selects nothing
     codes = [c for c in (shared, alone) if c not in (0, no_tests)]
     return codes[0] if codes else 0
@@ -99,6 +108,12 @@ def main() -> int:
         return 2
     ensure_env()
     os.environ.setdefault("MPLBACKEND", "Agg")
+    # with PYTHONDONTWRITEBYTECODE set (as some shells and containers do) and the install's
+    # --no-compile, no .pyc is ever written, so every one of the suite's processes (each `rig` child,
+    # pool and Dask worker, simulator) compiles the ~1000 modules it imports from source again,
+    # seconds of CPU each. Let the children write their bytecode (into .venv and the repo's gitignored
+    # __pycache__), so each module compiles once
+    os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
     return commands[sys.argv[1]]()
 
 
