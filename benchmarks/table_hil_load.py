@@ -106,6 +106,7 @@ def run_once(case: Case, out: Path) -> dict:
         row["kind"] = "starvation named"
     else:
         row["kind"] = "OTHER"
+        row["verdict"] = " / ".join(line.strip() for line in lines[-6:])  # all of what it said, to look into
     return row
 
 
@@ -133,7 +134,7 @@ def main() -> int:
                     rows.append(row)
                     print(f"{row['case']:24} run {k + 1}  load {row['load']:4.1f}  exit {row['exit']}  "
                           f"{row['kind']:16}  following {row['following']}  missed {row['missed']}  | "
-                          f"{row['verdict'][:160]}", flush=True)
+                          f"{row['verdict'] if row['kind'] == 'OTHER' else row['verdict'][:160]}", flush=True)
     finally:
         for hog in hogs:
             hog.terminate()
