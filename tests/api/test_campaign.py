@@ -67,7 +67,8 @@ def test_campaign_interrupted_after_two_runs_and_resumed(tmp_path, rig_process, 
     """3 speeds x 2 repeats; SIGINT once two are done (real-time runs, so the third is under
     way); --resume makes the other four: six logs, none twice, listed and found by parameter."""
     out = tmp_path / "campaign"
-    args = ["run", str(SPEED_PROTOCOL), "--vary", "speed_um_s=2,4,6", "--vary", "leg_s=1", "--repeat", "2"]
+    # 0.5 s legs: each real-time run lasts 3 s, long enough to be under way when the signal comes
+    args = ["run", str(SPEED_PROTOCOL), "--vary", "speed_um_s=2,4,6", "--vary", "leg_s=0.5", "--repeat", "2"]
     proc = rig_process(*args, "--out-dir", str(out), "--md", "sample=tip-3", "--realtime", "--quiet")
     manifest = out / MANIFEST
     deadline = time.monotonic() + 120
