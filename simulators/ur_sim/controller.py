@@ -1,8 +1,13 @@
 """The simulated controller: state, the 500 Hz cycle, the three servers and the command line.
 
 One lock guards everything the cycle and the connection threads share. Each cycle (2 ms, absolute
-schedule, controller `timestamp` = cycles * 2 ms since start): inject scheduled faults, run one pass
-of the control script, step the arm, then stream U packets to every started RTDE client. A
+schedule, controller `timestamp` = cycles * 2 ms since start): inject scheduled faults, step the arm
+through the last cycle's command to this cycle's time (its state then is what the cycle measures),
+run one pass of the control script on that state, then stream U packets to every started RTDE
+client. As on a real controller, a packet's actual_TCP_pose is the pose measured at its timestamp,
+the one the program's get_actual_tcp_pose() read in that cycle, and a motion the program commands
+in a cycle moves the arm from the next: stepping before reporting would stamp each pose one cycle
+early (a table played on the controller's clock then read 1-2 ms ahead of its setpoints). A
 simulator starved of CPU runs the missed cycles back to back (each still streamed, as a controller
 would), so the controller clock and the arm keep real time; only a stall over 1 s (SIGSTOP)
 pauses the clock.
@@ -470,6 +475,15 @@ class Controller:
             self.timestamp = self.ticks * self.dt
             self._output_edges(due)
             self._inject_faults()
+            # the arm moves through the motion commanded up to the last cycle: this cycle's measurement
+            qd_before = self.arm.qd.copy()
+            self.arm.step(self.dt)
+            if self.arm.fault is not None and not self.protective_stopped:
+                self.protective_stop(self.arm.fault)
+            self.qdd = (self.arm.qd - qd_before) / self.dt
+            self.pose = self.arm.pose()
+            self.speed = self.arm.speed()
+            # the program reads that measurement; what it commands moves the arm from the next cycle
             if self.script is not None and self.runtime_state == self.PLAYING:
                 if not self.script.cycle():
                     self.end_program("stopScript" if isinstance(self.script, ControlScript) else "its end")
@@ -479,13 +493,6 @@ class Controller:
                     if silent > 1.0 / frequency:
                         self.end_program(f"RTDE watchdog: input_int_register_{register} not written for "
                                          f"{silent:.3f} s")
-            qd_before = self.arm.qd.copy()
-            self.arm.step(self.dt)
-            if self.arm.fault is not None and not self.protective_stopped:
-                self.protective_stop(self.arm.fault)
-            self.qdd = (self.arm.qd - qd_before) / self.dt
-            self.pose = self.arm.pose()
-            self.speed = self.arm.speed()
             # each variable read once per cycle however many recipes name it; one write per client
             snapshot = _Snapshot(self._getters)
             packets = [(conn, b"".join(recipe.pack(snapshot) for recipe in conn.outputs

@@ -15,7 +15,7 @@ from drivers.ur.rotations import matrix_to_rotvec
 from drivers.ur.stage import (CORRECTION_LIMIT, POSITION_GAIN, STOP_DECELERATION, TRACKING_LIMIT,
                               YAW_CORRECTION_LIMIT, YAW_TRACKING_LIMIT)
 from simulators.ur_sim import Controller, kinematics
-from tests.helpers.ur_trajectories import square
+from tests.helpers.ur_trajectories import Polyline, square
 
 DT = 0.002
 START = (0.45, 0.10, 0.40, 0.0)
@@ -82,6 +82,32 @@ def test_the_program_plays_the_table_on_the_controllers_cycle(at_start):
     assert table.DONE in states and ctl.runtime_state == ctl.STOPPED  # the program ended at the last row
     end = trajectory.position(trajectory.duration)[0]
     assert ctl.arm.p == pytest.approx(end[:3], abs=2e-4) and not ctl.arm.v.any()
+
+
+def test_each_packet_reports_the_pose_measured_in_its_own_cycle(at_start):
+    """The host maps the table's t = 0 to the packet whose counter is START, so the pose in the
+    packet with counter k must be the table at (k - START) x DT: the pose the program measured in
+    that cycle, before the speedl it then commanded moved the arm. A simulator that steps the arm
+    before it reports stamps every pose one cycle early: at 10 mm/s the arm then reads 20 um ahead."""
+    ctl, reference = at_start
+    speed = 0.01
+    line = Polyline([START[:3], (START[0] + 0.02, START[1], START[2])], speed=speed)
+    ctl.start_program(table.PROGRAM, _program(line, reference))
+    _run(ctl, 3)
+    start = ctl.regs.out_int[table.COUNTER_REGISTER] + 10
+    ctl.regs.in_int[table.START_REGISTER] = start
+    pose, counter = ctl.output_getter("actual_TCP_pose"), ctl.output_getter(f"output_int_register_{table.COUNTER_REGISTER}")
+    ks, xs = [], []
+    for _ in range(int(line.duration / DT)):
+        _run(ctl, 1)
+        ks.append(counter())
+        xs.append(pose()[0])
+    t, x = (np.array(ks) - start) * DT, np.array(xs)
+    at_rest = t <= 0  # the packet of cycle START still shows the arm where the program found it
+    assert np.abs(x[at_rest] - START[0]).max() < 1e-9 and x[t == DT][0] > START[0]
+    steady = (t >= 1.0) & (t <= line.duration - 0.1)  # the start's velocity step has decayed (1/GAIN = 0.2 s)
+    error = x[steady] - line.position(t[steady])[:, 0]
+    assert steady.sum() > 400 and np.abs(error).max() < 0.1 * speed * DT
 
 
 def test_a_lease_that_runs_out_stops_the_arm(at_start):
