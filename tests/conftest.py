@@ -71,11 +71,16 @@ def sigint_is_left_as_found():
 
 
 # what `python3 dev.py test --quick` leaves out: real-time runs against the wire-level simulators,
-# process pools and Dask clusters, the browser, and the long accuracy grids
+# process pools and Dask clusters, the browser, the long accuracy grids, and the modules made of whole
+# simulated runs end to end (third-party recordings, campaigns, video export, the log's full contract,
+# fuzzing, `rig run` from the command line); every package keeps quick tests of its own
 SLOW_FOLDERS = {"hil", "ur", "pi", "live"}
 SLOW_MODULES = {"test_pylon_camera.py", "test_trackers_accuracy.py", "test_offline_batch.py", "test_progress.py",
                 "test_report.py", "test_log_hostile.py", "test_executors.py", "test_sigkill.py",
-                "test_inputs_outputs.py", "test_foreign_real_scenes.py", "test_verdict.py"}
+                "test_inputs_outputs.py", "test_foreign_real_scenes.py", "test_verdict.py",
+                "test_recordings.py", "test_run_log_contract.py", "test_campaign_hostile.py", "test_video_export.py",
+                "test_log_fuzz.py", "test_log_field_fuzz.py", "test_run_tracking.py", "test_estimator_thesis.py",
+                "test_derived_q.py", "test_tip_any_side.py", "test_cli_run.py"}
 
 
 # what `python3 dev.py test` runs alone, after the rest has run on every core: real time against the
@@ -87,9 +92,16 @@ SERIAL_MODULES = {"test_cli_run.py", "test_verdict.py", "test_capture_path.py", 
                   "test_executors.py"}
 
 
+# modules in those folders that compute only (no simulator process, no clock, no socket): quick, and
+# run with the rest, so the quick loop covers the UR simulator's compiled kinematics too
+PURE_MODULES = {"test_kinematics.py", "test_progress_line.py"}
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         path = item.path
+        if path.name in PURE_MODULES:
+            continue
         if path.parent.name in SLOW_FOLDERS or path.name in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)
         in_serial_place = path.parent.name in SERIAL_FOLDERS or path.name in SERIAL_MODULES

@@ -47,6 +47,7 @@ def test_a_grid_point_over_the_limits_fails_before_anything_moves(tmp_path, caps
     assert not list(out.glob("*.mcap"))  # the first run, which fits, never started either
 
 
+@pytest.mark.slow  # whole simulated runs (the quick loop skips it)
 def test_user_metadata_on_a_single_run(tmp_path):
     log = tmp_path / "one.mcap"
     assert main(["run", str(SPEED_PROTOCOL), "--param", "leg_s=0.5", "--md", "sample=tip-3", "--md",
@@ -55,6 +56,7 @@ def test_user_metadata_on_a_single_run(tmp_path):
     assert run.user == {"sample": "tip-3", "operator": "ada"} and run.params["leg_s"] == 0.5
 
 
+@pytest.mark.slow  # whole simulated runs (the quick loop skips it)
 def test_a_second_campaign_in_one_folder_is_refused(tmp_path):
     out = tmp_path / "c"
     assert main(["run", str(SPEED_PROTOCOL), "--vary", "leg_s=0.5", "--out-dir", str(out), "--quiet"]) == 0

@@ -27,6 +27,7 @@ def _variant(tmp_path: Path, model: str, markers: str) -> Path:
     return path
 
 
+@pytest.mark.slow  # a whole simulated run (the quick loop skips it)
 @pytest.mark.parametrize("model, markers", [
     ("rigid", "((-8e-6, 0.0), (8e-6, 0.0))"),
     ("affine", "((-8e-6, -5e-6), (8e-6, -5e-6), (0.0, 8e-6))"),
@@ -90,6 +91,7 @@ def test_analyze_a_foreign_log(tmp_path, capsys):
     assert abs(np.nanmean(late[:, 2])) < 0.3
 
 
+@pytest.mark.slow  # a `rig` child process (the quick loop skips it)
 def test_wrong_pi_port_is_a_clear_error_without_a_hang(tmp_path):
     start = time.monotonic()
     done = subprocess.run([sys.executable, "-m", "rig.cli", "run", "protocols/nanocube_translation_x.py",
@@ -102,6 +104,7 @@ def test_wrong_pi_port_is_a_clear_error_without_a_hang(tmp_path):
     assert not (tmp_path / "x.mcap").exists()
 
 
+@pytest.mark.slow  # a whole simulated run (the quick loop skips it)
 def test_ur_rigid_square_on_the_simulated_carrier(tmp_path, capsys):
     """Translation plus yaw with two marks: true rigid planar motion for the rigid model."""
     out = tmp_path / "ur.mcap"
@@ -150,6 +153,7 @@ def test_a_camera_that_cannot_open_fails_before_anything_moves(tmp_path, capsys,
     assert not out.exists() and made[0].commands == []
 
 
+@pytest.mark.slow  # a whole simulated run (the quick loop skips it)
 def test_calibrate_recovers_the_simulated_view(tmp_path, capsys):
     """The simulated camera looks through a known view (rotated 0.3 rad here): calibration finds it,
     and a run with the measured calibration scores like one with the true view."""
