@@ -1,10 +1,11 @@
 """HIL runs over the wire-level simulators, repeated, with or without busy loops beside them: how
 often a real-time run ends trustworthy, how often it ends naming a starved host (exit 3 with the
 overruns said, as it must when the host could not keep up) and how often it ends any other way (a
-defect: an opaque abort, a wrong verdict), with the stage's following error and the driver loop's
-missed cycles per run.
+defect: an opaque abort, a wrong verdict), with the stage's following error (RMS/max per moving
+axis, and the best lag: the shift of the readings' times that minimises the RMS, with that RMS,
+so a timing misalignment is told from a tracking error) and the driver loop's missed cycles per run.
 
-Run: python -m benchmarks.table_hil_load [--runs N] [--busy] [--cases NAME,...]
+Run: python -m benchmarks.table_hil_load [--runs N] [--busy] [--cases NAME,...] [--keep DIR]
 
 --busy starts one CPU-bound loop per core at normal priority for the whole table (a lab PC's other
 work). The load average is printed beside each run.
@@ -65,8 +66,24 @@ def _stage_spec(case: Case, sim) -> str:
     return f"{case.simulator}:{address}?{case.options}"
 
 
+LAGS = np.arange(-0.01, 0.0101, 0.00025)  # s: the time shifts _best_lag tries
+
+
+def _best_lag(axis) -> tuple[float, float]:
+    """The shift of the readings' times (s; negative: the stage ahead of its setpoints) that
+    minimises the RMS of actual - commanded, and that RMS: a timing misalignment shows as a best
+    lag away from 0 with an RMS well under the one at lag 0."""
+    def rms(lag: float) -> float:
+        t = axis.actual_t - lag
+        inside = (t >= axis.command_t.min()) & (t <= axis.command_t.max())
+        return float(np.sqrt(np.mean((axis.actual[inside] - np.interp(t[inside], axis.command_t, axis.commanded)) ** 2)))
+    errors = [rms(lag) for lag in LAGS]
+    best = int(np.argmin(errors))
+    return float(LAGS[best]), errors[best]
+
+
 def _following(reader: LogReader) -> str:
-    """Worst moving axis's RMS and max following error (um, or mrad for yaw)."""
+    """Each moving axis's RMS and max following error (um, or mrad for yaw), and its best lag."""
     base = tables.time_base(reader)
     commands, actual = tables.commands(reader, base), tables.actual(reader, base)
     following = stage_following(commands, actual, moving_axes(commands))
@@ -75,7 +92,9 @@ def _following(reader: LogReader) -> str:
     parts = []
     for axis in following.axes:
         unit, scale = ("mrad", 1e3) if axis.axis == "yaw" else ("um", 1e6)
-        parts.append(f"{axis.axis} {scale * axis.rms:.2f}/{scale * axis.max_abs:.2f} {unit}")
+        lag, best = _best_lag(axis)
+        parts.append(f"{axis.axis} {scale * axis.rms:.2f}/{scale * axis.max_abs:.2f} {unit} "
+                     f"(lag {1e3 * lag:+.2f} ms: {scale * best:.2f})")
     return ", ".join(parts)
 
 
@@ -115,7 +134,10 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--busy", action="store_true", help="one busy loop per core beside the runs")
     parser.add_argument("--cases", default="", help="comma-separated case names (default: all)")
+    parser.add_argument("--keep", type=Path, help="write the runs' logs into this folder (default: a temporary one)")
     args = parser.parse_args()
+    if args.keep is not None and args.keep.exists() and any(args.keep.iterdir()):
+        parser.error(f"--keep {args.keep}: not empty (the runs' logs are never written over)")
     wanted = set(filter(None, args.cases.split(",")))
     cases = [c for c in CASES if not wanted or c.name in wanted]
     hogs = []
@@ -127,7 +149,9 @@ def main() -> int:
             hog.start()
     rows = []
     try:
-        with tempfile.TemporaryDirectory() as folder:
+        with tempfile.TemporaryDirectory() as scratch:
+            folder = args.keep or scratch
+            Path(folder).mkdir(parents=True, exist_ok=True)
             for case in cases:
                 for k in range(args.runs):
                     row = run_once(case, Path(folder) / f"{case.name}_{k}.mcap")
