@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import IO
 
-_REPO_ROOT = Path(__file__).resolve().parents[3]
+_REPO_ROOT = Path(__file__).resolve().parents[2]  # the checkout whose simulators package -m runs
 _used: set[str] = set()
 
 
