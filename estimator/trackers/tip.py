@@ -3,8 +3,10 @@ dark on a bright field or bright on a dark one (dark-field), from any side.
 
 Found by estimator.trackers.apex (object against a fitted background, apex = its end away from the
 border; `polarity` auto: whichever of a dark and a bright object enters from the border), then
-followed by a template around the apex taken when it was found (no drift: every frame is matched
-against the same template, refreshed only when the match degrades), located to a fraction of a
+followed by a template taken when it was found (no drift: every frame is matched against the
+same template, refreshed only when the match degrades), centred `behind` of its half-size back
+from the apex along the tip's axis (beyond the apex there is only field, while the flanks behind
+it fix the apex along the axis, where its blunt end alone is least precise), located to a fraction of a
 pixel (estimator.trackers.template), its fit weighted to the tip where the background behind it is
 textured (object_region). One point: translation, and rotation about the image-plane origin when
 the apex is away from it.
@@ -47,8 +49,8 @@ def object_region(patch: np.ndarray, bright: bool) -> np.ndarray:
 
 class TipTracker(Tracker):
     name = "tip"
-    DEFAULTS = {"template": 16, "search": 12, "min_score": 0.5, "refresh": 0.8, "contrast": 0.3,
-                "polarity": "auto", "min_length": 12.0, "robust": True}
+    DEFAULTS = {"template": 24, "search": 12, "min_score": 0.5, "refresh": 0.8, "contrast": 0.3,
+                "polarity": "auto", "min_length": 12.0, "robust": True, "behind": 0.75}
     CHOICES = {"polarity": POLARITIES}
 
     def _check_settings(self) -> None:
@@ -86,7 +88,8 @@ class TipTracker(Tracker):
             return out, self._state(out, reason=why)
         col, row = subpixel_apex(gray, apex, apex.bright)  # the point itself, so rotation sees its radius
         self._bright = apex.bright
-        self._tmpl = self._cut(gray, col, row)
+        self._off = -s["behind"] * s["template"] * np.asarray(apex.direction, dtype=float)
+        self._tmpl = self._cut(gray, col + self._off[0], row + self._off[1])
         self._pos, self._prev = np.array([col, row]), None
         out = self._pos[None, :].copy()
         return out, self._state(out, found=1, score=1.0)
@@ -102,7 +105,7 @@ class TipTracker(Tracker):
         if self._tmpl is None:
             return self._lock(gray)
         s = self.settings
-        pred = self._pos if self._prev is None else 2 * self._pos - self._prev
+        pred = (self._pos if self._prev is None else 2 * self._pos - self._prev) + self._off
         hit = self._tmpl.match(gray, pred[0], pred[1], s["search"])
         fine = None
         if hit is not None and hit[2] >= s["min_score"]:
@@ -113,7 +116,7 @@ class TipTracker(Tracker):
             self._reset()
             out = np.full((1, 2), np.nan)
             return out, self._state(out, reason=why, score=np.nan if hit is None else hit[2])
-        self._prev, self._pos = self._pos, np.array(fine[:2])
+        self._prev, self._pos = self._pos, np.array(fine[:2]) - self._off
         if s["refresh"] > 0 and hit[2] < s["refresh"]:  # appearance changed: re-cut where it is now
             self._tmpl = self._cut(gray, fine[0], fine[1])
         out = self._pos[None, :].copy()

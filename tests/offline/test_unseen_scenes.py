@@ -121,6 +121,16 @@ def test_dense_on_sparse_or_repetitive_scenes_is_within_two_percent(name, cache,
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("name,bar", [("tip-upper-right-vignetted", us.CLOSE), ("tip-top-dark", us.WRONG)])
+def test_a_tip_is_placed_along_its_axis_by_its_flanks(name, bar, cache, tmp_path):
+    """Tips whose apex is worst placed along their axis (the motion along it, or across a border
+    on top): the template sits behind the apex, over the flanks."""
+    r = scored(name, cache, tmp_path)
+    assert r.rig.tracker == "tip" and r.rig.worst <= bar, r
+    assert r.rig.exit == 0 or bar > us.CLOSE, r
+
+
+@pytest.mark.slow
 def test_a_sudden_jump_is_tracked_through_and_the_estimate_restarts(cache, tmp_path):
     """A 60 px jump of the sample mid-run: dense follows it, withholds that one frame's points, and
     the estimator starts afresh at the new place instead of unwinding 60 px of 'motion' for
