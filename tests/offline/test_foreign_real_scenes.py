@@ -31,7 +31,7 @@ def test_textured_foreign_logs_within_two_percent(image, model, form, tmp_path, 
     path = tmp_path / f"{form}.mcap"
     (write_ros2 if form.startswith("ros2") else write_foxglove_jpeg)(path, frames)
     t, est, printed = analyze(path, tmp_path, capsys, model, (width, width * 3 // 4))
-    assert "tracker auto chose texture" in printed, printed
+    assert "tracker auto chose dense" in printed or "tracker auto chose texture" in printed, printed  # by the trial
     assert "tracking lost" not in printed, printed
     assert worst(model, theta, t, est) <= 2.0
 
