@@ -84,6 +84,7 @@ class PIStage:
         self._limits: StageLimits | None = None
         self._servo_time: float | None = None
         self._thread: threading.Thread | None = None
+        self._latest: StageSample | None = None  # the newest sample of the running trajectory
         self._halt = threading.Event()
         self._support = StageSupport(self._where, max_samples=int(BUFFER_SECONDS * max(self.rate_hz, 1.0)))
         self._wave_active = False
@@ -276,7 +277,15 @@ class PIStage:
         return StageSample(t, _pose([pos[a] for a in self._axes]))
 
     def actual(self) -> StageSample:
+        """The pose now: asked of the controller (POS?) when no trajectory runs; while one runs, the
+        newest sample the driver's own thread read (a stream's POS? of each cycle, a wave's data
+        recorder rows), as the UR driver does, so a caller (a simulated camera imaging the stage,
+        every frame) never queues on the serial link behind a long recorder read, which stalled
+        its frames on a busy host."""
         client = self._require()
+        latest = self._latest
+        if latest is not None and self._running() and not self._halt.is_set():  # after stop(): where it stopped
+            return latest
         with client.lock:
             return self._read_position(client)
 
@@ -297,6 +306,7 @@ class PIStage:
                              f"{list(start[:3])} m; move_to it first")
         self._halt.clear()
         self._support.reset()
+        self._latest = None
         late, begin = 0.0, t0  # s the trajectory starts after t0; when the driver's thread begins
         if self.mode == "stream":
             target = self._stream
@@ -331,6 +341,8 @@ class PIStage:
             self.stop()
 
     def _deliver(self, samples: list[StageSample]) -> None:
+        if samples:
+            self._latest = samples[-1]
         self._support.deliver(samples)
 
     def _stream(self, trajectory: Trajectory, t0: float) -> None:

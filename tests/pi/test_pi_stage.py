@@ -160,6 +160,26 @@ def test_a_wave_uploaded_within_the_lead_starts_at_t0(sim, stage_factory, clock)
     collect(stage, t0 + 0.7, clock)
 
 
+@pytest.mark.parametrize("mode", ["stream", "wave"])
+def test_actual_while_running_is_the_drivers_newest_sample_not_another_query(sim, stage_factory, clock, mode):
+    """A simulated camera asks actual() every frame; queued on the serial link behind a wave's
+    recorder reads, its frames stalled on a busy host. While a trajectory runs, actual() is the
+    newest sample the driver read itself (poll() then hands out the same sample); at rest, and
+    after stop(), it asks the controller."""
+    stage = stage_factory(sim.pty, mode=mode, rate_hz=100.0)
+    line = Line([10e-6, 10e-6, 10e-6], [6e-6, 0, 0], 1.0)
+    stage.move_to(line.position(np.zeros(1))[0])
+    t0 = stage.start(line, clock.now() + 0.3)
+    clock.sleep_until(t0 + 0.5)
+    seen = [stage.actual() for _ in range(5)]
+    delivered = {s.t for s in stage.poll()}
+    assert all(s.t in delivered for s in seen)
+    clock.sleep_until(t0 + line.duration + 0.2)
+    stage.poll()
+    at_rest = stage.actual()
+    assert at_rest.t not in {s.t for s in seen} and at_rest.t > t0 + line.duration
+
+
 def test_socket_transport_streams(start_sim, stage_factory, clock):
     sim = start_sim("--tcp", "0")
     stage = stage_factory(f"socket://{sim.tcp}", rate_hz=50.0)
