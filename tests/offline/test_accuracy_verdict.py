@@ -28,8 +28,10 @@ def _analyze(frames, model, tmp_path, capsys, *extra, expect):
 @pytest.mark.parametrize("case,extra,code", [
     ("tip_over_background", (), "unexplained"),  # auto locks onto the static background: no motion
     ("tip_over_background", ("--features", "tip"), "unexplained"),
-    ("dirt", (), "disagrees"),  # static dirt over 20 % of the field drags the texture tracker
-    ("dim_noisy", (), "disagrees"),  # a dim, noisy rotation
+    # auto now takes dense on these two and gets them right (test_unseen_scenes scores it); the
+    # texture tracker, asked for, still gets them wrong, and the verdict must say so
+    ("dirt", ("--features", "texture"), "disagrees"),  # static dirt over 20 % of the field drags texture
+    ("dim_noisy", ("--features", "texture"), "disagrees"),  # a dim, noisy rotation
 ])
 def test_a_wrong_answer_is_not_trustworthy(case, extra, code, tmp_path, capsys):
     frames, model, theta = {"tip_over_background": cases.tip_over_background, "dirt": cases.dirt_frames,
