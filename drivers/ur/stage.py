@@ -496,8 +496,9 @@ class URStage:
             raise StageError(f"{self.name}: move_to {list(pose)} interrupted by stop()")
 
     def start(self, trajectory: Trajectory, t0: float) -> float:
-        """Follow the trajectory from clock time t0 (later in table mode when the program was ready
-        after it: the time returned); the arm must already be at its start."""
+        """Follow the trajectory from clock time t0, the arm already at its start. The time returned
+        is when it starts: in table mode the last controller cycle at or before t0 (a cycle's table row
+        plays from the cycle on), or a later one when the program was ready after t0."""
         self._require_connected()
         duration = float(trajectory.duration)
         if not math.isfinite(duration) or duration <= 0:
@@ -825,13 +826,15 @@ class URStage:
             elif running and state == table.WAITING and counter != self._table_state:
                 counter, device_t = self._counter_at()
                 # the program's cycle at t0: its counter ticks with the controller's timestamp
-                ahead = round((self._plan[3] - self._offset.offset - device_t) / self.period)
+                positions, velocities, step, t0, duration = self._plan
+                ahead = math.floor((t0 - self._offset.offset - device_t) / self.period + 1e-6)  # at or before t0
                 if ahead < 2:  # ready after t0 (a busy host, a slow load): the table, and start()'s t0, move later
-                    later = max(2, round(LATE_START_MARGIN / self.period))  # cycles for the start register to land
-                    positions, velocities, step, t0, duration = self._plan
-                    self._plan = (positions, velocities, step, t0 + (later - ahead) * self.period, duration)
-                    ahead = later
+                    ahead = max(2, round(LATE_START_MARGIN / self.period))  # cycles for the start register to land
                 start = counter + ahead
+                # the table's t = 0 is that cycle, not t0 (up to a cycle before it): the profile starts at the
+                # cycle's clock time, which start() returns, so the run's setpoints are the ones played
+                t0 = device_t + ahead * self.period + self._offset.offset
+                self._plan = (positions, velocities, step, t0, duration)
                 self._horizon = start + self._lease_cycles()
                 with self._io_lock:
                     self._io.setInputIntRegister(table.HORIZON_REGISTER, self._horizon)

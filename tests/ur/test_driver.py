@@ -160,6 +160,30 @@ def test_stop_from_another_thread_halts_a_run(stage, clock):
     stage.move_to((x, y, z, yaw))  # usable again, also right after a stop()
 
 
+def test_a_table_starts_on_a_controller_cycle_which_start_returns(start_sim, isolated_stage_factory, clock):
+    """mode=table: the table's t = 0 is a controller cycle, so start() returns that cycle's clock
+    time, the last one at or before the t0 asked for (here 0.55 of a cycle after one). The sample
+    of that cycle still shows the arm at rest and the next ones have moved: the setpoints a run logs
+    from the returned time are the ones the controller plays, not up to a cycle off them."""
+    # a simulator and a driver process of its own: the module's stage holds `sim`, and a second stage in
+    # this process would starve its driver thread (ur_rtde's constructors hold the GIL) past the watchdog
+    stage = isolated_stage_factory(start_sim().host, workspace=WORKSPACE, mode="table")
+    stage.move_to(START)
+    time.sleep(0.2)  # move_to ends within its tolerance of the target: the arm at rest after its last ms
+    stage.poll()
+    x, y, z, yaw = here(stage)
+    line = Polyline([(x, y, z), (x + 0.005, y, z)], speed=0.01, yaw0=yaw)
+    period = 1.0 / stage.describe()["frequency"]
+    asked = stage.actual().t + 0.3 + 0.55 * period  # a sample's time is a controller cycle's
+    t0 = stage.start(line, asked)
+    assert t0 == pytest.approx(asked - 0.55 * period, abs=0.25 * period)
+    samples = collect(stage, t0 + line.duration + 0.1, clock)
+    t = np.array([s.t for s in samples])
+    moved = np.abs(np.array([s.pose[0] for s in samples]) - x) > 1e-9
+    # the driver reads the newest packet each cycle, so a loaded host may skip the first moved one
+    assert not moved[t <= t0 + 0.5 * period].any() and moved[t >= t0 + 0.75 * period].all()
+
+
 def test_stop_interrupts_move_to(stage):
     x, y, z, yaw = here(stage)
     threading.Timer(0.2, stage.stop).start()
