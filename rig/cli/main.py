@@ -41,6 +41,15 @@ def _terminate(signum, frame) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    code = _main(argv)
+    if argv is None:  # the command line's own process: its status is decided, a Ctrl-C arriving
+        # now (the interpreter finalizing, its atexit hooks) must not turn it into death by
+        # SIGINT or a KeyboardInterrupt traceback; its work is done or stopped already
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return code
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:  # bare `rig`: say what there is to do

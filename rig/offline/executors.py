@@ -237,50 +237,19 @@ def _ensure_fork_server(context) -> None:
         return
     from multiprocessing import forkserver
 
-    from multiprocessing import spawn
-
     here = str(Path(__file__).resolve().parents[1])
     wanted = {"PYTHONSAFEPATH": "1",
               "PYTHONPATH": os.pathsep.join([here, *filter(None, [os.environ.get("PYTHONPATH")])])}
     saved = {key: os.environ.get(key) for key in wanted}
-    executable = spawn.get_executable()
     os.environ.update(wanted)
-    spawn.set_executable(_interrupt_proof_launcher(os.fsdecode(executable)))
     try:
         forkserver.ensure_running()
     finally:
-        spawn.set_executable(executable)
         for key, value in saved.items():
             if value is None:
                 del os.environ[key]
             else:
                 os.environ[key] = value
-
-
-_LAUNCHERS: dict[str, str] = {}  # python executable -> its launcher script (one per process)
-
-
-def _interrupt_proof_launcher(python: str) -> str:
-    """A script that execs `python` with SIGINT ignored, for starting the fork server.
-
-    The server ignores Ctrl-C once its preload runs, but a Ctrl-C to the process group during
-    Python's own start-up, before any of rig's code, printed a KeyboardInterrupt traceback.
-    An ignored signal stays ignored across exec, and Python then installs no handler for it, so
-    started through this the server is deaf to Ctrl-C from its first instruction; this process's
-    own handling is not touched (the parent stops the pool and says `rig: interrupted`)."""
-    if python not in _LAUNCHERS:
-        import atexit
-        import shlex
-        import shutil
-        import tempfile
-
-        folder = tempfile.mkdtemp(prefix="rig-launch-")
-        atexit.register(shutil.rmtree, folder, True)
-        script = Path(folder) / "python"
-        script.write_text(f"#!/bin/sh\ntrap '' INT\nexec {shlex.quote(python)} \"$@\"\n")
-        script.chmod(0o700)
-        _LAUNCHERS[python] = str(script)
-    return _LAUNCHERS[python]
 
 
 def _pass_on(inner: cf.Future, outer: cf.Future) -> None:

@@ -20,7 +20,7 @@ from tests.helpers.api_logs import ROOT
 def test_ctrl_c_early_in_a_pooled_analyze_is_one_line(speed_run, tmp_path, delay):
     folder = tmp_path / "logs"
     folder.mkdir()
-    for i in range(4):
+    for i in range(12):  # still analysing 1.5 s after the pool starts (bytecode cached, start-up is quick)
         (folder / f"r{i}.mcap").write_bytes(speed_run[0].read_bytes())
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "analyze", str(folder), "--jobs", "2", "--quiet"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -31,7 +31,7 @@ def test_ctrl_c_early_in_a_pooled_analyze_is_one_line(speed_run, tmp_path, delay
     while not children.read_text().split() and time.monotonic() < deadline:  # rig is running: its fork server starts
         time.sleep(0.01)
     time.sleep(delay)
-    assert proc.poll() is None  # four analyses take longer than that
+    assert proc.poll() is None  # twelve analyses take longer than that
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
