@@ -42,6 +42,13 @@ def _run_with_stall(stage, clock, stall_at: float, stall: float) -> tuple[np.nda
     os.kill(pid, signal.SIGSTOP)
     time.sleep(stall)
     os.kill(pid, signal.SIGCONT)
+    tau, error = _path_error(stage, clock, trajectory, t0)
+    return tau, error, trajectory.duration
+
+
+def _path_error(stage, clock, trajectory, t0: float) -> tuple[np.ndarray, np.ndarray]:
+    """The samples until 0.5 s past the trajectory's end: (time into it, distance from its path)
+    for those inside it, the trajectory's t = 0 at clock time t0."""
     samples = []
     while clock.now() < t0 + trajectory.duration + 0.5:
         time.sleep(0.02)
@@ -50,7 +57,7 @@ def _run_with_stall(stage, clock, stall_at: float, stall: float) -> tuple[np.nda
     pose = np.array([s.pose for s in samples])
     during = (t >= t0) & (t <= t0 + trajectory.duration)
     error = np.linalg.norm(pose[during, :3] - trajectory.position(t[during] - t0)[:, :3], axis=1)
-    return t[during] - t0, error, trajectory.duration
+    return t[during] - t0, error
 
 
 @pytest.mark.slow
@@ -118,12 +125,5 @@ def test_a_table_ready_after_its_t0_starts_later_and_says_when(start_sim, isolat
     asked = clock.now()  # no lead at all: the program cannot be ready by then
     began = stage.start(trajectory, asked)
     assert began > asked
-    samples = []
-    while clock.now() < began + trajectory.duration + 0.5:
-        time.sleep(0.02)
-        samples += stage.poll()
-    t = np.array([s.t for s in samples])
-    pose = np.array([s.pose for s in samples])
-    during = (t >= began) & (t <= began + trajectory.duration)
-    error = np.linalg.norm(pose[during, :3] - trajectory.position(t[during] - began)[:, :3], axis=1)
-    assert during.sum() > 100 and error.max() < 2e-4  # on its profile from the time start() gave
+    _, error = _path_error(stage, clock, trajectory, began)
+    assert error.size > 100 and error.max() < 2e-4  # on its profile from the time start() gave
