@@ -181,16 +181,9 @@ def test_hdf5_dataset_listed_when_several(frames, tmp_path, capsys):
 
 
 def test_video_by_pyav_keeps_its_timestamps(frames, mcap_score, tmp_path, capsys):
-    av = pytest.importorskip("av")
+    pytest.importorskip("av")
     path = tmp_path / "clip.mkv"
-    with av.open(str(path), "w") as container:
-        stream = container.add_stream("ffv1", rate=30)  # lossless: the same pixels as the MCAP log
-        stream.width, stream.height, stream.pix_fmt = SIZE[0], SIZE[1], "gray"
-        for image in frames:
-            for packet in stream.encode(av.VideoFrame.from_ndarray(image, format="gray")):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
+    write_video(path, frames)  # ffv1, lossless: the same pixels as the MCAP log
     assert kind_of(path) == "video"
     reader = RecordingReader(path)
     got = list(reader.frames())
@@ -202,16 +195,20 @@ def test_video_by_pyav_keeps_its_timestamps(frames, mcap_score, tmp_path, capsys
     assert error == pytest.approx(mcap_score, rel=0.05, abs=0.05)
 
 
-def write_video(path: Path, frames, stamps=None) -> None:
-    """ffv1 (lossless) by PyAV; with `stamps` (s) each frame's pts on a 1 ms clock: variable rate."""
+def write_video(path: Path, frames, stamps=None, codec: str = "ffv1", pix_fmt: str = "gray", rate=30,
+                options: dict | None = None) -> None:
+    """The gray frames as a video by PyAV, ffv1 (lossless) unless told; with `stamps` (s) each
+    frame's pts on a 1 ms clock: variable rate."""
     av = pytest.importorskip("av")
     with av.open(str(path), "w") as container:
-        stream = container.add_stream("ffv1", rate=30)
-        stream.width, stream.height, stream.pix_fmt = frames[0].shape[1], frames[0].shape[0], "gray"
+        stream = container.add_stream(codec, rate=rate, options=options or {})
+        stream.width, stream.height, stream.pix_fmt = frames[0].shape[1], frames[0].shape[0], pix_fmt
         if stamps is not None:
             stream.time_base = stream.codec_context.time_base = Fraction(1, 1000)
         for k, image in enumerate(frames):
             frame = av.VideoFrame.from_ndarray(image, format="gray")
+            if pix_fmt != "gray":
+                frame = frame.reformat(format=pix_fmt)
             if stamps is not None:
                 frame.pts, frame.time_base = round(stamps[k] * 1000), Fraction(1, 1000)
             for packet in stream.encode(frame):
@@ -598,15 +595,8 @@ def test_avi_mp4_mov_by_pyav(name, codec, pix_fmt, options, frames, tmp_path, ca
     AVI's clock (the frame rate it declares, not a time per frame) said to be nominal."""
     av = pytest.importorskip("av")
     path = tmp_path / name
-    with av.open(str(path), "w") as container:
-        stream = container.add_stream(codec, rate=Fraction(km.FPS).limit_denominator(1001), options=options)
-        stream.width, stream.height, stream.pix_fmt = SIZE[0], SIZE[1], pix_fmt
-        for image in frames:
-            frame = av.VideoFrame.from_ndarray(image, format="gray").reformat(format=pix_fmt)
-            for packet in stream.encode(frame):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
+    write_video(path, frames, codec=codec, pix_fmt=pix_fmt, rate=Fraction(km.FPS).limit_denominator(1001),
+                options=options)
     assert kind_of(path) == "video"
     reader = RecordingReader(path)
     got = list(reader.frames())
@@ -655,14 +645,7 @@ def test_video_frames_are_pyavs_own_gray_conversion(name, codec, pix_fmt, frames
     of each decoded frame, pixel for pixel, in every range and layout."""
     av = pytest.importorskip("av")
     path = tmp_path / name
-    with av.open(str(path), "w") as container:
-        stream = container.add_stream(codec, rate=30)
-        stream.width, stream.height, stream.pix_fmt = SIZE[0], SIZE[1], pix_fmt
-        for image in frames[:6]:
-            for packet in stream.encode(av.VideoFrame.from_ndarray(image, format="gray").reformat(format=pix_fmt)):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
+    write_video(path, frames[:6], codec=codec, pix_fmt=pix_fmt)
     with av.open(str(path)) as container:
         standard = [frame.to_ndarray(format="gray") for frame in container.decode(video=0)]
     got = [f.image for f in RecordingReader(path).frames()]
