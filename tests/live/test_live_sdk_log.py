@@ -18,8 +18,9 @@ SERVE_AND_ABUSE = f"""
 import logging, sys, time
 from tests.helpers.foxglove_ws_client import FoxgloveClient
 # the abuser's own client library (websockets) logs, with a traceback, the server dropping it:
-# those lines are the test harness's, not rig's, and only rig's are counted
-logging.getLogger("websockets").disabled = True
+# those lines are the test harness's, not rig's, and only rig's are counted. They come from child
+# loggers (websockets.client), which `disabled` on the parent does not silence: a level does
+logging.getLogger("websockets").setLevel(logging.CRITICAL + 1)
 from rig.live.server import LiveServer
 server = LiveServer("127.0.0.1", 0)
 client = FoxgloveClient(server.url)
