@@ -85,6 +85,7 @@ class PIStage:
         self._servo_time: float | None = None
         self._thread: threading.Thread | None = None
         self._latest: StageSample | None = None  # the newest sample of the running trajectory
+        self._playing: tuple[Trajectory, float] | None = None  # the wave the generators play, from when
         self._halt = threading.Event()
         self._support = StageSupport(self._where, max_samples=int(BUFFER_SECONDS * max(self.rate_hz, 1.0)))
         self._wave_active = False
@@ -276,6 +277,16 @@ class PIStage:
         t = 0.5 * (t_send + self.clock.now())  # the controller sampled it somewhere in the round trip
         return StageSample(t, _pose([pos[a] for a in self._axes]))
 
+    def planned_pose(self, t: float) -> np.ndarray | None:
+        """The pose [x, y, z, yaw] the wave generators put the stage at, at clock time t, while a
+        wave plays; else None. The controller plays the wave on its own clock, so this holds
+        whenever the host's reads of the data recorder come late (drivers.sim.reported_pose)."""
+        playing = self._playing
+        if playing is None or self._halt.is_set() or not self._running():
+            return None
+        trajectory, t_start = playing
+        return sample(trajectory, np.array([t - t_start]))[0]
+
     def actual(self) -> StageSample:
         """The pose now: asked of the controller (POS?) when no trajectory runs; while one runs, the
         newest sample the driver's own thread read (a stream's POS? of each cycle, a wave's data
@@ -307,6 +318,7 @@ class PIStage:
         self._halt.clear()
         self._support.reset()
         self._latest = None
+        self._playing = None
         late, begin = 0.0, t0  # s the trajectory starts after t0; when the driver's thread begins
         if self.mode == "stream":
             target = self._stream
@@ -446,6 +458,7 @@ class PIStage:
             client.send(start)
             t_start = self.clock.now()
             self._wave_active = True
+            self._playing = (trajectory, t_start)
             if self._trigger is not None:
                 self._trigger_started(t_start, plan["trigger_points"])
             client.check_error(start)

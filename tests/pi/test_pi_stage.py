@@ -151,6 +151,33 @@ def test_a_wave_whose_upload_outlasts_the_lead_starts_later_and_says_when(sim, s
     assert np.max(np.abs(pose - expected)) < 0.1e-6
 
 
+def test_a_playing_wave_says_where_the_controller_has_the_stage(sim, stage_factory, clock):
+    """planned_pose(t) is the wave on the controller's clock: the data recorder's samples, read
+    later, are where it said (within the servo's lag); before the wave and after stop(), None."""
+    stage = stage_factory(sim.pty, mode="wave", rate_hz=100.0)
+    circle = Circle([50e-6, 50e-6, 50e-6], 10e-6, np.pi, 1.0)
+    stage.move_to(circle.position(np.zeros(1))[0])
+    assert stage.planned_pose(clock.now()) is None
+    t0 = stage.start(circle, clock.now() + 0.3)
+    asked, samples = [], []
+    while clock.now() < t0 + 0.9:
+        time.sleep(0.02)
+        samples += stage.poll()
+        now = clock.now()
+        if now > t0 and (plan := stage.planned_pose(now)) is not None:
+            asked.append((now, plan))
+    stage.stop()
+    assert stage.planned_pose(clock.now()) is None
+    samples += stage.poll()
+    t = np.array([s.t for s in samples])
+    pose = np.array([s.pose for s in samples])
+    asked = [(when, plan) for when, plan in asked if when + LAG <= t[-1]]  # the recorder read so far
+    assert len(asked) > 20
+    for when, plan in asked:
+        there = [np.interp(when + LAG, t, pose[:, j]) for j in range(3)]
+        assert np.max(np.abs(np.asarray(plan[:3]) - there)) < 0.1e-6
+
+
 def test_a_wave_uploaded_within_the_lead_starts_at_t0(sim, stage_factory, clock):
     stage = stage_factory(sim.pty, mode="wave", rate_hz=100.0)
     line = Line([10e-6, 10e-6, 10e-6], [6e-6, 0, 0], 0.5)
