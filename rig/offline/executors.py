@@ -10,6 +10,7 @@ import concurrent.futures as cf
 import multiprocessing
 import os
 import queue
+import signal
 import threading
 import time
 import uuid
@@ -113,7 +114,6 @@ def tune_worker(progress_queue: Any = None, local: bool = False) -> None:
       A Dask worker is the user's own process, its Ctrl-C left as it is."""
     import ctypes
     import ctypes.util
-    import signal
 
     if local:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -232,19 +232,28 @@ def _ensure_fork_server(context) -> None:
     the working directory first on its path: a folder named rig/ or estimator/ where the user
     stands was imported in place of rig's own (seen: a worker running another checkout's code).
     So it starts with PYTHONSAFEPATH (-P: the working directory off its path) and with the folder
-    this process's rig came from first on PYTHONPATH. The workers fork from it."""
+    this process's rig came from first on PYTHONPATH. The workers fork from it.
+
+    It starts with SIGINT blocked (a signal mask survives fork and exec): a terminal's Ctrl-C
+    reaches the whole process group, and one arriving in the server's first instants, before its
+    preload ignores SIGINT, killed it or printed a KeyboardInterrupt traceback. Blocked, it stays
+    pending until the preload's SIG_IGN discards it. The workers ignore SIGINT already; this
+    process's own mask is put back at once, so its Ctrl-C is only held for the fork."""
     if context.get_start_method() != "forkserver":
         return
-    from multiprocessing import forkserver
+    from multiprocessing import forkserver, resource_tracker
 
     here = str(Path(__file__).resolve().parents[1])
     wanted = {"PYTHONSAFEPATH": "1",
               "PYTHONPATH": os.pathsep.join([here, *filter(None, [os.environ.get("PYTHONPATH")])])}
     saved = {key: os.environ.get(key) for key in wanted}
     os.environ.update(wanted)
+    resource_tracker.ensure_running()  # first: starting it unblocks SIGINT (Python blocks it, then SIG_UNBLOCKs)
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         forkserver.ensure_running()
     finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         for key, value in saved.items():
             if value is None:
                 del os.environ[key]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import signal
 
 signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: no traceback from the server
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # started blocked (executors); a pending one is dropped
 
 import numpy as np  # noqa: E402
 

@@ -37,3 +37,31 @@ def test_ctrl_c_early_in_a_pooled_analyze_is_one_line(speed_run, tmp_path, delay
     assert proc.returncode == 130, err
     assert err.strip().splitlines()[-1] == "rig: interrupted", err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+
+
+START_AND_INTERRUPT = """
+import os, signal, sys, time
+from pathlib import Path
+from rig.offline.executors import LocalPool, start_fork_server
+signal.signal(signal.SIGINT, lambda *_: None)  # this process plays the parent that handles its Ctrl-C
+# (a handler, not SIG_IGN, which the server would inherit through exec)
+start_fork_server()
+os.killpg(0, signal.SIGINT)  # a terminal's Ctrl-C while the fork server's interpreter starts
+time.sleep(1.0)
+children = Path(f"/proc/{os.getpid()}/task/{os.getpid()}/children").read_text().split()
+print(sum(b"forkserver" in Path(f"/proc/{c}/cmdline").read_bytes() for c in children), flush=True)
+pool = LocalPool(2)
+print(pool.submit(abs, -3).result(timeout=60), flush=True)
+pool.close()
+"""
+
+
+@pytest.mark.slow
+def test_a_ctrl_c_as_the_fork_server_starts_leaves_it_serving():
+    """The server starts with SIGINT blocked, so a Ctrl-C in its first instants (before its preload
+    ignores SIGINT) neither kills it nor prints a traceback: the pool then works from it."""
+    done = subprocess.run([sys.executable, "-c", START_AND_INTERRUPT], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120, start_new_session=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["1", "3"], done.stdout + done.stderr
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
