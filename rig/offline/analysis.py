@@ -40,7 +40,7 @@ from rig.core.series import MotionSeries
 from rig.core.verdict import Verdict, stage_late_line
 from rig.core.accuracy import FrameSampler, check as accuracy_check
 from rig.core.delay import result_lag, settings_delay
-from estimator.smoothing import check_smoother, forward_backward, reversed_times
+from estimator.smoothing import check_smoother, chord_reference, forward_backward, fused_flags, reversed_times
 from rig.log.outcome import Outcome
 
 
@@ -503,16 +503,17 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
 
 def _zero_lag(track: Track, config: EstimatorConfig, overrides: dict, values: np.ndarray, flags: list, est,
               fps: float | None):
-    """The forward run and a run over the time-reversed track, each taken back by the estimator's
-    delay from its settings, averaged (estimator.smoothing): offline only, it uses frames after
-    each instant. A frame is flagged when either run flags it."""
+    """The forward run and a run over the time-reversed track fused per frame by their evidence
+    against the frame pairs' chord velocities (estimator.smoothing): offline only, it uses frames
+    after each instant."""
     rows = slice(None, None, -1)
     backward = Track(reversed_times(track.t), track.seq[rows], track.points[rows], track.size,
                      track.file_index[rows], track.states[rows] if track.states else [])
     _, back_values, back_flags = estimate_track(backward, config, overrides)
-    merged = [tuple(dict.fromkeys((*a, *b))) for a, b in zip(flags, back_flags[::-1])]
+    _, chords, _ = estimate_track(track, config_for("fdls", config), {})
     delay = settings_delay(est.name, est.model.name, dict(est.settings), fps or _frame_rate(track.t)) or 0.0
-    return forward_backward(track.t, values, back_values, delay), merged
+    fused, shares = forward_backward(track.t, values, back_values, delay, chord_reference(track.t, chords))
+    return fused, fused_flags(track.t, delay, flags, back_flags, shares)
 
 
 def _frame_rate(t: np.ndarray) -> float:
