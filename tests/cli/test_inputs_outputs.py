@@ -4,6 +4,7 @@ camera options are refused in one line (exit 2) before anything moves, within bo
 memory (the hostile cases run in a child process, measured)."""
 import hashlib
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -159,10 +160,14 @@ def test_two_runs_onto_one_log_the_second_is_refused(tmp_path):
         while not (out.exists() and out.stat().st_size > 0) and deadline > 0 and first.poll() is None:
             threading.Event().wait(0.1)
             deadline -= 0.1
+        # held still while the second starts, so it is still writing however slowly a busy machine starts
+        # the second (at a load of 8 the first's 12 s protocol ended first, and the second ran in full)
+        first.send_signal(signal.SIGSTOP)
         second = subprocess.run([sys.executable, *args, "--overwrite"], cwd=ROOT, capture_output=True, text=True,
-                                timeout=60)
+                                timeout=120)
         assert second.returncode == 2 and "being written by another run" in second.stderr, second.stderr
     finally:
+        first.send_signal(signal.SIGCONT)
         first.terminate()
         first.communicate(timeout=60)
     with LogReader(out) as reader:  # the first run's log, stopped by SIGTERM, is whole and its own
