@@ -8,8 +8,15 @@ same template, refreshed only when the match degrades), centred `behind` of its 
 from the apex along the tip's axis (beyond the apex there is only field, while the flanks behind
 it fix the apex along the axis, where its blunt end alone is least precise), located to a fraction of a
 pixel (estimator.trackers.template), its fit weighted to the tip where the background behind it is
-textured (object_region). One point: translation, and rotation about the image-plane origin when
-the apex is away from it.
+textured (object_region). A bright tip (dark field) is fitted over a box up to BRIGHT_FIT times
+as large instead, cut with the template, while it lies in the frame: along the axis only the
+flanks' taper tells where the tip is beyond its blunt end, and a longer stretch of them scatters
+less; a dark field holds no lit static structure for the larger box to be pulled by (on a bright
+one its vignetting and drifting illumination do, and a larger box does worse). That fit is plain
+least squares: the glow's shot noise is well above the dark field's, so Tukey weights scaled by
+the whole box's spread discount the tip's own outline rather than outliers (and cost three times
+the fit). One point: translation, and rotation about the image-plane origin when the apex is
+away from it.
 """
 from __future__ import annotations
 
@@ -26,6 +33,8 @@ from estimator.trackers.template import Template
 OUTLINE = 3  # px: the fit's region reaches this far out of the object, so its blurred outline is in it
 BEHIND = 0.05  # weight of a textured background's pixels beyond that: what lies behind the tip hardly counts
 TEXTURED = 0.03  # a background whose robust spread exceeds this part of its level is textured
+BRIGHT_FIT = 3  # a bright tip's second fit: its box's half-size, at most, in units of `template`
+MARGIN = 14  # px: the wide box is used while it stays this far inside the frame (the match's search, and 2)
 
 
 def object_region(patch: np.ndarray, bright: bool) -> np.ndarray:
@@ -72,6 +81,7 @@ class TipTracker(Tracker):
 
     def _reset(self) -> None:
         self._tmpl: Template | None = None
+        self._wide: Template | None = None
         self._pos: np.ndarray | None = None
         self._prev: np.ndarray | None = None
 
@@ -89,7 +99,9 @@ class TipTracker(Tracker):
         col, row = subpixel_apex(gray, apex, apex.bright)  # the point itself, so rotation sees its radius
         self._bright = apex.bright
         self._off = -s["behind"] * s["template"] * np.asarray(apex.direction, dtype=float)
+        self._axis = np.asarray(apex.direction, dtype=float)
         self._tmpl = self._cut(gray, col + self._off[0], row + self._off[1])
+        self._wide = self._cut_wide(gray, col, row)
         self._pos, self._prev = np.array([col, row]), None
         out = self._pos[None, :].copy()
         return out, self._state(out, found=1, score=1.0)
@@ -101,23 +113,57 @@ class TipTracker(Tracker):
         patch = cv2.getRectSubPix(gray, (2 * half + 1, 2 * half + 1), (float(col), float(row)), patchType=cv2.CV_32F)
         return Template(gray, col, row, half, prior=object_region(patch, self._bright))
 
+    def _wide_box(self, gray: np.ndarray, col: float, row: float, half: int) -> tuple[float, float] | None:
+        """Centre of a wide box of `half` about the apex at (col, row) (`behind` of its half back
+        along the axis), None where it leaves the frame (with MARGIN px to spare)."""
+        c, r = col - self.settings["behind"] * half * self._axis[0], row - self.settings["behind"] * half * self._axis[1]
+        h, w = gray.shape
+        reach = half + MARGIN
+        return (c, r) if reach <= c < w - reach and reach <= r < h - reach else None
+
+    def _cut_wide(self, gray: np.ndarray, col: float, row: float) -> Template | None:
+        """A bright tip's wide template about the apex at (col, row), weighted as the template: the
+        largest up to BRIGHT_FIT times `template` whose box lies in the frame (None: a dark tip, or
+        no box larger than the template's fits)."""
+        if not self._bright:
+            return None
+        for half in range(BRIGHT_FIT * self.settings["template"], self.settings["template"], -4):
+            box = self._wide_box(gray, col, row, half)
+            if box is not None:
+                patch = cv2.getRectSubPix(gray, (2 * half + 1, 2 * half + 1), box, patchType=cv2.CV_32F)
+                return Template(gray, box[0], box[1], half, prior=object_region(patch, True))
+        return None
+
+    def _wide_fit(self, gray: np.ndarray, col: float, row: float) -> tuple[float, float] | None:
+        """The apex by the wide template from a start within a pixel or so of (col, row); None
+        without one or where its box leaves the frame."""
+        box = None if self._wide is None else self._wide_box(gray, col, row, self._wide.half)
+        if box is None:
+            return None
+        fine = self._wide.refine(gray, box[0], box[1])  # plain least squares (the module docstring)
+        return None if fine is None else (fine[0] - box[0] + col, fine[1] - box[1] + row)
+
     def _track(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
         if self._tmpl is None:
             return self._lock(gray)
         s = self.settings
         pred = (self._pos if self._prev is None else 2 * self._pos - self._prev) + self._off
         hit = self._tmpl.match(gray, pred[0], pred[1], s["search"])
-        fine = None
+        apex = None
         if hit is not None and hit[2] >= s["min_score"]:
-            fine = self._tmpl.refine(gray, hit[0], hit[1], robust=bool(s["robust"]))
-        if fine is None:
+            apex = self._wide_fit(gray, hit[0] - self._off[0], hit[1] - self._off[1])
+            if apex is None:
+                fine = self._tmpl.refine(gray, hit[0], hit[1], robust=bool(s["robust"]))
+                apex = None if fine is None else (fine[0] - self._off[0], fine[1] - self._off[1])
+        if apex is None:
             why = ("apex at the image border" if hit is None else
                    f"match {hit[2]:.2f} below min_score" if hit[2] < s["min_score"] else "sub-pixel fit diverged")
             self._reset()
             out = np.full((1, 2), np.nan)
             return out, self._state(out, reason=why, score=np.nan if hit is None else hit[2])
-        self._prev, self._pos = self._pos, np.array(fine[:2]) - self._off
+        self._prev, self._pos = self._pos, np.array(apex)
         if s["refresh"] > 0 and hit[2] < s["refresh"]:  # appearance changed: re-cut where it is now
-            self._tmpl = self._cut(gray, fine[0], fine[1])
+            self._tmpl = self._cut(gray, apex[0] + self._off[0], apex[1] + self._off[1])
+            self._wide = self._cut_wide(gray, apex[0], apex[1])
         out = self._pos[None, :].copy()
         return out, self._state(out, found=1, score=hit[2])

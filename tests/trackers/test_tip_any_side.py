@@ -84,3 +84,17 @@ def test_tips_the_issue_found_wrong_are_within_5_percent(look):
     out = run_chain(border_tip_frames(look, T), "auto", "translation", TIP_MOTION)
     assert out.tracker == "tip", out.why
     assert out.worst <= 5.0, out.rmse_pct
+
+
+def test_a_bright_tip_scatters_less_along_its_axis_by_the_wide_fit():
+    """A glowing tip's apex along its axis is told by its flanks' taper; the wide fit (tip.py,
+    BRIGHT_FIT) follows more of them, so frame-to-frame the apex scatters less along the axis,
+    which is what a speed along the tip sees (0.029 px with the template alone, 0.021 with it)."""
+    look = TipLook(side="left", bright=True)
+    frames = border_tip_frames(look, T[:90])
+    _, name, _, pts, states = track(frames, "tip", "translation")
+    p = np.array(pts)[:, 0, :]
+    px = np.c_[p[:, 0] + (look.width - 1) / 2, (look.height - 1) / 2 - p[:, 1]]
+    along = (px - true_apex(look, T[:90])) @ np.array(SIDES["left"])
+    assert {s.status for s in states} == {"locked"}
+    assert np.std(np.diff(along)) < 0.025, np.std(np.diff(along))
