@@ -40,6 +40,7 @@ def summary(rows: list[us.Scored]) -> list[str]:
     rec = [r for r in rows if r.case.recoverable]
     unrec = [r for r in rows if not r.case.recoverable]
     wrong = [r for r in rows if r.confident_wrong]
+    alarms = [r for r in rows if r.false_alarm]
     close = [r for r in rec if r.close]
     near = [r for r in rec if r.near_best_peer]
     peer_close = [r for r in rec if r.best_peer[1] <= us.CLOSE]
@@ -51,6 +52,8 @@ def summary(rows: list[us.Scored]) -> list[str]:
         f"recoverable within {us.CLOSE:g} %: {frac(close, rec)} (target >= 90 %); best OpenCV method within "
         f"{us.CLOSE:g} %: {frac(peer_close, rec)}",
         f"recoverable within {us.PEER_MARGIN:g}x of the best OpenCV method: {frac(near, rec)} (target all)",
+        f"exit 3 on a recoverable answer within {us.CLOSE:g} % (a false alarm): {len(alarms)}"
+        + (": " + ", ".join(f"{r.case.name} {pct(r.rig.worst)} %" for r in alarms) if alarms else ""),
         f"unrecoverable exiting 3: {frac(exit3, unrec)} (target all)"
         + ("; others: " + ", ".join(f"{r.case.name} exit {r.rig.exit}" for r in unrec if r.rig.exit != 3)
            if len(exit3) < len(unrec) else ""),

@@ -60,6 +60,11 @@ class Scored:
         return self.rig.exit == 0 and not self.rig.worst <= WRONG
 
     @property
+    def false_alarm(self) -> bool:
+        """exit 3 on a recoverable case whose answer was within CLOSE %: doubt where none was due."""
+        return self.case.recoverable and self.rig.exit == 3 and self.close
+
+    @property
     def close(self) -> bool:
         return self.rig.worst <= CLOSE
 
