@@ -12,8 +12,10 @@ before it (it has seen nothing of it), the backward run after it.
 So each frame takes a weighted mean of four candidates (the two shifted runs, the two as run), as
 the Chung-Kennedy forward-backward filter does: each candidate's evidence is its mean squared
 difference from a zero-lag reference (the chord velocity of each frame pair, interpolated to the
-frame times: unbiased but noisy) over a few frames, the past ones for the forward run as run, the
-following ones for the backward run as run, both sides for the shifted runs; the weight goes as
+frame times: unbiased but noisy) over a few frames, the past ones for the forward run as run (and
+against the chord that ends at each frame: of a step between two frames the first is the forward
+run's, which has seen none of it, the second the backward run's), the following ones for the
+backward run as run, both sides for the shifted runs; the weight goes as
 the inverse square of that evidence plus a floor set by the reference's own scatter, so candidates
 that all agree within the noise share the frame and one that stands out from the reference loses
 it. Velocities of the reversed run are negated (time runs the other way).
@@ -25,7 +27,7 @@ import numpy as np
 from estimator.flags import ILL_CONDITIONED, SLIDING_LOST, WARMING_UP
 from ground.errors import SettingError
 
-SMOOTHERS = ("causal", "zero-lag")
+SMOOTHERS = ("auto", "causal", "zero-lag")  # auto: the offline analysis chooses (rig.offline.analysis)
 CANDIDATES = ("forward shifted", "backward shifted", "forward as run", "backward as run")
 WINDOW = 5  # frames a candidate's evidence is averaged over
 SHARPNESS = 2.0  # weights go as the evidence's inverse to this power
@@ -51,23 +53,34 @@ def chord_reference(t: np.ndarray, chords: np.ndarray) -> np.ndarray:
 
 
 def forward_backward(t: np.ndarray, forward: np.ndarray, backward: np.ndarray, delay: float,
-                     reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                     chords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(the zero-lag estimate (N, k), each candidate's share of each frame (N, 4), in CANDIDATES
     order, averaged over the parameters) at frame times t from the forward run's and the reversed
     run's estimates (both (N, k), the reversed one in its own frame order), the estimator's delay
-    (s) and a zero-lag reference at the frame times (N, k; chord_reference)."""
+    (s) and the chord velocities (N, k: row i from frame i - 1 to i, row 0 unused; fdls gives them)."""
     t = np.asarray(t, dtype=float)
     fwd = np.asarray(forward, dtype=float).reshape(len(t), -1)
     bwd = -np.asarray(backward, dtype=float).reshape(len(t), -1)[::-1]
-    ref = np.asarray(reference, dtype=float).reshape(fwd.shape)
+    chords = np.asarray(chords, dtype=float).reshape(fwd.shape)
+    ref = chord_reference(t, chords)
     out = np.empty_like(fwd)
     shares = np.zeros((len(t), len(CANDIDATES)))
     for j in range(fwd.shape[1]):
         candidates = np.stack([_shifted(t, fwd[:, j], delay), _shifted(t, bwd[:, j], -delay), fwd[:, j], bwd[:, j]])
-        weights = _weights(candidates, ref[:, j])
+        weights = _weights(candidates, ref[:, j], chords[:, j])
         out[:, j] = np.sum(weights * np.nan_to_num(candidates), axis=0)
         shares += weights.T / fwd.shape[1]
     return out, shares
+
+
+def departure(t: np.ndarray, fused: np.ndarray, chords: np.ndarray) -> np.ndarray:
+    """(N, k) how far a zero-lag estimate's WINDOW-frame means stand from the chord velocities' (the
+    zero-lag reference), per frame: what the fusion could not follow (every candidate trailing a
+    motion that changes again before the estimator settles) shows here, as noise mostly does not."""
+    fused = np.asarray(fused, dtype=float).reshape(len(t), -1)
+    ref = chord_reference(t, chords)
+    h = WINDOW // 2
+    return np.stack([_window_mean(fused[:, j] - ref[:, j], h, h) for j in range(fused.shape[1])], axis=1)
 
 
 def fused_flags(t: np.ndarray, delay: float, forward: list[tuple[str, ...]], backward: list[tuple[str, ...]],
@@ -97,14 +110,18 @@ def _nearest(t: np.ndarray, at: np.ndarray) -> np.ndarray:
     return np.where(np.abs(at - t[i - 1]) <= np.abs(t[i] - at), i - 1, i) if len(t) > 1 else i
 
 
-def _weights(candidates: np.ndarray, ref: np.ndarray) -> np.ndarray:
+def _weights(candidates: np.ndarray, ref: np.ndarray, chords: np.ndarray) -> np.ndarray:
     """(4, N) weights summing to 1 per frame: inverse evidence (CANDIDATES' windows), floored."""
     ok = np.isfinite(ref)
     if ok.sum() < 3:  # nothing to judge by: the shifted runs alike
         return np.array([[0.5], [0.5], [0.0], [0.0]]) * np.ones(candidates.shape[1])
     floor = (NOISE_FLOOR * _scatter(ref[ok])) ** 2
-    sq = (candidates - np.where(ok, ref, 0.0)) ** 2
-    sq = np.where(np.isfinite(sq) & ok, sq, np.nan)
+    # the forward run as run against the chord that ends at each frame (what it has seen), the others
+    # against the chords interpolated to the frame times: of a step between two frames, the first
+    # is the forward run's (it has seen none of it), the second the backward run's
+    against = np.stack([ref, ref, np.concatenate(([np.nan], chords[1:])), ref])
+    sq = (candidates - against) ** 2
+    sq = np.where(np.isfinite(sq), sq, np.nan)
     past, ahead, around = WINDOW - 1, 0, WINDOW // 2
     evidence = np.stack([_window_mean(sq[0], around, around), _window_mean(sq[1], around, around),
                          _window_mean(sq[2], past, ahead), _window_mean(sq[3], ahead, past)])

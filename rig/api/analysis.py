@@ -99,7 +99,7 @@ def _prepared(run: Run, options: AnalysisOptions, progress: Callable[[int], None
 def _analysis(prepared: PreparedLog, result: Result) -> Analysis:
     series = series_of(prepared, result.params, result.estimated)
     return Analysis(Path(result.path), result.estimator, result.model, result.params, result.settings,
-                    result.overrides, result.metrics, list(prepared.notes), series, prepared.track.seq,
+                    result.overrides, result.metrics, [*prepared.notes, *result.notes], series, prepared.track.seq,
                     result.flags)
 
 
@@ -112,8 +112,9 @@ def analyze(run_or_path: Run | str | Path, estimator: str | None = None, *, mode
     Parameters: run_or_path (a Run or a log path); estimator (default: the log's own); model;
     image_topic, scale (px per m), center ("X,Y" px) and markers for foreign logs; progress
     (called with frames read); settings (as `rig analyze --set`: the tracker's, e.g. template=12,
-    and the estimator's overrides, e.g. tau_p=0.05). With none, a rig log's own estimates are
-    repeated exactly. Returns an Analysis. Raises AnalysisError or ValueError for options this
+    and the estimator's overrides, e.g. tau_p=0.05; smoother="causal" | "zero-lag", default auto).
+    With none, a rig log's own estimates are repeated exactly, unless the causal estimate lags a
+    changing motion (then auto smooths it, offline only, and says so in the notes). Returns an Analysis. Raises AnalysisError or ValueError for options this
     log cannot take, LogError for an unreadable log."""
     run = _run(run_or_path)
     options, overrides = AnalysisOptions(estimator, model, image_topic, scale, center, markers).with_settings(settings)

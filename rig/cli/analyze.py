@@ -179,18 +179,18 @@ def cmd_analyze(args) -> int:
                         series_of(prepared, result.params, result.estimated))
     if args.json:
         print(summary_json(result.model, result.estimator, result.params, result.frames, result.metrics,
-                           settings=result.settings, smoother=result.overrides.get("smoother", "causal"),
-                           notes=prepared.notes, **verdict_json(result, prepared)))
+                           settings=result.settings, smoother=result.smoother,
+                           notes=[*prepared.notes, *result.notes], **verdict_json(result, prepared)))
         return verdict_code([result.verdict])
     human = sys.stderr if args.csv == "-" else sys.stdout  # keep stdout pure CSV when piping
-    smoothed = ", zero-lag smoothing (offline only)" if result.overrides.get("smoother") == "zero-lag" else ""
+    smoothed = ", zero-lag smoothing (offline only)" if result.smoother == "zero-lag" else ""
     print(f"{printable(path)}: {result.frames} frames, estimator {result.estimator}, model {result.model}{smoothed}",
           file=human)
     print(metrics_table(result.metrics) if result.metrics else "no expected values in this log: estimates only",
           file=human)
     if not result.metrics:
         print(estimates_line(result.params, prepared.track.t, result.estimated), file=human)
-    for note in prepared.notes:
+    for note in [*prepared.notes, *result.notes]:
         print(f"note: {printable(note)}", file=human)
     if prepared.outcome is not None and not prepared.outcome.finished:
         print(f"outcome: {prepared.outcome.line()}", file=human)

@@ -44,7 +44,8 @@ def cmd_compare(args) -> int:
         for n, (name, settings) in enumerate(lineup):
             knob, values = knob_of(name) or (None, (None,))
             for value in values:
-                variants.append((name, {**settings, knob: value} if knob else dict(settings)))
+                # the trade-off of a causal filter: its lag is what the knob buys (auto would smooth some points)
+                variants.append((name, {**settings, knob: value, "smoother": "causal"} if knob else dict(settings)))
                 sweep_of.append((n, value))
     logs = chosen_logs(args, [args.log])
     if len(logs) != 1:

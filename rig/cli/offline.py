@@ -8,6 +8,7 @@ from pathlib import Path
 
 from estimator.models import model_help
 from estimator.registry import default_lineup, estimator_help
+from estimator.smoothing import SMOOTHERS
 from estimator.trackers.registry import tracker_help
 from rig.cli.catalogue import add_filter_options
 from rig.cli.common import deferred
@@ -118,9 +119,10 @@ def add_commands(sub) -> None:
     a.add_argument("--out", metavar="NEW.mcap", help="write a new log with the new features and estimates")
     add_live_options(a)  # the re-analysis streamed to a Foxglove WebSocket view as it is written
     a.add_argument("--plot", metavar="PNG", help="write expected vs estimated plot")
-    a.add_argument("--smooth", choices=("causal", "zero-lag"),
-                   help="zero-lag: average the estimator run forward and over the time-reversed frames, so its "
-                        "filter's lag cancels (offline only; same as --set smoother=zero-lag)")
+    a.add_argument("--smooth", choices=SMOOTHERS,
+                   help="zero-lag: fuse the estimator run forward and over the time-reversed frames, so its filter's "
+                        "lag cancels (offline only); causal: the estimate a run makes; auto (the default): zero-lag "
+                        "where the causal estimate lags a changing motion, else causal (same as --set smoother=...)")
     a.set_defaults(func=deferred("rig.cli.analyze", "cmd_analyze", start_pool_early))
 
     s = sub.add_parser("sweep", help="run an estimator over a grid of settings on logs",

@@ -52,6 +52,7 @@ class VerdictSettings:
     max_uncertainty_pct: float = 5.0  # a parameter's frame-to-frame scatter, % of its kind's peak
     max_excursion_pct: float = 4.0  # RMS about the running median, % of peak: under 5 %, as lag and bias add to it
     max_lag_drift_pct: float = 5.0  # how far the estimate moves within its own lag, % of its kind's peak
+    max_unfollowed_pct: float = 3.0  # a zero-lag estimate's 5-frame means off the chord velocities' (1.4826 x median), % of peak
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
@@ -125,6 +126,7 @@ class FrameData:
     lag_s: float | None = None  # the estimator's delay: measured against expectations, else from its settings
     lag_source: str = ""  # "measured" or "settings"
     starved: tuple[int, float] = (0, 0.0)  # frame deadlines the host missed, longest (s): rig.core.host.starvation
+    departed: np.ndarray | None = None  # (N, k) a zero-lag estimate's departure from the chord velocities (None: causal)
     stage_late: str = ""  # the stage driver's own loop ran late (stage_late_line of the outcome's stage_timing)
 
 
@@ -330,6 +332,7 @@ def judge(data: FrameData, settings: VerdictSettings = VerdictSettings()) -> Ver
     if data.lag_s is not None:
         stats.update(lag_s=float(data.lag_s), lag_source=data.lag_source)
         reasons += _lag_drift(data, settings, moving, stats)
+    reasons += _unfollowed(data, settings, moving, stats)
     excursions = _excursions(data, settings, moving, stats)
     reasons += [] if uncertain else excursions  # noise that fails `uncertain` fails this too: named once
     return Verdict(tuple(_with_stage_late(r, data.stage_late) for r in reasons), stats)
@@ -458,6 +461,33 @@ def _lag_drift(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: d
     return [Reason("lags", f"{worst[0]} changes by {worst[1]:.1f} % of its peak within the estimator's "
                            f"{1000 * data.lag_s:.0f} ms lag: a causal estimate trails it by about that much "
                            f"(limit {s.max_lag_drift_pct:g} %; offline, the zero-lag smoother removes it)")]
+
+
+def _unfollowed(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict) -> list[Reason]:
+    """A zero-lag estimate that stays off the frame pairs' chord velocities over several frames:
+    every run it was fused from trailed the motion (it changed again before the estimator settled),
+    which neither the noise checks nor the lag (zero by construction) see."""
+    if data.departed is None or not moving.any():
+        return []
+    dep = np.asarray(data.departed, dtype=float).reshape(len(data.t), -1)
+    est = np.asarray(data.estimated, dtype=float).reshape(len(data.t), -1)
+    peaks = _peaks(data, est, moving)
+    worst = None
+    for j, p in enumerate(data.params):
+        peak, col = peaks.get(_unit_group(p), 0.0), dep[moving, j]
+        col = col[np.isfinite(col)]
+        if peak > PEAK_FLOOR and col.size:
+            pct = 100.0 * 1.4826 * float(np.median(np.abs(col))) / peak  # robust: a step's few frames stay out
+            if worst is None or pct > worst[1]:
+                worst = (p, pct)
+    if worst is None:
+        return []
+    stats["unfollowed_pct"] = worst[1]
+    if worst[1] <= s.max_unfollowed_pct:
+        return []
+    return [Reason("unfollowed", f"the zero-lag {worst[0]} stays {worst[1]:.1f} % of its peak off the frame pairs' "
+                                 f"chord velocities (1.4826 x the median of 5-frame means): the runs it fuses trail a motion that "
+                                 f"changes before they settle (limit {s.max_unfollowed_pct:g} %)")]
 
 
 def _accuracy(data: FrameData, s: VerdictSettings, stats: dict) -> list[Reason]:

@@ -40,12 +40,13 @@ from rig.core.series import MotionSeries
 from rig.core.verdict import Verdict, stage_late_line
 from rig.core.accuracy import FrameSampler, check as accuracy_check
 from rig.core.delay import result_lag, settings_delay
-from estimator.smoothing import check_smoother, chord_reference, forward_backward, fused_flags, reversed_times
+from estimator.smoothing import check_smoother, departure, forward_backward, fused_flags, reversed_times
 from rig.log.outcome import Outcome
 
 
 MIN_SCALE, MAX_SCALE = 1e-3, 1e12  # px per m a foreign log's --scale may give
 MAX_PIXELS = 1e6  # |--center| in px
+DEFAULT_SMOOTHER = "auto"  # causal, unless the causal estimate's verdict says it lags (reason `lags`): then zero-lag
 
 
 class AnalysisError(BadInput):
@@ -144,6 +145,8 @@ class Result:
     flags: list[tuple[str, ...]]
     metrics: dict
     verdict: Verdict | None = None  # the data-quality verdict (rig.offline.verdict)
+    notes: list[str] = field(default_factory=list)  # what this estimate's reader must know (the smoother auto chose)
+    smoother: str = "causal"  # the estimate's: causal, or zero-lag (asked for, or auto's choice)
 
 
 # ---- context -------------------------------------------------------------------------------
@@ -480,40 +483,57 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
         settings = fill_from_expected(config.name, config.settings, prepared.expected, prepared.track.t)
         config = EstimatorConfig(config.name, config.model, settings, config.features)
     overrides = dict(overrides or {})
-    smoother = check_smoother(str(overrides.pop("smoother", "causal")))
+    asked = check_smoother(str(overrides.pop("smoother", DEFAULT_SMOOTHER)))
     try:
         est, values, flags = estimate_track(prepared.track, config, overrides)
+        smoother, notes, scored = asked, [], None
+        if asked == "auto":  # causal, unless the causal estimate's verdict says it trails a changing motion
+            scored = _scored(prepared, est, values, flags, "causal")
+            lags = next((r for r in scored[1].reasons if r.code == "lags"), None)
+            smoother = "causal" if lags is None else "zero-lag"
+            if lags is not None:
+                notes.append(f"smoother auto chose zero-lag (offline only), as the causal estimate lags: {lags.text}; "
+                             "--smooth causal gives the causal estimate")
+        departed = None
         if smoother == "zero-lag":
-            values, flags = _zero_lag(prepared.track, config, overrides, values, flags, est, prepared.fps)
+            values, flags, departed = _zero_lag(prepared.track, config, overrides, values, flags, est, prepared.fps)
+            scored = None
+        metrics, verdict = scored or _scored(prepared, est, values, flags, smoother, departed)
     except UnknownSetting as exc:  # an unknown key: the close match, and the names of its kind only
         raise unknown_setting(config.name, tracker_name(config.features), overrides, exc) from exc
+    if asked == "zero-lag":  # asked for (auto's choice is the result's smoother, not an override)
+        overrides["smoother"] = asked
+    return Result(prepared.path, est.name, est.model.name, tuple(est.model.params), dict(est.settings), overrides,
+                  len(prepared.track.t), values, flags, metrics, verdict, notes, smoother)
+
+
+def _scored(prepared: PreparedLog, est, values: np.ndarray, flags: list, smoother: str,
+            departed: np.ndarray | None = None) -> tuple[dict, Verdict]:
+    """The metrics against the expected values (if any) and the data-quality verdict of one estimate
+    (departed: a zero-lag estimate's departure from the chord velocities, estimator.smoothing)."""
     params = tuple(est.model.params)
     metrics = series_of(prepared, params, values).metrics()
     fps = prepared.fps or _frame_rate(prepared.track.t)
     lag, source = (0.0, "zero-lag") if smoother == "zero-lag" and not metrics else \
         result_lag(metrics, est.name, est.model.name, dict(est.settings), fps)
     accuracy = _accuracy(prepared.track, values, est.model.name)
-    verdict = analysis_verdict(prepared, params, values, flags, est.model.name, est.settings, accuracy=accuracy,
-                               lag=(lag, source))
-    if smoother != "causal":
-        overrides["smoother"] = smoother
-    return Result(prepared.path, est.name, est.model.name, params, dict(est.settings), overrides,
-                  len(prepared.track.t), values, flags, metrics, verdict)
+    return metrics, analysis_verdict(prepared, params, values, flags, est.model.name, est.settings,
+                                     accuracy=accuracy, lag=(lag, source), departed=departed)
 
 
 def _zero_lag(track: Track, config: EstimatorConfig, overrides: dict, values: np.ndarray, flags: list, est,
               fps: float | None):
     """The forward run and a run over the time-reversed track fused per frame by their evidence
     against the frame pairs' chord velocities (estimator.smoothing): offline only, it uses frames
-    after each instant."""
+    after each instant. Returns the estimate, its flags and its departure from the chords."""
     rows = slice(None, None, -1)
     backward = Track(reversed_times(track.t), track.seq[rows], track.points[rows], track.size,
                      track.file_index[rows], track.states[rows] if track.states else [])
     _, back_values, back_flags = estimate_track(backward, config, overrides)
     _, chords, _ = estimate_track(track, config_for("fdls", config), {})
     delay = settings_delay(est.name, est.model.name, dict(est.settings), fps or _frame_rate(track.t)) or 0.0
-    fused, shares = forward_backward(track.t, values, back_values, delay, chord_reference(track.t, chords))
-    return fused, fused_flags(track.t, delay, flags, back_flags, shares)
+    fused, shares = forward_backward(track.t, values, back_values, delay, chords)
+    return fused, fused_flags(track.t, delay, flags, back_flags, shares), departure(track.t, fused, chords)
 
 
 def _frame_rate(t: np.ndarray) -> float:

@@ -5,7 +5,7 @@ start and each change."""
 import numpy as np
 
 from estimator.flags import WARMING_UP
-from estimator.smoothing import _shifted, chord_reference, forward_backward, fused_flags
+from estimator.smoothing import _shifted, forward_backward, fused_flags
 
 DT = 1 / 30
 TAU = 0.067  # s: the low-pass's time constant, about the SMO's delay at rig's defaults
@@ -58,7 +58,7 @@ def sine(t):
 
 def test_velocity_steps_stay_where_they_are():
     forward, backward, chord, truth = runs(step)
-    fused, shares = forward_backward(T, forward, backward, DELAY, chord_reference(T, chord))
+    fused, shares = forward_backward(T, forward, backward, DELAY, chord)
     changes = (0.0, 1.0, 3.0)
     # both shifted runs start each step before it; averaged they lead it by a third of the step
     assert np.max(np.abs(plain_average(forward, backward)[(T >= 0.7) & (T < 1), 0])) > 0.3
@@ -73,7 +73,7 @@ def test_velocity_steps_stay_where_they_are():
 
 def test_a_sine_loses_its_lag_and_the_reversed_run_its_warm_up():
     forward, backward, chord, truth = runs(sine)
-    fused, shares = forward_backward(T, forward, backward, DELAY, chord_reference(T, chord))
+    fused, shares = forward_backward(T, forward, backward, DELAY, chord)
     changes = (0.0, 0.5)
     assert rmse_pct(forward, truth, changes) > 15  # the causal run's lag
     # what is left is mostly the low-pass's amplitude loss at 0.5 Hz, which no shift removes
@@ -81,12 +81,12 @@ def test_a_sine_loses_its_lag_and_the_reversed_run_its_warm_up():
     assert rmse_pct(fused, truth, changes) < loss_pct + 0.8 < rmse_pct(plain_average(forward, backward), truth, changes)
     end = slice(-6, None)  # the reversed run starts here from rest, mid-motion: the forward run holds these frames
     assert np.max(np.abs(fused[end, 0] - truth[end])) < 0.11 < np.max(np.abs(plain_average(forward, backward)[end, 0] - truth[end]))
-    assert np.all(shares[end, 0] > 0.9)
+    assert np.all(shares[end, 1] + shares[end, 3] < 0.1)
 
 
 def test_a_run_warming_up_flags_only_the_frames_it_holds():
     forward, backward, chord, _ = runs(sine)
-    _, shares = forward_backward(T, forward, backward, DELAY, chord_reference(T, chord))
+    _, shares = forward_backward(T, forward, backward, DELAY, chord)
     warm = [(WARMING_UP,) if k < 7 else () for k in range(len(T))]  # each run's first 7 frames, in its own order
     lost = [("tracking_lost",) if k == 100 else () for k in range(len(T))]
     flags = fused_flags(T, DELAY, [w + l for w, l in zip(warm, lost)], warm, shares)
