@@ -70,7 +70,10 @@ def test_samples_are_on_the_host_clock_at_the_controller_rate(stage, clock):
     t = np.array([s.t for s in samples])
     device = np.array([s.device_t for s in samples])
     assert len(samples) > 0.3 * 500 * 0.5  # a loaded host skips some (RTDE keeps only the newest packet)
-    assert np.all(np.diff(device) > 0) and np.median(np.diff(device)) == pytest.approx(0.002)
+    # the controller's clock in whole 2 ms cycles, each sample a later one (a loaded host skips some:
+    # at a load of 6 the median step was two cycles, so the rate shows in the steps, not their median)
+    cycles = np.diff(device) / 0.002
+    assert np.allclose(cycles, np.round(cycles), atol=1e-6) and np.round(cycles).min() == 1
     # host time = controller time + the tracked offset (it moves only as a new least-delayed packet
     # shows up); the newest sample is only a few ms old
     offsets = t - device
