@@ -67,10 +67,34 @@ def demo() -> int:
     return 0
 
 
+OTHER_WORK = 0.3  # cores the machine's other programs may keep busy for the lanes to run side by side
+SHARED_NICE = 10  # the shared lane's niceness beside the serial one: the CPU its real-time tests leave, mostly
+
+
+def other_work(seconds: float = 1.0) -> float:
+    """Cores kept busy by other programs (all CPU time but idle and iowait in /proc/stat, steal
+    included), sampled over `seconds` before the suite starts anything."""
+    def busy_and_total() -> tuple[int, int]:
+        with open("/proc/stat") as f:
+            fields = [int(x) for x in f.readline().split()[1:9]]  # user .. steal (guest is in user)
+        return sum(fields) - fields[3] - fields[4], sum(fields)
+    try:
+        busy0, total0 = busy_and_total()
+        time.sleep(seconds)
+        busy1, total1 = busy_and_total()
+    except (OSError, ValueError, IndexError):  # no /proc: say busy, so the lanes run one after the other
+        return float("inf")
+    return (os.cpu_count() or 1) * (busy1 - busy0) / max(1, total1 - total0)
+
+
 def test() -> int:
-    """The suite in two lanes: what may share the machine on every core (pytest-xdist), then, alone, the
-    tests whose timing assumes an idle machine (marked serial in tests/conftest.py). Given test paths,
-    -k or -m, or on one core, one plain pytest run."""
+    """The suite in two lanes: what may share the machine on every core (pytest-xdist), and the
+    tests whose timing assumes an idle machine (marked serial in tests/conftest.py). On an otherwise
+    idle machine the two run side by side, the shared lane at nice 10, so it takes mostly the CPU the
+    serial lane's real-time tests leave (most of their time is waiting on real time); on a busy one
+    the serial lane runs alone after the shared one, as the other programs already take the CPU a
+    niced lane would have used. RIG_TEST_LANES=together|apart chooses. Given test paths, -k or -m,
+    or on one core, one plain pytest run."""
     args = sys.argv[2:]
     quick = "--quick" in args
     args = [a for a in args if a != "--quick"]
@@ -79,19 +103,59 @@ def test() -> int:
     if cores < 2 or any(a in ("-k", "-m") or (ROOT / a.split("::")[0]).exists() for a in args):
         return run(*pytest, *args, *(["-m", "not slow"] if quick else []))
     only = "not slow and " if quick else ""
+    shared_cmd = [*pytest, "-n", str(cores), "--dist", "loadfile", "-m", f"{only}not serial", *args]
+    serial_cmd = [*pytest, "-m", f"{only}serial", *args]
     load = os.getloadavg()[0]
+    busy = other_work()
+    lanes = os.environ.get("RIG_TEST_LANES") or ("together" if busy < OTHER_WORK else "apart")
+    if lanes not in ("together", "apart"):
+        print(f"dev.py: RIG_TEST_LANES must be 'together' or 'apart', not {lanes!r}", file=sys.stderr)
+        return 2
+    print(f"dev.py test: other programs keep {busy:.2f} cores busy: the lanes run {lanes}", flush=True)
     began = time.monotonic()
-    shared = run(*pytest, "-n", str(cores), "--dist", "loadfile", "-m", f"{only}not serial", *args)
-    split = time.monotonic()
-    alone = run(*pytest, "-m", f"{only}serial", *args)
-    end = time.monotonic()
+    if lanes == "apart":
+        shared = run(*shared_cmd)
+        split = time.monotonic()
+        alone = run(*serial_cmd)
+        ends = (split, time.monotonic())
+    else:
+        shared, alone, ends = _side_by_side(shared_cmd, serial_cmd, began)
     # the suite's own timing, measured, with the machine's load beside it (the README quotes no figure)
-    print(f"dev.py test{' --quick' if quick else ''}: shared lane ({cores} workers) {split - began:.0f} s, "
-          f"serial lane {end - split:.0f} s, total {end - began:.0f} s; "
-          f"load average {load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end", flush=True)
+    print(f"dev.py test{' --quick' if quick else ''}: shared lane ({cores} workers) {ends[0] - began:.0f} s, "
+          f"serial lane {ends[1] - (began if lanes == 'together' else ends[0]):.0f} s ({lanes}), "
+          f"total {max(ends) - began:.0f} s; load average {load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end",
+          flush=True)
     no_tests = 5  # pytest's exit code when a lane selects nothing
     codes = [c for c in (shared, alone) if c not in (0, no_tests)]
     return codes[0] if codes else 0
+
+
+def _side_by_side(shared_cmd: list[str], serial_cmd: list[str], began: float) -> tuple[int, int, tuple[float, float]]:
+    """The serial lane in the background (its output kept and printed after the shared lane's) and
+    the shared lane niced in the foreground: (shared code, serial code, (shared end, serial end))."""
+    import tempfile
+    import threading
+
+    with tempfile.TemporaryFile("w+") as kept:
+        print("$", " ".join(serial_cmd), "(beside the shared lane; its output follows it)", flush=True)
+        serial = subprocess.Popen(serial_cmd, cwd=ROOT, stdout=kept, stderr=subprocess.STDOUT)
+        serial_ends: list[float] = []
+        waiter = threading.Thread(target=lambda: (serial.wait(), serial_ends.append(time.monotonic())), daemon=True)
+        waiter.start()
+        try:
+            print("$", " ".join(shared_cmd), f"(nice {SHARED_NICE})", flush=True)
+            shared = subprocess.call(shared_cmd, cwd=ROOT, preexec_fn=lambda: os.nice(SHARED_NICE))
+            shared_end = time.monotonic()
+            waiter.join()
+        finally:
+            if serial.poll() is None:
+                serial.kill()
+                serial.wait()
+        alone = serial.returncode
+        serial_end = serial_ends[0] if serial_ends else time.monotonic()
+        kept.seek(0)
+        print(kept.read(), end="", flush=True)
+    return shared, alone, (shared_end, serial_end)
 
 
 def bench() -> int:
