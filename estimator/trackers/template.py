@@ -60,13 +60,13 @@ class Template:
         return float(c0 + dc + self.half), float(r0 + dr + self.half), float(score)
 
     def refine(self, gray: np.ndarray, col: float, row: float, iterations: int = 8,
-               tol: float = 1e-3, robust: bool = False) -> tuple[float, float, float] | None:
+               tol: float = 1e-3, robust: bool = False, reweight: int = REWEIGHT) -> tuple[float, float, float] | None:
         """Sub-pixel (col, row, gain) from a start within about half a pixel; None if it wanders off.
-        robust: the first REWEIGHT iterations reweight (Tukey) while the fit settles, then Gauss-Newton
-        goes on with the last weights."""
+        robust: the first `reweight` iterations reweight (Tukey) while the fit settles, then
+        Gauss-Newton goes on with the last weights."""
         c, r, gain, status = kernels.template_refine(
             np.ascontiguousarray(gray), float(col), float(row), self.half, self._jac_t, self._jtj_inv,
-            int(iterations), float(tol), REWEIGHT if robust else 0, TUKEY_C, self._prior)
+            int(iterations), float(tol), int(reweight) if robust else 0, TUKEY_C, self._prior)
         return None if status else (float(c), float(r), float(gain))
 
 

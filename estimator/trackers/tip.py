@@ -12,11 +12,11 @@ textured (object_region). A bright tip (dark field) is fitted over a box up to B
 as large instead, cut with the template, while it lies in the frame: along the axis only the
 flanks' taper tells where the tip is beyond its blunt end, and a longer stretch of them scatters
 less; a dark field holds no lit static structure for the larger box to be pulled by (on a bright
-one its vignetting and drifting illumination do, and a larger box does worse). That fit is plain
-least squares: the glow's shot noise is well above the dark field's, so Tukey weights scaled by
-the whole box's spread discount the tip's own outline rather than outliers (and cost three times
-the fit). One point: translation, and rotation about the image-plane origin when the apex is
-away from it.
+one its vignetting and drifting illumination do, and a larger box does worse). Robust, that fit
+weighs its pixels once, from its first solve (WIDE_REWEIGHT), and keeps the weights: a speck of
+dust on the glow lets go, while weights recomputed as it settles follow the glow's shot noise,
+well above the dark field's, and discount the tip's own outline. One point: translation, and
+rotation about the image-plane origin when the apex is away from it.
 """
 from __future__ import annotations
 
@@ -33,7 +33,8 @@ from estimator.trackers.template import Template
 OUTLINE = 3  # px: the fit's region reaches this far out of the object, so its blurred outline is in it
 BEHIND = 0.05  # weight of a textured background's pixels beyond that: what lies behind the tip hardly counts
 TEXTURED = 0.03  # a background whose robust spread exceeds this part of its level is textured
-BRIGHT_FIT = 3  # a bright tip's second fit: its box's half-size, at most, in units of `template`
+BRIGHT_FIT = 2  # a bright tip's second fit: its box's half-size, at most, in units of `template`
+WIDE_REWEIGHT = 1  # robust: the wide fit's Tukey weights come from its first solve and are kept
 MARGIN = 14  # px: the wide box is used while it stays this far inside the frame (the match's search, and 2)
 
 
@@ -140,7 +141,8 @@ class TipTracker(Tracker):
         box = None if self._wide is None else self._wide_box(gray, col, row, self._wide.half)
         if box is None:
             return None
-        fine = self._wide.refine(gray, box[0], box[1])  # plain least squares (the module docstring)
+        fine = self._wide.refine(gray, box[0], box[1], robust=bool(self.settings["robust"]),
+                                 reweight=WIDE_REWEIGHT)
         return None if fine is None else (fine[0] - box[0] + col, fine[1] - box[1] + row)
 
     def _track(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:

@@ -86,15 +86,25 @@ def test_tips_the_issue_found_wrong_are_within_5_percent(look):
     assert out.worst <= 5.0, out.rmse_pct
 
 
+def _bright_apex_errors(side: str) -> np.ndarray:
+    """(frames, 2) px error of the tip tracker's apex on a bright tip entering from `side`, 3 s."""
+    look = TipLook(side=side, bright=True)
+    _, _, _, pts, states = track(border_tip_frames(look, T[:90]), "tip", "translation")
+    assert {s.status for s in states} == {"locked"}
+    p = np.array(pts)[:, 0, :]
+    return np.c_[p[:, 0] + (look.width - 1) / 2, (look.height - 1) / 2 - p[:, 1]] - true_apex(look, T[:90])
+
+
 def test_a_bright_tip_scatters_less_along_its_axis_by_the_wide_fit():
     """A glowing tip's apex along its axis is told by its flanks' taper; the wide fit (tip.py,
     BRIGHT_FIT) follows more of them, so frame-to-frame the apex scatters less along the axis,
-    which is what a speed along the tip sees (0.029 px with the template alone, 0.021 with it)."""
-    look = TipLook(side="left", bright=True)
-    frames = border_tip_frames(look, T[:90])
-    _, name, _, pts, states = track(frames, "tip", "translation")
-    p = np.array(pts)[:, 0, :]
-    px = np.c_[p[:, 0] + (look.width - 1) / 2, (look.height - 1) / 2 - p[:, 1]]
-    along = (px - true_apex(look, T[:90])) @ np.array(SIDES["left"])
-    assert {s.status for s in states} == {"locked"}
-    assert np.std(np.diff(along)) < 0.025, np.std(np.diff(along))
+    which is what a speed along the tip sees (0.029 px with the template alone, 0.023 with it)."""
+    along = _bright_apex_errors("left") @ np.array(SIDES["left"])
+    assert np.std(np.diff(along)) < 0.027, np.std(np.diff(along))
+
+
+def test_dust_on_a_bright_tip_does_not_pull_the_wide_fit():
+    """The specks of dust on the optics darken the glow where they are, and stay there while the
+    tip moves: the wide fit's robust weights let them go (a plain fit is pulled 0.16 px off here,
+    the template alone 0.08, the wide fit 0.09)."""
+    assert np.abs(_bright_apex_errors("right")).max() < 0.12
