@@ -13,7 +13,11 @@ Each frame starts from the constant-velocity prediction; at the top level a phas
 the keyframe with the frame (as predicted) catches a jump the prediction misses, and the start
 whose alignment leaves the smaller residual wins. When the full-size gradients are mostly noise
 (low light, sparse beads) every frame is smoothed first (`smooth`, auto: SMOOTH px below
-SMOOTH_BELOW), as findTransformECC does always.
+SMOOTH_BELOW), as findTransformECC does always. Shading fixed on the camera (vignetting, an uneven
+lamp) does not move with the sample, and where it carries a fair part of the frame's gradients
+(SHADING: a sample of broad shapes, strong vignetting) it holds the fit back towards no motion;
+then every frame loses its background, a Gaussian of `flatten` of the region's short side (auto:
+FLATTEN), and the alignment sees the sample's own detail, which moves.
 
 Frames are aligned to the keyframe, not to the frame before, so errors do not accumulate; a new
 keyframe is taken when too little of the region stays in view (`rekey_overlap`), the warp has
@@ -66,6 +70,10 @@ STAY = 1.05  # a doubtful alignment is kept over its retries only with a cost un
 SPREAD_FLOOR = 0.5  # the robust weights' spread is at least this part of the residual noise a right fit leaves
 CELL = 8  # px: the grid the finer levels' pixels are picked from (the strongest of each cell)
 REMAP_COLUMNS = 256  # the key pixels' sample maps are laid out this wide (OpenCV's remap caps rows and columns)
+FLATTEN = 0.05  # of the region's short side: the background `flatten=-1` (auto) takes off a shaded frame
+SHADING = 0.04  # auto flattens when the frame's shading carries more than this part of its gradients' energy
+SHADING_REDUCE = 8  # the shading is fitted to the region reduced this many times (area averages)
+FLAT_SMALL = 2.0  # px: the least Gaussian the background of `flatten` is taken with on its reduced frame
 # Immerkaer's noise kernel: flat regions and linear ramps give zero, noise gives 6 sigma sqrt(pi/2)
 _NOISE = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
 
@@ -93,6 +101,20 @@ def noise_gradient_share(scale: float) -> float:
     size = 2 * int(math.ceil(3 * scale)) + 1
     smooth = cv2.getGaussianKernel(size, scale).ravel()
     return float(np.sum(smooth ** 2) * np.sum(np.convolve(smooth, [0.5, 0.0, -0.5]) ** 2))
+
+
+def flattened(img: np.ndarray, sigma: float) -> np.ndarray:
+    """img (float32) less its background, a Gaussian of `sigma` px, plus the background's mean.
+    The background is taken on the frame reduced by a power of two (area averages), so that its
+    Gaussian is FLAT_SMALL px or more there, and brought back bilinearly: the cost of a small
+    blur whatever `sigma`."""
+    h, w = img.shape
+    factor = 2 ** max(0, int(math.floor(math.log2(max(sigma / FLAT_SMALL, 1.0)))))
+    small = img if factor == 1 else cv2.resize(img, (max(w // factor, 1), max(h // factor, 1)),
+                                               interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigma / factor, borderType=cv2.BORDER_REFLECT)
+    background = small if factor == 1 else cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+    return cv2.addWeighted(img, 1.0, background, -1.0, float(small.mean()))
 
 
 def scaled(warp: np.ndarray, factor: float) -> np.ndarray:
@@ -171,7 +193,7 @@ class DenseTracker(WarpedPoints, Tracker):
                 "border": 0.05, "pyramid": 3,
                 "pixels": 20000, "iterations": 12, "tol": 0.005, "weights": "tukey", "smooth": -1.0, "jump_search": True,
                 "min_snr": 1.0, "min_inliers": 0.4, "max_inlier_drop": 0.15, "min_overlap": 0.3, "rekey_overlap": 0.8,
-                "rekey_deformation": 0.05, "rekey_residual": 2.5, "jump_px": 8.0}
+                "rekey_deformation": 0.05, "rekey_residual": 2.5, "jump_px": 8.0, "flatten": -1.0}
     CHOICES = {"warp": ("auto",) + warps.KINDS, "weights": tuple(ROBUST)}
 
     def _check_settings(self) -> None:
@@ -191,6 +213,8 @@ class DenseTracker(WarpedPoints, Tracker):
         need(s["min_overlap"] < s["rekey_overlap"], n, "min_overlap", "below rekey_overlap", s["min_overlap"])
         need(0 < s["rekey_deformation"] <= 0.5, n, "rekey_deformation", "in (0, 0.5]", s["rekey_deformation"])
         need(1 < s["rekey_residual"] <= 100, n, "rekey_residual", "in (1, 100]", s["rekey_residual"])
+        need(s["flatten"] == -1 or 0 <= s["flatten"] <= 0.5, n, "flatten",
+             "-1 (auto), 0 (off) or in (0, 0.5] of the region's short side", s["flatten"])
         need(s["jump_px"] == 0 or 1 <= s["jump_px"] <= 10000, n, "jump_px", "0 (off) or in 1..10000 px", s["jump_px"])
 
     def _parse_roi(self) -> tuple[int, int, int, int] | None:
@@ -220,6 +244,7 @@ class DenseTracker(WarpedPoints, Tracker):
         self._snr = 0.0  # their ratio (per sigma^2 of the keyframe's noise)
         self._spread0 = 0.0  # the residual spread of the first frame aligned to the keyframe
         self._smooth = 0.0  # px: the Gaussian every frame gets (decided at the lock)
+        self._flatten = 0.0  # of the region's short side: the background every frame loses (decided at the lock)
         self._recent: tuple[float, float] | None = None  # the last frame's (spread, inliers) at full size
         self._corners = np.zeros((4, 2))  # the region's corners (how far a warp moves it)
 
@@ -320,16 +345,47 @@ class DenseTracker(WarpedPoints, Tracker):
     # -- per frame -------------------------------------------------------------------------------
     def _smoothed(self, gray: np.ndarray) -> np.ndarray:
         """The frame as aligned: smoothed in float32 (rounded back to 8 bits, a smoothed frame's
-        residuals are 0 or 1 grey level, and the robust spread flips between the two)."""
-        return cv2.GaussianBlur(gray.astype(np.float32), (0, 0), self._smooth) if self._smooth > 0 else gray
+        residuals are 0 or 1 grey level, and the robust spread flips between the two), and
+        flattened (`flatten`)."""
+        out = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), self._smooth) if self._smooth > 0 else gray
+        if self._flatten > 0:
+            box = self._box(gray.shape)
+            out = flattened(out.astype(np.float32, copy=False), self._flatten * min(box[2] - box[0], box[3] - box[1]))
+        return out
+
+    def _shading(self, gray: np.ndarray) -> float:
+        """The part of the region's gradient energy (as aligned, white noise's share taken off)
+        that its shading carries: a quadratic surface fitted to the region. Shading that stays on
+        the camera (vignetting, an uneven lamp) moves when the sample does not, and pulls the fit
+        towards no motion by about that part; a sample's own broad shapes are fitted by a
+        quadratic only in small part."""
+        x0, y0, x1, y1 = self._box(gray.shape)
+        region = gray[y0:y1, x0:x1]
+        h, w = region.shape
+        small = cv2.resize(region.astype(np.float32), (max(w // SHADING_REDUCE, 3), max(h // SHADING_REDUCE, 3)),
+                           interpolation=cv2.INTER_AREA)
+        rows, cols = np.mgrid[0:small.shape[0], 0:small.shape[1]]
+        u, v = ((cols + 0.5) / small.shape[1] - 0.5).ravel(), ((rows + 0.5) / small.shape[0] - 0.5).ravel()
+        fit = np.linalg.lstsq(np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=1), small.ravel(),
+                              rcond=None)[0]
+        sx = (fit[1] + 2 * fit[3] * u + fit[4] * v) / w  # the surface's gradient per px of the region
+        sy = (fit[2] + fit[4] * u + 2 * fit[5] * v) / h
+        f = self._smoothed(gray)[y0:y1, x0:x1].astype(np.float32)
+        gx, gy = 0.5 * (f[1:-1, 2:] - f[1:-1, :-2]), 0.5 * (f[2:, 1:-1] - f[:-2, 1:-1])
+        sigma = max(noise_sigma(region), 0.5)
+        signal = float(np.mean(gx * gx + gy * gy)) - 2.0 * noise_gradient_share(self._smooth) * sigma * sigma
+        return float(np.mean(sx * sx + sy * sy)) / signal if signal > 0 else 0.0
 
     def _lock(self, gray: np.ndarray) -> tuple[np.ndarray, TrackState]:
-        self._smooth = self.settings["smooth"]
+        smooth, flatten = self.settings["smooth"], self.settings["flatten"]
+        self._smooth, self._flatten = max(smooth, 0.0), max(flatten, 0.0)
         snr = self._new_key(gray, np.eye(3))
-        if self._smooth < 0:  # auto: smooth every frame when the full-size gradients are mostly noise
+        if smooth < 0:  # auto: smooth every frame when the full-size gradients are mostly noise
             self._smooth = SMOOTH if self.raw_snr < SMOOTH_BELOW else 0.0
-            if self._smooth > 0:
-                snr = self._new_key(gray, np.eye(3))
+        if flatten < 0:  # auto: take the background off when the camera's shading would pull the fit
+            self._flatten = FLATTEN if self._shading(gray) > SHADING else 0.0
+        if self._smooth != max(smooth, 0.0) or self._flatten != max(flatten, 0.0):
+            snr = self._new_key(gray, np.eye(3))
         out = np.full((self.n_points, 2), np.nan)
         found = len(self._levels[0].tv)
         if snr < self.settings["min_snr"]:

@@ -190,6 +190,23 @@ def test_a_60_px_jump_is_caught():
     assert {s.status for s in states_off} == {"locked"} and rms(pts_off, want) <= 0.1
 
 
+def test_shading_on_the_camera_does_not_hold_the_fit_back():
+    """Strong vignetting and a lamp gradient, static on the camera, under a sample of broad shapes
+    (the moon): the shading does not move with the sample and pulled the fit towards no motion (it
+    followed 80 % of it); auto takes each frame's background off, so the fit follows the sample.
+    An evenly lit frame is aligned as it was."""
+    plane = plane_warps("translation")
+    frames = texture_frames("moon", {}, Look(W, H, vignetting=0.7, gradient=0.4), TT, plane)
+    tr, pts, states = dense_track(frames, "translation")
+    want = truth(tr, plane, (H, W))
+    moved, true = (pts - pts[0]).ravel(), (want - want[0]).ravel()
+    assert {s.status for s in states} == {"locked"}, [s.reason for s in states]
+    assert abs(np.dot(moved, true) / np.dot(true, true) - 1.0) <= 0.01
+    assert rms(pts, want) <= 0.1
+    even = texture_frames("camera", {}, Look(W, H), TT[:10], plane[:10])
+    assert np.array_equal(dense_track(even, "translation")[1], dense_track(even, "translation", flatten=0)[1])
+
+
 def test_without_the_search_a_jump_is_lost_not_locked_wrong():
     """The same jump with the phase correlation off: the fine levels alone fall into a wrong
     minimum; the drop in agreeing pixels says so (lost), and the next frame starts afresh."""
@@ -237,6 +254,8 @@ def test_settings_are_checked():
         make_tracker("dense", weights="x")
     with pytest.raises(ValueError, match="setting 'pixels' of dense must be in 100..200000"):
         make_tracker("dense", pixels=10)
+    with pytest.raises(ValueError, match="setting 'flatten' of dense must be -1 \\(auto\\), 0 \\(off\\)"):
+        make_tracker("dense", flatten=0.7)
     tr = make_tracker("dense", model="translation", roi_x=20, roi_y=20, roi_width=200, roi_height=150)
     frames = texture_frames("camera", {}, Look(W, H), TT[:6], plane_warps("translation", 6))
     for f in frames:
