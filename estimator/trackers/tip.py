@@ -137,9 +137,11 @@ class TipTracker(Tracker):
 
     def _wide_fit(self, gray: np.ndarray, col: float, row: float) -> tuple[float, float] | None:
         """The apex by the wide template from a start within a pixel or so of (col, row); None
-        without one or where its box leaves the frame."""
+        without one. Where its box leaves the frame it is dropped until the next cut, so that the
+        track does not switch back and forth between two fits' own small biases."""
         box = None if self._wide is None else self._wide_box(gray, col, row, self._wide.half)
         if box is None:
+            self._wide = None
             return None
         fine = self._wide.refine(gray, box[0], box[1], robust=bool(self.settings["robust"]),
                                  reweight=WIDE_REWEIGHT)

@@ -108,3 +108,20 @@ def test_dust_on_a_bright_tip_does_not_pull_the_wide_fit():
     tip moves: the wide fit's robust weights let them go (a plain fit is pulled 0.16 px off here,
     the template alone 0.08, the wide fit 0.09)."""
     assert np.abs(_bright_apex_errors("right")).max() < 0.12
+
+
+def test_the_wide_fit_once_out_of_the_frame_stays_dropped():
+    """A bright tip driven towards its border until the wide box leaves the frame, then back: the
+    template alone follows it from then on, rather than the track switching back to the wide fit
+    (each fit has its own small bias: switching between them is a step in the track)."""
+    from estimator.trackers.tip import TipTracker
+    look = TipLook(side="right", bright=True, width=280)
+    tracker = TipTracker()
+    fit = tracker._wide_fit
+    used = []
+    tracker._wide_fit = lambda *a: used.append(fit(*a)) or used[-1]
+    for frame in border_tip_frames(look, T):
+        tracker.extract(frame)
+    wide = np.array([u is not None for u in used])
+    assert wide[:20].all() and not wide[-20:].any()  # it was used, then it left the frame
+    assert np.sum(wide[1:] != wide[:-1]) == 1  # and it did not come back
