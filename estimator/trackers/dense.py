@@ -53,6 +53,7 @@ import numpy as np
 from estimator import kernels
 from ground.errors import SettingError
 from estimator.trackers import warps
+from estimator.trackers.apex import _surface
 from estimator.trackers.base import Tracker, WarpedPoints, need
 from estimator.trackers.state import TrackState
 
@@ -364,12 +365,8 @@ class DenseTracker(WarpedPoints, Tracker):
         h, w = region.shape
         small = cv2.resize(region.astype(np.float32), (max(w // SHADING_REDUCE, 3), max(h // SHADING_REDUCE, 3)),
                            interpolation=cv2.INTER_AREA)
-        rows, cols = np.mgrid[0:small.shape[0], 0:small.shape[1]]
-        u, v = ((cols + 0.5) / small.shape[1] - 0.5).ravel(), ((rows + 0.5) / small.shape[0] - 0.5).ravel()
-        fit = np.linalg.lstsq(np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=1), small.ravel(),
-                              rcond=None)[0]
-        sx = (fit[1] + 2 * fit[3] * u + fit[4] * v) / w  # the surface's gradient per px of the region
-        sy = (fit[2] + fit[4] * u + 2 * fit[5] * v) / h
+        sy, sx = np.gradient(_surface(small, lambda _, kept: kept, 1))
+        sx, sy = sx * small.shape[1] / w, sy * small.shape[0] / h  # per px of the region
         f = self._smoothed(gray)[y0:y1, x0:x1].astype(np.float32)
         gx, gy = 0.5 * (f[1:-1, 2:] - f[1:-1, :-2]), 0.5 * (f[2:, 1:-1] - f[:-2, 1:-1])
         sigma = max(noise_sigma(region), 0.5)
