@@ -24,10 +24,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimator.flags import ILL_CONDITIONED, SLIDING_LOST, WARMING_UP
+from estimator.flags import (ILL_CONDITIONED, NO_FEATURES, SLIDING_LOST, TOO_FEW_POINTS, TRACKING_LOST,
+                             TRACKING_REACQUIRED, WARMING_UP)
 from ground.errors import SettingError
 
-SMOOTHERS = ("auto", "causal", "zero-lag")  # auto: the offline analysis chooses (rig.offline.analysis)
+SMOOTHERS = ("auto", "causal", "zero-lag", "fit")  # auto: the offline analysis chooses (rig.offline.analysis)
 CANDIDATES = ("forward shifted", "backward shifted", "forward as run", "backward as run")
 WINDOW = 5  # frames a candidate's evidence is averaged over
 SHARPNESS = 2.0  # weights go as the evidence's inverse to this power
@@ -164,6 +165,117 @@ def _shifted(t: np.ndarray, values: np.ndarray, by: float, at: np.ndarray | None
     if ok.sum() < 2:
         return values.copy() if at is t else np.full(len(at), values[ok][0] if ok.any() else np.nan)
     return np.interp(at + by, t[ok], values[ok])
+
+
+# ---- fit: the chord velocities' integral, fitted per segment at the bandwidth the data choose ----------
+
+FIT_DEGREE = 3  # of the local polynomial in the integrated chords (position): velocity quadratic within a window
+FIT_HALF_WIDTHS = (2, 3, 4, 5, 6, 8, 10, 12, 15, 18, 22, 27, 33, 40, 50, 60, 75, 90, 110, 135)  # frames
+STEP_WINDOW = 5  # frames of chords averaged on each side of a frame boundary when looking for a step
+JUMP_THRESHOLD = 30.0  # a jump: a chord this many robust scatters of the chords' differences off both neighbours
+STEP_THRESHOLD = 8.0  # a step: the two sides' means this many robust scatters of that difference apart
+MIN_SEGMENT = 2 * FIT_HALF_WIDTHS[0] + 1  # frames: a shorter segment keeps the estimate given
+
+
+def evidence_fit(t: np.ndarray, chords: np.ndarray, given: np.ndarray,
+                 lost: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(velocities (N, k), the half-width in frames each frame's fit took (N, k)) from the chord
+    velocities (N, k: row i from frame i - 1 to i, row 0 unused): between the velocity steps found
+    in the chords, each segment's integral of the chords (a position with the tracker's white
+    noise, which a chord velocity carries differenced) fitted by local cubics over the window
+    generalized cross-validation chooses per segment and parameter, velocity the fit's slope at
+    each frame. A window never crosses a step, so a step stays a step; a noisy slow motion gets a
+    wide window, a fast-varying one a short one. Frames outside any segment (too short, no
+    chords) keep `given`, the estimate as it was; `lost` as segments() takes it."""
+    t = np.asarray(t, dtype=float)
+    chords = np.asarray(chords, dtype=float).reshape(len(t), -1)
+    out = np.asarray(given, dtype=float).reshape(chords.shape).copy()
+    widths = np.zeros(chords.shape, dtype=int)
+    for lo, hi in segments(t, chords, lost):
+        for j in range(chords.shape[1]):
+            c = chords[lo + 1:hi + 1, j]
+            s = np.concatenate(([0.0], np.cumsum(c * np.diff(t[lo:hi + 1]))))
+            best = None
+            for h in FIT_HALF_WIDTHS:
+                if 2 * h + 1 > hi - lo + 1:
+                    break
+                fitted, slope, leverage = _local_fit(t[lo:hi + 1], s, h)
+                n = len(s)
+                gcv = n * float(np.sum((s - fitted) ** 2)) / max(n - float(np.sum(leverage)), 1e-9) ** 2
+                if best is None or gcv < best[0]:
+                    best = (gcv, slope, h)
+            if best is not None:
+                out[lo:hi + 1, j], widths[lo:hi + 1, j] = best[1], best[2]
+    return out, widths
+
+
+UNMEASURED = (NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST, TRACKING_REACQUIRED, ILL_CONDITIONED)  # a chord held or jumping
+
+
+def unmeasured(flags: list[tuple[str, ...]]) -> np.ndarray:
+    """(N,) the frames whose chord (from the frame before) is no measurement: held, or across a re-acquisition."""
+    return np.array([any(f in UNMEASURED for f in frame) for frame in flags], dtype=bool)
+
+
+def segments(t: np.ndarray, chords: np.ndarray, lost: np.ndarray | None = None) -> list[tuple[int, int]]:
+    """(first, last) frames of each stretch between velocity steps and jumps in the chords
+    (N, k), at least MIN_SEGMENT frames long; the frame at a step belongs to the stretch after it.
+    A step is a frame boundary where the mean chords of the STEP_WINDOW frames either side differ
+    by STEP_THRESHOLD times that difference's robust scatter over the record (so a steadily
+    turning motion, whose difference is never far from its usual, is no step), the largest such
+    within STEP_WINDOW frames; a jump, one chord far off its neighbours, is left out of both, as
+    is the chord ending at a frame `lost` marks (N: the tracker lost or re-acquired its points)."""
+    c = np.asarray(chords, dtype=float).reshape(len(t), -1)[1:]  # chord i - 1 ends at frame i
+    n = len(c)
+    if n + 1 < MIN_SEGMENT:
+        return []
+    finite = np.isfinite(c).all(axis=1)
+    w = STEP_WINDOW
+    # jumps: a chord far off both its neighbours, on the same side (a step is near one of them)
+    step = np.diff(c, axis=0)
+    scale = np.maximum(1.4826 * np.nanmedian(np.abs(step - np.nanmedian(step, axis=0)), axis=0), 1e-12)
+    pad = np.full((1, c.shape[1]), np.nan)
+    left, right = np.vstack((pad, step)), np.vstack((step, pad))  # c[k] - c[k-1], c[k+1] - c[k]
+    spike = (left * right < 0) & (np.fmin(np.abs(left), np.abs(right)) > JUMP_THRESHOLD * scale)
+    bad = ~finite | np.any(spike, axis=1) | (np.zeros(n, dtype=bool) if lost is None else np.asarray(lost)[1:])
+    # steps: chords k (frames k -> k + 1) before boundary frame b are c[:b], after it c[b:]
+    cs = np.concatenate((np.zeros((1, c.shape[1])), np.cumsum(np.where(bad[:, None], 0.0, c), axis=0)))
+    cn = np.concatenate(([0], np.cumsum(~bad)))
+    b = np.arange(n + 1)
+    lo, hi = np.maximum(b - w, 0), np.minimum(b + w, n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        before = (cs[b] - cs[lo]) / (cn[b] - cn[lo])[:, None]
+        after = (cs[hi] - cs[b]) / (cn[hi] - cn[b])[:, None]
+    d = after - before
+    d[(b < w) | (b > n - w)] = np.nan
+    spread = 1.4826 * np.nanmedian(np.abs(d - np.nanmedian(d, axis=0)), axis=0)
+    peak = np.nanmax(np.abs(c[~bad]), axis=0) if (~bad).any() else np.ones(c.shape[1])
+    dev = np.abs(d - np.nanmedian(d, axis=0)) / np.maximum(spread, 1e-6 * peak + 1e-300)
+    z = np.where(np.isfinite(dev), dev, 0.0).max(axis=1)
+    cuts = [int(i) for i in b if z[i] > STEP_THRESHOLD and z[i] == z[max(i - w, 0):i + w + 1].max()]
+    # a bad chord k cuts between frames k and k + 1 (neither stretch uses it)
+    edges = sorted({0, n, *cuts, *(int(k) for k in np.flatnonzero(bad)), *(int(k) + 1 for k in np.flatnonzero(bad))})
+    out = []
+    for first, last in zip(edges[:-1], edges[1:]):
+        if first < last and not bad[first:last].any() and last - first + 1 >= MIN_SEGMENT:
+            out.append((first, last))
+    # the frame at a step belongs to the stretch after it
+    return [(first, last - 1 if any(f == last for f, _ in out) else last) for first, last in out]
+
+
+def _local_fit(t: np.ndarray, s: np.ndarray, h: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(value, slope, leverage of the frame's own sample) at each frame of a FIT_DEGREE polynomial
+    fitted over the 2h + 1 frames centred on it (shifted inside the record at its ends)."""
+    n, width = len(t), 2 * h + 1
+    start = np.clip(np.arange(n) - h, 0, n - width)
+    idx = start[:, None] + np.arange(width)
+    scale = max(float(t[-1] - t[0]) / max(n - 1, 1) * h, 1e-12)
+    x = (t[idx] - t[:, None]) / scale
+    v = x[:, :, None] ** np.arange(FIT_DEGREE + 1)
+    normal = np.einsum("nwi,nwj->nij", v, v)
+    inverse = np.linalg.inv(normal)
+    coef = np.einsum("nij,nwj,nw->ni", inverse, v, s[idx])
+    return coef[:, 0], coef[:, 1] / scale, inverse[:, 0, 0]
 
 
 def check_smoother(name: str) -> str:

@@ -112,7 +112,7 @@ def analyze(run_or_path: Run | str | Path, estimator: str | None = None, *, mode
     Parameters: run_or_path (a Run or a log path); estimator (default: the log's own); model;
     image_topic, scale (px per m), center ("X,Y" px) and markers for foreign logs; progress
     (called with frames read); settings (as `rig analyze --set`: the tracker's, e.g. template=12,
-    and the estimator's overrides, e.g. tau_p=0.05; smoother="causal" | "zero-lag", default auto).
+    and the estimator's overrides, e.g. tau_p=0.05; smoother="causal" | "zero-lag" | "fit", default auto).
     With none, a rig log's own estimates are repeated exactly, unless the causal estimate lags a
     changing motion (then auto smooths it, offline only, and says so in the notes). Returns an Analysis. Raises AnalysisError or ValueError for options this
     log cannot take, LogError for an unreadable log."""

@@ -183,7 +183,8 @@ def cmd_analyze(args) -> int:
                            notes=[*prepared.notes, *result.notes], **verdict_json(result, prepared)))
         return verdict_code([result.verdict])
     human = sys.stderr if args.csv == "-" else sys.stdout  # keep stdout pure CSV when piping
-    smoothed = ", zero-lag smoothing (offline only)" if result.smoother == "zero-lag" else ""
+    smoothed = {"zero-lag": ", zero-lag smoothing (offline only)",
+                "fit": ", chords fitted between steps (offline only)"}.get(result.smoother, "")
     print(f"{printable(path)}: {result.frames} frames, estimator {result.estimator}, model {result.model}{smoothed}",
           file=human)
     print(metrics_table(result.metrics) if result.metrics else "no expected values in this log: estimates only",

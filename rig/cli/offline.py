@@ -121,7 +121,8 @@ def add_commands(sub) -> None:
     a.add_argument("--plot", metavar="PNG", help="write expected vs estimated plot")
     a.add_argument("--smooth", choices=SMOOTHERS,
                    help="zero-lag: fuse the estimator run forward and over the time-reversed frames, so its filter's "
-                        "lag cancels (offline only); causal: the estimate a run makes; auto (the default): zero-lag "
+                        "lag cancels (offline only); fit: the frame pairs' chord velocities fitted between velocity steps over "
+                        "windows the data choose (offline only); causal: the estimate a run makes; auto (the default): zero-lag "
                         "where the causal estimate lags a changing motion, else causal (same as --set smoother=...)")
     a.set_defaults(func=deferred("rig.cli.analyze", "cmd_analyze", start_pool_early))
 

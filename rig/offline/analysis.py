@@ -40,7 +40,8 @@ from rig.core.series import MotionSeries
 from rig.core.verdict import Verdict, stage_late_line
 from rig.core.accuracy import FrameSampler, check as accuracy_check
 from rig.core.delay import result_lag, settings_delay
-from estimator.smoothing import check_smoother, departure, forward_backward, fused_flags, reversed_times
+from estimator.smoothing import (check_smoother, departure, evidence_fit, forward_backward, fused_flags,
+                                 reversed_times, unmeasured)
 from rig.log.outcome import Outcome
 
 
@@ -498,10 +499,12 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
         if smoother == "zero-lag":
             values, flags, departed = _zero_lag(prepared.track, config, overrides, values, flags, est, prepared.fps)
             scored = None
+        elif smoother == "fit":
+            values, departed = _fitted(prepared.track, config, values)
         metrics, verdict = scored or _scored(prepared, est, values, flags, smoother, departed)
     except UnknownSetting as exc:  # an unknown key: the close match, and the names of its kind only
         raise unknown_setting(config.name, tracker_name(config.features), overrides, exc) from exc
-    if asked == "zero-lag":  # asked for (auto's choice is the result's smoother, not an override)
+    if asked in ("zero-lag", "fit"):  # asked for (auto's choice is the result's smoother, not an override)
         overrides["smoother"] = asked
     return Result(prepared.path, est.name, est.model.name, tuple(est.model.params), dict(est.settings), overrides,
                   len(prepared.track.t), values, flags, metrics, verdict, notes, smoother)
@@ -514,7 +517,7 @@ def _scored(prepared: PreparedLog, est, values: np.ndarray, flags: list, smoothe
     params = tuple(est.model.params)
     metrics = series_of(prepared, params, values).metrics()
     fps = prepared.fps or _frame_rate(prepared.track.t)
-    lag, source = (0.0, "zero-lag") if smoother == "zero-lag" and not metrics else \
+    lag, source = (0.0, "zero-lag") if smoother in ("zero-lag", "fit") and not metrics else \
         result_lag(metrics, est.name, est.model.name, dict(est.settings), fps)
     accuracy = _accuracy(prepared.track, values, est.model.name)
     return metrics, analysis_verdict(prepared, params, values, flags, est.model.name, est.settings,
@@ -534,6 +537,16 @@ def _zero_lag(track: Track, config: EstimatorConfig, overrides: dict, values: np
     delay = settings_delay(est.name, est.model.name, dict(est.settings), fps or _frame_rate(track.t)) or 0.0
     fused, shares = forward_backward(track.t, values, back_values, delay, chords)
     return fused, fused_flags(track.t, delay, flags, back_flags, shares), departure(track.t, fused, chords)
+
+
+def _fitted(track: Track, config: EstimatorConfig, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The frame pairs' chord velocities fitted between velocity steps at the bandwidth the data
+    choose (estimator.smoothing.evidence_fit): offline only, it uses frames after each instant.
+    Frames no fit reaches keep the causal estimate. Returns the estimate and its departure from
+    the chords."""
+    _, chords, chord_flags = estimate_track(track, config_for("fdls", config), {})
+    fitted, _ = evidence_fit(track.t, chords, values, unmeasured(chord_flags))
+    return fitted, departure(track.t, fitted, chords)
 
 
 def _frame_rate(t: np.ndarray) -> float:

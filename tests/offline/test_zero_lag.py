@@ -49,7 +49,7 @@ def test_zero_lag_smoothing_takes_the_lag_out_of_a_sine(tmp_path, capsys):
     assert slow["smoother"] == "zero-lag" and slow["metrics"]["b2"]["rmse_pct"] > 5
     assert code == 3 and "unfollowed" in {r["code"] for r in slow["verdict"]["reasons"]}
     assert main(["analyze", str(log), "--quiet", "--set", "smoother=rts"]) == 2
-    assert "unknown smoother 'rts' (known: auto, causal, zero-lag)" in capsys.readouterr().err
+    assert "unknown smoother 'rts' (known: auto, causal, zero-lag, fit)" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("name", ["coffee-640-circle-pi", "grass-320-sine-focus-drift"])
