@@ -5,10 +5,13 @@ code, and the best OpenCV method with its RMSE; then the issue's summary lines (
 above 5 %: target 0; recoverable within 2 %: target >= 90 %; within 1.5x of the best OpenCV
 method; unrecoverable exiting 3: target all).
 
-The logs are written once into logs/foreign-v<VERSION>/ (or --cache DIR) and reused. --write
+--holdout N draws N held-out cases of --seed S instead (simulators.foreign.holdout: random
+combinations never used for tuning; logs under logs/foreign-holdout-v<VERSION>/) and describes
+each case it got wrong. The logs are written once into logs/foreign-v<VERSION>/ (or --cache DIR) and reused. --write
 puts the whole table (every case, rig and the peers, defaults) with its summary lines into the
 README's `unseen-scenes` generated block (benchmarks.table_readme's block form).
 Run: python -m benchmarks.table_unseen_scenes [--cases NAME|GROUP ...] [--markdown] [--no-peers] [--features T]
+     python -m benchmarks.table_unseen_scenes --holdout 40 --seed 1 [--cases NAME ...] [--markdown] [--no-peers]
      python -m benchmarks.table_unseen_scenes --write
 """
 from __future__ import annotations
@@ -29,6 +32,7 @@ import cv2  # noqa: E402
 
 from benchmarks import table_readme  # noqa: E402
 from tests.helpers import unseen_scoring as us  # noqa: E402
+from simulators.foreign import holdout  # noqa: E402
 from simulators.foreign.cases import select  # noqa: E402
 
 
@@ -99,11 +103,15 @@ def main() -> int:
                     "none (to compare trackers; the table's own figures are rig's defaults)")
     ap.add_argument("--cache", type=Path, default=ROOT / "logs", help="folder of the cached logs (default: logs/)")
     ap.add_argument("--write", action="store_true", help=f"put the whole table into README.md's {BLOCK} block")
+    ap.add_argument("--holdout", type=int, metavar="N", help="N held-out cases drawn at random (simulators.foreign."
+                    "holdout) instead of the named ones")
+    ap.add_argument("--seed", type=int, default=1, help="the held-out draw's seed (default 1)")
     args = ap.parse_args()
-    if args.write and (args.cases or args.no_peers or args.features):
-        ap.error("--write takes the whole table as rig's defaults give it: no --cases, --no-peers or --features")
+    if args.write and (args.cases or args.no_peers or args.features or args.holdout):
+        ap.error("--write takes the whole table as rig's defaults give it: no --cases, --no-peers, --features or --holdout")
     cv2.setNumThreads(1)
-    cases = select(args.cases)
+    folder = holdout.cache_folder(args.cache) if args.holdout else None
+    cases = select(args.cases, holdout.draw(args.seed, args.holdout) if args.holdout else None)
     if args.features:
         cases = [replace(c, features=args.features) if not c.features else c for c in cases]
     widths = (38, 13, 11, 9, 8, 11, 7, 24, 4, 10, 6)
@@ -115,7 +123,7 @@ def main() -> int:
     t0, rows = time.perf_counter(), []
     with tempfile.TemporaryDirectory() as work:
         for case in cases:
-            r = us.score_case(case, args.cache, Path(work), peers=not args.no_peers)
+            r = us.score_case(case, args.cache, Path(work), peers=not args.no_peers, folder=folder)
             rows.append(r)
             line = cells(r)
             if args.markdown:
@@ -126,6 +134,13 @@ def main() -> int:
     for line in summary(rows):
         print(("- " if args.markdown else "") + line)
     print(f"({len(rows)} cases, {time.perf_counter() - t0:.0f} s)")
+    if args.holdout:
+        for label, picked in (("confident wrong", [r for r in rows if r.confident_wrong]),
+                              ("false alarm", [r for r in rows if r.false_alarm]),
+                              ("unrecoverable not exiting 3", [r for r in rows if not r.case.recoverable and r.rig.exit != 3])):
+            for r in picked:
+                print(("- " if args.markdown else "") + f"{label}: {holdout.describe(r.case)} (worst {pct(r.rig.worst)} %, "
+                      f"{r.rig.tracker}, {r.rig.verdict or '-'})")
     if args.write:
         write_readme(rows)
         print(f"wrote the {BLOCK} block into {table_readme.README.name}")

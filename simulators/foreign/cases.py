@@ -185,11 +185,12 @@ def _cases() -> list[Case]:
 CASES: dict[str, Case] = {case.name: case for case in _cases()}
 
 
-def select(patterns: list[str] | None) -> list[Case]:
-    """The cases whose names contain any of the patterns (all without)."""
+def select(patterns: list[str] | None, pool: list[Case] | None = None) -> list[Case]:
+    """The cases of pool (default: the named cases) whose names contain any of the patterns (all without)."""
+    pool = list(CASES.values()) if pool is None else pool
     if not patterns:
-        return list(CASES.values())
-    picked = [c for c in CASES.values() if any(p in c.name or p == c.group for p in patterns)]
+        return pool
+    picked = [c for c in pool if any(p in c.name or p == c.group for p in patterns)]
     if not picked:
-        raise ValueError(f"no case matches {patterns} (known: {', '.join(CASES)})")
+        raise ValueError(f"no case matches {patterns} (known: {', '.join(c.name for c in pool)})")
     return picked

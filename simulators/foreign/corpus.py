@@ -16,9 +16,10 @@ def cache_folder(root: Path) -> Path:
     return Path(root) / f"foreign-v{VERSION}"
 
 
-def log_for(case: Case, root: Path) -> Path:
-    """The .mcap of the case under root's versioned cache, written now if it is not there."""
-    folder = cache_folder(root)
+def log_for(case: Case, root: Path, folder: Path | None = None) -> Path:
+    """The .mcap of the case under root's versioned cache (or `folder`: the held-out cases' own),
+    written now if it is not there."""
+    folder = Path(folder) if folder is not None else cache_folder(root)
     folder.mkdir(parents=True, exist_ok=True)
     done = folder / f"{case.name}.done"  # names the log, written last: a log cut short is redone
     if done.exists():

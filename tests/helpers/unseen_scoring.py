@@ -139,6 +139,7 @@ def run_peers(case: Case, path: Path) -> dict[str, float]:
             for name, method in PEERS.items()}
 
 
-def score_case(case: Case, cache: Path, workdir: Path, peers: bool = True) -> Scored:
-    path = log_for(case, cache)
+def score_case(case: Case, cache: Path, workdir: Path, peers: bool = True, folder: Path | None = None) -> Scored:
+    """folder: the cache folder itself (simulators.foreign.holdout's), instead of cache's named-case one."""
+    path = log_for(case, cache, folder)
     return Scored(case, run_rig(case, path, workdir), run_peers(case, path) if peers else {})
