@@ -61,11 +61,17 @@ def plane_to_pixels(principal_point: tuple[float, float]) -> np.ndarray:
 def predict(model: MotionModel, t: np.ndarray, theta: np.ndarray, points: np.ndarray, start: int,
             stop: int) -> np.ndarray:
     """Where points (M, 2, image plane) at frame `start` are at frame `stop` if they move with the
-    estimated velocity field theta (N, k), each frame's held over the interval after it: by the
-    exponential of the field's generator where the field is affine in the position, as every
-    built-in model's is; by RK4 steps otherwise."""
+    estimated velocity field theta (N, k), each interval's field the mean of the two frames' that
+    bound it (the trapezoid rule: an estimate is of the velocity at its frame's time, and holding it
+    over the interval after it would put the motion half a frame late, a turn's pi/60 at pi rad/s
+    and 30 frames/s); a last frame's field is held. By the exponential of the field's generator
+    where the field is affine in the position, as every built-in model's is; by RK4 steps otherwise."""
     p = np.asarray(points, dtype=float).reshape(-1, 2)
-    coef = np.einsum("mrk,nk->nmr", model.basis, np.nan_to_num(np.asarray(theta, dtype=float)[start:stop]))
+    bounds = np.nan_to_num(np.asarray(theta, dtype=float)[start:stop + 1])
+    if len(bounds) and len(bounds) < stop - start + 1:
+        bounds = np.vstack((bounds, np.repeat(bounds[-1:], stop - start + 1 - len(bounds), axis=0)))
+    fields = 0.5 * (bounds[:-1] + bounds[1:])
+    coef = np.einsum("mrk,nk->nmr", model.basis, fields)
     dt = np.diff(np.asarray(t, dtype=float)[start:stop + 1])
     if not np.any(coef[:, 3:]):
         lin, off = np.eye(2), np.zeros(2)
@@ -75,7 +81,7 @@ def predict(model: MotionModel, t: np.ndarray, theta: np.ndarray, points: np.nda
             lin, off = np.array([[a, b], [e, f]]) @ lin, np.array([[a, b], [e, f]]) @ off + (u, v)
         return p @ lin.T + off
     p = p.copy()
-    for th, h in zip(np.nan_to_num(np.asarray(theta, dtype=float)[start:stop]), dt):
+    for th, h in zip(fields, dt):
         k1 = model.velocities(p, th)
         k2 = model.velocities(p + 0.5 * h * k1, th)
         k3 = model.velocities(p + 0.5 * h * k2, th)

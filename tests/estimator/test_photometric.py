@@ -61,3 +61,16 @@ def test_predicted_points_and_warp_kinds():
     assert photometric.warp_kind("rigid", 40) == "euclidean" and photometric.warp_kind("affine", 40) == "affine"
     w = photometric.points_warp("translation", np.array([[1.0, 2.0], [np.nan, 0.0]]), np.array([[2.0, 4.0], [0.0, 0.0]]))
     assert w[:2, 2] == pytest.approx([1.0, 2.0])
+
+
+def test_an_estimate_of_the_velocity_at_each_frame_is_integrated_without_lag():
+    """A circle at pi rad/s sampled exactly at its frames (as a zero-lag estimate is) carries a point
+    where the circle takes it over a pair's 15 frames; a frame's velocity held over the interval
+    after it puts the motion half a frame late, 5 % of the shift off at 30 frames/s."""
+    translation = get_model("translation")
+    t = np.arange(16) / 30.0
+    w, r = np.pi, 30.0
+    theta = np.c_[-r * w * np.sin(w * t), r * w * np.cos(w * t)]
+    p = photometric.predict(translation, t, theta, np.array([[0.0, 0.0]]), 0, 15)[0]
+    truth = r * np.array([np.cos(w * t[-1]) - 1.0, np.sin(w * t[-1])])
+    assert np.linalg.norm(p - truth) < 0.005 * np.linalg.norm(truth)
