@@ -13,6 +13,13 @@ MAX_LAG = 0.5  # s, largest lag searched
 SCATTER_WINDOW = 0.5  # s, the running median an estimate's scatter is measured about
 
 
+def _window_frames(t: np.ndarray, window_s: float) -> int:
+    """Samples (odd, at least 3) in window_s at the series' median interval."""
+    dt = np.diff(t)
+    step = float(np.median(dt[dt > 0])) if np.any(dt > 0) else 1.0
+    return max(3, int(round(window_s / step)) | 1)
+
+
 def _running_median(t: np.ndarray, values: np.ndarray, window_s: float):
     """(times, values, their running median over window_s) of the finite values; None under 5."""
     from scipy.ndimage import median_filter
@@ -21,10 +28,8 @@ def _running_median(t: np.ndarray, values: np.ndarray, window_s: float):
     if ok.sum() < 5:
         return None
     tt = np.asarray(t, dtype=float)[ok]
-    dt = np.diff(tt)
-    step = float(np.median(dt[dt > 0])) if np.any(dt > 0) else 1.0
     v = np.asarray(values, dtype=float)[ok]
-    return tt, v, median_filter(v, size=max(3, int(round(window_s / step)) | 1), mode="nearest")
+    return tt, v, median_filter(v, size=_window_frames(tt, window_s), mode="nearest")
 
 
 def scatter(t: np.ndarray, values: np.ndarray, window_s: float = SCATTER_WINDOW) -> float:
@@ -37,22 +42,49 @@ def scatter(t: np.ndarray, values: np.ndarray, window_s: float = SCATTER_WINDOW)
     return float(1.4826 * np.median(np.abs(dev - np.median(dev))))
 
 
+TWICING_ORDER = 2  # the local polynomial the running median's residual is smoothed by (excursion)
+TWICING_SPAN = 2.0  # ... over this many of the median's windows: a bump as wide as one comes back, a shorter one stays
+
+
 def excursion(t: np.ndarray, values: np.ndarray, window_s: float = SCATTER_WINDOW,
               keep: np.ndarray | None = None) -> float:
-    """The RMS of the values about their running median over window_s: brief excursions (a spike
-    at an exposure step, a slip) that scatter()'s median leaves out. A step or a ramp is monotone,
-    so the running median keeps it: only what goes out and comes back counts. keep: the samples
-    that count (not those beside a known step of the motion, where an estimator's own transient is)."""
+    """The RMS of the values about a reference that any piecewise smooth motion could be: brief
+    excursions (a spike at an exposure step, a slip) that scatter()'s median leaves out. The
+    reference is the running median over window_s, which keeps a step or a ramp, plus the smooth
+    part of what it leaves (Tukey's twicing: that residual's local quadratic over TWICING_SPAN
+    windows), which gives back the peak of a curve the median flattens (a bump as wide as the
+    window: a circle is no excursion) and leaves what lasts under half the window (what the median
+    leaves out). Scaled by 1 / sqrt(1 - the quadratic's own weight on a sample), so that white noise
+    reads as its RMS. keep: the samples that count (not those beside a known step of the motion,
+    where an estimator's own transient is)."""
+    from scipy.ndimage import correlate1d
+    from scipy.signal import savgol_coeffs
+
     run = _running_median(t, values, window_s)
     if run is None:
         return math.nan
     tt, v, m = run
+    dev = v - m
+    span = int(round(TWICING_SPAN * _window_frames(tt, window_s))) | 1
+    weights = savgol_coeffs(span, TWICING_ORDER)
+    dev = (dev - correlate1d(dev, weights, mode="nearest")) / math.sqrt(1.0 - weights[span // 2])
     if keep is not None:
         counted = np.interp(tt, t, keep.astype(float)) > 0.5
         if not counted.any():
             return math.nan
-        v, m = v[counted], m[counted]
-    return float(np.sqrt(np.mean((v - m) ** 2)))
+        dev = dev[counted]
+    return float(np.sqrt(np.mean(dev ** 2)))
+
+
+def median_steps(t: np.ndarray, values: np.ndarray, size: float, window_s: float = SCATTER_WINDOW) -> np.ndarray:
+    """Times where the values and their running median over window_s both change by over `size`
+    from one sample to the next: a step of the series itself. A spike or a slip shorter than half
+    the window moves the values but not the median there; a curve moves neither by a jump."""
+    run = _running_median(t, values, window_s)
+    if run is None:
+        return np.zeros(0)
+    tt, v, m = run
+    return tt[1:][(np.abs(np.diff(m)) > size) & (np.abs(np.diff(v)) > size)]
 
 
 def lag_drift(t: np.ndarray, values: np.ndarray, lag: float, window_s: float = SCATTER_WINDOW,

@@ -21,7 +21,7 @@ from drivers.realtime import CycleOverruns
 from estimator.flags import (CHOICE_CONTESTED, ILL_CONDITIONED, NO_FEATURES, SLIDING_LOST, TOO_FEW_POINTS,
                              TRACKING_LOST, TRACKING_REACQUIRED)
 from rig.core.host import starvation_line
-from rig.core.metrics import SCATTER_WINDOW, excursion, lag_drift, scatter
+from rig.core.metrics import SCATTER_WINDOW, excursion, lag_drift, median_steps, scatter
 LOCK_FLAGS = (NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST)
 """Estimator (and tracker) flags of a frame without lock: too few of the marks were found."""
 FLAGS = (*LOCK_FLAGS, SLIDING_LOST, ILL_CONDITIONED, CHOICE_CONTESTED)
@@ -375,22 +375,34 @@ def _peaks(data: FrameData, est: np.ndarray, moving: np.ndarray) -> dict[str, fl
 PEAK_FLOOR = 1e-9  # a unit group whose peak is below this is held at rest (omega of a translation): not judged in %
 
 
-def _beside_no_step(data: FrameData) -> np.ndarray:
+STEP_SHARE = 0.3  # a frame-to-frame change over this part of the peak is a step (a pi rad/s circle: 0.1 at 30 fps)
+
+
+def _beside_no_step(data: FrameData, peaks: dict[str, float]) -> np.ndarray:
     """Samples not within the running-median window of a step of the expected motion (a frame-to-
-    frame change over 30 % of its peak; a pi rad/s circle changes by 10 % a frame at 30 fps) nor
-    after the tracker's lock came back (the estimator restarts there, as after a jump the tracker
-    withheld): there the estimator's own transient is, not an excursion. The frames without lock
-    are counted by no_lock."""
+    frame change over STEP_SHARE of its peak), or, without expectations, of a step of the estimate
+    itself (its running median changing by over STEP_SHARE of its kind's peak from one frame to the
+    next: a spike leaves the median be), nor after the tracker's lock came back (the estimator
+    restarts there, as after a jump the tracker withheld): there the estimator's own transient is,
+    and a step onto a changing motion that the median cuts off, not an excursion. The frames
+    without lock are counted by no_lock."""
     n = len(data.t)
     keep = np.ones(n, dtype=bool)
     for t0 in data.t[[TRACKING_REACQUIRED in f for f in data.flags]] if len(data.flags) == n else ():
         keep &= ~((data.t >= t0) & (data.t < t0 + SCATTER_WINDOW))
-    if data.expected is None or not data.expected.size or n < 2:
+    if n < 2:
         return keep
-    expected = np.nan_to_num(np.asarray(data.expected, dtype=float).reshape(n, -1))
-    peak = np.abs(expected).max(axis=0)
-    jumps = np.any(np.abs(np.diff(expected, axis=0)) > 0.3 * np.where(peak > 0, peak, np.inf), axis=1)
-    for b in data.t[1:][jumps]:
+    if data.expected is not None and data.expected.size:
+        expected = np.nan_to_num(np.asarray(data.expected, dtype=float).reshape(n, -1))
+        peak = np.abs(expected).max(axis=0)
+        jumps = np.any(np.abs(np.diff(expected, axis=0)) > STEP_SHARE * np.where(peak > 0, peak, np.inf), axis=1)
+        steps = data.t[1:][jumps]
+    else:
+        est = np.asarray(data.estimated, dtype=float).reshape(n, -1)
+        steps = np.concatenate([median_steps(data.t, est[:, j], STEP_SHARE * peaks[_unit_group(p)])
+                                for j, p in enumerate(data.params) if peaks.get(_unit_group(p), 0.0) > PEAK_FLOOR]
+                               or [np.zeros(0)])
+    for b in steps:
         keep &= np.abs(data.t - b) >= SCATTER_WINDOW
     return keep
 
@@ -426,7 +438,7 @@ def _worst_pct(data: FrameData, moving: np.ndarray, measure) -> tuple[str, float
     if not est.size or not moving.any():
         return None
     peaks = _peaks(data, est, moving)
-    keep = _beside_no_step(data)[moving]
+    keep = _beside_no_step(data, peaks)[moving]
     worst = None
     for j, p in enumerate(data.params):
         peak = peaks.get(_unit_group(p), 0.0)

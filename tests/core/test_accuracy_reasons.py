@@ -145,3 +145,20 @@ def test_a_stage_loop_that_ran_late_is_named_in_the_motion_reasons():
     dropped = judge(FrameData(**{**data.__dict__, "seq": np.delete(np.arange(len(data.t) + 10), range(50, 60)),
                                  "stage_late": late}))
     assert dropped.reasons and all("stage driver" not in r.text for r in dropped.reasons)
+
+
+def test_a_smooth_fast_circle_is_no_excursion():
+    """A zero-lag estimate of a pi rad/s circle from rest, without expectations (a foreign log): the
+    running median flattens its peaks and cuts the step onto the first one off, which its twicing
+    gives back and the estimate's own step leaves out; a slip of 5 frames at a peak still counts."""
+    t = np.arange(180) / 30.0
+    on = (t >= 0.5) & (t < 5.0)
+    circle = np.where(on[:, None], 30.0 * np.c_[np.sin(np.pi * (t - 0.5)), np.cos(np.pi * (t - 0.5))], 0.0)
+    circle += 0.1 * np.random.default_rng(2).standard_normal(circle.shape)
+    data = FrameData(t=t, seq=np.arange(180), flags=[()] * 180, params=("b1", "b2"), estimated=circle,
+                     fps=30.0, size=(320, 240))
+    v = judge(data)
+    assert v.trustworthy and v.stats["excursion_pct"] < 3.0, v.line()
+    slipped = circle.copy()
+    slipped[60:65, 0] += 12.0
+    assert _codes(FrameData(**{**data.__dict__, "estimated": slipped})) == ["excursions"]
