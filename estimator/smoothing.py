@@ -174,6 +174,7 @@ FIT_HALF_WIDTHS = (2, 3, 4, 5, 6, 8, 10, 12, 15, 18, 22, 27, 33, 40, 50, 60, 75,
 STEP_WINDOW = 5  # frames of chords averaged on each side of a frame boundary when looking for a step
 JUMP_THRESHOLD = 30.0  # a jump: a chord this many robust scatters of the chords' differences off both neighbours
 STEP_THRESHOLD = 8.0  # a step: the two sides' means this many robust scatters of that difference apart
+CONSISTENT = 8.0  # a wider window's slopes may differ from a narrower one's by this times their noise (mean square)
 MIN_SEGMENT = 2 * FIT_HALF_WIDTHS[0] + 1  # frames: a shorter segment keeps the estimate given
 
 
@@ -195,15 +196,7 @@ def evidence_fit(t: np.ndarray, chords: np.ndarray, given: np.ndarray,
         for j in range(chords.shape[1]):
             c = chords[lo + 1:hi + 1, j]
             s = np.concatenate(([0.0], np.cumsum(c * np.diff(t[lo:hi + 1]))))
-            best = None
-            for h in FIT_HALF_WIDTHS:
-                if 2 * h + 1 > hi - lo + 1:
-                    break
-                fitted, slope, leverage = _local_fit(t[lo:hi + 1], s, h)
-                n = len(s)
-                gcv = n * float(np.sum((s - fitted) ** 2)) / max(n - float(np.sum(leverage)), 1e-9) ** 2
-                if best is None or gcv < best[0]:
-                    best = (gcv, slope, h)
+            best = _widest_consistent(t[lo:hi + 1], s)
             if best is not None:
                 out[lo:hi + 1, j], widths[lo:hi + 1, j] = best[1], best[2]
     return out, widths
@@ -248,9 +241,18 @@ def segments(t: np.ndarray, chords: np.ndarray, lost: np.ndarray | None = None) 
         after = (cs[hi] - cs[b]) / (cn[hi] - cn[b])[:, None]
     d = after - before
     d[(b < w) | (b > n - w)] = np.nan
+    # less the mean of the differences 2 STEP_WINDOW frames either side: a smoothly turning motion
+    # changes its difference slowly, a step's stands alone
+    around = np.full((2, *d.shape), np.nan)
+    around[0, 2 * w:], around[1, :-2 * w] = d[:-2 * w], d[2 * w:]
+    with np.errstate(invalid="ignore"):
+        level = np.nansum(around, axis=0) / np.isfinite(around).sum(axis=0)
+    raw, d = d, d - np.where(np.isfinite(level), level, 0.0)
     spread = 1.4826 * np.nanmedian(np.abs(d - np.nanmedian(d, axis=0)), axis=0)
     peak = np.nanmax(np.abs(c[~bad]), axis=0) if (~bad).any() else np.ones(c.shape[1])
     dev = np.abs(d - np.nanmedian(d, axis=0)) / np.maximum(spread, 1e-6 * peak + 1e-300)
+    # a step's own difference carries it; 2 STEP_WINDOW frames off a step the level alone does
+    dev[~(np.abs(raw) >= 0.5 * np.abs(d))] = 0.0
     z = np.where(np.isfinite(dev), dev, 0.0).max(axis=1)
     cuts = [int(i) for i in b if z[i] > STEP_THRESHOLD and z[i] == z[max(i - w, 0):i + w + 1].max()]
     # a bad chord k cuts between frames k and k + 1 (neither stretch uses it)
@@ -263,9 +265,30 @@ def segments(t: np.ndarray, chords: np.ndarray, lost: np.ndarray | None = None) 
     return [(first, last - 1 if any(f == last for f, _ in out) else last) for first, last in out]
 
 
-def _local_fit(t: np.ndarray, s: np.ndarray, h: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(value, slope, leverage of the frame's own sample) at each frame of a FIT_DEGREE polynomial
-    fitted over the 2h + 1 frames centred on it (shifted inside the record at its ends)."""
+def _widest_consistent(t: np.ndarray, s: np.ndarray) -> tuple[float, np.ndarray, int] | None:
+    """(0, slope at each frame, half-width) of the widest window whose slopes stay, in mean square
+    over the segment, within CONSISTENT times the noise of their difference from every narrower
+    window's (the intersection of confidence intervals, over a segment): a window that starts to
+    leave the motion behind differs from the narrower ones by more than their noise. The noise is
+    the integral's white scatter (its second differences), which a tracker's sub-pixel ripple
+    joins; None if the segment is shorter than the narrowest window."""
+    sigma2 = _scatter(s) ** 2
+    fits: list[tuple[int, np.ndarray, np.ndarray]] = []
+    for h in FIT_HALF_WIDTHS:
+        if 2 * h + 1 > len(s):
+            break
+        _, slope, _, var = _local_fit(t, s, h)
+        if any(np.mean((slope - narrow) ** 2) > CONSISTENT * sigma2 * max(float(np.mean(narrow_var - var)), 0.0)
+               + 1e-30 for _, narrow, narrow_var in fits):
+            break
+        fits.append((h, slope, var))
+    return (0.0, fits[-1][1], fits[-1][0]) if fits else None
+
+
+def _local_fit(t: np.ndarray, s: np.ndarray, h: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(value, slope, leverage of the frame's own sample, the slope's variance per unit variance of
+    the samples) at each frame of a FIT_DEGREE polynomial fitted over the 2h + 1 frames centred on
+    it (shifted inside the record at its ends)."""
     n, width = len(t), 2 * h + 1
     start = np.clip(np.arange(n) - h, 0, n - width)
     idx = start[:, None] + np.arange(width)
@@ -275,7 +298,7 @@ def _local_fit(t: np.ndarray, s: np.ndarray, h: int) -> tuple[np.ndarray, np.nda
     normal = np.einsum("nwi,nwj->nij", v, v)
     inverse = np.linalg.inv(normal)
     coef = np.einsum("nij,nwj,nw->ni", inverse, v, s[idx])
-    return coef[:, 0], coef[:, 1] / scale, inverse[:, 0, 0]
+    return coef[:, 0], coef[:, 1] / scale, inverse[:, 0, 0], inverse[:, 1, 1] / scale ** 2
 
 
 def check_smoother(name: str) -> str:
