@@ -50,7 +50,30 @@ def chord_reference(t: np.ndarray, chords: np.ndarray) -> np.ndarray:
     if len(t) < 3:
         return chords.copy()
     mid = 0.5 * (t[1:] + t[:-1])
-    return np.stack([_shifted(mid, chords[1:, j], 0.0, at=t) for j in range(chords.shape[1])], axis=1)
+    ref = np.stack([_shifted(mid, chords[1:, j], 0.0, at=t) for j in range(chords.shape[1])], axis=1)
+    for j in range(chords.shape[1]):
+        for k in _straddling(chords[:, j]):  # the chord ending at frame k holds a step: neither end takes it
+            ref[k - 1, j], ref[k, j] = chords[k - 1, j], chords[k + 1, j]
+    return ref
+
+
+STEP_SHARE = 0.3  # chords either side of one this part of their peak apart: a step between frames (a pi rad/s circle: 0.2)
+
+
+def _straddling(chords: np.ndarray) -> list[int]:
+    """Rows k of the chords (row k: frame k - 1 to k) whose interval holds a velocity step: its two
+    neighbours over STEP_SHARE of the chords' peak apart, the most of the rows beside it. A frame's
+    velocity is of its instant, so the frame before that interval has the step's first level and
+    the frame after it the second, whatever part of each the chord itself mixes."""
+    c = np.asarray(chords, dtype=float)[1:]
+    finite = np.isfinite(c)
+    if finite.sum() < 3:
+        return []
+    peak = float(np.percentile(np.abs(c[finite]), 99))
+    across = np.zeros(len(c) + 2)
+    across[2:-2] = np.nan_to_num(np.abs(c[2:] - c[:-2]))  # across[i + 1]: the neighbours of row i apart
+    return [i + 1 for i in range(1, len(c) - 1)
+            if across[i + 1] > STEP_SHARE * peak and across[i + 1] >= across[i] and across[i + 1] > across[i + 2]]
 
 
 def forward_backward(t: np.ndarray, forward: np.ndarray, backward: np.ndarray, delay: float,

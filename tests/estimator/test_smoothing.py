@@ -13,8 +13,8 @@ DELAY = TAU + DT / 2  # its delay on a ramp, plus half a frame: a chord belongs 
 T = np.arange(150) * DT
 
 
-def lowpass(u: np.ndarray) -> np.ndarray:
-    a = DT / (TAU + DT)
+def lowpass(u: np.ndarray, tau: float = TAU) -> np.ndarray:
+    a = DT / (tau + DT)
     y = np.zeros_like(u)
     for k in range(1, len(u)):
         y[k] = y[k - 1] + a * (u[k] - y[k - 1])
@@ -27,13 +27,13 @@ def chords(x: np.ndarray) -> np.ndarray:
     return out
 
 
-def runs(velocity, noise_px: float = 0.02 * DT):
+def runs(velocity, noise_px: float = 0.02 * DT, tau: float = TAU):
     """(forward, backward in its own order, chords, truth at the frames) for positions that move
     at velocity(t) (integrated finely), with a little position noise."""
     fine = np.arange(0, T[-1] + 1e-9, DT / 100)
     x = np.interp(T, fine, np.concatenate(([0.0], np.cumsum(velocity(fine[:-1] + DT / 200) * DT / 100))))
     x = x + np.random.default_rng(1).normal(0.0, noise_px, len(T))
-    return lowpass(chords(x))[:, None], lowpass(chords(x[::-1]))[:, None], chords(x)[:, None], velocity(T)
+    return lowpass(chords(x), tau)[:, None], lowpass(chords(x[::-1]), tau)[:, None], chords(x)[:, None], velocity(T)
 
 
 def rmse_pct(estimate: np.ndarray, truth: np.ndarray, changes: tuple[float, ...]) -> float:
@@ -94,3 +94,18 @@ def test_a_run_warming_up_flags_only_the_frames_it_holds():
     assert warming and max(warming) < 7  # not the record's end, where the reversed run warms up: shares say who holds it
     assert all(WARMING_UP in flags[k] for k in range(len(T)) if shares[k, 2] >= 0.5 and k < 7)
     assert [k for k, f in enumerate(flags) if "tracking_lost" in f] == [100]  # a frame's own flags stay on it
+
+
+def test_a_step_just_after_a_frame_leaves_the_frames_either_side_their_own_levels():
+    """A fast estimator (tau 0.01 s) and velocity steps a few ms after a frame, as rig's own step
+    run has them: the chord over the step mixes both levels and the shifted runs straddle it, so a
+    reference interpolated across it put part of the step onto the frame before. A frame's velocity
+    is of its instant: the frame before the step has the first level, the frame after it the second."""
+    def late_step(t):
+        return np.where(t < 1 + 0.004, 0.0, np.where(t < 3 + 0.004, 1.0, -1.0))
+
+    forward, backward, chord, truth = runs(late_step, tau=0.01)
+    fused, _ = forward_backward(T, forward, backward, 0.01 + DT / 2, chord)
+    for change in (1.0, 3.0):
+        side = np.abs(T - change) < 1.5 * DT  # the frame at the change (before it) and the one after
+        assert np.max(np.abs(fused[side, 0] - truth[side])) < 0.05, (fused[side, 0], truth[side])
