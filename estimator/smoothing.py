@@ -235,11 +235,11 @@ def unmeasured(flags: list[tuple[str, ...]]) -> np.ndarray:
 
 def segments(t: np.ndarray, chords: np.ndarray, lost: np.ndarray | None = None) -> list[tuple[int, int]]:
     """(first, last) frames of each stretch between velocity steps and jumps in the chords
-    (N, k), at least MIN_SEGMENT frames long; the frame at a step belongs to the stretch after it.
+    (N, k), at least MIN_SEGMENT frames long; the frame at a step is in neither.
     A step is a frame boundary where the mean chords of the STEP_WINDOW frames either side differ
-    by STEP_THRESHOLD times that difference's robust scatter over the record (so a steadily
-    turning motion, whose difference is never far from its usual, is no step), the largest such
-    within STEP_WINDOW frames; a jump, one chord far off its neighbours, is left out of both, as
+    by STEP_THRESHOLD times that difference's robust scatter, less the mean of the differences
+    2 STEP_WINDOW frames either side (so a steadily turning motion, whose difference changes
+    slowly, is no step), the largest such within STEP_WINDOW frames; a jump, one chord far off its neighbours, is left out of both, as
     is the chord ending at a frame `lost` marks (N: the tracker lost or re-acquired its points)."""
     c = np.asarray(chords, dtype=float).reshape(len(t), -1)[1:]  # chord i - 1 ends at frame i
     n = len(c)
@@ -271,21 +271,26 @@ def segments(t: np.ndarray, chords: np.ndarray, lost: np.ndarray | None = None) 
     with np.errstate(invalid="ignore"):
         level = np.nansum(around, axis=0) / np.isfinite(around).sum(axis=0)
     raw, d = d, d - np.where(np.isfinite(level), level, 0.0)
-    spread = 1.4826 * np.nanmedian(np.abs(d - np.nanmedian(d, axis=0)), axis=0)
+    # the scatter from the quietest quarter of the boundaries (a normal's 25th percentile of |x| is
+    # 0.3186 sigma): a record of short legs has steps' windows on most of its boundaries
+    spread = np.nanpercentile(np.abs(d - np.nanmedian(d, axis=0)), 25, axis=0) / 0.3186
     peak = np.nanmax(np.abs(c[~bad]), axis=0) if (~bad).any() else np.ones(c.shape[1])
     dev = np.abs(d - np.nanmedian(d, axis=0)) / np.maximum(spread, 1e-6 * peak + 1e-300)
     # a step's own difference carries it; 2 STEP_WINDOW frames off a step the level alone does
     dev[~(np.abs(raw) >= 0.5 * np.abs(d))] = 0.0
     z = np.where(np.isfinite(dev), dev, 0.0).max(axis=1)
     cuts = [int(i) for i in b if z[i] > STEP_THRESHOLD and z[i] == z[max(i - w, 0):i + w + 1].max()]
+    # the two chords beside a step may each hold part of it (a step between exposures, a blur):
+    # neither stretch uses them, and the frame between keeps the estimate given
+    for cut in cuts:
+        bad[max(cut - 1, 0):cut + 1] = True
     # a bad chord k cuts between frames k and k + 1 (neither stretch uses it)
-    edges = sorted({0, n, *cuts, *(int(k) for k in np.flatnonzero(bad)), *(int(k) + 1 for k in np.flatnonzero(bad))})
+    edges = sorted({0, n, *(int(k) for k in np.flatnonzero(bad)), *(int(k) + 1 for k in np.flatnonzero(bad))})
     out = []
     for first, last in zip(edges[:-1], edges[1:]):
         if first < last and not bad[first:last].any() and last - first + 1 >= MIN_SEGMENT:
             out.append((first, last))
-    # the frame at a step belongs to the stretch after it
-    return [(first, last - 1 if any(f == last for f, _ in out) else last) for first, last in out]
+    return out
 
 
 def _widest_consistent(t: np.ndarray, s: np.ndarray) -> tuple[float, np.ndarray, int] | None:
