@@ -37,7 +37,10 @@ at the best of SCALES of smoothing; per frame, scaled by the gain squared and th
 growth). A blank field, a grating moving along its stripes, a dark frame fail it: lost, with the
 reason. So does a frame where too few pixels agree with the fit (`min_inliers`), or many fewer
 than in the frame before (`max_inlier_drop`: a wrong minimum after a jump the search missed, an
-occlusion), or too little of the region is in view (`min_overlap`).
+occlusion), or too little of the region is in view (`min_overlap`). A lab moves the sample, not
+the optics: once the track has followed its content past the region's extent, a lock, or a frame
+read at rest, whose signal gradients the mean of the frames it moved on explains (STATIC_KEY: that
+mean keeps only the dust and shading sharp) is lost too, or it would read the sample at rest.
 
 As texture, the output is `points` virtual points fixed in the first frame and carried by the
 accumulated warp (estimator.trackers.base.WarpedPoints), so every estimator and model works; after
@@ -75,6 +78,9 @@ FLATTEN = 0.05  # of the region's short side: the background `flatten=-1` (auto)
 SHADING = 0.04  # auto flattens when the frame's shading carries more than this part of its gradients' energy
 SHADING_REDUCE = 8  # the shading is fitted to the region reduced this many times (area averages)
 FLAT_SMALL = 2.0  # px: the least Gaussian the background of `flatten` is taken with on its reduced frame
+STILL_REDUCE = 4  # the frames' mean while the track moves (what stays put on the optics) is kept this much reduced
+MOVING_PX = 0.5  # px per frame: a frame whose step is more than this adds to that mean
+STATIC_KEY = 0.1  # a lock after the followed content left the view is refused when that mean explains this share
 # Immerkaer's noise kernel: flat regions and linear ramps give zero, noise gives 6 sigma sqrt(pi/2)
 _NOISE = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], dtype=np.float32)
 
@@ -229,6 +235,14 @@ class DenseTracker(WarpedPoints, Tracker):
         need(s["roi_width"] >= 16, n, "roi_width", "0 (no roi) or at least 16 px", s["roi_width"])
         need(s["roi_height"] >= 16, n, "roi_height", "0 (no roi) or at least 16 px", s["roi_height"])
         return s["roi_x"], s["roi_y"], s["roi_width"], s["roi_height"]
+
+    def reset(self) -> None:
+        """Forget everything, the optics' still layer too (it outlives a lost lock: that is its use)."""
+        self._still: np.ndarray | None = None  # the sum of the reduced frames the track moved on
+        self._still_n = 0
+        self._path = np.zeros(2)  # px: the followed content's displacement, and its extent, since the first lock
+        self._path_lo, self._path_hi = np.zeros(2), np.zeros(2)
+        super().reset()
 
     def _reset(self) -> None:
         self._ref: np.ndarray | None = None  # virtual points in the reference frame's pixels
@@ -388,9 +402,58 @@ class DenseTracker(WarpedPoints, Tracker):
         if snr < self.settings["min_snr"]:
             self._reset()
             return out, self._state(out, found=found, reason=self._not_distinct(snr))
+        still = self._on_still(gray)
+        if still:
+            self._reset()
+            return out, self._state(out, found=found, reason=still)
         self._ref = self._virtual(gray.shape)
         out = self._ref.copy()
         return out, self._state(out, found=found, inliers=found, score=1.0)
+
+    def _on_still(self, gray: np.ndarray) -> str:
+        """Why a lock on this frame, or a track reading it at rest, would be on the optics, or ""."""
+        share = self._still_share(gray)
+        if share <= STATIC_KEY:
+            return ""
+        return (f"the region holds what stayed put while the track moved ({100 * share:.0f} % of its signal "
+                f"gradients, {100 * STATIC_KEY:.0f} % allowed) and the content it followed has left the view: "
+                f"dust or shading on the optics, not the sample")
+
+    def _still_share(self, gray: np.ndarray) -> float:
+        """The share of the region's signal gradient energy that the mean of the frames the track
+        moved on explains, once the content followed has moved past the region's extent (0 before).
+        A lab moves the sample, not the optics: what that mean keeps sharp is dust and shading, and
+        a lock on it after the sample has gone would read the sample at rest."""
+        x0, y0, x1, y1 = self._box(gray.shape)
+        if self._still is None or np.all(self._path_hi - self._path_lo < (x1 - x0, y1 - y0)):
+            return 0.0
+        r = STILL_REDUCE
+        b = (x0 // r, y0 // r, x1 // r, y1 // r)
+        mean = self._still[b[1]:b[3], b[0]:b[2]] / self._still_n
+        key = self._reduced(gray)[b[1]:b[3], b[0]:b[2]]
+        (mx, my), (kx, ky) = (np.gradient(mean), np.gradient(key))
+        mm = float(np.sum(mx * mx + my * my))
+        # white noise of sigma, area-averaged r x r, puts sigma^2 / (2 r^2) in each central difference
+        noise = noise_sigma(gray[y0:y1, x0:x1]) ** 2 / (r * r) * mx.size
+        signal = float(np.sum(kx * kx + ky * ky)) - noise
+        if mm <= 0 or signal <= 0:
+            return 0.0
+        return float(np.sum(mx * kx + my * ky)) ** 2 / mm / signal
+
+    def _reduced(self, gray: np.ndarray) -> np.ndarray:
+        h, w = gray.shape
+        return cv2.resize(gray.astype(np.float32), (w // STILL_REDUCE, h // STILL_REDUCE), interpolation=cv2.INTER_AREA)
+
+    def _moved(self, raw: np.ndarray, step: np.ndarray) -> bool:
+        """Adds the frame to the still layer's mean when the followed content moved on it (True)."""
+        if math.hypot(step[0], step[1]) <= MOVING_PX:
+            return False
+        small = self._reduced(raw)
+        self._still = small if self._still is None else self._still + small
+        self._still_n += 1
+        self._path = self._path + step
+        self._path_lo, self._path_hi = np.minimum(self._path_lo, self._path), np.maximum(self._path_hi, self._path)
+        return True
 
     def _not_distinct(self, snr: float) -> str:
         return (f"the region does not fix the {self.kind} warp: its gradients along the weakest direction "
@@ -524,6 +587,13 @@ class DenseTracker(WarpedPoints, Tracker):
         if reason:
             self._reset()
             return out, self._state(out, found=n, inliers=int(inliers * overlap * n), too_few=False, reason=reason)
+        if self._warp_prev is not None:
+            centre = self._corners.mean(axis=0, keepdims=True)
+            step = (warps.apply(warp, centre) - warps.apply(self._warp_prev, centre))[0]
+            reason = "" if self._moved(raw, step) else self._on_still(raw)  # read at rest: on the optics?
+            if reason:
+                self._reset()
+                return out, self._state(out, found=n, inliers=int(inliers * overlap * n), too_few=False, reason=reason)
         jump = self._off(warp, start) if self._warp_prev is not None else 0.0
         jumped = 0 < s["jump_px"] < jump
         if jumped:  # the motion before it carries on from the new place (the prediction's step kept)

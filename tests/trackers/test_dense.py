@@ -16,6 +16,9 @@ from tests.helpers.known_motion import Look, generator, pixel_to_plane, texture_
 from scipy.linalg import expm
 
 from estimator.trackers.registry import make_tracker
+from simulators.foreign import motions as mo
+from simulators.foreign.cases import Case, _photo
+from simulators.foreign.conditions import Conditions, render
 
 W, H = 320, 240
 N = 30  # frames
@@ -263,3 +266,23 @@ def test_settings_are_checked():
     assert tr.state.status == "locked"
     with pytest.raises(ValueError, match="does not fit a 160x120 frame"):
         make_tracker("dense", roi_x=20, roi_y=20, roi_width=200, roi_height=150).extract(np.zeros((120, 160), np.uint8))
+
+
+def test_a_track_on_the_optics_dust_after_the_sample_slid_out_of_view_is_lost():
+    """The deep field (black sky, the sample's edge hidden in it) slides out of view and back under
+    the optics' dust and shading: once it has gone, the track aligns what stays put and would read
+    the sample at rest. While it is away (frames 69-115 of this run hold none of it) every frame
+    must be lost, saying why; before, every tracked frame moves with it."""
+    size = (320, 240)
+    case = Case("slide", "unrecoverable", "translation", size, _photo("hubble_deep_field", pad=2000),
+                mo.translation(205.0, 55.0), Conditions(seed=11))
+    frames = list(render(case.layer(size, case.reach), case.motion, case.conditions, size, case.times))
+    _, pts, states = dense_track(frames, "translation")
+    locked = np.array([s.status == "locked" for s in states])
+    assert not locked[69:116].any(), np.flatnonzero(locked[69:116]) + 69
+    assert "stayed put" in states[80].reason
+    truth = case.truth()[:, :2] / 30.0  # px per frame
+    step = pts[1:] - pts[:-1]
+    both = locked[1:] & locked[:-1]
+    before = np.flatnonzero(both[:60] & np.all(truth[1:61] == truth[:60], axis=1))  # not the motion's onset
+    assert len(before) > 50 and np.allclose(np.nanmean(step[before], axis=1), truth[before + 1], atol=0.3)
