@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import shlex
 import sys
 import tempfile
 import time
@@ -65,14 +66,27 @@ def summary(rows: list[us.Scored]) -> list[str]:
 
 
 HEAD = ("case", "class", "model", "size", "writer", "rig tracker", "worst %", "verdict", "exit", "best OpenCV", "its %")
+VARIANT = ("--smooth", "fit")  # the second rig column of --write: offline smoothing by the data, opt-in
+
+
+def head(variant: tuple[str, ...]) -> tuple[str, ...]:
+    named = " ".join(variant)
+    return HEAD + ((f"{named}: worst %", "verdict", "exit") if variant else ())
 
 
 def cells(r: us.Scored) -> tuple[str, ...]:
     c = r.case
     name, best = r.best_peer
     group = c.group if c.recoverable else f"unrecoverable"
-    return (c.name, group, c.model, f"{c.size[0]}x{c.size[1]}", c.writer, r.rig.tracker, pct(r.rig.worst),
-            r.rig.verdict or "-", str(r.rig.exit), name, pct(best))
+    row = (c.name, group, c.model, f"{c.size[0]}x{c.size[1]}", c.writer, r.rig.tracker, pct(r.rig.worst),
+           r.rig.verdict or "-", str(r.rig.exit), name, pct(best))
+    v = r.variant
+    return row + ((pct(v.worst), v.verdict or "-", str(v.exit)) if v is not None else ())
+
+
+def variant_rows(rows: list[us.Scored]) -> list[us.Scored]:
+    """The rows as scored with the variant's arguments (summary() reads rig's result)."""
+    return [replace(r, rig=r.variant) for r in rows if r.variant is not None]
 
 
 BLOCK = "unseen-scenes"  # the README's generated block (benchmarks.table_readme.ELSEWHERE)
@@ -82,16 +96,20 @@ def markdown_row(line: tuple[str, ...]) -> str:
     return "| " + " | ".join(line) + " |"
 
 
-def block(rows: list[us.Scored]) -> str:
-    """The README block: the markdown table of every row, then the summary lines."""
-    lines = [markdown_row(HEAD), "|" + "|".join("---" for _ in HEAD) + "|"]
+def block(rows: list[us.Scored], variant: tuple[str, ...] = ()) -> str:
+    """The README block: the markdown table of every row, then the summary lines (and the variant's)."""
+    names = head(variant)
+    lines = [markdown_row(names), "|" + "|".join("---" for _ in names) + "|"]
     lines += [markdown_row(cells(r)) for r in rows] + [""] + ["- " + line for line in summary(rows)]
+    if variant:
+        lines += ["", f"With `{' '.join(variant)}` (offline only):", ""]
+        lines += ["- " + line for line in summary(variant_rows(rows))]
     return "\n".join(lines) + "\n"
 
 
-def write_readme(rows: list[us.Scored], readme: Path = table_readme.README) -> None:
+def write_readme(rows: list[us.Scored], readme: Path = table_readme.README, variant: tuple[str, ...] = ()) -> None:
     """Rewrite the README's unseen-scenes block with these rows, leaving its other blocks alone."""
-    readme.write_text(table_readme.with_blocks(readme.read_text(), {BLOCK: block(rows)}, only=True))
+    readme.write_text(table_readme.with_blocks(readme.read_text(), {BLOCK: block(rows, variant)}, only=True))
 
 
 def main() -> int:
@@ -106,24 +124,29 @@ def main() -> int:
     ap.add_argument("--holdout", type=int, metavar="N", help="N held-out cases drawn at random (simulators.foreign."
                     "holdout) instead of the named ones")
     ap.add_argument("--seed", type=int, default=1, help="the held-out draw's seed (default 1)")
+    ap.add_argument("--variant", metavar="ARGS", help="a second rig column, with these arguments, quoted "
+                    f"(e.g. --variant='--smooth zero-lag'); --write takes {' '.join(VARIANT)}")
     args = ap.parse_args()
-    if args.write and (args.cases or args.no_peers or args.features or args.holdout):
-        ap.error("--write takes the whole table as rig's defaults give it: no --cases, --no-peers, --features or --holdout")
+    if args.write and (args.cases or args.no_peers or args.features or args.holdout or args.variant):
+        ap.error("--write takes the whole table as rig's defaults give it: no --cases, --no-peers, --features, "
+                 "--holdout or --variant")
+    variant = VARIANT if args.write else tuple(shlex.split(args.variant or ""))
     cv2.setNumThreads(1)
     folder = holdout.cache_folder(args.cache) if args.holdout else None
     cases = select(args.cases, holdout.draw(args.seed, args.holdout) if args.holdout else None)
     if args.features:
         cases = [replace(c, features=args.features) if not c.features else c for c in cases]
-    widths = (38, 13, 11, 9, 8, 11, 7, 24, 4, 10, 6)
+    widths = (38, 13, 11, 9, 8, 11, 7, 24, 4, 10, 6, 14, 24, 4)
+    names = head(variant)
     if args.markdown:
-        print(markdown_row(HEAD))
-        print("|" + "|".join("---" for _ in HEAD) + "|")
+        print(markdown_row(names))
+        print("|" + "|".join("---" for _ in names) + "|")
     else:
-        print(" ".join(f"{h:{w}s}" for h, w in zip(HEAD, widths)))
+        print(" ".join(f"{h:{w}s}" for h, w in zip(names, widths)))
     t0, rows = time.perf_counter(), []
     with tempfile.TemporaryDirectory() as work:
         for case in cases:
-            r = us.score_case(case, args.cache, Path(work), peers=not args.no_peers, folder=folder)
+            r = us.score_case(case, args.cache, Path(work), peers=not args.no_peers, folder=folder, variant=variant)
             rows.append(r)
             line = cells(r)
             if args.markdown:
@@ -133,6 +156,10 @@ def main() -> int:
     print()
     for line in summary(rows):
         print(("- " if args.markdown else "") + line)
+    if variant:
+        print(f"\nwith {' '.join(variant)}:")
+        for line in summary(variant_rows(rows)):
+            print(("- " if args.markdown else "") + line)
     print(f"({len(rows)} cases, {time.perf_counter() - t0:.0f} s)")
     if args.holdout:
         for label, picked in (("confident wrong", [r for r in rows if r.confident_wrong]),
@@ -142,7 +169,7 @@ def main() -> int:
                 print(("- " if args.markdown else "") + f"{label}: {holdout.describe(r.case)} (worst {pct(r.rig.worst)} %, "
                       f"{r.rig.tracker}, {r.rig.verdict or '-'})")
     if args.write:
-        write_readme(rows)
+        write_readme(rows, variant=variant)
         print(f"wrote the {BLOCK} block into {table_readme.README.name}")
     return 0
 

@@ -48,6 +48,7 @@ class Scored:
     case: Case
     rig: RigResult
     peers: dict[str, float]  # method -> worst %
+    variant: RigResult | None = None  # rig with other arguments (e.g. --smooth fit) on the same log
 
     @property
     def best_peer(self) -> tuple[str, float]:
@@ -99,20 +100,21 @@ def lag(case: Case, t: np.ndarray, estimated: np.ndarray) -> float | None:
     return max(lags) if lags else None
 
 
-def rig_args(case: Case, path: Path, csv_path: Path) -> list[str]:
+def rig_args(case: Case, path: Path, csv_path: Path, extra: tuple[str, ...] = ()) -> list[str]:
     cx, cy = case.centre
     args = ["analyze", str(path), "--json", "--csv", str(csv_path), "--scale", f"{SCALE:g}", "--center",
             f"{cx},{cy}", "--model", case.model, "--jobs", "1", "--quiet"]
-    return args + (["--features", case.features] if case.features else [])
+    return args + (["--features", case.features] if case.features else []) + list(extra)
 
 
-def run_rig(case: Case, path: Path, workdir: Path) -> RigResult:
-    """`rig analyze` on the case's log in this process, scored against the case's truth."""
+def run_rig(case: Case, path: Path, workdir: Path, extra: tuple[str, ...] = ()) -> RigResult:
+    """`rig analyze` on the case's log in this process (with extra arguments beside the case's),
+    scored against the case's truth."""
     csv_path = workdir / f"{case.name}.csv"
     csv_path.unlink(missing_ok=True)
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(rig_args(case, path, csv_path))
+        code = main(rig_args(case, path, csv_path, extra))
     if code not in (0, 3) or not csv_path.exists():
         return RigResult(case.features or "-", math.nan, code, "refused", None, error=err.getvalue().strip())
     report = json.loads(out.getvalue())
@@ -139,7 +141,12 @@ def run_peers(case: Case, path: Path) -> dict[str, float]:
             for name, method in PEERS.items()}
 
 
-def score_case(case: Case, cache: Path, workdir: Path, peers: bool = True, folder: Path | None = None) -> Scored:
-    """folder: the cache folder itself (simulators.foreign.holdout's), instead of cache's named-case one."""
+def score_case(case: Case, cache: Path, workdir: Path, peers: bool = True, folder: Path | None = None,
+               variant: tuple[str, ...] = ()) -> Scored:
+    """folder: the cache folder itself (simulators.foreign.holdout's), instead of cache's named-case one;
+    variant: rig's arguments for a second analysis of the same log, scored beside the defaults."""
     path = log_for(case, cache, folder)
-    return Scored(case, run_rig(case, path, workdir), run_peers(case, path) if peers else {})
+    return Scored(case, run_rig(case, path, workdir), run_peers(case, path) if peers else {},
+                  run_rig(case, path, workdir, variant) if variant else None)
+
+

@@ -77,7 +77,9 @@ def test_the_unseen_scenes_block_lists_the_corpus_as_it_is():
     listed = [(r[0].lstrip("| "), *r[1:5]) for r in rows]
     assert listed == [(c.name, c.group if c.recoverable else "unrecoverable", c.model, f"{c.size[0]}x{c.size[1]}",
                        c.writer) for c in CASES.values()]
-    assert sum(line.startswith("- ") for line in body.splitlines()) == 4  # the summary lines
+    # the summary lines, for rig's defaults and for the variant (--smooth fit)
+    assert sum(line.startswith("- ") for line in body.splitlines()) == 2 * len(tu.summary([]))
+    assert f"With `{' '.join(tu.VARIANT)}` (offline only):" in body
 
 
 def test_unseen_scenes_write_rewrites_its_block_alone(tmp_path):
