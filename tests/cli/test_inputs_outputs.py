@@ -157,7 +157,8 @@ def test_two_runs_onto_one_log_the_second_is_refused(tmp_path):
                              text=True)
     try:
         deadline = 60
-        while not (out.exists() and out.stat().st_size > 0) and deadline > 0 and first.poll() is None:
+        # recording frames (past its set-up, whose metadata a SIGTERM there would not have written yet)
+        while not (out.exists() and out.stat().st_size > 200_000) and deadline > 0 and first.poll() is None:
             threading.Event().wait(0.1)
             deadline -= 0.1
         # held still while the second starts, so it is still writing however slowly a busy machine starts
