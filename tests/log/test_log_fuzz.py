@@ -92,6 +92,8 @@ def test_random_byte_flips(rig_log, tmp_path, capsys, cut):
     if cut:
         data = data[:chunks[-1].chunk_start_offset + 1000]
     path = tmp_path / "flipped.mcap"
+    path.write_bytes(data)
+    intact = check(capsys, path, "no flip")  # what the log says undamaged (the same path, so the same text)
     rng = random.Random(20240602)
     damaged_chunks = 0
     for _ in range(20 if not cut else 10):
@@ -103,7 +105,10 @@ def test_random_byte_flips(rig_log, tmp_path, capsys, cut):
         # frames remain: a scan also needs the channel records, in the first chunks of images
         if in_chunk_data(chunks, offset) and offset >= chunks[2 if cut else 0].chunk_start_offset:
             damaged_chunks += 1
-            assert code in (0, 3) and "unreadable (" in out and " lost" in out, f"flip at {offset}: {out}"
+            # a flip the decompressor never reads (a zstd frame's padding bits, its unchecked checksum)
+            # leaves every decoded byte as it was, which the chunk's CRC confirms: the same analysis
+            lost = "unreadable (" in out and " lost" in out
+            assert code in (0, 3) and (lost or (code, out) == intact), f"flip at {offset}: {out}"
     assert damaged_chunks >= 5  # most of a rig log is chunks of frames
 
 
