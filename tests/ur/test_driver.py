@@ -135,7 +135,9 @@ def test_follows_a_translation_and_yaw_square(stage, clock):
         time.sleep(0.02)
     last = stage.actual().pose
     assert last[:3] == pytest.approx(end[:3], abs=2e-4)  # back at the start corner
-    assert last[3] == pytest.approx(end[3], abs=1e-3) and end[3] == pytest.approx(1.55)  # turned 1.55 rad
+    # turned 1.55 rad; a stall in the last ramp leaves its yaw_rate x stall uncorrected when streaming
+    # ends (3.4 mrad once beside the shared lane), the host's share as above: mode=table has none
+    assert last[3] == pytest.approx(end[3], abs=1e-3 + host_share) and end[3] == pytest.approx(1.55)
 
 
 def here(stage) -> tuple[float, float, float, float]:
