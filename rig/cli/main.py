@@ -41,11 +41,16 @@ def _terminate(signum, frame) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    code = _main(argv)
-    if argv is None:  # the command line's own process: its status is decided, a Ctrl-C arriving
-        # now (the interpreter finalizing, its atexit hooks) must not turn it into death by
-        # SIGINT or a KeyboardInterrupt traceback; its work is done or stopped already
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        code = _main(argv)
+    except KeyboardInterrupt:  # one that escaped _main's own handler after its work was stopped (a busy
+        # host's CI: exit -2 after 'rig: interrupted'): the status is still the interrupted one
+        code = EXIT_INTERRUPTED
+    finally:
+        if argv is None:  # the command line's own process: its status is decided, a Ctrl-C arriving
+            # now (the interpreter finalizing, its atexit hooks) must not turn it into death by
+            # SIGINT or a KeyboardInterrupt traceback; its work is done or stopped already
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
     return code
 
 
