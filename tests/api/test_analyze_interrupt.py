@@ -24,7 +24,7 @@ def test_ctrl_c_early_in_a_pooled_analyze_is_one_line(speed_run, tmp_path, delay
         (folder / f"r{i}.mcap").write_bytes(speed_run[0].read_bytes())
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "analyze", str(folder), "--jobs", "2", "--quiet"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True,  # SIGINT as a terminal gives it, whatever the suite inherited
+                            process_group=0,  # SIGINT as a terminal gives it, whatever the suite inherited
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
     deadline = time.monotonic() + 60
@@ -61,7 +61,7 @@ def test_a_ctrl_c_as_the_fork_server_starts_leaves_it_serving():
     """The server starts with SIGINT blocked, so a Ctrl-C in its first instants (before its preload
     ignores SIGINT) neither kills it nor prints a traceback: the pool then works from it."""
     done = subprocess.run([sys.executable, "-c", START_AND_INTERRUPT], cwd=ROOT, capture_output=True, text=True,
-                          timeout=120, start_new_session=True)
+                          timeout=120, process_group=0)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["1", "3"], done.stdout + done.stderr
     assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr

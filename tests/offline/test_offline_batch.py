@@ -220,7 +220,7 @@ def test_sigterm_during_a_pooled_batch_stops_the_workers_and_exits_130(run_logs,
         os.link(run_logs / "nanocube_circle.mcap", batch / f"run{i}.mcap")
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "sweep", str(batch), "--set", "tau_p=0.01,0.1",
                              "--jobs", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            process_group=0)
     try:
         # the pool is up and working: resource tracker, fork server, worker (its preload takes
         # seconds on a busy machine; waiting is not what is tested)

@@ -439,7 +439,7 @@ def screenshot(page: Path, png: Path, profile: Path, size=(1280, 2400)) -> np.nd
     log = png.with_suffix(".log")
     with open(log, "wb") as output:
         proc = subprocess.Popen(cmd, stdout=output, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                start_new_session=True)
+                                process_group=0)
         try:
             code = proc.wait(timeout=RENDER_TIMEOUT_S)
         except subprocess.TimeoutExpired:
