@@ -130,6 +130,16 @@ def test() -> int:
     return codes[0] if codes else 0
 
 
+def _yielding() -> None:
+    """The shared lane's place beside the serial one: nice 10, and SCHED_BATCH, so its waking tasks
+    never preempt a running real-time test (both may be lowered without privileges)."""
+    os.nice(SHARED_NICE)
+    try:
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+    except (AttributeError, OSError):  # not Linux: the niceness alone
+        pass
+
+
 def _side_by_side(shared_cmd: list[str], serial_cmd: list[str], began: float) -> tuple[int, int, tuple[float, float]]:
     """The serial lane in the background (its output kept and printed after the shared lane's) and
     the shared lane niced in the foreground: (shared code, serial code, (shared end, serial end))."""
@@ -144,7 +154,7 @@ def _side_by_side(shared_cmd: list[str], serial_cmd: list[str], began: float) ->
         waiter.start()
         try:
             print("$", " ".join(shared_cmd), f"(nice {SHARED_NICE})", flush=True)
-            shared = subprocess.call(shared_cmd, cwd=ROOT, preexec_fn=lambda: os.nice(SHARED_NICE))
+            shared = subprocess.call(shared_cmd, cwd=ROOT, preexec_fn=_yielding)
             shared_end = time.monotonic()
             waiter.join()
         finally:
