@@ -10,6 +10,7 @@ when pyproject.toml changes.
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import subprocess
@@ -131,13 +132,26 @@ def test() -> int:
 
 
 def _yielding() -> None:
-    """The shared lane's place beside the serial one: nice 10, and SCHED_BATCH, so its waking tasks
-    never preempt a running real-time test (both may be lowered without privileges)."""
+    """The shared lane's place beside the serial one: nice 10, SCHED_BATCH (its waking tasks never
+    preempt a running real-time test), and no real-time priority for anything it starts. rig's
+    loops and the UR simulator's cycle ask for SCHED_FIFO (drivers.realtime), which root gets: a
+    shared-lane run would then preempt the serial lane's real-time tests outright. RLIMIT_RTPRIO
+    and RLIMIT_NICE at 0 refuse it to a user; for root, CAP_SYS_NICE leaves the bounding set, so
+    the exec'd pytest and its children do not hold it (all of these may be lowered without help)."""
+    import resource
+
     os.nice(SHARED_NICE)
-    try:
+    with contextlib.suppress(AttributeError, OSError):  # not Linux: the niceness alone
         os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
-    except (AttributeError, OSError):  # not Linux: the niceness alone
-        pass
+    for limit in ("RLIMIT_RTPRIO", "RLIMIT_NICE"):
+        with contextlib.suppress(AttributeError, ValueError, OSError):
+            resource.setrlimit(getattr(resource, limit), (0, 0))
+    with contextlib.suppress(OSError, AttributeError):
+        import ctypes
+        ctypes.CDLL(None).prctl(PR_CAPBSET_DROP, CAP_SYS_NICE, 0, 0, 0)  # fails harmlessly without CAP_SETPCAP
+
+
+PR_CAPBSET_DROP, CAP_SYS_NICE = 24, 23  # linux/prctl.h, linux/capability.h
 
 
 def _side_by_side(shared_cmd: list[str], serial_cmd: list[str], began: float) -> tuple[int, int, tuple[float, float]]:
