@@ -202,27 +202,31 @@ MIN_SEGMENT = 2 * FIT_HALF_WIDTHS[0] + 1  # frames: a shorter segment keeps the 
 
 
 def evidence_fit(t: np.ndarray, chords: np.ndarray, given: np.ndarray,
-                 lost: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(velocities (N, k), the half-width in frames each frame's fit took (N, k)) from the chord
-    velocities (N, k: row i from frame i - 1 to i, row 0 unused): between the velocity steps found
-    in the chords, each segment's integral of the chords (a position with the tracker's white
-    noise, which a chord velocity carries differenced) fitted by local cubics over the window
-    generalized cross-validation chooses per segment and parameter, velocity the fit's slope at
-    each frame. A window never crosses a step, so a step stays a step; a noisy slow motion gets a
-    wide window, a fast-varying one a short one. Frames outside any segment (too short, no
-    chords) keep `given`, the estimate as it was; `lost` as segments() takes it."""
+                 lost: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(velocities (N, k), the half-width in frames each frame's fit took (N, k), each fitted
+    velocity's standard error (N, k)) from the chord velocities (N, k: row i from frame i - 1 to
+    i, row 0 unused): between the velocity steps found in the chords, each segment's integral of
+    the chords (a position with the tracker's white noise, which a chord velocity carries
+    differenced) fitted by local cubics over the widest window whose slopes stay consistent with
+    every narrower one's, per segment and parameter, velocity the fit's slope at each frame. A
+    window never crosses a step, so a step stays a step; a noisy slow motion gets a wide window,
+    a fast-varying one a short one. The standard error is the slope's, from the segment's white
+    scatter: what the fit's noise alone leaves (a tracker's slow error, which looks like motion,
+    is not in it). Frames outside any segment (too short, no chords) keep `given`, the estimate
+    as it was, with a NaN error; `lost` as segments() takes it."""
     t = np.asarray(t, dtype=float)
     chords = np.asarray(chords, dtype=float).reshape(len(t), -1)
     out = np.asarray(given, dtype=float).reshape(chords.shape).copy()
     widths = np.zeros(chords.shape, dtype=int)
+    errors = np.full(chords.shape, np.nan)
     for lo, hi in segments(t, chords, lost):
         for j in range(chords.shape[1]):
             c = chords[lo + 1:hi + 1, j]
             s = np.concatenate(([0.0], np.cumsum(c * np.diff(t[lo:hi + 1]))))
             best = _widest_consistent(t[lo:hi + 1], s)
             if best is not None:
-                out[lo:hi + 1, j], widths[lo:hi + 1, j] = best[1], best[2]
-    return out, widths
+                out[lo:hi + 1, j], widths[lo:hi + 1, j], errors[lo:hi + 1, j] = best
+    return out, widths, errors
 
 
 UNMEASURED = (NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST, TRACKING_REACQUIRED, ILL_CONDITIONED)  # a chord held or jumping
@@ -293,13 +297,14 @@ def segments(t: np.ndarray, chords: np.ndarray, lost: np.ndarray | None = None) 
     return out
 
 
-def _widest_consistent(t: np.ndarray, s: np.ndarray) -> tuple[float, np.ndarray, int] | None:
-    """(0, slope at each frame, half-width) of the widest window whose slopes stay, in mean square
-    over the segment, within CONSISTENT times the noise of their difference from every narrower
-    window's (the intersection of confidence intervals, over a segment): a window that starts to
-    leave the motion behind differs from the narrower ones by more than their noise. The noise is
-    the integral's white scatter (its second differences), which a tracker's sub-pixel ripple
-    joins; None if the segment is shorter than the narrowest window."""
+def _widest_consistent(t: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, int, np.ndarray] | None:
+    """(slope at each frame, half-width, the slope's standard error at each frame) of the widest
+    window whose slopes stay, in mean square over the segment, within CONSISTENT times the noise
+    of their difference from every narrower window's (the intersection of confidence intervals,
+    over a segment): a window that starts to leave the motion behind differs from the narrower
+    ones by more than their noise. The noise is the integral's white scatter (its second
+    differences), which a tracker's sub-pixel ripple joins; None if the segment is shorter than
+    the narrowest window."""
     sigma2 = _scatter(s) ** 2
     fits: list[tuple[int, np.ndarray, np.ndarray]] = []
     for h in FIT_HALF_WIDTHS:
@@ -310,7 +315,10 @@ def _widest_consistent(t: np.ndarray, s: np.ndarray) -> tuple[float, np.ndarray,
                + 1e-30 for _, narrow, narrow_var in fits):
             break
         fits.append((h, slope, var))
-    return (0.0, fits[-1][1], fits[-1][0]) if fits else None
+    if not fits:
+        return None
+    h, slope, var = fits[-1]
+    return slope, h, np.sqrt(sigma2 * var)
 
 
 def _local_fit(t: np.ndarray, s: np.ndarray, h: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -20,6 +20,7 @@ from drivers.frame_timing import STALL_FACTOR, find_stalls
 from drivers.realtime import CycleOverruns
 from estimator.flags import (CHOICE_CONTESTED, ILL_CONDITIONED, NO_FEATURES, SLIDING_LOST, TOO_FEW_POINTS,
                              TRACKING_LOST, TRACKING_REACQUIRED)
+from estimator.smoothing import WINDOW as DEPARTURE_WINDOW
 from rig.core.host import starvation_line
 from rig.core.metrics import SCATTER_WINDOW, excursion, lag_drift, median_steps, scatter
 LOCK_FLAGS = (NO_FEATURES, TOO_FEW_POINTS, TRACKING_LOST)
@@ -53,6 +54,8 @@ class VerdictSettings:
     max_excursion_pct: float = 4.0  # RMS about the running median, % of peak: under 5 %, as lag and bias add to it
     max_lag_drift_pct: float = 5.0  # how far the estimate moves within its own lag, % of its kind's peak
     max_unfollowed_pct: float = 3.0  # a zero-lag estimate's 5-frame means off the chord velocities' (1.4826 x median), % of peak
+    max_fit_excursion_pct: float = 1.5  # a fit's RMS about its running median, % of peak: the fit leaves the chords' noise
+    # out, so what stays is a tracker's error that looks like motion (or a step into a circle, which the median cuts)
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
@@ -127,6 +130,7 @@ class FrameData:
     lag_source: str = ""  # "measured" or "settings"
     starved: tuple[int, float] = (0, 0.0)  # frame deadlines the host missed, longest (s): rig.core.host.starvation
     departed: np.ndarray | None = None  # (N, k) a zero-lag estimate's departure from the chord velocities (None: causal)
+    fit_error: np.ndarray | None = None  # (N, k) a fit's standard error per frame (estimator.smoothing.evidence_fit; None: no fit)
     stage_late: str = ""  # the stage driver's own loop ran late (stage_late_line of the outcome's stage_timing)
 
 
@@ -408,10 +412,13 @@ def _beside_no_step(data: FrameData, peaks: dict[str, float]) -> np.ndarray:
 
 
 def _uncertainty(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict) -> list[Reason]:
+    """A parameter's frame-to-frame scatter, or, for a fit (which averages that scatter away), the
+    RMS of its own standard error: either over max_uncertainty_pct of its kind's peak."""
     est = np.asarray(data.estimated, dtype=float).reshape(len(data.t), -1)
     if not est.size or not moving.any():
         return []
-    u = [scatter(data.t[moving], est[moving, j]) for j in range(est.shape[1])]
+    fit = _fit_error(data, moving)
+    u = fit if fit is not None else [scatter(data.t[moving], est[moving, j]) for j in range(est.shape[1])]
     peaks = _peaks(data, est, moving)
     stats["uncertainty"] = {p: float(u[j]) for j, p in enumerate(data.params)}
     worst = None
@@ -427,8 +434,22 @@ def _uncertainty(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats:
     if worst[1] <= s.max_uncertainty_pct:
         return []
     p, pct, value, peak = worst
-    return [Reason("uncertain", f"{p} scatters by +-{value:.3g} frame to frame, {pct:.1f} % of its peak "
+    what = "the fit of " + p + " has a standard error of" if fit is not None else p + " scatters by"
+    return [Reason("uncertain", f"{what} +-{value:.3g} frame to frame, {pct:.1f} % of its peak "
                                 f"{peak:.3g} (limit {s.max_uncertainty_pct:g} %)")]
+
+
+def _fit_error(data: FrameData, moving: np.ndarray) -> list[float] | None:
+    """Per parameter, the RMS of a fit's standard error over the moving frames it fitted; None
+    when the estimate is no fit, or the fit reached none of them."""
+    if data.fit_error is None:
+        return None
+    err = np.asarray(data.fit_error, dtype=float).reshape(len(data.t), -1)[moving]
+    if not np.isfinite(err).any():
+        return None
+    with np.errstate(invalid="ignore"):
+        return [float(np.sqrt(np.nanmean(err[:, j] ** 2))) if np.isfinite(err[:, j]).any() else math.nan
+                for j in range(err.shape[1])]
 
 
 def _worst_pct(data: FrameData, moving: np.ndarray, measure) -> tuple[str, float] | None:
@@ -455,10 +476,13 @@ def _excursions(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: 
     if worst is None:
         return []
     stats["excursion_pct"] = worst[1]
-    if worst[1] <= s.max_excursion_pct:
+    limit = s.max_excursion_pct if data.fit_error is None else s.max_fit_excursion_pct
+    if worst[1] <= limit:
         return []
+    what = "brief excursions the frame-to-frame scatter leaves out" if data.fit_error is None else \
+        "a fit leaves the chords' noise out, so this is a tracker's error that looks like motion"
     return [Reason("excursions", f"{worst[0]} leaves its running median by {worst[1]:.1f} % of its peak (RMS): "
-                                 f"brief excursions the frame-to-frame scatter leaves out (limit {s.max_excursion_pct:g} %)")]
+                                 f"{what} (limit {limit:g} %)")]
 
 
 def _lag_drift(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict) -> list[Reason]:
@@ -478,18 +502,26 @@ def _lag_drift(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: d
 def _unfollowed(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: dict) -> list[Reason]:
     """A zero-lag estimate that stays off the frame pairs' chord velocities over several frames:
     every run it was fused from trailed the motion (it changed again before the estimator settled),
-    which neither the noise checks nor the lag (zero by construction) see."""
+    which neither the noise checks nor the lag (zero by construction) see. A fit is judged on what
+    stays beyond the chords' own noise: the noise of the departure's 5-frame means, from their
+    differences 5 frames apart (a departure that lasts differs little over 5 frames, noise by
+    sqrt(2) of itself), is taken out in quadrature."""
     if data.departed is None or not moving.any():
         return []
     dep = np.asarray(data.departed, dtype=float).reshape(len(data.t), -1)
     est = np.asarray(data.estimated, dtype=float).reshape(len(data.t), -1)
     peaks = _peaks(data, est, moving)
+    fit = data.fit_error is not None
     worst = None
     for j, p in enumerate(data.params):
         peak, col = peaks.get(_unit_group(p), 0.0), dep[moving, j]
         col = col[np.isfinite(col)]
         if peak > PEAK_FLOOR and col.size:
-            pct = 100.0 * 1.4826 * float(np.median(np.abs(col))) / peak  # robust: a step's few frames stay out
+            off = 1.4826 * float(np.median(np.abs(col)))  # robust: a step's few frames stay out
+            if fit and col.size > 2 * DEPARTURE_WINDOW:
+                noise = 1.4826 * float(np.median(np.abs(col[DEPARTURE_WINDOW:] - col[:-DEPARTURE_WINDOW]))) / math.sqrt(2)
+                off = math.sqrt(max(off * off - noise * noise, 0.0))
+            pct = 100.0 * off / peak
             if worst is None or pct > worst[1]:
                 worst = (p, pct)
     if worst is None:
@@ -497,6 +529,10 @@ def _unfollowed(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats: 
     stats["unfollowed_pct"] = worst[1]
     if worst[1] <= s.max_unfollowed_pct:
         return []
+    if fit:
+        return [Reason("unfollowed", f"the fit of {worst[0]} stays {worst[1]:.1f} % of its peak off the frame pairs' chord "
+                                     f"velocities beyond their noise (1.4826 x the median of 5-frame means, the noise "
+                                     f"taken out): a motion the fit's windows smooth over (limit {s.max_unfollowed_pct:g} %)")]
     return [Reason("unfollowed", f"the zero-lag {worst[0]} stays {worst[1]:.1f} % of its peak off the frame pairs' "
                                  f"chord velocities (1.4826 x the median of 5-frame means): the runs it fuses trail a motion that "
                                  f"changes before they settle (limit {s.max_unfollowed_pct:g} %)")]

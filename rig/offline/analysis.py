@@ -47,7 +47,7 @@ from rig.log.outcome import Outcome
 
 MIN_SCALE, MAX_SCALE = 1e-3, 1e12  # px per m a foreign log's --scale may give
 MAX_PIXELS = 1e6  # |--center| in px
-DEFAULT_SMOOTHER = "auto"  # causal, unless the causal estimate's verdict says it lags (reason `lags`): then zero-lag
+DEFAULT_SMOOTHER = "auto"  # a recording rig did not make: the fit where its verdict holds; else causal, or zero-lag where the causal estimate lags (reason `lags`)
 
 
 class AnalysisError(BadInput):
@@ -97,6 +97,7 @@ class LogContext:
     tail: float | None = None  # s a run went on after its profile (None: foreign log)
     starved: tuple[int, float] = (0, 0.0)  # frame deadlines the host missed during the run, longest (s)
     stage_late: str = ""  # the stage driver's loop ran late during the run (rig.core.verdict.stage_late_line)
+    estimator_named: bool = False  # the user named the estimator (--estimator): its answer is what was asked
 
     def after_end(self, t: float) -> bool:
         """Whether a frame at t came after the run's frame loop ended (logged, never estimated)."""
@@ -147,7 +148,7 @@ class Result:
     metrics: dict
     verdict: Verdict | None = None  # the data-quality verdict (rig.offline.verdict)
     notes: list[str] = field(default_factory=list)  # what this estimate's reader must know (the smoother auto chose)
-    smoother: str = "causal"  # the estimate's: causal, or zero-lag (asked for, or auto's choice)
+    smoother: str = "causal"  # the estimate's: causal, zero-lag or fit (asked for, or auto's choice)
 
 
 # ---- context -------------------------------------------------------------------------------
@@ -182,7 +183,8 @@ def read_context(reader: LogReader, options: AnalysisOptions) -> LogContext:
                       [tuple(s) for s in protocol.get("segments", [])], float(protocol.get("transient_s", 0.5)),
                       protocol.get("duration_s"), logged_model, logged_estimator, run.get("tail_s"),
                       starvation((meta.get("capture_path") or {}).get("overruns") or {}),
-                      stage_late_line((meta.get("outcome") or {}).get("stage_timing")))
+                      stage_late_line((meta.get("outcome") or {}).get("stage_timing")),
+                      estimator_named=bool(options.estimator))
 
 
 def config_for(name: str, logged: EstimatorConfig) -> EstimatorConfig:
@@ -488,20 +490,31 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
     try:
         est, values, flags = estimate_track(prepared.track, config, overrides)
         smoother, notes, scored = asked, [], None
-        if asked == "auto":  # causal, unless the causal estimate's verdict says it trails a changing motion
+        departed = fit_error = None
+        context = prepared.context
+        if asked == "auto" and estimator is None and not overrides and not context.estimator_named \
+                and context.logged_estimator is None:
+            # the default analysis of a recording no run of rig's made: no run to repeat and no
+            # estimator named or tuned to compare (sweep, compare), so the fit where its evidence holds
+            fitted, fit_departed, fit_errors = _fitted(prepared.track, config, values)
+            fit_scored = _scored(prepared, est, fitted, flags, "fit", fit_departed, fit_errors)
+            if fit_scored[1].trustworthy:
+                smoother, values, departed, fit_error, scored = "fit", fitted, fit_departed, fit_errors, fit_scored
+                notes.append("smoother auto chose fit (offline only): a recording rig did not make, and the fit's "
+                             "own checks hold; --smooth causal gives the causal estimate")
+        if asked == "auto" and smoother == "auto":  # causal, unless the causal estimate's verdict says it lags
             scored = _scored(prepared, est, values, flags, "causal")
             lags = next((r for r in scored[1].reasons if r.code == "lags"), None)
             smoother = "causal" if lags is None else "zero-lag"
             if lags is not None:
                 notes.append(f"smoother auto chose zero-lag (offline only), as the causal estimate lags: {lags.text}; "
                              "--smooth causal gives the causal estimate")
-        departed = None
         if smoother == "zero-lag":
             values, flags, departed = _zero_lag(prepared.track, config, overrides, values, flags, est, prepared.fps)
             scored = None
-        elif smoother == "fit":
-            values, departed = _fitted(prepared.track, config, values)
-        metrics, verdict = scored or _scored(prepared, est, values, flags, smoother, departed)
+        elif smoother == "fit" and scored is None:
+            values, departed, fit_error = _fitted(prepared.track, config, values)
+        metrics, verdict = scored or _scored(prepared, est, values, flags, smoother, departed, fit_error)
     except UnknownSetting as exc:  # an unknown key: the close match, and the names of its kind only
         raise unknown_setting(config.name, tracker_name(config.features), overrides, exc) from exc
     if asked in ("zero-lag", "fit"):  # asked for (auto's choice is the result's smoother, not an override)
@@ -511,9 +524,10 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
 
 
 def _scored(prepared: PreparedLog, est, values: np.ndarray, flags: list, smoother: str,
-            departed: np.ndarray | None = None) -> tuple[dict, Verdict]:
+            departed: np.ndarray | None = None, fit_error: np.ndarray | None = None) -> tuple[dict, Verdict]:
     """The metrics against the expected values (if any) and the data-quality verdict of one estimate
-    (departed: a zero-lag estimate's departure from the chord velocities, estimator.smoothing)."""
+    (departed: a zero-lag estimate's or a fit's departure from the chord velocities, fit_error: a
+    fit's standard error per frame, estimator.smoothing)."""
     params = tuple(est.model.params)
     metrics = series_of(prepared, params, values).metrics()
     fps = prepared.fps or _frame_rate(prepared.track.t)
@@ -521,7 +535,7 @@ def _scored(prepared: PreparedLog, est, values: np.ndarray, flags: list, smoothe
         result_lag(metrics, est.name, est.model.name, dict(est.settings), fps)
     accuracy = _accuracy(prepared.track, values, est.model.name)
     return metrics, analysis_verdict(prepared, params, values, flags, est.model.name, est.settings,
-                                     accuracy=accuracy, lag=(lag, source), departed=departed)
+                                     accuracy=accuracy, lag=(lag, source), departed=departed, fit_error=fit_error)
 
 
 def _zero_lag(track: Track, config: EstimatorConfig, overrides: dict, values: np.ndarray, flags: list, est,
@@ -539,14 +553,14 @@ def _zero_lag(track: Track, config: EstimatorConfig, overrides: dict, values: np
     return fused, fused_flags(track.t, delay, flags, back_flags, shares), departure(track.t, fused, chords)
 
 
-def _fitted(track: Track, config: EstimatorConfig, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _fitted(track: Track, config: EstimatorConfig, values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The frame pairs' chord velocities fitted between velocity steps at the bandwidth the data
     choose (estimator.smoothing.evidence_fit): offline only, it uses frames after each instant.
-    Frames no fit reaches keep the causal estimate. Returns the estimate and its departure from
-    the chords."""
+    Frames no fit reaches keep the causal estimate. Returns the estimate, its departure from the
+    chords and its standard error per frame."""
     _, chords, chord_flags = estimate_track(track, config_for("fdls", config), {})
-    fitted, _ = evidence_fit(track.t, chords, values, unmeasured(chord_flags))
-    return fitted, departure(track.t, fitted, chords)
+    fitted, _, errors = evidence_fit(track.t, chords, values, unmeasured(chord_flags))
+    return fitted, departure(track.t, fitted, chords), errors
 
 
 def _frame_rate(t: np.ndarray) -> float:

@@ -19,7 +19,7 @@ def read_outcome(reader: LogReader) -> Outcome:
 
 def analysis_verdict(prepared, params: tuple[str, ...], estimated, flags: list, model: str, settings: dict,
                      verdict_settings: VerdictSettings = VerdictSettings(), accuracy: dict | None = None,
-                     lag: tuple[float | None, str] = (None, ""), departed=None) -> Verdict:
+                     lag: tuple[float | None, str] = (None, ""), departed=None, fit_error=None) -> Verdict:
     """The verdict on one estimator's run over a prepared log (rig.offline.analysis.PreparedLog)."""
     c, track = prepared.context, prepared.track
     outcome = prepared.outcome
@@ -31,5 +31,5 @@ def analysis_verdict(prepared, params: tuple[str, ...], estimated, flags: list, 
                      outcome=outcome.verdict_reason() if outcome is not None else None,
                      removed=int(track.file_index.max()) + 1 - len(track.t) if len(track.t) else 0,
                      accuracy=accuracy, lag_s=lag[0], lag_source=lag[1],
-                     starved=c.starved, stage_late=c.stage_late, departed=departed)
+                     starved=c.starved, stage_late=c.stage_late, departed=departed, fit_error=fit_error)
     return judge(data, verdict_settings)
