@@ -492,10 +492,14 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
         smoother, notes, scored = asked, [], None
         departed = fit_error = None
         context = prepared.context
+        if asked == "auto":
+            scored = _scored(prepared, est, values, flags, "causal")
         if asked == "auto" and estimator is None and not overrides and not context.estimator_named \
-                and context.logged_estimator is None:
+                and context.logged_estimator is None and not any(r.code == "uncertain" for r in scored[1].reasons):
             # the default analysis of a recording no run of rig's made: no run to repeat and no
-            # estimator named or tuned to compare (sweep, compare), so the fit where its evidence holds
+            # estimator named or tuned to compare (sweep, compare), so the fit where its evidence
+            # holds; not where the causal estimate scatters over its limit: at that noise floor a
+            # tracker's bias is as likely as its noise, and the fit takes out only the noise
             fitted, fit_departed, fit_errors = _fitted(prepared.track, config, values)
             fit_scored = _scored(prepared, est, fitted, flags, "fit", fit_departed, fit_errors)
             if fit_scored[1].trustworthy:
@@ -503,7 +507,6 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
                 notes.append("smoother auto chose fit (offline only): a recording rig did not make, and the fit's "
                              "own checks hold; --smooth causal gives the causal estimate")
         if asked == "auto" and smoother == "auto":  # causal, unless the causal estimate's verdict says it lags
-            scored = _scored(prepared, est, values, flags, "causal")
             lags = next((r for r in scored[1].reasons if r.code == "lags"), None)
             smoother = "causal" if lags is None else "zero-lag"
             if lags is not None:
