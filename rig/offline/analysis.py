@@ -492,10 +492,10 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
         smoother, notes, scored = asked, [], None
         departed = fit_error = None
         context = prepared.context
-        if asked == "auto":
-            scored = _scored(prepared, est, values, flags, "causal")
-        if asked == "auto" and estimator is None and not overrides and not context.estimator_named \
-                and context.logged_estimator is None and not any(r.code == "uncertain" for r in scored[1].reasons):
+        recording = asked == "auto" and estimator is None and not overrides and not context.estimator_named \
+            and context.logged_estimator is None
+        if recording and not any(r.code == "uncertain"  # (which needs no photometric check)
+                                 for r in _scored(prepared, est, values, flags, "causal", photometric=False)[1].reasons):
             # the default analysis of a recording no run of rig's made: no run to repeat and no
             # estimator named or tuned to compare (sweep, compare), so the fit where its evidence
             # holds; not where the causal estimate scatters over its limit: at that noise floor a
@@ -507,6 +507,7 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
                 notes.append("smoother auto chose fit (offline only): a recording rig did not make, and the fit's "
                              "own checks hold; --smooth causal gives the causal estimate")
         if asked == "auto" and smoother == "auto":  # causal, unless the causal estimate's verdict says it lags
+            scored = _scored(prepared, est, values, flags, "causal")
             lags = next((r for r in scored[1].reasons if r.code == "lags"), None)
             smoother = "causal" if lags is None else "zero-lag"
             if lags is not None:
@@ -527,16 +528,18 @@ def estimate(prepared: PreparedLog, estimator: str | None = None, overrides: dic
 
 
 def _scored(prepared: PreparedLog, est, values: np.ndarray, flags: list, smoother: str,
-            departed: np.ndarray | None = None, fit_error: np.ndarray | None = None) -> tuple[dict, Verdict]:
+            departed: np.ndarray | None = None, fit_error: np.ndarray | None = None,
+            photometric: bool = True) -> tuple[dict, Verdict]:
     """The metrics against the expected values (if any) and the data-quality verdict of one estimate
     (departed: a zero-lag estimate's or a fit's departure from the chord velocities, fit_error: a
-    fit's standard error per frame, estimator.smoothing)."""
+    fit's standard error per frame, estimator.smoothing; photometric False: without the frames'
+    photometric check, for a decision that needs none of its reasons)."""
     params = tuple(est.model.params)
     metrics = series_of(prepared, params, values).metrics()
     fps = prepared.fps or _frame_rate(prepared.track.t)
     lag, source = (0.0, "zero-lag") if smoother in ("zero-lag", "fit") and not metrics else \
         result_lag(metrics, est.name, est.model.name, dict(est.settings), fps)
-    accuracy = _accuracy(prepared.track, values, est.model.name)
+    accuracy = _accuracy(prepared.track, values, est.model.name) if photometric else None
     return metrics, analysis_verdict(prepared, params, values, flags, est.model.name, est.settings,
                                      accuracy=accuracy, lag=(lag, source), departed=departed, fit_error=fit_error)
 
