@@ -42,16 +42,25 @@ def _terminate(signum, frame) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     try:
-        code = _main(argv)
-    except KeyboardInterrupt:  # one that escaped _main's own handler after its work was stopped (a busy
-        # host's CI: exit -2 after 'rig: interrupted'): the status is still the interrupted one
+        try:
+            code = _main(argv)
+        except KeyboardInterrupt:  # one that escaped _main's own handler after its work was stopped (a busy
+            # host's CI: exit -2 after 'rig: interrupted'): the status is still the interrupted one
+            code = EXIT_INTERRUPTED
+        finally:
+            _decided(argv)
+    except KeyboardInterrupt:  # one more, in the handler above before SIGINT was ignored (seen under load)
+        _decided(argv)
         code = EXIT_INTERRUPTED
-    finally:
-        if argv is None:  # the command line's own process: its status is decided, a Ctrl-C arriving
-            # now (the interpreter finalizing, its atexit hooks) must not turn it into death by
-            # SIGINT or a KeyboardInterrupt traceback; its work is done or stopped already
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
     return code
+
+
+def _decided(argv: list[str] | None) -> None:
+    """The command line's own process has its status: a Ctrl-C arriving from now on (the
+    interpreter finalizing, its atexit hooks) must not turn it into death by SIGINT or a
+    KeyboardInterrupt traceback; its work is done or stopped already."""
+    if argv is None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _main(argv: list[str] | None) -> int:
@@ -77,6 +86,7 @@ def _main(argv: list[str] | None) -> int:
         sys.stdout = open(os.devnull, "w")
         return EXIT_OK
     except KeyboardInterrupt:  # outside a run's motion (loading, checking, analysing): nothing to stop
+        _decided(argv)
         print("rig: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as exc:

@@ -434,9 +434,9 @@ def _uncertainty(data: FrameData, s: VerdictSettings, moving: np.ndarray, stats:
     if worst[1] <= s.max_uncertainty_pct:
         return []
     p, pct, value, peak = worst
-    what = "the fit of " + p + " has a standard error of" if fit is not None else p + " scatters by"
-    return [Reason("uncertain", f"{what} +-{value:.3g} frame to frame, {pct:.1f} % of its peak "
-                                f"{peak:.3g} (limit {s.max_uncertainty_pct:g} %)")]
+    what = f"the fit of {p} has a standard error of +-{value:.3g}" if fit is not None else \
+        f"{p} scatters by +-{value:.3g} frame to frame"
+    return [Reason("uncertain", f"{what}, {pct:.1f} % of its peak {peak:.3g} (limit {s.max_uncertainty_pct:g} %)")]
 
 
 def _fit_error(data: FrameData, moving: np.ndarray) -> list[float] | None:
