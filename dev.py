@@ -90,12 +90,10 @@ def other_work(seconds: float = 1.0) -> float:
 
 def test() -> int:
     """The suite in two lanes: what may share the machine on every core (pytest-xdist), and the
-    tests whose timing assumes an idle machine (marked serial in tests/conftest.py). On an otherwise
-    idle machine the two run side by side, the shared lane at nice 10, so it takes mostly the CPU the
-    serial lane's real-time tests leave (most of their time is waiting on real time); on a busy one
-    the serial lane runs alone after the shared one, as the other programs already take the CPU a
-    niced lane would have used. RIG_TEST_LANES=together|apart chooses. Given test paths, -k or -m,
-    or on one core, one plain pytest run."""
+    tests whose timing assumes an idle machine (marked serial in tests/conftest.py), run one after
+    the other. RIG_TEST_LANES=together runs them side by side, the shared lane yielding (nice 10,
+    SCHED_BATCH, no real-time priority): faster, but not yet reliable enough for the default.
+    Given test paths, -k or -m, or on one core, one plain pytest run."""
     args = sys.argv[2:]
     quick = "--quick" in args
     args = [a for a in args if a != "--quick"]
@@ -108,7 +106,7 @@ def test() -> int:
     serial_cmd = [*pytest, "-m", f"{only}serial", *args]
     load = os.getloadavg()[0]
     busy = other_work()
-    lanes = os.environ.get("RIG_TEST_LANES") or ("together" if busy < OTHER_WORK else "apart")
+    lanes = os.environ.get("RIG_TEST_LANES") or "apart"  # together: opt-in (a PI HIL run still stalled beside it once)
     if lanes not in ("together", "apart"):
         print(f"dev.py: RIG_TEST_LANES must be 'together' or 'apart', not {lanes!r}", file=sys.stderr)
         return 2

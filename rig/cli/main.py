@@ -60,7 +60,8 @@ def _decided(argv: list[str] | None) -> None:
     interpreter finalizing, its atexit hooks) must not turn it into death by SIGINT or a
     KeyboardInterrupt traceback; its work is done or stopped already."""
     if argv is None:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        for signum in (signal.SIGINT, *TERMINATING):  # a second SIGTERM would raise one through _terminate
+            signal.signal(signum, signal.SIG_IGN)
 
 
 def _main(argv: list[str] | None) -> int:
